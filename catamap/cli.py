@@ -1,0 +1,59 @@
+"""The ``catamap`` command.  Each group of subcommands lives in its own
+module under ``catamap.commands`` with a ``register(subparsers)`` function."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .calib import CalibrationError
+from .fileio import InputError
+
+# In the order they are listed by ``catamap --help``.
+COMMAND_MODULES = ("core", "render", "features", "lenscal", "views", "selfcal", "app")
+
+
+class CommandError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="catamap",
+        description="Distance maps for catadioptric robot cameras by back-propagation ray tracing.")
+    parser.add_argument("--version", action="version", version=f"catamap {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        modname = f"catamap.commands.{name}"
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name == modname:  # that command group is not built yet
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        rc = args.func(args)
+    except (CalibrationError, InputError, CommandError) as exc:
+        print(f"catamap: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("catamap: interrupted", file=sys.stderr)
+        return 130
+    return 0 if rc is None else int(rc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""Files: atomic writes (nothing the user had is lost on failure) and
+image reading with clear errors."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """Bad input file; the message names the file and what was expected."""
+
+
+def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder
+    and an atomic rename.  With ``backup``, an existing file is kept as
+    ``path~`` first."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if backup and path.exists():
+            bak = path.with_name(path.name + "~")
+            os.replace(path, bak)
+            # keep the data at the path itself as well until the rename
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_text_atomic(path: str | Path, text: str, backup: bool = False) -> None:
+    write_bytes_atomic(path, text.encode("utf-8"), backup=backup)
+
+
+def write_with(path: str | Path, writer, suffix: str | None = None) -> None:
+    """Atomically create ``path`` by calling ``writer(tmp_path)`` on a
+    temporary file in the same folder (for writers that want a path, such
+    as numpy's savez or OpenCV's imwrite)."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    suffix = suffix if suffix is not None else path.suffix
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    """Write an 8-bit grey, RGB or RGBA array (RGB order) as PNG, atomically."""
+    import cv2
+
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        raise ValueError(f"{path}: expected a uint8 image, got {img.dtype}")
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise InputError(f"{path}: could not encode the image as PNG")
+    write_bytes_atomic(path, buf.tobytes())
+
+
+def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,
+               grey: bool = False) -> np.ndarray:
+    """Read an image file as uint8 RGB (H, W, 3), or grey (H, W).
+
+    Raises InputError naming the file for a missing, unreadable or truncated
+    file, and for a size other than ``expected_size`` (W, H)."""
+    import cv2
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    if not data:
+        raise InputError(f"{path}: empty file, expected an image (PNG, JPEG, BMP)")
+    arr = np.frombuffer(data, dtype=np.uint8)
+    img = cv2.imdecode(arr, cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(f"{path}: not a readable image (expected PNG, JPEG or BMP; truncated or corrupt?)")
+    if path.suffix.lower() == ".png" and not data.rstrip(b"\x00").endswith(b"IEND\xaeB`\x82"):
+        raise InputError(f"{path}: truncated PNG file (no IEND chunk)")
+    if path.suffix.lower() in (".jpg", ".jpeg") and b"\xff\xd9" not in data[-16:]:
+        raise InputError(f"{path}: truncated JPEG file (no end-of-image marker)")
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    h, w = img.shape[:2]
+    if expected_size is not None and (w, h) != tuple(expected_size):
+        raise InputError(f"{path}: image is {w} x {h} px, but the calibration expects "
+                         f"{expected_size[0]} x {expected_size[1]} (camera.image_size_px)")
+    if grey:
+        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    return img
