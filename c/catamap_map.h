@@ -70,7 +70,7 @@ static inline void catamap_map_free(catamap_map *m) {
 static inline int catamap_map_load(const char *path, catamap_map *m) {
     const uint16_t one = 1;
     FILE *f;
-    long size;
+    long size = -1;
     unsigned char *b;
     uint32_t n, L, i;
     size_t off;
@@ -78,9 +78,13 @@ static inline int catamap_map_load(const char *path, catamap_map *m) {
     if (*(const unsigned char *)&one != 1) return CATAMAP_ERR_ENDIAN;
     f = fopen(path, "rb");
     if (!f) return CATAMAP_ERR_OPEN;
-    if (fseek(f, 0, SEEK_END) != 0 || (size = ftell(f)) < 24 || fseek(f, 0, SEEK_SET) != 0) {
+    if (fseek(f, 0, SEEK_END) != 0 || (size = ftell(f)) < 0 || fseek(f, 0, SEEK_SET) != 0) {
         fclose(f);
-        return size >= 0 && size < 24 ? CATAMAP_ERR_FORMAT : CATAMAP_ERR_OPEN;
+        return CATAMAP_ERR_OPEN;
+    }
+    if (size < 24) {
+        fclose(f);
+        return CATAMAP_ERR_FORMAT;
     }
     b = (unsigned char *)malloc((size_t)size);
     if (!b) { fclose(f); return CATAMAP_ERR_MEMORY; }

@@ -110,18 +110,16 @@ def _map_kernel(W, H, P, kind, coef, xs, ys, st):
 
 @jit
 def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
-    """Derivative of (x, y) along one pixel axis at (i, j): central
-    differences of the traced grid, one-sided at the rim, traced half-pixel
-    steps where neither neighbour is valid."""
+    """Derivative of (x, y) along one pixel axis at (i, j): the five-point
+    stencil (fourth order) of the traced grid where the two neighbours on
+    each side are valid, else (a band two pixels wide along the rim and the
+    frame) traced quarter-pixel steps, central or one-sided."""
     i1, j1, i0, j0 = i + du, j + dv, i - du, j - dv
-    ok1 = 0 <= i1 < W and 0 <= j1 < H and st[j1, i1] == 0
-    ok0 = 0 <= i0 < W and 0 <= j0 < H and st[j0, i0] == 0
-    if ok1 and ok0:
-        return 0.5 * (xs[j1, i1] - xs[j0, i0]), 0.5 * (ys[j1, i1] - ys[j0, i0])
-    if ok1:
-        return xs[j1, i1] - xs[j, i], ys[j1, i1] - ys[j, i]
-    if ok0:
-        return xs[j, i] - xs[j0, i0], ys[j, i] - ys[j0, i0]
+    i2, j2, im, jm = i + 2 * du, j + 2 * dv, i - 2 * du, j - 2 * dv
+    if (0 <= im and 0 <= jm and i2 < W and j2 < H and st[j1, i1] == 0 and st[j0, i0] == 0
+            and st[j2, i2] == 0 and st[jm, im] == 0):
+        return ((8.0 * (xs[j1, i1] - xs[j0, i0]) - (xs[j2, i2] - xs[jm, im])) / 12.0,
+                (8.0 * (ys[j1, i1] - ys[j0, i0]) - (ys[j2, i2] - ys[jm, im])) / 12.0)
     h = 0.25
     sa, xa, ya = _ground_one(i + h * du, j + h * dv, P, kind, coef)
     sb, xb, yb = _ground_one(i - h * du, j - h * dv, P, kind, coef)
