@@ -292,40 +292,61 @@ def _slope_array(kind, coef, r):
     return out
 
 
-@jit
+@jit(inline="always")
+def _intersect_conic(R, k, rim, ox, oy, oz, dx, dy, dz):
+    """First root t >= 0 of r^2 + (1+k) y^2 - 2 R y = 0 along o + t d on the
+    sheet through the apex ((1+k) y <= R), or -1 when it misses or meets the
+    surface beyond the rim.  Straight-line code with one division shared by
+    the two roots (the trace's hottest step)."""
+    e = 1.0 + k
+    a = dx * dx + dz * dz + e * dy * dy
+    b = ox * dx + oz * dz + e * oy * dy - R * dy
+    c = ox * ox + oz * oz + e * oy * oy - 2.0 * R * oy
+    disc = b * b - a * c
+    if disc < 0.0:
+        return -1.0
+    sq = math.sqrt(disc)
+    q = -(b + sq) if b >= 0.0 else sq - b
+    aq = a * q
+    if aq == 0.0:
+        # a == 0: a single root c / q (a ray parallel to a paraboloid's axis)
+        if q == 0.0:
+            return -1.0
+        t1 = c / q
+        t2 = -1.0
+    else:
+        inv = 1.0 / aq
+        t1 = c * a * inv   # c / q
+        t2 = q * q * inv   # q / a
+        if t1 > t2:
+            t1, t2 = t2, t1
+    t = -1.0
+    if t1 >= 0.0 and e * (oy + t1 * dy) <= R:
+        t = t1
+    elif t2 >= 0.0 and e * (oy + t2 * dy) <= R:
+        t = t2
+    if t < 0.0:
+        return -1.0
+    x = ox + t * dx
+    z = oz + t * dz
+    if x * x + z * z > rim * rim:
+        return -1.0
+    return t
+
+
+@jit(inline="always")
 def intersect_local(kind, coef, rim, ox, oy, oz, dx, dy, dz):
     """First intersection t >= 0 of the ray o + t d with the physical sheet,
     in the local mirror frame.  Returns t, or -1.0 when the ray misses the
     surface or meets it beyond the rim.  d need not be unit length."""
     if kind == KIND_CONIC:
-        R = coef[0]
-        e = 1.0 + coef[1]
-        # r^2 + (1+k) y^2 - 2 R y = 0, quadratic a t^2 + 2 b t + c = 0
-        a = dx * dx + dz * dz + e * dy * dy
-        b = ox * dx + oz * dz + e * oy * dy - R * dy
-        c = ox * ox + oz * oz + e * oy * oy - 2.0 * R * oy
-        disc = b * b - a * c
-        if disc < 0.0:
-            return -1.0
-        sq = math.sqrt(disc)
-        # one division shared by the two roots, stable for a -> 0
-        q = -(b + sq) if b >= 0.0 else -(b - sq)
-        if q == 0.0:
-            return -1.0
-        t1 = c / q
-        t2 = q / a if a != 0.0 else -1.0
-        if t1 > t2:
-            t1, t2 = t2, t1
-        for t in (t1, t2):
-            if t >= 0.0:
-                y = oy + t * dy
-                if e * y <= R:  # on the sheet through the apex
-                    x = ox + t * dx
-                    z = oz + t * dz
-                    if x * x + z * z <= rim * rim:
-                        return t
-                    return -1.0
-        return -1.0
+        return _intersect_conic(coef[0], coef[1], rim, ox, oy, oz, dx, dy, dz)
+    return _intersect_sag(kind, coef, rim, ox, oy, oz, dx, dy, dz)
+
+
+@jit
+def _intersect_sag(kind, coef, rim, ox, oy, oz, dx, dy, dz):
+    """Sag surfaces (asphere, table): safeguarded Newton on y - sag(r)."""
     # Sag surfaces: f(t) = y(t) - sag(r(t)) on [0, t_top], where t_top is
     # where the ray climbs past the highest point of the surface inside the
     # rim; safeguarded Newton (bisection whenever a step leaves the bracket).
@@ -377,7 +398,7 @@ def intersect_local(kind, coef, rim, ox, oy, oz, dx, dy, dz):
     return t
 
 
-@jit
+@jit(inline="always")
 def normal_local(kind, coef, x, y, z):
     """Unnormalised surface normal at a surface point (local frame), pointing
     towards the camera side (-y)."""

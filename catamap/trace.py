@@ -200,7 +200,7 @@ def _lens_ray(u, v, P):
     return lens_mod.bend(px * inv, py * inv, pz * inv, P[_K], P[_K + 1], P[_K + 2], P[_K + 3])
 
 
-@jit
+@jit(inline="always")
 def _mirror_ray(u, v, P, kind, coef):
     """(status, hit point, reflected direction), camera frame."""
     dx, dy, dz = _lens_ray(u, v, P)
@@ -215,7 +215,7 @@ def _mirror_ray(u, v, P, kind, coef):
     return VALID, hx + mcx, hy + mtf, hz + mcz, dx - f * nx, dy - f * ny, dz - f * nz
 
 
-@jit
+@jit(inline="always")
 def _ground_one(u, v, P, kind, coef):
     """(status, x_mm, y_mm) in the robot frame for one (sub)pixel."""
     st, hx, hy, hz, rx, ry, rz = _mirror_ray(u, v, P, kind, coef)
