@@ -14,6 +14,22 @@ class InputError(ValueError):
     """Bad input file; the message names the file and what was expected."""
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _set_mode(tmp: str, path: Path) -> None:
+    """Give the temporary file the mode the final file should have: the old
+    file's, or the usual 0666 & ~umask (mkstemp creates 0600)."""
+    try:
+        mode = path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
+    os.chmod(tmp, mode)
+
+
 def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder
     and an atomic rename.  With ``backup``, an existing file is kept as
@@ -27,10 +43,21 @@ def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> N
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        _set_mode(tmp, path)
         if backup and path.exists():
+            # a hard link keeps the old version as path~ while path itself
+            # stays in place until the atomic rename below
             bak = path.with_name(path.name + "~")
-            os.replace(path, bak)
-            # keep the data at the path itself as well until the rename
+            try:
+                bak.unlink()
+            except FileNotFoundError:
+                pass
+            try:
+                os.link(path, bak)
+            except OSError:
+                import shutil
+
+                shutil.copy2(path, bak)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -56,6 +83,7 @@ def write_with(path: str | Path, writer, suffix: str | None = None) -> None:
     os.close(fd)
     try:
         writer(tmp)
+        _set_mode(tmp, path)
         os.replace(tmp, path)
     except BaseException:
         try:
