@@ -202,10 +202,9 @@ def fit_ellipse(u, v):
 def dark_threshold(Y: np.ndarray) -> float:
     """Grey level below which a pixel counts as the dark mount around the
     mirror: a quarter of the way from the darkest pixels (2nd percentile) to
-    the median."""
-    # in encoded (perceptual) values, then back to linear
-    lo, med = (255.0 * (np.percentile(Y[::2, ::2], [2, 50]) / 255.0) ** (1.0 / GAMMA))
-    return float(255.0 * ((lo + (med - lo) / 4) / 255.0) ** GAMMA)
+    the median (of encoded values)."""
+    lo, med = np.percentile(Y[::2, ::2], [2, 50])
+    return float(lo + (med - lo) / 4)
 
 
 def guess_rim(Y: np.ndarray) -> tuple[float, float, float]:
@@ -245,7 +244,7 @@ def guess_rim(Y: np.ndarray) -> tuple[float, float, float]:
     return cu, cv, r
 
 
-def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) -> dict:
+def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS, planes_enc=None) -> dict:
     """The mirror's outer rim: the chapter's radial-derivative search, then
     better.
 
@@ -254,7 +253,10 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) ->
     polar grid looks for the strongest edge of luminance and chrominance
     within a window about the current circle; sub-pixel positions by
     parabolic interpolation; rays whose edge leaves the frame are dropped
-    (the rim of the reference robot is cut at the top and bottom).  The rim
+    (the rim of the reference robot is cut at the top and bottom).  The
+    first, wide search takes the edge beyond which the ray stays dark (the
+    mount), in encoded values ``planes_enc`` if given; the narrow ones use
+    linear values (see :func:`planes`).  The rim
     is then fitted (robust geometric circle) and the search repeated with a
     narrower window, three times as in the chapter.  Edge points are
     rejected when weak, or off the fit by more than 3 robust sigma; the six
@@ -274,15 +276,22 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) ->
     Y = pl[0]
     if float(Y.std()) < 2.0:
         raise NoMirrorError("no mirror in the image: it is blank (no contrast)")
-    cu, cv, r = guess if guess is not None else guess_rim(Y)
-    dark_t = dark_threshold(Y)
-    sm = smooth(pl, 1.0)
+    # the wide search and the checks in encoded values (a dark mount against
+    # a dim mirror is a weak edge in linear light), the narrow ones in linear
+    pe = planes_enc if planes_enc is not None else pl
+    Ye = pe[0]
+    cu, cv, r = guess if guess is not None else guess_rim(Ye)
+    dark_t = dark_threshold(Ye)
+    sm_lin = smooth(pl, 1.0)
+    sm_enc = smooth(pe, 1.0) if planes_enc is not None else sm_lin
     ang = (np.arange(n_rays) + 0.5) * (360.0 / n_rays)
     step = 0.5
     if windows is None:
         windows = (max(25.0, 0.12 * r), 8.0, 4.0) if guess is not None else (max(40.0, 0.35 * r), 12.0, 5.0, 3.0)
     pts = None
     for w in windows:
+        first = w == windows[0]
+        sm = sm_enc if first else sm_lin
         radii = np.arange(max(2.0, r - w), r + w + step, step)
         s_, inside = polar(sm, (cu, cv), radii, ang)
         d = radial_derivative(s_, step)
@@ -292,8 +301,9 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) ->
         # a sample that leaves the frame belongs to no edge; a ray whose edge
         # region touches the frame border is dropped below
         e[~inside] = 0
-        first = w == windows[0]
         if first:
+            # noise level: the median edge strength over the wide window
+            noise = float(np.median(e[inside])) if inside.any() else 0.0
             # wide search: the rim is the edge beyond which the ray stays
             # dark (the mount) to the end of the window or the frame; inner
             # field lines may be stronger, and a bright far wall may lie
@@ -314,10 +324,10 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) ->
         lo = np.clip(idx - 3, 0, radii.size - 1)
         hi = np.clip(idx + 3, 0, radii.size - 1)
         ok = inside[np.arange(n_rays), lo] & inside[np.arange(n_rays), hi] & (idx > 1) & (idx < radii.size - 2)
-        # noise level: the median edge strength over the first (wide) window
         if first:
-            noise = float(np.median(e[inside])) if inside.any() else 0.0
-        ok &= peak > max(4.0 * noise, 2.0)
+            ok &= peak > max(1.5 * noise, 0.5)
+        else:
+            ok &= peak > 0
         if ok.any():
             ok &= peak > 0.25 * np.median(peak[ok])
         if DEBUG:
@@ -343,25 +353,30 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS) ->
     sector = (ang // (360.0 / N_SECTORS)).astype(int)
     sectors = [int(np.sum(inl & (sector == k))) for k in range(N_SECTORS)]
     seen_sectors = [k for k in range(N_SECTORS) if np.any(in_frame & (sector == k))]
-    support = float(inl.sum() / max(1, in_frame.sum()))
+    support = float(min(1.0, inl.sum() / max(1, in_frame.sum())))
     res = np.hypot(pu[inl] - cu, pv[inl] - cv) - r
     rms = float(np.sqrt(np.mean(res ** 2)))
     # contrast across the circle: a rim separates the mirror from its mount
     # on (nearly) every ray with the same sign; a chessboard or noise does not
     band = np.array([-6.0, -4.0, 4.0, 6.0])
-    s_, ins2 = polar(sm[:1], (cu, cv), r + band, ang)
+    s_, ins2 = polar(sm_enc[:1], (cu, cv), r + band, ang)
     con = s_[0, :, :2].mean(axis=1) - s_[0, :, 2:].mean(axis=1)
     good = in_frame & ins2.all(axis=1)
     sign_agree = float(max(np.mean(con[good] > 0), np.mean(con[good] < 0))) if good.any() else 0.0
-    strength = float(np.median(peak[inl]) / max(noise, 1e-6))
+    # edge strength at the final circle, in encoded values, against the noise
+    s_, ins3 = polar(sm_enc, (cu, cv), r + np.arange(-4.0, 4.5, 0.5), ang)
+    e3 = edge_strength(radial_derivative(s_, 0.5))[:, 1:-1].max(axis=1)
+    strength = float(np.median(e3[inl]) / max(noise, 1e-6)) if inl.any() else 0.0
     seen_ok = sum(1 for k in seen_sectors if sectors[k] >= 3)
-    if support < 0.45 or rms > 1.5 or sign_agree < 0.75 or seen_ok < min(3, len(seen_sectors)) \
-            or strength < 5.0:
+    # (the edge strength is reported, not tested: a dim rim against a black
+    # mount, as on the carpet frame, is weak beside bright scene edges)
+    if support < 0.45 or rms > 1.5 or sign_agree < 0.75 or seen_ok < min(3, len(seen_sectors)):
         raise NoMirrorError(
             "no mirror rim found in the image: the best circle "
             f"(centre ({cu:.0f}, {cv:.0f}) px, radius {r:.0f} px) has edges on {100 * support:.0f} % of its "
             f"visible length (need 45 %), residual {rms:.2f} px (need <= 1.5), the same contrast on "
-            f"{100 * sign_agree:.0f} % (need 75 %)")
+            f"{100 * sign_agree:.0f} % (need 75 %), {seen_ok} of {len(seen_sectors)} visible sectors with "
+            f"edges (need {min(3, len(seen_sectors))})")
     ell = fit_ellipse(pu[inl], pv[inl]) if inl.sum() >= 40 else None
     return {"center_px": [cu, cv], "radius_px": r, "visible_fraction": float(in_frame.mean()),
             "support_fraction": support, "rms_px": rms, "contrast_agreement": sign_agree,
@@ -674,8 +689,9 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
     guessed from the image.  Raises NoMirrorError if there is no mirror."""
     H, W = image.shape[:2]
     pl = planes(image)
+    pe = planes(image, gamma=1.0)
     guess = rim_guess_from_calib(calib, (W, H))
-    rim = find_rim(pl, guess)
+    rim = find_rim(pl, guess, planes_enc=pe)
     lens = find_lens(pl, rim)
     notes = []
     bd = None
@@ -683,7 +699,7 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
         try:
             # encoded values: a dark body against the carpet is a weak edge
             # in linear light beside the white lines
-            bd = find_body(planes(image, gamma=1.0), rim, lens)
+            bd = find_body(pe, rim, lens)
         except NoMirrorError as exc:
             notes.append(str(exc))
     pts = []
