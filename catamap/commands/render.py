@@ -1,0 +1,92 @@
+"""``catamap render``: a synthetic camera image with its ground truth."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from .. import render as render_mod
+from ..field import load_field
+from ..fileio import write_png
+from ..scene import load_scene
+
+
+def register(sub) -> None:
+    p = sub.add_parser("render", help="render a synthetic camera image of a scene, with ground truth",
+                       description="Render the image the robot's camera would deliver for a calibration "
+                                   "and a scene (field, pose, lighting, noise, robot body, posts), and "
+                                   "optionally the complete ground truth (.npz).")
+    p.add_argument("calib", nargs="?", metavar="CALIB.yaml",
+                   help="calibration YAML, or 'reference' / 'knocked' for the built-ins "
+                        "(default: the scene's own calibration, else the reference robot)")
+    p.add_argument("-o", "--output", required=True, metavar="IMAGE.png", help="image to write (PNG)")
+    p.add_argument("--scene", default="reference", metavar="SCENE.yaml|PRESET",
+                   help="scene file or preset: " + ", ".join(render_mod.PRESETS) + " (default: reference)")
+    p.add_argument("--field", metavar="FIELD", help="field name (msl2023, msl2008, lab6x4, cambada-lab) "
+                                                    "or field YAML; overrides the scene's")
+    p.add_argument("--pose", metavar="X_MM,Y_MM,HEADING_DEG",
+                   help="robot pose in the field frame; overrides the scene's")
+    p.add_argument("--truth", metavar="TRUTH.npz", help="also write the ground truth")
+    p.add_argument("--seed", type=int, help="random seed (textures, surroundings, noise); overrides the scene's")
+    p.add_argument("--supersample", type=int, metavar="N",
+                   help="samples per pixel, a square number (1, 4, 9, 16; default: the scene's, 4)")
+    p.add_argument("--noise-scale", type=float, default=1.0, metavar="K",
+                   help="multiply the scene's sensor noise by K (default 1; 0 for none)")
+    p.set_defaults(func=cmd_render)
+
+
+def _parse_pose(text: str):
+    from ..cli import CommandError
+
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise CommandError(f"--pose: expected X_MM,Y_MM,HEADING_DEG (three numbers), got {text!r}")
+    return {"x_mm": vals[0], "y_mm": vals[1], "heading_deg": vals[2]}
+
+
+def cmd_render(args):
+    from ..cli import CommandError
+
+    if not str(args.output).lower().endswith(".png"):
+        raise CommandError(f"-o {args.output}: expected a .png file name")
+    if args.truth and not str(args.truth).lower().endswith(".npz"):
+        raise CommandError(f"--truth {args.truth}: expected a .npz file name")
+    scene = load_scene(args.scene)
+    changes = {}
+    if args.field is not None:
+        load_field(args.field)  # fail early with the field file's own message
+        changes["field"] = args.field
+    if args.pose is not None:
+        changes["pose"] = _parse_pose(args.pose)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise CommandError(f"--seed: expected a whole number >= 0, got {args.seed}")
+        changes["seed"] = args.seed
+    if args.supersample is not None:
+        changes["supersample"] = args.supersample
+    if changes:
+        scene = scene.replace(**changes)
+    if not (math.isfinite(args.noise_scale) and args.noise_scale >= 0):
+        raise CommandError(f"--noise-scale: expected a number >= 0, got {args.noise_scale}")
+    calib_name = args.calib or scene.calibration or "reference"
+    if args.calib is None and scene.calibration not in (None, "reference", "knocked"):
+        # a scene file names its calibration relative to itself
+        calib_name = str(Path(scene.source).parent / scene.calibration)
+    calib = render_mod.resolve_calibration(calib_name)
+    t0 = time.perf_counter()
+    image, truth = render_mod.render(calib, scene, noise_scale=args.noise_scale)
+    dt = time.perf_counter() - t0
+    write_png(args.output, image)
+    written = [args.output]
+    if args.truth:
+        render_mod.save_truth(args.truth, truth)
+        written.append(args.truth)
+    H, W = image.shape[:2]
+    print(f"rendered {W} x {H} px ({scene.supersample if args.supersample is None else args.supersample} "
+          f"samples/px) of scene {scene.name} on {truth['field_name']} in {dt:.2f} s; "
+          f"{len(truth['line_points_px'])} line truth points; wrote {', '.join(written)}")
