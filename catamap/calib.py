@@ -125,8 +125,13 @@ class Calibration:
             value = getattr(sec, name)
         return value if index is None else value[index]
 
-    def with_values(self, values: dict[str, Any]) -> "Calibration":
-        """A copy with the given dotted keys replaced, then validated."""
+    def with_values(self, values: dict[str, Any], validate: bool = True) -> "Calibration":
+        """A copy with the given dotted keys replaced (``"camera.focal_mm"``,
+        ``"ground.tilt_deg[1]"``).  Validated like a file unless
+        ``validate=False``, the fast path for fitting loops (~20 us instead
+        of ~1 ms), which only checks that the keys exist."""
+        if not validate:
+            return self._replaced(values)
         doc = self.to_dict()
         for key, value in values.items():
             section, name, index = _split_key(key)
@@ -139,6 +144,26 @@ class Calibration:
                 seq[index] = value
                 doc[section][name] = seq
         return from_dict(doc, self.source)
+
+    def _replaced(self, values: dict[str, Any]) -> "Calibration":
+        changes: dict[str, dict[str, Any]] = {}
+        for key, value in values.items():
+            section, name, index = _split_key(key)
+            sec = getattr(self, section, None)
+            pending = changes.setdefault(section, {})
+            if section == "mirror" and sec is not None and name in sec.shape:
+                shape = pending.setdefault("shape", dict(sec.shape))
+                shape[name] = float(value)
+                continue
+            if sec is None or not hasattr(sec, name) or name == "shape":
+                raise CalibrationError(self.source, key, "no such parameter")
+            if index is None:
+                pending[name] = tuple(value) if isinstance(value, (list, tuple)) else value
+            else:
+                cur = list(pending.get(name, getattr(sec, name)))
+                cur[index] = float(value)
+                pending[name] = tuple(cur)
+        return replace(self, **{s: replace(getattr(self, s), **c) for s, c in changes.items()})
 
     # -- serialisation ---------------------------------------------------
     def to_dict(self) -> dict:

@@ -54,9 +54,15 @@ _NP = _LP + 3 + 2 * _LP_N
 
 
 class Geometry:
-    """A calibration packed for the compiled kernels (built once, cached)."""
+    """A calibration packed for the compiled kernels (built once, cached).
 
-    def __init__(self, calib):
+    Every public function here accepts a Geometry wherever it takes a
+    calibration; fitting loops build one per evaluation with
+    ``exact_lens=True``, which skips the lens polynomial fit (~1 ms) and
+    uses the exact trigonometric correction instead."""
+
+    def __init__(self, calib, exact_lens: bool = False):
+        self.calib = calib
         cam, mir, gnd = calib.camera, calib.mirror, calib.ground
         P = np.zeros(_NP)
         P[_W], P[_H] = cam.image_size_px
@@ -76,7 +82,8 @@ class Geometry:
         P[_O:_O + 3] = O
         P[_EX:_EX + 3] = R[0]
         P[_EY:_EY + 3] = R[1]
-        P[_LP:] = _lens_poly(calib)
+        if not exact_lens:
+            P[_LP:] = _lens_poly(calib)
         self.P = P
         self.profile = calib.profile()
         self.kind, self.coef = self.profile.kernel()
@@ -148,6 +155,8 @@ _GEOMETRY_CACHE: dict = {}
 
 def geometry(calib) -> Geometry:
     """The packed geometry of a calibration, cached on its values."""
+    if isinstance(calib, Geometry):
+        return calib
     key = calib.to_yaml()
     g = _GEOMETRY_CACHE.get(key)
     if g is None:
@@ -468,6 +477,7 @@ class _InverseTable:
 
     def __init__(self, calib):
         W, H = calib.image_size
+        calib = geometry(calib)
         # pad beyond the frame: the mirror may extend past the image edges
         pad = 0.35 * max(W, H)
         step = 2.0
@@ -534,6 +544,8 @@ _INVERSE_CACHE: dict = {}
 
 
 def _inverse_table(calib) -> _InverseTable:
+    if isinstance(calib, Geometry):
+        calib = calib.calib
     key = calib.to_yaml()
     t = _INVERSE_CACHE.get(key)
     if t is None:
