@@ -1,0 +1,466 @@
+"""What the interactive tool computes, independent of HTTP.
+
+:class:`Engine` holds the images (by id) and caches the views of recent
+calibrations.  Every number it gives comes from the one tracer
+(:mod:`catamap.trace`) and the views module; nothing here traces rays.
+
+Optional modules (written by other engineers) are found at start-up by
+:func:`module_status`; a missing one disables its button in the page with
+the reason as tooltip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import inspect
+import io
+import json
+import math
+import os
+import tempfile
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from .. import analysis, calib as calib_mod, trace
+from ..fileio import InputError
+
+MAX_UPLOAD_BYTES = 20 * 1024 * 1024
+# magic numbers of the image formats accepted (others are refused before
+# any decoder sees them)
+IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "png", b"\xff\xd8\xff": "jpg", b"BM": "bmp",
+               b"II*\x00": "tif", b"MM\x00*": "tif", b"P5": "pgm", b"P6": "ppm"}
+
+
+def _optional(name: str, attrs: tuple[str, ...]):
+    """(module or None, reason) for an optional catamap module."""
+    try:
+        mod = importlib.import_module(name)
+    except ImportError as exc:
+        return None, f"{name} is not available yet ({exc})"
+    missing = [a for a in attrs if not hasattr(mod, a)]
+    if missing:
+        return None, f"{name} has no {', '.join(missing)} yet"
+    return mod, ""
+
+
+def module_status() -> dict:
+    """Which optional modules are usable: name -> (module or None, reason)."""
+    return {
+        "views": _optional("catamap.views", ("birdseye", "birdseye_table", "grid_curves")),
+        "features": _optional("catamap.features", ("find_features", "mask_from_features")),
+        "autocal": _optional("catamap.autocal", ("calibrate",)),
+        "selfcal": _optional("catamap.selfcal", ("refine",)),
+        "render": _optional("catamap.render", ("render", "load_scene")),
+        "field": _optional("catamap.field", ("load_field", "BUILTIN_FIELDS")),
+    }
+
+
+def autocal_entry(mod):
+    """The automatic mode's entry point, ``catamap.autocal.calibrate``, or None."""
+    return getattr(mod, "calibrate", None) if mod is not None else None
+
+
+def decode_image(data: bytes, filename: str) -> np.ndarray:
+    """Uploaded bytes -> RGB uint8 (H, W, 3), through catamap.fileio.read_image
+    (the same checks as the command line).  Raises InputError naming
+    ``filename``."""
+    from ..fileio import read_image
+
+    if not data:
+        raise InputError(f"{filename}: empty file, expected an image (PNG, JPEG or BMP)")
+    if len(data) > MAX_UPLOAD_BYTES:
+        raise InputError(f"{filename}: {len(data)} bytes is over the upload limit of {MAX_UPLOAD_BYTES} bytes")
+    kind = next((k for m, k in IMAGE_MAGIC.items() if data.startswith(m)), None)
+    if kind is None:
+        raise InputError(f"{filename}: not an image (expected a PNG, JPEG, BMP, TIFF or PNM file)")
+    with tempfile.TemporaryDirectory(prefix="catamap-upload-") as d:
+        tmp = os.path.join(d, "upload." + kind)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+        try:
+            return read_image(tmp)
+        except InputError as exc:
+            raise InputError(str(exc).replace(tmp, filename)) from None
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    import cv2
+
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise InputError("could not encode PNG")
+    return buf.tobytes()
+
+
+def calib_from_doc(doc, source: str = "<page>") -> calib_mod.Calibration:
+    """Validate a calibration document sent by the page."""
+    return calib_mod.from_dict(doc, source)
+
+
+def _curve_points(u, v, decimals: int = 2) -> list:
+    """Polyline as a flat list [u0, v0, u1, v1, ...] with None for breaks."""
+    out = []
+    for a, b in zip(np.asarray(u, float).ravel(), np.asarray(v, float).ravel()):
+        if math.isfinite(a) and math.isfinite(b) and abs(a) < 1e5 and abs(b) < 1e5:
+            out += [round(float(a), decimals), round(float(b), decimals)]
+        else:
+            out += [None, None]
+    return out
+
+
+class _LRU(OrderedDict):
+    def __init__(self, size):
+        super().__init__()
+        self.size = size
+        self.lock = threading.Lock()
+
+    def get_or(self, key, make):
+        with self.lock:
+            if key in self:
+                self.move_to_end(key)
+                return self[key]
+        value = make()
+        with self.lock:
+            self[key] = value
+            while len(self) > self.size:
+                self.popitem(last=False)
+        return value
+
+
+class Job:
+    """A long computation (automatic mode, field fit) run in a thread, with
+    progress the page polls."""
+
+    def __init__(self, kind: str):
+        self.id = uuid.uuid4().hex[:12]
+        self.kind = kind
+        self.state = "running"
+        self.progress = 0.0
+        self.message = "starting"
+        self.result = None
+        self.error = None
+        self.started = time.time()
+        self.finished = None
+
+    def report(self, *args):
+        """Progress callback: accepts ``(step_name, fraction)`` (catamap.autocal)
+        or ``(fraction, message)``, or either alone."""
+        for a in args:
+            if isinstance(a, (int, float)) and not isinstance(a, bool):
+                self.progress = float(min(max(a, 0.0), 1.0))
+            elif a is not None:
+                self.message = str(a)
+
+    def to_dict(self) -> dict:
+        end = self.finished or time.time()
+        return {"id": self.id, "kind": self.kind, "state": self.state, "progress": self.progress,
+                "message": self.message, "error": self.error, "result": self.result,
+                "elapsed_s": round(end - self.started, 3)}
+
+
+def _call_with_progress(fn, job: Job, *args, **kwargs):
+    """Call ``fn``, passing a progress callback if it takes one."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        params = {}
+    for name in ("progress", "on_progress", "callback"):
+        if name in params:
+            kwargs[name] = job.report
+            break
+    return fn(*args, **kwargs)
+
+
+class Engine:
+    """Images, views and jobs of one running tool.
+
+    Parameters
+    ----------
+    calib : Calibration
+        The calibration the page starts with.
+    image : (H, W, 3) uint8 or None
+        The starting image; None renders the reference robot (catamap.render)
+        or, if the renderer is missing, a grey frame with a note.
+    image_name : str
+    """
+
+    def __init__(self, calib, image=None, image_name="image"):
+        self.modules = module_status()
+        self.start_calib = calib
+        self.images: "OrderedDict[str, dict]" = OrderedDict()
+        self.images_lock = threading.Lock()
+        self.views = _LRU(6)
+        self.features_cache = _LRU(8)
+        self.jobs: dict[str, Job] = {}
+        self.notes: list[str] = []
+        self.scene_pose = None
+        if image is None:
+            image, image_name = self._start_image(calib)
+        self.start_image_id = self.add_image(image, image_name)
+
+    # -- images ------------------------------------------------------------
+    def _start_image(self, calib):
+        render, why = self.modules["render"]
+        if render is not None:
+            scene = render.load_scene("reference")
+            out = render.render(calib, scene)
+            image = out[0] if isinstance(out, tuple) else out
+            pose = getattr(scene, "pose", None)
+            if isinstance(pose, dict):  # the field lines' pose, for the overlay
+                self.scene_pose = {"field": getattr(scene, "field", "msl2023"), **pose}
+            return np.asarray(image, dtype=np.uint8), "rendered reference robot"
+        W, H = calib.image_size
+        self.notes.append(f"No image given and the renderer is missing ({why}): open an image.")
+        return np.full((H, W, 3), 64, np.uint8), "blank (no renderer)"
+
+    def add_image(self, image: np.ndarray, name: str) -> str:
+        img = np.ascontiguousarray(image[..., :3] if image.ndim == 3 else np.stack([image] * 3, -1))
+        iid = hashlib.sha1(img.tobytes() + str(img.shape).encode()).hexdigest()[:16]
+        with self.images_lock:
+            if iid not in self.images:
+                self.images[iid] = {"image": img, "name": name, "png": None}
+                while len(self.images) > 8:
+                    self.images.popitem(last=False)
+            self.images.move_to_end(iid)
+        return iid
+
+    def image(self, iid: str) -> dict:
+        with self.images_lock:
+            entry = self.images.get(iid)
+        if entry is None:
+            raise InputError(f"image {iid!r}: not known to the server (it was replaced; open it again)")
+        return entry
+
+    def image_png(self, iid: str) -> bytes:
+        entry = self.image(iid)
+        if entry["png"] is None:
+            entry["png"] = encode_png(entry["image"])
+        return entry["png"]
+
+    def image_info(self, iid: str) -> dict:
+        e = self.image(iid)
+        H, W = e["image"].shape[:2]
+        return {"id": iid, "name": e["name"], "width": W, "height": H}
+
+    # -- the live views ----------------------------------------------------
+    def update(self, doc: dict, iid: str, opts: dict) -> tuple[dict, list[tuple[str, bytes]]]:
+        """Everything the page redraws after a parameter change.
+
+        Returns the JSON header (overlays, sizes, timings) and the binary
+        blocks: ``birdseye`` (N x N x 4 RGBA uint8), ``x_mm`` and ``y_mm``
+        (H x W float32, NaN where the status is not 0) and ``status``
+        (H x W uint8): the trace of every pixel centre, i.e. exactly
+        ``catamap trace`` for integer pixels, rounded to float32.
+        """
+        calib = calib_from_doc(doc)
+        opts = dict(opts or {})
+        key = json.dumps([calib.to_yaml(), iid, opts], sort_keys=True)
+        return self.views.get_or(key, lambda: self._compute(calib, iid, opts))
+
+    def _compute(self, calib, iid, opts):
+        t0 = time.perf_counter()
+        timings = {}
+        W, H = calib.image_size
+        notes = []
+        image = self.image(iid)["image"]
+        if image.shape[:2] != (H, W):
+            notes.append(f"the image is {image.shape[1]} x {image.shape[0]} px but camera.image_size_px is "
+                         f"[{W}, {H}]: the views use a blank frame")
+            image = np.full((H, W, 3), 64, np.uint8)
+        U, V = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        x, y, st = trace.ground_from_pixel(calib, U, V)
+        timings["map_ms"] = (time.perf_counter() - t0) * 1e3
+        blocks = [("x_mm", x.astype(np.float32).tobytes()), ("y_mm", y.astype(np.float32).tobytes()),
+                  ("status", st.astype(np.uint8).tobytes())]
+        header = {"width": W, "height": H, "notes": notes, "overlays": {}}
+        t1 = time.perf_counter()
+        rim = analysis.rim_in_image(calib)
+        lu, lv = analysis.lens_centre_in_image(calib)
+        header["overlays"]["rim"] = {"center_px": [float(rim["center_px"][0]), float(rim["center_px"][1])],
+                                      "radius_px": float(rim["radius_px"]),
+                                      "points": _curve_points(np.r_[rim["u"][::4], rim["u"][:1]],
+                                                              np.r_[rim["v"][::4], rim["v"][:1]])}
+        header["overlays"]["lens"] = {"center_px": [lu, lv]}
+        timings["rim_ms"] = (time.perf_counter() - t1) * 1e3
+        views, why = self.modules["views"]
+        mm_per_px = float(opts.get("mm_per_px", 10.0))
+        extent = float(opts.get("extent_mm", 6000.0))
+        header["birdseye"] = {"available": views is not None, "reason": why,
+                              "mm_per_px": mm_per_px, "extent_mm": extent}
+        if views is not None:
+            t2 = time.perf_counter()
+            table = views.birdseye_table(calib, mm_per_px, extent)
+            be = views.birdseye(image, calib, table=table)
+            timings["birdseye_ms"] = (time.perf_counter() - t2) * 1e3
+            header["birdseye"]["size"] = int(be.shape[0])
+            blocks.append(("birdseye", np.ascontiguousarray(be).tobytes()))
+            t3 = time.perf_counter()
+            spacing = float(opts.get("grid_spacing_mm", 500.0))
+            circles = tuple(float(c) for c in opts.get("grid_circles_mm", (1000.0, 2000.0)))
+            step = float(opts.get("grid_step_mm", 20.0))
+            grid = views.grid_curves(calib, spacing, circles, extent, step_mm=step)
+            header["overlays"]["grid"] = [{"kind": c.kind, "value_mm": c.value_mm, "label": c.label,
+                                           "label_px": c.label_px, "points": _curve_points(c.u, c.v)}
+                                          for c in grid]
+            timings["grid_ms"] = (time.perf_counter() - t3) * 1e3
+            fld = opts.get("field")
+            if fld:
+                t4 = time.perf_counter()
+                header["overlays"]["field"] = self._field_overlay(views, calib, fld, opts, extent, step)
+                timings["field_ms"] = (time.perf_counter() - t4) * 1e3
+        timings["total_ms"] = (time.perf_counter() - t0) * 1e3
+        header["timings"] = {k: round(v, 1) for k, v in timings.items()}
+        return header, blocks
+
+    def _field_overlay(self, views, calib, name, opts, extent, step):
+        field_mod, why = self.modules["field"]
+        if field_mod is None:
+            return {"error": why}
+        fld = field_mod.load_field(name)
+        pose = (float(opts.get("pose_x_mm", 0.0)), float(opts.get("pose_y_mm", 0.0)),
+                math.radians(float(opts.get("pose_heading_deg", 0.0))))
+        curves = views.grid_curves(calib, None, (), extent, field=fld, pose=pose, step_mm=step)
+        # the same centre-lines in the robot frame, for the bird's-eye view
+        ground = []
+        for c in views._field_curves(fld, pose, step):
+            ground.append(_curve_points(c[2], c[3], 1))
+        return {"image": [_curve_points(c.u, c.v) for c in curves], "ground": ground}
+
+    # -- pointer queries -----------------------------------------------------
+    @staticmethod
+    def trace_points(doc, points) -> list[dict]:
+        """``catamap trace CALIB U V --json`` for each (u, v): same keys."""
+        calib = calib_from_doc(doc)
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        x, y, st = trace.ground_from_pixel(calib, pts[:, 0], pts[:, 1])
+        out = []
+        for i in range(pts.shape[0]):
+            ok = st[i] == trace.VALID
+            out.append({"u": float(pts[i, 0]), "v": float(pts[i, 1]),
+                        "x_mm": float(x[i]) if ok else None, "y_mm": float(y[i]) if ok else None,
+                        "r_mm": float(math.hypot(x[i], y[i])) if ok else None,
+                        "phi_rad": float(math.atan2(y[i], x[i])) if ok else None,
+                        "status": int(st[i])})
+        return out
+
+    @staticmethod
+    def project_points(doc, points) -> list[dict]:
+        """``catamap project CALIB X Y --json`` for each ground point."""
+        calib = calib_from_doc(doc)
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        u, v, st = trace.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
+        return [{"x_mm": float(pts[i, 0]), "y_mm": float(pts[i, 1]),
+                 "u": float(u[i]) if math.isfinite(u[i]) else None,
+                 "v": float(v[i]) if math.isfinite(v[i]) else None, "status": int(st[i])}
+                for i in range(pts.shape[0])]
+
+    # -- features -------------------------------------------------------------
+    def features(self, iid: str, doc) -> dict:
+        """Rim, lens, body and posts found in the image, and the mask as a
+        PNG (base64: red where pixels are ignored)."""
+        feats_mod, why = self.modules["features"]
+        if feats_mod is None:
+            raise InputError(why)
+        calib = calib_from_doc(doc)
+
+        def make():
+            import base64
+
+            image = self.image(iid)["image"]
+            f = feats_mod.find_features(image, calib if tuple(calib.image_size) == image.shape[1::-1] else None)
+            d = f.to_dict()
+            H, W = image.shape[:2]
+            mask = feats_mod.mask_from_features((W, H), d)
+            rgba = np.zeros((H, W, 4), np.uint8)
+            rgba[mask == 0] = (255, 40, 40, 110)
+            d["mask_png_base64"] = base64.b64encode(encode_png(rgba)).decode("ascii")
+            d["mask_usable_fraction"] = float((mask > 0).mean())
+            return d
+
+        return self.features_cache.get_or((iid, calib.to_yaml()), make)
+
+    # -- jobs ------------------------------------------------------------------
+    def start_job(self, kind: str, doc, iid: str) -> Job:
+        calib = calib_from_doc(doc)
+        image = self.image(iid)["image"]
+        if kind == "autocal":
+            mod, why = self.modules["autocal"]
+            fn = autocal_entry(mod)
+            if fn is None:
+                raise InputError(why or "catamap.autocal has no entry point (autocalibrate/calibrate)")
+            kwargs = {}
+            if "compute_map" in inspect.signature(fn).parameters:
+                kwargs["compute_map"] = False   # the page computes its own views
+            target = lambda job: _call_with_progress(fn, job, image, calib, **kwargs)  # noqa: E731
+        elif kind == "selfcal":
+            mod, why = self.modules["selfcal"]
+            if mod is None:
+                raise InputError(why)
+            target = lambda job: _call_with_progress(mod.refine, job, image, calib)  # noqa: E731
+        else:
+            raise InputError(f"unknown job kind {kind!r} (expected autocal or selfcal)")
+        job = Job(kind)
+        self.jobs[job.id] = job
+
+        def run():
+            try:
+                res = target(job)
+                job.result = _job_result(res)
+                job.progress, job.message, job.state = 1.0, "done", "done"
+            except Exception as exc:  # shown in the page; the server keeps running
+                job.error = f"{type(exc).__name__}: {exc}"
+                job.state, job.message = "failed", "failed"
+            finally:
+                job.finished = time.time()
+
+        threading.Thread(target=run, name=f"catamap-{kind}-{job.id}", daemon=True).start()
+        return job
+
+
+def _job_result(res) -> dict:
+    """A job's return value -> {"calibration": doc, "report": {...}}."""
+    calib = None
+    report = {}
+    if isinstance(res, calib_mod.Calibration):
+        calib = res
+    elif isinstance(res, tuple):
+        for item in res:
+            if isinstance(item, calib_mod.Calibration) and calib is None:
+                calib = item
+            elif isinstance(item, dict):
+                report.update(item)
+    elif isinstance(res, dict):
+        calib = res.get("calibration") or res.get("calib")
+        report = {k: v for k, v in res.items() if k not in ("calibration", "calib")}
+    else:  # catamap.autocal.CalibrationResult and the like
+        calib = getattr(res, "calibration", None) or getattr(res, "calib", None)
+        for name in ("parameters", "features"):
+            part = getattr(res, name, None)
+            if hasattr(part, "to_dict"):
+                report[name] = part.to_dict()
+        if isinstance(getattr(res, "timings_ms", None), dict):
+            report["timings_ms"] = {k: round(float(v), 1) for k, v in res.timings_ms.items()}
+    if isinstance(calib, str):
+        calib = calib_mod.loads(calib, "<job result>")
+    if not isinstance(calib, calib_mod.Calibration):
+        raise InputError("the job returned no calibration")
+    return {"calibration": calib.to_dict(), "report": json.loads(json.dumps(report, default=_json_default))}
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist() if o.size <= 64 else f"array{o.shape}"
+    return str(o)

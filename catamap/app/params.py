@@ -1,0 +1,135 @@
+"""The calibration's parameters as sliders: one control per scalar, grouped
+by the file's sections, with a range that is sensible around the value.
+
+Ranges are MODEL.md's "knocked robot" ranges widened (about twice as wide),
+so that any knocked robot can be trimmed back; a value outside its range
+widens the range to include it (with a margin of a quarter of the range).
+Keys without a physical knock range (pixel pitch, mirror shape, rim radius)
+get +-25 % (+-50 % for the shape) about the current value.
+"""
+
+from __future__ import annotations
+
+import math
+
+# key (with component index) -> (low, high, step) for the reference robot.
+# Why these: twice MODEL.md's knock ranges, centred on the nominal values.
+KNOCK_RANGES = {
+    "camera.focal_mm": (4.0, 5.2, 0.001),
+    "camera.ccd_offset_mm[0]": (-0.3, 0.3, 0.0005),
+    "camera.ccd_offset_mm[1]": (-0.3, 0.3, 0.0005),
+    "camera.ccd_rotation_deg[0]": (-10.0, 10.0, 0.01),
+    "camera.ccd_rotation_deg[1]": (-4.0, 4.0, 0.01),
+    "camera.ccd_rotation_deg[2]": (-4.0, 4.0, 0.01),
+    "lens.radial_correction[0]": (-0.01, 0.01, 0.00001),
+    "lens.radial_correction[1]": (-0.05, 0.05, 0.0001),
+    "lens.radial_correction[2]": (-0.002, 0.004, 0.00001),
+    "lens.radial_correction[3]": (-0.006, 0.012, 0.00001),
+    "mirror.apex_height_mm": (80.0, 140.0, 0.05),
+    "mirror.axis_offset_mm[0]": (-4.0, 4.0, 0.01),
+    "mirror.axis_offset_mm[1]": (-4.0, 4.0, 0.01),
+    "ground.mirror_height_mm": (520.0, 840.0, 0.5),
+    "ground.tilt_deg[0]": (-3.0, 3.0, 0.01),
+    "ground.tilt_deg[1]": (-3.0, 3.0, 0.01),
+    "robot.center_offset_mm[0]": (-40.0, 40.0, 0.1),
+    "robot.center_offset_mm[1]": (-40.0, 40.0, 0.1),
+}
+
+COMPONENT_NAMES = {
+    "camera.image_size_px": ("W", "H"),
+    "camera.pixel_pitch_mm": ("su", "sv"),
+    "camera.ccd_offset_mm": ("dx", "dz"),
+    "camera.ccd_rotation_deg": ("alpha", "beta", "gamma"),
+    "lens.radial_correction": ("k0", "k1", "k2", "k3"),
+    "mirror.axis_offset_mm": ("mcx", "mcz"),
+    "ground.tilt_deg": ("tau_x", "tau_z"),
+    "robot.center_offset_mm": ("ox", "oy"),
+}
+SYMBOLS = {"camera.focal_mm": "htf", "mirror.apex_height_mm": "mtf", "ground.mirror_height_mm": "hmf"}
+
+# sequences longer than this (tabulated sag profiles) are edited in the file
+MAX_COMPONENTS = 8
+SECTIONS = ("camera", "lens", "mirror", "ground", "robot")
+
+
+def unit_of(name: str) -> str:
+    """The unit a file key carries in its name (``focal_mm`` -> ``mm``)."""
+    for suffix, unit in (("_mm2", "mm²"), ("_mm", "mm"), ("_deg", "deg"), ("_px", "px")):
+        if name.endswith(suffix):
+            return unit
+    return "rad" if name == "radial_correction" else ""
+
+
+def _nice_step(span: float) -> float:
+    raw = span / 2000.0
+    p = 10.0 ** math.floor(math.log10(raw))
+    return min((m * p for m in (1, 2, 5, 10) if m * p >= raw), default=raw)
+
+
+def slider_range(key: str, value: float) -> tuple[float, float, float]:
+    """(low, high, step) of the slider for one scalar at ``key`` (dotted,
+    with ``[i]`` for a component) whose current value is ``value``."""
+    if key in KNOCK_RANGES:
+        lo, hi, step = KNOCK_RANGES[key]
+    elif key.startswith("camera.image_size_px"):
+        return (max(1.0, round(value * 0.5)), round(value * 2.0), 1.0)
+    else:
+        frac = 0.5 if key.startswith("mirror.") and not key.startswith("mirror.rim") else 0.25
+        half = abs(value) * frac or 1.0
+        lo, hi = value - half, value + half
+        step = _nice_step(hi - lo)
+    if value < lo or value > hi:
+        margin = 0.25 * (hi - lo)
+        lo, hi = min(lo, value - margin), max(hi, value + margin)
+    return (lo, hi, step)
+
+
+def parameter_specs(doc: dict) -> list[dict]:
+    """One entry per control, in file order.
+
+    Parameters
+    ----------
+    doc : dict
+        A calibration document (``Calibration.to_dict()``).
+
+    Returns
+    -------
+    list of dict
+        ``key`` (dotted, ``[i]`` for components), ``section``, ``name``,
+        ``label``, ``unit``, ``kind`` (``float``, ``int``, ``bool``,
+        ``choice`` or ``fixed``), ``value`` and, for numbers, ``min``,
+        ``max``, ``step``.
+    """
+    specs = []
+    for section in SECTIONS:
+        for name, value in doc[section].items():
+            base = f"{section}.{name}"
+            unit = unit_of(name)
+            entry = {"section": section, "name": name, "unit": unit}
+            if isinstance(value, bool):
+                specs.append(dict(entry, key=base, label=name, kind="bool", value=value))
+            elif isinstance(value, str):
+                choices = [value]
+                if base == "mirror.profile":
+                    from .. import mirror as mirror_mod
+                    choices = list(mirror_mod.PROFILES)
+                # a profile change needs other keys: done in the file, shown here
+                specs.append(dict(entry, key=base, label=name, kind="fixed", value=value, choices=choices))
+            elif isinstance(value, (list, tuple)):
+                if len(value) > MAX_COMPONENTS or any(isinstance(v, (list, tuple)) for v in value):
+                    specs.append(dict(entry, key=base, label=f"{name} ({len(value)} values)", kind="fixed",
+                                      value=f"{len(value)} values: edit in the file"))
+                    continue
+                names = COMPONENT_NAMES.get(base, tuple(str(i) for i in range(len(value))))
+                for i, v in enumerate(value):
+                    key = f"{base}[{i}]"
+                    kind = "int" if isinstance(v, int) and not isinstance(v, bool) else "float"
+                    lo, hi, step = slider_range(key, float(v))
+                    specs.append(dict(entry, key=key, label=f"{name}[{i}] {names[i]}", kind=kind, value=v,
+                                      min=lo, max=hi, step=step))
+            else:
+                kind = "int" if isinstance(value, int) else "float"
+                lo, hi, step = slider_range(base, float(value))
+                label = f"{name} {SYMBOLS[base]}" if base in SYMBOLS else name
+                specs.append(dict(entry, key=base, label=label, kind=kind, value=value, min=lo, max=hi, step=step))
+    return specs

@@ -1,0 +1,410 @@
+"""The HTTP side of the interactive calibration tool (standard library only).
+
+One :class:`ThreadingHTTPServer`; the page (``static/index.html``) holds the
+calibration document and the undo history, and sends the whole document with
+every request, so two tabs never share hidden server state.
+
+Routes (JSON in and out unless said otherwise; errors are
+``{"error": message}`` with status 400, 403, 404 or 413)::
+
+    GET  /                      the page;  GET /static/<name>: its assets
+    GET  /files/<path>          a file of the working folder (read only)
+    GET  /api/state             start calibration, parameter specs, image,
+                                optional modules, working-folder files
+    POST /api/params            {calib} -> slider specs for that document
+    POST /api/update            {calib, image, options} -> binary: "CMAP",
+                                uint32 header length, JSON header, then the
+                                blocks it lists (bird's-eye RGBA, x_mm, y_mm
+                                float32, status uint8; see Engine.update)
+    POST /api/trace             {calib, points: [[u, v], ...]} -> the same
+                                objects as ``catamap trace CALIB U V --json``
+    POST /api/project           {calib, points: [[x, y], ...]}
+    GET  /api/image?id=         the image as PNG
+    POST /api/upload?name=      raw image bytes (limit 20 MB) -> image info
+    POST /api/features          {calib, image} -> features and mask PNG
+    POST /api/job               {kind: autocal | selfcal, calib, image}
+    GET  /api/job?id=           progress and, when done, the calibration
+    POST /api/parse             {text, name} -> validated document
+    POST /api/open              {name} -> document of a working-folder file
+    POST /api/save              {name, calib} -> written atomically, the old
+                                version kept as name~
+    POST /api/yaml              {calib} -> the YAML text (download)
+    POST /api/export            {calib, format: npz | bin, image?, mask?,
+                                save_as?} -> the map file (download)
+
+Only 127.0.0.1 is bound unless the caller passes another host.
+"""
+
+from __future__ import annotations
+
+import json
+import mimetypes
+import os
+import struct
+import tempfile
+import threading
+import urllib.parse
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+from .. import calib as calib_mod
+from ..fileio import InputError, write_bytes_atomic, write_text_atomic
+from . import params as params_mod
+from .engine import MAX_UPLOAD_BYTES, Engine
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+MAX_JSON_BYTES = 4 * 1024 * 1024
+CALIB_SUFFIXES = (".yaml", ".yml")
+
+
+class RequestError(Exception):
+    """A request the tool refuses; ``status`` is the HTTP status."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+def safe_path(workdir: Path, name: str, must_exist: bool = True) -> Path:
+    """The file ``name`` inside ``workdir``, or RequestError(403).
+
+    Refuses absolute paths, ``..`` components, NUL bytes and anything whose
+    real path (symlinks resolved) leaves the working folder."""
+    if not isinstance(name, str) or not name or "\x00" in name:
+        raise RequestError(403, f"{name!r}: not a file name in the working folder")
+    parts = Path(name.replace("\\", "/")).parts
+    if Path(name).is_absolute() or name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
+        raise RequestError(403, f"{name}: refused: only files inside the working folder {workdir} are served")
+    root = workdir.resolve()
+    real = (root / name).resolve()
+    if real != root and root not in real.parents:
+        raise RequestError(403, f"{name}: refused: it leads outside the working folder {workdir}")
+    if must_exist and not real.is_file():
+        raise RequestError(404, f"{name}: no such file in the working folder {workdir}")
+    return real
+
+
+def workdir_files(workdir: Path, limit: int = 200) -> dict:
+    """Calibration files (*.yaml, *.yml) and images in the working folder
+    (top level and one level down), relative names."""
+    root = workdir.resolve()
+    calibs, images = [], []
+    for pattern in ("*", "*/*"):
+        for p in sorted(root.glob(pattern)):
+            if not p.is_file() or p.name.startswith("."):
+                continue
+            try:
+                p.resolve().relative_to(root)
+            except ValueError:  # a symlink out of the folder
+                continue
+            rel = p.relative_to(root).as_posix()
+            if p.suffix.lower() in CALIB_SUFFIXES:
+                calibs.append(rel)
+            elif p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp"):
+                images.append(rel)
+    return {"calibrations": calibs[:limit], "images": images[:limit]}
+
+
+class App:
+    """The tool's state: the engine, the working folder and the save lock."""
+
+    def __init__(self, calib, image=None, image_name="image", workdir: str | Path = "."):
+        self.workdir = Path(workdir).resolve()
+        if not self.workdir.is_dir():
+            raise InputError(f"{workdir}: the working folder does not exist")
+        self.calib = calib
+        self.engine = Engine(calib, image, image_name)
+        self.save_lock = threading.Lock()
+
+    def state(self) -> dict:
+        doc = self.calib.to_dict()
+        mods = {k: {"available": m is not None, "reason": why} for k, (m, why) in self.engine.modules.items()}
+        fields = []
+        fmod = self.engine.modules["field"][0]
+        if fmod is not None:
+            fields = list(getattr(fmod, "BUILTIN_FIELDS", ()))
+        return {"calib": doc, "calib_source": self.calib.source, "params": params_mod.parameter_specs(doc),
+                "image": self.engine.image_info(self.engine.start_image_id), "modules": mods,
+                "fields": fields, "scene_pose": self.engine.scene_pose, "notes": self.engine.notes,
+                "workdir": str(self.workdir), "files": workdir_files(self.workdir),
+                "max_upload_bytes": MAX_UPLOAD_BYTES}
+
+    def save(self, name: str, doc) -> dict:
+        """Validate and write a calibration into the working folder: atomic
+        rename, the previous version kept as ``name~``; concurrent saves are
+        serialised (last write wins)."""
+        if not isinstance(name, str) or not name.lower().endswith(CALIB_SUFFIXES):
+            raise RequestError(400, f"{name!r}: a calibration is saved as a .yaml or .yml file")
+        path = safe_path(self.workdir, name, must_exist=False)
+        calib = calib_mod.from_dict(doc, name)
+        with self.save_lock:
+            existed = path.exists()
+            write_text_atomic(path, calib.to_yaml(), backup=True)
+        return {"saved": path.relative_to(self.workdir).as_posix(),
+                "backup": (path.name + "~") if existed else None}
+
+    def open(self, name: str) -> dict:
+        path = safe_path(self.workdir, name)
+        calib = calib_mod.load(path)
+        doc = calib.to_dict()
+        return {"calib": doc, "name": path.relative_to(self.workdir).as_posix(),
+                "params": params_mod.parameter_specs(doc)}
+
+    def export(self, req: dict) -> tuple[bytes, str, str]:
+        """The distance map of the page's calibration as .npz or the binary
+        LUT (catamap.export.write_lut); optionally also saved in the folder."""
+        from ..distance_map import compute_map
+        from ..export import write_lut
+
+        fmt = req.get("format", "npz")
+        if fmt not in ("npz", "bin"):
+            raise RequestError(400, f"format: expected npz or bin, got {fmt!r}")
+        calib = calib_mod.from_dict(req.get("calib"), "<page>")
+        mask = None
+        if req.get("mask") and req.get("image"):
+            feats = self.engine.features(req["image"], req["calib"])
+            mask = _mask_from_png(feats["mask_png_base64"])
+        dmap = compute_map(calib, mask=mask)
+        with tempfile.TemporaryDirectory(prefix="catamap-export-") as d:
+            tmp = Path(d) / f"map.{fmt}"
+            if fmt == "npz":
+                dmap.save(tmp)
+            else:
+                write_lut(tmp, dmap)
+            data = tmp.read_bytes()
+        name = req.get("save_as")
+        if name:
+            if not str(name).endswith("." + fmt):
+                raise RequestError(400, f"{name}: expected a .{fmt} file name")
+            path = safe_path(self.workdir, name, must_exist=False)
+            write_bytes_atomic(path, data, backup=True)
+        ctype = "application/octet-stream"
+        return data, ctype, f"catamap-map.{fmt}"
+
+
+def _mask_from_png(b64: str):
+    """The usable mask (1 usable) back from the page's red mask PNG."""
+    import base64
+
+    import cv2
+    import numpy as np
+
+    img = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_UNCHANGED)
+    return (img[..., 3] == 0).astype(np.uint8)
+
+
+def pack_update(header: dict, blocks: list[tuple[str, bytes]]) -> bytes:
+    """The binary answer of /api/update (see the module docstring)."""
+    offset = 0
+    index = []
+    for name, data in blocks:
+        index.append({"name": name, "offset": offset, "bytes": len(data)})
+        offset += (len(data) + 3) // 4 * 4
+    head = dict(header, blocks=index)
+    hj = json.dumps(head, allow_nan=False, default=float).encode("utf-8")
+    hj += b" " * ((-len(hj)) % 4)
+    parts = [b"CMAP", struct.pack("<I", len(hj)), hj]
+    for _, data in blocks:
+        parts += [data, b"\0" * ((-len(data)) % 4)]
+    return b"".join(parts)
+
+
+def make_handler(app: App):
+    class Handler(BaseHTTPRequestHandler):
+        server_version = "catamap-app"
+        protocol_version = "HTTP/1.1"
+
+        def log_message(self, fmt, *args):  # quiet: the terminal shows only the address
+            if os.environ.get("CATAMAP_APP_LOG"):
+                super().log_message(fmt, *args)
+
+        # -- plumbing ---------------------------------------------------------
+        def _send(self, status, body: bytes, ctype: str, extra=None):
+            self.send_response(status)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
+            for k, v in (extra or {}).items():
+                self.send_header(k, v)
+            self.end_headers()
+            if self.command != "HEAD":
+                self.wfile.write(body)
+
+        def _json(self, obj, status=200):
+            self._send(status, json.dumps(obj, allow_nan=False, default=float).encode("utf-8"),
+                       "application/json; charset=utf-8")
+
+        def _error(self, status, message):
+            self._json({"error": message}, status)
+
+        def _body(self, limit: int) -> bytes:
+            n = int(self.headers.get("Content-Length") or 0)
+            if n > limit:
+                # read and drop the body so the browser sees the answer, not a reset
+                left = n
+                while left > 0:
+                    chunk = self.rfile.read(min(left, 1 << 20))
+                    if not chunk:
+                        break
+                    left -= len(chunk)
+                raise RequestError(413, f"upload of {n} bytes is over the limit of {limit} bytes "
+                                        f"({limit // (1024 * 1024)} MB)")
+            return self.rfile.read(n) if n > 0 else b""
+
+        def _json_body(self) -> dict:
+            data = self._body(MAX_JSON_BYTES)
+            try:
+                obj = json.loads(data.decode("utf-8") or "{}")
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise RequestError(400, f"request body: not valid JSON ({exc})") from None
+            if not isinstance(obj, dict):
+                raise RequestError(400, "request body: expected a JSON object")
+            return obj
+
+        def _dispatch(self, routes):
+            url = urllib.parse.urlsplit(self.path)
+            self.query = dict(urllib.parse.parse_qsl(url.query))
+            path = urllib.parse.unquote(url.path)
+            try:
+                for prefix, fn in routes:
+                    sub = prefix != "/" and prefix.endswith("/")  # a folder of files
+                    if path == prefix or (sub and path.startswith(prefix)):
+                        return fn(path[len(prefix):] if sub else path)
+                raise RequestError(404, f"{path}: no such page")
+            except RequestError as exc:
+                self._error(exc.status, str(exc))
+            except (calib_mod.CalibrationError, InputError, ValueError, KeyError, TypeError) as exc:
+                self._error(400, str(exc) if not isinstance(exc, KeyError) else f"missing {exc}")
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            except Exception as exc:  # a bug: tell the page instead of dropping the connection
+                self.log_error("internal error on %s: %r", path, exc)
+                import traceback
+
+                traceback.print_exc()
+                self._error(500, f"internal error: {type(exc).__name__}: {exc}")
+
+        def do_GET(self):
+            self._dispatch([("/", self.get_index), ("/index.html", self.get_index), ("/static/", self.get_static),
+                            ("/files/", self.get_file), ("/api/state", lambda p: self._json(app.state())),
+                            ("/api/image", self.get_image), ("/api/job", self.get_job),
+                            ("/favicon.ico", lambda p: self._send(204, b"", "image/x-icon"))])
+
+        do_HEAD = do_GET
+
+        def do_POST(self):
+            self._dispatch([("/api/update", self.post_update), ("/api/trace", self.post_trace),
+                            ("/api/project", self.post_project), ("/api/upload", self.post_upload),
+                            ("/api/features", self.post_features), ("/api/job", self.post_job),
+                            ("/api/parse", self.post_parse), ("/api/open", self.post_open),
+                            ("/api/save", self.post_save), ("/api/yaml", self.post_yaml),
+                            ("/api/export", self.post_export), ("/api/params", self.post_params)])
+
+        # -- static -----------------------------------------------------------
+        def get_index(self, _):
+            self._static_file("index.html")
+
+        def get_static(self, name):
+            self._static_file(name)
+
+        def _static_file(self, name):
+            # only the files that ship in static/, by exact name
+            allowed = {p.name: p for p in STATIC_DIR.iterdir() if p.is_file()}
+            if name not in allowed:
+                raise RequestError(404, f"/static/{name}: no such asset")
+            ctype = mimetypes.guess_type(name)[0] or "application/octet-stream"
+            if ctype.startswith("text/") or ctype.endswith("javascript"):
+                ctype += "; charset=utf-8"
+            self._send(200, allowed[name].read_bytes(), ctype)
+
+        def get_file(self, rel):
+            path = safe_path(app.workdir, rel)
+            ctype = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+            self._send(200, path.read_bytes(), ctype)
+
+        # -- API --------------------------------------------------------------
+        def get_image(self, _):
+            self._send(200, app.engine.image_png(self.query.get("id", "")), "image/png")
+
+        def post_update(self, _):
+            req = self._json_body()
+            header, blocks = app.engine.update(req.get("calib"), req.get("image", ""), req.get("options") or {})
+            self._send(200, pack_update(header, blocks), "application/octet-stream")
+
+        def post_trace(self, _):
+            req = self._json_body()
+            self._json({"points": app.engine.trace_points(req.get("calib"), req.get("points", []))})
+
+        def post_project(self, _):
+            req = self._json_body()
+            self._json({"points": app.engine.project_points(req.get("calib"), req.get("points", []))})
+
+        def post_upload(self, _):
+            name = os.path.basename(self.query.get("name", "upload")) or "upload"
+            data = self._body(MAX_UPLOAD_BYTES)
+            from .engine import decode_image
+
+            image = decode_image(data, name)
+            iid = app.engine.add_image(image, name)
+            self._json(app.engine.image_info(iid))
+
+        def post_features(self, _):
+            req = self._json_body()
+            self._json(app.engine.features(req.get("image", ""), req.get("calib")))
+
+        def post_job(self, _):
+            req = self._json_body()
+            job = app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""))
+            self._json(job.to_dict())
+
+        def get_job(self, _):
+            job = app.engine.jobs.get(self.query.get("id", ""))
+            if job is None:
+                raise RequestError(404, f"job {self.query.get('id')!r}: no such job")
+            self._json(job.to_dict())
+
+        def post_parse(self, _):
+            req = self._json_body()
+            name = os.path.basename(str(req.get("name") or "upload.yaml"))
+            calib = calib_mod.loads(str(req.get("text", "")), name)
+            doc = calib.to_dict()
+            self._json({"calib": doc, "name": name, "params": params_mod.parameter_specs(doc)})
+
+        def post_params(self, _):
+            req = self._json_body()
+            doc = calib_mod.from_dict(req.get("calib"), "<page>").to_dict()
+            self._json({"params": params_mod.parameter_specs(doc)})
+
+        def post_open(self, _):
+            self._json(app.open(self._json_body().get("name")))
+
+        def post_save(self, _):
+            req = self._json_body()
+            res = app.save(req.get("name"), req.get("calib"))
+            res["files"] = workdir_files(app.workdir)
+            self._json(res)
+
+        def post_yaml(self, _):
+            calib = calib_mod.from_dict(self._json_body().get("calib"), "<page>")
+            self._send(200, calib.to_yaml().encode("utf-8"), "application/x-yaml; charset=utf-8",
+                       {"Content-Disposition": 'attachment; filename="calibration.yaml"'})
+
+        def post_export(self, _):
+            data, ctype, fname = app.export(self._json_body())
+            self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{fname}"'})
+
+    return Handler
+
+
+def make_server(app: App, host: str = "127.0.0.1", port: int = 8765) -> ThreadingHTTPServer:
+    """A server bound to (host, port); port 0 picks a free port."""
+    server = ThreadingHTTPServer((host, port), make_handler(app))
+    server.daemon_threads = True
+    return server
+
+
+def address(server) -> str:
+    host, port = server.server_address[:2]
+    return f"http://{host}:{port}/"
