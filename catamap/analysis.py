@@ -52,9 +52,40 @@ def rim_in_image(calib, n: int = 720) -> dict:
 
 
 def lens_centre_in_image(calib) -> tuple[float, float]:
-    """The image of the mirror apex (where the camera sees its own lens)."""
+    """Where the camera sees its own lens: the image of the mirror point
+    whose surface normal passes through the pinhole (a ray from there
+    reflects straight back).  With the mirror axis offset this is not the
+    apex's image: near the apex the mirror is a sphere of radius R about
+    (mcx, mtf + R, mcz), so the point lies ~mcx R / (mtf + R) from the apex
+    towards the lens axis (about 4 px for a 2 mm offset on the reference
+    robot)."""
+    prof = calib.profile()
     mcx, mcz = calib.mirror.axis_offset_mm
-    u, v = trace.pixel_from_camera_point(calib, np.array([[mcx, calib.mirror.apex_height_mm, mcz]]))
+    mtf = calib.mirror.apex_height_mm
+
+    def point_and_error(x, z):
+        r = math.hypot(x, z)
+        sag = float(prof.sag(r))
+        s = float(prof.slope(r))
+        m = np.array([x + mcx, mtf + sag, z + mcz])
+        n = np.array([s * x / r, -1.0, s * z / r]) if r > 0 else np.array([0.0, -1.0, 0.0])
+        # n parallel to m: the two ratios against the y component agree
+        return m, np.array([n[0] / n[1] - m[0] / m[1], n[2] / n[1] - m[2] / m[1]])
+
+    p = np.zeros(2)
+    for _ in range(30):
+        m, e = point_and_error(*p)
+        if np.abs(e).max() < 1e-15:
+            break
+        h = 1e-7
+        J = np.empty((2, 2))
+        for k in range(2):
+            dp = np.zeros(2)
+            dp[k] = h
+            J[:, k] = (point_and_error(*(p + dp))[1] - e) / h
+        p = p - np.linalg.solve(J, e)
+    m, _ = point_and_error(*p)
+    u, v = trace.pixel_from_camera_point(calib, m[None, :])
     return float(u[0]), float(v[0])
 
 
@@ -144,7 +175,7 @@ def report(calib) -> str:
     lines += ["", f"mirror rim in the image: centre ({rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}) px, "
               f"radius {rim['radius_px']:.2f} px, {100 * rim['visible_fraction']:.1f} % inside the frame"]
     lc = lens_centre_in_image(calib)
-    lines.append(f"lens (mirror apex) in the image: ({lc[0]:.2f}, {lc[1]:.2f}) px")
+    lines.append(f"lens (its reflection at the mirror centre) in the image: ({lc[0]:.2f}, {lc[1]:.2f}) px")
     hz = horizon(dmap, rim["center_px"])
     if hz["inside_mirror"]:
         lines.append(f"horizon: inside the mirror from {hz['min_radius_px']:.1f} px from the rim centre "

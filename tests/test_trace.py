@@ -182,3 +182,16 @@ def test_forward_projection_of_unseen_points(ref):
     assert st[0] == 0 and abs(u[0] - 319.5) < 1e-6 and abs(v[0] - 239.5) < 1e-6
     assert st[1] == 0 and u[1] > 319.5
     assert st[2] in (trace.MISS, trace.OUTSIDE)
+
+
+def test_lens_centre_is_where_the_camera_sees_itself(ref):
+    from catamap.analysis import lens_centre_in_image
+
+    rng = np.random.default_rng(11)
+    for c in [ref] + [knocked(rng) for _ in range(3)]:
+        u, v = lens_centre_in_image(c)
+        st, hit, rdir = trace.mirror_rays_from_pixel(c, [u], [v])
+        assert st[0] == 0
+        # the reflected ray goes straight back through the pinhole
+        assert np.linalg.norm(np.cross(-hit[0], rdir[0])) < 1e-9
+        assert np.dot(-hit[0], rdir[0]) > 0
