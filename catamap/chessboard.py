@@ -179,7 +179,9 @@ def random_poses(calib, spec: BoardSpec, count: int, rng: np.random.Generator,
             dist = rng.uniform(*distance_mm)
             tilt = math.radians(rng.uniform(*tilt_deg))
             psi = rng.uniform(0, 2 * math.pi)
-            spin = rng.uniform(-math.pi, math.pi)
+            # squares near the image axes (a quarter turn at random, +-20 deg):
+            # a board aligned with the frame reaches further into its corners
+            spin = math.radians(90.0 * rng.integers(4) + rng.uniform(-20.0, 20.0))
             placed = None
             for lam in np.linspace(1.0, 0.0, 41):
                 pu, pv = cu + lam * target[0] * cu, cv + lam * target[1] * cv

@@ -630,3 +630,283 @@ def compare_with_truth(fit: LensFit, truth: dict) -> dict:
             "k_true": list(true.lens.radial_correction), "k_fit": list(fitted.lens.radial_correction),
             "rms_px": fit.rms_px, "rms_opencv_px": fit.opencv["rms_px"],
             "detector_rms_px": float(np.sqrt(np.mean(det_err ** 2))), "detector_max_px": float(det_err.max())}
+
+
+# ---------------------------------------------------------------------------
+# Report: text for the terminal, pictures and a self-contained HTML page
+# ---------------------------------------------------------------------------
+
+REFERENCE_LENSES = {"4 mm lens (MODEL.md)": (0.0, 0.0, 0.001, 0.0045), "6 mm lens (MODEL.md)": (0.0, 0.0, 0.0002, 0.00075)}
+
+
+def corner_thetas(fit: LensFit) -> np.ndarray:
+    """Sensor-side angle theta (radians) of every fitted corner's pixel."""
+    d = trace.camera_rays_from_pixel(fit.calib, fit.observations[:, 0], fit.observations[:, 1])
+    th_out = np.arccos(np.clip(d[:, 1], -1, 1))
+    k0, k1, k2, k3 = fit.calib.lens.radial_correction
+    return np.array([lens_mod.theta_in_from_out(t, k0, k1, k2, k3) for t in th_out])
+
+
+def coverage(fit: LensFit, radius_px: float = 40.0) -> dict:
+    """How much of the mirror's field the corners cover: the fraction of the
+    mirror's pixels within ``radius_px`` of a corner, and the corners' largest
+    angle against the mirror's."""
+    from scipy.spatial import cKDTree
+
+    u, v = mirror_field(fit.calib, step=4)
+    tree = cKDTree(fit.observations)
+    dist, _ = tree.query(np.c_[u, v], distance_upper_bound=radius_px)
+    th = corner_thetas(fit)
+    return {"fraction_within": float(np.isfinite(dist).mean()), "radius_px": radius_px,
+            "corner_theta_max_rad": float(th.max()), "mirror_theta_max_rad": fit.theta_max_rad}
+
+
+def summary_text(fit: LensFit, truth_cmp: dict | None = None) -> str:
+    """What ``catamap lens`` prints."""
+    v, s = fit.values, fit.sigma
+    su, sv = fit.calib.camera.pixel_pitch_mm
+    W, H = fit.calib.image_size
+    cu = (W - 1) / 2 + v["dx"] / su * (1 if not fit.calib.camera.flip_horizontal else -1)
+    cv_ = (H - 1) / 2 - v["dz"] / sv
+    cov = coverage(fit)
+    lines = [f"boards: {len(fit.used)} used of {len(fit.detections)} images, {fit.residuals.shape[0]} corners"]
+    for name, reason in fit.rejected:
+        lines.append(f"  rejected {name}: {reason}")
+    lines += ["", "                      catamap lens model        OpenCV calibrateCamera",
+              f"  RMS reprojection    {fit.rms_px:8.4f} px               {fit.opencv['rms_px']:8.4f} px",
+              f"  focal length        {v['htf']:8.4f} mm (htf)         {fit.opencv['fx_mm']:8.4f} mm (fx * su),"
+              f" fy * sv {fit.opencv['fy_mm']:.4f} mm",
+              f"  principal point     ({cu:.2f}, {cv_:.2f}) px        ({fit.opencv['cx_px']:.2f}, "
+              f"{fit.opencv['cy_px']:.2f}) px" + (" (u mirrored)" if fit.calib.camera.flip_horizontal else ""),
+              f"  distortion          k = {', '.join(f'{k:.3g}' for k in fit.calib.lens.radial_correction)}"
+              f"       k1 k2 p1 p2 k3 = {', '.join(f'{k:.3g}' for k in fit.opencv['dist'][:5])}",
+              "", "fitted parameters (1 sigma from the Jacobian at the solution):"]
+    for n in fit.names:
+        lines.append(f"  {n:<4} = {v[n]: .6g} +- {s[n]:.2g} {PARAM_UNITS[n]}")
+    for note in fit.fixed_notes:
+        lines.append(f"  note: {note}")
+    for k, d in fit.degeneracy.items():
+        lines.append(f"  if {k} were freed: correlation with htf {d['corr_with_htf']:+.6f}, sigma(htf) "
+                     f"{d['sigma_htf_mm']:.2g} -> {d['sigma_htf_if_free_mm']:.2g} mm")
+    th = fit.theta_max_rad
+    lines += ["", f"C(theta) over the mirror's angles (0 to {math.degrees(th):.2f} deg): "
+                  f"C(theta_max) = {lens_mod.correction_rad(th, fit.calib.lens.radial_correction):.3g} "
+                  f"+- {float(fit.correction_sigma(th)):.2g} rad",
+              f"coverage: corners reach theta = {math.degrees(cov['corner_theta_max_rad']):.2f} deg; "
+              f"{100 * cov['fraction_within']:.1f} % of the mirror's pixels lie within {cov['radius_px']:.0f} px "
+              f"of a corner",
+              f"fit: {fit.timing['nfev']} evaluations, {fit.timing['fit_s']:.2f} s, of which building "
+              f"calibrations {fit.timing['calibration_builds_s']:.2f} s"]
+    if truth_cmp:
+        t = truth_cmp
+        lines += ["", "against the renderer's truth:",
+                  f"  focal length       {t['focal_fit_mm']:.4f} mm vs {t['focal_true_mm']:.4f} mm: "
+                  f"{t['focal_error_pct']:+.3f} %  (OpenCV {t['focal_opencv_error_pct']:+.3f} %)",
+                  f"  C(theta)           max |error| {t['C_max_abs_error_rad']:.2e} rad over 0 to "
+                  f"{math.degrees(t['theta_max_rad']):.2f} deg (C itself reaches {t['C_true_at_theta_max_rad']:.2e})",
+                  f"  principal point    error ({t['principal_point_error_px'][0]:+.3f}, "
+                  f"{t['principal_point_error_px'][1]:+.3f}) px",
+                  f"  ray direction      max {t['ray_angle_error_max_rad']:.2e} rad, rms "
+                  f"{t['ray_angle_error_rms_rad']:.2e} rad over the mirror's pixels",
+                  f"  detector           corner error rms {t['detector_rms_px']:.4f} px, max {t['detector_max_px']:.3f} px",
+                  f"  k true             {', '.join(f'{k:.4g}' for k in t['k_true'])}",
+                  f"  k fitted           {', '.join(f'{k:.4g}' for k in t['k_fit'])}"]
+    return "\n".join(lines)
+
+
+def _nice_ticks(lo, hi, n=6):
+    span = hi - lo
+    if span <= 0:
+        return np.array([lo])
+    step = 10 ** math.floor(math.log10(span / n))
+    for m in (1, 2, 2.5, 5, 10):
+        if span / (m * step) <= n:
+            step *= m
+            break
+    return np.arange(math.ceil(lo / step) * step, hi + 0.5 * step, step)
+
+
+def plot_png(series, xlabel, ylabel, title, xlim=None, ylim=None, bands=(), vlines=(), size=(720, 420),
+             xfmt="{:g}", yfmt="{:g}"):
+    """A line plot drawn with OpenCV, RGB uint8 (H, W, 3).
+
+    series: (x, y, (r, g, b), label); bands: (x, y_lo, y_hi, (r, g, b), label);
+    vlines: (x, (r, g, b), label)."""
+    import cv2
+
+    Wp, Hp = size
+    img = np.full((Hp, Wp, 3), 255, np.uint8)
+    L, R, T, B = 78, 18, 34, 50
+    xs = np.concatenate([np.asarray(s[0], float) for s in series] + [np.asarray(b[0], float) for b in bands])
+    ys = np.concatenate([np.asarray(s[1], float) for s in series]
+                        + [np.r_[np.asarray(b[1], float), np.asarray(b[2], float)] for b in bands])
+    xlim = xlim or (float(np.nanmin(xs)), float(np.nanmax(xs)))
+    if ylim is None:
+        lo, hi = float(np.nanmin(ys)), float(np.nanmax(ys))
+        pad = 0.06 * (hi - lo or 1.0)
+        ylim = (lo - pad, hi + pad)
+
+    def px(x, y):
+        X = L + (np.asarray(x, float) - xlim[0]) / (xlim[1] - xlim[0]) * (Wp - L - R)
+        Y = Hp - B - (np.asarray(y, float) - ylim[0]) / (ylim[1] - ylim[0]) * (Hp - T - B)
+        return np.c_[X, Y]
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for tx in _nice_ticks(*xlim):
+        (x0, _), = px([tx], [ylim[0]])
+        cv2.line(img, (int(x0), T), (int(x0), Hp - B), (232, 232, 232), 1)
+        lab = xfmt.format(tx)
+        cv2.putText(img, lab, (int(x0) - 4 * len(lab), Hp - B + 16), font, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
+    for ty in _nice_ticks(*ylim):
+        (_, y0), = px([xlim[0]], [ty])
+        cv2.line(img, (L, int(y0)), (Wp - R, int(y0)), (232, 232, 232), 1)
+        lab = yfmt.format(ty)
+        cv2.putText(img, lab, (L - 8 - 7 * len(lab), int(y0) + 4), font, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
+    cv2.rectangle(img, (L, T), (Wp - R, Hp - B), (90, 90, 90), 1)
+    over = img.copy()
+    for x, ylo, yhi, col, _ in bands:
+        poly = np.r_[px(x, ylo), px(x, yhi)[::-1]]
+        cv2.fillPoly(over, [np.round(poly * 16).astype(np.int32)], col, cv2.LINE_AA, shift=4)
+    img = cv2.addWeighted(over, 0.35, img, 0.65, 0)
+    for x, col, _ in vlines:
+        (x0, _), = px([x], [ylim[0]])
+        cv2.line(img, (int(x0), T), (int(x0), Hp - B), col, 1, cv2.LINE_AA)
+    for x, y, col, _ in series:
+        pts = px(x, y)
+        ok = np.all(np.isfinite(pts), axis=1)
+        cv2.polylines(img, [np.round(pts[ok] * 16).astype(np.int32)], False, col, 2, cv2.LINE_AA, shift=4)
+    cv2.putText(img, title, (L, 22), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, xlabel, (L + (Wp - L - R) // 2 - 4 * len(xlabel), Hp - 12), font, 0.45, (0, 0, 0), 1,
+                cv2.LINE_AA)
+    cv2.putText(img, ylabel, (6, T - 8), font, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    # legend
+    items = [(s[2], s[3]) for s in series if s[3]] + [(b[3], b[4]) for b in bands if b[4]] + \
+            [(v[1], v[2]) for v in vlines if v[2]]
+    for i, (col, lab) in enumerate(items):
+        y0 = T + 16 + 16 * i
+        cv2.line(img, (L + 12, y0 - 4), (L + 34, y0 - 4), col, 3)
+        cv2.putText(img, lab, (L + 40, y0), font, 0.4, (20, 20, 20), 1, cv2.LINE_AA)
+    return img
+
+
+def _board_colour(j, n):
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb((j / max(n, 1)) % 1.0, 0.85, 1.0)
+    return int(255 * r), int(255 * g), int(255 * b)
+
+
+def coverage_png(fit: LensFit) -> np.ndarray:
+    """The image frame with every fitted corner (one colour per board), the
+    mirror rim's image and the field it encloses, RGB uint8 (H, W, 3)."""
+    import cv2
+
+    from .analysis import rim_in_image
+
+    W, H = fit.calib.image_size
+    img = np.full((H, W, 3), 40, np.uint8)
+    u, v = mirror_field(fit.calib, step=1)
+    img[v, u] = (70, 70, 90)
+    rim = rim_in_image(fit.calib)
+    poly = np.round(np.c_[rim["u"], rim["v"]] * 16).astype(np.int32)
+    cv2.polylines(img, [poly], True, (255, 220, 0), 1, cv2.LINE_AA, shift=4)
+    n = len(fit.used)
+    for j in range(n):
+        col = _board_colour(j, n)
+        for p in fit.observations[fit.obs_board == j]:
+            cv2.circle(img, (int(round(p[0] * 16)), int(round(p[1] * 16))), 3 * 16, col, -1, cv2.LINE_AA, shift=4)
+    cv2.putText(img, "corners (one colour per board); rim of the mirror in yellow, its field shaded",
+                (8, H - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (230, 230, 230), 1, cv2.LINE_AA)
+    return img
+
+
+def residuals_png(fit: LensFit, scale: float = 200.0) -> np.ndarray:
+    """Reprojection residual vectors, magnified ``scale`` times, RGB."""
+    import cv2
+
+    W, H = fit.calib.image_size
+    img = np.full((H, W, 3), 255, np.uint8)
+    n = len(fit.used)
+    for j in range(n):
+        col = _board_colour(j, n)
+        sel = fit.obs_board == j
+        for p, r in zip(fit.observations[sel], fit.residuals[sel]):
+            a = (int(round(p[0])), int(round(p[1])))
+            b = (int(round(p[0] + scale * r[0])), int(round(p[1] + scale * r[1])))
+            cv2.line(img, a, b, col, 1, cv2.LINE_AA)
+            cv2.circle(img, a, 1, (0, 0, 0), -1)
+    cv2.putText(img, f"reprojection residuals x {scale:g} (model - detected)", (8, H - 10),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def correction_png(fit: LensFit, truth_k=None) -> np.ndarray:
+    """C(theta) fitted with its 2-sigma band over the mirror's angles, beside
+    the reference lenses (and the truth when known), RGB."""
+    th_max = fit.theta_max_rad
+    th = np.linspace(0.0, th_max * 1.08, 300)
+    deg = np.degrees(th)
+    k = fit.calib.lens.radial_correction
+    c = lens_mod.correction_rad(th, k) * 1e3
+    sg = fit.correction_sigma(th) * 1e3
+    series = [(deg, c, (200, 30, 30), "fitted C(theta)")]
+    cols = [(120, 120, 120), (60, 140, 60)]
+    for (name, kk), col in zip(REFERENCE_LENSES.items(), cols):
+        series.append((deg, lens_mod.correction_rad(th, kk) * 1e3, col, name))
+    if truth_k is not None:
+        series.append((deg, lens_mod.correction_rad(th, truth_k) * 1e3, (30, 30, 200), "truth"))
+    bands = [(deg, c - 2 * sg, c + 2 * sg, (230, 120, 120), "fit +- 2 sigma")]
+    vlines = [(math.degrees(th_max), (255, 160, 0), "largest angle the mirror uses")]
+    return plot_png(series, "theta (degrees from the lens axis)", "C (mrad)",
+                    "radial correction C(theta) = k0 + k1 theta + k2 theta^2 + k3 theta^3",
+                    bands=bands, vlines=vlines)
+
+
+def _png_b64(img: np.ndarray) -> str:
+    import base64
+
+    import cv2
+
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    return base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+def report_html(fit: LensFit, truth_cmp: dict | None = None, truth_k=None, title: str = "catamap lens calibration") -> str:
+    """A self-contained HTML report (PNG pictures embedded)."""
+    import html
+
+    esc = html.escape
+    text = summary_text(fit, truth_cmp)
+    rows = "".join(
+        f"<tr><td>{esc(p['file'])}</td><td>{p['corners']}</td><td>{p['rms_px']:.4f}</td><td>{p['max_px']:.4f}</td>"
+        f"<td>{p['edge_width_px']:.2f}</td></tr>" for p in fit.per_image)
+    rej = "".join(f"<tr><td>{esc(n)}</td><td>{esc(r)}</td></tr>" for n, r in fit.rejected) or \
+        "<tr><td colspan=2>none</td></tr>"
+    prm = "".join(f"<tr><td>{n}</td><td>{fit.values[n]:.7g}</td><td>{fit.sigma[n]:.2g}</td><td>{PARAM_UNITS[n]}</td></tr>"
+                  for n in fit.names)
+    prm += "".join(f"<tr><td>{n}</td><td>0 (fixed)</td><td>-</td><td>{PARAM_UNITS[n]}</td></tr>" for n in fit.fixed)
+    notes = "".join(f"<li>{esc(n)}</li>" for n in fit.fixed_notes)
+    notes += "".join(f"<li>if {k} were freed: correlation with htf {d['corr_with_htf']:+.6f}; sigma(htf) would go from "
+                     f"{d['sigma_htf_mm']:.2g} to {d['sigma_htf_if_free_mm']:.2g} mm; sigma({k}) {d['sigma_if_free']:.2g}</li>"
+                     for k, d in fit.degeneracy.items())
+    imgs = [("Coverage of the field of view", coverage_png(fit)),
+            ("Radial correction over the angles the mirror uses", correction_png(fit, truth_k)),
+            ("Residuals", residuals_png(fit))]
+    figs = "".join(f"<h2>{esc(t)}</h2><img alt='{esc(t)}' src='data:image/png;base64,{_png_b64(im)}'>" for t, im in imgs)
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{esc(title)}</title>
+<style>body{{font-family:sans-serif;max-width:980px;margin:1em auto;color:#222}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}}
+td:first-child{{text-align:left}}pre{{background:#f4f4f4;padding:8px;overflow-x:auto}}img{{max-width:100%}}</style>
+</head><body><h1>{esc(title)}</h1>
+<p>Calibration base: {esc(str(fit.calib.source))}. Lens model of catamap (MODEL.md steps 1-3), fitted by robust
+least squares; OpenCV's calibrateCamera (k1, k2, p1, p2, k3) on the same corners beside it.</p>
+<pre>{esc(text)}</pre>
+<h2>Parameters</h2><table><tr><th>parameter</th><th>value</th><th>1 sigma</th><th>unit</th></tr>{prm}</table>
+<ul>{notes}</ul>
+<h2>Per image</h2><table><tr><th>file</th><th>corners</th><th>RMS (px)</th><th>max (px)</th>
+<th>edge width (px)</th></tr>{rows}</table>
+<h2>Rejected images</h2><table><tr><th>file</th><th>reason</th></tr>{rej}</table>
+{figs}
+</body></html>
+"""
