@@ -287,7 +287,10 @@ def _build_table(calib, mm_per_px, extent_mm, coarse):
 _TABLE_CACHE: dict = {}
 
 
-def birdseye_table(calib, mm_per_px: float = 10.0, extent_mm: float = 6000.0, coarse: int = 4) -> BirdseyeTable:
+NODE_MM = 80.0  # default ground spacing of the traced nodes of a table
+
+
+def birdseye_table(calib, mm_per_px: float = 10.0, extent_mm: float = 6000.0, coarse: int | None = None) -> BirdseyeTable:
     """The bird's-eye remap table of a calibration (cached).
 
     Parameters
@@ -297,16 +300,21 @@ def birdseye_table(calib, mm_per_px: float = 10.0, extent_mm: float = 6000.0, co
         Ground size of one output pixel (mm).
     extent_mm : float
         Side of the square ground area shown, robot at the centre (mm).
-    coarse : int
-        Forward-project every ``coarse``-th output pixel and interpolate the
-        rest bilinearly; pixels of cells with an unseen node are projected
-        exactly.  1 projects every pixel.  The error this costs is measured by
-        ``bench/bench_views.py`` (``table_error_px``): about 0.01 px at 4.
+    coarse : int, optional
+        Forward-project every ``coarse``-th output pixel (the nodes) and
+        interpolate the rest with a local cubic (Catmull-Rom); pixels whose
+        interpolation support holds an unseen node are projected exactly.
+        1 projects every pixel.  Default: nodes every ``NODE_MM`` = 80 mm on
+        the ground, ``coarse = max(1, floor(80 / mm_per_px))`` (8 at 10 mm/px),
+        so the cost and the error do not depend on the resolution.  The error
+        this costs is measured by ``bench/bench_views.py`` (``table_error_px``).
 
     Returns
     -------
     BirdseyeTable
     """
+    if coarse is None:
+        coarse = max(1, int(NODE_MM // mm_per_px)) if mm_per_px > 0 else 1
     key = (calib.to_yaml(), float(mm_per_px), float(extent_mm), int(coarse))
     t = _TABLE_CACHE.get(key)
     return t if t is not None else _cache_put(_TABLE_CACHE, key, _build_table(calib, mm_per_px, extent_mm, coarse))
