@@ -51,8 +51,10 @@ from .features import Features, find_features, image_angle_deg, mask_from_featur
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
-# finite-difference steps for the keys above (mm)
-_STEPS = {"mirror.apex_height_mm": 0.5, "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
+# solved too when the three posts' tops are seen (sensor tilt beta, gamma)
+TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+# finite-difference steps for the keys above (mm, degrees)
+_STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5, "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
           "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
 TOP_BELOW_PINHOLE_MM = 90.0   # robot top below the pinhole (renderer's default)
 LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
@@ -147,16 +149,43 @@ def lens_image(calib, guess=None, iterations: int = 6) -> tuple[float, float]:
     return float(u), float(v)
 
 
-def predict_rim_lens(calib, n: int = 180) -> np.ndarray:
+def predict_rim_lens(calib, n: int = 180, with_vanishing: bool = False) -> np.ndarray:
     """[rim u, rim v, rim radius, lens u, lens v] (px) that a calibration
     predicts: the rim by ``analysis.rim_in_image`` (circle fit of the
-    projected rim), the lens by :func:`lens_image`."""
+    projected rim), the lens by :func:`lens_image`; ``with_vanishing`` adds
+    [u, v] of the vanishing point of lines parallel to the lens axis (+Y),
+    where the images of the vertical posts meet."""
     rim = analysis.rim_in_image(calib, n=n)
     lu, lv = lens_image(calib)
-    return np.array([rim["center_px"][0], rim["center_px"][1], rim["radius_px"], lu, lv])
+    out = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"], lu, lv]
+    if with_vanishing:
+        pu, pv = trace.pixel_from_camera_point(calib, np.array([[0.0, 1e7, 0.0]]))
+        out += [float(pu[0]), float(pv[0])]
+    return np.array(out)
 
 
-def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterations: int = 4):
+def posts_vanishing_point(posts: list) -> tuple | None:
+    """Where the posts' centre lines meet (least squares over the lines'
+    perpendicular distances): posts parallel to the lens axis are straight
+    lines through the image of that axis's direction.  None with fewer than
+    three refined posts or nearly parallel lines."""
+    lines = [p["line_px"] for p in posts if "line_px" in p]
+    if len(lines) < 3:
+        return None
+    A = np.zeros((2, 2))
+    b = np.zeros(2)
+    for x0, y0, dx, dy in lines:
+        nrm = np.array([-dy, dx])
+        A += np.outer(nrm, nrm)
+        b += nrm * (nrm @ np.array([x0, y0]))
+    if np.linalg.cond(A) > 1e4:
+        return None
+    u, v = np.linalg.solve(A, b)
+    return float(u), float(v)
+
+
+def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterations: int = 4,
+                   posts: list | None = None):
     """Gauss-Newton on the keys (default mtf, CCD offset, mirror-axis
     offset) so that the predicted rim circle and lens centre match the
     measured ones.  Without a lens centre, the mirror-axis offset is kept
@@ -168,13 +197,17 @@ def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterat
         obs += list(lens["center_px"])
     else:
         keys = tuple(k for k in keys if not k.startswith("mirror.axis_offset"))
+    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+    if vp is not None:
+        obs += [vp[0], vp[1]]
+        keys = tuple(keys) + TILT_KEYS
     obs = np.asarray(obs, float)
     m = obs.size
     x = np.array([float(calib.get(k)) for k in keys])
 
     def f(xv):
         c = calib.with_values(dict(zip(keys, map(float, xv))))
-        return c, predict_rim_lens(c)[:m]
+        return c, predict_rim_lens(c, with_vanishing=vp is not None)[:m]
 
     c, p = f(x)
     J = None
@@ -191,7 +224,8 @@ def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterat
         dx, *_ = np.linalg.lstsq(J, r, rcond=None)
         x = x + dx
         # keep inside physical bounds (calibration validation would refuse)
-        x = np.array([np.clip(v, -19.0, 19.0) if "offset" in k else max(v, 1.0) for k, v in zip(keys, x)])
+        x = np.array([np.clip(v, -19.0, 19.0) if ("offset" in k or "rotation" in k) else max(v, 1.0)
+                      for k, v in zip(keys, x)])
         c, p = f(x)
         if np.max(np.abs(obs - p)) < 0.01:
             break
@@ -199,140 +233,223 @@ def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterat
 
 
 # ---------------------------------------------------------------------------
-# 3. heading -> alpha
+# 3. and 4. the body on the plane of the robot's top: alpha, robot centre
 # ---------------------------------------------------------------------------
 
-def predicted_heading_deg(calib, reach_mm: float = 1000.0) -> float:
-    """Image angle of the robot's front that a calibration predicts: from the
-    image of the robot centre to the image of the ground point ``reach_mm``
-    ahead (robot frame x)."""
-    u, v, st = trace.pixel_from_ground(calib, np.array([0.0, reach_mm]), np.array([0.0, 0.0]))
-    return float(image_angle_deg(u[1] - u[0], v[1] - v[0]))
+def plane_from_pixel(calib, u, v, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM):
+    """Robot-frame (x, y) (mm) where the reflected rays of pixels (u, v) cut
+    the horizontal plane of the robot's top (``top_below_pinhole_mm`` below
+    the pinhole), by trace.mirror_rays_from_pixel.  NaN where the ray misses."""
+    u = np.asarray(u, float)
+    v = np.asarray(v, float)
+    st, hit, d = trace.mirror_rays_from_pixel(calib, u, v)
+    R, O = trace.robot_from_camera(calib)
+    P = (hit - O) @ R.T
+    D = d @ R.T
+    z_top = float((R @ (-O))[2]) - top_below_pinhole_mm
+    with np.errstate(all="ignore"):
+        t = (z_top - P[..., 2]) / D[..., 2]
+    ok = (st == 0) & (t > 0) & np.isfinite(t)
+    x = np.where(ok, P[..., 0] + t * D[..., 0], np.nan)
+    y = np.where(ok, P[..., 1] + t * D[..., 1], np.nan)
+    return x, y
 
 
-def alpha_from_heading(calib, heading_deg: float, iterations: int = 5) -> tuple[float, float]:
-    """The sensor spin alpha (degrees) for which the predicted heading equals
-    the measured one (secant search).  Returns (alpha_deg, residual_deg)."""
+def pixel_from_plane(calib, x, y, guess_uv, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                     iterations: int = 8):
+    """Pixels whose reflected rays reach robot-frame points (x, y) on the
+    robot-top plane: Newton's method on :func:`plane_from_pixel` from
+    ``guess_uv`` (arrays of the points' shape)."""
+    x = np.atleast_1d(np.asarray(x, float))
+    y = np.atleast_1d(np.asarray(y, float))
+    u = np.array(guess_uv[0], float).reshape(x.shape)
+    v = np.array(guess_uv[1], float).reshape(x.shape)
+    h = 0.25
+    for _ in range(iterations):
+        X, Y = plane_from_pixel(calib, np.stack([u, u + h, u]), np.stack([v, v, v + h]), top_below_pinhole_mm)
+        a, b = (X[1] - X[0]) / h, (X[2] - X[0]) / h
+        c, d = (Y[1] - Y[0]) / h, (Y[2] - Y[0]) / h
+        det = a * d - b * c
+        ex, ey = x - X[0], y - Y[0]
+        du = np.where(np.isfinite(det) & (det != 0), (d * ex - b * ey) / det, 0.0)
+        dv = np.where(np.isfinite(det) & (det != 0), (-c * ex + a * ey) / det, 0.0)
+        # damped: the map is strongly non-linear near the mirror's centre
+        step = np.hypot(du, dv)
+        sc = np.minimum(1.0, 20.0 / np.maximum(step, 1e-12))
+        u, v = u + sc * du, v + sc * dv
+        if np.nanmax(step) < 1e-3:
+            break
+    return u, v
+
+
+def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                  front_half_width_deg: float = 50.0) -> dict | None:
+    """The body outline on the robot-top plane (robot frame, mm): the circle
+    through it leaving out the front sector (``front_half_width_deg`` each
+    side of the front; centre cx, cy, radius), and the front feature: the
+    30-degree sector where the outline departs most from that circle, its
+    weighted mean direction (``front_deg``, robot-frame degrees from +x
+    towards +y) and its mean distance from the centre (``front_mm``)."""
+    from .features import fit_circle_robust
+
+    pts = np.asarray(outline_px, float)
+    x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if x.size < 20:
+        return None
+    cx, cy = float(np.median(x)), float(np.median(y))
+    front = 0.0
+    for _ in range(3):
+        phi = np.degrees(np.arctan2(y - cy, x - cx))
+        keep = np.abs((phi - front + 180.0) % 360.0 - 180.0) > front_half_width_deg
+        if keep.sum() < 10:
+            keep[:] = True
+        cx, cy, rad, inl, rms = fit_circle_robust(x[keep], y[keep], scale=3.0)
+        phi = np.degrees(np.arctan2(y - cy, x - cx))
+        rr = np.hypot(x - cx, y - cy)
+        dep = np.abs(rr - rad)
+        grid = np.arange(0.0, 360.0, 1.0)
+        order = np.argsort(phi % 360.0)
+        dg = np.interp(grid, (phi % 360.0)[order], dep[order], period=360.0)
+        win = 30
+        csum = np.convolve(np.r_[dg, dg[:win]], np.ones(win), "valid")[:360]
+        k = int(np.argmax(csum))
+        front = float(grid[(k + win // 2) % 360])
+        # the feature's two sides: where the departure crosses half its
+        # peak (fine grid, linear interpolation); the front is midway (a
+        # symmetric flat or notch then gives its axis without bias)
+        fine = front + np.arange(-90.0, 90.0, 0.05)
+        df = np.interp(fine % 360.0, (phi % 360.0)[order], dep[order], period=360.0)
+        base_d = float(np.median(dg))
+        pk = int(np.argmax(np.where(np.abs(fine - front) < 30, df, -np.inf)))
+        half = base_d + 0.5 * (df[pk] - base_d)
+        lo = pk
+        while lo > 0 and df[lo - 1] > half:
+            lo -= 1
+        hi = pk
+        while hi < df.size - 1 and df[hi + 1] > half:
+            hi += 1
+        if 0 < lo and hi < df.size - 1:
+            f_lo = fine[lo - 1] + 0.05 * (half - df[lo - 1]) / (df[lo] - df[lo - 1])
+            f_hi = fine[hi] + 0.05 * (df[hi] - half) / (df[hi] - df[hi + 1])
+            front = float(((f_lo + f_hi) / 2) % 360.0)
+    near = np.abs((phi - front + 180.0) % 360.0 - 180.0) < 3.0
+    front_mm = float(np.median(rr[near])) if near.any() else rad
+    return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": rms, "front_deg": front, "front_mm": front_mm,
+            "departure_mm": float(dg.max() - np.median(dg))}
+
+
+def alpha_from_body(calib, outline_px, iterations: int = 4, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM):
+    """The sensor spin alpha (degrees) that puts the body's front feature on
+    the robot's +x axis on the robot-top plane (secant search; the robot
+    frame's x is the camera's +Z, MODEL.md step 7).  Returns (alpha_deg,
+    residual_deg) or None."""
     rot = list(calib.camera.ccd_rotation_deg)
 
     def err(a):
-        c = calib.with_values({"camera.ccd_rotation_deg": [a, rot[1], rot[2]]})
-        return (predicted_heading_deg(c) - heading_deg + 180.0) % 360.0 - 180.0
+        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]})
+        b = body_on_plane(c, outline_px, top_below_pinhole_mm)
+        return None if b is None else (b["front_deg"] + 180.0) % 360.0 - 180.0
 
     a0 = rot[0]
     e0 = err(a0)
-    a1 = a0 - e0 if abs(e0) < 25 else a0 + 1.0
-    a1 = float(np.clip(a1, -29.0, 29.0))
+    if e0 is None:
+        return None
+    a1 = float(np.clip(a0 + 1.0, -29, 29))
     e1 = err(a1)
     for _ in range(iterations):
-        if abs(e1) < 1e-4 or e1 == e0:
+        if e1 is None or abs(e1) < 1e-3 or e1 == e0:
             break
         a2 = float(np.clip(a1 - e1 * (a1 - a0) / (e1 - e0), -29.0, 29.0))
         a0, e0 = a1, e1
         a1, e1 = a2, err(a2)
-    return a1, e1
+    return a1, (e1 if e1 is not None else math.nan)
 
 
-# ---------------------------------------------------------------------------
-# 4. body -> robot centre offset
-# ---------------------------------------------------------------------------
-
-def body_points_mm(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM):
-    """Robot-frame (x, y) (mm) of the body outline: each outline pixel's
-    reflected ray (trace.mirror_rays_from_pixel) cut with the horizontal
-    plane of the robot's top."""
-    pts = np.asarray(outline_px, float)
-    st, hit, d = trace.mirror_rays_from_pixel(calib, pts[:, 0], pts[:, 1])
-    R, O = trace.robot_from_camera(calib)
-    P = (hit - O) @ R.T
-    D = d @ R.T
-    pin_z = float((R @ (-O))[2])
-    z_top = pin_z - top_below_pinhole_mm
-    with np.errstate(all="ignore"):
-        t = (z_top - P[:, 2]) / D[:, 2]
-    q = P + t[:, None] * D
-    ok = (st == 0) & (t > 0) & np.isfinite(t)
-    return q[ok, 0], q[ok, 1]
-
-
-def offset_from_body(calib, body: dict, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                     front_half_width_deg: float = 50.0):
-    """(ox, oy) in mm: the current offset plus the robot-frame centre of the
-    circle through the body outline on the robot-top plane, leaving out the
-    front feature's sector (+-``front_half_width_deg`` about the front as
-    seen from the first centre).  Returns (ox, oy, circle radius mm, rms)."""
-    from .features import fit_circle_robust
-
-    x, y = body_points_mm(calib, body["outline_px"], top_below_pinhole_mm)
-    if x.size < 20:
-        return None
-    cx, cy = float(np.mean(x)), float(np.mean(y))
-    # the front feature is where the outline comes nearest the centre
-    for _ in range(2):
-        phi = np.degrees(np.arctan2(y - cy, x - cx))
-        rr = np.hypot(x - cx, y - cy)
-        keep = np.abs((phi + 180.0) % 360.0 - 180.0) > front_half_width_deg
-        cx, cy, rad, inl, rms = fit_circle_robust(x[keep], y[keep], scale=3.0)
-    ox0, oy0 = calib.robot.center_offset_mm
-    return ox0 + cx, oy0 + cy, rad, rms
+def robot_in_image(calib, body_plane: dict, guess_uv, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM):
+    """Image of the robot centre and heading, on the robot-top plane: the
+    pixels of (0, 0) and of the front (front_mm, 0), and the image angle
+    from the first to the second.  Returns (centre_px, heading_deg)."""
+    gu, gv = guess_uv
+    u, v = pixel_from_plane(calib, [0.0, body_plane["front_mm"]], [0.0, 0.0], ([gu, gu], [gv, gv - 5.0]),
+                            top_below_pinhole_mm)
+    return [float(u[0]), float(v[0])], float(image_angle_deg(u[1] - u[0], v[1] - v[0]))
 
 
 # ---------------------------------------------------------------------------
 # all parameters
 # ---------------------------------------------------------------------------
 
-def parameters_from_features(base, feats: Features, solve_alpha: bool = True) -> tuple:
+def parameters_from_features(base, feats: Features, solve_alpha: bool = True,
+                             top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple:
     """The ParameterSet and the calibration the features give, starting from
-    ``base`` (whose other keys are kept).  Order: thin lens (reported), exact
-    rim + lens solve, alpha from the heading, the rim + lens solve again
-    (alpha moves the offsets' image), the robot centre from the body."""
+    ``base`` (whose other keys are kept).  Order: thin lens (reported and
+    the start of mtf), the exact rim + lens (+ posts' vanishing point) solve,
+    alpha from the body's front on the robot-top plane, the solve again
+    (alpha moves the offsets' image), the robot centre from the body.
+
+    Also fills ``ps.derived`` with the image positions the calibration
+    implies: the lens centre (the apex's image), the robot centre and the
+    heading, and the posts' angles about that lens centre."""
     ps = ParameterSet()
-    rim = feats.rim
-    lens = feats.lens
+    rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
-    ps.set("mirror.apex_height_mm", tl["mtf_mm"], "rim radius",
-           "mtf = f (1 + G/B) - depth, B = 2 r su, G = 2 R_rim (thin lens)", base.mirror.apex_height_mm)
     c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
-    c, res, _ = solve_rim_lens(c, rim, lens)
-    body = feats.body
-    alpha_res = None
-    if solve_alpha and body is not None and body.get("front_strength", 0) > 1.0:
-        alpha, alpha_res = alpha_from_heading(c, body["heading_deg"])
-        rot = list(c.camera.ccd_rotation_deg)
-        c = c.with_values({"camera.ccd_rotation_deg": [alpha, rot[1], rot[2]]})
-        c, res, _ = solve_rim_lens(c, rim, lens)
-        ps.set("camera.ccd_rotation_deg[0]", alpha, "body heading",
-               "alpha such that the predicted image angle of the robot's front equals the heading",
-               base.camera.ccd_rotation_deg[0])
-    names = ["rim u", "rim v", "rim radius", "lens u", "lens v"]
-    for key in SOLVED_KEYS:
+    c, res, _ = solve_rim_lens(c, rim, lens, posts=posts)
+    has_front = body is not None and body.get("outline_px")
+    if solve_alpha and has_front:
+        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm)
+        if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
+            rot = list(c.camera.ccd_rotation_deg)
+            c = c.with_values({"camera.ccd_rotation_deg": [al[0], rot[1], rot[2]]})
+            c, res, _ = solve_rim_lens(c, rim, lens, posts=posts)
+            ps.set("camera.ccd_rotation_deg[0]", al[0], "body front",
+                   "alpha putting the body's front feature on the robot's +x axis (robot-top plane)",
+                   base.camera.ccd_rotation_deg[0])
+            ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
+    sources = {"mirror.apex_height_mm": "rim radius", "camera.ccd_offset_mm[0]": "rim centre",
+               "camera.ccd_offset_mm[1]": "rim centre", "mirror.axis_offset_mm[0]": "lens centre - rim centre",
+               "mirror.axis_offset_mm[1]": "lens centre - rim centre",
+               "camera.ccd_rotation_deg[1]": "posts' vanishing point", "camera.ccd_rotation_deg[2]": "posts' vanishing point"}
+    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+    for key in SOLVED_KEYS + (TILT_KEYS if vp is not None else ()):
         if lens is None and key.startswith("mirror.axis_offset"):
             continue
-        src = {"mirror.apex_height_mm": "rim radius", "camera.ccd_offset_mm[0]": "rim centre",
-               "camera.ccd_offset_mm[1]": "rim centre", "mirror.axis_offset_mm[0]": "lens centre - rim centre",
-               "mirror.axis_offset_mm[1]": "lens centre - rim centre"}[key]
-        ps.set(key, c.get(key), src, "Gauss-Newton: predicted rim circle and lens centre = measured",
-               base.get(key))
-    pred = predict_rim_lens(c)
+        formula = ("thin lens start mtf = f (1 + G/B) - depth, then " if key == "mirror.apex_height_mm" else "") + \
+            "Gauss-Newton: predicted rim circle, lens centre" + (", posts' vanishing point" if vp else "") + " = measured"
+        ps.set(key, c.get(key), sources[key], formula, base.get(key))
+    pred = predict_rim_lens(c, with_vanishing=vp is not None)
+    names = ["rim u", "rim v", "rim radius", "lens u", "lens v", "posts vanishing u", "posts vanishing v"]
     obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]] + (list(lens["center_px"]) if lens else [])
+    if vp is not None and lens is not None:
+        obs += list(vp)
     for i, o in enumerate(obs):
         ps.constraints[names[i]] = {"measured_px": float(o), "predicted_px": float(pred[i])}
-    if alpha_res is not None:
-        ps.constraints["heading"] = {"measured_deg": body["heading_deg"],
-                                     "predicted_deg": predicted_heading_deg(c)}
-    if body is not None:
-        off = offset_from_body(c, body)
-        if off is not None:
-            ox, oy, rad, rms = off
-            if abs(ox) < 1000 and abs(oy) < 1000:
-                c = c.with_values({"robot.center_offset_mm": [ox, oy]})
-                ps.set("robot.center_offset_mm[0]", ox, "body outline",
-                       "centre of the circle through the outline on the robot-top plane", base.robot.center_offset_mm[0])
-                ps.set("robot.center_offset_mm[1]", oy, "body outline",
-                       "centre of the circle through the outline on the robot-top plane", base.robot.center_offset_mm[1])
-                ps.derived["body_radius_mm"] = rad
-                ps.derived["body_circle_rms_mm"] = rms
+    if has_front:
+        bp = body_on_plane(c, body["outline_px"], top_below_pinhole_mm)
+        if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
+            ox0, oy0 = c.robot.center_offset_mm
+            ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]
+            c = c.with_values({"robot.center_offset_mm": [ox, oy]})
+            for i, val in enumerate((ox, oy)):
+                ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
+                       "centre of the circle through the outline on the robot-top plane (front left out)",
+                       base.robot.center_offset_mm[i])
+            bp = body_on_plane(c, body["outline_px"], top_below_pinhole_mm)
+            ps.derived["body_on_top_plane"] = bp
+            try:
+                rc, hd = robot_in_image(c, bp, body["center_px"], top_below_pinhole_mm)
+                ps.derived["robot_center_px"] = rc
+                ps.derived["heading_deg"] = hd
+            except Exception:  # noqa: BLE001 - a report figure, not a result
+                pass
+    ps.derived["lens_center_px"] = list(analysis.lens_centre_in_image(c))
+    if posts:
+        from .features import post_angles_about
+
+        ps.derived["posts"] = post_angles_about(posts, ps.derived["lens_center_px"])
     return ps, c
 
 

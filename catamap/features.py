@@ -453,7 +453,7 @@ def _circular_median(x: np.ndarray, half: int) -> np.ndarray:
     return median_filter(x, size=2 * half + 1, mode="wrap")
 
 
-def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6) -> dict:
+def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6, n_rays: int = 1440) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -468,6 +468,8 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6)
     that departure.  Returns ``center_px``, ``heading_deg``, ``outline_px``
     (list of [u, v]), ``radius_px`` (median outline radius) and
     ``front_strength`` (the departure in px; near 0 means no front feature).
+    The outline has one point per ray (``n_rays``, 0.25 degree apart by
+    default: the front feature's sides are located to a fraction of that).
     """
     pl = image_or_planes if (isinstance(image_or_planes, np.ndarray) and image_or_planes.ndim == 3
                              and image_or_planes.dtype == np.float32) else planes(image_or_planes)
@@ -475,7 +477,7 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6)
     lc = lens["center_px"]
     r0 = 1.3 * lens["radius_px"] + 2
     r1 = max_fraction * rim["radius_px"]
-    ang, rr, peak, ok, _ = _ray_edges(sm, lc, r0, r1, n_rays=N_RAYS, first_fraction=0.4)
+    ang, rr, peak, ok, _ = _ray_edges(sm, lc, r0, r1, n_rays=n_rays, first_fraction=0.4)
     rr = np.where(ok, rr, np.nan)
     if np.isnan(rr).mean() > 0.5:
         raise NoMirrorError("no robot body found around the lens")
@@ -507,7 +509,7 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6)
     t = np.radians(grid[sel])
     heading = float(math.degrees(math.atan2((wgt * np.sin(t)).sum(), (wgt * np.cos(t)).sum())) % 360.0)
     return {"center_px": [cx, cy], "heading_deg": heading,
-            "outline_px": [[float(p), float(q)] for p, q in zip(ou[::4], ov[::4])],
+            "outline_px": [[float(p), float(q)] for p, q in zip(ou, ov)],
             "radius_px": float(np.median(rb)), "front_strength": float(mag[sel].max())}
 
 
@@ -587,6 +589,139 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
     posts = posts[:max_posts]
     posts.sort(key=lambda q: q["angle_deg"])
     return posts
+
+
+def _fit_line(u, v):
+    """Total least-squares line: (point, unit direction), direction pointing
+    from the first towards the last point."""
+    P = np.c_[u, v]
+    c = P.mean(axis=0)
+    _, _, vt = np.linalg.svd(P - c)
+    d = vt[0]
+    if (P[-1] - P[0]) @ d < 0:
+        d = -d
+    return c, d
+
+
+def refine_post(Y: np.ndarray, rim: dict, post: dict, inner_radius_px: float, lens_center=None) -> dict | None:
+    """A post's centre line, edges and top, sub-pixel.
+
+    Cross-sections at 40 radii between ``inner_radius_px`` and 0.9 of the rim
+    radius (about the rim centre): per radius, the ground level (median of
+    the cross-section's outer fifths), the darkening, and its half-depth
+    crossings (linear interpolation) give the left and right edges; the
+    centre points and both edges are fitted with lines (a vertical post is
+    a straight line in the image).  The post's top (where it meets the
+    mirror) is found along the centre line going inward: the first point
+    that is no longer dark, moved back out by the post's half width (the
+    centre of its rounded end).  ``angle_deg`` is the top's image angle
+    about ``lens_center`` (default the rim centre), ``width_deg`` the angle
+    between the two edges there.  Returns None for a post too faint."""
+    c = rim["center_px"]
+    R = rim["radius_px"]
+    a0, w0 = post["angle_deg"], post["width_deg"]
+    radii = np.linspace(inner_radius_px, 0.9 * R, 40)
+    half = w0 / 2 + 3.0
+    angs = a0 + np.linspace(-half, half, 361)
+    s_, inside = polar(Y[None], c, radii, angs)
+    prof = s_[0].T  # (radii, angles)
+    n = angs.size
+    k = n // 5
+    rows = []
+    for j in range(radii.size):
+        if not inside[:, j].all():
+            continue
+        p = prof[j]
+        base = float(np.median(np.r_[p[:k], p[-k:]]))
+        dark = base - p
+        i = int(np.argmax(dark))
+        depth = dark[i]
+        if depth < 10:
+            continue
+        h = 0.5 * depth
+        lo = i
+        while lo > 0 and dark[lo - 1] > h:
+            lo -= 1
+        hi = i
+        while hi < n - 1 and dark[hi + 1] > h:
+            hi += 1
+        if lo == 0 or hi == n - 1:
+            continue
+        fl = lo - 1 + (h - dark[lo - 1]) / (dark[lo] - dark[lo - 1])
+        fh = hi + (dark[hi] - h) / (dark[hi] - dark[hi + 1])
+        al = np.interp(fl, np.arange(n), angs)
+        ah = np.interp(fh, np.arange(n), angs)
+        rows.append((radii[j], al, ah, base, base - depth))
+    if len(rows) < 6:
+        return None
+    rr, al, ah, base, darkv = map(np.asarray, zip(*rows))
+
+    def pt(r, a):
+        t = np.radians(a)
+        return c[0] + r * np.cos(t), c[1] - r * np.sin(t)
+
+    lu, lv = pt(rr, al)
+    hu, hv = pt(rr, ah)
+    mu, mv = (lu + hu) / 2, (lv + hv) / 2
+    p0, d = _fit_line(mu, mv)        # d points outward
+    pl0, dl = _fit_line(lu, lv)
+    ph0, dh = _fit_line(hu, hv)
+    half_w = 0.5 * float(np.median(np.hypot(hu - lu, hv - lv)[:5]))
+    # the top: walk inward along the centre line from the innermost section
+    ground = float(np.median(base))
+    level = float(np.median(darkv))
+    thr = 0.5 * (ground + level)
+    tq = (np.r_[mu[0], mv[0]] - p0) @ d
+    # (not past the body: a top that touches it has no bright gap)
+    ts = tq - np.arange(0.0, max(1.0, rr[0] - 0.9 * inner_radius_px), 0.25)
+    su = (p0[0] + ts * d[0]).astype(np.float32)[None]
+    sv = (p0[1] + ts * d[1]).astype(np.float32)[None]
+    import cv2
+
+    yl = cv2.remap(Y, su, sv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+    bright = np.flatnonzero(yl > thr)
+    if bright.size:
+        b = int(bright[0])
+        # interpolate the crossing between samples b-1 (dark) and b (bright)
+        f = (thr - yl[b - 1]) / (yl[b] - yl[b - 1]) if b > 0 else 0.0
+        t_end = ts[max(b - 1, 0)] - 0.25 * f
+        t_top = t_end + half_w
+        top_found = True
+    else:
+        t_top = tq
+        top_found = False
+    top = p0 + t_top * d
+    lc = lens_center if lens_center is not None else c
+    perp = np.r_[-d[1], d[0]]
+    e1, e2 = top + half_w * perp, top - half_w * perp
+    ang = float(image_angle_deg(top[0] - lc[0], top[1] - lc[1]))
+    a1 = image_angle_deg(e1[0] - lc[0], e1[1] - lc[1])
+    a2 = image_angle_deg(e2[0] - lc[0], e2[1] - lc[1])
+    width = float(abs((a1 - a2 + 180.0) % 360.0 - 180.0))
+    return {"angle_deg": ang, "width_deg": width, "top_px": [float(top[0]), float(top[1])],
+            "top_found": top_found, "half_width_px": half_w,
+            "line_px": [float(p0[0]), float(p0[1]), float(d[0]), float(d[1])],
+            "left_edge_px": [float(pl0[0]), float(pl0[1]), float(dl[0]), float(dl[1])],
+            "right_edge_px": [float(ph0[0]), float(ph0[1]), float(dh[0]), float(dh[1])],
+            "ground_level": ground, "dark_level": level, "depth": post.get("depth", ground - level)}
+
+
+def post_angles_about(posts: list, centre) -> list:
+    """The posts with ``angle_deg`` and ``width_deg`` recomputed about another
+    centre (e.g. the lens centre a calibration gives)."""
+    out = []
+    for p in posts:
+        q = dict(p)
+        if "top_px" in p:
+            top = np.asarray(p["top_px"])
+            d = np.asarray(p["line_px"][2:])
+            perp = np.r_[-d[1], d[0]] * p["half_width_px"]
+            q["angle_deg"] = float(image_angle_deg(top[0] - centre[0], top[1] - centre[1]))
+            a1 = image_angle_deg(top[0] + perp[0] - centre[0], top[1] + perp[1] - centre[1])
+            a2 = image_angle_deg(top[0] - perp[0] - centre[0], top[1] - perp[1] - centre[1])
+            q["width_deg"] = float(abs((a1 - a2 + 180.0) % 360.0 - 180.0))
+        out.append(q)
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -705,7 +840,11 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
     pts = []
     if posts:
         inner = bd["radius_px"] * 1.1 if bd else lens["radius_px"] * 2
-        pts = find_posts(pl, rim, inner)
+        coarse = find_posts(pl, rim, inner)
+        Ys = smooth(pl[:1], 0.7)[0]
+        for p in coarse:
+            q = refine_post(Ys, rim, p, inner, lens["center_px"])
+            pts.append(q if q is not None else p)
     return Features((W, H), rim, lens, bd, pts, notes)
 
 
