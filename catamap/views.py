@@ -521,6 +521,24 @@ class Curve:
         starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
         return [np.c_[self.u[a:b], self.v[a:b]] for a, b in zip(starts, stops) if b - a >= 2]
 
+    def smooth_runs(self, k: int = 4):
+        """The runs refined ``k`` times by a Catmull-Rom spline through the
+        projected points (in the image): smooth curves from few projections."""
+        return [_catmull_rom_polyline(r, k) for r in self.runs()]
+
+
+def _catmull_rom_polyline(p: np.ndarray, k: int) -> np.ndarray:
+    """(n, 2) points -> ((n-1) k + 1, 2) points on the centripetal-free
+    (uniform) Catmull-Rom spline through them; ends extrapolated linearly."""
+    if k <= 1 or len(p) < 3:
+        return p
+    g = np.vstack([2 * p[:1] - p[1:2], p, 2 * p[-1:] - p[-2:-1]])
+    t = (np.arange(k) / k)[:, None, None]
+    t2, t3 = t * t, t * t * t
+    p0, p1, p2, p3 = g[:-3][None], g[1:-2][None], g[2:-1][None], g[3:][None]
+    seg = 0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (-p0 + 3 * p1 - 3 * p2 + p3) * t3)
+    return np.vstack([seg.transpose(1, 0, 2).reshape(-1, 2), p[-1:]])
+
 
 def _ground_curves(spacing_mm, circles_mm, extent_mm, step_mm):
     """Ground polylines (kind, value, x, y, label, label anchor)."""
@@ -568,7 +586,7 @@ _GRID_CACHE: dict = {}
 
 
 def grid_curves(calib, spacing_mm: float = 500.0, circles_mm=(1000.0, 2000.0), extent_mm: float = 6000.0,
-                field=None, pose=None, step_mm: float = 10.0) -> list[Curve]:
+                field=None, pose=None, step_mm: float = 40.0) -> list[Curve]:
     """The ground grid (and optionally a field's lines) projected into the
     camera image by forward projection, one :class:`Curve` per line.
 
@@ -584,8 +602,9 @@ def grid_curves(calib, spacing_mm: float = 500.0, circles_mm=(1000.0, 2000.0), e
     field, pose : catamap.field.Field and (x_mm, y_mm, heading_rad)
         The field model's line centres for that robot pose, drawn too.
     step_mm : float
-        Ground sampling step of the curves (10 mm: under ~2 px per segment
-        near the robot, where the image is finest).
+        Ground sampling step of the projected points (40 mm; drawing refines
+        them 4 times with a spline through them, see :meth:`Curve.smooth_runs`,
+        within 0.05 px of a dense projection: ``tests/test_views.py``).
 
     Points seen outside the image frame (status 5) stay on the curve so it
     runs to the frame edge (drawing clips it there); points the mirror does
@@ -633,7 +652,7 @@ GRID_COLOURS = {"x": (255, 80, 60), "y": (60, 160, 255), "circle": (255, 230, 0)
 
 def grid_overlay(image, calib, spacing_mm: float = 500.0, circles_mm=(1000.0, 2000.0), extent_mm: float = 6000.0,
                  field=None, pose=None, thickness: int = 1, labels: bool = True, colours=None,
-                 step_mm: float = 10.0) -> np.ndarray:
+                 step_mm: float = 40.0) -> np.ndarray:
     """The ground grid drawn over a camera image.
 
     Lines of constant x (red) and constant y (blue) every ``spacing_mm``,
@@ -660,7 +679,7 @@ def grid_overlay(image, calib, spacing_mm: float = 500.0, circles_mm=(1000.0, 20
     for cur in grid_curves(calib, spacing_mm, circles_mm, extent_mm, field, pose, step_mm):
         colour = cols[cur.kind]
         th = thickness + (1 if cur.kind in ("x", "y") and cur.value_mm == 0 else 0)
-        runs = cur.runs()
+        runs = cur.smooth_runs(4)
         if runs:
             # off-frame points may lie far out: clip to a safe int32 range
             pts = [np.rint(np.clip(r, -1e5, 1e5) * S).astype(np.int32) for r in runs]

@@ -517,3 +517,23 @@ def test_cli_help_lists_options():
     assert "--mm-per-px" in out.stdout and "--method" in out.stdout
     out = subprocess.run([sys.executable, "-m", "catamap", "grid", "--help"], capture_output=True, text=True)
     assert "--spacing-mm" in out.stdout and "--pose" in out.stdout
+
+
+def test_grid_curves_smooth_and_exact(knocked):
+    """The drawn curve (40 mm projections refined by a spline) stays within
+    0.05 px of a dense (2 mm) forward projection of the same ground line."""
+    for kind_value, circles, spacing in ((("circle", 1000.0), (1000.0,), 0), (("x", 500.0), (), 500.0),
+                                         (("y", 0.0), (), 500.0)):
+        coarse = [c for c in views.grid_curves(knocked, spacing_mm=spacing, circles_mm=circles)
+                  if (c.kind, c.value_mm) == kind_value][0]
+        dense = [c for c in views.grid_curves(knocked, spacing_mm=spacing, circles_mm=circles, step_mm=2.0)
+                 if (c.kind, c.value_mm) == kind_value][0]
+        pts = np.vstack(coarse.smooth_runs(4))
+        ref = np.vstack(dense.runs())
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(ref).query(pts)
+        # dense points are ~0.1-0.5 px apart: the distance to the nearest one
+        # bounds the distance to the curve by half that spacing
+        gap = np.median(np.hypot(*np.diff(ref, axis=0).T))
+        assert d.max() < 0.05 + 0.5 * gap, (kind_value, d.max(), gap)
