@@ -475,16 +475,25 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6,
                              and image_or_planes.dtype == np.float32) else planes(image_or_planes)
     sm = smooth(pl, 1.0)
     lc = lens["center_px"]
-    r0 = 1.3 * lens["radius_px"] + 2
     r1 = max_fraction * rim["radius_px"]
-    ang, rr, peak, ok, _ = _ray_edges(sm, lc, r0, r1, n_rays=n_rays, first_fraction=0.4)
-    rr = np.where(ok, rr, np.nan)
-    if np.isnan(rr).mean() > 0.5:
-        raise NoMirrorError("no robot body found around the lens")
-    fill = np.where(np.isnan(rr), np.nanmedian(rr), rr)
-    rr = _circular_median(fill, 1)
-    a = np.radians(ang)
-    ou, ov = lc[0] + rr * np.cos(a), lc[1] - rr * np.sin(a)
+    # two passes: from the lens centre, then from the centre of the circle
+    # through that outline (the front feature rejected as outliers), so the
+    # rays meet both sides of a notch alike
+    centre = lc
+    for _ in range(2):
+        r0 = 1.3 * lens["radius_px"] + 2 + math.hypot(centre[0] - lc[0], centre[1] - lc[1])
+        ang, rr, peak, ok, _ = _ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=0.4)
+        rr = np.where(ok, rr, np.nan)
+        if np.isnan(rr).mean() > 0.5:
+            raise NoMirrorError("no robot body found around the lens")
+        fill = np.where(np.isnan(rr), np.nanmedian(rr), rr)
+        rr = _circular_median(fill, 1)
+        a = np.radians(ang)
+        ou, ov = centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
+        cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
+        if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
+            break
+        centre = (cu_, cv_)
     # polygon area centroid
     x, y = ou, ov
     x1, y1 = np.roll(x, -1), np.roll(y, -1)
@@ -553,7 +562,8 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
     sig = 1.4826 * np.median(np.abs(prof - np.median(prof))) + 0.5
     thr = max(6 * sig, 15.0)
     with np.errstate(invalid="ignore"):
-        frac = np.nanmean(dark > 0.5 * thr, axis=1)
+        # of the radii inside the frame (a post may leave it)
+        frac = np.sum(dark > 0.5 * thr, axis=1) / np.maximum(1, np.sum(np.isfinite(dark), axis=1))
     hot = (prof > thr) & (frac > 0.6)
     if not hot.any() or hot.all():
         return []
@@ -840,7 +850,7 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
     pts = []
     if posts:
         inner = bd["radius_px"] * 1.1 if bd else lens["radius_px"] * 2
-        coarse = find_posts(pl, rim, inner)
+        coarse = find_posts(pe, rim, inner)
         Ys = smooth(pl[:1], 0.7)[0]
         for p in coarse:
             q = refine_post(Ys, rim, p, inner, lens["center_px"])
