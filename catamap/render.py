@@ -345,14 +345,18 @@ class _World:
         s = np.where(np.abs(np.abs(X) - wx) < np.abs(np.abs(Y) - wy),
                      np.where(X > 0, Y + wy, 2 * wy + 2 * wx + (wy - Y)),
                      np.where(Y > 0, 2 * wy + (wx - X), 4 * wy + 2 * wx + (X + wx)))
-        n_big, n_fine, n_mid = (self.noise(s, Z, 900.0, 3), self.noise(s, Z, 60.0, 4),
-                                self.noise(s, Z, 120.0, 5))
-        wall = _lin(sc["wall_rgb"])[None, :] * (1 + 0.18 * n_big + 0.08 * n_fine)[:, None]
-        wall[Z < 950] *= 0.7
+        n_big, n_fine, n_mid = (self.noise(s, Z, 900.0, 3), self.noise(s, Z, 45.0, 4),
+                                self.noise(s, Z, 160.0, 5))
+        # clutter: colour blotches at two scales, so the far field is busy like a real lab's
+        chroma = np.stack([self.noise(s + 7e4 * c, Z, 350.0, 6) for c in range(3)], axis=1)
+        wall = _lin(sc["wall_rgb"])[None, :] * (1 + 0.25 * n_big + 0.12 * n_fine + 0.08 * n_mid)[:, None]
+        wall *= 1 + 0.35 * chroma
+        wall[Z < 950] *= 0.75
         for s0, s1, z1, col in self.furniture:
             m = (s >= s0) & (s <= s1) & (Z <= z1)
             if m.any():
-                wall[m] = col * (1 + 0.25 * n_mid[m] + 0.1 * n_fine[m])[:, None]
+                shelf = np.where(np.mod(Z[m], 380.0) < 40.0, 0.5, 1.0)   # shelves, table edges
+                wall[m] = col * (shelf * (1 + 0.35 * n_mid[m] + 0.2 * n_fine[m]))[:, None]
         for sp, shirt, trousers, k in self.people:
             ds = np.abs(s - sp)
             near = ds < 230 * k
@@ -556,11 +560,12 @@ def _camera(calib, scene: Scene, lin: np.ndarray, dist: np.ndarray, noise_scale:
     # defocus: blur-disc diameter on the sensor A f |1/g - 1/g_focus|, g the
     # distance to the mirror; the disc's radius taken as 2 sigma
     A, gf = scene.blur["aperture_mm"], scene.blur["focus_mm"]
-    if A > 0:
+    if A > 0 or scene.blur["base_px"] > 0:
         g = np.where(np.isfinite(dist), dist, np.nanmax(dist) if np.isfinite(dist).any() else gf)
         f = calib.camera.focal_mm
         sigma = A * f * np.abs(1.0 / g - 1.0 / gf) / calib.camera.pixel_pitch_mm[0] / 4.0
-        levels = [0.0, 0.5, 1.0, 1.5, 2.2, 3.2, 4.5]
+        sigma = np.hypot(sigma, scene.blur["base_px"])   # plus the lens's own softness
+        levels = [0.0, 0.4, 0.7, 1.0, 1.5, 2.2, 3.2, 4.5]
         sigma = np.clip(sigma, 0, levels[-1])
         blurred = [img if s == 0 else cv2.GaussianBlur(img, (0, 0), s, borderType=cv2.BORDER_REFLECT)
                    for s in levels]

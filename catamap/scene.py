@@ -15,18 +15,18 @@ naming the file and key)::
     seed: 1                      # textures, surroundings and noise
     supersample: 4               # samples per pixel: 1, 4, 9, 16 (k x k grid)
     lighting: {exposure: 1.0, white_balance: [1.0, 1.0, 1.0]}
-    noise: {sigma_dn: 2.0, shot_dn: 0.6}      # read noise, shot noise at 255 (8-bit DN)
-    blur: {aperture_mm: 1.6, focus_mm: 120.0}  # lens aperture, in-focus distance
+    noise: {sigma_dn: 2.5, shot_dn: 4.0}      # read noise; shot noise at full scale (8-bit DN)
+    blur: {aperture_mm: 3.0, focus_mm: 112.0, base_px: 0.45}  # aperture, in-focus distance, lens softness
     vignetting: 0.35             # relative fall-off at the frame corner
     jpeg_quality: null           # 1..100 to pass the image through JPEG
-    carpet: {rgb: [38, 118, 62], texture: 0.10, line_rgb: [232, 236, 230]}
+    carpet: {rgb: [48, 118, 70], texture: 0.10, line_rgb: [232, 236, 230]}
     robot: {radius_mm: 250, front: flat, front_size_mm: 300, notch_depth_mm: 80,
             top_height_mm: null, rgb: [30, 30, 34]}   # null: 250 mm below the pinhole
     lens: {radius_mm: 14, top_mm: 3, rgb: [238, 238, 234]}
     posts: {angles_deg: [60, 180, 300], distance_mm: 15, width_mm: 1.2,
             bottom_mm: 6, rgb: [22, 22, 24]}
-    surroundings: {wall_gap_mm: 1200, wall_height_mm: 2600, people: 10,
-                   furniture: 14, floor_rgb: [120, 118, 112], wall_rgb: [205, 200, 190],
+    surroundings: {wall_gap_mm: 1200, wall_height_mm: 2600, people: 14,
+                   furniture: 24, floor_rgb: [120, 118, 112], wall_rgb: [215, 205, 200],
                    ceiling_rgb: [225, 225, 220]}
     mount_rgb: [14, 14, 16]      # the dark ring beyond the mirror rim
 
@@ -66,17 +66,17 @@ class SceneError(InputError):
 _SPEC: dict = {
     "pose": {"x_mm": ("num", 0.0), "y_mm": ("num", 0.0), "heading_deg": ("num", 0.0)},
     "lighting": {"exposure": ("pos", 1.0), "white_balance": ("gains", [1.0, 1.0, 1.0])},
-    "noise": {"sigma_dn": ("nonneg", 2.0), "shot_dn": ("nonneg", 0.6)},
-    "blur": {"aperture_mm": ("nonneg", 1.6), "focus_mm": ("pos", 120.0)},
-    "carpet": {"rgb": ("rgb", [38, 118, 62]), "texture": ("unit", 0.10), "line_rgb": ("rgb", [232, 236, 230])},
+    "noise": {"sigma_dn": ("nonneg", 2.5), "shot_dn": ("nonneg", 4.0)},
+    "blur": {"aperture_mm": ("nonneg", 3.0), "focus_mm": ("pos", 112.0), "base_px": ("nonneg", 0.45)},
+    "carpet": {"rgb": ("rgb", [48, 118, 70]), "texture": ("unit", 0.10), "line_rgb": ("rgb", [232, 236, 230])},
     "robot": {"radius_mm": ("pos", 250.0), "front": ("front", "flat"), "front_size_mm": ("pos", 300.0),
               "notch_depth_mm": ("pos", 80.0), "top_height_mm": ("opt-pos", None), "rgb": ("rgb", [30, 30, 34])},
     "lens": {"radius_mm": ("pos", 14.0), "top_mm": ("nonneg", 3.0), "rgb": ("rgb", [238, 238, 234])},
     "posts": {"angles_deg": ("angles3", [60.0, 180.0, 300.0]), "distance_mm": ("pos", 15.0),
               "width_mm": ("pos", 1.2), "bottom_mm": ("nonneg", 6.0), "rgb": ("rgb", [22, 22, 24])},
     "surroundings": {"wall_gap_mm": ("pos", 1200.0), "wall_height_mm": ("pos", 2600.0),
-                     "people": ("count", 10), "furniture": ("count", 14),
-                     "floor_rgb": ("rgb", [120, 118, 112]), "wall_rgb": ("rgb", [205, 200, 190]),
+                     "people": ("count", 14), "furniture": ("count", 24),
+                     "floor_rgb": ("rgb", [120, 118, 112]), "wall_rgb": ("rgb", [215, 205, 200]),
                      "ceiling_rgb": ("rgb", [225, 225, 220])},
 }
 _TOP = {"scene": None, "name": ("str", "scene"), "calibration": ("opt-str", None), "field": ("str", "msl2023"),

@@ -191,16 +191,28 @@ def test_rim_truth_matches_analysis_and_image(ref, knocked):
     # the reference rim is a circle of ~273 px about the image centre (MODEL.md)
     _, t = ref
     assert t["rim_radius_px"] == pytest.approx(273, abs=1.5)
-    # in the image: bright inside, dark (mount) just outside, along free directions
+    # in the image: the picture ends at the truth rim: dark (mount) from 3 px
+    # outside, brighter just inside, along every direction in the frame
     img, t = ref
     lum = luminance(img)
     cx, cy = t["rim_center_px"]
     R = t["rim_radius_px"]
-    for adeg in (0, 10, 170, 180, 200, 340):
-        a = math.radians(adeg)
-        inside = lum[int(round(cy - (R - 4) * math.sin(a))), int(round(cx + (R - 4) * math.cos(a)))]
-        outside = lum[int(round(cy - (R + 3) * math.sin(a))), int(round(cx + (R + 3) * math.cos(a)))]
-        assert inside > outside + 40
+    a = np.radians(np.arange(0, 360, 1.0))[:, None]
+    H, W = lum.shape
+
+    def ring(r0, r1):
+        r = np.linspace(r0, r1, 6)[None, :]
+        u = np.rint(cx + r * np.cos(a)).astype(int)
+        v = np.rint(cy - r * np.sin(a)).astype(int)
+        ok = np.all((u >= 0) & (u < W) & (v >= 0) & (v < H), axis=1)
+        return ok, lum[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)].max(axis=1)
+
+    ok_in, inside = ring(R - 8, R - 3)
+    ok_out, outside = ring(R + 3, R + 8)
+    ok = ok_in & ok_out
+    assert ok.sum() > 100
+    assert np.all(outside[ok] < 45)
+    assert np.mean(inside[ok] > outside[ok] + 25) > 0.9
 
 
 def test_goals_are_3d_and_the_ground_map_gets_them_wrong(lab):
@@ -231,7 +243,7 @@ def test_supersampling_antialiases_line_edges(ref):
     """With 4 samples a pixel, line edges take intermediate values; with one
     sample (and no noise, no blur) every carpet pixel is either line or carpet."""
     scene = load_scene("reference").replace(**{"noise.sigma_dn": 0.0, "noise.shot_dn": 0.0,
-                                               "blur.aperture_mm": 0.0, "carpet.texture": 0.0,
+                                               "blur.aperture_mm": 0.0, "blur.base_px": 0.0, "carpet.texture": 0.0,
                                                "vignetting": 0.0})
     one, t = render("reference", scene, supersample=1)
     four, _ = render("reference", scene, supersample=4)
