@@ -208,11 +208,25 @@ def random_poses(calib, spec: BoardSpec, count: int, rng: np.random.Generator,
     return poses
 
 
-def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersample: int = 4,
+def _reflectance_along(spec: BoardSpec, R, t, d):
+    """Reflectance seen along unit rays d (..., 3) from the pinhole: the
+    board where the ray meets its plane in front of the lens, else the
+    background."""
+    n = R[:, 2]
+    nd = d @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (n @ t) / nd
+    P = (s[..., None] * d - t) @ R  # board frame: R^T (s d - t)
+    refl = spec.reflectance(P[..., 0], P[..., 1])
+    return np.where(s > 0, refl, BACKGROUND)
+
+
+def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersample: int = 8,
                  blur_px: float = 0.7, noise: float = 2.0) -> np.ndarray:
     """One 8-bit grey image (H, W) of the board at pose (R, t).
 
-    supersample : sub-pixels per axis (a box filter over the pixel)
+    supersample : sub-pixels per axis (a box filter over the pixel), used
+        where an edge may pass (elsewhere the pixel is uniform)
     blur_px : sigma of the Gaussian lens blur, pixels (0: none)
     noise : sigma of the additive sensor noise, 8-bit levels
     """
@@ -221,27 +235,32 @@ def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersa
     W, H = calib.image_size
     R = np.asarray(R, float)
     t = np.asarray(t, float)
-    n = R[:, 2]
-    nt = n @ t
     V, U = np.mgrid[0:H, 0:W].astype(np.float64)
-    acc = np.zeros((H, W))
-    # stratified (jittered) sub-pixels: a regular grid aliases straight
-    # edges into a corner bias of ~0.05 px; jitter turns it into noise
-    for a in range(supersample):
-        for b in range(supersample):
-            du = (a + rng.random((H, W))) / supersample - 0.5
-            dv = (b + rng.random((H, W))) / supersample - 0.5
-            d = trace.camera_rays_from_pixel(calib, U + du, V + dv)
-            nd = d @ n
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s = nt / nd
-            P = (s[..., None] * d - t) @ R  # board frame: R^T (s d - t)
-            refl = spec.reflectance(P[..., 0], P[..., 1])
-            acc += np.where(s > 0, refl, BACKGROUND)
-    acc /= supersample * supersample
+    d0 = trace.camera_rays_from_pixel(calib, U, V)
+    acc = _reflectance_along(spec, R, t, d0)
+    # Only pixels next to a colour change can hold an edge (every feature
+    # of the board spans many pixels): supersample those, N x N stratified
+    # (jittered) sub-pixels; a regular grid would alias straight edges into
+    # a corner bias of ~0.05 px, jitter turns it into noise.
+    change = np.zeros((H, W), bool)
+    dh = acc[:, 1:] != acc[:, :-1]
+    dv = acc[1:, :] != acc[:-1, :]
+    change[:, 1:] |= dh
+    change[:, :-1] |= dh
+    change[1:, :] |= dv
+    change[:-1, :] |= dv
+    change = cv2.dilate(change.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    ev, eu = np.nonzero(change)
+    if supersample > 1 and eu.size:
+        n = supersample
+        a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        a, b = a.ravel(), b.ravel()
+        su = eu[:, None] + (a[None, :] + rng.random((eu.size, n * n))) / n - 0.5
+        sv = ev[:, None] + (b[None, :] + rng.random((eu.size, n * n))) / n - 0.5
+        d = trace.camera_rays_from_pixel(calib, su, sv)
+        acc[ev, eu] = _reflectance_along(spec, R, t, d).mean(axis=1)
     # natural vignetting, cos^4 of the ray's angle from the lens axis
-    cy = trace.camera_rays_from_pixel(calib, U, V)[..., 1]
-    img = acc * cy ** 4 * FULL_SCALE
+    img = acc * d0[..., 1] ** 4 * FULL_SCALE
     if blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_px)
     if noise > 0:
@@ -250,7 +269,7 @@ def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersa
 
 
 def render_set(calib, spec: BoardSpec, count: int = 15, seed: int = 0, noise: float = 2.0,
-               supersample: int = 4, blur_px: float = 0.7) -> tuple[list[np.ndarray], dict]:
+               supersample: int = 8, blur_px: float = 0.7) -> tuple[list[np.ndarray], dict]:
     """Render ``count`` boards; return the images and the truth document."""
     rng = np.random.default_rng(seed)
     poses = random_poses(calib, spec, count, rng)

@@ -108,11 +108,12 @@ class Detection:
 def _find(gray, size):
     import cv2
 
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    # the fast check turns a failure from ~1 s into ~0.1 s on 640 x 480
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
     ok, c = cv2.findChessboardCorners(gray, size, flags=flags)
     if ok:
         return c.reshape(-1, 2)
-    ok, c = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+    ok, c = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
     return c.reshape(-1, 2) if ok else None
 
 

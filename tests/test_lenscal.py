@@ -23,14 +23,14 @@ from catamap import lenscal as lc
 from catamap.cli import main
 
 SPEC = cb.BoardSpec(8, 5, 2.5)
-N_BOARDS = 10  # the measurement in docs/lens.md uses 15
+N_BOARDS = 12  # the measurement in docs/lens.md uses 15
 
 
 @pytest.fixture(scope="module")
 def ref_boards(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ref_boards")
     calib = calib_mod.reference()
-    images, truth = cb.render_set(calib, SPEC, N_BOARDS, seed=11, supersample=3)
+    images, truth = cb.render_set(calib, SPEC, N_BOARDS, seed=11)
     cb.write_set(folder, images, truth)
     return folder, calib, truth
 
@@ -139,9 +139,7 @@ def test_six_mm_lens_returns_its_coefficients(tmp_path):
     The fit returns its focal length and its C(theta), and tells it from the
     4 mm lens's C(theta) over the same angles."""
     calib = cb.six_mm()
-    # 15 boards: at 2.5 mm squares the 6 mm lens's inner corners stop at
-    # ~11 degrees, so C(theta) is extrapolated to the image corners (15.4)
-    images, truth = cb.render_set(calib, SPEC, 15, seed=5, supersample=3)
+    images, truth = cb.render_set(calib, SPEC, N_BOARDS, seed=5)
     cb.write_set(tmp_path, images, truth)
     dets = lc.detect_images(lc.image_paths([str(tmp_path)]), SPEC, calib.image_size)
     # the fit starts from the reference (4 mm) calibration: nothing of the truth
@@ -250,7 +248,8 @@ def test_boards_never_found(tmp_path, capsys):
 
 def test_board_size_that_does_not_match(ref_boards, tmp_path, capsys):
     folder, _, _ = ref_boards
-    err = _run_fails(["lens", str(folder), "--board", "9x6", "--square-mm", "2.5",
+    files = [str(folder / f"board_{k:02d}.png") for k in range(3)]
+    err = _run_fails(["lens", *files, "--board", "9x6", "--square-mm", "2.5",
                       "-o", str(tmp_path / "l.yaml"), "--report", str(tmp_path / "r.html")], capsys, tmp_path)
     assert "holds a 8x5 board" in err and "does not match" in err
 

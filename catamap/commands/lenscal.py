@@ -24,8 +24,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed of poses and noise (default 0)")
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA",
                    help="sensor noise sigma in 8-bit grey levels (default 2)")
-    p.add_argument("--supersample", type=int, default=4, metavar="N",
-                   help="N x N jittered sub-pixel rays per pixel (default 4)")
+    p.add_argument("--supersample", type=int, default=8, metavar="N",
+                   help="N x N jittered sub-pixel rays per pixel where an edge may pass (default 8)")
     p.add_argument("--blur", type=float, default=0.7, metavar="SIGMA_PX",
                    help="Gaussian lens blur sigma in pixels (default 0.7; 0 for none)")
     p.set_defaults(func=cmd_render_chessboard)
