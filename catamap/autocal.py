@@ -125,7 +125,12 @@ def lens_image(calib, guess=None, iterations: int = 6) -> tuple[float, float]:
     ``trace.mirror_rays_from_pixel`` from the mirror apex's image.  The
     white lens body's reflection is centred there (to first order), not on
     the apex's image when the mirror axis is offset."""
-    u, v = guess if guess is not None else analysis.lens_centre_in_image(calib)
+    calib = fast_geometry(calib)
+    if guess is None:
+        mcx, mcz = calib.calib.mirror.axis_offset_mm
+        gu, gv = trace.pixel_from_camera_point(calib, np.array([[mcx, calib.calib.mirror.apex_height_mm, mcz]]))
+        guess = (float(gu[0]), float(gv[0]))
+    u, v = guess
     h = 0.5
 
     def miss(uu, vv):
@@ -149,17 +154,37 @@ def lens_image(calib, guess=None, iterations: int = 6) -> tuple[float, float]:
     return float(u), float(v)
 
 
-def predict_rim_lens(calib, n: int = 180, with_vanishing: bool = False) -> np.ndarray:
+def fast_geometry(calib):
+    """A trace.Geometry for one evaluation of a fitting loop (exact lens
+    correction, no polynomial fit, no cache key); a Geometry is passed on."""
+    return calib if isinstance(calib, trace.Geometry) else trace.Geometry(calib, exact_lens=True)
+
+
+def rim_circle(calib, n: int = 180) -> tuple[float, float, float]:
+    """The rim circle a calibration predicts: the mirror's rim projected
+    through the lens (trace.pixel_from_camera_point) and fitted with a
+    circle, as ``analysis.rim_in_image`` does (with fewer points)."""
+    g = fast_geometry(calib)
+    c = g.calib
+    R = c.mirror.rim_radius_mm
+    mcx, mcz = c.mirror.axis_offset_mm
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.c_[mcx + R * np.cos(a), np.full(n, c.mirror.apex_height_mm + g.profile.sag(R)), mcz + R * np.sin(a)]
+    u, v = trace.pixel_from_camera_point(g, pts)
+    return analysis.fit_circle(u, v)
+
+
+def predict_rim_lens(calib, n: int = 180, with_vanishing: bool = False, lens_guess=None) -> np.ndarray:
     """[rim u, rim v, rim radius, lens u, lens v] (px) that a calibration
-    predicts: the rim by ``analysis.rim_in_image`` (circle fit of the
-    projected rim), the lens by :func:`lens_image`; ``with_vanishing`` adds
-    [u, v] of the vanishing point of lines parallel to the lens axis (+Y),
-    where the images of the vertical posts meet."""
-    rim = analysis.rim_in_image(calib, n=n)
-    lu, lv = lens_image(calib)
-    out = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"], lu, lv]
+    predicts: the rim by :func:`rim_circle`, the lens by :func:`lens_image`;
+    ``with_vanishing`` adds [u, v] of the vanishing point of lines parallel
+    to the lens axis (+Y), where the images of the vertical posts meet."""
+    g = fast_geometry(calib)
+    cu, cv, r = rim_circle(g, n)
+    lu, lv = lens_image(g, lens_guess)
+    out = [cu, cv, r, lu, lv]
     if with_vanishing:
-        pu, pv = trace.pixel_from_camera_point(calib, np.array([[0.0, 1e7, 0.0]]))
+        pu, pv = trace.pixel_from_camera_point(g, np.array([[0.0, 1e7, 0.0]]))
         out += [float(pu[0]), float(pv[0])]
     return np.array(out)
 
@@ -184,12 +209,15 @@ def posts_vanishing_point(posts: list) -> tuple | None:
     return float(u), float(v)
 
 
-def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterations: int = 4,
-                   posts: list | None = None):
+def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterations: int = 6,
+                   posts: list | None = None, jacobian: dict | None = None):
     """Gauss-Newton on the keys (default mtf, CCD offset, mirror-axis
     offset) so that the predicted rim circle and lens centre match the
     measured ones.  Without a lens centre, the mirror-axis offset is kept
     and the remaining three keys are solved from the rim alone.
+
+    ``jacobian``: a dict to reuse (and receive) the Jacobian between calls
+    (forward differences once, then Broyden's update).
 
     Returns (calibration, residual px array, iterations used)."""
     obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]]
@@ -205,30 +233,41 @@ def solve_rim_lens(calib, rim: dict, lens: dict | None, keys=SOLVED_KEYS, iterat
     m = obs.size
     x = np.array([float(calib.get(k)) for k in keys])
 
+    lens_guess = [tuple(lens["center_px"])] if lens is not None else [None]
+
     def f(xv):
         c = calib.with_values(dict(zip(keys, map(float, xv))), validate=False)
-        return c, predict_rim_lens(c, with_vanishing=vp is not None)[:m]
+        return c, predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess[0])[:m]
 
     c, p = f(x)
-    J = None
     it = 0
+    J = None
+    if jacobian is not None and jacobian.get("keys") == tuple(keys):
+        J = jacobian["J"]
+    if J is None:
+        # forward differences, once; Broyden's update afterwards
+        J = np.empty((m, x.size))
+        for j, k in enumerate(keys):
+            xj = x.copy()
+            xj[j] += _STEPS.get(k, 1e-3)
+            J[:, j] = (f(xj)[1] - p) / _STEPS.get(k, 1e-3)
     for it in range(1, iterations + 1):
         r = obs - p
-        if J is None or it == 3:
-            # Jacobian by forward differences (recomputed once for accuracy)
-            J = np.empty((m, x.size))
-            for j, k in enumerate(keys):
-                xj = x.copy()
-                xj[j] += _STEPS.get(k, 1e-3)
-                J[:, j] = (f(xj)[1] - p) / _STEPS.get(k, 1e-3)
-        dx, *_ = np.linalg.lstsq(J, r, rcond=None)
-        x = x + dx
-        # keep inside physical bounds (calibration validation would refuse)
-        x = np.array([np.clip(v, -19.0, 19.0) if ("offset" in k or "rotation" in k) else max(v, 1.0)
-                      for k, v in zip(keys, x)])
-        c, p = f(x)
-        if np.max(np.abs(obs - p)) < 0.01:
+        if np.max(np.abs(r)) < 0.005:
             break
+        dx, *_ = np.linalg.lstsq(J, r, rcond=None)
+        xn = x + dx
+        # keep inside physical bounds (calibration validation would refuse)
+        xn = np.array([np.clip(v, -19.0, 19.0) if ("offset" in k or "rotation" in k) else max(v, 1.0)
+                       for k, v in zip(keys, xn)])
+        cn, pn = f(xn)
+        s_ = xn - x
+        if s_ @ s_ > 0:
+            J = J + np.outer((pn - p) - J @ s_, s_) / (s_ @ s_)
+        x, c, p = xn, cn, pn
+    if jacobian is not None:
+        jacobian["keys"], jacobian["J"] = tuple(keys), J
+    c = calib.with_values(dict(zip(keys, map(float, x))))  # validated
     return c, obs - p, it
 
 
@@ -305,7 +344,7 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
         keep = np.abs((phi - front + 180.0) % 360.0 - 180.0) > front_half_width_deg
         if keep.sum() < 10:
             keep[:] = True
-        cx, cy, rad, inl, rms = fit_circle_robust(x[keep], y[keep], scale=3.0)
+        cx, cy, rad, inl, rms = fit_circle_robust(x[keep][::2], y[keep][::2], scale=3.0, iterations=2)
         phi = np.degrees(np.arctan2(y - cy, x - cx))
         rr = np.hypot(x - cx, y - cy)
         dep = np.abs(rr - rad)
@@ -363,8 +402,8 @@ def alpha_from_body(calib, outline_px, iterations: int = 4, top_below_pinhole_mm
     rot = list(calib.camera.ccd_rotation_deg)
 
     def err(a):
-        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]})
-        b = body_on_plane(c, outline_px, top_below_pinhole_mm)
+        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
+        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm)
         return None if b is None else (b["front_deg"] + 180.0) % 360.0 - 180.0
 
     a0 = rot[0]
@@ -412,14 +451,15 @@ def parameters_from_features(base, feats: Features, solve_alpha: bool = True,
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
     c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
-    c, res, _ = solve_rim_lens(c, rim, lens, posts=posts)
+    jac: dict = {}
+    c, res, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
     has_front = body is not None and body.get("outline_px")
     if solve_alpha and has_front:
         al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm)
         if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
             rot = list(c.camera.ccd_rotation_deg)
             c = c.with_values({"camera.ccd_rotation_deg": [al[0], rot[1], rot[2]]})
-            c, res, _ = solve_rim_lens(c, rim, lens, posts=posts)
+            c, res, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
             ps.set("camera.ccd_rotation_deg[0]", al[0], "body front",
                    "alpha putting the body's front feature on the robot's +x axis (robot-top plane)",
                    base.camera.ccd_rotation_deg[0])
@@ -435,7 +475,7 @@ def parameters_from_features(base, feats: Features, solve_alpha: bool = True,
         formula = ("thin lens start mtf = f (1 + G/B) - depth, then " if key == "mirror.apex_height_mm" else "") + \
             "Gauss-Newton: predicted rim circle, lens centre" + (", posts' vanishing point" if vp else "") + " = measured"
         ps.set(key, c.get(key), sources[key], formula, base.get(key))
-    pred = predict_rim_lens(c, with_vanishing=vp is not None)
+    pred = predict_rim_lens(c, with_vanishing=vp is not None, lens_guess=tuple(lens["center_px"]) if lens else None)
     names = ["rim u", "rim v", "rim radius", "lens u", "lens v", "posts vanishing u", "posts vanishing v"]
     obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]] + (list(lens["center_px"]) if lens else [])
     if vp is not None and lens is not None:
@@ -484,7 +524,7 @@ class CalibrationResult:
 
 
 def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
-              field_model=None) -> CalibrationResult:
+              field_model=None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
     automatic mode).  ``progress(step, fraction)`` is called between steps.
     With ``field_model``, :func:`catamap.selfcal.refine` refines the result
@@ -499,9 +539,9 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
     t["features"] = (time.perf_counter() - t0) * 1000
     prog("parameters", 0.35)
     t1 = time.perf_counter()
-    ps, calib = parameters_from_features(base, feats)
+    ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=top_below_pinhole_mm)
     t["parameters"] = (time.perf_counter() - t1) * 1000
-    mask = mask_from_features(calib.image_size, feats.to_dict())
+    mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
     if field_model is not None:
         from . import selfcal  # ImportError when the field-line fit is not there yet
@@ -520,3 +560,119 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)
     return CalibrationResult(calib, feats, ps, mask, dmap, t, sections)
+
+
+# ---------------------------------------------------------------------------
+# FEATURES.json through a calibration, and the report
+# ---------------------------------------------------------------------------
+
+def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
+    """The FEATURES.json document.  With a ParameterSet (from a calibration),
+    ``lens.center_px`` is the mirror apex's image the calibration implies
+    (the measured reflection centre kept as ``lens.reflection_center_px``),
+    ``body.center_px`` and ``body.heading_deg`` are the robot centre's image
+    and heading on the robot-top plane (the outline-only values kept as
+    ``body.outline_center_px`` and ``body.outline_heading_deg``) and the
+    posts' angles are about that lens centre."""
+    d = feats.to_dict()
+    if ps is None:
+        d["derived_through_calibration"] = False
+        return d
+    dv = ps.derived
+    if d.get("lens") and "lens_center_px" in dv:
+        d["lens"]["reflection_center_px"] = d["lens"]["center_px"]
+        d["lens"]["center_px"] = [round(float(x), 4) for x in dv["lens_center_px"]]
+    if d.get("body") and "robot_center_px" in dv:
+        d["body"]["outline_center_px"] = d["body"]["center_px"]
+        d["body"]["outline_heading_deg"] = d["body"]["heading_deg"]
+        d["body"]["center_px"] = [round(float(x), 4) for x in dv["robot_center_px"]]
+        d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
+    if dv.get("posts"):
+        from .features import _jsonable
+
+        d["posts"] = _jsonable(dv["posts"])
+    d["derived_through_calibration"] = True
+    return d
+
+
+def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, base_name: str):
+    """The HTML report of the full automatic mode: overlay, features,
+    parameters (base -> found, and from which feature), constraints,
+    the map's figures and the timings."""
+    from .distance_map import preview_rgb
+    from .features import overlay
+    from .report import Report
+
+    feats = result.features
+    ps = result.parameters
+    rep = Report(f"catamap calibrate: {image_name}")
+    rep.paragraph(f"Base calibration: {base_name}. Total time {result.timings_ms['total']:.0f} ms "
+                  f"(features {result.timings_ms['features']:.0f}, parameters {result.timings_ms['parameters']:.0f}"
+                  + (f", map {result.timings_ms['map']:.0f}" if "map" in result.timings_ms else "") + " ms).")
+    rep.section("Features")
+    rep.image(overlay(image, feats, result.mask),
+              "green: rim circle (yellow dots: its edge points); cyan: lens; yellow: body outline; "
+              "red: heading; magenta: posts; darkened: masked pixels")
+    d = features_dict(feats, ps)
+    rim = d["rim"]
+    rows = [["rim centre (u, v) px", f"{rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}"],
+            ["rim radius px", f"{rim['radius_px']:.2f}"],
+            ["rim inside the frame", f"{100 * rim['visible_fraction']:.0f} %"],
+            ["rim edges found on", f"{100 * rim['support_fraction']:.0f} % of its visible length (rms {rim['rms_px']:.2f} px)"]]
+    if d.get("lens"):
+        rows.append(["lens centre (apex image) px", f"{d['lens']['center_px'][0]:.2f}, {d['lens']['center_px'][1]:.2f}"])
+    if d.get("body"):
+        rows.append(["robot centre (image) px", f"{d['body']['center_px'][0]:.2f}, {d['body']['center_px'][1]:.2f}"])
+        rows.append(["heading (image angle)", f"{d['body']['heading_deg']:.2f} deg"])
+    for i, p in enumerate(d.get("posts") or []):
+        rows.append([f"post {i + 1}", f"{p['angle_deg']:.2f} deg, {p['width_deg']:.2f} deg wide"])
+    rep.table(["feature", "value"], rows)
+    rep.section("Parameters from the features")
+    prow = []
+    for k, p in ps.values.items():
+        prow.append([k, p.initial if p.initial is not None else "", p.value, p.source, p.formula])
+    rep.table(["key", "base", "found", "from", "how"], prow)
+    tl = ps.derived.get("thin_lens")
+    if tl:
+        rep.paragraph(f"Thin lens (the chapter's first guess): B = 2 r su = {tl['B_mm']:.3f} mm, G = {tl['G_mm']:.1f} mm, "
+                      f"G/B = {tl['magnification']:.2f}, g = f (1 + G/B) = {tl['g_mm']:.1f} mm, "
+                      f"mtf = g - depth = {tl['mtf_mm']:.1f} mm (exact solve: "
+                      f"{result.calib.mirror.apex_height_mm:.2f} mm).")
+    crow = []
+    for name, c in ps.constraints.items():
+        if "measured_px" in c:
+            crow.append([name, c["measured_px"], c["predicted_px"], c["measured_px"] - c["predicted_px"]])
+    if crow:
+        rep.paragraph("Observations that the calibration reproduces (a later fit should keep them):")
+        rep.table(["observation", "measured px", "predicted px", "residual px"], crow)
+    rep.paragraph("Kept from the base calibration (the image cannot give them): focal length, lens distortion, "
+                  "mirror shape, mirror height hmf, ground tilt.")
+    for title, html_text in result.sections:
+        rep.section(title)
+        rep.html(html_text)
+    if result.dmap is not None:
+        rep.section("Distance map")
+        dm = result.dmap
+        rrows = []
+        for R in (1000.0, 2000.0, 3000.0, 5000.0):
+            s = dm.resolution_at(R)
+            rrows.append([f"{R / 1000:.0f} m", s["median"] if s["count"] else "not in view", s["count"]])
+        rep.paragraph(f"{100 * dm.valid.mean():.1f} % of the pixels valid.")
+        rep.table(["radius", "resolution mm/px (median)", "pixels"], rrows)
+        rep.image(preview_rgb(dm), "map preview: hue by ground azimuth, rings every 0.5 m")
+    return rep
+
+
+def with_provenance(result: CalibrationResult, image_name: str, base_name: str):
+    """The found calibration with an ``autocal`` section recording, for each
+    key the image gave, its value and the feature it came from (kept
+    verbatim by catamap.calib; a later fit reads it to know what to refine)."""
+    import dataclasses
+
+    c = result.calib
+    extra = dict(c.extra)
+    extra["autocal"] = {
+        "image": image_name, "base": base_name,
+        "keys": {k: {"value": round(p.value, 6), "from": p.source} for k, p in result.parameters.values.items()},
+    }
+    return dataclasses.replace(c, extra=extra)

@@ -606,7 +606,7 @@ def _fit_line(u, v):
     from the first towards the last point."""
     P = np.c_[u, v]
     c = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - c)
+    _, _, vt = np.linalg.svd(P - c, full_matrices=False)
     d = vt[0]
     if (P[-1] - P[0]) @ d < 0:
         d = -d

@@ -1,0 +1,161 @@
+"""Commands ``features`` (rim, lens, body, heading, posts, mask from one
+frame) and ``calibrate`` (the full automatic mode: features, parameters,
+map and report)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import autocal, calib as calib_mod
+from ..features import NoMirrorError, find_features, mask_from_features, overlay
+from ..fileio import read_image, write_png, write_text_atomic
+
+
+def register(sub) -> None:
+    p = sub.add_parser("features", help="mirror rim, lens centre, robot body and heading, posts and mask of a frame")
+    p.add_argument("image", help="camera frame (PNG, JPEG, BMP)")
+    p.add_argument("--calib", help="calibration YAML: first rim guess, the frame's expected size, and image "
+                                   "positions through the calibration (lens = apex image, robot centre, heading)")
+    p.add_argument("-o", "--output", required=True, help="FEATURES.json to write")
+    p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
+    p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
+    p.add_argument("--top-below-pinhole-mm", type=float, default=autocal.TOP_BELOW_PINHOLE_MM,
+                   help="height of the robot's top below the pinhole, mm (default %(default)s); "
+                        "used with --calib")
+    p.set_defaults(func=cmd_features)
+
+    p = sub.add_parser("calibrate", help="full automatic mode: features, parameters, map and report from one frame")
+    p.add_argument("image", help="camera frame (PNG, JPEG, BMP)")
+    p.add_argument("--base", help="base calibration YAML (default: the reference robot); keys the image "
+                                  "cannot give are kept from it")
+    p.add_argument("-o", "--output", required=True, help="CALIB_OUT.yaml to write")
+    p.add_argument("--map", help="also write the distance map (MAP.npz), masked")
+    p.add_argument("--report", help="also write an HTML report (overlay, parameters, map figures)")
+    p.add_argument("--features", help="also write FEATURES.json")
+    p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
+    p.add_argument("--field", help="field model (name or file) for the field-line fit (catamap.selfcal)")
+    p.add_argument("--top-below-pinhole-mm", type=float, default=autocal.TOP_BELOW_PINHOLE_MM,
+                   help="height of the robot's top below the pinhole, mm (default %(default)s)")
+    p.set_defaults(func=cmd_calibrate)
+
+
+def _check_top(value):
+    from ..cli import CommandError
+
+    if not (value > 0 and np.isfinite(value)):
+        raise CommandError(f"--top-below-pinhole-mm: expected a positive number of mm, got {value}")
+
+
+def _find(path, img, calib):
+    from ..cli import CommandError
+
+    try:
+        return find_features(img, calib)
+    except NoMirrorError as exc:
+        raise CommandError(f"{path}: {exc}") from None
+
+
+def cmd_features(args):
+    _check_top(args.top_below_pinhole_mm)
+    calib = calib_mod.load(args.calib) if args.calib else None
+    img = read_image(args.image, expected_size=calib.image_size if calib else None)
+    t0 = time.perf_counter()
+    feats = _find(args.image, img, calib)
+    ps = None
+    if calib is not None:
+        ps, _ = autocal.parameters_from_features(calib, feats, top_below_pinhole_mm=args.top_below_pinhole_mm)
+    doc = autocal.features_dict(feats, ps)
+    dt = (time.perf_counter() - t0) * 1000
+    mask = mask_from_features(doc["image_size_px"], doc)
+    # everything computed before anything is written
+    text = json.dumps(doc, indent=1) + "\n"
+    ov = overlay(img, feats, mask) if args.overlay else None
+    write_text_atomic(args.output, text)
+    written = [args.output]
+    if ov is not None:
+        write_png(args.overlay, ov)
+        written.append(args.overlay)
+    if args.mask:
+        write_png(args.mask, (mask * 255).astype(np.uint8))
+        written.append(args.mask)
+    rim = doc["rim"]
+    print(f"rim centre ({rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}) px radius {rim['radius_px']:.2f} px, "
+          f"{len(doc['posts'])} posts, in {dt:.0f} ms; wrote {', '.join(written)}")
+
+
+class _Progress:
+    """A one-line progress display on stderr, only when it is a terminal."""
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        self.on = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, step: str, fraction: float) -> None:
+        if not self.on:
+            return
+        n = int(round(20 * max(0.0, min(1.0, fraction))))
+        self.stream.write(f"\r[{'#' * n}{'.' * (20 - n)}] {100 * fraction:3.0f} % {step:<16} "
+                          f"{(time.perf_counter() - self.t0):5.2f} s")
+        if fraction >= 1.0:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def cmd_calibrate(args):
+    from ..cli import CommandError
+
+    _check_top(args.top_below_pinhole_mm)
+    base = calib_mod.load_or_reference(args.base)
+    img = read_image(args.image, expected_size=base.image_size)
+    field_model = None
+    if args.field:
+        try:
+            import catamap.selfcal  # noqa: F401
+        except ModuleNotFoundError as exc:
+            if exc.name == "catamap.selfcal":
+                raise CommandError("--field: field-line fit not available yet (catamap.selfcal is not built)") from None
+            raise
+        from ..field import load_field
+
+        field_model = load_field(args.field)
+    progress = _Progress()
+    try:
+        result = autocal.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
+                                   field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm)
+    except NoMirrorError as exc:
+        raise CommandError(f"{args.image}: {exc}") from None
+    out_calib = autocal.with_provenance(result, str(args.image), base.source)
+    # everything computed before anything is written
+    yaml_text = out_calib.to_yaml()
+    report_text = None
+    if args.report:
+        report_text = autocal.build_report(result, img, Path(args.image).name, base.source).to_html()
+    feats_text = json.dumps(autocal.features_dict(result.features, result.parameters), indent=1) + "\n" \
+        if args.features else None
+    write_text_atomic(args.output, yaml_text)
+    written = [args.output]
+    if args.map:
+        result.dmap.calibration_yaml = yaml_text
+        result.dmap.save(args.map)
+        written.append(args.map)
+    if report_text is not None:
+        write_text_atomic(args.report, report_text)
+        written.append(args.report)
+    if feats_text is not None:
+        write_text_atomic(args.features, feats_text)
+        written.append(args.features)
+    if args.mask:
+        write_png(args.mask, (result.mask * 255).astype(np.uint8))
+        written.append(args.mask)
+    c = result.calib
+    print(f"mtf {c.mirror.apex_height_mm:.2f} mm, CCD offset ({c.camera.ccd_offset_mm[0]:.4f}, "
+          f"{c.camera.ccd_offset_mm[1]:.4f}) mm, mirror axis offset ({c.mirror.axis_offset_mm[0]:.3f}, "
+          f"{c.mirror.axis_offset_mm[1]:.3f}) mm, alpha {c.camera.ccd_rotation_deg[0]:.2f} deg, robot centre "
+          f"({c.robot.center_offset_mm[0]:.1f}, {c.robot.center_offset_mm[1]:.1f}) mm; "
+          f"{result.timings_ms['total']:.0f} ms; wrote {', '.join(written)}")
