@@ -738,13 +738,14 @@ def post_angles_about(posts: list, centre) -> list:
 # Mask
 # ---------------------------------------------------------------------------
 
-def mask_from_features(size, feats: dict, rim_margin_px: float = 1.0, post_margin_deg: float = 0.5,
-                       body_margin_px: float = 1.0) -> np.ndarray:
+def mask_from_features(size, feats: dict, rim_margin_px: float = 0.0, post_margin_deg: float = 0.5,
+                       body_margin_px: float = 0.0) -> np.ndarray:
     """The usable-pixel mask (H, W) uint8: 1 usable, 0 ignore.
 
     0 outside the rim circle (less ``rim_margin_px``), inside the lens circle
-    and the body outline (plus ``body_margin_px``), and on the posts' sectors
-    (widened by ``post_margin_deg`` each side) from the body to the rim."""
+    and the body outline (plus ``body_margin_px``), and on the posts: the
+    strip between each refined post's edge lines from its round top outward
+    (a post not refined: its sector, widened by ``post_margin_deg``)."""
     import cv2
 
     W, H = size
@@ -764,9 +765,27 @@ def mask_from_features(size, feats: dict, rim_margin_px: float = 1.0, post_margi
         if body_margin_px > 0:
             cv2.polylines(m, [poly], True, 0, thickness=max(1, int(round(2 * body_margin_px))), shift=4)
     posts = feats.get("posts") or []
-    if posts:
-        ang = image_angle_deg(uu - cu, vv - cv)
-        for p in posts:
+    ang = None
+    for p in posts:
+        if "left_edge_px" in p and "top_px" in p:
+            # the strip between the post's two edge lines, from its top out
+            # past the rim, and the round end at the top
+            top = np.asarray(p["top_px"], float)
+            far = 2.0 * rim["radius_px"]
+            corners = []
+            for key, sgn in (("left_edge_px", 1), ("right_edge_px", -1)):
+                x0, y0, dx, dy = p[key]
+                q0 = np.array([x0, y0])
+                d = np.array([dx, dy])
+                t0 = (top - q0) @ d
+                corners.append((q0 + t0 * d, q0 + (t0 + far) * d))
+            poly = np.array([corners[0][0], corners[0][1], corners[1][1], corners[1][0]])
+            cv2.fillPoly(m, [np.round(poly * 16).astype(np.int32)], 0, lineType=cv2.LINE_8, shift=4)
+            cv2.circle(m, (int(round(top[0] * 16)), int(round(top[1] * 16))),
+                       int(round(p["half_width_px"] * 16)), 0, -1, cv2.LINE_8, 4)
+        else:
+            if ang is None:
+                ang = image_angle_deg(uu - cu, vv - cv)
             d = (ang - p["angle_deg"] + 180.0) % 360.0 - 180.0
             m[np.abs(d) <= p["width_deg"] / 2 + post_margin_deg] = 0
     return m
