@@ -51,15 +51,20 @@ def rim_in_image(calib, n: int = 720) -> dict:
             "u": u, "v": v}
 
 
-def lens_centre_in_image(calib) -> tuple[float, float]:
+def lens_centre_in_image(calib, start=None, return_start: bool = False):
     """Where the camera sees its own lens: the image of the mirror point
     whose surface normal passes through the pinhole (a ray from there
     reflects straight back).  With the mirror axis offset this is not the
     apex's image: near the apex the mirror is a sphere of radius R about
     (mcx, mtf + R, mcz), so the point lies ~mcx R / (mtf + R) from the apex
     towards the lens axis (about 4 px for a 2 mm offset on the reference
-    robot)."""
-    prof = calib.profile()
+    robot).
+
+    ``calib`` may be a Calibration or a trace.Geometry; ``start`` (the local
+    mirror point (x, z) of a previous call, with ``return_start``) warm-starts
+    the Newton iteration in fitting loops.  Returns (u, v) px."""
+    g = trace.geometry(calib)
+    prof, calib = g.profile, g.calib
     mcx, mcz = calib.mirror.axis_offset_mm
     mtf = calib.mirror.apex_height_mm
 
@@ -72,10 +77,12 @@ def lens_centre_in_image(calib) -> tuple[float, float]:
         # n parallel to m: the two ratios against the y component agree
         return m, np.array([n[0] / n[1] - m[0] / m[1], n[2] / n[1] - m[2] / m[1]])
 
-    p = np.zeros(2)
+    # the sphere approximation is the first guess
+    R_apex = 1.0 / max(float(prof.slope(1e-3)) / 1e-3, 1e-9)
+    p = np.array(start, float) if start is not None else -np.array([mcx, mcz]) * R_apex / (mtf + R_apex)
     for _ in range(30):
         m, e = point_and_error(*p)
-        if np.abs(e).max() < 1e-15:
+        if np.abs(e).max() < 1e-14:
             break
         h = 1e-7
         J = np.empty((2, 2))
@@ -85,7 +92,9 @@ def lens_centre_in_image(calib) -> tuple[float, float]:
             J[:, k] = (point_and_error(*(p + dp))[1] - e) / h
         p = p - np.linalg.solve(J, e)
     m, _ = point_and_error(*p)
-    u, v = trace.pixel_from_camera_point(calib, m[None, :])
+    u, v = trace.pixel_from_camera_point(g, m[None, :])
+    if return_start:
+        return (float(u[0]), float(v[0])), p
     return float(u[0]), float(v[0])
 
 

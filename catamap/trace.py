@@ -28,7 +28,7 @@ from functools import lru_cache
 import numba as nb
 import numpy as np
 
-from ._jit import jit, pjit
+from ._jit import jit, pjit, threads_for
 
 from . import lens as lens_mod
 from . import mirror as mirror_mod
@@ -425,7 +425,8 @@ def ground_from_pixel(calib, u, v):
     x = np.empty(uf.size)
     y = np.empty(uf.size)
     st = np.empty(uf.size, dtype=np.uint8)
-    _ground_kernel(uf, vf, g.P, g.kind, g.coef, x, y, st)
+    with threads_for(uf.size):
+        _ground_kernel(uf, vf, g.P, g.kind, g.coef, x, y, st)
     return x.reshape(shape), y.reshape(shape), st.reshape(shape)
 
 
@@ -440,7 +441,8 @@ def mirror_rays_from_pixel(calib, u, v):
     st = np.empty(uf.size, dtype=np.uint8)
     hit = np.empty((uf.size, 3))
     rd = np.empty((uf.size, 3))
-    _rays_kernel(uf, vf, g.P, g.kind, g.coef, st, hit, rd)
+    with threads_for(uf.size):
+        _rays_kernel(uf, vf, g.P, g.kind, g.coef, st, hit, rd)
     return st.reshape(shape), hit.reshape(shape + (3,)), rd.reshape(shape + (3,))
 
 
@@ -449,7 +451,8 @@ def camera_rays_from_pixel(calib, u, v):
     g = geometry(calib)
     shape, (uf, vf) = _flat(u, v)
     out = np.empty((uf.size, 3))
-    _lens_kernel(uf, vf, g.P, out)
+    with threads_for(uf.size):
+        _lens_kernel(uf, vf, g.P, out)
     return out.reshape(shape + (3,))
 
 
@@ -462,7 +465,8 @@ def pixel_from_camera_point(calib, points_mm):
     pf = np.ascontiguousarray(p.reshape(-1, 3))
     u = np.empty(pf.shape[0])
     v = np.empty(pf.shape[0])
-    _camera_point_kernel(pf, g.P, u, v)
+    with threads_for(pf.shape[0]):
+        _camera_point_kernel(pf, g.P, u, v)
     return u.reshape(shape), v.reshape(shape)
 
 
@@ -579,5 +583,7 @@ def pixel_from_ground(calib, x_mm, y_mm):
     u = np.empty(xf.size)
     v = np.empty(xf.size)
     st = np.empty(xf.size, dtype=np.uint8)
-    _project_kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+    # each point costs ~20 traces: parallel pays from ~2000 points
+    with threads_for(20 * xf.size):
+        _project_kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)

@@ -1,0 +1,473 @@
+"""Self-calibration from one image of the field (or several).
+
+The misalignment parameters of MODEL.md and the robot's unknown pose on the
+field are fitted together so that the white line pixels, mapped through the
+calibration, fall on the field model's lines.  The rim and the lens centre
+found in the image stay as constraints, and every parameter has a prior
+(its starting value, with a spread of about half MODEL.md's knock range), so
+that combinations the image cannot separate stay at their priors instead of
+wandering; what the data did determine is read off the posterior spread.
+
+Steps (``fit_field``):
+
+1. Line pixels (catamap.lines), mapped with the starting calibration.
+2. Pose search: the heading modulo 90 degrees from the mapped lines'
+   directions (field lines are axis-parallel), then every position on a
+   250 mm grid over the field and four headings, scored with a precomputed
+   distance table and a bounded cost; the best distinct candidates are
+   refined, and poses the field's symmetry makes equivalent are reported.
+3. Joint fit (Gauss-Newton / trust region, scipy.optimize.least_squares) of
+   the parameters and the pose, coarse to fine: the per-pixel residual is the
+   distance of the mapped point to the nearest line centre, in image pixels
+   (divided by the local resolution), passed through the bounded cost
+   ``rho(e) = c^2 e^2 / (c^2 + e^2)`` (Lauer et al.'s line-matching cost,
+   whose square root is used as the residual), with c shrinking from 8 px
+   to 1 px as the fit closes in.
+4. Uncertainties from the Jacobian at the solution; a parameter whose
+   posterior spread is below half its prior counts as determined.
+
+Parameters, in order (key, prior sigma, unit)::
+
+    camera.focal_mm                0.15 mm
+    camera.ccd_offset_mm[0..1]     0.08 mm
+    camera.ccd_rotation_deg[1..2]  1.0 deg    (sensor tilt beta, gamma)
+    lens.radial_correction[2..3]   0.001, 0.003
+    mirror.apex_height_mm          8 mm
+    mirror.axis_offset_mm[0..1]    1.0 mm
+    ground.mirror_height_mm        40 mm
+    ground.tilt_deg[0..1]          0.8 deg
+
+Held: camera.ccd_rotation_deg[0] (alpha: the sensor spin is, in one frame,
+the same as the robot's heading on the field; the body's front feature
+gives it) and robot.center_offset_mm (a shift of the robot centre is the
+same as a shift of the pose; the body outline gives it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field as dc_field
+
+import numba as nb
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import analysis, trace
+from ._jit import pjit, threads_for
+from .field import Field, field_from_robot
+from .lines import LinePixels, detect_line_pixels
+
+FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
+    ("camera.focal_mm", 0.15, "mm"),
+    ("camera.ccd_offset_mm[0]", 0.08, "mm"),
+    ("camera.ccd_offset_mm[1]", 0.08, "mm"),
+    ("camera.ccd_rotation_deg[1]", 1.0, "deg"),
+    ("camera.ccd_rotation_deg[2]", 1.0, "deg"),
+    ("lens.radial_correction[2]", 0.001, ""),
+    ("lens.radial_correction[3]", 0.003, ""),
+    ("mirror.apex_height_mm", 8.0, "mm"),
+    ("mirror.axis_offset_mm[0]", 1.0, "mm"),
+    ("mirror.axis_offset_mm[1]", 1.0, "mm"),
+    ("ground.mirror_height_mm", 40.0, "mm"),
+    ("ground.tilt_deg[0]", 0.8, "deg"),
+    ("ground.tilt_deg[1]", 0.8, "deg"),
+)
+HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
+
+RIM_SIGMA_PX = 0.3
+LENS_SIGMA_PX = 0.5
+
+
+@dataclass
+class Frame:
+    """One camera frame's data for the fit.
+
+    u_px, v_px : (N,) line-centre pixels; res_mm_per_px : (N,) the starting
+    map's resolution there; pose0 : (x_mm, y_mm, heading_rad) start.
+    """
+
+    u_px: np.ndarray
+    v_px: np.ndarray
+    res_mm_per_px: np.ndarray
+    pose0: np.ndarray
+    rim: tuple | None = None          # (cu, cv, radius) px, from the features
+    lens: tuple | None = None         # (u, v) px, from the features
+    candidates: list = dc_field(default_factory=list)
+
+
+@dataclass
+class FitResult:
+    calib: object
+    poses: list
+    params: list                      # dicts: key, start, value, sigma, prior_sigma, determined
+    held: list
+    cost_px: dict
+    residuals_mm: list                # per frame (N,) after the fit
+    ranges_mm: list                   # per frame (N,) robot-frame distance of each pixel
+    azimuth_rad: list
+    timings_ms: dict
+    ambiguous_poses: list
+    n_points: list
+
+
+# ---------------------------------------------------------------------------
+# Pose search
+# ---------------------------------------------------------------------------
+
+@pjit
+def _pose_scores(x, y, w, Xs, Ys, hs, x0, y0, cell, table, c2, out):
+    ny, nx = table.shape
+    nh = hs.size
+    for k in nb.prange(Xs.size * Ys.size * nh):
+        ih = k % nh
+        ij = k // nh
+        iy = ij % Ys.size
+        ix = ij // Ys.size
+        ch, sh = math.cos(hs[ih]), math.sin(hs[ih])
+        s = 0.0
+        for i in range(x.size):
+            X = Xs[ix] + ch * x[i] - sh * y[i]
+            Y = Ys[iy] + sh * x[i] + ch * y[i]
+            fx = (X - x0) / cell
+            fy = (Y - y0) / cell
+            if fx < 0.0 or fy < 0.0 or fx > nx - 1.001 or fy > ny - 1.001:
+                s += w[i]
+                continue
+            i0 = int(fx)
+            j0 = int(fy)
+            tx = fx - i0
+            ty = fy - j0
+            a = table[j0, i0] + (table[j0, i0 + 1] - table[j0, i0]) * tx
+            b = table[j0 + 1, i0] + (table[j0 + 1, i0 + 1] - table[j0 + 1, i0]) * tx
+            d = a + (b - a) * ty
+            s += w[i] * d * d / (c2 + d * d)
+        out[k] = s
+
+
+def heading_modulo_90(calib, lines: LinePixels, max_range_mm=5000.0):
+    """The robot's heading modulo 90 degrees, from the directions of the
+    mapped line pixels (field lines are parallel to the field's axes).
+
+    Returns (heading_rad in [0, pi/2), peak strength 0..1)."""
+    tu, tv = -lines.normal[:, 1], lines.normal[:, 0]   # along the line
+    h = 0.75
+    x0, y0, s0 = trace.ground_from_pixel(calib, lines.u_px - h * tu, lines.v_px - h * tv)
+    x1, y1, s1 = trace.ground_from_pixel(calib, lines.u_px + h * tu, lines.v_px + h * tv)
+    ok = (s0 == 0) & (s1 == 0) & (np.hypot(x0, y0) < max_range_mm)
+    ang = np.arctan2(y1[ok] - y0[ok], x1[ok] - x0[ok])
+    # directions modulo 90 degrees as angles on a circle (times 4)
+    z = np.exp(4j * ang)
+    hist_bins = 360
+    idx = (np.floor(((4 * ang) % (2 * np.pi)) / (2 * np.pi) * hist_bins)).astype(int) % hist_bins
+    hist = np.bincount(idx, minlength=hist_bins).astype(float)
+    k = np.exp(-0.5 * (np.arange(-15, 16) / 4.0) ** 2)
+    hs = np.convolve(np.r_[hist[-15:], hist, hist[:15]], k, mode="same")[15:-15]
+    peak = int(np.argmax(hs))
+    a4 = (peak + 0.5) / hist_bins * 2 * np.pi
+    # refine by the circular mean around the peak
+    near = np.abs(np.angle(z * np.exp(-1j * a4))) < 0.5
+    if near.sum() > 5:
+        a4 = a4 + np.angle(np.mean(z[near] * np.exp(-1j * a4)))
+    strength = float(np.abs(np.mean(z))) if z.size else 0.0
+    # the robot heading h maps robot directions to field ones: field = robot + h
+    return float((-(a4 / 4.0)) % (np.pi / 2)), strength
+
+
+def search_pose(calib, lines: LinePixels, field: Field, *, step_mm=250.0, max_range_mm=4500.0,
+                n_points=400, top=6, rng_seed=0):
+    """Global search of the robot's pose on the field.
+
+    Returns a list of candidate poses (x_mm, y_mm, heading_rad) with their
+    bounded costs, best first (distinct by at least 0.5 m or 10 degrees)."""
+    x, y, st = trace.ground_from_pixel(calib, lines.u_px, lines.v_px)
+    ok = (st == 0) & (np.hypot(x, y) < max_range_mm)
+    x, y = x[ok], y[ok]
+    if x.size < 20:
+        return []
+    rng = np.random.default_rng(rng_seed)
+    if x.size > n_points:
+        sel = rng.choice(x.size, n_points, replace=False)
+        x, y = x[sel], y[sel]
+    w = np.ones_like(x)
+    h90, _ = heading_modulo_90(calib, lines)
+    hs = np.array([h90 + k * np.pi / 2 + d for k in range(4) for d in np.radians([-4, -2, 0, 2, 4])])
+    table = field.distance_table(cell_mm=40.0, margin_mm=1500.0)
+    hx, hy = 0.5 * field.length_mm, 0.5 * field.width_mm
+    Xs = np.arange(-hx, hx + 1e-9, step_mm)
+    Ys = np.arange(-hy, hy + 1e-9, step_mm)
+    out = np.empty(Xs.size * Ys.size * hs.size)
+    _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, 150.0 ** 2, out)
+    order = np.argsort(out)
+    cands = []
+    for k in order:
+        ih = k % hs.size
+        ij = k // hs.size
+        p = (Xs[ij // Ys.size], Ys[ij % Ys.size], hs[ih])
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 500 or
+               abs(math.remainder(p[2] - q[2], 2 * math.pi)) > math.radians(10) for q, _ in cands):
+            cands.append((p, float(out[k]) / x.size))
+        if len(cands) >= top:
+            break
+    return cands
+
+
+def symmetric_poses(pose, field: Field, tol_mm=1.0):
+    """Poses that the field's symmetry makes indistinguishable from ``pose``
+    (the 180-degree rotation about the centre, for a symmetric field)."""
+    X, Y, h = pose
+    rot = (-X, -Y, math.remainder(h + math.pi, 2 * math.pi))
+    pts = field.sample_centre_points(200.0)
+    d = field.distance_to_lines(-pts[:, 0], -pts[:, 1])
+    return [rot] if np.all(d < tol_mm) else []
+
+
+# ---------------------------------------------------------------------------
+# The joint fit
+# ---------------------------------------------------------------------------
+
+class _Problem:
+    def __init__(self, base, frames: list[Frame], field: Field, params, lens_weight=True):
+        self.base = base
+        self.frames = frames
+        self.field = field
+        self.keys = [k for k, _, _ in params]
+        self.sig = np.array([s for _, s, _ in params])
+        self.theta0 = np.array([float(base.get(k)) for k in self.keys])
+        self.nf = len(frames)
+        R = base.mirror.rim_radius_mm
+        a = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+        self._rim_cos, self._rim_sin = R * np.cos(a), R * np.sin(a)
+        self._rim_sag = float(base.profile().sag(R))
+        self.c_px = 8.0
+        self.max_range_mm = 6000.0
+        self.fix_params = False
+        self.use_lens = lens_weight
+        self._lens_start = None
+
+    # z = [theta (normalised), per frame: x/1000, y/1000, heading]
+    def unpack(self, z):
+        theta = self.theta0 + self.sig * z[:len(self.keys)]
+        poses = []
+        for f in range(self.nf):
+            q = z[len(self.keys) + 3 * f: len(self.keys) + 3 * f + 3]
+            p0 = self.frames[f].pose0
+            poses.append((p0[0] + 1000 * q[0], p0[1] + 1000 * q[1], p0[2] + q[2]))
+        return theta, poses
+
+    def calib_of(self, theta):
+        return self.base.with_values(dict(zip(self.keys, theta)), validate=False)
+
+    def residuals(self, z):
+        theta, poses = self.unpack(z)
+        calib = self.calib_of(theta)
+        g = trace.Geometry(calib, exact_lens=True)
+        out = []
+        c = self.c_px
+        for fr, pose in zip(self.frames, poses):
+            x, y, st = trace.ground_from_pixel(g, fr.u_px, fr.v_px)
+            X, Y = field_from_robot(pose, x, y)
+            d = self.field.distance_to_lines(X, Y)
+            e = d / fr.res_mm_per_px
+            far = np.hypot(x, y) > self.max_range_mm
+            e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
+            r = c * e / np.sqrt(c * c + e * e)
+            # pixels beyond the stage's range count as a constant: no pull
+            r = np.where(far, c, r)
+            out.append(r / math.sqrt(max(fr.u_px.size, 1) / 1000.0))
+            if fr.rim is not None:
+                out.append(self._rim_residual(g, calib, fr.rim))
+            if fr.lens is not None and self.use_lens:
+                (lu, lv), self._lens_start = analysis.lens_centre_in_image(
+                    g, start=self._lens_start, return_start=True)
+                out.append(np.array([lu - fr.lens[0], lv - fr.lens[1]]) / LENS_SIGMA_PX)
+        out.append(z[:len(self.keys)])   # the priors
+        return np.concatenate(out)
+
+    def _rim_residual(self, g, calib, rim):
+        mcx, mcz = calib.mirror.axis_offset_mm
+        R = calib.mirror.rim_radius_mm
+        pts = np.c_[mcx + self._rim_cos, np.full(self._rim_cos.size, calib.mirror.apex_height_mm + float(g.profile.sag(R))),
+                    mcz + self._rim_sin]
+        u, v = trace.pixel_from_camera_point(g, pts)
+        cu, cv, r = analysis.fit_circle(u, v)
+        return np.array([cu - rim[0], cv - rim[1], r - rim[2]]) / RIM_SIGMA_PX
+
+    def line_errors_mm(self, z):
+        theta, poses = self.unpack(z)
+        calib = self.calib_of(theta)
+        out = []
+        for fr, pose in zip(self.frames, poses):
+            x, y, st = trace.ground_from_pixel(calib, fr.u_px, fr.v_px)
+            X, Y = field_from_robot(pose, x, y)
+            out.append((self.field.distance_to_lines(X, Y), np.hypot(x, y), np.arctan2(y, x)))
+        return out
+
+
+def _solve(prob: _Problem, z, stages, free_mask=None, max_nfev=60):
+    n = z.size
+    free = np.ones(n, bool) if free_mask is None else free_mask
+    for c_px, rng in stages:
+        prob.c_px, prob.max_range_mm = c_px, rng
+
+        def fun(zf):
+            zz = z.copy()
+            zz[free] = zf
+            return prob.residuals(zz)
+
+        last = (c_px, rng) == stages[-1]
+        tol = 1e-10 if last else 1e-4
+        sol = least_squares(fun, z[free], method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=max_nfev,
+                            xtol=tol, ftol=tol)
+        z = z.copy()
+        z[free] = sol.x
+        prob.stages = getattr(prob, "stages", []) + [(c_px, rng, int(sol.nfev), int(sol.njev or 0), int(sol.status),
+                                                      float(sol.cost))]
+        prob.nfev = getattr(prob, "nfev", 0) + sol.nfev
+        prob.njev = getattr(prob, "njev", 0) + (sol.njev or 0)
+    return z, sol
+
+
+def fit_field(base, frames: list[Frame], field: Field, params=FIT_PARAMS, progress=None) -> FitResult:
+    """Fit calibration parameters and poses to line pixels of one or more
+    frames.  ``base`` is the starting calibration (the automatic mode's)."""
+    with threads_for(0):   # thousands of small evaluations: one thread
+        return _fit_field(base, frames, field, params, progress)
+
+
+def _fit_field(base, frames, field, params, progress):
+    t0 = time.perf_counter()
+    prob = _Problem(base, frames, field, params)
+    npar = len(prob.keys)
+    z = np.zeros(npar + 3 * len(frames))
+    timings = {}
+    # 1. poses alone, near points, a wide cost
+    pose_mask = np.zeros(z.size, bool)
+    pose_mask[npar:] = True
+    if progress:
+        progress("fitting the pose", 0.45)
+    z, _ = _solve(prob, z, [(8.0, 4000.0)], pose_mask, max_nfev=40)
+    timings["pose_ms"] = (time.perf_counter() - t0) * 1000
+    # 2. everything, coarse to fine
+    if progress:
+        progress("fitting the calibration", 0.6)
+    z, sol = _solve(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=100)
+    timings["fit_ms"] = (time.perf_counter() - t0) * 1000 - timings["pose_ms"]
+    timings["evaluations"] = prob.nfev
+    timings["jacobians"] = prob.njev
+    timings["stages"] = prob.stages
+    theta, poses = prob.unpack(z)
+    calib = base.with_values(dict(zip(prob.keys, theta)))
+    # uncertainty: covariance of the normalised parameters from the Jacobian
+    J = sol.jac
+    free = np.ones(z.size, bool)
+    try:
+        cov = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.linalg.pinv(J.T @ J)
+    # scale by the residual spread of the line terms (robust: median-based)
+    errs = prob.line_errors_mm(z)
+    rows = []
+    for i, (k, s, unit) in enumerate(params):
+        post = float(math.sqrt(max(cov[i, i], 0.0))) * s
+        rows.append({"key": k, "unit": unit, "start": float(prob.theta0[i]), "value": float(theta[i]),
+                     "sigma": post, "prior_sigma": s, "determined": bool(post < 0.5 * s)})
+    held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
+    amb = [symmetric_poses(p, field) for p in poses]
+    cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)])))}
+    del free
+    return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
+                     cost_px=cost, residuals_mm=[e[0] for e in errs], ranges_mm=[e[1] for e in errs],
+                     azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
+                     n_points=[int(f.u_px.size) for f in frames])
+
+
+# ---------------------------------------------------------------------------
+# From images
+# ---------------------------------------------------------------------------
+
+def prepare_frame(image, calib, mask, field: Field, rim=None, lens=None, max_points=2000, seed=0,
+                  pose_hint=None) -> tuple[Frame, LinePixels]:
+    """Detect line pixels in one frame and find its starting pose."""
+    lines = detect_line_pixels(image, mask)
+    if len(lines) < 30:
+        raise ValueError(f"only {len(lines)} field-line pixels found: is there a field in view?")
+    rng = np.random.default_rng(seed)
+    if len(lines) > max_points:
+        # balance near and far: keep far pixels (few, precious) preferentially
+        keep = np.sort(rng.choice(len(lines), max_points, replace=False))
+        lines_fit = lines.subset(keep)
+    else:
+        lines_fit = lines
+    from .distance_map import compute_map
+
+    dmap = compute_map(calib)
+    ui = np.clip(np.rint(lines_fit.u_px).astype(int), 0, dmap.shape[1] - 1)
+    vi = np.clip(np.rint(lines_fit.v_px).astype(int), 0, dmap.shape[0] - 1)
+    res = dmap.resolution_mm_per_px[vi, ui].astype(float)
+    ok = np.isfinite(res) & (dmap.status[vi, ui] == 0)
+    lines_fit = lines_fit.subset(np.nonzero(ok)[0])
+    res = np.maximum(res[ok], 2.0)
+    if pose_hint is not None:
+        cands = [(tuple(pose_hint), 0.0)]
+    else:
+        cands = search_pose(calib, lines_fit, field)
+        if not cands:
+            raise ValueError("no pose on the field explains the line pixels")
+    fr = Frame(u_px=lines_fit.u_px, v_px=lines_fit.v_px, res_mm_per_px=res, pose0=np.array(cands[0][0]),
+               rim=rim, lens=lens, candidates=cands)
+    return fr, lines
+
+
+def calibrate_from_frames(base, images, masks, field: Field, rims=None, lenses=None, progress=None,
+                          pose_hints=None, candidates_to_try=3) -> tuple[FitResult, list]:
+    """Everything after the features: line pixels, pose search, the fit.
+    Several frames (different poses) are fitted jointly."""
+    frames, all_lines = [], []
+    n = len(images)
+    for i, img in enumerate(images):
+        if progress:
+            progress(f"line pixels and pose, frame {i + 1}/{n}", 0.2 + 0.2 * i / max(n, 1))
+        fr, ln = prepare_frame(img, base, masks[i], field, rim=(rims[i] if rims else None),
+                               lens=(lenses[i] if lenses else None),
+                               pose_hint=(pose_hints[i] if pose_hints else None))
+        frames.append(fr)
+        all_lines.append(ln)
+    best = None
+    # try the best few pose candidates of the first frame (the others keep
+    # their best): the basin of the joint fit is the pose's
+    tried = frames[0].candidates[:candidates_to_try] if frames[0].candidates else [(frames[0].pose0, 0)]
+    for cand, _ in tried:
+        frames[0].pose0 = np.array(cand)
+        res = fit_field(base, frames, field, progress=progress)
+        if best is None or res.cost_px["median_px"] < best.cost_px["median_px"]:
+            best = res
+        if res.cost_px["median_px"] < 0.6:
+            break
+    return best, all_lines
+
+
+def map_error_by_distance(calib_est, truth_x, truth_y, truth_status, radii_mm=(1000, 2000, 3000, 5000),
+                          band=0.1):
+    """Distance-map error of a calibration against a true map.
+
+    For the valid true pixels whose true range lies within ``band`` of each
+    radius: median and 95th percentile of the ground-position error (mm),
+    and the resolution there (median mm/px of the true map's neighbourhood
+    is not stored; the estimated map's is used)."""
+    from .distance_map import compute_map
+
+    m = compute_map(calib_est)
+    r_true = np.hypot(truth_x, truth_y)
+    ok = (truth_status == 0) & (m.status == 0)
+    err = np.hypot(m.x_mm - truth_x, m.y_mm - truth_y)
+    rows = []
+    for R in radii_mm:
+        sel = ok & (np.abs(r_true - R) <= band * R)
+        e = err[sel]
+        res = m.resolution_mm_per_px[sel]
+        rows.append({"r_mm": R, "count": int(e.size),
+                     "median_mm": float(np.median(e)) if e.size else math.nan,
+                     "p95_mm": float(np.percentile(e, 95)) if e.size else math.nan,
+                     "resolution_mm_per_px": float(np.median(res)) if e.size else math.nan})
+    return rows
