@@ -677,8 +677,8 @@ def summary_text(fit: LensFit, truth_cmp: dict | None = None) -> str:
               f"  RMS reprojection    {fit.rms_px:8.4f} px               {fit.opencv['rms_px']:8.4f} px",
               f"  focal length        {v['htf']:8.4f} mm (htf)         {fit.opencv['fx_mm']:8.4f} mm (fx * su),"
               f" fy * sv {fit.opencv['fy_mm']:.4f} mm",
-              f"  principal point     ({cu:.2f}, {cv_:.2f}) px        ({fit.opencv['cx_px']:.2f}, "
-              f"{fit.opencv['cy_px']:.2f}) px" + (" (u mirrored)" if fit.calib.camera.flip_horizontal else ""),
+              f"  principal point     ({cu:.2f}, {cv_:.2f}) px        ({_cv_u(fit.opencv['cx_px'], fit.calib):.2f}, "
+              f"{fit.opencv['cy_px']:.2f}) px",
               f"  distortion          k = {', '.join(f'{k:.3g}' for k in fit.calib.lens.radial_correction)}"
               f"       k1 k2 p1 p2 k3 = {', '.join(f'{k:.3g}' for k in fit.opencv['dist'][:5])}",
               "", "fitted parameters (1 sigma from the Jacobian at the solution):"]
@@ -689,6 +689,13 @@ def summary_text(fit: LensFit, truth_cmp: dict | None = None) -> str:
     for k, d in fit.degeneracy.items():
         lines.append(f"  if {k} were freed: correlation with htf {d['corr_with_htf']:+.6f}, sigma(htf) "
                      f"{d['sigma_htf_mm']:.2g} -> {d['sigma_htf_if_free_mm']:.2g} mm")
+    if len(fit.k_free) > 1:
+        sd = np.sqrt(np.diag(fit.cov_k))
+        corr = fit.cov_k / np.outer(sd, sd)
+        pairs = [f"k{a}-k{b} {corr[i, j]:+.3f}" for i, a in enumerate(fit.k_free)
+                 for j, b in enumerate(fit.k_free) if j > i]
+        lines.append("  correlation of the fitted coefficients: " + ", ".join(pairs)
+                     + " (C(theta) itself is known better than each coefficient)")
     th = fit.theta_max_rad
     lines += ["", f"C(theta) over the mirror's angles (0 to {math.degrees(th):.2f} deg): "
                   f"C(theta_max) = {lens_mod.correction_rad(th, fit.calib.lens.radial_correction):.3g} "

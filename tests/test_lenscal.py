@@ -157,6 +157,26 @@ def test_six_mm_lens_returns_its_coefficients(tmp_path):
     assert k @ np.linalg.solve(fit.cov_k, k) < 4.0 ** 2
 
 
+def test_flipped_offset_spun_sensor(tmp_path):
+    """A camera that flips its frames, with its image centre 0.1 / -0.08 mm
+    off the lens axis and the sensor spun 3 degrees: the fit (OpenCV's
+    initial poses taken through the mirrored frame) returns the offset."""
+    true = calib_mod.reference().with_values({
+        "camera.flip_horizontal": True, "camera.ccd_offset_mm": [0.1, -0.08], "camera.focal_mm": 4.7,
+        "camera.ccd_rotation_deg": [3.0, 0.0, 0.0], "lens.radial_correction": [0, 0, 0.0015, 0.003]})
+    images, truth = cb.render_set(true, SPEC, 8, seed=2)
+    cb.write_set(tmp_path, images, truth)
+    base = calib_mod.reference().with_values({"camera.flip_horizontal": True, "camera.ccd_rotation_deg": [3.0, 0.0, 0.0]})
+    dets = lc.detect_images(lc.image_paths([str(tmp_path)]), SPEC, base.image_size)
+    fit = lc.calibrate_lens(base, SPEC, dets)
+    cmp = lc.compare_with_truth(fit, truth)
+    assert abs(cmp["focal_error_pct"]) < 0.5 and cmp["C_max_abs_error_rad"] < 1e-4 and cmp["rms_px"] < 0.1
+    assert np.hypot(*cmp["principal_point_error_px"]) < 1.0
+    # OpenCV's principal point, mapped back from the mirrored frame, agrees
+    su = base.camera.pixel_pitch_mm[0]
+    assert abs((639 - fit.opencv["cx_px"]) - (319.5 - 0.1 / su)) < 1.5
+
+
 # -- commands and outputs --------------------------------------------------
 
 def test_lens_command_writes_calibration_and_report(ref_boards, tmp_path, capsys):

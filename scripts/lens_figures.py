@@ -1,0 +1,102 @@
+"""Pictures and accuracy table of docs/lens.md.
+
+    python scripts/lens_figures.py               # figures + table, seeds 0-4
+    python scripts/lens_figures.py --seeds 0     # quicker
+
+For each lens (the reference 4 mm lens and the chapter's 6 mm lens) and
+each seed: render 15 boards (8x5 inner corners, 2.5 mm squares, default
+noise, blur and supersampling) with catamap.chessboard, detect and fit them
+with catamap.lenscal exactly as ``catamap lens`` does, compare with the
+renderer's truth, and print one markdown table row.  Seed 0's fits give
+docs/lens_*.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from catamap import calib as calib_mod
+from catamap import chessboard as cb
+from catamap import lenscal as lc
+from catamap.fileio import write_png
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+SPEC = cb.BoardSpec(8, 5, 2.5)
+
+
+def montage(images, cols=5, scale=0.25):
+    small = [cv2.resize(im, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for im in images]
+    h, w = small[0].shape
+    rows = math.ceil(len(small) / cols)
+    out = np.full((rows * (h + 4), cols * (w + 4)), 255, np.uint8)
+    for k, im in enumerate(small):
+        r, c = divmod(k, cols)
+        out[r * (h + 4):r * (h + 4) + h, c * (w + 4):c * (w + 4) + w] = im
+    return out
+
+
+def run(lens_name, seed, folder, count=15):
+    calib = cb.builtin_or_load(lens_name)
+    t0 = time.perf_counter()
+    images, truth = cb.render_set(calib, SPEC, count, seed=seed)
+    t_render = time.perf_counter() - t0
+    cb.write_set(folder, images, truth)
+    t0 = time.perf_counter()
+    dets = lc.detect_images(lc.image_paths([str(folder)]), SPEC, calib.image_size)
+    # the fit never sees the truth: its base is the reference robot whatever the lens
+    fit = lc.calibrate_lens(calib_mod.reference(), SPEC, dets)
+    t_fit = time.perf_counter() - t0
+    cmp = lc.compare_with_truth(fit, truth)
+    return images, truth, fit, cmp, t_render, t_fit
+
+
+def main(argv):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds (default 0-4)")
+    ap.add_argument("--no-figures", action="store_true")
+    args = ap.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    print("| lens | seed | focal error | OpenCV focal error | sigma(htf) | max C error (rad) | C at theta_max | "
+          "RMS (px) | OpenCV RMS (px) | principal point error (px) | corner error (px) | fit (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    worst = {}
+    for lens_name in ("reference", "6mm"):
+        for seed in seeds:
+            with tempfile.TemporaryDirectory() as tmp:
+                images, truth, fit, cmp, t_render, t_fit = run(lens_name, seed, Path(tmp))
+            c = cmp
+            print(f"| {lens_name} | {seed} | {c['focal_error_pct']:+.3f} % | {c['focal_opencv_error_pct']:+.3f} % | "
+                  f"{100 * fit.sigma['htf'] / c['focal_true_mm']:.3f} % | {c['C_max_abs_error_rad']:.1e} | "
+                  f"{c['C_true_at_theta_max_rad']:.1e} | {c['rms_px']:.4f} | {c['rms_opencv_px']:.4f} | "
+                  f"({c['principal_point_error_px'][0]:+.2f}, {c['principal_point_error_px'][1]:+.2f}) | "
+                  f"{c['detector_rms_px']:.4f} | {fit.timing['fit_s']:.2f} |", flush=True)
+            w = worst.setdefault(lens_name, [0.0, 0.0, 0.0])
+            w[0] = max(w[0], abs(c["focal_error_pct"]))
+            w[1] = max(w[1], c["C_max_abs_error_rad"])
+            w[2] = max(w[2], c["rms_px"])
+            if seed == seeds[0] and not args.no_figures:
+                tk = truth["calibration"]["lens"]["radial_correction"]
+                tag = "" if lens_name == "reference" else "_6mm"
+                write_png(DOCS / f"lens_correction{tag}.png", lc.correction_png(fit, tk))
+                if lens_name == "reference":
+                    write_png(DOCS / "lens_boards.png", montage(images))
+                    write_png(DOCS / "lens_coverage.png", lc.coverage_png(fit))
+                    write_png(DOCS / "lens_residuals.png", lc.residuals_png(fit))
+                print(f"<!-- {lens_name} seed {seed}: k fitted {c['k_fit'][2]:.5f}, {c['k_fit'][3]:.5f} "
+                      f"+- {fit.sigma['k2']:.5f}, {fit.sigma['k3']:.5f}; true {c['k_true'][2]}, {c['k_true'][3]}; "
+                      f"render {t_render:.1f} s -->")
+    for k, (f, C, r) in worst.items():
+        print(f"\nworst over seeds, {k}: focal {f:.3f} %, C {C:.1e} rad, RMS {r:.4f} px")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
