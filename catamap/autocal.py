@@ -56,6 +56,7 @@ TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 # finite-difference steps for the keys above (mm, degrees)
 _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5, "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
           "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
+DEBUG = False
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
 
@@ -374,11 +375,12 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
             f_hi = fine[hi] + 0.05 * (df[hi] - half) / (df[hi] - df[hi + 1])
             front = float(((f_lo + f_hi) / 2) % 360.0)
             # the flat (or the notch's bottom) is a straight edge square to
-            # the front: the normal of a line through its middle 60 % is the
+            # the front: the normal of a line through its middle 80 % is the
             # front's direction.  Its face looks forward, away from the
             # mirror, so no side face of the robot widens it (a notch's
             # side walls do show their faces, unequally when misaligned).
-            hw = 0.3 * (f_hi - f_lo)
+            mid_walls = front
+            hw = 0.4 * (f_hi - f_lo)
             mid = np.abs((phi - front + 180.0) % 360.0 - 180.0) < hw
             if mid.sum() >= 8:
                 from .features import _fit_line
@@ -387,7 +389,13 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
                 nrm = np.array([dl[1], -dl[0]])
                 if nrm @ np.array([math.cos(math.radians(front)), math.sin(math.radians(front))]) < 0:
                     nrm = -nrm
-                front = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
+                front_line = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
+                if DEBUG:
+                    print("front: walls", mid_walls, "line", front_line)
+                # the walls' midpoint leans towards the wall whose face shows,
+                # the short line is noisy: their mean is better than either
+                # (measured on rendered robots, docs/features.md)
+                front = float(front_line + 0.5 * ((mid_walls - front_line + 180.0) % 360.0 - 180.0)) % 360.0
     near = np.abs((phi - front + 180.0) % 360.0 - 180.0) < 3.0
     front_mm = float(np.median(rr[near])) if near.any() else rad
     return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": rms, "front_deg": front, "front_mm": front_mm,
