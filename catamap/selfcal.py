@@ -471,3 +471,124 @@ def map_error_by_distance(calib_est, truth_x, truth_y, truth_status, radii_mm=(1
                      "p95_mm": float(np.percentile(e, 95)) if e.size else math.nan,
                      "resolution_mm_per_px": float(np.median(res)) if e.size else math.nan})
     return rows
+
+
+# ---------------------------------------------------------------------------
+# The automatic mode's hook (catamap.autocal.calibrate(..., field_model=...))
+# ---------------------------------------------------------------------------
+
+def _mask_from(features, calib):
+    from .autocal import features_dict
+    from .features import mask_from_features
+
+    return mask_from_features(calib.image_size, features_dict(features))
+
+
+def residual_tables(res: FitResult, frame: int = 0):
+    """Residual line distances (mm, and in px via the resolution) binned by
+    range and by azimuth (robot frame)."""
+    d = res.residuals_mm[frame]
+    r = res.ranges_mm[frame]
+    a = np.degrees(res.azimuth_rad[frame]) % 360
+    by_r = []
+    for lo, hi in ((0, 1000), (1000, 2000), (2000, 3000), (3000, 5000), (5000, 8000)):
+        s = (r >= lo) & (r < hi)
+        if s.sum():
+            by_r.append([f"{lo / 1000:.0f}-{hi / 1000:.0f} m", int(s.sum()), float(np.median(d[s])),
+                         float(np.percentile(d[s], 90))])
+    by_a = []
+    for k in range(8):
+        s = (a >= 45 * k) & (a < 45 * (k + 1)) & (r < 5000)
+        if s.sum():
+            by_a.append([f"{45 * k}-{45 * (k + 1)} deg", int(s.sum()), float(np.median(d[s])),
+                         float(np.percentile(d[s], 90))])
+    return by_r, by_a
+
+
+def report_section(res: FitResult, image, start_calib, field: Field) -> str:
+    """HTML of the field-line fit for the automatic mode's report: the
+    bird's-eye view and the grid before and after, the residuals by distance
+    and by azimuth, and the parameters found with their uncertainties."""
+    from .report import Report
+
+    rep = Report("")
+    rep.parts = []
+    pose = res.poses[0]
+    rep.paragraph(f"Pose on the field {field.name}: x {pose[0]:.0f} mm, y {pose[1]:.0f} mm, heading "
+                  f"{math.degrees(pose[2]):.1f} deg, from {res.n_points[0]} line pixels; median residual "
+                  f"{res.cost_px['median_px']:.2f} px.  Fit {res.timings_ms.get('fit_ms', 0):.0f} ms.")
+    if res.ambiguous_poses and res.ambiguous_poses[0]:
+        q = res.ambiguous_poses[0][0]
+        rep.paragraph(f"The field's symmetry makes the pose ({q[0]:.0f}, {q[1]:.0f}) mm, "
+                      f"{math.degrees(q[2]):.1f} deg equally good; the calibration is the same for both.")
+    try:
+        from .views import birdseye, draw_scale_bar_and_robot, flatten, grid_overlay
+
+        for title, c in (("before the fit", start_calib), ("after the fit", res.calib)):
+            be = flatten(birdseye(image, c, mm_per_px=15.0, extent_mm=9000.0))
+            gr = grid_overlay(image, c, field=field, pose=pose)
+            rep.image(np.concatenate([gr, _fit_height(be, gr.shape[0])], axis=1),
+                      f"grid and field lines on the image, and bird's-eye view, {title}")
+    except ImportError:
+        rep.paragraph("(views not available: no pictures)")
+    by_r, by_a = residual_tables(res)
+    rep.paragraph("Line residuals (distance of each mapped line pixel to the nearest line centre):")
+    rep.table(["range", "pixels", "median mm", "90th pct mm"], by_r)
+    rep.table(["azimuth", "pixels", "median mm", "90th pct mm"], by_a)
+    rows = [[p["key"], p["start"], p["value"], p["sigma"], p["prior_sigma"],
+             "determined" if p["determined"] else "held near its prior"] for p in res.params]
+    rep.paragraph("Parameters (uncertainty: 1 sigma from the Jacobian; 'determined' where it is below half the "
+                  "prior spread):")
+    rep.table(["key", "start", "fitted", "sigma", "prior sigma", "the image"], rows)
+    rep.paragraph("Held: " + ", ".join(f"{h['key']} = {h['value']}" for h in res.held)
+                  + " (a single frame cannot separate them from the pose; the body gives them).")
+    return "\n".join(rep.parts)
+
+
+def _fit_height(img, h):
+    import cv2
+
+    if img.shape[0] == h:
+        return img
+    w = int(round(img.shape[1] * h / img.shape[0]))
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def refine(image, calib, features, field: Field, progress=None, pose_hint=None):
+    """Refine an automatic-mode calibration by the field-line fit.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 RGB frame
+    calib : the automatic mode's calibration (features -> parameters)
+    features : catamap.features.Features of the frame
+    field : catamap.field.Field
+    progress : callable(step, fraction), optional
+
+    Returns
+    -------
+    (Calibration, (title, html)) : the fitted calibration and a report
+    section.  The fit result is kept as ``refine.last`` for callers that
+    want the numbers.
+    """
+    mask = _mask_from(features, calib)
+    rim = features.rim
+    rim_c = (float(rim["center_px"][0]), float(rim["center_px"][1]), float(rim["radius_px"]))
+    lens = features.lens
+    lens_c = (float(lens["center_px"][0]), float(lens["center_px"][1])) if lens else None
+    res, _ = calibrate_from_frames(calib, [image], [mask], field, rims=[rim_c], lenses=[lens_c],
+                                   progress=progress, pose_hints=[pose_hint] if pose_hint else None)
+    refine.last = res
+    out = res.calib
+    import dataclasses
+
+    extra = dict(out.extra)
+    extra["field_fit"] = {
+        "field": field.name,
+        "pose_mm_deg": [round(res.poses[0][0], 1), round(res.poses[0][1], 1), round(math.degrees(res.poses[0][2]), 3)],
+        "median_residual_px": round(res.cost_px["median_px"], 4),
+        "parameters": {p["key"]: {"value": round(p["value"], 6), "sigma": round(p["sigma"], 6),
+                                  "determined": p["determined"]} for p in res.params},
+    }
+    out = dataclasses.replace(out, extra=extra)
+    return out, ("Field-line fit", report_section(res, image, calib, field))
