@@ -453,7 +453,18 @@ def _circular_median(x: np.ndarray, half: int) -> np.ndarray:
     return median_filter(x, size=2 * half + 1, mode="wrap")
 
 
-def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6, n_rays: int = 1440) -> dict:
+def lens_is_bright(planes_enc: np.ndarray, lens: dict) -> bool:
+    """Whether the lens blob is brighter than its surroundings (the white lens
+    body of the chapter's robot) rather than darker (a camera hole, or the
+    robot's own dark top filling the mirror's centre)."""
+    c, r = lens["center_px"], lens["radius_px"]
+    s_in, ok_in = polar(planes_enc[:1], c, np.linspace(0.1 * r, 0.6 * r, 6), np.arange(0, 360, 10.0))
+    s_out, ok_out = polar(planes_enc[:1], c, np.linspace(1.2 * r, 1.6 * r, 6), np.arange(0, 360, 10.0))
+    return float(np.median(s_in[0][ok_in])) > float(np.median(s_out[0][ok_out]))
+
+
+def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6, n_rays: int = 1440,
+              radius_range_px=None) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -479,9 +490,13 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6,
     # two passes: from the lens centre, then from the centre of the circle
     # through that outline (the front feature rejected as outliers), so the
     # rays meet both sides of a notch alike
+    if radius_range_px is not None:
+        r1 = radius_range_px[1]
     centre = lc
     for _ in range(2):
         r0 = 1.3 * lens["radius_px"] + 2 + math.hypot(centre[0] - lc[0], centre[1] - lc[1])
+        if radius_range_px is not None:
+            r0 = radius_range_px[0]
         ang, rr, peak, ok, _ = _ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=0.4)
         rr = np.where(ok, rr, np.nan)
         if np.isnan(rr).mean() > 0.5:
@@ -863,7 +878,16 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
         try:
             # encoded values: a dark body against the carpet is a weak edge
             # in linear light beside the white lines
-            bd = find_body(pe, rim, lens)
+            if lens_is_bright(pe, lens):
+                bd = find_body(pe, rim, lens)
+                lens = dict(lens, visible=True)
+            else:
+                # no white lens: the dark blob at the centre is the robot's
+                # own top (or the camera hole); its outline is the body's
+                bd = find_body(pe, rim, lens, radius_range_px=(3.0, 1.6 * lens["radius_px"]))
+                lens = dict(lens, visible=False)
+                notes.append("no white lens body at the mirror's centre: the dark central blob is taken "
+                             "as the robot's outline; the lens centre is that blob's centre")
         except NoMirrorError as exc:
             notes.append(str(exc))
     pts = []
@@ -871,8 +895,9 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
         inner = bd["radius_px"] * 1.1 if bd else lens["radius_px"] * 2
         coarse = find_posts(pe, rim, inner)
         Ys = smooth(pl[:1], 0.7)[0]
+        inner_refine = max(inner, 0.25 * rim["radius_px"])  # clear of the centre's clutter
         for p in coarse:
-            q = refine_post(Ys, rim, p, inner, lens["center_px"])
+            q = refine_post(Ys, rim, p, inner_refine, lens["center_px"])
             pts.append(q if q is not None else p)
     return Features((W, H), rim, lens, bd, pts, notes)
 
@@ -922,6 +947,16 @@ def overlay(image: np.ndarray, feats, mask: np.ndarray | None = None) -> np.ndar
         cv2.arrowedLine(out, P(bu, bv), P(bu + L * math.cos(h), bv - L * math.sin(h)), (255, 0, 0), 2,
                         cv2.LINE_AA, 4, 0.2)
     for p in d.get("posts") or []:
+        if "left_edge_px" in p and "top_px" in p:
+            top = np.asarray(p["top_px"])
+            for key in ("left_edge_px", "right_edge_px"):
+                x0, y0, dx, dy = p[key]
+                t0 = (top - np.array([x0, y0])) @ np.array([dx, dy])
+                a = np.array([x0, y0]) + t0 * np.array([dx, dy])
+                b = a + 1.2 * R * np.array([dx, dy])
+                cv2.line(out, P(*a), P(*b), (255, 0, 255), 1, cv2.LINE_AA, 4)
+            cv2.circle(out, P(*top), int(round(p["half_width_px"] * S)), (255, 0, 255), 1, cv2.LINE_AA, 4)
+            continue
         for a in (p["angle_deg"] - p["width_deg"] / 2, p["angle_deg"] + p["width_deg"] / 2):
             t = math.radians(a)
             cv2.line(out, P(cu + 0.2 * R * math.cos(t), cv - 0.2 * R * math.sin(t)),
