@@ -537,3 +537,155 @@ def test_grid_curves_smooth_and_exact(knocked):
         # bounds the distance to the curve by half that spacing
         gap = np.median(np.hypot(*np.diff(ref, axis=0).T))
         assert d.max() < 0.05 + 0.5 * gap, (kind_value, d.max(), gap)
+
+
+# ---------------------------------------------------------------------------
+# On the renderer's images, against its truth
+# ---------------------------------------------------------------------------
+
+RINGS_FIELD = """field: 1
+name: rings
+length_mm: 9000
+width_mm: 9000
+line_width_mm: 125
+border_mm: 1000
+circles:
+  - {center_mm: [0, 0], outer_radius_mm: 1062.5}   # centre-line radius 1 m
+  - {center_mm: [0, 0], outer_radius_mm: 2062.5}   # 2 m
+"""
+
+
+@pytest.fixture(scope="module")
+def rendered_knocked():
+    render = pytest.importorskip("catamap.render")
+    image, truth = render.render("knocked", "knocked")
+    return image, truth
+
+
+@pytest.fixture(scope="module")
+def rendered_rings(tmp_path_factory):
+    render = pytest.importorskip("catamap.render")
+    from catamap.scene import loads_scene
+
+    d = tmp_path_factory.mktemp("rings")
+    (d / "rings.yaml").write_text(RINGS_FIELD)
+    scene = loads_scene(f"scene: 1\nname: rings\ncalibration: knocked\nfield: {d / 'rings.yaml'}\n"
+                        "pose: {x_mm: 0, y_mm: 0, heading_deg: 0}\nseed: 3\n", "<rings scene>")
+    return render.render("knocked", scene)
+
+
+def luminance(rgb):
+    return np.asarray(rgb)[..., :3].astype(np.float32).mean(axis=-1)
+
+
+def line_offsets_px(view, mm, points, r_max):
+    """Across-line offset (output px) of the brightness centroid from each
+    truth line-centre point (robot frame) whose neighbourhood is a straight
+    piece of line, fully in view: the centroid of the baseline-subtracted
+    brightness along the line's normal, +-14 px."""
+    from scipy.spatial import cKDTree
+
+    lum = luminance(view)
+    alpha = view[..., 3]
+    tree = cKDTree(points)
+    s = np.arange(-20, 20.5, 0.5)
+    offs, radii = [], []
+    for p in points:
+        r = math.hypot(*p)
+        if r > r_max:
+            continue
+        nb = points[tree.query_ball_point(p, 150.0)]
+        if len(nb) < 5:
+            continue
+        q = nb - nb.mean(axis=0)
+        ev, evec = np.linalg.eigh(q.T @ q)
+        if ev[0] > 0.02 * ev[1]:  # a crossing or a tight bend: no single normal
+            continue
+        n = np.array([-evec[1, 1], evec[0, 1]])
+        g = p[None] + (s * mm)[:, None] * n[None]
+        col, row = views.output_pixel_from_ground(g[:, 0], g[:, 1], view.shape[0], mm)
+        col, row = col.astype(np.float32)[None], row.astype(np.float32)[None]
+        a = cv2.remap(alpha, col, row, cv2.INTER_NEAREST, borderValue=0)[0]
+        if (a < 255).any():  # masked (posts, body) or out of view
+            continue
+        w = cv2.remap(lum, col, row, cv2.INTER_LINEAR)[0]
+        wt = np.clip(w - np.median(np.r_[w[:10], w[-10:]]), 0, None)
+        wt[np.abs(s) > 14] = 0
+        if wt.sum() > 0:
+            offs.append((wt * s).sum() / wt.sum())
+            radii.append(r)
+    return np.array(offs), np.array(radii)
+
+
+def test_rendered_line_centres_within_one_output_pixel(rendered_knocked, knocked, reference):
+    image, truth = rendered_knocked
+    assert calib_mod.loads(truth["calibration_yaml"]) == knocked
+    mm = 10.0
+    view = views.birdseye(image, knocked, mm, 6000.0, mask=truth["mask"])
+    pts = np.asarray(truth["line_points_robot_mm"], float)
+    offs, radii = line_offsets_px(view, mm, pts, r_max=2500.0)
+    assert offs.size > 150
+    assert np.abs(offs).max() < 1.0, np.abs(offs).max()
+    # every visible truth point within 3 m shows line colour within 1 px
+    lum = luminance(view)
+    carpet = np.median(lum[view[..., 3] == 255])
+    near = np.hypot(pts[:, 0], pts[:, 1]) < 3000.0
+    c, r = views.output_pixel_from_ground(pts[near, 0], pts[near, 1], view.shape[0], mm)
+    ci, ri = np.rint(c).astype(int), np.rint(r).astype(int)
+    shown = view[ri, ci, 3] == 255
+    best = np.max([lum[ri + dr, ci + dc] for dr in (-1, 0, 1) for dc in (-1, 0, 1)], axis=0)
+    assert shown.sum() > 300
+    assert (best[shown] > carpet + 60).mean() > 0.99
+    # the uncorrected calibration misplaces them by several pixels
+    wrong = views.birdseye(image, reference, mm, 6000.0, mask=truth["mask"])
+    woffs, _ = line_offsets_px(wrong, mm, pts, r_max=2500.0)
+    assert np.percentile(np.abs(woffs), 90) > 3.0
+
+
+def test_rendered_centre_circle_round(rendered_knocked, knocked):
+    from catamap.field import load_field, robot_from_field
+
+    image, truth = rendered_knocked
+    field = load_field(str(truth["field_name"]))
+    (cx, cy, R, _, _), = [a for a in field.arcs if abs(a[4] - a[3] - 2 * math.pi) < 1e-9 and a[2] > 1500]
+    pose = truth["pose"]
+    xc, yc = (float(v) for v in robot_from_field(pose, cx, cy))
+    mm = 10.0
+    view = views.birdseye(image, knocked, mm, 6000.0, mask=truth["mask"])
+    lum = luminance(view)
+    carpet = np.median(lum[view[..., 3] == 255])
+    rows, cols = np.nonzero((lum > carpet + 0.5 * (230 - carpet)) & (view[..., 3] == 255))
+    x, y = views.ground_from_output_pixel(cols, rows, view.shape[0], mm)
+    near = np.abs(np.hypot(x - xc, y - yc) - R) < 120
+    # away from the halfway line that crosses the circle
+    X, Y = (np.asarray(a) for a in __import__("catamap.field", fromlist=["field_from_robot"])
+            .field_from_robot(pose, x, y))
+    near &= np.abs(X) > 300
+    assert near.sum() > 1500
+    fx, fy, fr = fit_circle(x[near], y[near])
+    assert abs(fr - R) < mm, (fr, R)
+    assert math.hypot(fx - xc, fy - yc) < mm
+
+
+def test_grid_1m_circle_over_rendered_1m_ring(rendered_rings, knocked, reference):
+    image, truth = rendered_rings
+    lum = luminance(image)
+    mask = truth["mask"]
+
+    def on_ring(calib):
+        (cur,) = views.grid_curves(calib, spacing_mm=0, circles_mm=(1000.0,))
+        ok = np.isfinite(cur.u) & (cur.u > 1) & (cur.u < 638) & (cur.v > 1) & (cur.v < 478)
+        u, v = cur.u[ok], cur.v[ok]
+        ok2 = mask[np.rint(v).astype(int), np.rint(u).astype(int)] == 1  # posts hide the ring
+        s = cv2.remap(lum, u[ok2].astype(np.float32)[None], v[ok2].astype(np.float32)[None], cv2.INTER_LINEAR)[0]
+        carpet = np.median(lum[mask == 1])
+        return (s > carpet + 0.5 * (225 - carpet)).mean(), ok2.sum()
+
+    frac, n = on_ring(knocked)
+    assert n > 120 and frac > 0.98, frac  # 157 points every 40 mm, a few behind posts
+    # the drawn pixels too (the overlay itself, not only its points)
+    drawn = drawn_mask(knocked, spacing_mm=0, circles_mm=(1000.0,)) & (mask == 1)
+    carpet = np.median(lum[mask == 1])
+    assert (lum[drawn] > carpet + 0.3 * (225 - carpet)).mean() > 0.95
+    wrong, _ = on_ring(reference)
+    assert wrong < 0.7, wrong
