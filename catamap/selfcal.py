@@ -592,3 +592,189 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None):
     }
     out = dataclasses.replace(out, extra=extra)
     return out, ("Field-line fit", report_section(res, image, calib, field))
+
+
+# ---------------------------------------------------------------------------
+# Measured floor points (the chapter's validation, calibration mats)
+# ---------------------------------------------------------------------------
+
+POINT_PARAMS = FIT_PARAMS + (
+    ("camera.ccd_rotation_deg[0]", 2.5, "deg"),
+    ("robot.center_offset_mm[0]", 10.0, "mm"),
+    ("robot.center_offset_mm[1]", 10.0, "mm"),
+)
+
+
+def read_points(path) -> np.ndarray:
+    """A POINTS.csv: rows ``u, v, x_mm, y_mm`` (a header line is allowed;
+    ``#`` starts a comment).  Returns (N, 4) float64; errors name the file
+    and the line."""
+    from pathlib import Path
+
+    from .fileio import InputError
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read as text ({exc})") from None
+    rows = []
+    for n, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = [p.strip() for p in line.replace(";", ",").split(",")]
+        if len(parts) == 1:
+            parts = line.split()
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            if not rows and n == 1 or (not rows and any(c.isalpha() for c in line)):
+                continue  # a header
+            raise InputError(f"{path}: line {n}: expected four numbers u, v, x_mm, y_mm, got {line!r}") from None
+        if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+            raise InputError(f"{path}: line {n}: expected four finite numbers u, v, x_mm, y_mm, got {line!r}")
+        rows.append(vals)
+    if not rows:
+        raise InputError(f"{path}: no points (expected rows u, v, x_mm, y_mm)")
+    return np.array(rows)
+
+
+def check_points(calib, points: np.ndarray, bins_mm=(0, 1500, 2500, 4000, 6000, 1e9)) -> dict:
+    """Errors of a calibration at measured floor points.
+
+    Returns per point (u, v, measured x/y, mapped x/y, error mm, resolution
+    mm/px there, error in px) and a table by measured distance with the
+    resolution and the chapter's figures."""
+    from .distance_map import compute_map
+
+    u, v, xm, ym = points.T
+    x, y, st = trace.ground_from_pixel(calib, u, v)
+    err = np.hypot(x - xm, y - ym)
+    m = compute_map(calib)
+    ui = np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)
+    vi = np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1)
+    res = m.resolution_mm_per_px[vi, ui].astype(float)
+    r = np.hypot(xm, ym)
+    rows = []
+    for lo, hi in zip(bins_mm[:-1], bins_mm[1:]):
+        s = (r >= lo) & (r < hi) & (st == 0)
+        if not s.any():
+            continue
+        claim = analysis.CHAPTER_ERROR_MM
+        near = min(claim, key=lambda R: abs(R - np.median(r[s])))
+        rows.append({"range": f"{lo / 1000:g}-{hi / 1000:g} m" if hi < 1e8 else f"> {lo / 1000:g} m",
+                     "count": int(s.sum()), "median_mm": float(np.median(err[s])), "max_mm": float(err[s].max()),
+                     "resolution_mm_per_px": float(np.median(res[s])),
+                     "within_2_resolution": float(np.mean(err[s] < 2 * res[s])),
+                     "chapter_mm": f"+-{claim[near]:.0f} at {near / 1000:.0f} m"})
+    return {"u": u, "v": v, "x_mm": x, "y_mm": y, "status": st, "error_mm": err, "resolution": res,
+            "table": rows}
+
+
+def fit_points(base, points: np.ndarray, params=POINT_PARAMS) -> dict:
+    """Fit the calibration to measured floor points (u, v, x_mm, y_mm).
+
+    The residual of each point is its mapped position's error in the
+    robot frame divided by the local resolution (so every point counts in
+    image pixels), with a soft-L1 loss; the priors of :data:`POINT_PARAMS`
+    regularise what the points cannot separate.  Points in the robot frame
+    also fix the sensor spin and the robot centre, which the field fit
+    cannot."""
+    u, v, xm, ym = points.T
+    keys = [k for k, _, _ in params]
+    sig = np.array([s for _, s, _ in params])
+    th0 = np.array([float(base.get(k)) for k in keys])
+    from .distance_map import compute_map
+
+    m = compute_map(base)
+    ui = np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)
+    vi = np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1)
+    res = np.nan_to_num(m.resolution_mm_per_px[vi, ui].astype(float), nan=50.0)
+    res = np.maximum(res, 2.0)
+
+    def fun(z):
+        c = base.with_values(dict(zip(keys, th0 + sig * z)), validate=False)
+        x, y, st = trace.ground_from_pixel(trace.Geometry(c, exact_lens=True), u, v)
+        ex = np.where(st == 0, (x - xm) / res, 50.0)
+        ey = np.where(st == 0, (y - ym) / res, 50.0)
+        return np.concatenate([ex, ey, z])
+
+    with threads_for(0):
+        sol = least_squares(fun, np.zeros(len(keys)), method="trf", loss="soft_l1", f_scale=2.0,
+                            diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=200)
+    theta = th0 + sig * sol.x
+    calib = base.with_values(dict(zip(keys, theta)))
+    cov = np.linalg.pinv(sol.jac.T @ sol.jac)
+    rows = [{"key": k, "unit": un, "start": float(a), "value": float(b),
+             "sigma": float(math.sqrt(max(cov[i, i], 0)) * s), "prior_sigma": s,
+             "determined": bool(math.sqrt(max(cov[i, i], 0)) < 0.5)}
+            for i, ((k, s, un), a, b) in enumerate(zip(params, th0, theta))]
+    return {"calib": calib, "params": rows, "cost": float(sol.cost)}
+
+
+def rings_field(radii_mm, line_width_mm=125.0) -> Field:
+    """A calibration mat of concentric rings (centre-line radii, mm) as a
+    field model, so that the field fit serves the mat as it is."""
+    radii = np.asarray(radii_mm, float)
+    arcs = np.c_[np.zeros_like(radii), np.zeros_like(radii), radii, np.zeros_like(radii),
+                 np.full_like(radii, 2 * math.pi)]
+    ext = 2 * radii.max() + 1000
+    return Field(name="rings", length_mm=ext, width_mm=ext, line_width_mm=line_width_mm, border_mm=0.0,
+                 arcs=arcs, source="<rings>")
+
+
+def fit_rings(image, base, radii_mm, mask=None, rim=None, lens=None, progress=None) -> FitResult:
+    """Calibrate from an image of a ring mat centred (roughly) on the robot:
+    the robot's offset from the rings' centre is fitted with the rest (the
+    heading is meaningless for circles and stays 0)."""
+    fld = rings_field(radii_mm)
+    fr, _ = prepare_frame(image, base, mask, fld, rim=rim, lens=lens, pose_hint=(0.0, 0.0, 0.0))
+    return fit_field(base, [fr], fld, progress=progress)
+
+
+def drift(calib, images, masks, field: Field, progress=None) -> dict:
+    """Has a robot's calibration moved (a knock)?  From ordinary match
+    frames: each frame's line pixels are fitted with the pose alone under
+    the stored calibration, then the calibration is refitted jointly over
+    all frames.  The verdict compares the residuals and the parameter
+    changes with their uncertainties."""
+    frames = []
+    before = []
+    for i, (img, mk) in enumerate(zip(images, masks)):
+        if progress:
+            progress(f"frame {i + 1}/{len(images)}", i / max(len(images), 1))
+        fr, _ = prepare_frame(img, calib, mk, field)
+        frames.append(fr)
+    with threads_for(0):
+        prob = _Problem(calib, frames, field, FIT_PARAMS)
+        npar = len(prob.keys)
+        z = np.zeros(npar + 3 * len(frames))
+        mask = np.zeros(z.size, bool)
+        mask[npar:] = True
+        z, _ = _solve(prob, z, [(8.0, 4000.0), (2.0, 6000.0), (1.0, 6000.0)], mask, max_nfev=60)
+        errs = prob.line_errors_mm(z)
+        for (d, r, _), fr in zip(errs, frames):
+            before.append(float(np.median(d / fr.res_mm_per_px)))
+        for fr, k in zip(frames, range(len(frames))):
+            q = z[npar + 3 * k: npar + 3 * k + 3]
+            fr.pose0 = np.array([fr.pose0[0] + 1000 * q[0], fr.pose0[1] + 1000 * q[1], fr.pose0[2] + q[2]])
+    res = fit_field(calib, frames, field, progress=progress)
+    after = [float(np.median(d / fr.res_mm_per_px)) for d, fr in zip(res.residuals_mm, frames)]
+    moved = [p for p in res.params if abs(p["value"] - p["start"]) > 3 * max(p["sigma"], 1e-12) and p["determined"]]
+    # the map's change: how far ground points move at 1, 2, 3 m
+    from .distance_map import compute_map
+
+    m0, m1 = compute_map(calib), compute_map(res.calib)
+    ok = m0.valid & m1.valid
+    shift = np.hypot(m0.x_mm - m1.x_mm, m0.y_mm - m1.y_mm)
+    change = {}
+    for R in (1000, 2000, 3000):
+        s = ok & (np.abs(m0.r_mm - R) < 0.05 * R)
+        change[R] = float(np.median(shift[s])) if s.any() else math.nan
+    res_1m = m0.resolution_at(1000.0)["median"]
+    verdict = bool(np.median(before) > 1.5 * max(np.median(after), 0.05) and change[1000] > 0.5 * res_1m)
+    return {"moved": verdict, "residual_before_px": before, "residual_after_px": after,
+            "changed_params": moved, "map_shift_mm": change, "refit": res}

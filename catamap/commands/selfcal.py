@@ -1,0 +1,151 @@
+"""Field fit and floor-point commands: check, fit-points, rings, drift."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .. import calib as calib_mod, selfcal
+from ..fileio import read_image, write_text_atomic
+
+
+def register(sub) -> None:
+    p = sub.add_parser("check", help="errors of a calibration at measured floor points (POINTS.csv: u, v, x_mm, y_mm)")
+    p.add_argument("calib")
+    p.add_argument("points", help="CSV rows u, v, x_mm, y_mm (robot frame, measured on the floor)")
+    p.add_argument("--json", action="store_true", help="the table as JSON lines")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("fit-points", help="fit the calibration to measured floor points")
+    p.add_argument("calib")
+    p.add_argument("points")
+    p.add_argument("-o", "--output", required=True, help="OUT.yaml")
+    p.set_defaults(func=cmd_fit_points)
+
+    p = sub.add_parser("rings", help="calibrate from an image of a mat of concentric rings around the robot")
+    p.add_argument("image")
+    p.add_argument("calib", help="the starting calibration")
+    p.add_argument("--radii-mm", default="1000,1500,2000,2500,3000,4000,5000",
+                   help="ring centre-line radii, comma-separated (default %(default)s)")
+    p.add_argument("-o", "--output", required=True, help="OUT.yaml")
+    p.set_defaults(func=cmd_rings)
+
+    p = sub.add_parser("drift", help="has the calibration moved? (from ordinary match frames)")
+    p.add_argument("calib")
+    p.add_argument("images", nargs="+")
+    p.add_argument("--field", default="msl2023", help="field model (default %(default)s)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_drift)
+
+
+def cmd_check(args):
+    calib = calib_mod.load(args.calib)
+    pts = selfcal.read_points(args.points)
+    out = selfcal.check_points(calib, pts)
+    if args.json:
+        for row in out["table"]:
+            print(json.dumps(row))
+        return
+    print(f"{len(pts)} points, calibration {args.calib}")
+    print(f"{'range':>10} {'points':>6} {'median mm':>10} {'max mm':>8} {'res mm/px':>10} {'< 2 res':>8}  chapter")
+    for r in out["table"]:
+        print(f"{r['range']:>10} {r['count']:>6} {r['median_mm']:>10.1f} {r['max_mm']:>8.1f} "
+              f"{r['resolution_mm_per_px']:>10.1f} {100 * r['within_2_resolution']:>7.0f}%  {r['chapter_mm']}")
+    bad = int((out["status"] != 0).sum())
+    if bad:
+        print(f"{bad} points fall on pixels with no ground point (status != 0)")
+
+
+def _param_table(rows):
+    for p in rows:
+        flag = "determined" if p["determined"] else "near prior"
+        print(f"  {p['key']:<30} {p['start']:>10.4f} -> {p['value']:>10.4f} +- {p['sigma']:.4f} {p['unit']:<4} {flag}")
+
+
+def cmd_fit_points(args):
+    calib = calib_mod.load(args.calib)
+    pts = selfcal.read_points(args.points)
+    if len(pts) < 6:
+        from ..cli import CommandError
+
+        raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
+    before = selfcal.check_points(calib, pts)
+    out = selfcal.fit_points(calib, pts)
+    after = selfcal.check_points(out["calib"], pts)
+    print(f"median error {np.median(before['error_mm']):.1f} mm -> {np.median(after['error_mm']):.1f} mm "
+          f"over {len(pts)} points")
+    _param_table(out["params"])
+    write_text_atomic(args.output, out["calib"].to_yaml())
+    print(f"wrote {args.output}")
+
+
+def cmd_rings(args):
+    from ..cli import CommandError
+
+    calib = calib_mod.load(args.calib)
+    try:
+        radii = [float(r) for r in args.radii_mm.split(",")]
+    except ValueError:
+        raise CommandError(f"--radii-mm: expected comma-separated numbers, got {args.radii_mm!r}") from None
+    img = read_image(args.image, expected_size=calib.image_size)
+    feats, mask = _features(args.image, img, calib)
+    rim = (feats.rim["center_px"][0], feats.rim["center_px"][1], feats.rim["radius_px"])
+    try:
+        res = selfcal.fit_rings(img, calib, radii, mask=mask, rim=rim)
+    except ValueError as exc:
+        raise CommandError(f"{args.image}: {exc}") from None
+    p = res.poses[0]
+    print(f"rings centre at ({p[0]:.0f}, {p[1]:.0f}) mm from the robot; median residual "
+          f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
+    _param_table(res.params)
+    write_text_atomic(args.output, res.calib.to_yaml())
+    print(f"wrote {args.output}")
+
+
+def _features(path, img, calib):
+    from ..cli import CommandError
+    from ..features import NoMirrorError
+
+    try:
+        from ..autocal import features_dict
+        from ..features import find_features, mask_from_features
+    except ImportError:
+        return None, None
+    try:
+        feats = find_features(img, calib)
+    except NoMirrorError as exc:
+        raise CommandError(f"{path}: {exc}") from None
+    return feats, mask_from_features(calib.image_size, features_dict(feats))
+
+
+def cmd_drift(args):
+    from ..cli import CommandError
+    from ..field import load_field
+
+    calib = calib_mod.load(args.calib)
+    field = load_field(args.field)
+    imgs, masks = [], []
+    for path in args.images:
+        img = read_image(path, expected_size=calib.image_size)
+        _, mask = _features(path, img, calib)
+        imgs.append(img)
+        masks.append(mask)
+    try:
+        out = selfcal.drift(calib, imgs, masks, field)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.json:
+        print(json.dumps({"moved": out["moved"], "residual_before_px": out["residual_before_px"],
+                          "residual_after_px": out["residual_after_px"],
+                          "map_shift_mm": {str(k): v for k, v in out["map_shift_mm"].items()},
+                          "changed": [p["key"] for p in out["changed_params"]]}))
+        return
+    print("calibration has MOVED" if out["moved"] else "calibration holds")
+    for path, b, a in zip(args.images, out["residual_before_px"], out["residual_after_px"]):
+        print(f"  {path}: median line residual {b:.2f} px with the stored calibration, {a:.2f} px refitted")
+    print("  a refit would move ground points by (median) " +
+          ", ".join(f"{v:.0f} mm at {k / 1000:.0f} m" for k, v in out["map_shift_mm"].items() if math.isfinite(v)))
+    for p in out["changed_params"]:
+        print(f"  changed: {p['key']} {p['start']:.4f} -> {p['value']:.4f} +- {p['sigma']:.4f} {p['unit']}")
