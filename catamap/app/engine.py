@@ -108,15 +108,43 @@ def calib_from_doc(doc, source: str = "<page>") -> calib_mod.Calibration:
     return calib_mod.from_dict(doc, source)
 
 
-def _curve_points(u, v, decimals: int = 2) -> list:
-    """Polyline as a flat list [u0, v0, u1, v1, ...] with None for breaks."""
-    out = []
-    for a, b in zip(np.asarray(u, float).ravel(), np.asarray(v, float).ravel()):
-        if math.isfinite(a) and math.isfinite(b) and abs(a) < 1e5 and abs(b) < 1e5:
-            out += [round(float(a), decimals), round(float(b), decimals)]
-        else:
-            out += [None, None]
-    return out
+class _Curves:
+    """Polylines packed into one float32 block: (u, v) pairs, NaN at breaks.
+    :meth:`add` returns ``[first point, number of points]`` for the header."""
+
+    def __init__(self):
+        self.parts = []
+        self.n = 0
+
+    def add(self, u, v) -> list:
+        uv = np.stack([np.asarray(u, np.float64).ravel(), np.asarray(v, np.float64).ravel()], axis=1)
+        # off-frame points may lie far out: the page clips at the canvas anyway
+        uv[~np.all(np.isfinite(uv) & (np.abs(uv) < 1e5), axis=1)] = np.nan
+        self.parts.append(uv.astype(np.float32))
+        ref = [self.n, int(uv.shape[0])]
+        self.n += uv.shape[0]
+        return ref
+
+    def data(self) -> bytes:
+        return np.concatenate(self.parts).tobytes() if self.parts else b""
+
+
+def rim_and_lens_in_image(calib, n: int = 180):
+    """The mirror rim circle and the mirror apex (where the camera sees its
+    lens) projected into the image, in one call of the tracer's camera
+    projection (as analysis.rim_in_image and lens_centre_in_image do).
+
+    Returns (n, 2) rim pixels and the (2,) lens-centre pixel."""
+    prof = calib.profile()
+    R = calib.mirror.rim_radius_mm
+    mcx, mcz = calib.mirror.axis_offset_mm
+    mtf = calib.mirror.apex_height_mm
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.c_[mcx + R * np.cos(a), np.full(n, mtf + prof.sag(R)), mcz + R * np.sin(a)]
+    pts = np.vstack([pts, [mcx, mtf, mcz]])
+    u, v = trace.pixel_from_camera_point(calib, pts)
+    uv = np.c_[u, v]
+    return uv[:-1], uv[-1]
 
 
 class _LRU(OrderedDict):
@@ -202,6 +230,7 @@ class Engine:
         self.images_lock = threading.Lock()
         self.views = _LRU(6)
         self.features_cache = _LRU(8)
+        self.maps = _LRU(4)
         self.jobs: dict[str, Job] = {}
         self.notes: list[str] = []
         self.scene_pose = None
@@ -258,10 +287,11 @@ class Engine:
         """Everything the page redraws after a parameter change.
 
         Returns the JSON header (overlays, sizes, timings) and the binary
-        blocks: ``birdseye`` (N x N x 4 RGBA uint8), ``x_mm`` and ``y_mm``
-        (H x W float32, NaN where the status is not 0) and ``status``
-        (H x W uint8): the trace of every pixel centre, i.e. exactly
-        ``catamap trace`` for integer pixels, rounded to float32.
+        blocks: ``birdseye`` (N x N x 4 RGBA uint8) and ``curves`` (float32
+        (u, v) pairs of every overlay polyline, NaN at breaks; the header
+        gives each overlay's [first point, count]).  ``opts``: mm_per_px,
+        extent_mm, draft, grid_spacing_mm, grid_circles_mm, grid_step_mm,
+        field, pose_x_mm, pose_y_mm, pose_heading_deg.
         """
         calib = calib_from_doc(doc)
         opts = dict(opts or {})
@@ -273,34 +303,34 @@ class Engine:
         timings = {}
         W, H = calib.image_size
         notes = []
+        draft = bool(opts.get("draft", False))
         image = self.image(iid)["image"]
         if image.shape[:2] != (H, W):
             notes.append(f"the image is {image.shape[1]} x {image.shape[0]} px but camera.image_size_px is "
                          f"[{W}, {H}]: the views use a blank frame")
             image = np.full((H, W, 3), 64, np.uint8)
-        U, V = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        x, y, st = trace.ground_from_pixel(calib, U, V)
-        timings["map_ms"] = (time.perf_counter() - t0) * 1e3
-        blocks = [("x_mm", x.astype(np.float32).tobytes()), ("y_mm", y.astype(np.float32).tobytes()),
-                  ("status", st.astype(np.uint8).tobytes())]
-        header = {"width": W, "height": H, "notes": notes, "overlays": {}}
+        blocks = []
+        header = {"width": W, "height": H, "notes": notes, "draft": draft, "overlays": {}}
+        curves = _Curves()
         t1 = time.perf_counter()
-        rim = analysis.rim_in_image(calib)
-        lu, lv = analysis.lens_centre_in_image(calib)
-        header["overlays"]["rim"] = {"center_px": [float(rim["center_px"][0]), float(rim["center_px"][1])],
-                                      "radius_px": float(rim["radius_px"]),
-                                      "points": _curve_points(np.r_[rim["u"][::4], rim["u"][:1]],
-                                                              np.r_[rim["v"][::4], rim["v"][:1]])}
-        header["overlays"]["lens"] = {"center_px": [lu, lv]}
+        rim_uv, lens_uv = rim_and_lens_in_image(calib)
+        cu, cv, r = analysis.fit_circle(rim_uv[:, 0], rim_uv[:, 1])
+        header["overlays"]["rim"] = {"center_px": [cu, cv], "radius_px": r,
+                                      "curve": curves.add(np.r_[rim_uv[:, 0], rim_uv[:1, 0]],
+                                                          np.r_[rim_uv[:, 1], rim_uv[:1, 1]])}
+        header["overlays"]["lens"] = {"center_px": [float(lens_uv[0]), float(lens_uv[1])]}
         timings["rim_ms"] = (time.perf_counter() - t1) * 1e3
         views, why = self.modules["views"]
         mm_per_px = float(opts.get("mm_per_px", 10.0))
         extent = float(opts.get("extent_mm", 6000.0))
         header["birdseye"] = {"available": views is not None, "reason": why,
                               "mm_per_px": mm_per_px, "extent_mm": extent}
+        # draft (while a slider is dragged): a coarser remap table (nodes every
+        # 8 output px instead of 4) and grid curves sampled every 40 mm, not 20
+        step = 40.0 if draft else float(opts.get("grid_step_mm", 20.0))
         if views is not None:
             t2 = time.perf_counter()
-            table = views.birdseye_table(calib, mm_per_px, extent)
+            table = views.birdseye_table(calib, mm_per_px, extent, coarse=8 if draft else 4)
             be = views.birdseye(image, calib, table=table)
             timings["birdseye_ms"] = (time.perf_counter() - t2) * 1e3
             header["birdseye"]["size"] = int(be.shape[0])
@@ -308,34 +338,67 @@ class Engine:
             t3 = time.perf_counter()
             spacing = float(opts.get("grid_spacing_mm", 500.0))
             circles = tuple(float(c) for c in opts.get("grid_circles_mm", (1000.0, 2000.0)))
-            step = float(opts.get("grid_step_mm", 20.0))
             grid = views.grid_curves(calib, spacing, circles, extent, step_mm=step)
             header["overlays"]["grid"] = [{"kind": c.kind, "value_mm": c.value_mm, "label": c.label,
-                                           "label_px": c.label_px, "points": _curve_points(c.u, c.v)}
+                                           "label_px": c.label_px, "curve": curves.add(c.u, c.v)}
                                           for c in grid]
             timings["grid_ms"] = (time.perf_counter() - t3) * 1e3
             fld = opts.get("field")
             if fld:
                 t4 = time.perf_counter()
-                header["overlays"]["field"] = self._field_overlay(views, calib, fld, opts, extent, step)
+                header["overlays"]["field"] = self._field_overlay(views, calib, fld, opts, extent, step, curves)
                 timings["field_ms"] = (time.perf_counter() - t4) * 1e3
+        blocks.append(("curves", curves.data()))
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         header["timings"] = {k: round(v, 1) for k, v in timings.items()}
         return header, blocks
 
-    def _field_overlay(self, views, calib, name, opts, extent, step):
+    def ground_map(self, doc) -> tuple[dict, list[tuple[str, bytes]]]:
+        """The ground point of every pixel centre, for the readout: blocks
+        ``x_mm``, ``y_mm`` (H x W float32, NaN where the status is not 0) and
+        ``status`` (H x W uint8) -- exactly ``catamap trace`` of the integer
+        pixels (catamap.trace.ground_from_pixel), rounded to float32.  Kept
+        out of :meth:`update` so that dragging a slider redraws the views
+        without waiting for it."""
+        calib = calib_from_doc(doc)
+
+        def make():
+            t0 = time.perf_counter()
+            W, H = calib.image_size
+            U, V = self._pixel_grid(W, H)
+            x, y, st = trace.ground_from_pixel(calib, U, V)
+            blocks = [("x_mm", x.astype(np.float32).tobytes()), ("y_mm", y.astype(np.float32).tobytes()),
+                      ("status", st.astype(np.uint8).tobytes())]
+            return {"width": W, "height": H, "timings": {"map_ms": round((time.perf_counter() - t0) * 1e3, 1)}}, blocks
+
+        return self.maps.get_or(calib.to_yaml(), make)
+
+    _GRIDS: dict = {}
+
+    @classmethod
+    def _pixel_grid(cls, W, H):
+        g = cls._GRIDS.get((W, H))
+        if g is None:
+            g = cls._GRIDS[(W, H)] = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        return g
+
+    def _field_overlay(self, views, calib, name, opts, extent, step, curves):
         field_mod, why = self.modules["field"]
         if field_mod is None:
             return {"error": why}
-        fld = field_mod.load_field(name)
+        fld = self._field(field_mod, name)
         pose = (float(opts.get("pose_x_mm", 0.0)), float(opts.get("pose_y_mm", 0.0)),
                 math.radians(float(opts.get("pose_heading_deg", 0.0))))
-        curves = views.grid_curves(calib, None, (), extent, field=fld, pose=pose, step_mm=step)
+        lines = views.grid_curves(calib, None, (), extent, field=fld, pose=pose, step_mm=step)
         # the same centre-lines in the robot frame, for the bird's-eye view
-        ground = []
-        for c in views._field_curves(fld, pose, step):
-            ground.append(_curve_points(c[2], c[3], 1))
-        return {"image": [_curve_points(c.u, c.v) for c in curves], "ground": ground}
+        ground = [curves.add(c[2], c[3]) for c in views._field_curves(fld, pose, step)]
+        return {"image": [curves.add(c.u, c.v) for c in lines], "ground": ground}
+
+    def _field(self, field_mod, name):
+        cache = self.__dict__.setdefault("_fields", {})
+        if name not in cache:
+            cache[name] = field_mod.load_field(name)
+        return cache[name]
 
     # -- pointer queries -----------------------------------------------------
     @staticmethod

@@ -14,8 +14,11 @@ Routes (JSON in and out unless said otherwise; errors are
     POST /api/params            {calib} -> slider specs for that document
     POST /api/update            {calib, image, options} -> binary: "CMAP",
                                 uint32 header length, JSON header, then the
-                                blocks it lists (bird's-eye RGBA, x_mm, y_mm
-                                float32, status uint8; see Engine.update)
+                                blocks it lists (bird's-eye RGBA, overlay
+                                curves; see Engine.update)
+    POST /api/map               {calib} -> the same binary layout: x_mm, y_mm
+                                float32 and status uint8 of every pixel
+                                centre (see Engine.ground_map)
     POST /api/trace             {calib, points: [[u, v], ...]} -> the same
                                 objects as ``catamap trace CALIB U V --json``
     POST /api/project           {calib, points: [[x, y], ...]}
@@ -295,7 +298,7 @@ def make_handler(app: App):
         do_HEAD = do_GET
 
         def do_POST(self):
-            self._dispatch([("/api/update", self.post_update), ("/api/trace", self.post_trace),
+            self._dispatch([("/api/update", self.post_update), ("/api/trace", self.post_trace), ("/api/map", self.post_map),
                             ("/api/project", self.post_project), ("/api/upload", self.post_upload),
                             ("/api/features", self.post_features), ("/api/job", self.post_job),
                             ("/api/parse", self.post_parse), ("/api/open", self.post_open),
@@ -331,6 +334,10 @@ def make_handler(app: App):
         def post_update(self, _):
             req = self._json_body()
             header, blocks = app.engine.update(req.get("calib"), req.get("image", ""), req.get("options") or {})
+            self._send(200, pack_update(header, blocks), "application/octet-stream")
+
+        def post_map(self, _):
+            header, blocks = app.engine.ground_map(self._json_body().get("calib"))
             self._send(200, pack_update(header, blocks), "application/octet-stream")
 
         def post_trace(self, _):
@@ -408,3 +415,11 @@ def make_server(app: App, host: str = "127.0.0.1", port: int = 8765) -> Threadin
 def address(server) -> str:
     host, port = server.server_address[:2]
     return f"http://{host}:{port}/"
+
+
+def start_in_thread(app: App, host: str = "127.0.0.1", port: int = 0):
+    """Serve ``app`` from a daemon thread (tests, screenshots).  Returns the
+    server; ``server.shutdown(); server.server_close()`` stops it."""
+    server = make_server(app, host, port)
+    threading.Thread(target=server.serve_forever, name="catamap-app", daemon=True).start()
+    return server

@@ -141,9 +141,9 @@ function buildParams() {
         num.value = p.kind === "int" ? v : v.toFixed(d);
         num.classList.remove("bad");
         setKey(S.doc, p.key, v);
-        changed();
+        changed(true);
       });
-      slider.addEventListener("change", () => commitDrag());
+      slider.addEventListener("change", () => { commitDrag(); changed(false); });
       num.addEventListener("change", () => {
         const v = parse(num.value);
         if (!isFinite(v) || num.value.trim() === "") { num.classList.add("bad"); say(`${p.key}: expected a number`, "error"); return; }
@@ -248,7 +248,9 @@ function options() {
   return o;
 }
 
-function changed() {
+function changed(draft) {
+  // draft: a slider being dragged (coarser views); anything else asks for full ones
+  if (!draft) S.wantFull = true;
   if (S.changeStart === null) S.changeStart = performance.now();
   if (S.inflight) { S.dirty = true; return; }
   sendUpdate();
@@ -259,14 +261,23 @@ async function sendUpdate() {
   S.dirty = false;
   const started = S.changeStart;
   S.changeStart = null;
+  const draft = !S.wantFull;
+  S.wantFull = false;
   let ok = false;
+  const tSend = performance.now();
+  let tBody = tSend, tDrawn = tSend;
   try {
-    const res = await api("/api/update", {calib: S.doc, image: S.image.id, options: options()}, {raw: true});
+    const res = await api("/api/update", {calib: S.doc, image: S.image.id, options: Object.assign(options(), {draft})}, {raw: true});
     const buf = await res.arrayBuffer();
+    tBody = performance.now();
     S.view = unpack(buf);
     drawAll();
+    tDrawn = performance.now();
     ok = true;
-    say(S.view.notes.length ? S.view.notes.join("; ") : "", S.view.notes.length ? "error" : "");
+    // the server's notes (e.g. image and calibration sizes differ) replace
+    // older notes, never other messages
+    if (S.view.notes.length) { say(S.view.notes.join("; "), "error"); S.notesShown = true; }
+    else if (S.notesShown) { say(""); S.notesShown = false; }
   } catch (e) {
     say(e.message, "error");
   }
@@ -275,16 +286,35 @@ async function sendUpdate() {
     // the views are painted at the next frame: that is "redrawn"
     requestAnimationFrame(() => {
       const ms = performance.now() - (started === null ? performance.now() : started);
-      S.latencies.push(ms);
+      // wait: queued behind the previous update; fetch: request + server + transfer
+      S.latencies.push({ms, draft, server_ms: S.view.timings.total_ms, wait_ms: tSend - (started === null ? tSend : started),
+                        fetch_ms: tBody - tSend, draw_ms: tDrawn - tBody});
       S.updates += 1;
       const t = S.view.timings;
-      $("timing").textContent = `last change -> redrawn views: ${ms.toFixed(0)} ms (server ${fmt(t.total_ms, 0)} ms: ` +
+      $("timing").textContent = `last change -> redrawn views: ${ms.toFixed(0)} ms${draft ? " (draft)" : ""} (server ${fmt(t.total_ms, 0)} ms: ` +
         `map ${fmt(t.map_ms, 0)}, bird's-eye ${fmt(t.birdseye_ms, 0)}, grid ${fmt(t.grid_ms, 0)})`;
       refreshPins();
       refreshHover();
     });
   }
   if (S.dirty) { if (S.changeStart === null) S.changeStart = started; sendUpdate(); }
+  else if (ok && !draft) fetchMap();
+}
+
+// the traced ground point of every pixel, for the readout; fetched once the
+// views are up to date (not while a slider is dragged)
+async function fetchMap() {
+  const key = JSON.stringify(S.doc);
+  if ((S.map && S.map.key === key) || S.mapInflight) return;
+  S.mapInflight = true;
+  try {
+    const res = await api("/api/map", {calib: S.doc}, {raw: true});
+    const m = unpack(await res.arrayBuffer());
+    S.map = {key, width: m.width, height: m.height, x_mm: m.data.x_mm, y_mm: m.data.y_mm, status: m.data.status};
+  } catch (e) { say(e.message, "error"); }
+  S.mapInflight = false;
+  if (JSON.stringify(S.doc) !== key && !S.inflight) fetchMap();
+  refreshHover();
 }
 
 function unpack(buf) {
@@ -297,7 +327,8 @@ function unpack(buf) {
   const blocks = {};
   for (const b of header.blocks) {
     const off = base + b.offset;
-    if (b.name === "x_mm" || b.name === "y_mm") blocks[b.name] = new Float32Array(buf, off, b.bytes / 4);
+    if (b.name === "x_mm" || b.name === "y_mm" || b.name === "curves") blocks[b.name] = new Float32Array(buf, off, b.bytes / 4);
+    else if (b.name === "status") blocks[b.name] = new Uint8Array(buf, off, b.bytes);
     else blocks[b.name] = new Uint8ClampedArray(buf, off, b.bytes);
   }
   header.data = blocks;
@@ -314,14 +345,19 @@ function drawAll() {
   drawBirdseye();
 }
 
+function curve(ref) {
+  // a polyline of the update's packed float32 block: [first point, count]
+  return S.view.data.curves.subarray(2 * ref[0], 2 * (ref[0] + ref[1]));
+}
+
 function polyline(ctx, pts, close) {
-  // pts: flat [u0, v0, u1, v1, ...] with nulls for breaks; pixel centres at
-  // whole numbers, canvas pixel i covers [i, i+1): shift by half a pixel
+  // pts: flat [u0, v0, u1, v1, ...] with NaN (or null) for breaks; pixel
+  // centres at whole numbers, canvas pixel i covers [i, i+1): shift by half
   ctx.beginPath();
   let pen = false;
   for (let i = 0; i < pts.length; i += 2) {
     const a = pts[i], b = pts[i + 1];
-    if (a === null || b === null) { pen = false; continue; }
+    if (a === null || b === null || a !== a || b !== b) { pen = false; continue; }
     if (pen) ctx.lineTo(a + 0.5, b + 0.5); else ctx.moveTo(a + 0.5, b + 0.5);
     pen = true;
   }
@@ -359,7 +395,7 @@ function drawCamera() {
     for (const c of O.grid) {
       ctx.strokeStyle = GRID_COLOURS[c.kind] || "#fff";
       ctx.lineWidth = (c.kind !== "circle" && c.value_mm === 0) ? 2 : 1;
-      polyline(ctx, c.points);
+      polyline(ctx, curve(c.curve));
       if (c.label && c.label_px) {
         ctx.fillStyle = ctx.strokeStyle;
         ctx.font = "9px sans-serif";
@@ -371,13 +407,13 @@ function drawCamera() {
   if (isOn("field") && O.field && O.field.image) {
     ctx.strokeStyle = GRID_COLOURS.field;
     ctx.lineWidth = 1.5;
-    for (const pts of O.field.image) polyline(ctx, pts);
+    for (const ref of O.field.image) polyline(ctx, curve(ref));
     ctx.lineWidth = 1;
   }
   const F = S.features;
   if (isOn("rim")) {
     ctx.strokeStyle = "rgb(60,255,60)";
-    polyline(ctx, O.rim.points);           // the rim the calibration predicts
+    polyline(ctx, curve(O.rim.curve));     // the rim the calibration predicts
     cross(ctx, O.rim.center_px, 6);
     if (F && F.rim) {                       // the rim found in the image
       ctx.setLineDash([4, 4]);
@@ -468,10 +504,10 @@ function drawBirdseye() {
   }
   if (isOn("field") && V.overlays.field && V.overlays.field.ground) {
     ctx.strokeStyle = GRID_COLOURS.field;
-    for (const pts of V.overlays.field.ground) {
-      const q = [];
+    for (const ref of V.overlays.field.ground) {
+      const pts = curve(ref), q = [];
       for (let i = 0; i < pts.length; i += 2) {
-        if (pts[i] === null) { q.push(null, null); continue; }
+        if (pts[i] !== pts[i]) { q.push(null, null); continue; }
         const p = beFromGround(pts[i], pts[i + 1]);
         q.push(p[0], p[1]);
       }
@@ -493,14 +529,35 @@ function pointerPixel(cv, ev) {
 const STATUS = {0: "valid", 1: "misses the mirror", 2: "at or above the horizon", 3: "masked", 4: "beyond the maximum range", 5: "outside the image"};
 
 function lookupPixel(u, v) {
-  // the traced map of pixel centres: exactly catamap trace for (u, v), float32
-  const V = S.view;
-  if (u < 0 || v < 0 || u >= V.width || v >= V.height) return {status: 5};
-  const i = v * V.width + u;
-  const st = V.data.status[i];
+  // the traced map of pixel centres: exactly catamap trace for (u, v), float32;
+  // null while the map of the current calibration is not here yet
+  const M = S.map;
+  if (!M || M.key !== JSON.stringify(S.doc)) return null;
+  if (u < 0 || v < 0 || u >= M.width || v >= M.height) return {status: 5};
+  const i = v * M.width + u;
+  const st = M.status[i];
   if (st !== 0) return {status: st};
-  const x = V.data.x_mm[i], y = V.data.y_mm[i];
+  const x = M.x_mm[i], y = M.y_mm[i];
   return {status: 0, x_mm: x, y_mm: y, r_mm: Math.hypot(x, y), phi_rad: Math.atan2(y, x)};
+}
+
+let traceBusy = false, traceNext = null;
+async function traceHover(u, v) {
+  // no map yet (a slider is moving): ask the tracer for this one pixel
+  if (traceBusy) { traceNext = [u, v]; return; }
+  traceBusy = true;
+  try {
+    const r = await api("/api/trace", {calib: S.doc, points: [[u, v]]});
+    if (S.hover && S.hover.view === "camera" && S.hover.u === u && S.hover.v === v) showReadout("camera", u, v, r.points[0]);
+  } catch (e) { /* the next move asks again */ }
+  traceBusy = false;
+  if (traceNext) { const q = traceNext; traceNext = null; traceHover(q[0], q[1]); }
+}
+
+function cameraReadout(u, v) {
+  const g = lookupPixel(u, v);
+  showReadout("camera", u, v, g);
+  if (g === null) { $("ro-status").textContent = "…"; traceHover(u, v); }
 }
 
 function showReadout(view, u, v, g) {
@@ -520,7 +577,7 @@ function onCameraMove(ev) {
   const [uc, vc] = pointerPixel($("camera"), ev);
   const u = Math.round(uc), v = Math.round(vc);
   S.hover = {view: "camera", u, v};
-  showReadout("camera", u, v, lookupPixel(u, v));
+  cameraReadout(u, v);
 }
 
 let projectBusy = false, projectNext = null;
@@ -552,7 +609,7 @@ function onBirdseyeMove(ev) {
 }
 
 function refreshHover() {
-  if (S.hover && S.hover.view === "camera") showReadout("camera", S.hover.u, S.hover.v, lookupPixel(S.hover.u, S.hover.v));
+  if (S.hover && S.hover.view === "camera") cameraReadout(S.hover.u, S.hover.v);
 }
 
 async function addPin(pin) {
