@@ -2,6 +2,7 @@
 
     python scripts/lens_figures.py               # figures + table, seeds 0-4
     python scripts/lens_figures.py --seeds 0     # quicker
+    python scripts/lens_figures.py --supersample-study   # detector error vs supersampling
 
 For each lens (the reference 4 mm lens and the chapter's 6 mm lens) and
 each seed: render 15 boards (8x5 inner corners, 2.5 mm squares, default
@@ -58,11 +59,34 @@ def run(lens_name, seed, folder, count=15):
     return images, truth, fit, cmp, t_render, t_fit
 
 
+def supersample_study(seed=1):
+    """Detected corners against the true ones, 15 reference-lens boards, for
+    several supersampling factors and without noise."""
+    calib = calib_mod.reference()
+    print("| supersample | noise (levels) | corner error RMS (px) | max (px) |")
+    print("|---|---|---|---|")
+    for ss, noise in ((4, 2.0), (6, 2.0), (8, 2.0), (16, 2.0), (8, 0.0)):
+        images, truth = cb.render_set(calib, SPEC, 15, seed=seed, supersample=ss, noise=noise)
+        err = []
+        for img, b in zip(images, truth["boards"]):
+            d = lc.detect_corners(img, SPEC)
+            ok = np.all(np.isfinite(d.corners), axis=1)
+            tc = np.asarray(b["corners_px"])
+            err.append(np.linalg.norm(d.corners[ok][:, None] - tc[None], axis=2).min(axis=1))
+        e = np.concatenate(err)
+        print(f"| {ss} | {noise:g} | {np.sqrt(np.mean(e ** 2)):.4f} | {e.max():.3f} |", flush=True)
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds (default 0-4)")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--supersample-study", action="store_true",
+                    help="only print the detector's corner error against supersampling")
     args = ap.parse_args(argv)
+    if args.supersample_study:
+        supersample_study()
+        return 0
     seeds = [int(s) for s in args.seeds.split(",")]
     print("| lens | seed | focal error | OpenCV focal error | sigma(htf) | max C error (rad) | C at theta_max | "
           "RMS (px) | OpenCV RMS (px) | principal point error (px) | corner error (px) | fit (s) |")
