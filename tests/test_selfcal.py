@@ -1,0 +1,126 @@
+"""Self-calibration from the field image, floor points, rings and drift,
+against the renderer's truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from catamap import calib as calib_mod, selfcal, trace
+from catamap.cli import main
+from catamap.field import field_from_robot, load_field
+from catamap.lines import detect_line_pixels
+
+
+@pytest.fixture(scope="module")
+def knocked_frame():
+    from catamap import render
+
+    scene = render.load_scene("knocked")
+    true = render.resolve_calibration(scene.calibration) if getattr(scene, "calibration", None) else None
+    from catamap.knock import knocked_preset
+
+    true = true or knocked_preset()
+    img, truth = render.render(true, scene)
+    return img, truth, true
+
+
+def test_line_pixels_lie_on_the_field_lines(knocked_frame):
+    img, truth, true = knocked_frame
+    lp = detect_line_pixels(img, truth["mask"])
+    assert len(lp) > 1000
+    x, y, st = trace.ground_from_pixel(true, lp.u_px, lp.v_px)
+    X, Y = field_from_robot(truth["pose"], x, y)
+    d = load_field(str(truth["field_name"])).distance_to_lines(X, Y)
+    r = np.hypot(x, y)
+    near = (st == 0) & (r < 4000)
+    # sub-pixel centres: the median mapped point is within a few mm of the
+    # line centre, and almost none is off the line
+    assert np.median(d[near]) < 10.0
+    assert np.mean(d[near] < 62.5) > 0.97
+
+
+def test_heading_modulo_90_and_pose_search_with_the_true_calibration(knocked_frame):
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    lp = detect_line_pixels(img, truth["mask"])
+    h, strength = selfcal.heading_modulo_90(true, lp)
+    assert abs(math.remainder(h - truth["pose"][2], math.pi / 2)) < math.radians(1.5)
+    cands = selfcal.search_pose(true, lp, field)
+    best = cands[0][0]
+    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    assert min(math.hypot(best[0] - q[0], best[1] - q[1]) for q in equiv) < 400
+
+
+def test_full_chain_from_the_image_alone_beats_the_resolution(knocked_frame):
+    """Features, parameters, line pixels, pose search and the fit, from the
+    knocked robot's frame alone; then the map error against the true map."""
+    from catamap import autocal
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    result = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field)
+    est = result.calib
+    fit = selfcal.refine.last
+    # the pose is the true one or its symmetric twin
+    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    p = fit.poses[0]
+    assert min(math.hypot(p[0] - q[0], p[1] - q[1]) for q in equiv) < 60
+    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for row in rows:
+        assert row["count"] > 100
+        # below the resolution everywhere (the bench reports the figures
+        # against half the resolution)
+        assert row["median_mm"] < row["resolution_mm_per_px"], row
+    # and far better than the automatic mode alone
+    auto = selfcal.map_error_by_distance(result.features and autocal.parameters_from_features(
+        calib_mod.reference(), result.features)[1], truth["x_mm"], truth["y_mm"], truth["status"])
+    assert rows[1]["median_mm"] < 0.5 * auto[1]["median_mm"]
+    assert "field_fit" in est.extra
+
+
+def test_floor_points_check_and_fit(tmp_path, capsys, knocked_frame):
+    _, _, true = knocked_frame
+    rng = np.random.default_rng(2)
+    r = rng.uniform(500, 4500, 40)
+    a = rng.uniform(-np.pi, np.pi, 40)
+    u, v, st = trace.pixel_from_ground(true, r * np.cos(a), r * np.sin(a))
+    ok = st == 0
+    pts = np.c_[u[ok] + rng.normal(0, 0.2, ok.sum()), v[ok] + rng.normal(0, 0.2, ok.sum()),
+                (r * np.cos(a))[ok], (r * np.sin(a))[ok]]
+    path = tmp_path / "points.csv"
+    path.write_text("u,v,x_mm,y_mm\n" + "\n".join(",".join(f"{x:.3f}" for x in row) for row in pts))
+    ref = calib_mod.reference()
+    before = selfcal.check_points(ref, selfcal.read_points(path))
+    out = selfcal.fit_points(ref, selfcal.read_points(path))
+    after = selfcal.check_points(out["calib"], selfcal.read_points(path))
+    assert np.median(before["error_mm"]) > 100
+    assert np.median(after["error_mm"]) < 15
+    # every point within twice the resolution, the chapter's criterion
+    assert all(row["within_2_resolution"] == 1.0 for row in after["table"])
+    ref.save(tmp_path / "ref.yaml")
+    assert main(["check", str(tmp_path / "ref.yaml"), str(path)]) == 0
+    assert "median mm" in capsys.readouterr().out
+    assert main(["fit-points", str(tmp_path / "ref.yaml"), str(path), "-o", str(tmp_path / "fit.yaml")]) == 0
+    assert calib_mod.load(tmp_path / "fit.yaml").ground.tilt_deg != (0.0, 0.0)
+
+
+def test_points_file_errors(tmp_path):
+    from catamap.fileio import InputError
+
+    p = tmp_path / "p.csv"
+    p.write_text("u,v,x_mm,y_mm\n1,2,3\n")
+    with pytest.raises(InputError, match="line 2.*four"):
+        selfcal.read_points(p)
+    p.write_text("1,2,3,nan\n")
+    with pytest.raises(InputError, match="line 1"):
+        selfcal.read_points(p)
+    p.write_text("# nothing\n")
+    with pytest.raises(InputError, match="no points"):
+        selfcal.read_points(p)
+
+
+def test_rings_field_is_circles():
+    f = selfcal.rings_field([1000, 2000])
+    assert f.distance_to_lines(1500.0, 0.0) == pytest.approx(500.0)
+    assert f.distance_to_lines(0.0, -2000.0) == pytest.approx(0.0, abs=1e-9)
