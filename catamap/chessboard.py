@@ -18,6 +18,7 @@ A camera point is X = R @ P_board + t.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -109,8 +110,7 @@ def six_mm() -> calib_mod.Calibration:
     """The reference robot with the 6 mm lens of MODEL.md."""
     c = calib_mod.reference().with_values({"camera.focal_mm": 6.77,
                                            "lens.radial_correction": [0.0, 0.0, 0.0002, 0.00075]})
-    object.__setattr__(c, "source", "<reference robot, 6 mm lens>")
-    return c
+    return dataclasses.replace(c, source="<reference robot, 6 mm lens>")
 
 
 def corners_px(calib, spec: BoardSpec, R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -225,6 +225,29 @@ def test_rejected_images_have_their_reason(ref_boards, tmp_path):
     assert len(fit.used) == 5
 
 
+def test_inconsistent_board_is_dropped_and_partial_boards_are_used(ref_fit):
+    """A board whose corners disagree with the others (2 px of jitter, as a
+    board that moved during exposure or a wrong detection would) is rejected
+    after the first fit; boards with unusable corners (NaN rows, as the
+    border check leaves them) still contribute their other corners."""
+    fit0, _ = ref_fit
+    rng = np.random.default_rng(3)
+    dets = []
+    for k, d in enumerate(fit0.detections):
+        c = d.corners.copy()
+        if k == 0:
+            c = c + rng.normal(0, 2.0, c.shape)
+        elif k in (1, 2):
+            c[rng.permutation(len(c))[:12]] = np.nan
+        dets.append(lc.Detection(d.path, c, "", d.edge_width_px))
+    fit = lc.calibrate_lens(calib_mod.reference(), SPEC, dets)
+    reasons = dict(fit.rejected)
+    assert list(reasons) == [dets[0].path.name]
+    assert reasons[dets[0].path.name].startswith("inconsistent with the other boards")
+    assert [p["corners"] for p in fit.per_image[:2]] == [28, 28]
+    assert fit.rms_px < 0.1 and abs(fit.values["htf"] - 4.56) / 4.56 < 0.005
+
+
 # -- bad input: clear errors, nothing written ------------------------------
 
 def _run_fails(args, capsys, tmp_path):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 
 from .. import calib as calib_mod
 from .. import chessboard, lenscal
