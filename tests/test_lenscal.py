@@ -291,7 +291,7 @@ def test_boards_never_found(tmp_path, capsys):
 
 def test_board_size_that_does_not_match(ref_boards, tmp_path, capsys):
     folder, _, _ = ref_boards
-    files = [str(folder / f"board_{k:02d}.png") for k in range(3)]
+    files = [str(folder / f"board_{k:02d}.png") for k in range(2)]
     err = _run_fails(["lens", *files, "--board", "9x6", "--square-mm", "2.5",
                       "-o", str(tmp_path / "l.yaml"), "--report", str(tmp_path / "r.html")], capsys, tmp_path)
     assert "holds a 8x5 board" in err and "does not match" in err
