@@ -234,10 +234,25 @@ def test_automatic_mode_recovers_the_knocked_offset(page):
     assert pg.evaluate("catamap.doc.camera.ccd_offset_mm[0]") == 0.1
 
 
-def test_field_fit_button_is_disabled_or_works(page):
-    btn = page.locator("#selfcal")
+def test_field_fit_moves_a_knocked_height_towards_the_truth(page):
+    pg = page
+    btn = pg.locator("#selfcal")
     if btn.is_disabled():
         assert "Not available yet" in btn.get_attribute("title")
+        pytest.skip("catamap.selfcal is not available: " + btn.get_attribute("title"))
+    # the rendered reference robot stands at the centre of an MSL field, hmf 680 mm
+    set_number(pg, "ground.mirror_height_mm", 700.0)
+    pg.locator("#field-name").select_option("msl2023")
+    btn.click()
+    pg.wait_for_function("catamap.lastJob && catamap.lastJob.kind === 'selfcal' && catamap.lastJob.state === 'done'",
+                         timeout=120000)
+    settle(pg)
+    hmf = pg.evaluate("catamap.doc.ground.mirror_height_mm")
+    assert abs(hmf - 680.0) < 0.5 * abs(700.0 - 680.0), f"field fit left hmf at {hmf} mm (truth 680)"
+    # the fitted pose is shown with the field model's lines (robot at the centre spot)
+    assert pg.locator('input[data-overlay="field"]').is_checked()
+    assert abs(float(pg.locator("#pose-x").input_value())) < 100
+    assert pg.evaluate("catamap.view.overlays.field.image.length") > 0
 
 
 def test_save_and_reload_a_calibration(page, workdir):

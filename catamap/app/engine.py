@@ -454,7 +454,10 @@ class Engine:
         return self.features_cache.get_or((iid, calib.to_yaml()), make)
 
     # -- jobs ------------------------------------------------------------------
-    def start_job(self, kind: str, doc, iid: str) -> Job:
+    def start_job(self, kind: str, doc, iid: str, field_name: str | None = None) -> Job:
+        """Start the automatic mode (``autocal``: catamap.autocal.calibrate)
+        or the field-line fit (``selfcal``: catamap.selfcal.refine on the
+        frame's features and the field model ``field_name``)."""
         calib = calib_from_doc(doc)
         image = self.image(iid)["image"]
         if kind == "autocal":
@@ -470,7 +473,23 @@ class Engine:
             mod, why = self.modules["selfcal"]
             if mod is None:
                 raise InputError(why)
-            target = lambda job: _call_with_progress(mod.refine, job, image, calib)  # noqa: E731
+            field_mod, why_f = self.modules["field"]
+            feats_mod, why_ft = self.modules["features"]
+            if field_mod is None or feats_mod is None:
+                raise InputError(why_f or why_ft)
+            fld = self._field(field_mod, field_name or "msl2023")
+
+            def target(job):
+                job.report(0.0, "features")
+                feats = feats_mod.find_features(image, calib)
+                out = _call_with_progress(mod.refine, job, image, calib, feats, fld)
+                last = getattr(mod.refine, "last", None)
+                extra = {}
+                if last is not None and getattr(last, "poses", None):
+                    x, y, h = (float(t) for t in last.poses[0])
+                    extra["pose"] = {"field": fld.name, "x_mm": x, "y_mm": y, "heading_deg": math.degrees(h)}
+                    extra["cost_px"] = last.cost_px
+                return out, extra
         else:
             raise InputError(f"unknown job kind {kind!r} (expected autocal or selfcal)")
         job = Job(kind)
@@ -499,6 +518,8 @@ def _job_result(res) -> dict:
         calib = res
     elif isinstance(res, tuple):
         for item in res:
+            if isinstance(item, tuple):  # (Calibration, report section) of selfcal.refine
+                item = next((i for i in item if isinstance(i, calib_mod.Calibration)), None)
             if isinstance(item, calib_mod.Calibration) and calib is None:
                 calib = item
             elif isinstance(item, dict):

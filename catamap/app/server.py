@@ -25,7 +25,7 @@ Routes (JSON in and out unless said otherwise; errors are
     GET  /api/image?id=         the image as PNG
     POST /api/upload?name=      raw image bytes (limit 20 MB) -> image info
     POST /api/features          {calib, image} -> features and mask PNG
-    POST /api/job               {kind: autocal | selfcal, calib, image}
+    POST /api/job               {kind: autocal | selfcal, calib, image, field}
     GET  /api/job?id=           progress and, when done, the calibration
     POST /api/parse             {text, name} -> validated document
     POST /api/open              {name} -> document of a working-folder file
@@ -363,7 +363,7 @@ def make_handler(app: App):
 
         def post_job(self, _):
             req = self._json_body()
-            job = app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""))
+            job = app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""), req.get("field"))
             self._json(job.to_dict())
 
         def get_job(self, _):

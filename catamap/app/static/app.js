@@ -779,7 +779,7 @@ async function runJob(kind) {
   const bar = $("progress");
   bar.hidden = false; bar.value = 0;
   try {
-    let job = await api("/api/job", {kind, calib: S.doc, image: S.image.id});
+    let job = await api("/api/job", {kind, calib: S.doc, image: S.image.id, field: $("field-name").value});
     while (job.state === "running") {
       bar.value = job.progress;
       $("job-message").textContent = `${kind}: ${job.message}`;
@@ -789,6 +789,13 @@ async function runJob(kind) {
     bar.value = job.progress;
     if (job.state === "failed") throw new Error(`${kind}: ${job.error}`);
     S.lastJob = job;
+    const pose = job.result.report && job.result.report.pose;
+    if (pose) {  // the field fit found the robot on the field: show the model's lines there
+      $("field-name").value = pose.field;
+      $("pose-x").value = pose.x_mm.toFixed(0); $("pose-y").value = pose.y_mm.toFixed(0); $("pose-h").value = pose.heading_deg.toFixed(1);
+      const f = document.querySelector('input[data-overlay="field"]');
+      if (!f.disabled) f.checked = true;
+    }
     await replaceDoc(job.result.calibration, `${kind === "autocal" ? "automatic mode" : "field fit"} done in ${job.elapsed_s.toFixed(1)} s (undo to go back)`);
     $("job-message").textContent = `${kind}: done`;
   } catch (e) {
