@@ -1,0 +1,130 @@
+"""Features and the full automatic mode: timing at 640 x 480 and accuracy
+against the renderer's truth (printed as extra JSON fields).
+
+    python bench/run.py features        # or: calibrate
+
+Accuracy: the reference robot and random knocks (catamap.knock.random_knock,
+seeds 1-4, rendered with the "knocked" scene) at the renderer's default
+noise and at double noise.  Errors are maxima over those frames; the map
+errors are the automatic mode's map against the true map, per radius
+(pixels whose true ground distance is within 5 % of it), beside the true
+map's resolution there and the chapter's claimed error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from catamap import autocal, calib as calib_mod, features as F
+from catamap.distance_map import compute_map
+
+RADII = (1000.0, 2000.0, 3000.0, 5000.0)
+CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}
+SEEDS = (None, 1, 2, 3, 4)
+NOISES = (1.0, 2.0)
+
+_cache: dict = {}
+
+
+def _frames():
+    if "frames" not in _cache:
+        from catamap import knock, render
+
+        ref = calib_mod.reference()
+        out = []
+        for seed in SEEDS:
+            c = ref if seed is None else knock.random_knock(ref, seed)
+            for noise in NOISES:
+                img, truth = render.render(c, "reference" if seed is None else "knocked", noise_scale=noise)
+                out.append((seed, noise, c, img, truth))
+        _cache["frames"] = out
+    return _cache["frames"]
+
+
+def _ref_frame():
+    return _frames()[0][3]
+
+
+def _angle(a):
+    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+
+
+def accuracy() -> dict:
+    ref = calib_mod.reference()
+    worst = {"rim_center_px": 0.0, "rim_radius_px": 0.0, "lens_center_px": 0.0, "heading_deg": 0.0,
+             "post_angle_deg": 0.0, "mask_iou_min": 1.0}
+    per_r = {R: [] for R in RADII}
+    res_r = {R: [] for R in RADII}
+    frames = []
+    for seed, noise, c, img, truth in _frames():
+        res = autocal.calibrate(img, ref, compute_map=True)
+        d = autocal.features_dict(res.features, res.parameters)
+        e = {
+            "rim_center_px": float(np.hypot(*(np.array(d["rim"]["center_px"]) - truth["rim_center_px"]))),
+            "rim_radius_px": float(abs(d["rim"]["radius_px"] - truth["rim_radius_px"])),
+            "lens_center_px": float(np.hypot(*(np.array(d["lens"]["center_px"]) - truth["lens_center_px"]))),
+            "heading_deg": float(abs(_angle(d["body"]["heading_deg"] - truth["heading_deg"]))),
+        }
+        got = np.sort([p["angle_deg"] for p in d["posts"]])
+        want = np.sort(truth["post_angles_deg"])
+        e["post_angle_deg"] = float(np.max(np.abs(_angle(got - want)))) if got.size == want.size else float("inf")
+        m, tm = res.mask, truth["mask"]
+        e["mask_iou"] = float(((m == 1) & (tm == 1)).sum() / ((m == 1) | (tm == 1)).sum())
+        for k in worst:
+            if k == "mask_iou_min":
+                worst[k] = min(worst[k], e["mask_iou"])
+            else:
+                worst[k] = max(worst[k], e[k])
+        frames.append({"seed": seed, "noise": noise, **{k: round(v, 4) for k, v in e.items()}})
+        # the map against the true map
+        true_map = compute_map(c)
+        ok = (res.dmap.status == 0) & (truth["status"] == 0)
+        rt = np.hypot(truth["x_mm"], truth["y_mm"])
+        err = np.hypot(res.dmap.x_mm - truth["x_mm"], res.dmap.y_mm - truth["y_mm"])
+        for R in RADII:
+            sel = ok & (np.abs(rt - R) <= 0.05 * R)
+            if sel.any():
+                per_r[R].append(err[sel])
+                res_r[R].append(true_map.resolution_mm_per_px[sel & (true_map.status == 0)])
+    mp = {}
+    for R in RADII:
+        if per_r[R]:
+            a = np.concatenate(per_r[R])
+            rr = np.concatenate(res_r[R])
+            mp[f"{R / 1000:.0f}m"] = {"median_mm": round(float(np.median(a)), 1),
+                                      "p95_mm": round(float(np.percentile(a, 95)), 1),
+                                      "resolution_mm_per_px": round(float(np.median(rr)), 1),
+                                      "chapter_mm": CHAPTER_MM[R], "pixels": int(a.size)}
+        else:
+            mp[f"{R / 1000:.0f}m"] = "not in view"
+    return {"accuracy_worst": {k: round(v, 4) for k, v in worst.items()},
+            "targets": {"rim_center_px": 0.3, "rim_radius_px": 0.3, "lens_center_px": 0.5, "heading_deg": 0.5,
+                        "post_angle_deg": 0.5, "mask_iou_min": 0.98},
+            "frames": frames, "map_error_vs_truth": mp}
+
+
+def _features():
+    F.find_features(_ref_frame(), calib_mod.reference())
+
+
+def _rim_only():
+    img = _ref_frame()
+    F.find_rim(F.planes(img), F.rim_guess_from_calib(calib_mod.reference(), (640, 480)),
+               planes_enc=F.planes(img, gamma=1.0))
+
+
+def _calibrate():
+    autocal.calibrate(_ref_frame(), calib_mod.reference(), compute_map=True)
+
+
+def _map_only():
+    compute_map(calib_mod.reference().with_values({"mirror.apex_height_mm": 110.0 + np.random.rand()}))
+
+
+BENCHMARKS = [
+    {"name": "features 640x480 (rim, lens, body, posts)", "run": _features, "baseline": _rim_only,
+     "baseline_name": "rim only", "target_ms": None, "repeat": 7},
+    {"name": "calibrate 640x480 (features, parameters, mask, map)", "run": _calibrate, "baseline": _map_only,
+     "baseline_name": "compute_map alone (new calibration)", "target_ms": 1000.0, "repeat": 7,
+     "extra": accuracy},
+]
