@@ -1,7 +1,8 @@
 """Figures for docs/views.md: the rendered knocked robot seen through the
 default (reference, uncorrected) calibration and through the true one.
 
-    python scripts/views_figures.py          # writes docs/views_*.png
+    python scripts/views_figures.py            # writes docs/views_*.png
+    python scripts/views_figures.py --measure  # prints the accuracy figures of docs/views.md
 
 * ``docs/views_birdseye_knocked.png``: bird's-eye views side by side
   (the source chapter's figure 12): straight, parallel lines and a round
@@ -110,5 +111,65 @@ def main():
     print("views_methods.png", size)
 
 
+def line_offsets_px(view, mm, points, r_max):
+    """Across-line offset (output px) of the brightness centroid from each
+    truth line-centre point on a straight, fully visible piece of line (the
+    method of tests/test_views.py)."""
+    from scipy.spatial import cKDTree
+
+    lum = view[..., :3].astype(np.float32).mean(axis=2)
+    alpha = view[..., 3]
+    tree = cKDTree(points)
+    s = np.arange(-20, 20.5, 0.5)
+    offs, radii = [], []
+    for p in points:
+        r = float(np.hypot(*p))
+        if r > r_max:
+            continue
+        nb = points[tree.query_ball_point(p, 150.0)]
+        if len(nb) < 5:
+            continue
+        q = nb - nb.mean(axis=0)
+        ev, evec = np.linalg.eigh(q.T @ q)
+        if ev[0] > 0.02 * ev[1]:
+            continue
+        n = np.array([-evec[1, 1], evec[0, 1]])
+        g = p[None] + (s * mm)[:, None] * n[None]
+        col, row = views.output_pixel_from_ground(g[:, 0], g[:, 1], view.shape[0], mm)
+        col, row = col.astype(np.float32)[None], row.astype(np.float32)[None]
+        if (cv2.remap(alpha, col, row, cv2.INTER_NEAREST, borderValue=0)[0] < 255).any():
+            continue
+        w = cv2.remap(lum, col, row, cv2.INTER_LINEAR)[0]
+        wt = np.clip(w - np.median(np.r_[w[:10], w[-10:]]), 0, None)
+        wt[np.abs(s) > 14] = 0
+        if wt.sum() > 0:
+            offs.append((wt * s).sum() / wt.sum())
+            radii.append(r)
+    return np.array(offs), np.array(radii)
+
+
+def measure():
+    """Line-centre offsets of the rendered knocked robot's bird's-eye view
+    against the renderer's truth, per method and calibration, by range."""
+    image, truth = render.render("knocked", "knocked")
+    pts = np.asarray(truth["line_points_robot_mm"], float)
+    mm = 10.0
+    print("bird's-eye line-centre offset from truth, output px (10 mm/px), rendered knocked robot")
+    print("calibration  method   range_m   points  median  p95    max")
+    for cname, c in (("true", knock.knocked_preset()), ("default", calib_mod.reference())):
+        for method in ("inverse", "splat"):
+            v = views.birdseye(image, c, mm, 6000.0, method=method, mask=truth["mask"])
+            offs, radii = line_offsets_px(v, mm, pts, 3000.0)
+            for lo, hi in ((0, 1500), (1500, 2500), (2500, 3000)):
+                sel = (radii >= lo) & (radii < hi)
+                if sel.any():
+                    a = np.abs(offs[sel])
+                    print(f"{cname:12s} {method:8s} {lo / 1000:.1f}-{hi / 1000:.1f}   {sel.sum():6d}  "
+                          f"{np.median(a):.2f}    {np.percentile(a, 95):.2f}   {a.max():.2f}")
+
+
 if __name__ == "__main__":
-    main()
+    if "--measure" in sys.argv[1:]:
+        measure()
+    else:
+        main()
