@@ -3,6 +3,7 @@
     python scripts/lens_figures.py               # figures + table, seeds 0-4
     python scripts/lens_figures.py --seeds 0     # quicker
     python scripts/lens_figures.py --supersample-study   # detector error vs supersampling
+    python scripts/lens_figures.py --noise-study         # accuracy vs noise and blur
 
 For each lens (the reference 4 mm lens and the chapter's 6 mm lens) and
 each seed: render 15 boards (8x5 inner corners, 2.5 mm squares, default
@@ -77,15 +78,35 @@ def supersample_study(seed=1):
         print(f"| {ss} | {noise:g} | {np.sqrt(np.mean(e ** 2)):.4f} | {e.max():.3f} |", flush=True)
 
 
+def noise_study(seed=0):
+    """The reference-lens fit on 15 boards at more noise and blur than the default."""
+    print("| noise (levels) | blur (px) | focal error | max C error (rad) | RMS (px) | OpenCV RMS (px) | rejected |")
+    print("|---|---|---|---|---|---|---|")
+    calib = calib_mod.reference()
+    for noise, blur in ((0.0, 0.7), (2.0, 0.7), (5.0, 0.7), (8.0, 0.7), (2.0, 1.5)):
+        with tempfile.TemporaryDirectory() as tmp:
+            images, truth = cb.render_set(calib, SPEC, 15, seed=seed, noise=noise, blur_px=blur)
+            cb.write_set(tmp, images, truth)
+            dets = lc.detect_images(lc.image_paths([tmp]), SPEC, calib.image_size)
+            fit = lc.calibrate_lens(calib, SPEC, dets)
+            c = lc.compare_with_truth(fit, truth)
+        print(f"| {noise:g} | {blur:g} | {c['focal_error_pct']:+.3f} % | {c['C_max_abs_error_rad']:.1e} | "
+              f"{c['rms_px']:.4f} | {c['rms_opencv_px']:.4f} | {len(fit.rejected)} |", flush=True)
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds (default 0-4)")
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--supersample-study", action="store_true",
                     help="only print the detector's corner error against supersampling")
+    ap.add_argument("--noise-study", action="store_true", help="only print the fit's accuracy against noise and blur")
     args = ap.parse_args(argv)
     if args.supersample_study:
         supersample_study()
+        return 0
+    if args.noise_study:
+        noise_study()
         return 0
     seeds = [int(s) for s in args.seeds.split(",")]
     print("| lens | seed | focal error | OpenCV focal error | sigma(htf) | max C error (rad) | C at theta_max | "
