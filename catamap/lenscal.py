@@ -370,10 +370,12 @@ def mirror_field(calib, step: int = 2):
 
 def theta_range_of_mirror(calib) -> float:
     """Largest sensor-side angle theta (radians) over the image pixels that
-    see the mirror: the range of C(theta) the mirror uses."""
+    see the mirror: the range of C(theta) the mirror uses (the image
+    corners' when the rim encloses no pixel of the frame)."""
     u, v = mirror_field(calib)
-    if u.size == 0:
-        raise LensCalError(f"{calib.source}: the mirror rim does not enclose any pixel of the image")
+    if u.size == 0:  # no mirror in the frame (a bare camera): the whole image
+        W, H = calib.image_size
+        u, v = np.array([0, W - 1, 0, W - 1]), np.array([0, 0, H - 1, H - 1])
     d = trace.camera_rays_from_pixel(calib, u, v)
     th_out = float(np.arccos(np.clip(d[:, 1], -1, 1)).max())
     k0, k1, k2, k3 = calib.lens.radial_correction
