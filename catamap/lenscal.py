@@ -382,7 +382,6 @@ def theta_range_of_mirror(calib) -> float:
     return float(lens_mod.theta_in_from_out(th_out, k0, k1, k2, k3))
 
 
-
 class _SingleThreadBLAS:
     """Run OpenBLAS and numba single-threaded for the fit's small problems.
 
