@@ -127,6 +127,19 @@ class Field:
                          np.ascontiguousarray(self.arcs, np.float64), out)
         return out.reshape(shape)
 
+    def covered(self, x_mm, y_mm) -> np.ndarray:
+        """Whether field points lie on paint: within half a line width of a
+        line centre-line, or inside a mark (bool, the broadcast shape).
+        Same geometry as :meth:`distance_to_lines`, with bounding-box culling
+        (for rendering millions of samples)."""
+        x, y = np.broadcast_arrays(np.asarray(x_mm, np.float64), np.asarray(y_mm, np.float64))
+        out = np.empty(x.size, np.bool_)
+        _covered_kernel(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
+                        np.ascontiguousarray(self.segments, np.float64),
+                        np.ascontiguousarray(self.arcs, np.float64),
+                        np.ascontiguousarray(self.marks, np.float64), 0.5 * self.line_width_mm, out)
+        return out.reshape(x.shape)
+
     def distance_to_marks(self, x_mm, y_mm) -> np.ndarray:
         """Signed distance (mm) to the nearest mark's edge (negative inside)."""
         x = np.asarray(x_mm, np.float64)
@@ -228,6 +241,52 @@ def _distance_kernel(x, y, seg, arcs, out):
             if d < best:
                 best = d
         out[i] = best
+
+
+@pjit
+def _covered_kernel(x, y, seg, arcs, marks, hw, out):
+    two_pi = 2.0 * math.pi
+    hw2 = hw * hw
+    for i in nb.prange(x.size):
+        px, py = x[i], y[i]
+        hit = False
+        for k in range(seg.shape[0]):
+            ax, ay, bx, by = seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]
+            if px < min(ax, bx) - hw or px > max(ax, bx) + hw or py < min(ay, by) - hw or py > max(ay, by) + hw:
+                continue
+            ex, ey = bx - ax, by - ay
+            l2 = ex * ex + ey * ey
+            t = 0.0
+            if l2 > 0.0:
+                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / l2))
+            dx, dy = px - ax - t * ex, py - ay - t * ey
+            if dx * dx + dy * dy <= hw2:
+                hit = True
+                break
+        if not hit:
+            for k in range(arcs.shape[0]):
+                cx, cy, r, a0, a1 = arcs[k, 0], arcs[k, 1], arcs[k, 2], arcs[k, 3], arcs[k, 4]
+                dx, dy = px - cx, py - cy
+                if abs(dx) > r + hw or abs(dy) > r + hw:
+                    continue
+                rho = math.sqrt(dx * dx + dy * dy)
+                if abs(rho - r) <= hw:
+                    if a1 - a0 >= two_pi - 1e-12 or (math.atan2(dy, dx) - a0) % two_pi <= a1 - a0:
+                        hit = True
+                        break
+                for a in (a0, a1):
+                    ex, ey = cx + r * math.cos(a) - px, cy + r * math.sin(a) - py
+                    if ex * ex + ey * ey <= hw2:
+                        hit = True
+                if hit:
+                    break
+        if not hit:
+            for k in range(marks.shape[0]):
+                dx, dy = px - marks[k, 0], py - marks[k, 1]
+                if dx * dx + dy * dy <= marks[k, 2] * marks[k, 2]:
+                    hit = True
+                    break
+        out[i] = hit
 
 
 # ---------------------------------------------------------------------------

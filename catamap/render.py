@@ -118,24 +118,57 @@ class _Noise:
         return out.reshape(x.shape)
 
 
+    def octaves(self, x, y, cells, weights, layers):
+        """A weighted sum of noise fields (one pass over the points)."""
+        x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
+        out = np.zeros(x.size)
+        _octaves_kernel(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
+                        1.0 / np.asarray(cells, np.float64), np.asarray(weights, np.float64),
+                        np.ascontiguousarray(self.tab[list(layers)]), out)
+        return out.reshape(x.shape)
+
+
+@jit(inline="always")
+def _noise_at(x, y, inv_cell, tab):
+    fx = x * inv_cell
+    fy = y * inv_cell
+    ix = math.floor(fx)
+    iy = math.floor(fy)
+    tx = fx - ix
+    ty = fy - iy
+    tx = tx * tx * (3.0 - 2.0 * tx)
+    ty = ty * ty * (3.0 - 2.0 * ty)
+    i0 = int(ix) & 255
+    j0 = int(iy) & 255
+    i1 = (i0 + 1) & 255
+    j1 = (j0 + 1) & 255
+    a = tab[j0, i0] + (tab[j0, i1] - tab[j0, i0]) * tx
+    b = tab[j1, i0] + (tab[j1, i1] - tab[j1, i0]) * tx
+    return a + (b - a) * ty
+
+
 @pjit
-def _value_noise_kernel(x, y, inv_cell, tab, out):
+def _octaves_kernel(x, y, inv_cells, weights, tabs, out):
     for i in nb.prange(x.size):
-        fx = x[i] * inv_cell
-        fy = y[i] * inv_cell
-        ix = math.floor(fx)
-        iy = math.floor(fy)
-        tx = fx - ix
-        ty = fy - iy
-        tx = tx * tx * (3.0 - 2.0 * tx)
-        ty = ty * ty * (3.0 - 2.0 * ty)
-        i0 = int(ix) & 255
-        j0 = int(iy) & 255
-        i1 = (i0 + 1) & 255
-        j1 = (j0 + 1) & 255
-        a = tab[j0, i0] + (tab[j0, i1] - tab[j0, i0]) * tx
-        b = tab[j1, i0] + (tab[j1, i1] - tab[j1, i0]) * tx
-        out[i] = a + (b - a) * ty
+        acc = 0.0
+        for k in range(inv_cells.size):
+            acc += weights[k] * _noise_at(x[i], y[i], inv_cells[k], tabs[k])
+        out[i] = acc
+
+
+def _value_noise_loop(x, y, inv_cell, tab, out):
+    for i in nb.prange(x.size):
+        out[i] = _noise_at(x[i], y[i], inv_cell, tab)
+
+
+# parallel for big arrays; serial for small ones (thread start-up dominates
+# there, badly so on a loaded machine)
+_value_noise_par = pjit(_value_noise_loop)
+_value_noise_ser = jit(_value_noise_loop)
+
+
+def _value_noise_kernel(x, y, inv_cell, tab, out):
+    (_value_noise_par if x.size > 200_000 else _value_noise_ser)(x, y, inv_cell, tab, out)
 
 
 class _World:
@@ -326,10 +359,9 @@ class _World:
     def _carpet(self, X, Y):
         sc, f = self.scene, self.field
         tex = sc.carpet["texture"]
-        nz = (0.6 * self.noise(X, Y, 1800.0, 0) + 0.3 * self.noise(X, Y, 330.0, 1)
-              + 0.35 * self.noise(X, Y, 18.0, 2))
+        nz = self.noise.octaves(X, Y, (1800.0, 330.0, 18.0), (0.6, 0.3, 0.35), (0, 1, 2))
         rgb = _lin(sc.carpet["rgb"])[None, :] * (1 + tex * nz)[:, None]
-        on_line = (f.distance_to_lines(X, Y) <= 0.5 * f.line_width_mm) | (f.distance_to_marks(X, Y) <= 0)
+        on_line = f.covered(X, Y)
         if on_line.any():
             ln = _lin(sc.carpet["line_rgb"]) * (1 + 0.4 * tex * nz[on_line])[:, None]
             rgb[on_line] = ln
