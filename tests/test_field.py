@@ -173,3 +173,19 @@ def test_field_file_errors_name_the_file(tmp_path):
     f = load_field(p)
     assert f.distance_to_lines(500.0, 0.0) == pytest.approx(25.0)
     assert loads_field(p.read_text()).segments.shape == (4, 4)
+
+
+def test_covered_is_on_paint():
+    """Field.covered (the renderer's paint test) agrees with the exact
+    distances: within half a line width of a line, or inside a mark."""
+    rng = np.random.default_rng(3)
+    for name in BUILTIN_FIELDS:
+        f = load_field(name)
+        p = f.sample_centre_points(25.0)
+        x = np.r_[rng.uniform(-12000, 12000, 20000), p[:, 0] + rng.normal(0, f.line_width_mm, len(p)),
+                  f.marks[:, 0] + 10.0]
+        y = np.r_[rng.uniform(-8000, 8000, 20000), p[:, 1] + rng.normal(0, f.line_width_mm, len(p)),
+                  f.marks[:, 1]]
+        expect = (f.distance_to_lines(x, y) <= 0.5 * f.line_width_mm) | (f.distance_to_marks(x, y) <= 0)
+        np.testing.assert_array_equal(f.covered(x, y), expect)
+        assert expect.sum() > 100
