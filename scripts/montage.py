@@ -6,13 +6,18 @@
 Rendered: the reference, knocked, lab and poor-light presets (default
 supersampling, seeds from the presets).  Real: the NuBot lab frames and the
 Kassel calibration-mat frame, when the folder is present (skipped with a
-note otherwise).  Every tile is scaled to the same height.
+note otherwise).  Every tile is scaled to the same height.  Prints, per rendered scene, the
+render time (4 samples a pixel, truth included), the number of line-centre
+truth points, their largest distance from a field line when traced back
+through the core model, the share of unmasked pixels, the rim radius, the
+heading and the posts' angular widths.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -22,7 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from catamap.fileio import read_image, write_bytes_atomic  # noqa: E402
-from catamap.render import render  # noqa: E402
+from catamap.field import field_from_robot, load_field  # noqa: E402
+from catamap.render import render, resolve_calibration  # noqa: E402
+from catamap.trace import ground_from_pixel  # noqa: E402
 from catamap.scene import load_scene  # noqa: E402
 
 TILE_H = 185
@@ -40,6 +47,16 @@ def tile(img: np.ndarray, label: str) -> np.ndarray:
     return t
 
 
+def line_error_mm(calib, truth) -> float:
+    """Largest distance from a line (mm) of the line-centre truth points,
+    traced back through the core model from their truth pixels."""
+    f = load_field(truth["field_name"])
+    uv = truth["line_points_px"]
+    x, y, st = ground_from_pixel(calib, uv[:, 0], uv[:, 1])
+    X, Y = field_from_robot(truth["pose"], x, y)
+    return float(np.max(f.distance_to_lines(X, Y)))
+
+
 def row(tiles, width):
     out = np.zeros((TILE_H, width, 3), np.uint8)
     x = 0
@@ -55,10 +72,18 @@ def main(argv=None) -> int:
     ap.add_argument("--real", default=str(ROOT.parent / "shared" / "data" / "real"))
     args = ap.parse_args(argv)
     top = []
+    print(f"{'scene':<11} {'time_s':>6} {'line_pts':>8} {'max_err_mm':>10} {'mask_%':>6} "
+          f"{'rim_px':>7} {'heading':>7}  post widths (deg)")
     for name in RENDERED:
         scene = load_scene(name)
-        img, _ = render(scene.calibration or "reference", scene)
+        calib = resolve_calibration(scene.calibration or "reference")
+        t0 = time.perf_counter()
+        img, truth = render(calib, scene)
+        dt = time.perf_counter() - t0
         top.append(tile(img, f"rendered: {name}"))
+        print(f"{name:<11} {dt:>6.2f} {len(truth['line_points_px']):>8} {line_error_mm(calib, truth):>10.2e} "
+              f"{100 * truth['mask'].mean():>6.1f} {truth['rim_radius_px']:>7.2f} {truth['heading_deg']:>7.2f}  "
+              + " ".join(f"{w:.2f}" for w in truth["post_widths_deg"]))
     bottom = []
     real = Path(args.real)
     for fname, label in REAL:
