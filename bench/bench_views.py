@@ -6,9 +6,11 @@
 ``birdseye_640x480``: one 640 x 480 frame to the 600 x 600 bird's-eye view
 (10 mm/px, 6 m) once the table exists; baseline: building the table for the
 frame's calibration and then sampling.
-``birdseye_table_build``: the table for a calibration never seen before (the
-interactive tool's case: every parameter change), nodes every 80 mm and
-cubic interpolation; baseline: every output pixel through the public
+``birdseye_table_build``: the table for a calibration never seen before, one
+parameter nudged from the last (the interactive tool's case: every slider
+step), nodes every 80 mm, warm-started from the last table's nodes, cubic
+interpolation; ``birdseye_table_build_cold``: the same without the warm
+start; baseline: every output pixel through the public
 ``trace.pixel_from_ground``.  ``table_error_px``: the largest difference
 between the two tables over valid pixels (camera pixels).
 ``birdseye_splat_640x480``: the chapter's splat method on a cached distance
@@ -69,6 +71,12 @@ def base_frame():
 
 
 def run_build():
+    # warm start from the previous (nudged) calibration: the interactive case
+    views._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
+
+
+def run_build_cold():
+    views._LAST_NODES.clear()
     views._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
 
 
@@ -119,6 +127,8 @@ BENCHMARKS = [
     {"name": "birdseye_table_build", "run": run_build, "baseline": base_build,
      "baseline_name": "every output pixel through trace.pixel_from_ground", "repeat": 9,
      "baseline_repeat": 5, "extra": table_error},
+    {"name": "birdseye_table_build_cold", "run": run_build_cold, "baseline": base_build,
+     "baseline_name": "every output pixel through trace.pixel_from_ground", "repeat": 9, "baseline_repeat": 5},
     {"name": "birdseye_splat_640x480", "run": run_splat, "baseline": base_splat,
      "baseline_name": "splat with the distance map computed", "repeat": 5},
     {"name": "grid_overlay_640x480", "run": run_grid, "baseline": base_grid,

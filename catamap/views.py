@@ -99,16 +99,23 @@ def _guess_index(calib) -> _GuessIndex:
     return g if g is not None else _cache_put(_GUESS_CACHE, key, _GuessIndex(calib))
 
 
-def project_ground(calib, x_mm, y_mm):
-    """:func:`catamap.trace.pixel_from_ground`, with starting points from a
-    cheaper index so that a new calibration costs ~5 ms instead of ~110 ms.
+def project_ground(calib, x_mm, y_mm, guess=None):
+    """:func:`catamap.trace.pixel_from_ground`, with cheaper starting points.
 
     Same contract: returns ``u, v`` (float64, NaN where no pixel sees the
     point) and ``status`` (uint8: 0 inside the image, 1 not seen by the
     mirror, 5 seen by the mirror but outside the image frame), broadcast
     shape of the inputs.  The Newton solve and its convergence test are the
-    trace module's own kernel; if that private kernel is not available the
-    public function is called instead.
+    trace module's own kernel (``trace._project_kernel``); if that private
+    kernel is not available the public function is called instead.
+
+    Parameters
+    ----------
+    guess : (u0, v0) arrays of the inputs' shape, optional
+        Starting pixels (e.g. the same points' pixels under a slightly
+        different calibration).  Points whose guess is NaN, or whose solve
+        from it fails, are solved again from the nearest-sample index, so a
+        bad guess costs time, never a wrong answer.
     """
     x = np.asarray(x_mm, dtype=np.float64)
     y = np.asarray(y_mm, dtype=np.float64)
@@ -120,12 +127,27 @@ def project_ground(calib, x_mm, y_mm):
     if kernel is None:
         return trace.pixel_from_ground(calib, x, y)
     g = trace.geometry(calib)
-    u0, v0 = _guess_index(calib).guess(xf, yf)
-    u = np.empty(xf.size)
-    v = np.empty(xf.size)
-    st = np.empty(xf.size, dtype=np.uint8)
+
+    def solve(xs, ys, u0, v0):
+        u = np.empty(xs.size)
+        v = np.empty(xs.size)
+        st = np.empty(xs.size, dtype=np.uint8)
+        kernel(xs, ys, np.ascontiguousarray(u0, dtype=np.float64), np.ascontiguousarray(v0, dtype=np.float64),
+               g.P, g.kind, g.coef, u, v, st)
+        return u, v, st
+
     try:
-        kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+        if guess is None:
+            u, v, st = solve(xf, yf, *_guess_index(calib).guess(xf, yf))
+        else:
+            gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
+            gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
+            u, v, st = solve(xf, yf, gu, gv)
+            redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
+            if redo.size:
+                xr, yr = xf[redo], yf[redo]
+                ur, vr, sr = solve(xr, yr, *_guess_index(calib).guess(xr, yr))
+                u[redo], v[redo], st[redo] = ur, vr, sr
     except TypeError:  # the private kernel changed: use the public path
         return trace.pixel_from_ground(calib, x, y)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)
@@ -243,6 +265,9 @@ def _upsample_nodes(a: np.ndarray, c: int, n: int) -> np.ndarray:
     return out
 
 
+_LAST_NODES: dict = {}
+
+
 def _build_table(calib, mm_per_px, extent_mm, coarse):
     n = output_size(mm_per_px, extent_mm)
     W, H = calib.image_size
@@ -252,7 +277,14 @@ def _build_table(calib, mm_per_px, extent_mm, coarse):
         nodes = np.arange(k) * c
         cols, rows = np.meshgrid(nodes, nodes)
         x, y = ground_from_output_pixel(cols, rows, n, mm_per_px)
-        u, v, st = project_ground(calib, x, y)
+        # warm start: the same nodes' pixels under the last calibration
+        # (the interactive tool nudges one parameter at a time)
+        wkey = (tuple(calib.image_size), float(mm_per_px), float(extent_mm), c)
+        u, v, st = project_ground(calib, x, y, guess=_LAST_NODES.get(wkey))
+        _LAST_NODES[wkey] = (np.where(st == VALID, u, np.where(st == OUTSIDE, u, np.nan)),
+                             np.where((st == VALID) | (st == OUTSIDE), v, np.nan))
+        if len(_LAST_NODES) > _CACHE_SIZE:
+            _LAST_NODES.pop(next(iter(_LAST_NODES)))
         # off-frame nodes (status 5) keep their pixel: they interpolate
         # cells that straddle the frame edge; unseen nodes are NaN
         seen = (st == VALID) | (st == OUTSIDE)

@@ -689,3 +689,23 @@ def test_grid_1m_circle_over_rendered_1m_ring(rendered_rings, knocked, reference
     assert (lum[drawn] > carpet + 0.3 * (225 - carpet)).mean() > 0.95
     wrong, _ = on_ring(reference)
     assert wrong < 0.7, wrong
+
+
+def test_warm_started_table_equals_cold(knocked, reference):
+    """A table built from the last calibration's node pixels is the table
+    built from scratch (a nudged calibration, and a very different one)."""
+    nudged = knocked.with_values({"camera.focal_mm": 4.57, "ground.tilt_deg": [1.2, 0.1]})
+    for first, second in ((knocked, nudged), (reference, knocked)):
+        views._LAST_NODES.clear()
+        cold = views._build_table(second, 20.0, 12000.0, 4)
+        views._build_table(first, 20.0, 12000.0, 4)
+        warm = views._build_table(second, 20.0, 12000.0, 4)
+        assert np.array_equal(cold.valid, warm.valid)
+        assert np.abs(cold.map_u - warm.map_u).max() < 1e-4 and np.abs(cold.map_v - warm.map_v).max() < 1e-4
+    # a wrong guess costs time, never a wrong answer
+    x, y = np.meshgrid(np.linspace(-5000, 5000, 40), np.linspace(-5000, 5000, 40))
+    u1, v1, s1 = trace.pixel_from_ground(knocked, x, y)
+    u2, v2, s2 = views.project_ground(knocked, x, y, guess=(np.full(x.shape, 5.0), np.full(x.shape, 470.0)))
+    assert np.array_equal(s1, s2)
+    ok = s1 == 0
+    assert np.abs(u1 - u2)[ok].max() < 1e-6 and np.abs(v1 - v2)[ok].max() < 1e-6
