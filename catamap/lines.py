@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-SCALES_PX = (1.0, 1.6, 2.6, 4.0)
+SCALES_PX = (1.1, 2.0, 3.6)
 
 
 @dataclass
@@ -82,6 +82,18 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     LinePixels
     """
     img = np.asarray(image)
+    H0, W0 = img.shape[:2]
+    # work on the mask's bounding box (plus a margin for the filters): the
+    # mirror image is a fraction of the frame
+    u0 = v0 = 0
+    if mask is not None:
+        vs, us = np.nonzero(np.asarray(mask) > 0)
+        if us.size:
+            pad = 16
+            u0, v0 = max(int(us.min()) - pad, 0), max(int(vs.min()) - pad, 0)
+            u1, v1 = min(int(us.max()) + pad + 1, W0), min(int(vs.max()) + pad + 1, H0)
+            img = img[v0:v1, u0:u1]
+            mask = np.asarray(mask)[v0:v1, u0:u1]
     H, W = img.shape[:2]
     if img.ndim == 3:
         rgb = img.astype(np.float32)
@@ -113,7 +125,7 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
         den = hxx * nx * nx + 2 * hxy * nx * ny + hyy * ny * ny
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -(gx * nx + gy * ny) / den
-        tu, tv = t * nx, t * ny
+            tu, tv = t * nx, t * ny
         ridge = (lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best) & (resp > min_strength)
         best[ridge] = resp[ridge]
         out["tu"][ridge] = tu[ridge]
@@ -147,5 +159,5 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
         contrast = np.minimum(lc - sides[0][1], lc - sides[1][1])
         conf = conf * np.clip(contrast / 60.0, 0, 1)
     idx = np.nonzero(keep)[0]
-    return LinePixels(uc[idx].astype(np.float64), vc[idx].astype(np.float64), strength[idx],
+    return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])

@@ -13,8 +13,9 @@ Steps (``fit_field``):
 1. Line pixels (catamap.lines), mapped with the starting calibration.
 2. Pose search: the heading modulo 90 degrees from the mapped lines'
    directions (field lines are axis-parallel), then every position on a
-   250 mm grid over the field and four headings, scored with a precomputed
-   distance table and a bounded cost; the best distinct candidates are
+   grid over the field and four headings, scored with a precomputed
+   distance table and a bounded cost (400 mm, 2.5 degree steps: the
+   pose-only fit that follows closes such gaps); the best distinct candidates are
    refined, and poses the field's symmetry makes equivalent are reported.
 3. Joint fit (Gauss-Newton / trust region, scipy.optimize.least_squares) of
    the parameters and the pose, coarse to fine: the per-pixel residual is the
@@ -174,8 +175,8 @@ def heading_modulo_90(calib, lines: LinePixels, max_range_mm=5000.0):
     return float((-(a4 / 4.0)) % (np.pi / 2)), strength
 
 
-def search_pose(calib, lines: LinePixels, field: Field, *, step_mm=250.0, max_range_mm=4500.0,
-                n_points=400, top=6, rng_seed=0):
+def search_pose(calib, lines: LinePixels, field: Field, *, step_mm=400.0, max_range_mm=4500.0,
+                n_points=300, top=6, rng_seed=0):
     """Global search of the robot's pose on the field.
 
     Returns a list of candidate poses (x_mm, y_mm, heading_rad) with their
@@ -191,8 +192,8 @@ def search_pose(calib, lines: LinePixels, field: Field, *, step_mm=250.0, max_ra
         x, y = x[sel], y[sel]
     w = np.ones_like(x)
     h90, _ = heading_modulo_90(calib, lines)
-    hs = np.array([h90 + k * np.pi / 2 + d for k in range(4) for d in np.radians([-4, -2, 0, 2, 4])])
-    table = field.distance_table(cell_mm=40.0, margin_mm=1500.0)
+    hs = np.array([h90 + k * np.pi / 2 + d for k in range(4) for d in np.radians([-2.5, 0, 2.5])])
+    table = _table(field, 40.0)
     hx, hy = 0.5 * field.length_mm, 0.5 * field.width_mm
     Xs = np.arange(-hx, hx + 1e-9, step_mm)
     Ys = np.arange(-hy, hy + 1e-9, step_mm)
@@ -226,6 +227,14 @@ def symmetric_poses(pose, field: Field, tol_mm=1.0):
 # The joint fit
 # ---------------------------------------------------------------------------
 
+def _table(field: Field, cell_mm: float):
+    """The field's distance table, built once per field object and cell."""
+    cache = field.__dict__.setdefault("_selfcal_tables", {})
+    if cell_mm not in cache:
+        cache[cell_mm] = field.distance_table(cell_mm=cell_mm, margin_mm=2000.0)
+    return cache[cell_mm]
+
+
 class _Problem:
     def __init__(self, base, frames: list[Frame], field: Field, params, lens_weight=True):
         self.base = base
@@ -244,6 +253,11 @@ class _Problem:
         self.fix_params = False
         self.use_lens = lens_weight
         self._lens_start = None
+        # coarse stages look distances up in a 25 mm table (bilinear, ~0.1 ms
+        # for 2000 points); the last stage uses the exact distance, since the
+        # table rounds off the V of |d| at the line centre by ~6 mm
+        self.table = _table(field, 25.0)
+        self.exact = False
 
     # z = [theta (normalised), per frame: x/1000, y/1000, heading]
     def unpack(self, z):
@@ -267,7 +281,11 @@ class _Problem:
         for fr, pose in zip(self.frames, poses):
             x, y, st = trace.ground_from_pixel(g, fr.u_px, fr.v_px)
             X, Y = field_from_robot(pose, x, y)
-            d = self.field.distance_to_lines(X, Y)
+            if self.exact:
+                d = self.field.distance_to_lines(X, Y)
+            else:
+                fin = np.isfinite(X) & np.isfinite(Y)   # the table cannot index NaN
+                d = np.where(fin, self.table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], np.inf)
             e = d / fr.res_mm_per_px
             far = np.hypot(x, y) > self.max_range_mm
             e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
@@ -309,6 +327,7 @@ def _solve(prob: _Problem, z, stages, free_mask=None, max_nfev=60):
     free = np.ones(n, bool) if free_mask is None else free_mask
     for c_px, rng in stages:
         prob.c_px, prob.max_range_mm = c_px, rng
+        prob.exact = (c_px, rng) == stages[-1] and c_px <= 1.0
 
         def fun(zf):
             zz = z.copy()
@@ -316,7 +335,7 @@ def _solve(prob: _Problem, z, stages, free_mask=None, max_nfev=60):
             return prob.residuals(zz)
 
         last = (c_px, rng) == stages[-1]
-        tol = 1e-10 if last else 1e-4
+        tol = 1e-8 if last else 1e-4
         sol = least_squares(fun, z[free], method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=max_nfev,
                             xtol=tol, ftol=tol)
         z = z.copy()
@@ -351,7 +370,7 @@ def _fit_field(base, frames, field, params, progress):
     # 2. everything, coarse to fine
     if progress:
         progress("fitting the calibration", 0.6)
-    z, sol = _solve(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=100)
+    z, sol = _solve(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=60)
     timings["fit_ms"] = (time.perf_counter() - t0) * 1000 - timings["pose_ms"]
     timings["evaluations"] = prob.nfev
     timings["jacobians"] = prob.njev
@@ -778,3 +797,100 @@ def drift(calib, images, masks, field: Field, progress=None) -> dict:
     verdict = bool(np.median(before) > 1.5 * max(np.median(after), 0.05) and change[1000] > 0.5 * res_1m)
     return {"moved": verdict, "residual_before_px": before, "residual_after_px": after,
             "changed_params": moved, "map_shift_mm": change, "refit": res}
+
+
+# ---------------------------------------------------------------------------
+# The radial-only model many teams use, as a measured baseline
+# ---------------------------------------------------------------------------
+
+@dataclass
+class RadialModel:
+    """distance_mm = a tan(b rho_px) about an image centre (NuBot's form),
+    the ground azimuth following the image azimuth (mirror-reversed): one
+    distance per image radius, no tilt, no offset."""
+
+    cu: float
+    cv: float
+    a_mm: float
+    b_per_px: float
+
+    def ground_from_pixel(self, u, v):
+        du = np.asarray(u, float) - self.cu
+        dv = np.asarray(v, float) - self.cv
+        rho = np.hypot(du, dv)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = self.a_mm * np.tan(np.clip(self.b_per_px * rho, 0, 1.55))
+            s = np.where(rho > 0, r / rho, 0.0)
+        # image up -> robot front (+x), image right -> robot left (+y)
+        return -dv * s, du * s
+
+
+def fit_radial_model(base, frame: Frame, field: Field, pose=None) -> tuple[RadialModel, tuple]:
+    """Fit the radial model and the pose to the same line pixels as the full
+    fit (same bounded cost, same per-pixel weights)."""
+    from .distance_map import compute_map
+
+    m = compute_map(base)
+    rim = analysis.rim_in_image(base)
+    cu, cv = frame.rim[:2] if frame.rim is not None else rim["center_px"]
+    # start: a tan(b rho) through the starting calibration's map along rows
+    ys, xs = np.nonzero(m.valid & (m.r_mm < 6000))
+    rho = np.hypot(xs - cu, ys - cv)
+    rr = m.r_mm[ys, xs].astype(float)
+    b0 = 1.2 / max(rho.max(), 1.0)
+    a0 = float(np.median(rr / np.tan(b0 * np.maximum(rho, 1.0))))
+    p0 = np.array(pose if pose is not None else frame.pose0, float)
+    x0 = np.array([cu, cv, a0, b0 * 1000])
+
+    def model(z):
+        return RadialModel(z[0], z[1], z[2], z[3] / 1000)
+
+    def fun(z, c):
+        rm = model(z[:4])
+        x, y = rm.ground_from_pixel(frame.u_px, frame.v_px)
+        pz = (p0[0] + 1000 * z[4], p0[1] + 1000 * z[5], p0[2] + z[6])
+        X, Y = field_from_robot(pz, x, y)
+        e = field.distance_to_lines(X, Y) / frame.res_mm_per_px
+        e = np.where(np.isfinite(e) & (np.hypot(x, y) < 7000), e, 1e3)
+        return c * e / np.sqrt(c * c + e * e)
+
+    z = np.r_[x0, 0.0, 0.0, 0.0]
+    with threads_for(0):
+        for c in (6.0, 2.5, 1.0):
+            z = least_squares(fun, z, args=(c,), method="trf", diff_step=1e-5, x_scale=np.r_[5, 5, 50, 0.05, 1, 1, 0.05],
+                              xtol=1e-10, ftol=1e-10, max_nfev=200).x
+    pz = (p0[0] + 1000 * z[4], p0[1] + 1000 * z[5], p0[2] + z[6])
+    return model(z[:4]), pz
+
+
+def radial_map_error(model: RadialModel, truth_x, truth_y, truth_status, radii_mm=(1000, 2000, 3000, 5000),
+                     band=0.1, align: bool = True):
+    """Map error of the radial model against the true map.  With ``align``
+    the model's map is first moved by the best rigid motion onto the true
+    one (its robot frame is the image centre's, with an unknown heading),
+    which favours the baseline."""
+    H, W = truth_status.shape
+    vv, uu = np.nonzero(truth_status == 0)
+    x, y = model.ground_from_pixel(uu, vv)
+    tx, ty = truth_x[vv, uu], truth_y[vv, uu]
+    r_true = np.hypot(tx, ty)
+    ok = np.isfinite(x) & (r_true < 6000)
+    if align:
+        P = np.c_[x[ok], y[ok]]
+        Q = np.c_[tx[ok], ty[ok]]
+        mp, mq = P.mean(0), Q.mean(0)
+        U, _, Vt = np.linalg.svd((P - mp).T @ (Q - mq))
+        R = (U @ Vt).T
+        if np.linalg.det(R) < 0:
+            Vt[-1] *= -1
+            R = (U @ Vt).T
+        xy = (np.c_[x, y] - mp) @ R.T + mq
+        x, y = xy[:, 0], xy[:, 1]
+    err = np.hypot(x - tx, y - ty)
+    rows = []
+    for Rr in radii_mm:
+        s = np.isfinite(err) & (np.abs(r_true - Rr) <= band * Rr)
+        e = err[s]
+        rows.append({"r_mm": Rr, "count": int(e.size), "median_mm": float(np.median(e)) if e.size else math.nan,
+                     "p95_mm": float(np.percentile(e, 95)) if e.size else math.nan})
+    return rows

@@ -1,0 +1,97 @@
+"""Self-calibration accuracy and speed on rendered frames with truth.
+
+For the knocked preset and random knocks (MODEL.md ranges) on the knocked
+scene: the distance-map error against the true map (median and 95th
+percentile at 1, 2, 3, 5 m) of
+  - the full chain from the frame alone (features, parameters, field fit),
+  - the automatic mode alone (features and parameters),
+  - a radial-only model (distance = a tan(b rho) about the rim centre, fitted
+    to the same line pixels; its map rigidly aligned to the truth first,
+    which favours it),
+next to the resolution there and half of it (the target).  The timing is the
+full chain (`calibrate --field`), the baseline the automatic mode alone.
+"""
+
+import os
+import time
+
+import numpy as np
+
+from catamap import autocal, calib as calib_mod, render, selfcal
+from catamap.field import load_field
+from catamap.knock import knocked_preset, random_knock
+
+N_RANDOM = int(os.environ.get("CATAMAP_BENCH_KNOCKS", "4"))
+SCENE = render.load_scene("knocked")
+FIELD = load_field(SCENE.field)
+REF = calib_mod.reference()
+
+
+def _frames():
+    out = [("preset", knocked_preset())]
+    rng = np.random.default_rng(2026)
+    for k in range(N_RANDOM):
+        out.append((f"random{k}", random_knock(REF, rng)))
+    return out
+
+
+_CACHE = {}
+
+
+def _rendered(name, true):
+    if name not in _CACHE:
+        _CACHE[name] = render.render(true, SCENE)
+    return _CACHE[name]
+
+
+def _table(rows):
+    return {f"{r['r_mm'] / 1000:.0f}m": [round(r["median_mm"], 1), round(r["p95_mm"], 1)] for r in rows}
+
+
+def _evaluate():
+    res_all = {}
+    for name, true in _frames():
+        img, truth = _rendered(name, true)
+        t0 = time.perf_counter()
+        result = autocal.calibrate(img, REF, compute_map=False, field_model=FIELD)
+        dt = (time.perf_counter() - t0) * 1000
+        fit = selfcal.refine.last
+        full = selfcal.map_error_by_distance(result.calib, truth["x_mm"], truth["y_mm"], truth["status"])
+        _, auto_c = autocal.parameters_from_features(REF, result.features)
+        auto = selfcal.map_error_by_distance(auto_c, truth["x_mm"], truth["y_mm"], truth["status"])
+        mask = selfcal._mask_from(result.features, auto_c)
+        fr, _ = selfcal.prepare_frame(img, auto_c, mask, FIELD, pose_hint=fit.poses[0])
+        rm, _ = selfcal.fit_radial_model(auto_c, fr, FIELD)
+        radial = selfcal.radial_map_error(rm, truth["x_mm"], truth["y_mm"], truth["status"])
+        res_all[name] = {
+            "calibrate_ms": round(dt, 1),
+            "resolution_mm_per_px": {f"{r['r_mm'] / 1000:.0f}m": round(r["resolution_mm_per_px"], 1) for r in full},
+            "full_median_p95_mm": _table(full),
+            "auto_only_median_p95_mm": _table(auto),
+            "radial_only_aligned_median_p95_mm": _table(radial),
+            "full_below_half_resolution": {f"{r['r_mm'] / 1000:.0f}m": bool(r["median_mm"] < 0.5 * r["resolution_mm_per_px"]
+                                                                            and r["p95_mm"] < 0.5 * r["resolution_mm_per_px"])
+                                           for r in full},
+        }
+    return res_all
+
+
+def _accuracy():
+    return {"frames": _evaluate()}
+
+
+def _run_full():
+    img, _ = _rendered("preset", knocked_preset())
+    autocal.calibrate(img, REF, compute_map=True, field_model=FIELD)
+
+
+def _run_auto():
+    img, _ = _rendered("preset", knocked_preset())
+    autocal.calibrate(img, REF, compute_map=True)
+
+
+BENCHMARKS = [
+    {"name": "calibrate_field_640x480", "run": _run_full, "target_ms": 2000.0, "repeat": 5,
+     "baseline": _run_auto, "baseline_name": "automatic mode alone (features, parameters, map)",
+     "extra": _accuracy},
+]
