@@ -411,8 +411,8 @@ def birdseye(image, calib, mm_per_px: float = 10.0, extent_mm: float = 6000.0, m
         raise ValueError(f"method must be 'inverse' or 'splat', got {method!r}")
     if table is None:
         table = birdseye_table(calib, mm_per_px, extent_mm)
-    elif table.image_size != tuple(calib.image_size):
-        raise ValueError("the table was built for another image size")
+    elif table.calibration_yaml != calib.to_yaml():
+        raise ValueError("the table was built for another calibration")
     src = _as_rgba(image)
     m1, m2 = table.fixed
     res = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, dst=out if mask is None else None,

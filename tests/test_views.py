@@ -289,6 +289,8 @@ def test_grey_and_rgba_inputs(knocked, lines_image):
     assert np.array_equal(a, rgb)
     with pytest.raises(ValueError):
         views.birdseye(lines_image[:100], knocked)
+    with pytest.raises(ValueError):  # a table of another calibration
+        views.birdseye(lines_image, knocked, table=views.birdseye_table(calib_mod.reference()))
 
 
 def test_scale_bar_and_robot_drawn():
