@@ -48,7 +48,7 @@ from .fileio import InputError, write_with
 from .knock import knocked_preset
 from .scene import PRESETS, Scene, SceneError, load_scene, loads_scene
 
-__all__ = ["render", "load_scene", "Scene", "save_truth", "load_truth", "resolve_calibration",
+__all__ = ["render", "load_scene", "Scene", "save_truth", "load_truth", "resolve_calibration", "scene_calibration",
            "LABELS", "plate_calibration", "PRESETS"]
 
 # Per-sample labels (truth["labels"], pixel centres).
@@ -73,6 +73,18 @@ def resolve_calibration(name_or_calib) -> calib_mod.Calibration:
     if s == "knocked":
         return knocked_preset()
     return calib_mod.load(s)
+
+
+def scene_calibration(scene: Scene) -> calib_mod.Calibration:
+    """The calibration a scene names (``reference``, ``knocked``, or a path
+    relative to the scene file); the reference robot when it names none."""
+    name = scene.calibration
+    if name is None or name in ("reference", "knocked"):
+        return resolve_calibration(name or "reference")
+    path = Path(name)
+    if not path.is_absolute() and not scene.source.startswith("<"):
+        path = Path(scene.source).parent / path
+    return resolve_calibration(path)
 
 
 def plate_calibration(calib, height_mm: float) -> calib_mod.Calibration:
@@ -628,7 +640,9 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
 
     Parameters
     ----------
-    calib : Calibration (or ``"reference"``, ``"knocked"``, a YAML path)
+    calib : Calibration (or ``"reference"``, ``"knocked"``, a YAML path); None
+        for the scene's own ``calibration`` (a path relative to the scene
+        file), else the reference robot
     scene : Scene, a preset name or a scene YAML path
     supersample : samples per pixel (a square: 1, 4, 9, 16); default the scene's (4)
     noise_scale : multiplies the scene's sensor noise (2 doubles it)
@@ -639,8 +653,10 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
     image : (H, W, 3) uint8 RGB
     truth : dict (see :func:`truth_keys`), saved by :func:`save_truth`
     """
-    calib = resolve_calibration(calib)
     scene = load_scene(scene)
+    if calib is None:
+        calib = scene_calibration(scene)
+    calib = resolve_calibration(calib)
     k2 = scene.supersample if supersample is None else int(supersample)
     k = math.isqrt(k2)
     if k < 1 or k * k != k2:

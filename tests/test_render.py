@@ -340,3 +340,17 @@ def test_render_command(tmp_path, capsys):
         rc = cli_main(["render", "reference", "-o", str(o)] + argv)
         assert rc == 2 and not o.exists()
         assert words in capsys.readouterr().err
+
+
+def test_scene_names_its_calibration(tmp_path):
+    """A scene file's calibration path is relative to the scene file; the
+    command line's calibration wins over it."""
+    k = knock.knocked_preset()
+    k.save(tmp_path / "robot.yaml")
+    (tmp_path / "s.yaml").write_text("scene: 1\ncalibration: robot.yaml\nfield: cambada-lab\nsupersample: 1\n")
+    assert cli_main(["render", "-o", str(tmp_path / "a.png"), "--scene", str(tmp_path / "s.yaml"),
+                     "--truth", str(tmp_path / "a.npz")]) == 0
+    assert calib_mod.loads(load_truth(tmp_path / "a.npz")["calibration_yaml"]) == k
+    assert cli_main(["render", "reference", "-o", str(tmp_path / "b.png"), "--scene", str(tmp_path / "s.yaml"),
+                     "--truth", str(tmp_path / "b.npz")]) == 0
+    assert calib_mod.loads(load_truth(tmp_path / "b.npz")["calibration_yaml"]) == calib_mod.reference()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 from .. import render as render_mod
 from ..field import load_field
@@ -73,11 +72,9 @@ def cmd_render(args):
         scene = scene.replace(**changes)
     if not (math.isfinite(args.noise_scale) and args.noise_scale >= 0):
         raise CommandError(f"--noise-scale: expected a number >= 0, got {args.noise_scale}")
-    calib_name = args.calib or scene.calibration or "reference"
-    if args.calib is None and scene.calibration not in (None, "reference", "knocked"):
-        # a scene file names its calibration relative to itself
-        calib_name = str(Path(scene.source).parent / scene.calibration)
-    calib = render_mod.resolve_calibration(calib_name)
+    # the command line's calibration wins over the scene's
+    calib = (render_mod.resolve_calibration(args.calib) if args.calib
+             else render_mod.scene_calibration(scene))
     t0 = time.perf_counter()
     image, truth = render_mod.render(calib, scene, noise_scale=args.noise_scale)
     dt = time.perf_counter() - t0
