@@ -31,7 +31,6 @@ image bit for bit.
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
@@ -43,10 +42,10 @@ from . import analysis, trace
 from ._jit import jit, pjit
 from . import calib as calib_mod
 from .distance_map import compute_map
-from .field import Field, field_from_robot, load_field, robot_from_field
+from .field import Field, load_field, robot_from_field
 from .fileio import InputError, write_with
 from .knock import knocked_preset
-from .scene import PRESETS, Scene, SceneError, load_scene, loads_scene
+from .scene import PRESETS, Scene, SceneError, load_scene
 
 __all__ = ["render", "load_scene", "Scene", "save_truth", "load_truth", "resolve_calibration", "scene_calibration",
            "LABELS", "plate_calibration", "PRESETS"]
@@ -668,9 +667,11 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
     uu, vv = uu.ravel(), vv.ravel()
     lin = np.zeros((H * W, 3))
     centre_label = centre_dist = None
+    any_masked = np.zeros(H * W, bool)
     for du, dv in _sample_offsets(k):
         rgb, lab, dist = world.shade(uu + du, vv + dv)
         lin += rgb
+        any_masked |= np.isin(lab, MASKED_LABELS)
         if du == 0 and dv == 0:
             centre_label, centre_dist = lab, dist
     lin /= k * k
@@ -680,6 +681,8 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
     dist = centre_dist.reshape(H, W)
     image = _camera(calib, scene, lin.reshape(H, W, 3), dist, noise_scale)
     truth = _truth(calib, scene, field, world, labels, k * k, noise_scale, line_step_mm)
+    # conservative mask: 0 where any sample of the pixel (or its centre) is masked
+    truth["mask_strict"] = (truth["mask"] & ~any_masked.reshape(H, W)).astype(np.uint8)
     return image, truth
 
 

@@ -113,6 +113,11 @@ def test_mask_matches_the_geometry(which, request):
     masked = np.isin(t["labels"], [MOUNT, LENS, BODY, POST])
     np.testing.assert_array_equal(t["mask"] == 0, masked)
     assert np.all(t["status"][masked & on] == trace.MASKED)
+    # the strict mask removes the partly covered edge pixels as well, and only a rim of them
+    strict = t["mask_strict"] == 1
+    assert np.all(t["mask"][strict] == 1)
+    extra = (t["mask"] == 1) & ~strict
+    assert 0 <= extra.sum() < 0.05 * masked.sum()
     assert np.all(t["status"][~masked] == trace.VALID)
 
 
