@@ -29,11 +29,16 @@ def knocked():
 
 
 @pytest.fixture(scope="module")
+def corner():
+    return render("reference", "corner", supersample=1)
+
+
+@pytest.fixture(scope="module")
 def lab():
     return render("reference", "lab", supersample=1)
 
 
-@pytest.mark.parametrize("which", ["ref", "knocked", "lab"])
+@pytest.mark.parametrize("which", ["ref", "knocked", "lab", "corner"])
 def test_line_truth_points_trace_onto_their_lines(which, request):
     img, t = request.getfixturevalue(which)
     calib = calib_mod.loads(t["calibration_yaml"])
@@ -48,7 +53,7 @@ def test_line_truth_points_trace_onto_their_lines(which, request):
     np.testing.assert_allclose(np.c_[X, Y], t["line_points_field_mm"], atol=1.0)
 
 
-@pytest.mark.parametrize("which", ["ref", "knocked", "lab"])
+@pytest.mark.parametrize("which", ["ref", "knocked", "lab", "corner"])
 def test_image_is_white_at_line_truth_points(which, request):
     """The rendered picture really has its lines where the truth says: near
     the robot (lines wider than ~2 px) the pixel at a line-centre truth
@@ -359,3 +364,34 @@ def test_scene_names_its_calibration(tmp_path):
     assert cli_main(["render", "reference", "-o", str(tmp_path / "b.png"), "--scene", str(tmp_path / "s.yaml"),
                      "--truth", str(tmp_path / "b.npz")]) == 0
     assert calib_mod.loads(load_truth(tmp_path / "b.npz")["calibration_yaml"]) == calib_mod.reference()
+
+
+def test_flipped_camera_keeps_the_physics():
+    """A camera that delivers flipped frames: the front stays at the top, and
+    the robot's left moves to the image's left (posts mirror about the
+    vertical)."""
+    calib = calib_mod.reference().with_values({"camera.flip_horizontal": True})
+    img, t = render(calib, "reference", supersample=1)
+    assert t["heading_deg"] == pytest.approx(90.0, abs=1e-6)
+    # robot-frame 60, 180, 300 degrees -> image 150, 270, 30 when not reversed
+    np.testing.assert_allclose(t["post_angles_deg"], [150.0, 270.0, 30.0], atol=1e-6)
+    f = load_field(t["field_name"])
+    uv = t["line_points_px"]
+    x, y, st = trace.ground_from_pixel(calib, uv[:, 0], uv[:, 1])
+    X, Y = field_from_robot(t["pose"], x, y)
+    assert np.max(f.distance_to_lines(X, Y)) < 0.5 * f.line_width_mm
+
+
+def test_deterministic_across_processes(tmp_path):
+    """The command in a fresh process writes the same pixels as an
+    in-process render with the same seed."""
+    import subprocess
+    import sys
+
+    from catamap.fileio import read_image
+
+    out = tmp_path / "p.png"
+    subprocess.run([sys.executable, "-m", "catamap", "render", "reference", "--scene", "corner",
+                    "--supersample", "1", "--seed", "11", "-o", str(out)], check=True, capture_output=True)
+    here, _ = render("reference", load_scene("corner").replace(seed=11), supersample=1)
+    assert np.array_equal(read_image(out), here)
