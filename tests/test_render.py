@@ -395,3 +395,20 @@ def test_deterministic_across_processes(tmp_path):
                     "--supersample", "1", "--seed", "11", "-o", str(out)], check=True, capture_output=True)
     here, _ = render("reference", load_scene("corner").replace(seed=11), supersample=1)
     assert np.array_equal(read_image(out), here)
+
+
+@pytest.mark.parametrize("angle", [30.0, 120.0, 0.0, 95.0])
+def test_rim_ellipse_convention(angle):
+    """rim_ellipse's angle is the image angle (counter-clockwise from +u with
+    v down) of the major axis, a >= b."""
+    from catamap.render import _fit_ellipse
+
+    s = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    th = math.radians(angle)
+    du, dv = math.cos(th), -math.sin(th)          # the major axis on screen
+    u = 300 + 100 * np.cos(s) * du - 60 * np.sin(s) * dv
+    v = 200 + 100 * np.cos(s) * dv + 60 * np.sin(s) * du
+    cx, cy, a, b, ang = _fit_ellipse(u, v)
+    assert (cx, cy, a, b) == (pytest.approx(300, abs=1e-3), pytest.approx(200, abs=1e-3),
+                              pytest.approx(100, abs=1e-2), pytest.approx(60, abs=1e-2))
+    assert abs((ang - angle + 90) % 180 - 90) < 0.01
