@@ -289,7 +289,11 @@ class _Problem:
             e = d / fr.res_mm_per_px
             far = np.hypot(x, y) > self.max_range_mm
             e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
-            r = c * e / np.sqrt(c * c + e * e)
+            # sqrt(e^2 + eps^2) has the square of e plus a constant (the same
+            # minimiser) but no kink at the line centre, where finite
+            # differences of |d| would point the wrong way
+            e2 = e * e + 0.0625
+            r = c * np.sqrt(e2 / (c * c + e2))
             # pixels beyond the stage's range count as a constant: no pull
             r = np.where(far, c, r)
             out.append(r / math.sqrt(max(fr.u_px.size, 1) / 1000.0))
