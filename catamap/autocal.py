@@ -56,7 +56,6 @@ TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 # finite-difference steps for the keys above (mm, degrees)
 _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5, "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
           "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
-DEBUG = False
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
 
@@ -390,8 +389,6 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
                 if nrm @ np.array([math.cos(math.radians(front)), math.sin(math.radians(front))]) < 0:
                     nrm = -nrm
                 front_line = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
-                if DEBUG:
-                    print("front: walls", mid_walls, "line", front_line)
                 # the walls' midpoint leans towards the wall whose face shows,
                 # the short line is noisy: their mean is better than either
                 # (measured on rendered robots, docs/features.md)

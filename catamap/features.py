@@ -32,7 +32,6 @@ import numpy as np
 from .fileio import InputError
 
 N_RAYS = 720          # rays of the polar grid (0.5 degree apart)
-DEBUG = False
 N_SECTORS = 6         # independent angular sectors of the rim search (the chapter's six)
 
 
@@ -330,8 +329,6 @@ def find_rim(image_or_planes, guess=None, windows=None, n_rays: int = N_RAYS, pl
             ok &= peak > 0
         if ok.any():
             ok &= peak > 0.25 * np.median(peak[ok])
-        if DEBUG:
-            print("rim window", w, "circle", cu, cv, r, "edges", int(ok.sum()), "noise", noise)
         if ok.sum() < 12:
             raise NoMirrorError("no mirror rim found in the image (no consistent circular edge)")
         a = np.radians(ang)
@@ -831,9 +828,6 @@ class Features:
         out["posts"] = [dict(p) for p in self.posts]
         out["notes"] = list(self.notes)
         return _jsonable(out)
-
-    def __getitem__(self, key):
-        return self.to_dict()[key] if key != "rim" else self.rim
 
 
 def _jsonable(x):
