@@ -668,15 +668,31 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
     lin = np.zeros((H * W, 3))
     centre_label = centre_dist = None
     any_masked = np.zeros(H * W, bool)
+    first = None
+    agree = np.ones(H * W, bool)
+    dist_sum = np.zeros(H * W)
     for du, dv in _sample_offsets(k):
         rgb, lab, dist = world.shade(uu + du, vv + dv)
         lin += rgb
         any_masked |= np.isin(lab, MASKED_LABELS)
+        dist_sum += dist
+        if first is None:
+            first = lab
+        else:
+            agree &= lab == first
         if du == 0 and dv == 0:
             centre_label, centre_dist = lab, dist
     lin /= k * k
-    if centre_label is None:  # even k: the centre is not a sample; trace it for the truth
-        _, centre_label, centre_dist = world.shade(uu, vv, want_rgb=False)
+    if centre_label is None:
+        # even k: the centre is not a sample.  Where all samples agree the
+        # centre does too (every labelled region is far wider than a pixel);
+        # trace the centres of the other pixels for the truth.
+        centre_label = first.copy()
+        centre_dist = dist_sum / (k * k)
+        idx = np.nonzero(~agree)[0]
+        if idx.size:
+            _, lab, dist = world.shade(uu[idx], vv[idx], want_rgb=False)
+            centre_label[idx] = lab
     labels = centre_label.reshape(H, W)
     dist = centre_dist.reshape(H, W)
     image = _camera(calib, scene, lin.reshape(H, W, 3), dist, noise_scale)
