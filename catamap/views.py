@@ -34,11 +34,10 @@ import math
 from dataclasses import dataclass, field
 
 import cv2
-import numba as nb
 import numpy as np
 
 from . import trace
-from ._jit import pjit
+from ._jit import jit
 from .distance_map import compute_map
 
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
@@ -221,48 +220,73 @@ class BirdseyeTable:
         return output_pixel_from_ground(x_mm, y_mm, self.size, self.mm_per_px)
 
 
-@pjit
-def _upsample_kernel(a, c, n, out):
-    """Separable Catmull-Rom (local cubic, a = -0.5) interpolation of node
-    values a (k, k), node i at pixel i*c, to out (n, n).  Ghost nodes past
-    the ends are extrapolated linearly; NaN nodes propagate to every pixel
-    whose 4 x 4 support holds them."""
-    k = a.shape[0]
-    tmp = np.empty((n, k))
-    for p in nb.prange(n):  # along axis 0
-        i0 = min(p // c, k - 2)
-        t = (p - i0 * c) / c
-        w0 = 0.5 * (-t + 2 * t * t - t * t * t)
-        w1 = 0.5 * (2 - 5 * t * t + 3 * t * t * t)
-        w2 = 0.5 * (t + 4 * t * t - 3 * t * t * t)
-        w3 = 0.5 * (-t * t + t * t * t)
+@jit(inline="always")
+def _cr_weights(q, c, k):
+    """Catmull-Rom (a = -0.5) cell index i0 and weights of nodes i0-1..i0+2
+    for pixel q, nodes every c pixels, k nodes."""
+    i0 = min(q // c, k - 2)
+    t = (q - i0 * c) / c
+    t2 = t * t
+    t3 = t2 * t
+    return i0, 0.5 * (-t + 2 * t2 - t3), 0.5 * (2 - 5 * t2 + 3 * t3), 0.5 * (t + 4 * t2 - 3 * t3), 0.5 * (t3 - t2)
+
+
+@jit(inline="always")
+def _cr_row(a, j, i0, w0, w1, w2, w3, k):
+    """Interpolate column j of a along axis 0 (linear ghost nodes past the ends)."""
+    g1, g2 = a[i0, j], a[i0 + 1, j]
+    g0 = a[i0 - 1, j] if i0 >= 1 else 2 * g1 - g2
+    g3 = a[i0 + 2, j] if i0 + 2 <= k - 1 else 2 * g2 - g1
+    return w0 * g0 + w1 * g1 + w2 * g2 + w3 * g3
+
+
+@jit(inline="always")
+def _cr_col(a, p, i0, w0, w1, w2, w3, k):
+    """Interpolate row p of a along axis 1 (linear ghost nodes past the ends)."""
+    g1, g2 = a[p, i0], a[p, i0 + 1]
+    g0 = a[p, i0 - 1] if i0 >= 1 else 2 * g1 - g2
+    g3 = a[p, i0 + 2] if i0 + 2 <= k - 1 else 2 * g2 - g1
+    return w0 * g0 + w1 * g1 + w2 * g2 + w3 * g3
+
+
+@jit
+def _table_kernel(au, av, c, n, W, H, map_u, map_v, valid, redo):
+    """The whole table from the nodes in one pass: separable Catmull-Rom
+    interpolation of the node pixels (au, av: (k, k), node i at output pixel
+    i*c, NaN where unseen) to every output pixel, the in-frame test, the
+    clamp of the half-pixel margin and float32 storage.  A pixel whose 4 x 4
+    support holds an unseen node gets ``redo`` (traced exactly afterwards).
+    One thread (~2 ms for 600 x 600): on the shared machine a parallel loop
+    waited for busy cores far longer than it saved."""
+    k = au.shape[0]
+    # the weights depend on the position only: once per output column
+    I0 = np.empty(n, np.int64)
+    Wt = np.empty((n, 4))
+    for q in range(n):
+        I0[q], Wt[q, 0], Wt[q, 1], Wt[q, 2], Wt[q, 3] = _cr_weights(q, c, k)
+    tu = np.empty((n, k))
+    tv = np.empty((n, k))
+    for p in range(n):  # along axis 0
+        i0, w0, w1, w2, w3 = I0[p], Wt[p, 0], Wt[p, 1], Wt[p, 2], Wt[p, 3]
         for j in range(k):
-            g1, g2 = a[i0, j], a[i0 + 1, j]
-            g0 = a[i0 - 1, j] if i0 >= 1 else 2 * g1 - g2
-            g3 = a[i0 + 2, j] if i0 + 2 <= k - 1 else 2 * g2 - g1
-            tmp[p, j] = w0 * g0 + w1 * g1 + w2 * g2 + w3 * g3
-    for p in nb.prange(n):  # along axis 1
+            tu[p, j] = _cr_row(au, j, i0, w0, w1, w2, w3, k)
+            tv[p, j] = _cr_row(av, j, i0, w0, w1, w2, w3, k)
+    for p in range(n):  # along axis 1
         for q in range(n):
-            i0 = min(q // c, k - 2)
-            t = (q - i0 * c) / c
-            w0 = 0.5 * (-t + 2 * t * t - t * t * t)
-            w1 = 0.5 * (2 - 5 * t * t + 3 * t * t * t)
-            w2 = 0.5 * (t + 4 * t * t - 3 * t * t * t)
-            w3 = 0.5 * (-t * t + t * t * t)
-            g1, g2 = tmp[p, i0], tmp[p, i0 + 1]
-            g0 = tmp[p, i0 - 1] if i0 >= 1 else 2 * g1 - g2
-            g3 = tmp[p, i0 + 2] if i0 + 2 <= k - 1 else 2 * g2 - g1
-            out[p, q] = w0 * g0 + w1 * g1 + w2 * g2 + w3 * g3
-
-
-def _upsample_nodes(a: np.ndarray, c: int, n: int) -> np.ndarray:
-    """Interpolate node values (k, k), node i at pixel i*c, to (n, n) pixels
-    with :func:`_upsample_kernel`; NaN where the support holds a NaN node."""
-    if c == 1:
-        return a[:n, :n]
-    out = np.empty((n, n))
-    _upsample_kernel(np.ascontiguousarray(a, dtype=np.float64), int(c), int(n), out)
-    return out
+            i0, w0, w1, w2, w3 = I0[q], Wt[q, 0], Wt[q, 1], Wt[q, 2], Wt[q, 3]
+            u = _cr_col(tu, p, i0, w0, w1, w2, w3, k)
+            v = _cr_col(tv, p, i0, w0, w1, w2, w3, k)
+            if not (math.isfinite(u) and math.isfinite(v)):
+                redo[p, q] = True
+                valid[p, q] = False
+                map_u[p, q] = NO_SOURCE
+                map_v[p, q] = NO_SOURCE
+                continue
+            redo[p, q] = False
+            ok = u >= -0.5 and u <= W - 0.5 and v >= -0.5 and v <= H - 0.5
+            valid[p, q] = ok
+            map_u[p, q] = min(max(u, 0.0), W - 1.0) if ok else NO_SOURCE
+            map_v[p, q] = min(max(v, 0.0), H - 1.0) if ok else NO_SOURCE
 
 
 _LAST_NODES: dict = {}
@@ -288,29 +312,30 @@ def _build_table(calib, mm_per_px, extent_mm, coarse):
         # off-frame nodes (status 5) keep their pixel: they interpolate
         # cells that straddle the frame edge; unseen nodes are NaN
         seen = (st == VALID) | (st == OUTSIDE)
-        u = _upsample_nodes(np.where(seen, u, np.nan), c, n)
-        v = _upsample_nodes(np.where(seen, v, np.nan), c, n)
-        # cells with an unseen node: trace those pixels exactly
-        redo = ~(np.isfinite(u) & np.isfinite(v))
+        map_u = np.empty((n, n), np.float32)
+        map_v = np.empty((n, n), np.float32)
+        valid = np.empty((n, n), np.bool_)
+        redo = np.empty((n, n), np.bool_)
+        _table_kernel(np.where(seen, u, np.nan), np.where(seen, v, np.nan), c, n, float(W), float(H),
+                      map_u, map_v, valid, redo)
+        # pixels next to an unseen node: trace them exactly
         if redo.any():
             rr, cc = np.nonzero(redo)
             xr, yr = ground_from_output_pixel(cc, rr, n, mm_per_px)
             ur, vr, sr = project_ground(calib, xr, yr)
-            ok = (sr == VALID) | (sr == OUTSIDE)
-            u[rr, cc] = np.where(ok, ur, np.nan)
-            v[rr, cc] = np.where(ok, vr, np.nan)
-        inside = np.isfinite(u) & np.isfinite(v)
-        inside &= (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
-        valid = inside
+            ok = sr == VALID
+            valid[rr, cc] = ok
+            map_u[rr, cc] = np.where(ok, np.clip(ur, 0.0, W - 1.0), NO_SOURCE)
+            map_v[rr, cc] = np.where(ok, np.clip(vr, 0.0, H - 1.0), NO_SOURCE)
     else:
         cols, rows = np.meshgrid(np.arange(n), np.arange(n))
         x, y = ground_from_output_pixel(cols, rows, n, mm_per_px)
         u, v, st = project_ground(calib, x, y)
         valid = st == VALID
-    # clamp the half-pixel margin at the frame edge (bilinear never blends
-    # with the border, so alpha is exactly 0 or 255)
-    map_u = np.where(valid, np.clip(u, 0.0, W - 1.0), NO_SOURCE).astype(np.float32)
-    map_v = np.where(valid, np.clip(v, 0.0, H - 1.0), NO_SOURCE).astype(np.float32)
+        # clamp the half-pixel margin at the frame edge (bilinear never
+        # blends with the border, so alpha is exactly 0 or 255)
+        map_u = np.where(valid, np.clip(u, 0.0, W - 1.0), NO_SOURCE).astype(np.float32)
+        map_v = np.where(valid, np.clip(v, 0.0, H - 1.0), NO_SOURCE).astype(np.float32)
     fixed = cv2.convertMaps(map_u, map_v, cv2.CV_16SC2)
     return BirdseyeTable(map_u, map_v, valid, float(mm_per_px), float(extent_mm), (int(W), int(H)), c,
                          calib.to_yaml(), fixed)
