@@ -184,14 +184,22 @@ def fit_circle_robust(u, v, scale: float = 0.7, iterations: int = 4, ransac_px: 
 
 
 def fit_ellipse(u, v):
-    """Ellipse through points (OpenCV's least squares): centre (u, v), full
-    axes (px), angle (degrees, OpenCV's convention); None if ill-posed."""
+    """Ellipse through points (OpenCV's least squares): ``center_px``,
+    ``semi_axes_px`` [a, b] with a >= b, and ``angle_deg``, the image angle
+    of the a axis (counter-clockwise from +u as displayed, in [0, 180));
+    None with fewer than 20 points."""
     import cv2
 
     if len(u) < 20:
         return None
-    (eu, ev), (a, b), ang = cv2.fitEllipse(np.c_[u, v].astype(np.float32))
-    return {"center_px": [float(eu), float(ev)], "axes_px": [float(a), float(b)], "angle_deg": float(ang)}
+    (eu, ev), (w, h), ang = cv2.fitEllipse(np.c_[u, v].astype(np.float32))
+    if w >= h:
+        a, b, th = 0.5 * w, 0.5 * h, ang
+    else:
+        a, b, th = 0.5 * h, 0.5 * w, ang + 90.0
+    # OpenCV's angle turns +u towards +v (clockwise as displayed)
+    return {"center_px": [float(eu), float(ev)], "semi_axes_px": [float(a), float(b)],
+            "angle_deg": float((-th) % 180.0)}
 
 
 # ---------------------------------------------------------------------------

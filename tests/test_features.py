@@ -194,3 +194,16 @@ def test_features_command_bad_input_writes_nothing(tmp_path):
         r = _cli("features", name, *extra, "-o", "f.json", "--mask", "m.png", cwd=tmp_path)
         assert r.returncode != 0 and msg in r.stderr, (name, r.stderr)
         assert not (tmp_path / "f.json").exists() and not (tmp_path / "m.png").exists()
+
+
+def test_rim_ellipse_angle_convention():
+    """An ellipse drawn with its long axis at 30 degrees (image convention,
+    counter-clockwise as displayed) is reported at 30 degrees."""
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    a, b, th = 250.0, 240.0, np.radians(30.0)
+    x, y = a * np.cos(t), b * np.sin(t)
+    u = 320 + x * np.cos(th) - y * np.sin(th)
+    v = 240 - (x * np.sin(th) + y * np.cos(th))   # v down
+    e = F.fit_ellipse(u, v)
+    assert abs(e["angle_deg"] - 30.0) < 0.1
+    assert abs(e["semi_axes_px"][0] - a) < 0.1 and abs(e["semi_axes_px"][1] - b) < 0.1
