@@ -145,7 +145,8 @@ def test_readout_map_equals_catamap_trace(server, tmp_path):
     path = tmp_path / "c.yaml"
     calib_mod.from_dict(doc).save(path)
     pts = [(421, 166), (100, 240), (320, 40), (5, 5), (600, 470)]
-    for (u, v), ref in zip(pts, cli_trace(path, pts)):
+    cli = cli_trace(path, pts)
+    for (u, v), ref in zip(pts, cli):
         assert st[v, u] == ref["status"]
         if ref["status"] == 0:
             assert x[v, u] == pytest.approx(ref["x_mm"], rel=1e-6, abs=1e-3)
@@ -154,7 +155,7 @@ def test_readout_map_equals_catamap_trace(server, tmp_path):
             assert math.isnan(x[v, u])
     # /api/trace gives the CLI's JSON objects exactly (float64)
     status, res = post(server, "/api/trace", {"calib": doc, "points": pts})
-    for got, ref in zip(res["points"], cli_trace(path, pts)):
+    for got, ref in zip(res["points"], cli):
         assert got["status"] == ref["status"]
         for k in ("x_mm", "y_mm", "r_mm", "phi_rad"):
             assert got[k] == ref[k]

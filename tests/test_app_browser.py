@@ -155,7 +155,8 @@ def test_slider_changes_both_views_and_readout_equals_catamap_trace(page, tmp_pa
     u, v = 421, 166
     move_to_pixel(pg, "camera", u, v)
     assert pg.locator("#ro-u").inner_text() == str(u) and pg.locator("#ro-v").inner_text() == str(v)
-    ref = cli_trace(doc, [(u, v)], tmp_path)[0]
+    pts = [(421, 166), (250, 300)]   # the second one is pinned below
+    ref, ref2 = cli_trace(doc, pts, tmp_path)
     assert ref["status"] == 0
     assert number(pg, "#ro-x") == pytest.approx(ref["x_mm"], abs=0.051)
     assert number(pg, "#ro-y") == pytest.approx(ref["y_mm"], abs=0.051)
@@ -171,13 +172,12 @@ def test_slider_changes_both_views_and_readout_equals_catamap_trace(page, tmp_pa
     assert pg.locator("#ro-x").inner_text() == "-"
 
     # two pinned points give their ground distance
-    pts = [(421, 166), (250, 300)]
     for p in pts:
         move_to_pixel(pg, "camera", *p)
         pg.mouse.down()
         pg.mouse.up()
     pg.wait_for_function("document.getElementById('pin-distance').textContent !== '-'")
-    a, b = cli_trace(doc, pts, tmp_path)
+    a, b = ref, ref2
     d = math.hypot(a["x_mm"] - b["x_mm"], a["y_mm"] - b["y_mm"])
     assert float(pg.locator("#pin-distance").inner_text().split()[0]) == pytest.approx(d, abs=0.051)
 

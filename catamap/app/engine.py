@@ -296,7 +296,9 @@ class Engine:
         calib = calib_from_doc(doc)
         opts = dict(opts or {})
         key = json.dumps([calib.to_yaml(), iid, opts], sort_keys=True)
-        return self.views.get_or(key, lambda: self._compute(calib, iid, opts))
+        cached = key in self.views
+        header, blocks = self.views.get_or(key, lambda: self._compute(calib, iid, opts))
+        return dict(header, cached=cached), blocks
 
     def _compute(self, calib, iid, opts):
         t0 = time.perf_counter()
@@ -326,11 +328,13 @@ class Engine:
         header["birdseye"] = {"available": views is not None, "reason": why,
                               "mm_per_px": mm_per_px, "extent_mm": extent}
         # draft (while a slider is dragged): a coarser remap table (nodes every
-        # 8 output px instead of 4) and grid curves sampled every 40 mm, not 20
-        step = 40.0 if draft else float(opts.get("grid_step_mm", 20.0))
+        # 16 output px instead of 4) and grid curves sampled every 60 mm, not
+        # 20: about half the time (measured by scripts/app_screenshots.py);
+        # the full views replace them when the slider is released
+        step = 60.0 if draft else float(opts.get("grid_step_mm", 20.0))
         if views is not None:
             t2 = time.perf_counter()
-            table = views.birdseye_table(calib, mm_per_px, extent, coarse=8 if draft else 4)
+            table = views.birdseye_table(calib, mm_per_px, extent, coarse=16 if draft else 4)
             be = views.birdseye(image, calib, table=table)
             timings["birdseye_ms"] = (time.perf_counter() - t2) * 1e3
             header["birdseye"]["size"] = int(be.shape[0])

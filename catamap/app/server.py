@@ -217,6 +217,7 @@ def make_handler(app: App):
     class Handler(BaseHTTPRequestHandler):
         server_version = "catamap-app"
         protocol_version = "HTTP/1.1"
+        timeout = 120  # seconds: an idle keep-alive connection does not hold a thread for ever
 
         def log_message(self, fmt, *args):  # quiet: the terminal shows only the address
             if os.environ.get("CATAMAP_APP_LOG"):

@@ -36,7 +36,22 @@ function say(text, kind) {
 }
 
 async function api(path, body, opts = {}) {
-  const init = body === undefined ? {} : {
+  // a request that has not answered in 30 s is given up (the page stays usable)
+  const ctl = new AbortController();
+  const timer = setTimeout(() => ctl.abort(), opts.timeout_ms || 30000);
+  try {
+    return await apiOnce(path, body, opts, ctl.signal);
+  } catch (e) {
+    if (e.name === "AbortError") throw new Error(`${path}: no answer from the server in ${(opts.timeout_ms || 30000) / 1000} s`);
+    throw e;
+  } finally {
+    clearTimeout(timer);
+  }
+}
+
+async function apiOnce(path, body, opts, signal) {
+  const init = body === undefined ? {signal} : {
+    signal,
     method: "POST",
     body: body instanceof Blob || body instanceof ArrayBuffer ? body : JSON.stringify(body),
     headers: body instanceof Blob ? {"Content-Type": "application/octet-stream"} : {"Content-Type": "application/json"},
@@ -47,7 +62,8 @@ async function api(path, body, opts = {}) {
     try { const j = await res.json(); if (j.error) msg = j.error; } catch (e) { /* not JSON */ }
     throw new Error(msg);
   }
-  if (opts.raw) return res;
+  if (opts.raw === "buffer") return res.arrayBuffer();
+  if (opts.raw === "blob") return res.blob();
   return res.json();
 }
 
@@ -130,7 +146,7 @@ function buildParams() {
       const num = document.createElement("input");
       num.type = "number";
       num.step = p.step;
-      num.value = p.value;
+      num.value = typeof p.value === "number" ? Number(p.value.toPrecision(7)) : p.value;
       num.dataset.key = p.key;
       num.setAttribute("aria-label", p.key + " value");
       const d = decimals(p.step);
@@ -169,6 +185,7 @@ function syncParams() {
   for (const el of $("params").querySelectorAll("input[data-key]")) {
     const v = getKey(S.doc, el.dataset.key);
     if (el.type === "checkbox") el.checked = !!v;
+    else if (el.type === "number" && typeof v === "number") el.value = Number(v.toPrecision(7));  // the document keeps full precision
     else el.value = v;
   }
 }
@@ -267,8 +284,7 @@ async function sendUpdate() {
   const tSend = performance.now();
   let tBody = tSend, tDrawn = tSend;
   try {
-    const res = await api("/api/update", {calib: S.doc, image: S.image.id, options: Object.assign(options(), {draft})}, {raw: true});
-    const buf = await res.arrayBuffer();
+    const buf = await api("/api/update", {calib: S.doc, image: S.image.id, options: Object.assign(options(), {draft})}, {raw: "buffer"});
     tBody = performance.now();
     S.view = unpack(buf);
     drawAll();
@@ -287,7 +303,7 @@ async function sendUpdate() {
     requestAnimationFrame(() => {
       const ms = performance.now() - (started === null ? performance.now() : started);
       // wait: queued behind the previous update; fetch: request + server + transfer
-      S.latencies.push({ms, draft, server_ms: S.view.timings.total_ms, wait_ms: tSend - (started === null ? tSend : started),
+      S.latencies.push({ms, draft, cached: S.view.cached, server_ms: S.view.timings.total_ms, wait_ms: tSend - (started === null ? tSend : started),
                         fetch_ms: tBody - tSend, draw_ms: tDrawn - tBody});
       S.updates += 1;
       const t = S.view.timings;
@@ -308,8 +324,7 @@ async function fetchMap() {
   if ((S.map && S.map.key === key) || S.mapInflight) return;
   S.mapInflight = true;
   try {
-    const res = await api("/api/map", {calib: S.doc}, {raw: true});
-    const m = unpack(await res.arrayBuffer());
+    const m = unpack(await api("/api/map", {calib: S.doc}, {raw: "buffer"}));
     S.map = {key, width: m.width, height: m.height, x_mm: m.data.x_mm, y_mm: m.data.y_mm, status: m.data.status};
   } catch (e) { say(e.message, "error"); }
   S.mapInflight = false;
@@ -756,8 +771,8 @@ async function save() {
 
 async function downloadYaml() {
   try {
-    const res = await api("/api/yaml", {calib: S.doc}, {raw: true});
-    download(await res.blob(), $("save-name").value.trim().split("/").pop() || "calibration.yaml");
+    const blob = await api("/api/yaml", {calib: S.doc}, {raw: "blob"});
+    download(blob, $("save-name").value.trim().split("/").pop() || "calibration.yaml");
   } catch (e) { say(e.message, "error"); }
 }
 
@@ -767,8 +782,8 @@ async function exportMap() {
   say("computing the map …");
   try {
     const res = await api("/api/export", {calib: S.doc, format: f, image: S.image.id, mask: $("export-mask").checked,
-                                          save_as: $("export-save").checked ? name : null}, {raw: true});
-    download(await res.blob(), name.split("/").pop());
+                                          save_as: $("export-save").checked ? name : null}, {raw: "blob", timeout_ms: 300000});
+    download(res, name.split("/").pop());
     say(`map exported as ${name}` + ($("export-save").checked ? " (also saved in the working folder)" : ""), "ok");
   } catch (e) { say(e.message, "error"); }
 }
