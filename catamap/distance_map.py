@@ -21,7 +21,7 @@ from ._jit import jit, pjit
 
 from . import calib as calib_mod
 from .fileio import InputError, write_with
-from .trace import (HORIZON, MASKED, MISS, RANGE, VALID, _ground_one, geometry)
+from .trace import (HORIZON, MASKED, MISS, RANGE, VALID, _ground_call, _ground_one, geometry)
 
 MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
 
@@ -121,8 +121,8 @@ def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
         return ((8.0 * (xs[j1, i1] - xs[j0, i0]) - (xs[j2, i2] - xs[jm, im])) / 12.0,
                 (8.0 * (ys[j1, i1] - ys[j0, i0]) - (ys[j2, i2] - ys[jm, im])) / 12.0)
     h = 0.25
-    sa, xa, ya = _ground_one(i + h * du, j + h * dv, P, kind, coef)
-    sb, xb, yb = _ground_one(i - h * du, j - h * dv, P, kind, coef)
+    sa, xa, ya = _ground_call(i + h * du, j + h * dv, P, kind, coef)
+    sb, xb, yb = _ground_call(i - h * du, j - h * dv, P, kind, coef)
     if sa == 0 and sb == 0:
         return (xa - xb) / (2 * h), (ya - yb) / (2 * h)
     if sa == 0:

@@ -243,6 +243,15 @@ def _ground_one(u, v, P, kind, coef):
     return VALID, x, y
 
 
+@jit
+def _ground_call(u, v, P, kind, coef):
+    """:func:`_ground_one` as a real call: kernels that trace one point many
+    times (the Newton projection, the rim steps of the map's resolution)
+    call this, because inlining the whole trace at each of their call sites
+    made them take minutes to compile."""
+    return _ground_one(u, v, P, kind, coef)
+
+
 # ---------------------------------------------------------------------------
 # Array kernels (parallel over points)
 # ---------------------------------------------------------------------------
@@ -311,15 +320,15 @@ def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
             u[i] = np.nan
             v[i] = np.nan
             continue
-        s0, gx, gy = _ground_one(uu, vv, P, kind, coef)
+        s0, gx, gy = _ground_call(uu, vv, P, kind, coef)
         for it in range(40):
             if s0 != VALID:
                 break
             ex, ey = gx - tx, gy - ty
-            s1, ax, ay = _ground_one(uu + h, vv, P, kind, coef)
-            s2, bx, by = _ground_one(uu - h, vv, P, kind, coef)
-            s3, cx, cy = _ground_one(uu, vv + h, P, kind, coef)
-            s4, dx, dy = _ground_one(uu, vv - h, P, kind, coef)
+            s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
+            s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
+            s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
+            s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
             if s1 != VALID or s2 != VALID or s3 != VALID or s4 != VALID:
                 # at the rim: one-sided differences
                 if s1 != VALID:
@@ -364,7 +373,7 @@ def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
             err0 = ex * ex + ey * ey
             ok = False
             for _ in range(30):
-                sn, nx_, ny_ = _ground_one(uu + lam * du, vv + lam * dv, P, kind, coef)
+                sn, nx_, ny_ = _ground_call(uu + lam * du, vv + lam * dv, P, kind, coef)
                 if sn == VALID:
                     en = (nx_ - tx) ** 2 + (ny_ - ty) ** 2
                     if en < err0 or lam * step < 1e-7:
