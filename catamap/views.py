@@ -63,8 +63,8 @@ def _cache_put(cache: dict, key, value):
 class _GuessIndex:
     """Starting pixels for the forward projection: a padded pixel grid (every
     ``STEP`` px) traced once with ground_from_pixel, looked up by nearest
-    ground point.  ~5 ms per calibration, against ~110 ms for the trace
-    module's own log-polar table; the Newton solve itself is the trace's."""
+    ground point: a 4x coarser grid than the trace module's own log-polar
+    table (built per calibration too); the Newton solve itself is the trace's."""
 
     STEP = 8.0
 
@@ -256,8 +256,8 @@ def _table_kernel(au, av, c, n, W, H, map_u, map_v, valid, redo):
     i*c, NaN where unseen) to every output pixel, the in-frame test, the
     clamp of the half-pixel margin and float32 storage.  A pixel whose 4 x 4
     support holds an unseen node gets ``redo`` (traced exactly afterwards).
-    One thread (~2 ms for 600 x 600): on the shared machine a parallel loop
-    waited for busy cores far longer than it saved."""
+    One thread: on the shared machine a parallel loop waited for busy cores
+    far longer than it saved."""
     k = au.shape[0]
     # the weights depend on the position only: once per output column
     I0 = np.empty(n, np.int64)
