@@ -469,7 +469,7 @@ def lens_is_bright(planes_enc: np.ndarray, lens: dict) -> bool:
 
 
 def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6, n_rays: int = 1440,
-              radius_range_px=None) -> dict:
+              radius_range_px=None, first_fraction: float = 0.4) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -502,12 +502,33 @@ def find_body(image_or_planes, rim: dict, lens: dict, max_fraction: float = 0.6,
         r0 = 1.3 * lens["radius_px"] + 2 + math.hypot(centre[0] - lc[0], centre[1] - lc[1])
         if radius_range_px is not None:
             r0 = radius_range_px[0]
-        ang, rr, peak, ok, _ = _ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=0.4)
+        ang, rr, peak, ok, _ = _ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=first_fraction)
         rr = np.where(ok, rr, np.nan)
         if np.isnan(rr).mean() > 0.5:
             raise NoMirrorError("no robot body found around the lens")
         fill = np.where(np.isnan(rr), np.nanmedian(rr), rr)
         rr = _circular_median(fill, 1)
+        # rays that jumped outward to a stronger edge beyond the body (a
+        # white line in poor light): a wide circular median keeps the body's
+        # steps (a median filter preserves monotone steps) and exposes those
+        # runs; they take the strongest edge within 4 px of it instead
+        med = _circular_median(rr, n_rays // 72)
+        out = rr > med + 4.0
+        if out.any():
+            ang_o = ang[out]
+            radii = np.arange(-4.0, 4.5, 0.5)
+            a_o = np.radians(ang_o)[:, None]
+            ro = med[out][:, None] + radii[None, :]
+            import cv2
+
+            mu = (centre[0] + ro * np.cos(a_o)).astype(np.float32)
+            mv = (centre[1] - ro * np.sin(a_o)).astype(np.float32)
+            so = np.stack([cv2.remap(p, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for p in sm])
+            eo = edge_strength(radial_derivative(so, 0.5))
+            eo[:, :2] = 0
+            eo[:, -2:] = 0
+            io = np.argmax(eo, axis=1)
+            rr[out] = med[out] + radii[0] + (io + subpixel_peak(eo, io)) * 0.5
         a = np.radians(ang)
         ou, ov = centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
         cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
