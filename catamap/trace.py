@@ -83,7 +83,7 @@ class Geometry:
         P[_EX:_EX + 3] = R[0]
         P[_EY:_EY + 3] = R[1]
         if not exact_lens:
-            P[_LP:] = _lens_poly(calib)
+            P[_LP:] = _lens_poly_cached(cam, calib.lens)
         self.P = P
         self.profile = calib.profile()
         self.kind, self.coef = self.profile.kernel()
@@ -131,6 +131,23 @@ def _lens_poly(calib):
     out[0], out[1], out[2] = 1.0, w_max, n
     out[3:3 + n] = csc
     out[3 + n:3 + 2 * n] = ccs
+    return out
+
+
+_LENS_POLY_CACHE: dict = {}
+
+
+def _lens_poly_cached(camera, lens):
+    """The lens polynomial depends on the camera and lens sections only: a
+    slider on the mirror or the ground must not refit it (~1-10 ms)."""
+    key = (camera, lens)
+    out = _LENS_POLY_CACHE.get(key)
+    if out is None:
+        if len(_LENS_POLY_CACHE) > 256:
+            _LENS_POLY_CACHE.clear()
+        from types import SimpleNamespace
+
+        out = _LENS_POLY_CACHE[key] = _lens_poly(SimpleNamespace(camera=camera, lens=lens))
     return out
 
 
@@ -568,7 +585,7 @@ def _inverse_table(calib) -> _InverseTable:
     return t
 
 
-def pixel_from_ground(calib, x_mm, y_mm):
+def pixel_from_ground(calib, x_mm, y_mm, guess=None):
     """Forward projection of robot-frame ground points to sub-pixels.
 
     Solves the non-single-viewpoint projection by Newton's method on the
@@ -578,6 +595,10 @@ def pixel_from_ground(calib, x_mm, y_mm):
     Parameters
     ----------
     x_mm, y_mm : array_like, robot frame, broadcast together.
+    guess : (u, v) arrays of the same shape, optional
+        Starting pixels (e.g. a previous calibration's solution, for tools
+        that re-project the same ground points on every parameter change);
+        non-finite entries fall back to the built-in inverse table.
 
     Returns
     -------
@@ -588,7 +609,15 @@ def pixel_from_ground(calib, x_mm, y_mm):
     """
     g = geometry(calib)
     shape, (xf, yf) = _flat(x_mm, y_mm)
-    u0, v0 = _inverse_table(calib).guess(xf, yf)
+    if guess is not None:
+        u0 = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel().copy()
+        v0 = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel().copy()
+        bad = ~(np.isfinite(u0) & np.isfinite(v0))
+        if bad.any():
+            gu, gv = _inverse_table(calib).guess(xf[bad], yf[bad])
+            u0[bad], v0[bad] = gu, gv
+    else:
+        u0, v0 = _inverse_table(calib).guess(xf, yf)
     u = np.empty(xf.size)
     v = np.empty(xf.size)
     st = np.empty(xf.size, dtype=np.uint8)

@@ -195,3 +195,19 @@ def test_lens_centre_is_where_the_camera_sees_itself(ref):
         # the reflected ray goes straight back through the pinhole
         assert np.linalg.norm(np.cross(-hit[0], rdir[0])) < 1e-9
         assert np.dot(-hit[0], rdir[0]) > 0
+
+
+def test_forward_projection_from_a_given_guess(ref):
+    rng = np.random.default_rng(12)
+    c = knocked(rng)
+    x = rng.uniform(-4000, 4000, 500)
+    y = rng.uniform(-4000, 4000, 500)
+    u, v, st = trace.pixel_from_ground(c, x, y)
+    # a warm start a few pixels off (a previous calibration's answer) gives
+    # the same solution; NaN guesses fall back to the built-in table
+    gu = u + rng.normal(0, 3, u.size)
+    gu[::7] = np.nan
+    u2, v2, st2 = trace.pixel_from_ground(c, x, y, guess=(gu, v + rng.normal(0, 3, v.size)))
+    ok = st == 0
+    assert np.array_equal(st, st2)
+    assert np.abs(u2[ok] - u[ok]).max() < 1e-6 and np.abs(v2[ok] - v[ok]).max() < 1e-6
