@@ -22,6 +22,7 @@ previous update, the request (server + transfer) and the drawing.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -118,7 +119,7 @@ def measure_latency(pg, drags: int) -> dict:
     out = {}
     for key in ("ms", "wait_ms", "fetch_ms", "draw_ms", "server_ms"):
         vals = sorted(x[key] for x in drafts)
-        out[key] = (statistics.median(vals), vals[int(0.9 * (len(vals) - 1))], vals[-1])
+        out[key] = (statistics.median(vals), vals[round(0.9 * (len(vals) - 1))], vals[-1])
     out["n"] = len(drafts)
     out["cached"] = sum(1 for x in drafts if x.get("cached"))
     return out
@@ -168,7 +169,9 @@ def main(argv=None) -> int:
         pg.wait_for_timeout(200)
         shot(pg, out / "app-overview.png")
 
+        load_before = os.getloadavg()[0]
         lat = measure_latency(pg, args.drags)
+        load_after = os.getloadavg()[0]
         pg.locator("#undo").click()   # back to the reference calibration
         settle(pg)
 
@@ -211,7 +214,8 @@ def main(argv=None) -> int:
     n = lat.pop("n")
     cached = lat.pop("cached")
     print(f"slider move -> redrawn views, 640 x 480 frame, {n} updates while dragging "
-          f"({cached} answered from the cache; median / 90th percentile / max, ms):")
+          f"({cached} answered from the cache; median / 90th percentile / max, ms; "
+          f"load average {load_before:.1f} -> {load_after:.1f} on {os.cpu_count()} cores):")
     for key, label in (("ms", "total"), ("wait_ms", "waiting behind the previous update"),
                        ("fetch_ms", "request: server + transfer"), ("server_ms", "  of which server compute"),
                        ("draw_ms", "drawing both canvases")):

@@ -238,6 +238,18 @@ class Engine:
             image, image_name = self._start_image(calib)
         self.start_image_id = self.add_image(image, image_name)
 
+    def warm_up(self) -> None:
+        """Run the draft and full view paths once for a nearby calibration,
+        so that the first slider move does not pay for compiling or loading
+        the compiled kernels (seconds).  Call from a background thread."""
+        try:
+            doc = self.start_calib.to_dict()
+            doc["ground"]["mirror_height_mm"] += 0.5
+            for draft in (True, False):
+                self._compute(calib_from_doc(doc), self.start_image_id, {"draft": draft})
+        except Exception:  # only a warm-up: a real request will report the problem
+            pass
+
     # -- images ------------------------------------------------------------
     def _start_image(self, calib):
         render, why = self.modules["render"]

@@ -410,6 +410,7 @@ def make_server(app: App, host: str = "127.0.0.1", port: int = 8765) -> Threadin
     """A server bound to (host, port); port 0 picks a free port."""
     server = ThreadingHTTPServer((host, port), make_handler(app))
     server.daemon_threads = True
+    threading.Thread(target=app.engine.warm_up, name="catamap-warm-up", daemon=True).start()
     return server
 
 
