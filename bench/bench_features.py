@@ -4,7 +4,7 @@ against the renderer's truth (printed as extra JSON fields).
     python bench/run.py features        # or: calibrate
 
 Accuracy: the reference robot and random knocks (catamap.knock.random_knock,
-seeds 1-4, rendered with the "knocked" scene) at the renderer's default
+seeds 1-8, rendered with the "knocked" scene) at the renderer's default
 noise and at double noise.  Errors are maxima over those frames; the map
 errors are the automatic mode's map against the true map, per radius
 (pixels whose true ground distance is within 5 % of it), beside the true
@@ -20,7 +20,7 @@ from catamap.distance_map import compute_map
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
 CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}
-SEEDS = (None, 1, 2, 3, 4)
+SEEDS = (None, 1, 2, 3, 4, 5, 6, 7, 8)
 NOISES = (1.0, 2.0)
 
 _cache: dict = {}
