@@ -231,6 +231,9 @@ class Engine:
         self.views = _LRU(6)
         self.features_cache = _LRU(8)
         self.maps = _LRU(4)
+        # one computation at a time: the two cores are busy with one anyway,
+        # and the caches of the modules underneath are not made for threads
+        self.compute_lock = threading.RLock()
         self.jobs: dict[str, Job] = {}
         self.notes: list[str] = []
         self.scene_pose = None
@@ -246,7 +249,8 @@ class Engine:
             doc = self.start_calib.to_dict()
             doc["ground"]["mirror_height_mm"] += 0.5
             for draft in (True, False):
-                self._compute(calib_from_doc(doc), self.start_image_id, {"draft": draft})
+                with self.compute_lock:
+                    self._compute(calib_from_doc(doc), self.start_image_id, {"draft": draft})
         except Exception:  # only a warm-up: a real request will report the problem
             pass
 
@@ -309,7 +313,8 @@ class Engine:
         opts = dict(opts or {})
         key = json.dumps([calib.to_yaml(), iid, opts], sort_keys=True)
         cached = key in self.views
-        header, blocks = self.views.get_or(key, lambda: self._compute(calib, iid, opts))
+        with self.compute_lock:
+            header, blocks = self.views.get_or(key, lambda: self._compute(calib, iid, opts))
         return dict(header, cached=cached), blocks
 
     def _compute(self, calib, iid, opts):
@@ -387,7 +392,8 @@ class Engine:
                       ("status", st.astype(np.uint8).tobytes())]
             return {"width": W, "height": H, "timings": {"map_ms": round((time.perf_counter() - t0) * 1e3, 1)}}, blocks
 
-        return self.maps.get_or(calib.to_yaml(), make)
+        with self.compute_lock:
+            return self.maps.get_or(calib.to_yaml(), make)
 
     _GRIDS: dict = {}
 
@@ -417,12 +423,12 @@ class Engine:
         return cache[name]
 
     # -- pointer queries -----------------------------------------------------
-    @staticmethod
-    def trace_points(doc, points) -> list[dict]:
+    def trace_points(self, doc, points) -> list[dict]:
         """``catamap trace CALIB U V --json`` for each (u, v): same keys."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        x, y, st = trace.ground_from_pixel(calib, pts[:, 0], pts[:, 1])
+        with self.compute_lock:
+            x, y, st = trace.ground_from_pixel(calib, pts[:, 0], pts[:, 1])
         out = []
         for i in range(pts.shape[0]):
             ok = st[i] == trace.VALID
@@ -433,12 +439,12 @@ class Engine:
                         "status": int(st[i])})
         return out
 
-    @staticmethod
-    def project_points(doc, points) -> list[dict]:
+    def project_points(self, doc, points) -> list[dict]:
         """``catamap project CALIB X Y --json`` for each ground point."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        u, v, st = trace.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
+        with self.compute_lock:
+            u, v, st = trace.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
         return [{"x_mm": float(pts[i, 0]), "y_mm": float(pts[i, 1]),
                  "u": float(u[i]) if math.isfinite(u[i]) else None,
                  "v": float(v[i]) if math.isfinite(v[i]) else None, "status": int(st[i])}
@@ -467,7 +473,8 @@ class Engine:
             d["mask_usable_fraction"] = float((mask > 0).mean())
             return d
 
-        return self.features_cache.get_or((iid, calib.to_yaml()), make)
+        with self.compute_lock:
+            return self.features_cache.get_or((iid, calib.to_yaml()), make)
 
     # -- jobs ------------------------------------------------------------------
     def start_job(self, kind: str, doc, iid: str, field_name: str | None = None) -> Job:

@@ -168,7 +168,8 @@ class App:
         if req.get("mask") and req.get("image"):
             feats = self.engine.features(req["image"], req["calib"])
             mask = _mask_from_png(feats["mask_png_base64"])
-        dmap = compute_map(calib, mask=mask)
+        with self.engine.compute_lock:
+            dmap = compute_map(calib, mask=mask)
         with tempfile.TemporaryDirectory(prefix="catamap-export-") as d:
             tmp = Path(d) / f"map.{fmt}"
             if fmt == "npz":
