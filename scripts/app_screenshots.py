@@ -153,7 +153,8 @@ def main(argv=None) -> int:
         write_png(knocked_path, knocked_image)
         srv = start_in_thread(App(calib_mod.reference(), workdir=work))
         ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                   args=LAUNCH_ARGS, viewport={"width": 1600, "height": 1000})
+                                                   args=LAUNCH_ARGS, viewport={"width": 1600, "height": 1000},
+                                                   bypass_csp=True)  # the tests evaluate JS strings
         pg = ctx.new_page()
         pg.goto(address(srv))
         pg.wait_for_function("window.catamap && window.catamap.ready", timeout=60000)

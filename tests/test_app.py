@@ -229,15 +229,26 @@ def test_path_traversal_is_refused(server, path):
     assert "working folder" in json.loads(data)["error"]
 
 
-def test_files_inside_the_folder_and_own_assets_are_served(server):
+def test_files_inside_the_folder_and_own_assets_are_served(server, workdir):
     status, _, data = request(server, "GET", "/files/inside.txt")
     assert status == 200 and data == b"inside the working folder\n"
+    # a page in the working folder is served as text, never run as part of the tool
+    (workdir / "page.html").write_text("<script>alert(1)</script>")
+    status, ctype, data = request(server, "GET", "/files/page.html")
+    assert status == 200 and ctype.startswith("text/plain")
     status, ctype, data = request(server, "GET", "/static/app.js")
     assert status == 200 and "javascript" in ctype
     for path in ("/static/../server.py", "/static/%2e%2e/server.py", "/static/nothere.js"):
         assert request(server, "GET", path)[0] == 404
-    status, ctype, page = request(server, "GET", "/")
-    assert status == 200 and b"<canvas" in page
+    host, port = server.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=60)
+    conn.request("GET", "/")
+    res = conn.getresponse()
+    page = res.read()
+    assert res.status == 200 and b"<canvas" in page
+    # and the browser is told so: nothing from another origin, no framing
+    csp = res.getheader("Content-Security-Policy")
+    assert "default-src 'self'" in csp and "frame-ancestors 'none'" in csp
     # everything is local: no script, style or font from another host
     assert b"http://" not in page and b"https://" not in page and b"//cdn" not in page
 

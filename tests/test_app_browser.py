@@ -53,7 +53,8 @@ def server(workdir):
 def browser():
     with tempfile.TemporaryDirectory(prefix="catamap-chromium-") as profile, sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True,
-                                                   args=LAUNCH_ARGS, viewport={"width": 1600, "height": 1000})
+                                                   args=LAUNCH_ARGS, viewport={"width": 1600, "height": 1000},
+                                                   bypass_csp=True)  # the tests evaluate JS strings
         yield ctx
         ctx.close()
 

@@ -231,6 +231,9 @@ def make_handler(app: App):
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
             self.send_header("X-Content-Type-Options", "nosniff")
+            # the page may load nothing from anywhere else (no CDN), nor be framed
+            self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' data: blob:; "
+                                                        "connect-src 'self'; frame-ancestors 'none'")
             for k, v in (extra or {}).items():
                 self.send_header(k, v)
             self.end_headers()
@@ -327,6 +330,10 @@ def make_handler(app: App):
         def get_file(self, rel):
             path = safe_path(app.workdir, rel)
             ctype = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+            if not (ctype.startswith("image/") and "svg" not in ctype):
+                # a page or script in the folder must not run as part of the tool
+                ctype = "text/plain; charset=utf-8" if ctype.startswith("text/") or path.suffix in CALIB_SUFFIXES \
+                    else "application/octet-stream"
             self._send(200, path.read_bytes(), ctype)
 
         # -- API --------------------------------------------------------------
