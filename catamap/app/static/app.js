@@ -308,7 +308,7 @@ async function sendUpdate() {
       S.updates += 1;
       const t = S.view.timings;
       $("timing").textContent = `last change -> redrawn views: ${ms.toFixed(0)} ms${draft ? " (draft)" : ""} (server ${fmt(t.total_ms, 0)} ms: ` +
-        `map ${fmt(t.map_ms, 0)}, bird's-eye ${fmt(t.birdseye_ms, 0)}, grid ${fmt(t.grid_ms, 0)})`;
+        `rim ${fmt(t.rim_ms, 0)}, bird's-eye ${fmt(t.birdseye_ms, 0)}, grid ${fmt(t.grid_ms, 0)}${S.view.cached ? ", cached" : ""})`;
       refreshPins();
       refreshHover();
     });
