@@ -405,15 +405,18 @@ def test_export_npz_and_lut(server, workdir):
     assert status == 400
 
 
-def test_unavailable_job_is_refused_with_the_reason(server):
-    status, st = request(server, "GET", "/api/state")[:2]
+def test_jobs_refuse_unknown_kinds_images_and_missing_modules(server):
     state = json.loads(request(server, "GET", "/api/state")[2])
-    if state["modules"]["selfcal"]["available"]:
-        pytest.skip("catamap.selfcal exists")
-    status, res = post(server, "/api/job", {"kind": "selfcal", "calib": ref_doc(), "image": state["image"]["id"]})
-    assert status == 400 and "selfcal" in res["error"]
-    status, res = post(server, "/api/job", {"kind": "rm -rf", "calib": ref_doc(), "image": state["image"]["id"]})
-    assert status == 400
+    iid = state["image"]["id"]
+    status, res = post(server, "/api/job", {"kind": "rm -rf", "calib": ref_doc(), "image": iid})
+    assert status == 400 and "unknown job kind" in res["error"]
+    status, res = post(server, "/api/job", {"kind": "autocal", "calib": ref_doc(), "image": "gone"})
+    assert status == 400 and "not known" in res["error"]
+    assert request(server, "GET", "/api/job?id=nope")[0] == 404
+    for kind in ("autocal", "selfcal"):
+        if not state["modules"][kind]["available"]:
+            status, res = post(server, "/api/job", {"kind": kind, "calib": ref_doc(), "image": iid})
+            assert status == 400 and kind in res["error"]
 
 
 # -- the command ----------------------------------------------------------------
