@@ -52,7 +52,7 @@ def _angle(a):
 def accuracy() -> dict:
     ref = calib_mod.reference()
     worst = {"rim_center_px": 0.0, "rim_radius_px": 0.0, "lens_center_px": 0.0, "heading_deg": 0.0,
-             "post_angle_deg": 0.0, "mask_iou_min": 1.0}
+             "post_angle_deg": 0.0, "mask_iou_min": 1.0, "heading_true_ground_deg": 0.0}
     per_r = {R: [] for R in RADII}
     res_r = {R: [] for R in RADII}
     frames = []
@@ -71,10 +71,21 @@ def accuracy() -> dict:
         m, tm = res.mask, truth["mask"]
         e["mask_iou"] = float(((m == 1) & (tm == 1)).sum() / ((m == 1) | (tm == 1)).sum())
         for k in worst:
+            if k not in e and k != "mask_iou_min":
+                continue
             if k == "mask_iou_min":
                 worst[k] = min(worst[k], e["mask_iou"])
             else:
                 worst[k] = max(worst[k], e[k])
+        # the heading again with the true hmf and ground tilt in the base
+        # (what the image cannot give; the robot frame's x axis lies in the
+        # tilted ground)
+        base_g = ref.with_values({"ground.mirror_height_mm": c.ground.mirror_height_mm,
+                                  "ground.tilt_deg": list(c.ground.tilt_deg)})
+        rg = autocal.calibrate(img, base_g, compute_map=False)
+        dg = autocal.features_dict(rg.features, rg.parameters)
+        e["heading_true_ground_deg"] = float(abs(_angle(dg["body"]["heading_deg"] - truth["heading_deg"])))
+        worst["heading_true_ground_deg"] = max(worst["heading_true_ground_deg"], e["heading_true_ground_deg"])
         frames.append({"seed": seed, "noise": noise, **{k: round(v, 4) for k, v in e.items()}})
         # the map against the true map
         true_map = compute_map(c)
