@@ -497,20 +497,32 @@ def parameters_from_features(base, feats: Features, solve_alpha: bool = True,
                 ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
                        "centre of the circle through the outline on the robot-top plane (front left out)",
                        base.robot.center_offset_mm[i])
-            bp = body_on_plane(c, body["outline_px"], top_below_pinhole_mm)
+    derive_image_positions(c, feats, ps, top_below_pinhole_mm)
+    return ps, c
+
+
+def derive_image_positions(calib, feats: Features, ps: ParameterSet,
+                           top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> None:
+    """Fill ``ps.derived`` with the image positions a calibration implies:
+    the lens centre (the apex's image), the robot centre and heading on the
+    robot-top plane (from the body outline), and the posts' angles about
+    that lens centre.  Called again after a field-line fit."""
+    body, posts = feats.body, feats.posts
+    if body is not None and body.get("outline_px"):
+        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm)
+        if bp is not None:
             ps.derived["body_on_top_plane"] = bp
             try:
-                rc, hd = robot_in_image(c, bp, body["center_px"], top_below_pinhole_mm)
+                rc, hd = robot_in_image(calib, bp, body["center_px"], top_below_pinhole_mm)
                 ps.derived["robot_center_px"] = rc
                 ps.derived["heading_deg"] = hd
             except Exception:  # noqa: BLE001 - a report figure, not a result
                 pass
-    ps.derived["lens_center_px"] = list(analysis.lens_centre_in_image(c))
+    ps.derived["lens_center_px"] = list(analysis.lens_centre_in_image(calib))
     if posts:
         from .features import post_angles_about
 
         ps.derived["posts"] = post_angles_about(posts, ps.derived["lens_center_px"])
-    return ps, c
 
 
 # ---------------------------------------------------------------------------
@@ -555,6 +567,8 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
         t2 = time.perf_counter()
         calib, section = selfcal.refine(image, calib, feats, field_model, prog)
         sections.append(section)
+        # the image positions through the refined calibration
+        derive_image_positions(calib, feats, ps, top_below_pinhole_mm)
         t["field_fit"] = (time.perf_counter() - t2) * 1000
     dmap = None
     if compute_map:
