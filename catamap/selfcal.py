@@ -31,7 +31,8 @@ Parameters, in order (key, prior sigma, unit)::
 
     camera.focal_mm                0.15 mm
     camera.ccd_offset_mm[0..1]     0.08 mm
-    camera.ccd_rotation_deg[1..2]  1.0 deg    (sensor tilt beta, gamma)
+    camera.ccd_rotation_deg[1..2]  0.3 deg    (sensor tilt beta, gamma: the
+                                              automatic mode has it from the posts)
     lens.radial_correction[2..3]   0.001, 0.003
     mirror.apex_height_mm          8 mm
     mirror.axis_offset_mm[0..1]    1.0 mm
@@ -63,8 +64,8 @@ FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("camera.focal_mm", 0.15, "mm"),
     ("camera.ccd_offset_mm[0]", 0.08, "mm"),
     ("camera.ccd_offset_mm[1]", 0.08, "mm"),
-    ("camera.ccd_rotation_deg[1]", 1.0, "deg"),
-    ("camera.ccd_rotation_deg[2]", 1.0, "deg"),
+    ("camera.ccd_rotation_deg[1]", 0.3, "deg"),
+    ("camera.ccd_rotation_deg[2]", 0.3, "deg"),
     ("lens.radial_correction[2]", 0.001, ""),
     ("lens.radial_correction[3]", 0.003, ""),
     ("mirror.apex_height_mm", 8.0, "mm"),
@@ -289,11 +290,11 @@ class _Problem:
             e = d / fr.res_mm_per_px
             far = np.hypot(x, y) > self.max_range_mm
             e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
-            # sqrt(e^2 + eps^2) has the square of e plus a constant (the same
-            # minimiser) but no kink at the line centre, where finite
-            # differences of |d| would point the wrong way
-            e2 = e * e + 0.0625
-            r = c * np.sqrt(e2 / (c * c + e2))
+            # (smoothing |e| at 0 by sqrt(e^2 + eps^2) converged in fewer
+            # steps but landed farther from the truth along the directions one
+            # frame cannot pin down: on the bench's five frames the 5 m error
+            # rose from 55 to 79 mm on average, so the plain form stays)
+            r = c * e / np.sqrt(c * c + e * e)
             # pixels beyond the stage's range count as a constant: no pull
             r = np.where(far, c, r)
             out.append(r / math.sqrt(max(fr.u_px.size, 1) / 1000.0))
