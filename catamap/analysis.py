@@ -37,13 +37,15 @@ def fit_circle(u, v) -> tuple[float, float, float]:
 def rim_in_image(calib, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
-    best-fit circle, and the fraction of it inside the frame."""
-    prof = calib.profile()
+    best-fit circle, and the fraction of it inside the frame.  ``calib`` may
+    be a Calibration or a trace.Geometry (fitting loops)."""
+    g = trace.geometry(calib)
+    prof, calib = g.profile, g.calib
     R = calib.mirror.rim_radius_mm
     mcx, mcz = calib.mirror.axis_offset_mm
     a = np.linspace(0, 2 * np.pi, n, endpoint=False)
     pts = np.c_[mcx + R * np.cos(a), np.full(n, calib.mirror.apex_height_mm + prof.sag(R)), mcz + R * np.sin(a)]
-    u, v = trace.pixel_from_camera_point(calib, pts)
+    u, v = trace.pixel_from_camera_point(g, pts)
     W, H = calib.image_size
     inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
     cu, cv, r = fit_circle(u, v)
