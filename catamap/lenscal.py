@@ -209,9 +209,11 @@ class _Problem:
         c = self.base.with_values({"camera.focal_mm": float(val["htf"]),
                                    "camera.ccd_offset_mm": [float(val["dx"]), float(val["dz"])],
                                    "lens.radial_correction": [float(x) for x in k]})
-        trace.geometry(c)  # build the packed geometry now, to time it here
+        # the packed geometry with the exact lens formula: no cache key to
+        # dump and no lens polynomial to fit for a calibration used once
+        g = trace.Geometry(c, exact_lens=True)
         self.t_calib += time.perf_counter() - t0
-        return c
+        return g
 
     def split(self, x):
         intr = x[:self.ni]
@@ -275,7 +277,7 @@ class _Problem:
             c = self.base.with_values({"camera.focal_mm": float(val["htf"]),
                                        "camera.ccd_offset_mm": [float(val["dx"]), float(val["dz"])],
                                        "lens.radial_correction": k})
-            out.append(self.project(c, rv, tt).ravel())
+            out.append(self.project(trace.Geometry(c, exact_lens=True), rv, tt).ravel())
         return (out[0] - out[1]) / (2 * h)
 
 
@@ -549,8 +551,9 @@ def _fit(base, spec, dets, cv_res, free_k, f_scale_px):
     t_fit = time.perf_counter() - t_fit
     x = sol.x
     intr, rv, tt = prob.split(x)
-    calib = prob.calib(intr)
-    r = prob.residuals(x, calib)
+    geom = prob.calib(intr)
+    calib = geom.calib
+    r = prob.residuals(x, geom)
     res = r.reshape(-1, 2)
     J = prob.jacobian(x)
     m, n = J.shape
