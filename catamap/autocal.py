@@ -541,11 +541,13 @@ class CalibrationResult:
 
 
 def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
-              field_model=None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> CalibrationResult:
+              field_model=None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+              extra_images=()) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
     automatic mode).  ``progress(step, fraction)`` is called between steps.
     With ``field_model``, :func:`catamap.selfcal.refine` refines the result
-    (raises ImportError if that module does not exist)."""
+    (raises ImportError if that module does not exist), jointly over
+    ``extra_images`` (frames of the same robot from other poses) if given."""
     from .distance_map import compute_map as _compute_map
 
     prog = progress or (lambda step, frac: None)
@@ -565,7 +567,7 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
 
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
-        calib, section = selfcal.refine(image, calib, feats, field_model, prog)
+        calib, section = selfcal.refine(image, calib, feats, field_model, prog, extra_images=extra_images)
         sections.append(section)
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, top_below_pinhole_mm)

@@ -453,7 +453,7 @@ def calibrate_from_frames(base, images, masks, field: Field, rims=None, lenses=N
         if progress:
             progress(f"line pixels and pose, frame {i + 1}/{n}", 0.2 + 0.2 * i / max(n, 1))
         fr, ln = prepare_frame(img, base, masks[i], field, rim=(rims[i] if rims else None),
-                               lens=(lenses[i] if lenses else None),
+                               lens=(lenses[i] if lenses else None), seed=i,
                                pose_hint=(pose_hints[i] if pose_hints else None))
         frames.append(fr)
         all_lines.append(ln)
@@ -578,7 +578,7 @@ def _fit_height(img, h):
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
 
 
-def refine(image, calib, features, field: Field, progress=None, pose_hint=None):
+def refine(image, calib, features, field: Field, progress=None, pose_hint=None, extra_images=()):
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -588,6 +588,8 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None):
     features : catamap.features.Features of the frame
     field : catamap.field.Field
     progress : callable(step, fraction), optional
+    extra_images : more frames of the same robot (other poses), fitted
+        jointly: their features are found with ``calib``, each gets its pose
 
     Returns
     -------
@@ -595,13 +597,20 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None):
     section.  The fit result is kept as ``refine.last`` for callers that
     want the numbers.
     """
-    mask = _mask_from(features, calib)
-    rim = features.rim
-    rim_c = (float(rim["center_px"][0]), float(rim["center_px"][1]), float(rim["radius_px"]))
-    lens = features.lens
-    lens_c = (float(lens["center_px"][0]), float(lens["center_px"][1])) if lens else None
-    res, _ = calibrate_from_frames(calib, [image], [mask], field, rims=[rim_c], lenses=[lens_c],
-                                   progress=progress, pose_hints=[pose_hint] if pose_hint else None)
+    from .features import find_features
+
+    images, masks, rims, lenses = [], [], [], []
+    for k, (img, feats) in enumerate([(image, features)] + [(im, None) for im in extra_images]):
+        feats = feats if feats is not None else find_features(img, calib)
+        rim = feats.rim
+        lens = feats.lens
+        images.append(img)
+        masks.append(_mask_from(feats, calib))
+        rims.append((float(rim["center_px"][0]), float(rim["center_px"][1]), float(rim["radius_px"])))
+        lenses.append((float(lens["center_px"][0]), float(lens["center_px"][1])) if lens else None)
+    hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
+    res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
+                                   progress=progress, pose_hints=hints)
     refine.last = res
     out = res.calib
     import dataclasses

@@ -124,3 +124,25 @@ def test_rings_field_is_circles():
     f = selfcal.rings_field([1000, 2000])
     assert f.distance_to_lines(1500.0, 0.0) == pytest.approx(500.0)
     assert f.distance_to_lines(0.0, -2000.0) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, knocked_frame):
+    from catamap import render
+    from catamap.fileio import write_png
+
+    img, truth, true = knocked_frame
+    scene2 = render.load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0})
+    img2, _ = render.render(true, scene2)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    write_png(a, img)
+    write_png(b, img2)
+    out = tmp_path / "joint.yaml"
+    assert main(["calibrate", str(a), str(b), "--field", "msl2023", "-o", str(out)]) == 0
+    est = calib_mod.load(out)
+    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for row in rows:
+        assert row["median_mm"] < row["resolution_mm_per_px"], row
+    assert len(selfcal.refine.last.poses) == 2
+    # one frame alone without --field cannot be several
+    assert main(["calibrate", str(a), str(b), "-o", str(tmp_path / "x.yaml")]) == 2
+    assert "give --field" in capsys.readouterr().err

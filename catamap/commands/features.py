@@ -31,6 +31,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("calibrate", help="full automatic mode: features, parameters, map and report from one frame")
     p.add_argument("image", help="camera frame (PNG, JPEG, BMP)")
+    p.add_argument("more_images", nargs="*", metavar="IMAGE",
+                   help="more frames of the same robot from other poses, fitted jointly with the first (needs --field)")
     p.add_argument("--base", help="base calibration YAML (default: the reference robot); keys the image "
                                   "cannot give are kept from it")
     p.add_argument("-o", "--output", required=True, help="CALIB_OUT.yaml to write")
@@ -113,6 +115,9 @@ def cmd_calibrate(args):
     _check_top(args.top_below_pinhole_mm)
     base = calib_mod.load_or_reference(args.base)
     img = read_image(args.image, expected_size=base.image_size)
+    if args.more_images and not args.field:
+        raise CommandError("several frames are fitted jointly by the field-line fit: give --field")
+    more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
     field_model = None
     if args.field:
         try:
@@ -127,7 +132,8 @@ def cmd_calibrate(args):
     progress = _Progress()
     try:
         result = autocal.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
-                                   field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm)
+                                   field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm,
+                                   extra_images=more)
     except NoMirrorError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     out_calib = autocal.with_provenance(result, str(args.image), base.source)
