@@ -28,7 +28,6 @@ radians in code)::
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import math
 from dataclasses import dataclass, field, replace

@@ -9,7 +9,6 @@ pixel step.  The calibration text travels with it.
 
 from __future__ import annotations
 
-import io
 import math
 import threading
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ from ._jit import jit, pjit
 
 from . import calib as calib_mod
 from .fileio import InputError, write_with
-from .trace import (HORIZON, MASKED, MISS, RANGE, VALID, _ground_call, _ground_one, geometry)
+from .trace import MASKED, RANGE, VALID, _ground_call, _ground_one, geometry
 
 MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field as dc_field
-from importlib import resources
 from pathlib import Path
 
 import numba as nb
@@ -444,15 +443,6 @@ def load_field(name_or_path) -> Field:
     ``cambada-lab``) or a field YAML file by path."""
     if isinstance(name_or_path, Field):
         return name_or_path
-    s = str(name_or_path)
-    if s in BUILTIN_FIELDS:
-        text = resources.files("catamap").joinpath(f"data/fields/{s}.yaml").read_text()
-        return loads_field(text, f"<field {s}>")
-    path = Path(s)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FieldError(s, "<file>", f"no such file (and not a built-in field: {', '.join(BUILTIN_FIELDS)})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FieldError(s, "<file>", f"cannot read as UTF-8 YAML ({exc})") from None
-    return loads_field(text, s)
+    from .fileio import read_builtin_or_path
+
+    return loads_field(*read_builtin_or_path(name_or_path, BUILTIN_FIELDS, "fields", FieldError, "field"))

@@ -93,21 +93,48 @@ def write_with(path: str | Path, writer, suffix: str | None = None) -> None:
         raise
 
 
-def write_png(path: str | Path, image: np.ndarray) -> None:
-    """Write an 8-bit grey, RGB or RGBA array (RGB order) as PNG, atomically."""
+def png_bytes(image: np.ndarray, compression: int = 3) -> bytes:
+    """PNG encoding of an 8-bit grey, RGB or RGBA array (RGB order);
+    ``compression`` 0-9 as zlib's level."""
     import cv2
 
     img = np.asarray(image)
     if img.dtype != np.uint8:
-        raise ValueError(f"{path}: expected a uint8 image, got {img.dtype}")
+        raise ValueError(f"expected a uint8 image, got {img.dtype}")
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     elif img.ndim == 3 and img.shape[2] == 4:
         img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
-    ok, buf = cv2.imencode(".png", img)
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
     if not ok:
-        raise InputError(f"{path}: could not encode the image as PNG")
-    write_bytes_atomic(path, buf.tobytes())
+        raise ValueError("could not encode the image as PNG")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, image: np.ndarray, compression: int = 3) -> None:
+    """Write an 8-bit grey, RGB or RGBA array (RGB order) as PNG, atomically."""
+    try:
+        data = png_bytes(image, compression)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    write_bytes_atomic(path, data)
+
+
+def read_builtin_or_path(name_or_path, builtins, folder: str, error, kind: str) -> tuple[str, str]:
+    """The text and source name of a built-in data file
+    (``catamap/data/<folder>/<name>.yaml``) or of a UTF-8 file by path;
+    ``error(source, key, message)`` is raised for a file that cannot be read."""
+    from importlib import resources
+
+    s = str(name_or_path)
+    if s in builtins:
+        return resources.files("catamap").joinpath(f"data/{folder}/{s}.yaml").read_text(), f"<{kind} {s}>"
+    try:
+        return Path(s).read_text(encoding="utf-8"), s
+    except FileNotFoundError:
+        raise error(s, "<file>", f"no such file (and not a built-in {kind}: {', '.join(builtins)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(s, "<file>", f"cannot read as UTF-8 YAML ({exc})") from None
 
 
 def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,

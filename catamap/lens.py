@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
-from ._jit import jit, pjit
+from ._jit import jit
 
 
 @jit(inline="always")

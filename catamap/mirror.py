@@ -29,10 +29,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
-from ._jit import jit, pjit
+from ._jit import jit
 
 KIND_CONIC = 0
 KIND_ASPHERE = 1

@@ -32,19 +32,9 @@ figure{margin:.8em 0}figcaption{font-size:.9em;color:#555}img{max-width:100%;ima
 
 def png_bytes(image: np.ndarray) -> bytes:
     """PNG encoding of an 8-bit grey, RGB or RGBA array (RGB order)."""
-    import cv2
+    from .fileio import png_bytes as _png
 
-    img = np.asarray(image)
-    if img.dtype != np.uint8:
-        raise ValueError(f"expected a uint8 image, got {img.dtype}")
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA)
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError("could not encode the image as PNG")
-    return buf.tobytes()
+    return _png(image)
 
 
 def _cell(v) -> tuple[str, bool]:

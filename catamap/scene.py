@@ -42,8 +42,6 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 
 import yaml
 
@@ -248,15 +246,6 @@ def load_scene(name_or_path) -> Scene:
     ``poor-light``) or a scene YAML file by path."""
     if isinstance(name_or_path, Scene):
         return name_or_path
-    s = str(name_or_path)
-    if s in PRESETS:
-        text = resources.files("catamap").joinpath(f"data/scenes/{s}.yaml").read_text()
-        return loads_scene(text, f"<scene {s}>")
-    path = Path(s)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(s, "<file>", f"no such file (and not a preset: {', '.join(PRESETS)})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(s, "<file>", f"cannot read as UTF-8 YAML ({exc})") from None
-    return loads_scene(text, s)
+    from .fileio import read_builtin_or_path
+
+    return loads_scene(*read_builtin_or_path(name_or_path, PRESETS, "scenes", SceneError, "scene preset"))

@@ -546,7 +546,7 @@ def report_section(res: FitResult, image, start_calib, field: Field) -> str:
         rep.paragraph(f"The field's symmetry makes the pose ({q[0]:.0f}, {q[1]:.0f}) mm, "
                       f"{math.degrees(q[2]):.1f} deg equally good; the calibration is the same for both.")
     try:
-        from .views import birdseye, draw_scale_bar_and_robot, flatten, grid_overlay
+        from .views import birdseye, flatten, grid_overlay
 
         for title, c in (("before the fit", start_calib), ("after the fit", res.calib)):
             be = flatten(birdseye(image, c, mm_per_px=15.0, extent_mm=9000.0))

@@ -23,7 +23,6 @@ range.  Projections add 5: seen by the mirror but outside the image frame.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numba as nb
 import numpy as np
@@ -63,7 +62,7 @@ class Geometry:
 
     def __init__(self, calib, exact_lens: bool = False):
         self.calib = calib
-        cam, mir, gnd = calib.camera, calib.mirror, calib.ground
+        cam, mir = calib.camera, calib.mirror
         P = np.zeros(_NP)
         P[_W], P[_H] = cam.image_size_px
         P[_SU], P[_SV] = cam.pixel_pitch_mm

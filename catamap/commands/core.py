@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -176,8 +175,6 @@ DEMO_KEYS = ("camera.focal_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm
 
 
 def _demo_knocked(out, autocal, render, selfcal, load_field):
-    from ..report import Report
-
     scene = render.load_scene("knocked")
     true = render.resolve_calibration(scene.calibration or "knocked")
     image, truth = render.render(true, scene)
