@@ -108,7 +108,7 @@ def _map_kernel(W, H, P, kind, coef, xs, ys, st):
             ys[j, i] = y
 
 
-@jit
+@jit(inline="always")
 def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
     """Derivative of (x, y) along one pixel axis at (i, j): the five-point
     stencil (fourth order) of the traced grid where the two neighbours on
