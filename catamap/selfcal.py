@@ -578,6 +578,27 @@ def _fit_height(img, h):
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
 
 
+def _body_again(calib, features):
+    """The sensor spin and the robot centre once more from the body outline,
+    now through the fitted calibration: the automatic mode found them
+    through its own, whose focal length, hmf and ground tilt were the base's
+    (a single frame cannot give them to the field fit: they are the pose's
+    heading and position)."""
+    from .autocal import alpha_from_body, body_on_plane
+
+    body = getattr(features, "body", None)
+    if not body or not body.get("outline_px"):
+        return calib
+    al = alpha_from_body(calib, body["outline_px"])
+    if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
+        calib = calib.with_values({"camera.ccd_rotation_deg[0]": float(al[0])})
+    bp = body_on_plane(calib, body["outline_px"])
+    if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
+        ox, oy = calib.robot.center_offset_mm
+        calib = calib.with_values({"robot.center_offset_mm": [ox + bp["cx"], oy + bp["cy"]]})
+    return calib
+
+
 def refine(image, calib, features, field: Field, progress=None, pose_hint=None, extra_images=()):
     """Refine an automatic-mode calibration by the field-line fit.
 
@@ -612,7 +633,7 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None, 
     res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
                                    progress=progress, pose_hints=hints)
     refine.last = res
-    out = res.calib
+    out = _body_again(res.calib, features)
     import dataclasses
 
     extra = dict(out.extra)
