@@ -146,3 +146,65 @@ def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, kn
     # one frame alone without --field cannot be several
     assert main(["calibrate", str(a), str(b), "-o", str(tmp_path / "x.yaml")]) == 2
     assert "give --field" in capsys.readouterr().err
+
+
+RING_MAT = """field: 1
+name: ring-mat
+length_mm: 12000
+width_mm: 12000
+line_width_mm: 125
+border_mm: 500
+circles:
+  - {center_mm: [0, 0], outer_radius_mm: 1062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 1562.5}
+  - {center_mm: [0, 0], outer_radius_mm: 2062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 3062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 4062.5}
+"""
+
+
+def test_ring_mat_calibration(tmp_path, capsys, knocked_frame):
+    """A mat of rings at 1, 1.5, 2, 3, 4 m (centre lines) rendered around
+    the knocked robot, 80 mm off its centre: `catamap rings` from the
+    reference calibration."""
+    from catamap import render
+    from catamap.fileio import write_png
+
+    _, _, true = knocked_frame
+    (tmp_path / "mat.yaml").write_text(RING_MAT)
+    scene = render.load_scene("knocked").replace(field=str(tmp_path / "mat.yaml"),
+                                                 **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
+    img, truth = render.render(true, scene)
+    write_png(tmp_path / "mat.png", img)
+    calib_mod.reference().save(tmp_path / "ref.yaml")
+    out = tmp_path / "rings.yaml"
+    assert main(["rings", str(tmp_path / "mat.png"), str(tmp_path / "ref.yaml"),
+                 "--radii-mm", "1000,1500,2000,3000,4000", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "from the rings' centre" in text
+    est = calib_mod.load(out)
+    before = selfcal.map_error_by_distance(calib_mod.reference(), truth["x_mm"], truth["y_mm"], truth["status"])
+    after = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for b, a in zip(before, after):
+        assert a["median_mm"] < 0.25 * b["median_mm"], (b, a)
+        assert a["median_mm"] < 1.5 * a["resolution_mm_per_px"], a
+
+
+def test_drift_tells_a_knock_from_a_held_calibration(knocked_frame):
+    from catamap import autocal
+    from catamap.features import find_features
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    feats = find_features(img, true)
+    mask = selfcal._mask_from(feats, true)
+    held = selfcal.drift(true, [img], [mask], field)
+    assert not held["moved"]
+    assert held["map_shift_mm"][1000] < 10
+    # the same frame against the calibration it had before the knock
+    before = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": true.get("camera.ccd_rotation_deg[0]")})
+    moved = selfcal.drift(before, [img], [selfcal._mask_from(find_features(img, before), before)], field)
+    assert moved["moved"]
+    assert moved["residual_before_px"][0] > 2 * moved["residual_after_px"][0]
+    assert moved["map_shift_mm"][1000] > 50
+    del autocal

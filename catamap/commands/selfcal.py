@@ -90,14 +90,21 @@ def cmd_rings(args):
     except ValueError:
         raise CommandError(f"--radii-mm: expected comma-separated numbers, got {args.radii_mm!r}") from None
     img = read_image(args.image, expected_size=calib.image_size)
-    feats, mask = _features(args.image, img, calib)
+    # the automatic mode first: rings are round, so the sensor spin and the
+    # robot centre (the rings' centre is not the robot's) come from the body
+    from ..autocal import parameters_from_features
+
+    feats, _ = _features(args.image, img, calib)
+    _, start = parameters_from_features(calib, feats)
+    feats, mask = _features(args.image, img, start)
     rim = (feats.rim["center_px"][0], feats.rim["center_px"][1], feats.rim["radius_px"])
+    lens = (feats.lens["center_px"][0], feats.lens["center_px"][1]) if feats.lens else None
     try:
-        res = selfcal.fit_rings(img, calib, radii, mask=mask, rim=rim)
+        res = selfcal.fit_rings(img, start, radii, mask=mask, rim=rim, lens=lens)
     except ValueError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.poses[0]
-    print(f"rings centre at ({p[0]:.0f}, {p[1]:.0f}) mm from the robot; median residual "
+    print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
           f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
     _param_table(res.params)
     write_text_atomic(args.output, res.calib.to_yaml())
