@@ -379,13 +379,25 @@ def loads(text: str, source: str = "<string>") -> Calibration:
     return from_dict(doc, source)
 
 
+BUILTIN_NAMES = ("reference", "knocked")
+
+
 def load(path: str | Path) -> Calibration:
-    """Load and validate a calibration file."""
+    """Load and validate a calibration file.  The words ``reference`` and
+    ``knocked`` (when no such file exists) name the built-in reference robot
+    and the renderer's knocked preset."""
     path = Path(path)
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        raise CalibrationError(str(path), "<file>", "no such file") from None
+        if str(path) == "reference":
+            return reference()
+        if str(path) == "knocked":
+            from .knock import knocked_preset
+
+            return knocked_preset()
+        raise CalibrationError(str(path), "<file>",
+                               f"no such file (and not a built-in: {', '.join(BUILTIN_NAMES)})") from None
     except OSError as exc:
         raise CalibrationError(str(path), "<file>", f"cannot read ({exc.strerror})") from None
     try:
