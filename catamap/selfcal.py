@@ -382,14 +382,16 @@ def _fit_field(base, frames, field, params, progress):
     timings["stages"] = prob.stages
     theta, poses = prob.unpack(z)
     calib = base.with_values(dict(zip(prob.keys, theta)))
-    # uncertainty: covariance of the normalised parameters from the Jacobian
+    # uncertainty: covariance of the normalised parameters from the
+    # Jacobian, in the noise the residuals assume (1 px per line pixel, as
+    # if 1000 of them; the rim 0.3 px, the lens 0.5 px), not rescaled by the
+    # residuals' measured spread (median 0.05 px on rendered frames, whose
+    # errors are biases more than noise)
     J = sol.jac
-    free = np.ones(z.size, bool)
     try:
         cov = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(J.T @ J)
-    # scale by the residual spread of the line terms (robust: median-based)
     errs = prob.line_errors_mm(z)
     rows = []
     for i, (k, s, unit) in enumerate(params):
@@ -399,7 +401,6 @@ def _fit_field(base, frames, field, params, progress):
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
     amb = [symmetric_poses(p, field) for p in poses]
     cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)])))}
-    del free
     return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
                      cost_px=cost, residuals_mm=[e[0] for e in errs], ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
