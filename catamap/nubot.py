@@ -1,0 +1,180 @@
+"""Calibrating a real robot whose mirror is unknown: the NuBot frames of
+../shared/data, compared with the team's own calibration.
+
+The NuBot mirror is not the reference hyperboloid and its size, height and
+lens are not published, so the set-up is fitted as a general conic mirror
+(apex radius and conic constant free) with the rest. One scale is arbitrary
+(a mirror twice as large and twice as far makes the same image): the rim
+radius and the pixel pitch stay at the reference robot's, which fixes it.
+
+Steps (:func:`calibrate_nubot`):
+
+1. the start: conic, focal length, mtf and hmf fitted so that the trace
+   reproduces the team's radial model (distance_cm = 100 a tan(b rho) about
+   their optical centre, which becomes the CCD offset) along eight image
+   radii and the rim's image radius; then mtf and the mirror-axis offset
+   solved so that the predicted rim circle is the one found in the frame;
+2. the field fit (catamap.selfcal) with the conic's two parameters free too,
+   on the lines of the 6 x 4 m lab field that are certain: the outer
+   rectangle, the halfway line and the 0.6 m centre circle (the penalty
+   areas' sizes are not published; their pixels are outliers under the
+   bounded cost), for the camera delivering the image as is and flipped,
+   keeping the better;
+3. the comparison (:func:`compare`): the team's hand-picked line pixels
+   (whites.txt) near the certain lines, mapped with each calibration, each
+   with its own best pose: distance to the nearest line.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import analysis, calib as calib_mod, selfcal, trace
+from .field import Field, field_from_robot
+
+# the team's calibration of robot 1 (../shared/data/real/nubot-robot1-mirror_calib.xml)
+TEAM = {"cu": 242.956393312, "cv": 241.067025704, "a_mm": 2152.00565803, "b_per_px": 0.00576246907249}
+
+
+def team_ground_from_pixel(u, v):
+    """The team's radial model: robot-frame x, y (mm) of pixels, about their
+    optical centre, image up = front and image right = left."""
+    du, dv = np.asarray(u, float) - TEAM["cu"], np.asarray(v, float) - TEAM["cv"]
+    rho = np.hypot(du, dv)
+    r = TEAM["a_mm"] * np.tan(TEAM["b_per_px"] * rho)
+    s = np.where(rho > 0, r / np.where(rho > 0, rho, 1.0), 0.0)
+    return -dv * s, du * s
+
+
+def certain_lab_lines(line_width_mm: float = 50.0) -> Field:
+    """The 6 x 4 m lab field's lines whose sizes are known (centre-lines)."""
+    w = line_width_mm
+    hx, hy = 3000.0 - w / 2, 2000.0 - w / 2
+    seg = np.array([[-hx, -hy, hx, -hy], [hx, -hy, hx, hy], [hx, hy, -hx, hy], [-hx, hy, -hx, -hy],
+                    [0.0, -hy, 0.0, hy]])
+    arcs = np.array([[0.0, 0.0, 600.0 - w / 2, 0.0, 2 * math.pi]])
+    return Field(name="lab6x4 (certain lines)", length_mm=6000.0, width_mm=4000.0, line_width_mm=w,
+                 border_mm=500.0, segments=seg, arcs=arcs)
+
+
+def fit_pose(x, y, field: Field, pose0, c_mm: float = 100.0):
+    """The pose that puts robot-frame points on the field's lines (bounded cost)."""
+    def fun(p):
+        d = field.distance_to_lines(*field_from_robot(p, x, y))
+        d = np.where(np.isfinite(d), d, 1e4)
+        return c_mm * d / np.sqrt(c_mm * c_mm + d * d)
+
+    return least_squares(fun, np.asarray(pose0, float), x_scale=[100.0, 100.0, 0.05]).x
+
+
+def search_pose(x, y, field: Field):
+    """Best pose over a coarse grid of starts (the team model's frame)."""
+    best = None
+    for h in np.radians(np.arange(0, 360, 15)):
+        for x0 in (-1000.0, 0.0, 1000.0):
+            for y0 in (-700.0, 0.0, 700.0):
+                p = fit_pose(x, y, field, (x0, y0, h))
+                d = float(np.median(field.distance_to_lines(*field_from_robot(p, x, y))))
+                if best is None or d < best[1]:
+                    best = (p, d)
+    return best[0]
+
+
+def _start(size, rim, flip: bool):
+    W, H = size
+    doc = calib_mod.reference().to_dict()
+    doc["camera"]["image_size_px"] = [W, H]
+    doc["camera"]["flip_horizontal"] = flip
+    su, sv = doc["camera"]["pixel_pitch_mm"]
+    sign = 1.0 if flip else -1.0
+    # the team's optical centre is where the lens axis meets the image:
+    # q = (dx + sign Xu su, 0, dz + Xv sv) = 0 there
+    doc["camera"]["ccd_offset_mm"] = [-sign * (TEAM["cu"] - (W - 1) / 2) * su, -(TEAM["cv"] - (H - 1) / 2) * sv]
+    m = doc["mirror"]
+    doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
+                     "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
+                     "axis_offset_mm": m["axis_offset_mm"]}
+    base = calib_mod.from_dict(doc, "<nubot start>")
+    # 1a. the team's radial model along image radii, and the rim's radius
+    keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
+            "ground.mirror_height_mm"]
+    A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.linspace(20, 200, 19))
+    u, v = TEAM["cu"] + Rh * np.cos(A), TEAM["cv"] + Rh * np.sin(A)
+    r_team = np.hypot(*team_ground_from_pixel(u, v))
+
+    def radial(x):
+        try:
+            g = trace.Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+            X, Y, st = trace.ground_from_pixel(g, u, v)
+            rr = analysis.rim_in_image(g)["radius_px"]
+        except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
+            return np.full(u.size + 1, 1e3)
+        e = np.where(st == 0, (np.hypot(X, Y) - r_team) / (0.02 * r_team), 50.0)
+        return np.r_[e.ravel(), (rr - rim[2]) / 0.5]
+
+    x = least_squares(radial, np.array([base.get(k) for k in keys]), x_scale=[0.3, 5.0, 0.5, 10.0, 50.0],
+                      diff_step=1e-4, max_nfev=300).x
+    c = base.with_values(dict(zip(keys, x)))
+    # 1b. the rim circle found in the frame: mtf and the mirror-axis offset
+    keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm"]
+
+    def rim_fit(x):
+        ri = analysis.rim_in_image(trace.Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True))
+        return np.array([ri["center_px"][0] - rim[0], ri["center_px"][1] - rim[1], ri["radius_px"] - rim[2]])
+
+    x = least_squares(rim_fit, np.array([c.get(k) for k in keys]), diff_step=1e-5).x
+    return c.with_values(dict(zip(keys, x)))
+
+
+@dataclass
+class NubotResult:
+    calib: object
+    flip_horizontal: bool
+    fit: object
+    pose_team: np.ndarray
+
+
+def calibrate_nubot(image, whites_uv, features) -> NubotResult:
+    """Fit the NuBot set-up to one frame (see the module docstring)."""
+    from .features import mask_from_features
+
+    H, W = image.shape[:2]
+    rim = (float(features.rim["center_px"][0]), float(features.rim["center_px"][1]), float(features.rim["radius_px"]))
+    field = certain_lab_lines()
+    mask = mask_from_features((W, H), features.to_dict())
+    pose_team = search_pose(*team_ground_from_pixel(whites_uv[:, 0], whites_uv[:, 1]), field)
+    params = selfcal.FIT_PARAMS + (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
+    best = None
+    for flip in (False, True):
+        start = _start((W, H), rim, flip)
+        fr, _ = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
+        res = selfcal.fit_field(start, [fr], field, params=params)
+        if best is None or res.cost_px["median_px"] < best.fit.cost_px["median_px"]:
+            best = NubotResult(res.calib, flip, res, pose_team)
+    return best
+
+
+def compare(result: NubotResult, whites_uv, near_mm: float = 150.0) -> dict:
+    """Line distances of the team's pixels near the certain lines, mapped by
+    the team's model and by catamap's fit, each with its own best pose."""
+    field = certain_lab_lines()
+    tx, ty = team_ground_from_pixel(whites_uv[:, 0], whites_uv[:, 1])
+    near = field.distance_to_lines(*field_from_robot(result.pose_team, tx, ty)) < near_mm
+    ox, oy, st = trace.ground_from_pixel(result.calib, whites_uv[:, 0], whites_uv[:, 1])
+    ok = near & (st == 0)
+    dt = field.distance_to_lines(*field_from_robot(result.pose_team, tx[ok], ty[ok]))
+    pose = fit_pose(ox[ok], oy[ok], field, result.fit.poses[0])
+    do = field.distance_to_lines(*field_from_robot(pose, ox[ok], oy[ok]))
+    return {"points": int(ok.sum()), "flip_horizontal": result.flip_horizontal,
+            "team_median_mm": float(np.median(dt)), "team_p90_mm": float(np.percentile(dt, 90)),
+            "catamap_median_mm": float(np.median(do)), "catamap_p90_mm": float(np.percentile(do, 90))}
+
+
+def load_whites(path: str | Path) -> np.ndarray:
+    """The team's line pixels: rows ``column row``."""
+    return np.loadtxt(path, ndmin=2)[:, :2]

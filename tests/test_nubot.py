@@ -1,0 +1,30 @@
+"""A real robot with an unknown mirror (NuBot, ../shared/data): catamap's
+conic fit against the team's own calibration on the team's line pixels."""
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+
+REAL = SHARED_DATA / "real"
+pytestmark = pytest.mark.skipif(not (REAL / "nubot-robot1-field-a.png").exists(),
+                                reason=f"real images not found in {REAL}")
+
+
+def test_nubot_fit_beats_the_teams_calibration_on_their_own_pixels():
+    from catamap import nubot
+    from catamap.features import find_features
+    from catamap.fileio import read_image
+
+    img = read_image(REAL / "nubot-robot1-field-a.png")
+    whites = nubot.load_whites(REAL / "nubot-robot1-whites.txt")
+    assert whites.shape == (2907, 2)
+    feats = find_features(img, None, posts=False, body=False)
+    res = nubot.calibrate_nubot(img, whites, feats)
+    cmp = nubot.compare(res, whites)
+    assert cmp["points"] > 1000
+    # the team's model about its optical centre, fitted for ten minutes by
+    # a genetic search, against one conic fit to the frame
+    assert cmp["catamap_median_mm"] < cmp["team_median_mm"]
+    assert cmp["catamap_median_mm"] < 30.0
+    assert res.calib.mirror.profile == "conic"
