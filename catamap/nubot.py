@@ -21,8 +21,9 @@ Steps (:func:`calibrate_nubot`):
    bounded cost), for the camera delivering the image as is and flipped,
    keeping the better;
 3. the comparison (:func:`compare`): the team's hand-picked line pixels
-   (whites.txt) near the certain lines, mapped with each calibration, each
-   with its own best pose: distance to the nearest line.
+   (whites.txt) and catamap's own, those near the certain lines, mapped
+   with each calibration, each with its own best pose: distance to the
+   nearest line.
 """
 
 from __future__ import annotations
@@ -137,6 +138,7 @@ class NubotResult:
     flip_horizontal: bool
     fit: object
     pose_team: np.ndarray
+    lines_uv: np.ndarray       # catamap's own line pixels in the frame (N, 2)
 
 
 def calibrate_nubot(image, whites_uv, features) -> NubotResult:
@@ -152,27 +154,33 @@ def calibrate_nubot(image, whites_uv, features) -> NubotResult:
     best = None
     for flip in (False, True):
         start = _start((W, H), rim, flip)
-        fr, _ = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
+        fr, lines = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
         res = selfcal.fit_field(start, [fr], field, params=params)
         if best is None or res.cost_px["median_px"] < best.fit.cost_px["median_px"]:
-            best = NubotResult(res.calib, flip, res, pose_team)
+            best = NubotResult(res.calib, flip, res, pose_team, np.c_[lines.u_px, lines.v_px])
     return best
 
 
 def compare(result: NubotResult, whites_uv, near_mm: float = 150.0) -> dict:
-    """Line distances of the team's pixels near the certain lines, mapped by
-    the team's model and by catamap's fit, each with its own best pose."""
+    """Line distances (mm) of line pixels near the certain lines, mapped by
+    the team's model and by catamap's fit, each with its own best pose: on
+    the team's hand-picked pixels (``whites``) and on catamap's own
+    (``catamap_pixels``)."""
     field = certain_lab_lines()
-    tx, ty = team_ground_from_pixel(whites_uv[:, 0], whites_uv[:, 1])
-    near = field.distance_to_lines(*field_from_robot(result.pose_team, tx, ty)) < near_mm
-    ox, oy, st = trace.ground_from_pixel(result.calib, whites_uv[:, 0], whites_uv[:, 1])
-    ok = near & (st == 0)
-    dt = field.distance_to_lines(*field_from_robot(result.pose_team, tx[ok], ty[ok]))
-    pose = fit_pose(ox[ok], oy[ok], field, result.fit.poses[0])
-    do = field.distance_to_lines(*field_from_robot(pose, ox[ok], oy[ok]))
-    return {"points": int(ok.sum()), "flip_horizontal": result.flip_horizontal,
-            "team_median_mm": float(np.median(dt)), "team_p90_mm": float(np.percentile(dt, 90)),
-            "catamap_median_mm": float(np.median(do)), "catamap_p90_mm": float(np.percentile(do, 90))}
+    out = {"flip_horizontal": result.flip_horizontal}
+    for name, uv in (("whites", whites_uv), ("catamap_pixels", result.lines_uv)):
+        tx, ty = team_ground_from_pixel(uv[:, 0], uv[:, 1])
+        near = field.distance_to_lines(*field_from_robot(result.pose_team, tx, ty)) < near_mm
+        ox, oy, st = trace.ground_from_pixel(result.calib, uv[:, 0], uv[:, 1])
+        ok = near & (st == 0)
+        tp = fit_pose(tx[ok], ty[ok], field, result.pose_team)
+        dt = field.distance_to_lines(*field_from_robot(tp, tx[ok], ty[ok]))
+        op = fit_pose(ox[ok], oy[ok], field, result.fit.poses[0])
+        do = field.distance_to_lines(*field_from_robot(op, ox[ok], oy[ok]))
+        out[name] = {"points": int(ok.sum()),
+                     "team_median_mm": float(np.median(dt)), "team_p90_mm": float(np.percentile(dt, 90)),
+                     "catamap_median_mm": float(np.median(do)), "catamap_p90_mm": float(np.percentile(do, 90))}
+    return out
 
 
 def load_whites(path: str | Path) -> np.ndarray:

@@ -22,9 +22,11 @@ def test_nubot_fit_beats_the_teams_calibration_on_their_own_pixels():
     feats = find_features(img, None, posts=False, body=False)
     res = nubot.calibrate_nubot(img, whites, feats)
     cmp = nubot.compare(res, whites)
-    assert cmp["points"] > 1000
-    # the team's model about its optical centre, fitted for ten minutes by
-    # a genetic search, against one conic fit to the frame
-    assert cmp["catamap_median_mm"] < cmp["team_median_mm"]
-    assert cmp["catamap_median_mm"] < 30.0
+    for name, n_min in (("whites", 1000), ("catamap_pixels", 100)):
+        c = cmp[name]
+        assert c["points"] > n_min
+        # the team's model about its optical centre, fitted for ten minutes
+        # by a genetic search, against one conic fit to the frame
+        assert c["catamap_median_mm"] < c["team_median_mm"], (name, c)
+        assert c["catamap_median_mm"] < 30.0, (name, c)
     assert res.calib.mirror.profile == "conic"
