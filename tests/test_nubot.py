@@ -1,7 +1,6 @@
 """A real robot with an unknown mirror (NuBot, ../shared/data): catamap's
 conic fit against the team's own calibration on the team's line pixels."""
 
-import numpy as np
 import pytest
 
 from conftest import SHARED_DATA
