@@ -53,51 +53,51 @@ def rim_in_image(calib, n: int = 720) -> dict:
             "u": u, "v": v}
 
 
-def lens_centre_in_image(calib, start=None, return_start: bool = False):
-    """Where the camera sees its own lens: the image of the mirror point
-    whose surface normal passes through the pinhole (a ray from there
-    reflects straight back).  With the mirror axis offset this is not the
-    apex's image: near the apex the mirror is a sphere of radius R about
-    (mcx, mtf + R, mcz), so the point lies ~mcx R / (mtf + R) from the apex
-    towards the lens axis (about 4 px for a 2 mm offset on the reference
-    robot).
+def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top_mm: float = 0.0):
+    """Where the camera sees its own lens: the pixel whose reflected ray
+    passes through the lens axis ``lens_top_mm`` above the pinhole (0: the
+    ray reflects straight back into the pinhole, the mirror normal passing
+    through it; the automatic mode uses the white lens body's top, about
+    3 mm up, which moves the point by a few hundredths of a pixel).  With the
+    mirror axis offset this is not the apex's image: near the apex the mirror
+    is a sphere of radius R about (mcx, mtf + R, mcz), so the point lies ~mcx
+    R / (mtf + R) from the apex towards the lens axis (about 4 px for a 2 mm
+    offset on the reference robot).
 
-    ``calib`` may be a Calibration or a trace.Geometry; ``start`` (the local
-    mirror point (x, z) of a previous call, with ``return_start``) warm-starts
-    the Newton iteration in fitting loops.  Returns (u, v) px."""
+    Newton's method on trace.mirror_rays_from_pixel from the apex's image,
+    or from ``start`` (a previous answer: fitting loops warm-start with it,
+    and ``return_start`` gives it back).  ``calib`` may be a Calibration or a
+    trace.Geometry.  Returns (u, v) px."""
     g = trace.geometry(calib)
-    prof, calib = g.profile, g.calib
-    mcx, mcz = calib.mirror.axis_offset_mm
-    mtf = calib.mirror.apex_height_mm
+    if start is None:
+        mcx, mcz = g.calib.mirror.axis_offset_mm
+        gu, gv = trace.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
+        start = (float(gu[0]), float(gv[0]))
+    u, v = start
+    h = 1e-3
 
-    def point_and_error(x, z):
-        r = math.hypot(x, z)
-        sag = float(prof.sag(r))
-        s = float(prof.slope(r))
-        m = np.array([x + mcx, mtf + sag, z + mcz])
-        n = np.array([s * x / r, -1.0, s * z / r]) if r > 0 else np.array([0.0, -1.0, 0.0])
-        # n parallel to m: the two ratios against the y component agree
-        return m, np.array([n[0] / n[1] - m[0] / m[1], n[2] / n[1] - m[2] / m[1]])
+    def miss(uu, vv):
+        # where the reflected rays cross the height lens_top_mm: (x, z)
+        st, hit, d = trace.mirror_rays_from_pixel(g, np.asarray(uu, float), np.asarray(vv, float))
+        t = (lens_top_mm - hit[..., 1]) / np.where(np.abs(d[..., 1]) > 1e-12, d[..., 1], 1e-12)
+        p = hit + t[..., None] * d
+        return p[..., 0], p[..., 2], st
 
-    # the sphere approximation is the first guess
-    R_apex = 1.0 / max(float(prof.slope(1e-3)) / 1e-3, 1e-9)
-    p = np.array(start, float) if start is not None else -np.array([mcx, mcz]) * R_apex / (mtf + R_apex)
-    for _ in range(30):
-        m, e = point_and_error(*p)
-        if np.abs(e).max() < 1e-14:
+    for _ in range(20):
+        x, z, st = miss([u, u + h, u], [v, v, v + h])
+        if np.any(st != 0):
             break
-        h = 1e-7
-        J = np.empty((2, 2))
-        for k in range(2):
-            dp = np.zeros(2)
-            dp[k] = h
-            J[:, k] = (point_and_error(*(p + dp))[1] - e) / h
-        p = p - np.linalg.solve(J, e)
-    m, _ = point_and_error(*p)
-    u, v = trace.pixel_from_camera_point(g, m[None, :])
+        J = np.array([[(x[1] - x[0]) / h, (x[2] - x[0]) / h], [(z[1] - z[0]) / h, (z[2] - z[0]) / h]])
+        try:
+            du, dv = np.linalg.solve(J, [-x[0], -z[0]])
+        except np.linalg.LinAlgError:
+            break
+        u, v = u + du, v + dv
+        if abs(du) + abs(dv) < 1e-10:
+            break
     if return_start:
-        return (float(u[0]), float(v[0])), p
-    return float(u[0]), float(v[0])
+        return (float(u), float(v)), (float(u), float(v))
+    return float(u), float(v)
 
 
 def horizon(dmap: DistanceMap, centre_px) -> dict:

@@ -118,40 +118,13 @@ def thin_lens(rim_radius_px: float, calib) -> dict:
 # 2. rim and lens, exactly
 # ---------------------------------------------------------------------------
 
-def lens_image(calib, guess=None, iterations: int = 6) -> tuple[float, float]:
+def lens_image(calib, guess=None) -> tuple[float, float]:
     """The pixel that sees the lens's own centre in the mirror: the pixel
     whose reflected ray passes through the lens axis at the lens top
-    (``LENS_TOP_MM`` above the pinhole), found by Newton's method on
-    ``trace.mirror_rays_from_pixel`` from the mirror apex's image.  The
-    white lens body's reflection is centred there (to first order), not on
-    the apex's image when the mirror axis is offset."""
-    calib = fast_geometry(calib)
-    if guess is None:
-        mcx, mcz = calib.calib.mirror.axis_offset_mm
-        gu, gv = trace.pixel_from_camera_point(calib, np.array([[mcx, calib.calib.mirror.apex_height_mm, mcz]]))
-        guess = (float(gu[0]), float(gv[0]))
-    u, v = guess
-    h = 0.5
-
-    def miss(uu, vv):
-        st, hit, d = trace.mirror_rays_from_pixel(calib, np.asarray(uu, float), np.asarray(vv, float))
-        t = (LENS_TOP_MM - hit[..., 1]) / np.where(np.abs(d[..., 1]) > 1e-12, d[..., 1], 1e-12)
-        p = hit + t[..., None] * d
-        return p[..., 0], p[..., 2], st
-
-    for _ in range(iterations):
-        x, z, st = miss([u, u + h, u], [v, v, v + h])
-        if np.any(st != 0):
-            break
-        J = np.array([[(x[1] - x[0]) / h, (x[2] - x[0]) / h], [(z[1] - z[0]) / h, (z[2] - z[0]) / h]])
-        try:
-            du, dv = np.linalg.solve(J, [-x[0], -z[0]])
-        except np.linalg.LinAlgError:
-            break
-        u, v = u + du, v + dv
-        if abs(du) + abs(dv) < 1e-4:
-            break
-    return float(u), float(v)
+    (``LENS_TOP_MM`` above the pinhole), where the white lens body's
+    reflection is centred (to first order), not on the apex's image when
+    the mirror axis is offset (analysis.lens_centre_in_image)."""
+    return analysis.lens_centre_in_image(fast_geometry(calib), start=guess, lens_top_mm=LENS_TOP_MM)
 
 
 def fast_geometry(calib):
@@ -161,17 +134,10 @@ def fast_geometry(calib):
 
 
 def rim_circle(calib, n: int = 180) -> tuple[float, float, float]:
-    """The rim circle a calibration predicts: the mirror's rim projected
-    through the lens (trace.pixel_from_camera_point) and fitted with a
-    circle, as ``analysis.rim_in_image`` does (with fewer points)."""
-    g = fast_geometry(calib)
-    c = g.calib
-    R = c.mirror.rim_radius_mm
-    mcx, mcz = c.mirror.axis_offset_mm
-    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    pts = np.c_[mcx + R * np.cos(a), np.full(n, c.mirror.apex_height_mm + g.profile.sag(R)), mcz + R * np.sin(a)]
-    u, v = trace.pixel_from_camera_point(g, pts)
-    return analysis.fit_circle(u, v)
+    """The rim circle a calibration predicts (analysis.rim_in_image with
+    ``n`` points): centre u, v and radius, px."""
+    r = analysis.rim_in_image(fast_geometry(calib), n)
+    return r["center_px"][0], r["center_px"][1], r["radius_px"]
 
 
 def predict_rim_lens(calib, n: int = 180, with_vanishing: bool = False, lens_guess=None) -> np.ndarray:

@@ -245,10 +245,6 @@ class _Problem:
         self.sig = np.array([s for _, s, _ in params])
         self.theta0 = np.array([float(base.get(k)) for k in self.keys])
         self.nf = len(frames)
-        R = base.mirror.rim_radius_mm
-        a = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        self._rim_cos, self._rim_sin = R * np.cos(a), R * np.sin(a)
-        self._rim_sag = float(base.profile().sag(R))
         self.c_px = 8.0
         self.max_range_mm = 6000.0
         self.fix_params = False
@@ -308,13 +304,8 @@ class _Problem:
         return np.concatenate(out)
 
     def _rim_residual(self, g, calib, rim):
-        mcx, mcz = calib.mirror.axis_offset_mm
-        R = calib.mirror.rim_radius_mm
-        pts = np.c_[mcx + self._rim_cos, np.full(self._rim_cos.size, calib.mirror.apex_height_mm + float(g.profile.sag(R))),
-                    mcz + self._rim_sin]
-        u, v = trace.pixel_from_camera_point(g, pts)
-        cu, cv, r = analysis.fit_circle(u, v)
-        return np.array([cu - rim[0], cv - rim[1], r - rim[2]]) / RIM_SIGMA_PX
+        r = analysis.rim_in_image(g, n=48)
+        return np.array([r["center_px"][0] - rim[0], r["center_px"][1] - rim[1], r["radius_px"] - rim[2]]) / RIM_SIGMA_PX
 
     def line_errors_mm(self, z):
         theta, poses = self.unpack(z)

@@ -104,51 +104,32 @@ def project_ground(calib, x_mm, y_mm, guess=None):
     Same contract: returns ``u, v`` (float64, NaN where no pixel sees the
     point) and ``status`` (uint8: 0 inside the image, 1 not seen by the
     mirror, 5 seen by the mirror but outside the image frame), broadcast
-    shape of the inputs.  The Newton solve and its convergence test are the
-    trace module's own kernel (``trace._project_kernel``); if that private
-    kernel is not available the public function is called instead.
+    shape of the inputs.  The starting pixels come from ``guess`` or from a
+    nearest-sample index over a coarse traced grid, cheaper to build per
+    calibration than the trace module's own table; the solve is the trace's.
 
     Parameters
     ----------
     guess : (u0, v0) arrays of the inputs' shape, optional
         Starting pixels (e.g. the same points' pixels under a slightly
-        different calibration).  Points whose guess is NaN, or whose solve
-        from it fails, are solved again from the nearest-sample index, so a
-        bad guess costs time, never a wrong answer.
+        different calibration).  Points whose solve from it fails are solved
+        again from the index, so a bad guess costs time, never a wrong answer.
     """
-    x = np.asarray(x_mm, dtype=np.float64)
-    y = np.asarray(y_mm, dtype=np.float64)
-    x, y = np.broadcast_arrays(x, y)
+    x, y = np.broadcast_arrays(np.asarray(x_mm, dtype=np.float64), np.asarray(y_mm, dtype=np.float64))
     shape = x.shape
     xf = np.ascontiguousarray(x).ravel()
     yf = np.ascontiguousarray(y).ravel()
-    kernel = getattr(trace, "_project_kernel", None)
-    if kernel is None:
-        return trace.pixel_from_ground(calib, x, y)
-    g = trace.geometry(calib)
-
-    def solve(xs, ys, u0, v0):
-        u = np.empty(xs.size)
-        v = np.empty(xs.size)
-        st = np.empty(xs.size, dtype=np.uint8)
-        kernel(xs, ys, np.ascontiguousarray(u0, dtype=np.float64), np.ascontiguousarray(v0, dtype=np.float64),
-               g.P, g.kind, g.coef, u, v, st)
-        return u, v, st
-
-    try:
-        if guess is None:
-            u, v, st = solve(xf, yf, *_guess_index(calib).guess(xf, yf))
-        else:
-            gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
-            gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
-            u, v, st = solve(xf, yf, gu, gv)
-            redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
-            if redo.size:
-                xr, yr = xf[redo], yf[redo]
-                ur, vr, sr = solve(xr, yr, *_guess_index(calib).guess(xr, yr))
-                u[redo], v[redo], st[redo] = ur, vr, sr
-    except TypeError:  # the private kernel changed: use the public path
-        return trace.pixel_from_ground(calib, x, y)
+    index = _guess_index(calib)
+    if guess is None:
+        u, v, st = trace.pixel_from_ground(calib, xf, yf, guess=index.guess(xf, yf))
+    else:
+        gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
+        gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
+        u, v, st = trace.pixel_from_ground(calib, xf, yf, guess=(gu, gv))
+        redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
+        if redo.size:
+            xr, yr = xf[redo], yf[redo]
+            u[redo], v[redo], st[redo] = trace.pixel_from_ground(calib, xr, yr, guess=index.guess(xr, yr))
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)
 
 
