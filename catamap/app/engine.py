@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import importlib
 import inspect
-import io
 import json
 import math
 import os
@@ -23,7 +22,6 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from pathlib import Path
 
 import numpy as np
 
@@ -130,21 +128,12 @@ class _Curves:
 
 
 def rim_and_lens_in_image(calib, n: int = 180):
-    """The mirror rim circle and the mirror apex (where the camera sees its
-    lens) projected into the image, in one call of the tracer's camera
-    projection (as analysis.rim_in_image and lens_centre_in_image do).
+    """The mirror rim (analysis.rim_in_image) and where the camera sees its
+    own lens (analysis.lens_centre_in_image) in the image.
 
     Returns (n, 2) rim pixels and the (2,) lens-centre pixel."""
-    prof = calib.profile()
-    R = calib.mirror.rim_radius_mm
-    mcx, mcz = calib.mirror.axis_offset_mm
-    mtf = calib.mirror.apex_height_mm
-    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    pts = np.c_[mcx + R * np.cos(a), np.full(n, mtf + prof.sag(R)), mcz + R * np.sin(a)]
-    pts = np.vstack([pts, [mcx, mtf, mcz]])
-    u, v = trace.pixel_from_camera_point(calib, pts)
-    uv = np.c_[u, v]
-    return uv[:-1], uv[-1]
+    rim = analysis.rim_in_image(calib, n)
+    return np.c_[rim["u"], rim["v"]], np.array(analysis.lens_centre_in_image(calib))
 
 
 class _LRU(OrderedDict):
