@@ -436,13 +436,25 @@ def find_lens(image_or_planes, rim: dict, max_fraction: float = 0.3) -> dict:
     cu, cv, r = c[0], c[1], None
     keep = None
     for it in range(3):
-        ang, rr, peak, ok, _ = _ray_edges(sm, (cu, cv), r0, r1, n_rays=360)
-        ok &= peak > 0.3 * np.median(peak[ok]) if ok.any() else ok
-        if ok.sum() < 20:
+        # the first pass tries the strongest edge per ray and the first
+        # strong one, and keeps the better circle: a field line running up
+        # to the robot's body (the robot standing on it) gives an edge as
+        # strong as the lens's within the window, farther out
+        best = None
+        for first in ((None, 0.5) if it == 0 else (None,)):
+            ang, rr, peak, ok, _ = _ray_edges(sm, (cu, cv), r0, r1, n_rays=360, first_fraction=first)
+            ok &= peak > 0.3 * np.median(peak[ok]) if ok.any() else ok
+            if ok.sum() < 20:
+                continue
+            a = np.radians(ang)
+            pu, pv = cu + rr * np.cos(a), cv - rr * np.sin(a)
+            fit = fit_circle_robust(pu[ok], pv[ok])
+            score = fit[4] / max(float(fit[3].mean()), 1e-3)   # rms over support
+            if best is None or score < best[0]:
+                best = (score, fit)
+        if best is None:
             raise NoMirrorError("no lens found at the mirror's centre")
-        a = np.radians(ang)
-        pu, pv = cu + rr * np.cos(a), cv - rr * np.sin(a)
-        cu, cv, r, keep, rms = fit_circle_robust(pu[ok], pv[ok])
+        cu, cv, r, keep, rms = best[1]
         r0, r1 = max(2.0, 0.75 * r), 1.25 * r + 2
     return {"center_px": [cu, cv], "radius_px": r, "rms_px": rms,
             "support_fraction": float(keep.mean()) if keep is not None else 0.0}

@@ -76,6 +76,17 @@ def test_lens_reflection_is_where_the_lens_axis_is_seen(rendered):
     assert f.lens["visible"]
 
 
+def test_lens_when_a_field_line_runs_up_to_the_body():
+    """A robot standing on the halfway line: the white line meets the body's
+    edge within the lens search window, with an edge as strong as the
+    lens's.  The lens is still found (the first pass keeps the better of the
+    strongest and the first strong edge per ray)."""
+    img, truth = render.render(knock.random_knock(calib_mod.reference(), 10), "reference")
+    f = F.find_features(img, calib_mod.reference())
+    assert np.hypot(*(np.array(f.lens["center_px"]) - truth["lens_center_px"])) < 0.3
+    assert abs(_angle_diff(f.body["heading_deg"], truth["heading_deg"])) < 2.0
+
+
 def test_gamma_is_undone_before_edges():
     """A blurred step rendered in linear light and gamma-encoded: the edge
     found in linear values is at the true edge; in encoded values it moves
