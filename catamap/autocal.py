@@ -340,25 +340,32 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
             f_hi = fine[hi] + 0.05 * (df[hi] - half) / (df[hi] - df[hi + 1])
             front = float(((f_lo + f_hi) / 2) % 360.0)
             # the flat (or the notch's bottom) is a straight edge square to
-            # the front: the normal of a line through its middle 80 % is the
-            # front's direction.  Its face looks forward, away from the
-            # mirror, so no side face of the robot widens it (a notch's
-            # side walls do show their faces, unequally when misaligned).
-            mid_walls = front
-            hw = 0.4 * (f_hi - f_lo)
-            mid = np.abs((phi - front + 180.0) % 360.0 - 180.0) < hw
-            if mid.sum() >= 8:
-                from .features import _fit_line
+            # the front: the normal of a robust line through it is the
+            # front's direction, and needs no centre.  The half-crossings'
+            # midpoint does: the rays from the image centre leave part of a
+            # notch's corners unseen, unequally when misaligned, which
+            # biased it by +0.5 to 1.4 degrees on rendered knocked robots
+            # (docs/features.md); it only picks the points here.
+            from .features import _fit_line
 
-                p0, dl = _fit_line(x[mid], y[mid])
+            hw = 0.5 * (f_hi - f_lo) + 5.0
+            peak = float(df[pk])
+            cand = (np.abs((phi - front + 180.0) % 360.0 - 180.0) < hw) & (np.abs(rr - rad) > 0.3 * peak)
+            if cand.sum() >= 8:
+                inl = cand
+                p0, dl = _fit_line(x[inl], y[inl])
+                for _ in range(3):
+                    off = (x - p0[0]) * dl[1] - (y - p0[1]) * dl[0]
+                    inl = cand & (np.abs(off) < 1.5)
+                    if inl.sum() < 8:
+                        break
+                    p0, dl = _fit_line(x[inl], y[inl])
                 nrm = np.array([dl[1], -dl[0]])
                 if nrm @ np.array([math.cos(math.radians(front)), math.sin(math.radians(front))]) < 0:
                     nrm = -nrm
-                front_line = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
-                # the walls' midpoint leans towards the wall whose face shows,
-                # the short line is noisy: their mean is better than either
-                # (measured on rendered robots, docs/features.md)
-                front = float(front_line + 0.5 * ((mid_walls - front_line + 180.0) % 360.0 - 180.0)) % 360.0
+                line_deg = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
+                if abs((line_deg - front + 180.0) % 360.0 - 180.0) < 10.0:   # else not a straight edge
+                    front = line_deg
     near = np.abs((phi - front + 180.0) % 360.0 - 180.0) < 3.0
     front_mm = float(np.median(rr[near])) if near.any() else rad
     return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": rms, "front_deg": front, "front_mm": front_mm,

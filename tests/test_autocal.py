@@ -81,6 +81,19 @@ def test_alpha_and_robot_centre_from_the_true_outline(knocked_frame):
     assert abs(bp["radius_mm"] - 250.0) < 0.5
 
 
+def test_front_direction_on_the_true_plane(knocked_frame):
+    """The notch's bottom edge, traced onto the robot-top plane with the true
+    calibration, points along the robot's +x axis: the front measurement
+    that alpha comes from (the half-crossings' midpoint it used before was
+    0.5 to 1.4 degrees off on knocked robots)."""
+    c, img, truth = knocked_frame
+    feats = autocal.find_features(img, calib_mod.reference())
+    top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    bp = autocal.body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm=top)
+    assert abs((bp["front_deg"] + 180.0) % 360.0 - 180.0) < 0.35
+    assert abs(bp["front_mm"] - 160.0) < 2.0      # the knocked scene's notch: 250 - 90 mm
+
+
 def test_full_automatic_mode_on_a_knocked_robot(knocked_frame):
     c, img, truth = knocked_frame
     res = autocal.calibrate(img, calib_mod.reference(), compute_map=True)
