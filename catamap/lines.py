@@ -161,3 +161,55 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     idx = np.nonzero(keep)[0]
     return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
+
+
+def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: float = 1.0):
+    """Where a painted line's centre lies on the ground relative to its
+    image ridge, mapped: a robot-frame offset (dx, dy) mm per line pixel.
+
+    A ridge detector finds the middle of the line's image (the midpoint of
+    its two edges, or for a line narrower than a pixel the centroid of its
+    coverage, which is the same).  The mirror compresses the ground more the
+    farther it is, so the image midpoint of a line of width w maps to a point
+    nearer the robot than the line's centre.  With g(t) = m . G(p + t n) the
+    ground position across the line (m the line's ground normal) along the
+    image normal n, expanded as g0 + g1 t + g2 t^2, the centre is at
+    g0 + g2 w^2 / (4 g1^2) (to first order in g2): about 2 mm outward for
+    the 125 mm lines of an MSL field at 1 to 3 m on the reference robot.
+
+    Parameters
+    ----------
+    calib : Calibration or trace.Geometry used to map (the starting one)
+    lines : the detected line pixels (their ``normal`` is used)
+    line_width_mm : the painted line width
+    step_px : finite-difference step along the image normal and tangent
+
+    Returns
+    -------
+    dx_mm, dy_mm : (N,) float64, 0 where the mapping is not defined.
+    """
+    from . import trace
+
+    u, v = lines.u_px, lines.v_px
+    nu, nv = lines.normal[:, 0], lines.normal[:, 1]
+    h = float(step_px)
+    us = np.concatenate([u, u + h * nu, u - h * nu, u - h * nv, u + h * nv])
+    vs = np.concatenate([v, v + h * nv, v - h * nv, v + h * nu, v - h * nu])
+    x, y, st = trace.ground_from_pixel(calib, us, vs)
+    n = u.size
+    P = np.stack([x, y], axis=-1).reshape(5, n, 2)
+    ok = (st.reshape(5, n) == 0).all(axis=0)
+    d1 = (P[1] - P[2]) / (2 * h)                 # along the image normal
+    d2 = (P[1] - 2 * P[0] + P[2]) / (h * h)
+    along = P[3] - P[4]                           # along the line on the ground
+    m = np.stack([-along[:, 1], along[:, 0]], axis=-1)
+    with np.errstate(all="ignore"):
+        m /= np.linalg.norm(m, axis=1, keepdims=True)
+        m *= np.sign((m * d1).sum(axis=1))[:, None]
+        g1 = (m * d1).sum(axis=1)
+        g2 = 0.5 * (m * d2).sum(axis=1)
+        delta = g2 * line_width_mm ** 2 / (4.0 * g1 * g1)
+    ok &= np.isfinite(delta) & (np.abs(delta) < 0.25 * line_width_mm)
+    delta = np.where(ok, delta, 0.0)
+    m = np.where(ok[:, None], m, 0.0)
+    return delta * m[:, 0], delta * m[:, 1]

@@ -58,7 +58,7 @@ from scipy.optimize import least_squares
 from . import analysis, trace
 from ._jit import pjit, threads_for
 from .field import Field, field_from_robot
-from .lines import LinePixels, detect_line_pixels
+from .lines import LinePixels, detect_line_pixels, ridge_offsets_mm
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("camera.focal_mm", 0.15, "mm"),
@@ -96,6 +96,16 @@ class Frame:
     rim: tuple | None = None          # (cu, cv, radius) px, from the features
     lens: tuple | None = None         # (u, v) px, from the features
     candidates: list = dc_field(default_factory=list)
+    # robot-frame offset (mm) from each mapped ridge to the painted line's
+    # centre (lines.ridge_offsets_mm); None: no offset
+    offset_mm: tuple | None = None
+
+    def ground(self, calib):
+        """The line centres on the ground under ``calib``: (x, y, status)."""
+        x, y, st = trace.ground_from_pixel(calib, self.u_px, self.v_px)
+        if self.offset_mm is not None:
+            x, y = x + self.offset_mm[0], y + self.offset_mm[1]
+        return x, y, st
 
 
 @dataclass
@@ -276,7 +286,7 @@ class _Problem:
         out = []
         c = self.c_px
         for fr, pose in zip(self.frames, poses):
-            x, y, st = trace.ground_from_pixel(g, fr.u_px, fr.v_px)
+            x, y, st = fr.ground(g)
             X, Y = field_from_robot(pose, x, y)
             if self.exact:
                 d = self.field.distance_to_lines(X, Y)
@@ -312,7 +322,7 @@ class _Problem:
         calib = self.calib_of(theta)
         out = []
         for fr, pose in zip(self.frames, poses):
-            x, y, st = trace.ground_from_pixel(calib, fr.u_px, fr.v_px)
+            x, y, st = fr.ground(calib)
             X, Y = field_from_robot(pose, x, y)
             out.append((self.field.distance_to_lines(X, Y), np.hypot(x, y), np.arctan2(y, x)))
         return out
@@ -403,8 +413,13 @@ def _fit_field(base, frames, field, params, progress):
 # ---------------------------------------------------------------------------
 
 def prepare_frame(image, calib, mask, field: Field, rim=None, lens=None, max_points=2000, seed=0,
-                  pose_hint=None) -> tuple[Frame, LinePixels]:
-    """Detect line pixels in one frame and find its starting pose."""
+                  pose_hint=None, ridge_offsets: bool = True) -> tuple[Frame, LinePixels]:
+    """Detect line pixels in one frame and find its starting pose.
+
+    With ``ridge_offsets`` each pixel carries the ground offset from its
+    mapped ridge to the painted line's centre (lines.ridge_offsets_mm,
+    computed once with ``calib``): without it, the 125 mm lines' centres
+    come out 1.2 to 1.8 mm too near the robot under the true calibration."""
     lines = detect_line_pixels(image, mask)
     if len(lines) < 30:
         raise ValueError(f"only {len(lines)} field-line pixels found: is there a field in view?")
@@ -430,8 +445,9 @@ def prepare_frame(image, calib, mask, field: Field, rim=None, lens=None, max_poi
         cands = search_pose(calib, lines_fit, field)
         if not cands:
             raise ValueError("no pose on the field explains the line pixels")
+    off = ridge_offsets_mm(calib, lines_fit, field.line_width_mm) if ridge_offsets else None
     fr = Frame(u_px=lines_fit.u_px, v_px=lines_fit.v_px, res_mm_per_px=res, pose0=np.array(cands[0][0]),
-               rim=rim, lens=lens, candidates=cands)
+               rim=rim, lens=lens, candidates=cands, offset_mm=off)
     return fr, lines
 
 

@@ -40,6 +40,37 @@ def test_line_pixels_lie_on_the_field_lines(knocked_frame):
     assert np.mean(d[near] < 62.5) > 0.97
 
 
+def test_ridge_offset_puts_a_wide_line_back_on_its_centre():
+    """Physics of a wide line's image: a 125 mm line across the ray at
+    1.5 m images with edges at P(r - w/2) and P(r + w/2); the detector finds
+    their image midpoint, which maps nearer the robot than r.  The ridge
+    offset moves it back to the line's centre."""
+    from catamap.lines import LinePixels, ridge_offsets_mm
+
+    c = calib_mod.reference()
+    w = 125.0
+    phis = np.radians([0.0, 35.0, 100.0, 210.0])
+    out = []
+    for r in (1000.0, 1500.0, 2500.0):
+        xs = np.concatenate([(r - w / 2) * np.cos(phis), (r + w / 2) * np.cos(phis)])
+        ys = np.concatenate([(r - w / 2) * np.sin(phis), (r + w / 2) * np.sin(phis)])
+        u, v, st = trace.pixel_from_ground(c, xs, ys)
+        assert (st == 0).all()
+        n = phis.size
+        mu, mv = 0.5 * (u[:n] + u[n:]), 0.5 * (v[:n] + v[n:])
+        nrm = np.c_[u[n:] - u[:n], v[n:] - v[:n]]
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        lp = LinePixels(mu, mv, np.ones(n), np.ones(n), nrm, np.ones(n))
+        x, y, _ = trace.ground_from_pixel(c, mu, mv)
+        dx, dy = ridge_offsets_mm(c, lp, w)
+        before = np.hypot(x, y) - r
+        after = np.hypot(x + dx, y + dy) - r
+        assert np.all(before < -0.5)                 # the midpoint maps too near
+        assert np.all(np.abs(after) < 0.1 * np.abs(before)), (r, before, after)
+        out.append(after)
+    assert np.max(np.abs(out)) < 0.2
+
+
 def test_heading_modulo_90_and_pose_search_with_the_true_calibration(knocked_frame):
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
@@ -69,9 +100,9 @@ def test_full_chain_from_the_image_alone_beats_the_resolution(knocked_frame):
     rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
     for row in rows:
         assert row["count"] > 100
-        # below the resolution everywhere (the bench reports the figures
-        # against half the resolution)
-        assert row["median_mm"] < row["resolution_mm_per_px"], row
+        # below half the resolution everywhere (issue 7's target; the bench
+        # reports it on more frames)
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
     # and far better than the automatic mode alone
     auto = selfcal.map_error_by_distance(result.features and autocal.parameters_from_features(
         calib_mod.reference(), result.features)[1], truth["x_mm"], truth["y_mm"], truth["status"])
