@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from catamap import autocal, calib as calib_mod, features as F
+from catamap import autocal, calib as calib_mod, features as F, render
 from catamap.distance_map import compute_map
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
@@ -41,6 +41,14 @@ def _frames():
     return _cache["frames"]
 
 
+def _field():
+    if "field" not in _cache:
+        from catamap.field import load_field
+
+        _cache["field"] = load_field(render.load_scene("knocked").field)
+    return _cache["field"]
+
+
 def _ref_frame():
     return _frames()[0][3]
 
@@ -52,7 +60,8 @@ def _angle(a):
 def accuracy() -> dict:
     ref = calib_mod.reference()
     worst = {"rim_center_px": 0.0, "rim_radius_px": 0.0, "lens_center_px": 0.0, "heading_deg": 0.0,
-             "post_angle_deg": 0.0, "mask_iou_min": 1.0, "heading_true_ground_deg": 0.0}
+             "post_angle_deg": 0.0, "mask_iou_min": 1.0, "heading_true_ground_deg": 0.0,
+             "heading_after_field_fit_deg": 0.0}
     per_r = {R: [] for R in RADII}
     res_r = {R: [] for R in RADII}
     frames = []
@@ -86,6 +95,12 @@ def accuracy() -> dict:
         dg = autocal.features_dict(rg.features, rg.parameters)
         e["heading_true_ground_deg"] = float(abs(_angle(dg["body"]["heading_deg"] - truth["heading_deg"])))
         worst["heading_true_ground_deg"] = max(worst["heading_true_ground_deg"], e["heading_true_ground_deg"])
+        # and after the field-line fit (calibrate --field), which finds the
+        # ground tilt that the body outline cannot tell from a shift
+        rf = autocal.calibrate(img, ref, compute_map=False, field_model=_field())
+        df_ = autocal.features_dict(rf.features, rf.parameters)
+        e["heading_after_field_fit_deg"] = float(abs(_angle(df_["body"]["heading_deg"] - truth["heading_deg"])))
+        worst["heading_after_field_fit_deg"] = max(worst["heading_after_field_fit_deg"], e["heading_after_field_fit_deg"])
         frames.append({"seed": seed, "noise": noise, **{k: round(v, 4) for k, v in e.items()}})
         # the map against the true map
         true_map = compute_map(c)
