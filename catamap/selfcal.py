@@ -868,9 +868,10 @@ class RadialModel:
         return -dv * s, du * s
 
 
-def fit_radial_model(base, frame: Frame, field: Field, pose=None) -> tuple[RadialModel, tuple]:
+def fit_radial_model(base, frame: Frame, field: Field, pose=None, start_ab=None) -> tuple[RadialModel, tuple]:
     """Fit the radial model and the pose to the same line pixels as the full
-    fit (same bounded cost, same per-pixel weights)."""
+    fit (same bounded cost, same per-pixel weights).  ``start_ab`` = (a_mm,
+    b_per_px) starts it instead of the base calibration's map."""
     from .distance_map import compute_map
 
     m = compute_map(base)
@@ -882,6 +883,8 @@ def fit_radial_model(base, frame: Frame, field: Field, pose=None) -> tuple[Radia
     rr = m.r_mm[ys, xs].astype(float)
     b0 = 1.2 / max(rho.max(), 1.0)
     a0 = float(np.median(rr / np.tan(b0 * np.maximum(rho, 1.0))))
+    if start_ab is not None:
+        a0, b0 = float(start_ab[0]), float(start_ab[1])
     p0 = np.array(pose if pose is not None else frame.pose0, float)
     x0 = np.array([cu, cv, a0, b0 * 1000])
 

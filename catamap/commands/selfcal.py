@@ -26,9 +26,14 @@ def register(sub) -> None:
 
     p = sub.add_parser("rings", help="calibrate from an image of a mat of concentric rings around the robot")
     p.add_argument("image")
-    p.add_argument("calib", help="the starting calibration")
+    p.add_argument("calib", nargs="?", help="the starting calibration (not with --unknown-mirror)")
     p.add_argument("--radii-mm", default="1000,1500,2000,2500,3000,4000,5000",
                    help="ring centre-line radii, comma-separated (default %(default)s)")
+    p.add_argument("--unknown-mirror", action="store_true",
+                   help="the mirror is not known: fit a conic set-up, started from the rings' image radii")
+    p.add_argument("--line-width-mm", type=float, default=125.0, help="the rings' painted width (default %(default)s)")
+    p.add_argument("--validate", action="store_true",
+                   help="leave each ring out in turn and report its error (with --unknown-mirror)")
     p.add_argument("-o", "--output", required=True, help="OUT.yaml")
     p.set_defaults(func=cmd_rings)
 
@@ -84,11 +89,15 @@ def cmd_fit_points(args):
 def cmd_rings(args):
     from ..cli import CommandError
 
-    calib = calib_mod.load(args.calib)
     try:
         radii = [float(r) for r in args.radii_mm.split(",")]
     except ValueError:
         raise CommandError(f"--radii-mm: expected comma-separated numbers, got {args.radii_mm!r}") from None
+    if args.unknown_mirror:
+        return _rings_unknown_mirror(args, radii)
+    if args.calib is None:
+        raise CommandError("rings: give the starting calibration, or --unknown-mirror")
+    calib = calib_mod.load(args.calib)
     img = read_image(args.image, expected_size=calib.image_size)
     # the automatic mode first: rings are round, so the sensor spin and the
     # robot centre (the rings' centre is not the robot's) come from the body
@@ -107,6 +116,35 @@ def cmd_rings(args):
     print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
           f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
     _param_table(res.params)
+    write_text_atomic(args.output, res.calib.to_yaml())
+    print(f"wrote {args.output}")
+
+
+def _rings_unknown_mirror(args, radii):
+    from ..cli import CommandError
+    from ..features import NoMirrorError, find_features
+    from .. import ringmat
+
+    if args.calib is not None:
+        raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
+    img = read_image(args.image)
+    try:
+        feats = find_features(img, None)
+        res = ringmat.calibrate_unknown_mirror(img, radii, feats, line_width_mm=args.line_width_mm)
+    except (NoMirrorError, ValueError) as exc:
+        raise CommandError(f"{args.image}: {exc}") from None
+    p = res.fit.poses[0]
+    print(f"rings at {', '.join(f'{r:.0f}' for r in res.ring_px)} px from the rim centre")
+    print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
+          f"{res.fit.cost_px['median_px']:.2f} px over {res.fit.n_points[0]} ring pixels")
+    _param_table(res.fit.params)
+    if args.validate:
+        print("each ring left out in turn, fitted to the others: |distance - ring radius| of its pixels (mm)")
+        print(f"{'ring mm':>8} {'pixels':>6} {'catamap median':>14} {'p90':>7} {'radial-only median':>18} {'p90':>7} "
+              f"{'res mm/px':>9}")
+        for r in ringmat.leave_one_ring_out(res):
+            print(f"{r['ring_mm']:>8.0f} {r['pixels']:>6} {r['full_median_mm']:>14.1f} {r['full_p90_mm']:>7.1f} "
+                  f"{r['radial_median_mm']:>18.1f} {r['radial_p90_mm']:>7.1f} {r['resolution_mm_per_px']:>9.1f}")
     write_text_atomic(args.output, res.calib.to_yaml())
     print(f"wrote {args.output}")
 
