@@ -25,6 +25,7 @@ A frame that shows no mirror raises :class:`NoMirrorError` (an InputError).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -617,7 +618,19 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
     with np.errstate(invalid="ignore"):
         # of the radii inside the frame (a post may leave it)
         frac = np.sum(dark > 0.5 * thr, axis=1) / np.maximum(1, np.sum(np.isfinite(dark), axis=1))
-    hot = (prof > thr) & (frac > 0.6)
+        # a ray the frame cuts short of 0.9 rim radii sees a post only from
+        # its top (about 0.4 of the rim radius on the reference robot)
+        # outward: judge it on its in-frame radii beyond 0.45 rim radii
+        outer = radii >= 0.45 * R
+        fin = np.isfinite(dark)
+        cut = ~fin[:, radii >= 0.9 * R].any(axis=1) & (fin[:, outer].sum(axis=1) >= 8)
+        d_out = np.where(outer[None, :] & cut[:, None], dark, np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # the rays that are not cut: all NaN
+            prof_out = np.nan_to_num(np.nanmedian(d_out, axis=1))
+        frac_out = np.sum(d_out > 0.5 * thr, axis=1) / np.maximum(1, np.sum(np.isfinite(d_out), axis=1))
+    hot = ((prof > thr) & (frac > 0.6)) | (cut & (prof_out > thr) & (frac_out > 0.6))
+    prof = np.where(cut & ~((prof > thr) & (frac > 0.6)), np.maximum(prof, prof_out), prof)
     if not hot.any() or hot.all():
         return []
     # runs of hot bins, circularly
@@ -896,6 +909,27 @@ def rim_guess_from_calib(calib, size) -> tuple[float, float, float] | None:
     return (r["center_px"][0], r["center_px"][1], r["radius_px"])
 
 
+def _rim_from_either_guess(pl, pe, guess):
+    """The rim from the calibration's circle, and from the image's own guess
+    when that fails or fits poorly: a knock within MODEL.md's ranges moves
+    the rim's image by up to about 50 px in radius and 32 px in centre,
+    beyond the calibration guess's first window.  The better fit wins."""
+    tries = []
+    first_error = None
+    for g in ((guess, None) if guess is not None else (None,)):
+        try:
+            rim = find_rim(pl, g, planes_enc=pe)
+        except NoMirrorError as exc:
+            first_error = first_error or exc
+            continue
+        tries.append(rim)
+        if rim["rms_px"] <= 0.5 and rim["support_fraction"] >= 0.8:
+            break   # a clean fit: no need for the other guess
+    if not tries:
+        raise first_error
+    return min(tries, key=lambda r: r["rms_px"] / max(r["support_fraction"], 1e-3))
+
+
 def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool = True) -> Features:
     """Rim, lens, body, heading and posts of one RGB (or grey) frame.
 
@@ -905,7 +939,7 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
     pl = planes(image)
     pe = planes(image, gamma=1.0)
     guess = rim_guess_from_calib(calib, (W, H))
-    rim = find_rim(pl, guess, planes_enc=pe)
+    rim = _rim_from_either_guess(pl, pe, guess)
     lens = find_lens(pl, rim)
     notes = []
     bd = None

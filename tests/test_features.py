@@ -87,6 +87,29 @@ def test_lens_when_a_field_line_runs_up_to_the_body():
     assert abs(_angle_diff(f.body["heading_deg"], truth["heading_deg"])) < 2.0
 
 
+@pytest.mark.parametrize("seed", [9, 12])
+def test_rim_of_a_strong_knock_beyond_the_calibration_window(seed):
+    """Knocks within MODEL.md's ranges that move the rim's image farther
+    than the calibration guess's first window (radius 326 and 244 px against
+    the reference's 273): the image's own guess takes over."""
+    img, truth = render.render(knock.random_knock(calib_mod.reference(), seed), "knocked")
+    rim = F.find_features(img, calib_mod.reference(), posts=False, body=False).rim
+    assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.3
+    assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.3
+
+
+def test_post_cut_by_the_frame_is_found():
+    """A CCD offset puts the lens 35 px below the image centre: the bottom
+    post leaves the frame before half its length and is judged on its
+    in-frame radii beyond its top."""
+    img, truth = render.render(knock.random_knock(calib_mod.reference(), 16), "knocked")
+    f = F.find_features(img, calib_mod.reference())
+    posts = F.post_angles_about(f.to_dict()["posts"], truth["lens_center_px"])
+    got = np.sort([p["angle_deg"] for p in posts])
+    assert got.size == 3
+    assert np.max(np.abs(_angle_diff(got, np.sort(truth["post_angles_deg"])))) < 0.5
+
+
 def test_gamma_is_undone_before_edges():
     """A blurred step rendered in linear light and gamma-encoded: the edge
     found in linear values is at the true edge; in encoded values it moves
