@@ -156,7 +156,9 @@ def calibrate_nubot(image, whites_uv, features) -> NubotResult:
         start = _start((W, H), rim, flip)
         fr, lines = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
         res = selfcal.fit_field(start, [fr], field, params=params)
-        if best is None or res.cost_px["median_px"] < best.fit.cost_px["median_px"]:
+        # the robust cost decides: most of this frame's line pixels lie on
+        # lines left out of the model, so their median distance says little
+        if best is None or res.cost_px["robust"] < best.fit.cost_px["robust"]:
             best = NubotResult(res.calib, flip, res, pose_team, np.c_[lines.u_px, lines.v_px])
     return best
 

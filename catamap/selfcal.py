@@ -265,6 +265,19 @@ class _Problem:
         # table rounds off the V of |d| at the line centre by ~6 mm
         self.table = _table(field, 25.0)
         self.exact = False
+        self.far = None
+
+    def fix_far(self, z):
+        """Fix, for the coming stage, which pixels lie beyond its range (as
+        mapped by ``z``)."""
+        self.far = None
+        theta, _ = self.unpack(z)
+        g = trace.Geometry(self.calib_of(theta), exact_lens=True)
+        far = []
+        for fr in self.frames:
+            x, y, _ = fr.ground(g)
+            far.append(~(np.hypot(x, y) <= self.max_range_mm))
+        self.far = far
 
     # z = [theta (normalised), per frame: x/1000, y/1000, heading]
     def unpack(self, z):
@@ -285,7 +298,7 @@ class _Problem:
         g = trace.Geometry(calib, exact_lens=True)
         out = []
         c = self.c_px
-        for fr, pose in zip(self.frames, poses):
+        for k, (fr, pose) in enumerate(zip(self.frames, poses)):
             x, y, st = fr.ground(g)
             X, Y = field_from_robot(pose, x, y)
             if self.exact:
@@ -294,7 +307,12 @@ class _Problem:
                 fin = np.isfinite(X) & np.isfinite(Y)   # the table cannot index NaN
                 d = np.where(fin, self.table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], np.inf)
             e = d / fr.res_mm_per_px
-            far = np.hypot(x, y) > self.max_range_mm
+            # the stage's pixels are chosen once, at its start (fix_far):
+            # chosen at every evaluation, a pixel crossing the range limit
+            # jumped from a constant to its line distance, and the fit
+            # shrank the map to pull far pixels inside (on the preset frame
+            # the truth then cost more than a fit 4 mm off at 1 m)
+            far = self.far[k] if self.far is not None else np.hypot(x, y) > self.max_range_mm
             e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
             # (smoothing |e| at 0 by sqrt(e^2 + eps^2) converged in fewer
             # steps but landed farther from the truth along the directions one
@@ -334,6 +352,7 @@ def _solve(prob: _Problem, z, stages, free_mask=None, max_nfev=60):
     for c_px, rng in stages:
         prob.c_px, prob.max_range_mm = c_px, rng
         prob.exact = (c_px, rng) == stages[-1] and c_px <= 1.0
+        prob.fix_far(z)
 
         def fun(zf):
             zz = z.copy()
@@ -401,7 +420,9 @@ def _fit_field(base, frames, field, params, progress):
                      "sigma": post, "prior_sigma": s, "determined": bool(post < 0.5 * s)})
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
     amb = [symmetric_poses(p, field) for p in poses]
-    cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)])))}
+    cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)]))),
+            # what the last stage minimised (lines, rim, lens, priors)
+            "robust": float(sol.cost)}
     return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
                      cost_px=cost, residuals_mm=[e[0] for e in errs], ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
