@@ -629,11 +629,27 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
             warnings.simplefilter("ignore", RuntimeWarning)   # the rays that are not cut: all NaN
             prof_out = np.nan_to_num(np.nanmedian(d_out, axis=1))
         frac_out = np.sum(d_out > 0.5 * thr, axis=1) / np.maximum(1, np.sum(np.isfinite(d_out), axis=1))
-    hot = ((prof > thr) & (frac > 0.6)) | (cut & (prof_out > thr) & (frac_out > 0.6))
-    prof = np.where(cut & ~((prof > thr) & (frac > 0.6)), np.maximum(prof, prof_out), prof)
+    hot = (prof > thr) & (frac > 0.6)
+    posts = _dark_runs(hot, prof, n_bins)
+    if len(posts) < max_posts:
+        # posts the whole-ray test missed because the frame cuts them: their
+        # runs on the cut rays' outer radii, where they do not overlap one
+        hot_cut = cut & (prof_out > thr) & (frac_out > 0.6)
+        for q in _dark_runs(hot_cut, np.where(cut, np.maximum(prof, prof_out), prof), n_bins):
+            if all(abs((q["angle_deg"] - o["angle_deg"] + 180.0) % 360.0 - 180.0) > 0.5 * (q["width_deg"] + o["width_deg"])
+                   for o in posts):
+                posts.append(q)
+    posts.sort(key=lambda q: -q["depth"] * q["width_deg"])
+    posts = posts[:max_posts]
+    posts.sort(key=lambda q: q["angle_deg"])
+    return posts
+
+
+def _dark_runs(hot: np.ndarray, prof: np.ndarray, n_bins: int) -> list[dict]:
+    """Angular runs of ``hot`` bins (circular) as posts: the middle and width
+    between the half-depth crossings of ``prof`` (linear interpolation)."""
     if not hot.any() or hot.all():
         return []
-    # runs of hot bins, circularly
     start = int(np.argmin(hot))  # a cold bin: rotate so no run wraps
     h = np.roll(hot, -start)
     p = np.roll(prof, -start)
@@ -661,9 +677,6 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
         a1 = (fh + 0.5 + start) * step
         posts.append({"angle_deg": float(((a0 + a1) / 2) % 360.0), "width_deg": float(a1 - a0),
                       "depth": depth})
-    posts.sort(key=lambda q: -q["depth"] * q["width_deg"])
-    posts = posts[:max_posts]
-    posts.sort(key=lambda q: q["angle_deg"])
     return posts
 
 
