@@ -152,7 +152,12 @@ class Calibration:
             pending = changes.setdefault(section, {})
             if section == "mirror" and sec is not None and name in sec.shape:
                 shape = pending.setdefault("shape", dict(sec.shape))
-                shape[name] = float(value)
+                if index is None:
+                    shape[name] = tuple(float(v) for v in value) if isinstance(value, (list, tuple)) else float(value)
+                else:   # one of a list (the asphere's coefficients)
+                    cur = list(shape[name])
+                    cur[index] = float(value)
+                    shape[name] = tuple(cur)
                 continue
             if sec is None or not hasattr(sec, name) or name == "shape":
                 raise CalibrationError(self.source, key, "no such parameter")

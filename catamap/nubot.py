@@ -141,8 +141,10 @@ class NubotResult:
     lines_uv: np.ndarray       # catamap's own line pixels in the frame (N, 2)
 
 
-def calibrate_nubot(image, whites_uv, features) -> NubotResult:
-    """Fit the NuBot set-up to one frame (see the module docstring)."""
+def calibrate_nubot(image, whites_uv, features, asphere: bool = False) -> NubotResult:
+    """Fit the NuBot set-up to one frame (see the module docstring).  With
+    ``asphere`` the conic result is refitted as an even asphere (a4, a6
+    free from 0, prior spreads 1e-7 and 1e-9 per mm^3 and mm^5)."""
     from .features import mask_from_features
 
     H, W = image.shape[:2]
@@ -160,6 +162,17 @@ def calibrate_nubot(image, whites_uv, features) -> NubotResult:
         # lines left out of the model, so their median distance says little
         if best is None or res.cost_px["robust"] < best.fit.cost_px["robust"]:
             best = NubotResult(res.calib, flip, res, pose_team, np.c_[lines.u_px, lines.v_px])
+    if asphere:
+        d = best.calib.to_dict()
+        m = d["mirror"]
+        d["mirror"] = {"profile": "asphere", "radius_mm": m["radius_mm"], "conic_constant": m["conic_constant"],
+                       "coefficients": [0.0, 0.0], "rim_radius_mm": m["rim_radius_mm"],
+                       "apex_height_mm": m["apex_height_mm"], "axis_offset_mm": m["axis_offset_mm"]}
+        start = calib_mod.from_dict(d, "<nubot asphere start>")
+        fr, lines = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(best.fit.poses[0]))
+        res = selfcal.fit_field(start, [fr], field, params=params + (("mirror.coefficients[0]", 1e-7, ""),
+                                                                     ("mirror.coefficients[1]", 1e-9, "")))
+        best = NubotResult(res.calib, best.flip_horizontal, res, pose_team, np.c_[lines.u_px, lines.v_px])
     return best
 
 

@@ -119,3 +119,17 @@ def test_with_values_validates(ref):
         ref.with_values({"camera.focal_mm": -1.0})
     with pytest.raises(CalibrationError, match="no such parameter"):
         ref.with_values({"camera.zoom": 2.0})
+
+
+def test_fast_path_sets_one_asphere_coefficient(ref):
+    """with_values(validate=False), the fitting loops' path, sets one entry
+    of a list-valued mirror key as the validated path does."""
+    doc = ref.to_dict()
+    doc["mirror"] = {"profile": "asphere", "radius_mm": 31.6, "conic_constant": -2.0, "coefficients": [0.0, 0.0],
+                     "rim_radius_mm": 35.0, "apex_height_mm": 110.0, "axis_offset_mm": [0.0, 0.0]}
+    c = calib_mod.from_dict(doc, "asphere.yaml")
+    for validate in (True, False):
+        d = c.with_values({"mirror.coefficients[1]": 1e-9, "mirror.conic_constant": -1.9}, validate=validate)
+        assert d.mirror.shape["coefficients"] == (0.0, 1e-9)
+        assert d.get("mirror.coefficients[1]") == 1e-9
+        assert d.mirror.shape["conic_constant"] == -1.9
