@@ -87,40 +87,13 @@ def search_pose(x, y, field: Field):
 
 
 def _start(size, rim, flip: bool):
-    W, H = size
-    doc = calib_mod.reference().to_dict()
-    doc["camera"]["image_size_px"] = [W, H]
-    doc["camera"]["flip_horizontal"] = flip
-    su, sv = doc["camera"]["pixel_pitch_mm"]
-    sign = 1.0 if flip else -1.0
-    # the team's optical centre is where the lens axis meets the image:
-    # q = (dx + sign Xu su, 0, dz + Xv sv) = 0 there
-    doc["camera"]["ccd_offset_mm"] = [-sign * (TEAM["cu"] - (W - 1) / 2) * su, -(TEAM["cv"] - (H - 1) / 2) * sv]
-    m = doc["mirror"]
-    doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
-                     "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
-                     "axis_offset_mm": m["axis_offset_mm"]}
-    base = calib_mod.from_dict(doc, "<nubot start>")
-    # 1a. the team's radial model along image radii, and the rim's radius
-    keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
-            "ground.mirror_height_mm"]
-    A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.linspace(20, 200, 19))
-    u, v = TEAM["cu"] + Rh * np.cos(A), TEAM["cv"] + Rh * np.sin(A)
-    r_team = np.hypot(*team_ground_from_pixel(u, v))
+    from .ringmat import conic_start
 
-    def radial(x):
-        try:
-            g = trace.Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
-            X, Y, st = trace.ground_from_pixel(g, u, v)
-            rr = analysis.rim_in_image(g)["radius_px"]
-        except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
-            return np.full(u.size + 1, 1e3)
-        e = np.where(st == 0, (np.hypot(X, Y) - r_team) / (0.02 * r_team), 50.0)
-        return np.r_[e.ravel(), (rr - rim[2]) / 0.5]
-
-    x = least_squares(radial, np.array([base.get(k) for k in keys]), x_scale=[0.3, 5.0, 0.5, 10.0, 50.0],
-                      diff_step=1e-4, max_nfev=300).x
-    c = base.with_values(dict(zip(keys, x)))
+    # 1a. the team's radial model along image radii about their optical
+    # centre (the lens axis's image), and the rim's radius
+    rho = np.linspace(20, 200, 19)
+    r_team = np.hypot(*team_ground_from_pixel(TEAM["cu"] + rho, np.full_like(rho, TEAM["cv"])))
+    c = conic_start(size, (TEAM["cu"], TEAM["cv"]), rim[2], rho, r_team, flip, "<nubot start>")
     # 1b. the rim circle found in the frame: mtf and the mirror-axis offset
     keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm"]
 

@@ -89,29 +89,33 @@ def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_p
     return np.median(np.array(found), axis=0)
 
 
-def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
-    """A conic set-up whose trace puts the ring radii ``ring_px`` (about the
-    rim centre, taken as the lens axis's image) at ``radii_mm`` and the rim
-    at its image radius.  ``rim`` = (u, v, radius) px."""
+def conic_start(size, axis_px, rim_radius_px: float, rho_px, ranges_mm, flip: bool = False,
+                source: str = "<conic start>"):
+    """A conic set-up whose trace puts the pixels at image radii ``rho_px``
+    (K,) about ``axis_px`` (the lens axis's image), along eight directions,
+    at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
+
+    The rim radius and the pixel pitch stay at the reference robot's (they
+    fix the one arbitrary scale); the focal length, the conic's apex radius
+    and constant, mtf and hmf are fitted."""
     W, H = size
     doc = calib_mod.reference().to_dict()
     doc["camera"]["image_size_px"] = [W, H]
     doc["camera"]["flip_horizontal"] = flip
     su, sv = doc["camera"]["pixel_pitch_mm"]
     sign = 1.0 if flip else -1.0
-    doc["camera"]["ccd_offset_mm"] = [-sign * (rim[0] - (W - 1) / 2) * su, -(rim[1] - (H - 1) / 2) * sv]
+    # the lens axis meets the image where q = (dx + sign Xu su, 0, dz + Xv sv) = 0
+    doc["camera"]["ccd_offset_mm"] = [-sign * (axis_px[0] - (W - 1) / 2) * su, -(axis_px[1] - (H - 1) / 2) * sv]
     m = doc["mirror"]
     doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
                      "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
                      "axis_offset_mm": m["axis_offset_mm"]}
-    base = calib_mod.from_dict(doc, "<unknown-mirror start>")
+    base = calib_mod.from_dict(doc, source)
     keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
             "ground.mirror_height_mm"]
-    ring_px = np.asarray(ring_px, float)
-    radii_mm = np.asarray(radii_mm, float)
-    A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), ring_px)
-    u, v = rim[0] + Rh * np.cos(A), rim[1] + Rh * np.sin(A)
-    want = np.repeat(radii_mm[:, None], A.shape[1], axis=1)
+    A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.asarray(rho_px, float))
+    u, v = axis_px[0] + Rh * np.cos(A), axis_px[1] + Rh * np.sin(A)
+    want = np.repeat(np.asarray(ranges_mm, float)[:, None], A.shape[1], axis=1)
 
     def fun(x):
         try:
@@ -121,11 +125,18 @@ def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
         except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
             return np.full(u.size + 1, 1e3)
         e = np.where(st == 0, (np.hypot(X, Y) - want) / (0.02 * want), 50.0)
-        return np.r_[e.ravel(), (rr - rim[2]) / 0.5]
+        return np.r_[e.ravel(), (rr - rim_radius_px) / 0.5]
 
     x = least_squares(fun, np.array([base.get(k) for k in keys]), x_scale=[0.3, 5.0, 0.5, 10.0, 50.0],
                       diff_step=1e-4, max_nfev=300).x
     return base.with_values(dict(zip(keys, x)))
+
+
+def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
+    """A conic set-up whose trace puts the ring radii ``ring_px`` (about the
+    rim centre, taken as the lens axis's image) at ``radii_mm`` and the rim
+    at its image radius.  ``rim`` = (u, v, radius) px."""
+    return conic_start(size, rim[:2], rim[2], ring_px, radii_mm, flip, "<unknown-mirror start>")
 
 
 @dataclass

@@ -29,7 +29,9 @@ Steps (``fit_field``):
 
 Parameters, in order (key, prior sigma, unit)::
 
-    camera.focal_mm                0.15 mm
+    camera.focal_mm                0.3 mm     (MODEL.md's whole half-range:
+                                              at 0.15 a knock at 4.88 mm was
+                                              pulled back to 4.82)
     camera.ccd_offset_mm[0..1]     0.08 mm
     camera.ccd_rotation_deg[1..2]  0.3 deg    (sensor tilt beta, gamma: the
                                               automatic mode has it from the posts)
@@ -61,7 +63,7 @@ from .field import Field, field_from_robot
 from .lines import LinePixels, detect_line_pixels, ridge_offsets_mm
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
-    ("camera.focal_mm", 0.15, "mm"),
+    ("camera.focal_mm", 0.3, "mm"),      # MODEL.md's knock range is +-0.3
     ("camera.ccd_offset_mm[0]", 0.08, "mm"),
     ("camera.ccd_offset_mm[1]", 0.08, "mm"),
     ("camera.ccd_rotation_deg[1]", 0.3, "deg"),
