@@ -122,9 +122,42 @@ class Field:
         xf = np.ascontiguousarray(x).ravel()
         yf = np.ascontiguousarray(y).ravel()
         out = np.empty(xf.size)
-        _distance_kernel(xf, yf, np.ascontiguousarray(self.segments, np.float64),
-                         np.ascontiguousarray(self.arcs, np.float64), out)
+        seg = np.ascontiguousarray(self.segments, np.float64)
+        arcs = np.ascontiguousarray(self.arcs, np.float64)
+        x0, y0, cell, cand = self._candidates()
+        _distance_cand_kernel(xf, yf, seg, arcs, x0, y0, cell, cand, out)
         return out.reshape(shape)
+
+    def _candidates(self, cell_mm: float = 250.0, margin_mm: float = 3000.0):
+        """Per cell of a grid over the field (plus ``margin_mm``), the lines
+        that can be nearest to some point of the cell: those whose distance
+        from the cell's centre minus its half diagonal is at most the least
+        distance plus the half diagonal.  Built once per field; points off
+        the grid are compared with every line."""
+        cache = self.__dict__.get("_candidate_grid")
+        if cache is not None:
+            return cache
+        hx = 0.5 * self.length_mm + margin_mm
+        hy = 0.5 * self.width_mm + margin_mm
+        nx, ny = int(math.ceil(2 * hx / cell_mm)), int(math.ceil(2 * hy / cell_mm))
+        xc = -hx + (np.arange(nx) + 0.5) * cell_mm
+        yc = -hy + (np.arange(ny) + 0.5) * cell_mm
+        X, Y = np.meshgrid(xc, yc)
+        seg = np.ascontiguousarray(self.segments, np.float64)
+        arcs = np.ascontiguousarray(self.arcs, np.float64)
+        n = seg.shape[0] + arcs.shape[0]
+        d = np.empty((n, X.size))
+        _element_distances(X.ravel(), Y.ravel(), seg, arcs, d)
+        half = cell_mm * math.sqrt(0.5)
+        keep = d - half <= d.min(axis=0, initial=np.inf)[None, :] + half
+        k = max(1, int(keep.sum(axis=0).max()))
+        cand = np.full((X.size, k), -1, np.int64)
+        for j in range(X.size):
+            idx = np.flatnonzero(keep[:, j])
+            cand[j, :idx.size] = idx
+        cache = (-hx, -hy, float(cell_mm), cand.reshape(ny, nx, k))
+        self.__dict__["_candidate_grid"] = cache
+        return cache
 
     def covered(self, x_mm, y_mm) -> np.ndarray:
         """Whether field points lie on paint: within half a line width of a
@@ -201,6 +234,67 @@ class DistanceTable:
         ddx = ((d10 - d00) * (1 - ty) + (d11 - d01) * ty) / self.cell_mm
         ddy = (b - a) / self.cell_mm
         return d, ddx, ddy
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _element_distance(px, py, seg, arcs, k):
+    """Distance from (px, py) to line k: a segment for k < len(seg), else arc
+    k - len(seg)."""
+    if k < seg.shape[0]:
+        ax, ay, bx, by = seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]
+        ex, ey = bx - ax, by - ay
+        l2 = ex * ex + ey * ey
+        t = 0.0
+        if l2 > 0.0:
+            t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / l2))
+        dx, dy = px - ax - t * ex, py - ay - t * ey
+        return math.sqrt(dx * dx + dy * dy)
+    k -= seg.shape[0]
+    two_pi = 2.0 * math.pi
+    cx, cy, r, a0, a1 = arcs[k, 0], arcs[k, 1], arcs[k, 2], arcs[k, 3], arcs[k, 4]
+    dx, dy = px - cx, py - cy
+    span = a1 - a0
+    if span >= two_pi - 1e-12 or (math.atan2(dy, dx) - a0) % two_pi <= span:
+        return abs(math.sqrt(dx * dx + dy * dy) - r)
+    e0x, e0y = cx + r * math.cos(a0) - px, cy + r * math.sin(a0) - py
+    e1x, e1y = cx + r * math.cos(a1) - px, cy + r * math.sin(a1) - py
+    return min(math.sqrt(e0x * e0x + e0y * e0y), math.sqrt(e1x * e1x + e1y * e1y))
+
+
+@pjit
+def _element_distances(x, y, seg, arcs, out):
+    for i in nb.prange(x.size):
+        for k in range(out.shape[0]):
+            out[k, i] = _element_distance(x[i], y[i], seg, arcs, k)
+
+
+@pjit
+def _distance_cand_kernel(x, y, seg, arcs, x0, y0, cell, cand, out):
+    ny, nx, kmax = cand.shape
+    n = seg.shape[0] + arcs.shape[0]
+    for i in nb.prange(x.size):
+        px, py = x[i], y[i]
+        best = np.inf
+        if not (math.isfinite(px) and math.isfinite(py)):
+            out[i] = np.inf   # as the plain search gives
+            continue
+        fi = (px - x0) / cell
+        fj = (py - y0) / cell
+        if 0.0 <= fi < nx and 0.0 <= fj < ny:
+            ci, cj = int(fi), int(fj)
+            for m in range(kmax):
+                k = cand[cj, ci, m]
+                if k < 0:
+                    break
+                d = _element_distance(px, py, seg, arcs, k)
+                if d < best:
+                    best = d
+        else:
+            for k in range(n):
+                d = _element_distance(px, py, seg, arcs, k)
+                if d < best:
+                    best = d
+        out[i] = best
 
 
 @pjit

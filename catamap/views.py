@@ -598,9 +598,21 @@ def _ground_curves(spacing_mm, circles_mm, extent_mm, step_mm):
     return out
 
 
-def _field_curves(field, pose, step_mm):
-    """The field model's line centres in the robot frame for a pose
-    (x_mm, y_mm, heading_rad) of the robot on the field."""
+def field_curves(field, pose, step_mm):
+    """The field model's line centres in the robot frame.
+
+    Parameters
+    ----------
+    field : catamap.field.Field
+    pose : (x_mm, y_mm, heading_rad) of the robot on the field
+    step_mm : spacing of the points along each line
+
+    Returns
+    -------
+    list of ("field", 0.0, x_mm (M,), y_mm (M,), "", None): one per segment
+    or arc, in the grid curves' tuple form (kind, radius, x, y, label,
+    label anchor).
+    """
     from .field import robot_from_field
 
     out = []
@@ -659,7 +671,7 @@ def grid_curves(calib, spacing_mm: float = 500.0, circles_mm=(1000.0, 2000.0), e
         return hit
     parts = _ground_curves(spacing_mm, circles_mm, extent_mm, step_mm)
     if field is not None:
-        parts += _field_curves(field, pose, step_mm)
+        parts += field_curves(field, pose, step_mm)
     curves = []
     if parts:
         xs = np.concatenate([p[2] for p in parts] + [np.array([p[5][0] for p in parts if p[5] is not None])])

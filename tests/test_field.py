@@ -189,3 +189,21 @@ def test_covered_is_on_paint():
         expect = (f.distance_to_lines(x, y) <= 0.5 * f.line_width_mm) | (f.distance_to_marks(x, y) <= 0)
         np.testing.assert_array_equal(f.covered(x, y), expect)
         assert expect.sum() > 100
+
+
+def test_candidate_grid_gives_the_exact_distance():
+    """distance_to_lines looks only at a cell's candidate lines: the result
+    equals the search over every line, on the grid, off it and at cell
+    corners, for the built-in fields."""
+    from catamap.field import _distance_kernel
+
+    rng = np.random.default_rng(3)
+    for name in ("msl2023", "msl2008", "lab6x4", "cambada-lab"):
+        f = load_field(name)
+        x = np.r_[rng.uniform(-15000, 15000, 20000), np.arange(-9000, 9001, 250.0)]
+        y = np.r_[rng.uniform(-11000, 11000, 20000), np.arange(-9000, 9001, 250.0)[::-1]]
+        got = f.distance_to_lines(x, y)
+        want = np.empty(x.size)
+        _distance_kernel(x, y, np.ascontiguousarray(f.segments, float), np.ascontiguousarray(f.arcs, float), want)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert np.all(np.isinf(f.distance_to_lines(np.array([np.nan, 0.0]), np.array([0.0, np.inf]))))

@@ -402,7 +402,7 @@ class Engine:
                 math.radians(float(opts.get("pose_heading_deg", 0.0))))
         lines = views.grid_curves(calib, None, (), extent, field=fld, pose=pose, step_mm=step)
         # the same centre-lines in the robot frame, for the bird's-eye view
-        ground = [curves.add(c[2], c[3]) for c in views._field_curves(fld, pose, step)]
+        ground = [curves.add(c[2], c[3]) for c in views.field_curves(fld, pose, step)]
         return {"image": [curves.add(c.u, c.v) for c in lines], "ground": ground}
 
     def _field(self, field_mod, name):
