@@ -904,30 +904,50 @@ def fit_radial_model(base, frame: Frame, field: Field, pose=None, start_ab=None)
     ys, xs = np.nonzero(m.valid & (m.r_mm < 6000))
     rho = np.hypot(xs - cu, ys - cv)
     rr = m.r_mm[ys, xs].astype(float)
-    b0 = 1.2 / max(rho.max(), 1.0)
-    a0 = float(np.median(rr / np.tan(b0 * np.maximum(rho, 1.0))))
     if start_ab is not None:
-        a0, b0 = float(start_ab[0]), float(start_ab[1])
+        starts = [(float(start_ab[0]), float(start_ab[1]))]
+    else:
+        # two starts, the better fit kept (the bounded cost has neighbouring
+        # minima that match lines to their neighbours): b fixed and the
+        # median a, and a tan(b rho) fitted to the base map's ranges
+        b0 = 1.2 / max(rho.max(), 1.0)
+        starts = [(float(np.median(rr / np.tan(b0 * np.maximum(rho, 1.0)))), b0)]
+        sel = np.random.default_rng(0).choice(rho.size, min(rho.size, 4000), replace=False)
+        b_hi = 1.55 / max(rho.max(), 1.0)
+        fit = least_squares(lambda q: (q[0] * np.tan(q[1] * 1e-3 * rho[sel]) - rr[sel]) / (0.02 * rr[sel] + 10.0),
+                            [1000.0, 0.6 * b_hi * 1e3], bounds=([1.0, 1e-3], [1e5, b_hi * 1e3]))
+        starts.append((float(fit.x[0]), float(fit.x[1]) * 1e-3))
     p0 = np.array(pose if pose is not None else frame.pose0, float)
-    x0 = np.array([cu, cv, a0, b0 * 1000])
 
     def model(z):
         return RadialModel(z[0], z[1], z[2], z[3] / 1000)
 
-    def fun(z, c):
+    def fun(z, c, near):
         rm = model(z[:4])
         x, y = rm.ground_from_pixel(frame.u_px, frame.v_px)
         pz = (p0[0] + 1000 * z[4], p0[1] + 1000 * z[5], p0[2] + z[6])
         X, Y = field_from_robot(pz, x, y)
         e = field.distance_to_lines(X, Y) / frame.res_mm_per_px
-        e = np.where(np.isfinite(e) & (np.hypot(x, y) < 7000), e, 1e3)
+        e = np.where(np.isfinite(e) & near, e, 1e3)
         return c * e / np.sqrt(c * c + e * e)
 
-    z = np.r_[x0, 0.0, 0.0, 0.0]
+    def within(z):
+        # the pixels within 7 m, chosen at each stage's start (as the full
+        # fit does: chosen per evaluation, the fit could pull pixels inside)
+        x, y = model(z[:4]).ground_from_pixel(frame.u_px, frame.v_px)
+        return np.hypot(x, y) < 7000
+
+    best = None
     with threads_for(0):
-        for c in (6.0, 2.5, 1.0):
-            z = least_squares(fun, z, args=(c,), method="trf", diff_step=1e-5, x_scale=np.r_[5, 5, 50, 0.05, 1, 1, 0.05],
-                              xtol=1e-10, ftol=1e-10, max_nfev=200).x
+        for a0, b0 in starts:
+            z = np.r_[cu, cv, a0, b0 * 1000, 0.0, 0.0, 0.0]
+            for c in (6.0, 2.5, 1.0):
+                sol = least_squares(fun, z, args=(c, within(z)), method="trf", diff_step=1e-5,
+                                    x_scale=np.r_[5, 5, 50, 0.05, 1, 1, 0.05], xtol=1e-10, ftol=1e-10, max_nfev=200)
+                z = sol.x
+            if best is None or sol.cost < best[0]:
+                best = (sol.cost, z)
+    z = best[1]
     pz = (p0[0] + 1000 * z[4], p0[1] + 1000 * z[5], p0[2] + z[6])
     return model(z[:4]), pz
 
