@@ -8,7 +8,10 @@ percentile at 1, 2, 3, 5 m) of
   - a radial-only model (distance = a tan(b rho) about the rim centre, fitted
     to the same line pixels; its map rigidly aligned to the truth first,
     which favours it),
-next to the resolution there and half of it (the target).  The timing is the
+next to the resolution there and half of it (the target); and the full
+chain once more with the lens calibrated first (its focal length and radial
+correction held in the base, off by the lens calibration's worst measured
+errors).  The timing is the
 full chain (`calibrate --field`), the baseline the automatic mode alone.
 """
 
@@ -63,6 +66,15 @@ def _evaluate():
         fr, _ = selfcal.prepare_frame(img, auto_c, mask, FIELD, pose_hint=fit.poses[0])
         rm, _ = selfcal.fit_radial_model(auto_c, fr, FIELD)
         radial = selfcal.radial_map_error(rm, truth["x_mm"], truth["y_mm"], truth["status"])
+        # the workflow with the lens calibrated first (catamap lens): the
+        # base holds its focal length and radial correction, off by the lens
+        # calibration's worst measured errors (docs/lens.md: focal 0.12 %,
+        # C(theta) 6.5e-5 rad; here at theta = 0.5 rad through k3)
+        k = list(true.lens.radial_correction)
+        k[3] += 6.5e-5 / 0.5 ** 3
+        lens_base = REF.with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012, "lens.radial_correction": k})
+        lens_res = autocal.calibrate(img, lens_base, compute_map=False, field_model=FIELD, hold_lens=True)
+        lens_rows = selfcal.map_error_by_distance(lens_res.calib, truth["x_mm"], truth["y_mm"], truth["status"])
         res_all[name] = {
             "calibrate_ms": round(dt, 1),
             "resolution_mm_per_px": {f"{r['r_mm'] / 1000:.0f}m": round(r["resolution_mm_per_px"], 1) for r in full},
@@ -72,6 +84,10 @@ def _evaluate():
             "full_below_half_resolution": {f"{r['r_mm'] / 1000:.0f}m": bool(r["median_mm"] < 0.5 * r["resolution_mm_per_px"]
                                                                             and r["p95_mm"] < 0.5 * r["resolution_mm_per_px"])
                                            for r in full},
+            "lens_calibrated_median_p95_mm": _table(lens_rows),
+            "lens_calibrated_below_half_resolution": {
+                f"{r['r_mm'] / 1000:.0f}m": bool(r["median_mm"] < 0.5 * r["resolution_mm_per_px"]
+                                                 and r["p95_mm"] < 0.5 * r["resolution_mm_per_px"]) for r in lens_rows},
         }
     return res_all
 

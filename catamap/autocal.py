@@ -515,12 +515,14 @@ class CalibrationResult:
 
 def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
               field_model=None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-              extra_images=()) -> CalibrationResult:
+              extra_images=(), hold_lens: bool = False) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
     automatic mode).  ``progress(step, fraction)`` is called between steps.
     With ``field_model``, :func:`catamap.selfcal.refine` refines the result
     (raises ImportError if that module does not exist), jointly over
-    ``extra_images`` (frames of the same robot from other poses) if given."""
+    ``extra_images`` (frames of the same robot from other poses) if given,
+    holding the base's focal length and radial correction with
+    ``hold_lens`` (the base comes from a lens calibration)."""
     from .distance_map import compute_map as _compute_map
 
     prog = progress or (lambda step, frac: None)
@@ -540,7 +542,8 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
 
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
-        calib, section = selfcal.refine(image, calib, feats, field_model, prog, extra_images=extra_images)
+        calib, section = selfcal.refine(image, calib, feats, field_model, prog, extra_images=extra_images,
+                                        hold_lens=hold_lens)
         sections.append(section)
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, top_below_pinhole_mm)

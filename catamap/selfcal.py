@@ -78,6 +78,15 @@ FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("ground.tilt_deg[1]", 0.8, "deg"),
 )
 HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
+# what a lens calibration (catamap lens, chessboards) measures: held at the
+# base's values with ``hold_lens`` (one frame cannot separate them well from
+# mtf and hmf, and a knock does not change them)
+LENS_KEYS = ("camera.focal_mm", "lens.radial_correction[2]", "lens.radial_correction[3]")
+
+
+def fit_params(hold_lens: bool = False) -> tuple:
+    """FIT_PARAMS, without the lens's keys when the lens is calibrated."""
+    return tuple(p for p in FIT_PARAMS if not (hold_lens and p[0] in LENS_KEYS))
 
 RIM_SIGMA_PX = 0.3
 LENS_SIGMA_PX = 0.5
@@ -421,6 +430,7 @@ def _fit_field(base, frames, field, params, progress):
         rows.append({"key": k, "unit": unit, "start": float(prob.theta0[i]), "value": float(theta[i]),
                      "sigma": post, "prior_sigma": s, "determined": bool(post < 0.5 * s)})
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
+    held += [{"key": k, "value": base.get(k)} for k in LENS_KEYS if k not in prob.keys]
     amb = [symmetric_poses(p, field) for p in poses]
     cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)]))),
             # what the last stage minimised (lines, rim, lens, priors)
@@ -475,6 +485,7 @@ def prepare_frame(image, calib, mask, field: Field, rim=None, lens=None, max_poi
 
 
 def calibrate_from_frames(base, images, masks, field: Field, rims=None, lenses=None, progress=None,
+                          params=FIT_PARAMS,
                           pose_hints=None, candidates_to_try=3) -> tuple[FitResult, list]:
     """Everything after the features: line pixels, pose search, the fit.
     Several frames (different poses) are fitted jointly."""
@@ -494,7 +505,7 @@ def calibrate_from_frames(base, images, masks, field: Field, rims=None, lenses=N
     tried = frames[0].candidates[:candidates_to_try] if frames[0].candidates else [(frames[0].pose0, 0)]
     for cand, _ in tried:
         frames[0].pose0 = np.array(cand)
-        res = fit_field(base, frames, field, progress=progress)
+        res = fit_field(base, frames, field, params=params, progress=progress)
         if best is None or res.cost_px["median_px"] < best.cost_px["median_px"]:
             best = res
         if res.cost_px["median_px"] < 0.6:
@@ -630,7 +641,8 @@ def _body_again(calib, features):
     return calib
 
 
-def refine(image, calib, features, field: Field, progress=None, pose_hint=None, extra_images=()):
+def refine(image, calib, features, field: Field, progress=None, pose_hint=None, extra_images=(),
+           hold_lens: bool = False):
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -642,6 +654,8 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None, 
     progress : callable(step, fraction), optional
     extra_images : more frames of the same robot (other poses), fitted
         jointly: their features are found with ``calib``, each gets its pose
+    hold_lens : the focal length and radial correction in ``calib`` come
+        from a lens calibration: hold them (LENS_KEYS)
 
     Returns
     -------
@@ -661,7 +675,7 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None, 
         rims.append((float(rim["center_px"][0]), float(rim["center_px"][1]), float(rim["radius_px"])))
         lenses.append((float(lens["center_px"][0]), float(lens["center_px"][1])) if lens else None)
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
-    res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
+    res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses, params=fit_params(hold_lens),
                                    progress=progress, pose_hints=hints)
     refine.last = res
     out = _body_again(res.calib, features)

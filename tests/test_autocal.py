@@ -194,7 +194,7 @@ def test_field_option_without_selfcal(tmp_path, monkeypatch):
 
     args = types.SimpleNamespace(top_below_pinhole_mm=250.0, base=None, image=str(tmp_path / "x.png"),
                                  field="msl2023", output=str(tmp_path / "o.yaml"), map=None, report=None,
-                                 features=None, mask=None, more_images=[])
+                                 features=None, mask=None, more_images=[], lens_calibrated=False)
     from catamap.fileio import write_png
 
     write_png(tmp_path / "x.png", np.full((480, 640, 3), 90, np.uint8))

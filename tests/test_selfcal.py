@@ -239,3 +239,33 @@ def test_drift_tells_a_knock_from_a_held_calibration(knocked_frame):
     assert moved["residual_before_px"][0] > 2 * moved["residual_after_px"][0]
     assert moved["map_shift_mm"][1000] > 50
     del autocal
+
+
+def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
+    """The lens calibrated first (its focal length and radial correction in
+    the base, here off by the lens calibration's worst measured errors): the
+    field fit holds them, and the map meets half the resolution in median
+    and 95th percentile."""
+    from catamap import autocal
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    k = list(true.lens.radial_correction)
+    k[3] += 6.5e-5 / 0.5 ** 3
+    base = calib_mod.reference().with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012,
+                                              "lens.radial_correction": k})
+    res = autocal.calibrate(img, base, compute_map=False, field_model=field, hold_lens=True)
+    assert res.calib.camera.focal_mm == base.camera.focal_mm
+    assert list(res.calib.lens.radial_correction) == k
+    held = {h["key"] for h in selfcal.refine.last.held}
+    assert set(selfcal.LENS_KEYS) <= held
+    for row in selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"]):
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+        assert row["p95_mm"] < 0.5 * row["resolution_mm_per_px"], row
+    # the flag needs the field and the base it holds
+    from catamap.fileio import write_png
+
+    write_png(tmp_path / "f.png", img)
+    out = tmp_path / "never.yaml"
+    assert main(["calibrate", str(tmp_path / "f.png"), "--lens-calibrated", "-o", str(out)]) != 0
+    assert not out.exists()

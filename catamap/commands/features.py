@@ -41,6 +41,9 @@ def register(sub) -> None:
     p.add_argument("--features", help="also write FEATURES.json")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
     p.add_argument("--field", help="field model (name or file) for the field-line fit (catamap.selfcal)")
+    p.add_argument("--lens-calibrated", action="store_true",
+                   help="the base's focal length and radial correction come from `catamap lens`: the field-line "
+                        "fit holds them")
     p.add_argument("--top-below-pinhole-mm", type=float, default=autocal.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s)")
     p.set_defaults(func=cmd_calibrate)
@@ -117,6 +120,9 @@ def cmd_calibrate(args):
     img = read_image(args.image, expected_size=base.image_size)
     if args.more_images and not args.field:
         raise CommandError("several frames are fitted jointly by the field-line fit: give --field")
+    if args.lens_calibrated and not (args.field and args.base):
+        raise CommandError("--lens-calibrated: the field-line fit holds the lens of the base calibration: "
+                           "give --field and --base (the output of `catamap lens`)")
     more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
     field_model = None
     if args.field:
@@ -133,7 +139,7 @@ def cmd_calibrate(args):
     try:
         result = autocal.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
                                    field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm,
-                                   extra_images=more)
+                                   extra_images=more, hold_lens=args.lens_calibrated)
     except NoMirrorError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     out_calib = autocal.with_provenance(result, str(args.image), base.source)
