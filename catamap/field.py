@@ -299,38 +299,12 @@ def _distance_cand_kernel(x, y, seg, arcs, x0, y0, cell, cand, out):
 
 @pjit
 def _distance_kernel(x, y, seg, arcs, out):
-    two_pi = 2.0 * math.pi
+    """The plain search over every line (the candidate grid's reference)."""
+    n = seg.shape[0] + arcs.shape[0]
     for i in nb.prange(x.size):
-        px, py = x[i], y[i]
         best = np.inf
-        for k in range(seg.shape[0]):
-            ax, ay, bx, by = seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]
-            ex, ey = bx - ax, by - ay
-            l2 = ex * ex + ey * ey
-            t = 0.0
-            if l2 > 0.0:
-                t = ((px - ax) * ex + (py - ay) * ey) / l2
-                t = min(1.0, max(0.0, t))
-            dx, dy = px - ax - t * ex, py - ay - t * ey
-            d = math.sqrt(dx * dx + dy * dy)
-            if d < best:
-                best = d
-        for k in range(arcs.shape[0]):
-            cx, cy, r, a0, a1 = arcs[k, 0], arcs[k, 1], arcs[k, 2], arcs[k, 3], arcs[k, 4]
-            dx, dy = px - cx, py - cy
-            rho = math.sqrt(dx * dx + dy * dy)
-            span = a1 - a0
-            if span >= two_pi - 1e-12:
-                inside = True
-            else:
-                rel = (math.atan2(dy, dx) - a0) % two_pi
-                inside = rel <= span
-            if inside:
-                d = abs(rho - r)
-            else:
-                e0x, e0y = cx + r * math.cos(a0) - px, cy + r * math.sin(a0) - py
-                e1x, e1y = cx + r * math.cos(a1) - px, cy + r * math.sin(a1) - py
-                d = min(math.sqrt(e0x * e0x + e0y * e0y), math.sqrt(e1x * e1x + e1y * e1y))
+        for k in range(n):
+            d = _element_distance(x[i], y[i], seg, arcs, k)
             if d < best:
                 best = d
         out[i] = best
@@ -338,40 +312,24 @@ def _distance_kernel(x, y, seg, arcs, out):
 
 @pjit
 def _covered_kernel(x, y, seg, arcs, marks, hw, out):
-    two_pi = 2.0 * math.pi
-    hw2 = hw * hw
+    nseg = seg.shape[0]
     for i in nb.prange(x.size):
         px, py = x[i], y[i]
         hit = False
-        for k in range(seg.shape[0]):
+        for k in range(nseg):
             ax, ay, bx, by = seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]
             if px < min(ax, bx) - hw or px > max(ax, bx) + hw or py < min(ay, by) - hw or py > max(ay, by) + hw:
                 continue
-            ex, ey = bx - ax, by - ay
-            l2 = ex * ex + ey * ey
-            t = 0.0
-            if l2 > 0.0:
-                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / l2))
-            dx, dy = px - ax - t * ex, py - ay - t * ey
-            if dx * dx + dy * dy <= hw2:
+            if _element_distance(px, py, seg, arcs, k) <= hw:
                 hit = True
                 break
         if not hit:
             for k in range(arcs.shape[0]):
-                cx, cy, r, a0, a1 = arcs[k, 0], arcs[k, 1], arcs[k, 2], arcs[k, 3], arcs[k, 4]
-                dx, dy = px - cx, py - cy
-                if abs(dx) > r + hw or abs(dy) > r + hw:
+                r = arcs[k, 2]
+                if abs(px - arcs[k, 0]) > r + hw or abs(py - arcs[k, 1]) > r + hw:
                     continue
-                rho = math.sqrt(dx * dx + dy * dy)
-                if abs(rho - r) <= hw:
-                    if a1 - a0 >= two_pi - 1e-12 or (math.atan2(dy, dx) - a0) % two_pi <= a1 - a0:
-                        hit = True
-                        break
-                for a in (a0, a1):
-                    ex, ey = cx + r * math.cos(a) - px, cy + r * math.sin(a) - py
-                    if ex * ex + ey * ey <= hw2:
-                        hit = True
-                if hit:
+                if _element_distance(px, py, seg, arcs, nseg + k) <= hw:
+                    hit = True
                     break
         if not hit:
             for k in range(marks.shape[0]):
