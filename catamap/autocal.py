@@ -543,7 +543,7 @@ def calibrate(image: np.ndarray, base, progress=None, compute_map: bool = True,
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
         calib, section = selfcal.refine(image, calib, feats, field_model, prog, extra_images=extra_images,
-                                        hold_lens=hold_lens)
+                                        hold_lens=hold_lens, top_below_pinhole_mm=top_below_pinhole_mm)
         sections.append(section)
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, top_below_pinhole_mm)

@@ -620,21 +620,22 @@ def _fit_height(img, h):
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
 
 
-def _body_again(calib, features):
+def _body_again(calib, features, top_below_pinhole_mm=None):
     """The sensor spin and the robot centre once more from the body outline,
     now through the fitted calibration: the automatic mode found them
     through its own, whose focal length, hmf and ground tilt were the base's
     (a single frame cannot give them to the field fit: they are the pose's
     heading and position)."""
-    from .autocal import alpha_from_body, body_on_plane
+    from .autocal import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane
 
+    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px"):
         return calib
-    al = alpha_from_body(calib, body["outline_px"])
+    al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top)
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         calib = calib.with_values({"camera.ccd_rotation_deg[0]": float(al[0])})
-    bp = body_on_plane(calib, body["outline_px"])
+    bp = body_on_plane(calib, body["outline_px"], top)
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox, oy = calib.robot.center_offset_mm
         calib = calib.with_values({"robot.center_offset_mm": [ox + bp["cx"], oy + bp["cy"]]})
@@ -642,7 +643,7 @@ def _body_again(calib, features):
 
 
 def refine(image, calib, features, field: Field, progress=None, pose_hint=None, extra_images=(),
-           hold_lens: bool = False):
+           hold_lens: bool = False, top_below_pinhole_mm=None):
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -656,6 +657,8 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None, 
         jointly: their features are found with ``calib``, each gets its pose
     hold_lens : the focal length and radial correction in ``calib`` come
         from a lens calibration: hold them (LENS_KEYS)
+    top_below_pinhole_mm : the robot top's plane for the body (default
+        autocal.TOP_BELOW_PINHOLE_MM), as the automatic mode used it
 
     Returns
     -------
@@ -678,7 +681,7 @@ def refine(image, calib, features, field: Field, progress=None, pose_hint=None, 
     res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses, params=fit_params(hold_lens),
                                    progress=progress, pose_hints=hints)
     refine.last = res
-    out = _body_again(res.calib, features)
+    out = _body_again(res.calib, features, top_below_pinhole_mm)
     import dataclasses
 
     extra = dict(out.extra)

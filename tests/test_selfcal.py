@@ -269,3 +269,28 @@ def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
     out = tmp_path / "never.yaml"
     assert main(["calibrate", str(tmp_path / "f.png"), "--lens-calibrated", "-o", str(out)]) != 0
     assert not out.exists()
+
+
+def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
+    """A robot whose top is 200 mm below the pinhole (not the default 250):
+    the spin and centre re-derived after the field fit use the plane the
+    caller gave, as the automatic mode did."""
+    from catamap import autocal, render
+
+    _, _, true = knocked_frame
+    scene = render.load_scene("knocked").replace(**{"robot.top_height_mm": 370.0})
+    img, truth = render.render(true, scene)
+    top = true.ground.mirror_height_mm - true.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    field = load_field(str(truth["field_name"]))
+    errs = {}
+    for t in (top, autocal.TOP_BELOW_PINHOLE_MM):
+        res = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field,
+                                top_below_pinhole_mm=t)
+        # the robot centre comes from the outline on that plane: a wrong
+        # height scales its offset from the mirror axis
+        errs[t] = (math.hypot(*(np.subtract(res.calib.robot.center_offset_mm, true.robot.center_offset_mm))),
+                   selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"])[0])
+    centre_err, row = errs[top]
+    assert centre_err < 1.0, errs
+    assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+    assert centre_err < errs[autocal.TOP_BELOW_PINHOLE_MM][0], errs
