@@ -196,11 +196,16 @@ def test_slider_changes_both_views_and_readout_equals_catamap_trace(page, tmp_pa
 
 def test_overlay_switch_undo_redo(page):
     pg = page
+    # the page is shared with the previous tests: let their updates land
+    # before taking the reference picture (a late redraw failed 1 run in 4)
+    settle(pg)
     cam0 = canvas_pixels(pg, "camera")
     pg.locator('input[data-overlay="grid"]').uncheck()
+    settle(pg)
     cam1 = canvas_pixels(pg, "camera")
     assert changed_fraction(cam0, cam1) > 0.002, "switching the grid off changed nothing"
     pg.locator('input[data-overlay="grid"]').check()
+    settle(pg)
     assert canvas_pixels(pg, "camera") == cam0
 
     set_number(pg, "camera.ccd_rotation_deg[0]", 3.5)
