@@ -645,6 +645,21 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
     return posts
 
 
+def _half_crossings(p: np.ndarray, i: int, half: float):
+    """Sub-sample positions, each side of the peak ``p[i]``, where the
+    profile ``p`` falls to ``half`` (linear interpolation); None for a side
+    that stays above it to the profile's end."""
+    lo = i
+    while lo > 0 and p[lo - 1] > half:
+        lo -= 1
+    hi = i
+    while hi < p.size - 1 and p[hi + 1] > half:
+        hi += 1
+    fl = lo - 1 + (half - p[lo - 1]) / (p[lo] - p[lo - 1]) if lo > 0 else None
+    fh = hi + (p[hi] - half) / (p[hi] - p[hi + 1]) if hi < p.size - 1 else None
+    return fl, fh
+
+
 def _dark_runs(hot: np.ndarray, prof: np.ndarray, n_bins: int) -> list[dict]:
     """Angular runs of ``hot`` bins (circular) as posts: the middle and width
     between the half-depth crossings of ``prof`` (linear interpolation)."""
@@ -661,17 +676,9 @@ def _dark_runs(hot: np.ndarray, prof: np.ndarray, n_bins: int) -> list[dict]:
         if i1 - i0 < 2:
             continue
         depth = float(np.max(p[i0:i1]))
-        half_d = 0.5 * depth
-        # expand to the half-depth crossings with interpolation
-        a = int(np.argmax(p[i0:i1])) + i0
-        lo = a
-        while lo > 0 and p[lo - 1] > half_d:
-            lo -= 1
-        hi = a
-        while hi < n_bins - 1 and p[hi + 1] > half_d:
-            hi += 1
-        fl = lo - 1 + (half_d - p[lo - 1]) / (p[lo] - p[lo - 1]) if lo > 0 else lo - 0.5
-        fh = hi + (p[hi] - half_d) / (p[hi] - p[hi + 1]) if hi < n_bins - 1 else hi + 0.5
+        fl, fh = _half_crossings(p, int(np.argmax(p[i0:i1])) + i0, 0.5 * depth)
+        fl = -0.5 if fl is None else fl            # a run reaching the profile's end
+        fh = n_bins - 0.5 if fh is None else fh
         # bin k covers [k, k+1) * step; crossing positions are bin centres
         a0 = (fl + 0.5 + start) * step
         a1 = (fh + 0.5 + start) * step
@@ -727,17 +734,9 @@ def refine_post(Y: np.ndarray, rim: dict, post: dict, inner_radius_px: float, le
         depth = dark[i]
         if depth < 10:
             continue
-        h = 0.5 * depth
-        lo = i
-        while lo > 0 and dark[lo - 1] > h:
-            lo -= 1
-        hi = i
-        while hi < n - 1 and dark[hi + 1] > h:
-            hi += 1
-        if lo == 0 or hi == n - 1:
+        fl, fh = _half_crossings(dark, i, 0.5 * depth)
+        if fl is None or fh is None:
             continue
-        fl = lo - 1 + (h - dark[lo - 1]) / (dark[lo] - dark[lo - 1])
-        fh = hi + (dark[hi] - h) / (dark[hi] - dark[hi + 1])
         al = np.interp(fl, np.arange(n), angs)
         ah = np.interp(fh, np.arange(n), angs)
         rows.append((radii[j], al, ah, base, base - depth))
