@@ -57,6 +57,25 @@ def _angle(a):
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
+def feature_errors(res, truth) -> dict:
+    """The automatic mode's features against the renderer's truth: rim
+    centre and radius, lens centre (px), heading, worst post angle (degrees,
+    inf when the count differs), mask intersection over union."""
+    d = autocal.features_dict(res.features, res.parameters)
+    e = {
+        "rim_center_px": float(np.hypot(*(np.array(d["rim"]["center_px"]) - truth["rim_center_px"]))),
+        "rim_radius_px": float(abs(d["rim"]["radius_px"] - truth["rim_radius_px"])),
+        "lens_center_px": float(np.hypot(*(np.array(d["lens"]["center_px"]) - truth["lens_center_px"]))),
+        "heading_deg": float(abs(_angle(d["body"]["heading_deg"] - truth["heading_deg"]))),
+    }
+    got = np.sort([p["angle_deg"] for p in d["posts"]])
+    want = np.sort(truth["post_angles_deg"])
+    e["post_angle_deg"] = float(np.max(np.abs(_angle(got - want)))) if got.size == want.size else float("inf")
+    m, tm = res.mask, truth["mask"]
+    e["mask_iou"] = float(((m == 1) & (tm == 1)).sum() / ((m == 1) | (tm == 1)).sum())
+    return e
+
+
 def accuracy() -> dict:
     ref = calib_mod.reference()
     worst = {"rim_center_px": 0.0, "rim_radius_px": 0.0, "lens_center_px": 0.0, "heading_deg": 0.0,
@@ -67,18 +86,7 @@ def accuracy() -> dict:
     frames = []
     for seed, noise, c, img, truth in _frames():
         res = autocal.calibrate(img, ref, compute_map=True)
-        d = autocal.features_dict(res.features, res.parameters)
-        e = {
-            "rim_center_px": float(np.hypot(*(np.array(d["rim"]["center_px"]) - truth["rim_center_px"]))),
-            "rim_radius_px": float(abs(d["rim"]["radius_px"] - truth["rim_radius_px"])),
-            "lens_center_px": float(np.hypot(*(np.array(d["lens"]["center_px"]) - truth["lens_center_px"]))),
-            "heading_deg": float(abs(_angle(d["body"]["heading_deg"] - truth["heading_deg"]))),
-        }
-        got = np.sort([p["angle_deg"] for p in d["posts"]])
-        want = np.sort(truth["post_angles_deg"])
-        e["post_angle_deg"] = float(np.max(np.abs(_angle(got - want)))) if got.size == want.size else float("inf")
-        m, tm = res.mask, truth["mask"]
-        e["mask_iou"] = float(((m == 1) & (tm == 1)).sum() / ((m == 1) | (tm == 1)).sum())
+        e = feature_errors(res, truth)
         for k in worst:
             if k not in e and k != "mask_iou_min":
                 continue

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import analysis, trace
-from .features import Features, find_features, image_angle_deg, mask_from_features
+from .features import Features, find_features, half_crossings, image_angle_deg, mask_from_features
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -328,16 +328,9 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
         df = np.interp(fine % 360.0, (phi % 360.0)[order], dep[order], period=360.0)
         base_d = float(np.median(dg))
         pk = int(np.argmax(np.where(np.abs(fine - front) < 30, df, -np.inf)))
-        half = base_d + 0.5 * (df[pk] - base_d)
-        lo = pk
-        while lo > 0 and df[lo - 1] > half:
-            lo -= 1
-        hi = pk
-        while hi < df.size - 1 and df[hi + 1] > half:
-            hi += 1
-        if 0 < lo and hi < df.size - 1:
-            f_lo = fine[lo - 1] + 0.05 * (half - df[lo - 1]) / (df[lo] - df[lo - 1])
-            f_hi = fine[hi] + 0.05 * (df[hi] - half) / (df[hi] - df[hi + 1])
+        i_lo, i_hi = half_crossings(df, pk, base_d + 0.5 * (df[pk] - base_d))
+        if i_lo is not None and i_hi is not None:
+            f_lo, f_hi = fine[0] + 0.05 * i_lo, fine[0] + 0.05 * i_hi
             front = float(((f_lo + f_hi) / 2) % 360.0)
             # the flat (or the notch's bottom) is a straight edge square to
             # the front: the normal of a robust line through it is the

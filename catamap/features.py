@@ -645,7 +645,7 @@ def find_posts(image_or_planes, rim: dict, inner_radius_px: float, n_bins: int =
     return posts
 
 
-def _half_crossings(p: np.ndarray, i: int, half: float):
+def half_crossings(p: np.ndarray, i: int, half: float):
     """Sub-sample positions, each side of the peak ``p[i]``, where the
     profile ``p`` falls to ``half`` (linear interpolation); None for a side
     that stays above it to the profile's end."""
@@ -676,7 +676,7 @@ def _dark_runs(hot: np.ndarray, prof: np.ndarray, n_bins: int) -> list[dict]:
         if i1 - i0 < 2:
             continue
         depth = float(np.max(p[i0:i1]))
-        fl, fh = _half_crossings(p, int(np.argmax(p[i0:i1])) + i0, 0.5 * depth)
+        fl, fh = half_crossings(p, int(np.argmax(p[i0:i1])) + i0, 0.5 * depth)
         fl = -0.5 if fl is None else fl            # a run reaching the profile's end
         fh = n_bins - 0.5 if fh is None else fh
         # bin k covers [k, k+1) * step; crossing positions are bin centres
@@ -734,7 +734,7 @@ def refine_post(Y: np.ndarray, rim: dict, post: dict, inner_radius_px: float, le
         depth = dark[i]
         if depth < 10:
             continue
-        fl, fh = _half_crossings(dark, i, 0.5 * depth)
+        fl, fh = half_crossings(dark, i, 0.5 * depth)
         if fl is None or fh is None:
             continue
         al = np.interp(fl, np.arange(n), angs)

@@ -174,8 +174,9 @@ def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: fl
     nearer the robot than the line's centre.  With g(t) = m . G(p + t n) the
     ground position across the line (m the line's ground normal) along the
     image normal n, expanded as g0 + g1 t + g2 t^2, the centre is at
-    g0 + g2 w^2 / (4 g1^2) (to first order in g2): about 2 mm outward for
-    the 125 mm lines of an MSL field at 1 to 3 m on the reference robot.
+    g0 + g2 w^2 / (4 g1^2) (to first order in g2): 1.2 to 1.8 mm outward
+    (median) for the 125 mm lines of an MSL field at 0.5 to 3.5 m on the
+    rendered knocked robot.
 
     Parameters
     ----------

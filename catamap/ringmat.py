@@ -216,10 +216,8 @@ def leave_one_ring_out(result: RingMatResult) -> list[dict]:
         # image radii (from the start calibration's map it matched each ring
         # to its neighbour)
         keep = np.arange(result.radii_mm.size) != k
-        ab = least_squares(lambda z: z[0] * np.tan(z[1] / 1000 * result.ring_px[keep]) - others,
-                           [1000.0, 5.0], bounds=([1.0, 0.01], [1e5, 1550.0 / result.ring_px.max()])).x
         rm, pose = selfcal.fit_radial_model(result.start, sub, fld, pose=tuple(result.fit.poses[0]),
-                                            start_ab=(ab[0], ab[1] / 1000))
+                                            start_ab=selfcal.fit_tan_model(result.ring_px[keep], others))
         xr, yr = rm.ground_from_pixel(tf.u_px, tf.v_px)
         Xr, Yr = field_from_robot(pose, xr, yr)
         e_rad = np.abs(np.hypot(Xr, Yr) - r_k)

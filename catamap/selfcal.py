@@ -281,7 +281,6 @@ class _Problem:
     def fix_far(self, z):
         """Fix, for the coming stage, which pixels lie beyond its range (as
         mapped by ``z``)."""
-        self.far = None
         theta, _ = self.unpack(z)
         g = trace.Geometry(self.calib_of(theta), exact_lens=True)
         far = []
@@ -322,7 +321,7 @@ class _Problem:
             # chosen at every evaluation, a pixel crossing the range limit
             # jumped from a constant to its line distance, and the fit
             # shrank the map to pull far pixels inside (on the preset frame
-            # the truth then cost more than a fit 4 mm off at 1 m)
+            # the truth then cost more than a fit 8.7 mm off at 1 m)
             far = self.far[k] if self.far is not None else np.hypot(x, y) > self.max_range_mm
             e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
             # (smoothing |e| at 0 by sqrt(e^2 + eps^2) converged in fewer
@@ -908,6 +907,18 @@ class RadialModel:
         return -dv * s, du * s
 
 
+def fit_tan_model(rho_px, r_mm) -> tuple[float, float]:
+    """(a_mm, b_per_px) of the radial model r = a tan(b rho) through image
+    radii ``rho_px`` and ground ranges ``r_mm`` (least squares, errors
+    relative to 2 % of the range plus 10 mm; b below 1.55 / max(rho))."""
+    rho = np.asarray(rho_px, float)
+    r = np.asarray(r_mm, float)
+    b_hi = 1.55 / max(float(rho.max()), 1.0) * 1e3
+    fit = least_squares(lambda q: (q[0] * np.tan(q[1] * 1e-3 * rho) - r) / (0.02 * r + 10.0),
+                        [1000.0, 0.6 * b_hi], bounds=([1.0, 1e-3], [1e5, b_hi]))
+    return float(fit.x[0]), float(fit.x[1]) * 1e-3
+
+
 def fit_radial_model(base, frame: Frame, field: Field, pose=None, start_ab=None) -> tuple[RadialModel, tuple]:
     """Fit the radial model and the pose to the same line pixels as the full
     fit (same bounded cost, same per-pixel weights).  ``start_ab`` = (a_mm,
@@ -930,10 +941,7 @@ def fit_radial_model(base, frame: Frame, field: Field, pose=None, start_ab=None)
         b0 = 1.2 / max(rho.max(), 1.0)
         starts = [(float(np.median(rr / np.tan(b0 * np.maximum(rho, 1.0)))), b0)]
         sel = np.random.default_rng(0).choice(rho.size, min(rho.size, 4000), replace=False)
-        b_hi = 1.55 / max(rho.max(), 1.0)
-        fit = least_squares(lambda q: (q[0] * np.tan(q[1] * 1e-3 * rho[sel]) - rr[sel]) / (0.02 * rr[sel] + 10.0),
-                            [1000.0, 0.6 * b_hi * 1e3], bounds=([1.0, 1e-3], [1e5, b_hi * 1e3]))
-        starts.append((float(fit.x[0]), float(fit.x[1]) * 1e-3))
+        starts.append(fit_tan_model(rho[sel], rr[sel]))
     p0 = np.array(pose if pose is not None else frame.pose0, float)
 
     def model(z):
