@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from catamap import autocal, calib as calib_mod, features as F, render
-from catamap.distance_map import compute_map
+from catamap.calibrate import autocal
+from catamap.model import calibration as calib_mod
+from catamap.detect import features as F
+from catamap.synth import render
+from catamap.maps.distance_map import compute_map
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
 CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}
@@ -28,7 +31,8 @@ _cache: dict = {}
 
 def _frames():
     if "frames" not in _cache:
-        from catamap import knock, render
+        from catamap.model import presets as knock
+        from catamap.synth import render
 
         ref = calib_mod.reference()
         out = []
@@ -43,7 +47,7 @@ def _frames():
 
 def _field():
     if "field" not in _cache:
-        from catamap.field import load_field
+        from catamap.synth.field import load_field
 
         _cache["field"] = load_field(render.load_scene("knocked").field)
     return _cache["field"]

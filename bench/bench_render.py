@@ -2,9 +2,9 @@
 (issue 3 target: under 2 s), against the same render at 1 sample a pixel
 (the baseline, measured in the same run).  Both include the ground truth."""
 
-from catamap import calib as calib_mod
-from catamap.render import render
-from catamap.scene import load_scene
+from catamap.model import calibration as calib_mod
+from catamap.synth.render import render
+from catamap.synth.scene import load_scene
 
 _CALIB = calib_mod.reference()
 _SCENE = load_scene("reference")

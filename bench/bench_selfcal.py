@@ -20,9 +20,12 @@ import time
 
 import numpy as np
 
-from catamap import autocal, calib as calib_mod, render, selfcal
-from catamap.field import load_field
-from catamap.knock import knocked_preset, random_knock
+from catamap.calibrate import autocal
+from catamap.model import calibration as calib_mod
+from catamap.synth import render
+from catamap.calibrate import selfcal
+from catamap.synth.field import load_field
+from catamap.model.presets import knocked_preset, random_knock
 
 N_RANDOM = int(os.environ.get("CATAMAP_BENCH_KNOCKS", "4"))
 SCENE = render.load_scene("knocked")

@@ -27,8 +27,10 @@ import itertools
 import cv2
 import numpy as np
 
-from catamap import knock, trace, views
-from catamap.distance_map import compute_map
+from catamap.model import presets as knock
+from catamap.model import trace
+from catamap import views
+from catamap.maps.distance_map import compute_map
 
 MM, EXTENT = 10.0, 6000.0
 BASE = knock.knocked_preset()

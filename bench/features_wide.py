@@ -16,8 +16,11 @@ import json
 import sys
 from pathlib import Path
 
-from catamap import autocal, calib as calib_mod, knock, render
-from catamap.field import load_field
+from catamap.calibrate import autocal
+from catamap.model import calibration as calib_mod
+from catamap.model import presets as knock
+from catamap.synth import render
+from catamap.synth.field import load_field
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_features import feature_errors  # noqa: E402

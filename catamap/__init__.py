@@ -17,5 +17,5 @@ from threadpoolctl import threadpool_limits as _threadpool_limits  # noqa: E402
 
 _threadpool_limits(limits=1, user_api="blas")
 
-from .calib import Calibration, CalibrationError, load, reference  # noqa: F401
-from .trace import ground_from_pixel, pixel_from_ground  # noqa: F401
+from catamap.model.calibration import Calibration, CalibrationError, load, reference  # noqa: F401
+from catamap.model.trace import ground_from_pixel, pixel_from_ground  # noqa: F401

@@ -7,8 +7,8 @@ import argparse
 import importlib
 import sys
 
-from .calib import CalibrationError
-from .fileio import InputError
+from catamap.model.calibration import CalibrationError
+from catamap.util.fileio import InputError
 
 # In the order they are listed by ``catamap --help``.
 COMMAND_MODULES = ("core", "render", "features", "lenscal", "views", "selfcal", "app")
@@ -19,7 +19,7 @@ class CommandError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from catamap import __version__
 
     parser = argparse.ArgumentParser(
         prog="catamap",

@@ -5,7 +5,7 @@ slider-to-redraw latency.
 
 Starts the tool (catamap.app) on a free port of 127.0.0.1 in this process,
 drives Debian's chromium headless with Playwright (the same set-up as
-tests/test_app_browser.py; no downloaded browser), and writes
+tests/app/test_app_browser.py; no downloaded browser), and writes
 
     app-overview.png   the rendered reference robot: grid, features, field
                        lines, two pinned points and the readout
@@ -39,7 +39,7 @@ LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", 
 def shrink_png(path: Path, width: int = 1100) -> None:
     """Scale a screenshot down, keep 5 bits per channel and recompress it, so
     that each docs image stays under ~300 KB."""
-    from catamap.fileio import write_bytes_atomic
+    from catamap.util.fileio import write_bytes_atomic
 
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     h, w = img.shape[:2]
@@ -139,7 +139,8 @@ def main(argv=None) -> int:
         print(f"{CHROMIUM} is missing: apt-get install chromium", file=sys.stderr)
         return 2
 
-    from catamap import calib as calib_mod, render
+    from catamap.model import calibration as calib_mod
+    from catamap.synth import render
     from catamap.app.server import App, address, start_in_thread
 
     out = Path(args.out)
@@ -148,7 +149,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="catamap-shots-") as work, \
             tempfile.TemporaryDirectory(prefix="catamap-chromium-") as profile, sync_playwright() as p:
         knocked_path = Path(work) / "knocked-frame.png"
-        from catamap.fileio import write_png
+        from catamap.util.fileio import write_png
 
         write_png(knocked_path, knocked_image)
         srv = start_in_thread(App(calib_mod.reference(), workdir=work))
@@ -199,7 +200,7 @@ def main(argv=None) -> int:
         srv.shutdown()
         srv.server_close()
 
-    from catamap.render import resolve_calibration
+    from catamap.synth.render import resolve_calibration
 
     truth = resolve_calibration("knocked")
     print("knocked frame: calibration in the page against the knocked truth "

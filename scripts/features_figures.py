@@ -25,8 +25,10 @@ REAL = ROOT.parent / "shared" / "data" / "real"
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT))
 
-from catamap import autocal, calib as calib_mod, features as F  # noqa: E402
-from catamap.fileio import read_image, write_png  # noqa: E402
+from catamap.calibrate import autocal  # noqa: E402
+from catamap.model import calibration as calib_mod
+from catamap.detect import features as F
+from catamap.util.fileio import read_image, write_png  # noqa: E402
 
 
 def _small(img: np.ndarray, limit: int = 300_000) -> np.ndarray:
@@ -62,7 +64,8 @@ def real_frames() -> None:
 
 def rendered_frames() -> None:
     try:
-        from catamap import knock, render
+        from catamap.model import presets as knock
+        from catamap.synth import render
     except ModuleNotFoundError:
         print("skipped the rendered frames: catamap.render not built")
         return

@@ -25,10 +25,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from catamap import calib as calib_mod
-from catamap import chessboard as cb
-from catamap import lenscal as lc
-from catamap.fileio import write_png
+from catamap.model import calibration as calib_mod
+from catamap.synth import chessboard as cb
+from catamap.calibrate import lens as lc
+from catamap.util.fileio import write_png
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 SPEC = cb.BoardSpec(8, 5, 2.5)

@@ -29,10 +29,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from catamap import calib as calib_mod  # noqa: E402
-from catamap import knock, render, views  # noqa: E402
-from catamap.field import load_field  # noqa: E402
-from catamap.fileio import write_bytes_atomic  # noqa: E402
+from catamap.model import calibration as calib_mod  # noqa: E402
+from catamap.model import presets as knock  # noqa: E402
+from catamap.synth import render
+from catamap import views
+from catamap.synth.field import load_field  # noqa: E402
+from catamap.util.fileio import write_bytes_atomic  # noqa: E402
 
 DOCS = ROOT / "docs"
 
@@ -114,7 +116,7 @@ def main():
 def line_offsets_px(view, mm, points, r_max):
     """Across-line offset (output px) of the brightness centroid from each
     truth line-centre point on a straight, fully visible piece of line (the
-    method of tests/test_views.py)."""
+    method of tests/views/test_views.py)."""
     from scipy.spatial import cKDTree
 
     lum = view[..., :3].astype(np.float32).mean(axis=2)

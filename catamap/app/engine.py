@@ -25,8 +25,10 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .. import analysis, calib as calib_mod, trace
-from ..fileio import InputError
+from catamap.maps import analysis
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.util.fileio import InputError
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 # magic numbers of the image formats accepted (others are refused before
@@ -51,11 +53,11 @@ def module_status() -> dict:
     """Which optional modules are usable: name -> (module or None, reason)."""
     return {
         "views": _optional("catamap.views", ("birdseye", "birdseye_table", "grid_curves")),
-        "features": _optional("catamap.features", ("find_features", "mask_from_features")),
-        "autocal": _optional("catamap.autocal", ("calibrate",)),
-        "selfcal": _optional("catamap.selfcal", ("refine",)),
-        "render": _optional("catamap.render", ("render", "load_scene")),
-        "field": _optional("catamap.field", ("load_field", "BUILTIN_FIELDS")),
+        "features": _optional("catamap.detect.features", ("find_features", "mask_from_features")),
+        "autocal": _optional("catamap.calibrate.autocal", ("calibrate",)),
+        "selfcal": _optional("catamap.calibrate.selfcal", ("refine",)),
+        "render": _optional("catamap.synth.render", ("render", "load_scene")),
+        "field": _optional("catamap.synth.field", ("load_field", "BUILTIN_FIELDS")),
     }
 
 
@@ -68,7 +70,7 @@ def decode_image(data: bytes, filename: str) -> np.ndarray:
     """Uploaded bytes -> RGB uint8 (H, W, 3), through catamap.fileio.read_image
     (the same checks as the command line).  Raises InputError naming
     ``filename``."""
-    from ..fileio import read_image
+    from catamap.util.fileio import read_image
 
     if not data:
         raise InputError(f"{filename}: empty file, expected an image (PNG, JPEG or BMP)")

@@ -111,7 +111,7 @@ def parameter_specs(doc: dict) -> list[dict]:
             elif isinstance(value, str):
                 choices = [value]
                 if base == "mirror.profile":
-                    from .. import mirror as mirror_mod
+                    from catamap.model import mirror as mirror_mod
                     choices = list(mirror_mod.PROFILES)
                 # a profile change needs other keys: done in the file, shown here
                 specs.append(dict(entry, key=base, label=name, kind="fixed", value=value, choices=choices))

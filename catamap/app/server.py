@@ -51,10 +51,10 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-from .. import calib as calib_mod
-from ..fileio import InputError, write_bytes_atomic, write_text_atomic
-from . import params as params_mod
-from .engine import MAX_UPLOAD_BYTES, Engine
+from catamap.model import calibration as calib_mod
+from catamap.util.fileio import InputError, write_bytes_atomic, write_text_atomic
+from catamap.app import params as params_mod
+from catamap.app.engine import MAX_UPLOAD_BYTES, Engine
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MAX_JSON_BYTES = 4 * 1024 * 1024
@@ -157,8 +157,8 @@ class App:
     def export(self, req: dict) -> tuple[bytes, str, str]:
         """The distance map of the page's calibration as .npz or the binary
         LUT (catamap.export.write_lut); optionally also saved in the folder."""
-        from ..distance_map import compute_map
-        from ..export import write_lut
+        from catamap.maps.distance_map import compute_map
+        from catamap.maps.export import write_lut
 
         fmt = req.get("format", "npz")
         if fmt not in ("npz", "bin"):
@@ -360,7 +360,7 @@ def make_handler(app: App):
         def post_upload(self, _):
             name = os.path.basename(self.query.get("name", "upload")) or "upload"
             data = self._body(MAX_UPLOAD_BYTES)
-            from .engine import decode_image
+            from catamap.app.engine import decode_image
 
             image = decode_image(data, name)
             iid = app.engine.add_image(image, name)

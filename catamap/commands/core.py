@@ -9,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import analysis, calib as calib_mod, trace
-from ..distance_map import compute_map, load_map, preview_rgb, read_mask
-from ..export import write_lut
-from ..fileio import write_png, write_text_atomic
+from catamap.maps import analysis
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
+from catamap.maps.export import write_lut
+from catamap.util.fileio import write_png, write_text_atomic
 
 
 def register(sub) -> None:
@@ -52,7 +54,7 @@ def register(sub) -> None:
 
 def _pairs(values, what):
     if len(values) % 2:
-        from ..cli import CommandError
+        from catamap.cli import CommandError
 
         raise CommandError(f"expected {what} in pairs, got {len(values)} numbers")
     a = np.asarray(values, dtype=float).reshape(-1, 2)
@@ -154,8 +156,10 @@ def cmd_demo(args):
              analysis.report(calib), ""]
     # 2. a knocked robot: render its frame, calibrate from the frame alone
     try:
-        from .. import autocal, render, selfcal
-        from ..field import load_field
+        from catamap.calibrate import autocal
+        from catamap.synth import render
+        from catamap.calibrate import selfcal
+        from catamap.synth.field import load_field
     except ImportError as exc:  # a part not built yet
         lines.append(f"(the knocked-robot part needs {exc.name}, not available)")
     else:

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import autocal, calib as calib_mod
-from ..features import NoMirrorError, find_features, mask_from_features, overlay
-from ..fileio import read_image, write_png, write_text_atomic
+from catamap.calibrate import autocal
+from catamap.model import calibration as calib_mod
+from catamap.detect.features import NoMirrorError, find_features, mask_from_features, overlay
+from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 
 def register(sub) -> None:
@@ -50,14 +51,14 @@ def register(sub) -> None:
 
 
 def _check_top(value):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     if not (value > 0 and np.isfinite(value)):
         raise CommandError(f"--top-below-pinhole-mm: expected a positive number of mm, got {value}")
 
 
 def _find(path, img, calib):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     try:
         return find_features(img, calib)
@@ -113,7 +114,7 @@ class _Progress:
 
 
 def cmd_calibrate(args):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     _check_top(args.top_below_pinhole_mm)
     base = calib_mod.load_or_reference(args.base)
@@ -127,12 +128,12 @@ def cmd_calibrate(args):
     field_model = None
     if args.field:
         try:
-            import catamap.selfcal  # noqa: F401
+            import catamap.calibrate.selfcal  # noqa: F401
         except ModuleNotFoundError as exc:
-            if exc.name == "catamap.selfcal":
+            if exc.name == "catamap.calibrate.selfcal":
                 raise CommandError("--field: field-line fit not available yet (catamap.selfcal is not built)") from None
             raise
-        from ..field import load_field
+        from catamap.synth.field import load_field
 
         field_model = load_field(args.field)
     progress = _Progress()

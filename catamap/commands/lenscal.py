@@ -7,8 +7,9 @@ from __future__ import annotations
 import json
 import time
 
-from .. import calib as calib_mod
-from .. import chessboard, lenscal
+from catamap.model import calibration as calib_mod
+from catamap.synth import chessboard
+from catamap.calibrate import lens as lenscal
 
 
 def register(sub) -> None:
@@ -51,7 +52,7 @@ def register(sub) -> None:
 
 
 def _error(msg):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     return CommandError(msg)
 
@@ -123,7 +124,7 @@ def cmd_lens(args):
     # everything is computed before anything is written
     yaml_text = _header(fit, args) + fit.calib.to_yaml()
     html = lenscal.report_html(fit, cmp, truth_k) if args.report else None
-    from ..fileio import write_text_atomic
+    from catamap.util.fileio import write_text_atomic
 
     written = []
     if args.output:

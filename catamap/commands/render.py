@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 import time
 
-from .. import render as render_mod
-from ..field import load_field
-from ..fileio import write_png
-from ..scene import load_scene
+from catamap.synth import render as render_mod
+from catamap.synth.field import load_field
+from catamap.util.fileio import write_png
+from catamap.synth.scene import load_scene
 
 
 def register(sub) -> None:
@@ -36,7 +36,7 @@ def register(sub) -> None:
 
 
 def _parse_pose(text: str):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     parts = text.split(",")
     try:
@@ -49,7 +49,7 @@ def _parse_pose(text: str):
 
 
 def cmd_render(args):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     if not str(args.output).lower().endswith(".png"):
         raise CommandError(f"-o {args.output}: expected a .png file name")

@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-from .. import calib as calib_mod, selfcal
-from ..fileio import read_image, write_text_atomic
+from catamap.model import calibration as calib_mod
+from catamap.calibrate import selfcal
+from catamap.util.fileio import read_image, write_text_atomic
 
 
 def register(sub) -> None:
@@ -73,7 +74,7 @@ def cmd_fit_points(args):
     calib = calib_mod.load(args.calib)
     pts = selfcal.read_points(args.points)
     if len(pts) < 6:
-        from ..cli import CommandError
+        from catamap.cli import CommandError
 
         raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
     before = selfcal.check_points(calib, pts)
@@ -87,7 +88,7 @@ def cmd_fit_points(args):
 
 
 def cmd_rings(args):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     try:
         radii = [float(r) for r in args.radii_mm.split(",")]
@@ -101,7 +102,7 @@ def cmd_rings(args):
     img = read_image(args.image, expected_size=calib.image_size)
     # the automatic mode first: rings are round, so the sensor spin and the
     # robot centre (the rings' centre is not the robot's) come from the body
-    from ..autocal import parameters_from_features
+    from catamap.calibrate.autocal import parameters_from_features
 
     feats, _ = _features(args.image, img, calib)
     _, start = parameters_from_features(calib, feats)
@@ -121,9 +122,9 @@ def cmd_rings(args):
 
 
 def _rings_unknown_mirror(args, radii):
-    from ..cli import CommandError
-    from ..features import NoMirrorError, find_features
-    from .. import ringmat
+    from catamap.cli import CommandError
+    from catamap.detect.features import NoMirrorError, find_features
+    from catamap.calibrate import rings as ringmat
 
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
@@ -150,12 +151,12 @@ def _rings_unknown_mirror(args, radii):
 
 
 def _features(path, img, calib):
-    from ..cli import CommandError
-    from ..features import NoMirrorError
+    from catamap.cli import CommandError
+    from catamap.detect.features import NoMirrorError
 
     try:
-        from ..autocal import features_dict
-        from ..features import find_features, mask_from_features
+        from catamap.calibrate.autocal import features_dict
+        from catamap.detect.features import find_features, mask_from_features
     except ImportError:
         return None, None
     try:
@@ -166,8 +167,8 @@ def _features(path, img, calib):
 
 
 def cmd_drift(args):
-    from ..cli import CommandError
-    from ..field import load_field
+    from catamap.cli import CommandError
+    from catamap.synth.field import load_field
 
     calib = calib_mod.load(args.calib)
     field = load_field(args.field)

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import calib as calib_mod
-from .. import views
-from ..fileio import InputError, read_image, write_png, write_with
+from catamap.model import calibration as calib_mod
+from catamap import views
+from catamap.util.fileio import InputError, read_image, write_png, write_with
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
@@ -60,7 +60,7 @@ def register(sub) -> None:
 
 
 def _error(msg):
-    from ..cli import CommandError
+    from catamap.cli import CommandError
 
     return CommandError(msg)
 
@@ -233,7 +233,7 @@ def cmd_grid(args):
     if args.field or args.pose:
         if not (args.field and args.pose):
             raise _error("--field and --pose go together (the field's lines need the robot's pose on it)")
-        from ..field import load_field
+        from catamap.synth.field import load_field
 
         field = load_field(args.field)
         x, y, heading_deg = _floats(args.pose, "--pose", 3)

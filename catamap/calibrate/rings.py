@@ -1,0 +1,232 @@
+"""A ring mat seen by a robot whose mirror is unknown: the rings in the
+image, a start for a conic mirror from them, the fit, and a validation that
+needs no truth (leave one ring out).
+
+Teams with a calibration mat lay concentric rings at known radii around the
+robot (FIELD.md; the cnc-msl frame in ../shared/data has marks at 1, 1.5, 2,
+2.5, 3, 4, 5, 6 and 7 m). With the reference calibration as a start the
+field fit (``selfcal.fit_rings``) serves a robot like the reference one; for
+another mirror the start must come from the image:
+
+1. the rings' image radii (:func:`ring_radii_px`): radial luminance
+   profiles from the rim centre on 180 rays outside the mask, bright peaks,
+   the median radius of the k-th peak counted from the centre; the peaks are
+   the rings in order, so the k-th is at the k-th radius;
+2. the start (:func:`start_for_unknown_mirror`): a conic mirror (apex radius
+   and conic constant free, the rim radius and the pixel pitch kept at the
+   reference robot's, which fixes the one arbitrary scale), the focal
+   length, mtf and hmf fitted so that the trace puts each ring's image
+   radius at its ground radius along eight directions and the rim at its
+   image radius;
+3. the fit: ``selfcal.fit_field`` on the ring pixels with the conic's two
+   parameters free as well, the robot's offset from the rings' centre in
+   the pose;
+4. the validation (:func:`leave_one_ring_out`): each ring in turn is left
+   out, the calibration fitted to the others, and the left-out ring's
+   pixels mapped: their distance from the rings' centre against the ring's
+   radius is an error measured on a ring the fit has not seen.  The same is
+   done with the radial-only model (``selfcal.RadialModel``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import find_peaks
+
+from catamap.maps import analysis
+from catamap.model import calibration as calib_mod
+from catamap.calibrate import selfcal
+from catamap.model import trace
+from catamap.synth.field import field_from_robot
+
+CONIC_PARAMS = (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
+
+
+def _grey(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = img.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+    return img.astype(np.float32)
+
+
+def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_px: float,
+                  n_rays: int = 180, prominence: float = 15.0) -> np.ndarray:
+    """Image radii (px) of the first ``n_rings`` bright rings outward from
+    ``centre_px``: per ray (outside the mask's zeros) the bright peaks of
+    the luminance profile between ``r_min_px`` and ``r_max_px``; on the rays
+    with at least ``n_rings`` peaks, the median radius of the k-th.
+
+    Returns (n_rings,) float64.  Raises ValueError when fewer than a quarter
+    of the rays show that many rings."""
+    from scipy.ndimage import map_coordinates
+
+    Y = _grey(image)
+    H, W = Y.shape
+    radii = np.arange(r_min_px, r_max_px, 0.5)
+    found = []
+    for a in np.radians((np.arange(n_rays) + 0.5) * 360.0 / n_rays):
+        u = centre_px[0] + radii * math.cos(a)
+        v = centre_px[1] - radii * math.sin(a)
+        valid = (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        if mask is not None:
+            iu = np.clip(np.rint(u).astype(int), 0, W - 1)
+            iv = np.clip(np.rint(v).astype(int), 0, H - 1)
+            valid &= np.asarray(mask)[iv, iu] > 0
+        # the first unbroken run of usable samples (past the body, up to the
+        # frame's edge or a post)
+        if not valid.any():
+            continue
+        i0 = int(np.argmax(valid))
+        i1 = i0 + (int(np.argmin(valid[i0:])) if not valid[i0:].all() else valid.size - i0)
+        p = map_coordinates(Y, [v[i0:i1], u[i0:i1]], order=1)
+        pk, _ = find_peaks(p, prominence=prominence, distance=4)
+        if pk.size >= n_rings:
+            found.append(radii[i0:i1][pk[:n_rings]])
+    if len(found) < max(8, n_rays // 4):
+        raise ValueError(f"the {n_rings} rings were seen on only {len(found)} of {n_rays} rays "
+                         f"between {r_min_px:.0f} and {r_max_px:.0f} px")
+    return np.median(np.array(found), axis=0)
+
+
+def conic_start(size, axis_px, rim_radius_px: float, rho_px, ranges_mm, flip: bool = False,
+                source: str = "<conic start>"):
+    """A conic set-up whose trace puts the pixels at image radii ``rho_px``
+    (K,) about ``axis_px`` (the lens axis's image), along eight directions,
+    at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
+
+    The rim radius and the pixel pitch stay at the reference robot's (they
+    fix the one arbitrary scale); the focal length, the conic's apex radius
+    and constant, mtf and hmf are fitted."""
+    W, H = size
+    doc = calib_mod.reference().to_dict()
+    doc["camera"]["image_size_px"] = [W, H]
+    doc["camera"]["flip_horizontal"] = flip
+    su, sv = doc["camera"]["pixel_pitch_mm"]
+    sign = 1.0 if flip else -1.0
+    # the lens axis meets the image where q = (dx + sign Xu su, 0, dz + Xv sv) = 0
+    doc["camera"]["ccd_offset_mm"] = [-sign * (axis_px[0] - (W - 1) / 2) * su, -(axis_px[1] - (H - 1) / 2) * sv]
+    m = doc["mirror"]
+    doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
+                     "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
+                     "axis_offset_mm": m["axis_offset_mm"]}
+    base = calib_mod.from_dict(doc, source)
+    keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
+            "ground.mirror_height_mm"]
+    A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.asarray(rho_px, float))
+    u, v = axis_px[0] + Rh * np.cos(A), axis_px[1] + Rh * np.sin(A)
+    want = np.repeat(np.asarray(ranges_mm, float)[:, None], A.shape[1], axis=1)
+
+    def fun(x):
+        try:
+            g = trace.Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+            X, Y, st = trace.ground_from_pixel(g, u, v)
+            rr = analysis.rim_in_image(g)["radius_px"]
+        except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
+            return np.full(u.size + 1, 1e3)
+        e = np.where(st == 0, (np.hypot(X, Y) - want) / (0.02 * want), 50.0)
+        return np.r_[e.ravel(), (rr - rim_radius_px) / 0.5]
+
+    x = least_squares(fun, np.array([base.get(k) for k in keys]), x_scale=[0.3, 5.0, 0.5, 10.0, 50.0],
+                      diff_step=1e-4, max_nfev=300).x
+    return base.with_values(dict(zip(keys, x)))
+
+
+def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
+    """A conic set-up whose trace puts the ring radii ``ring_px`` (about the
+    rim centre, taken as the lens axis's image) at ``radii_mm`` and the rim
+    at its image radius.  ``rim`` = (u, v, radius) px."""
+    return conic_start(size, rim[:2], rim[2], ring_px, radii_mm, flip, "<unknown-mirror start>")
+
+
+@dataclass
+class RingMatResult:
+    calib: object               # the fitted calibration
+    fit: object                 # selfcal.FitResult
+    start: object               # the start from the ring radii
+    ring_px: np.ndarray         # the rings' image radii found (px)
+    frame: object               # selfcal.Frame of the ring pixels
+    radii_mm: np.ndarray
+    line_width_mm: float
+
+
+def calibrate_unknown_mirror(image, radii_mm, features, line_width_mm: float = 125.0,
+                             r_min_fraction: float = 0.2, r_max_fraction: float = 0.97) -> RingMatResult:
+    """Fit a conic set-up to one ring-mat frame (see the module docstring).
+
+    ``features`` : catamap.features.Features of the frame (rim, lens, body,
+    posts: they make the mask).  The rings are searched between
+    ``r_min_fraction`` and ``r_max_fraction`` of the rim radius."""
+    from catamap.detect.features import mask_from_features
+
+    img = np.asarray(image)
+    H, W = img.shape[:2]
+    radii_mm = np.sort(np.asarray(radii_mm, float))
+    rim = (float(features.rim["center_px"][0]), float(features.rim["center_px"][1]),
+           float(features.rim["radius_px"]))
+    mask = mask_from_features((W, H), features.to_dict())
+    ring_px = ring_radii_px(img, rim[:2], mask, radii_mm.size, r_min_fraction * rim[2], r_max_fraction * rim[2])
+    start = start_for_unknown_mirror((W, H), rim, ring_px, radii_mm)
+    fld = selfcal.rings_field(radii_mm, line_width_mm=line_width_mm)
+    grey = _grey(img)
+    fr, _ = selfcal.prepare_frame(grey, start, mask, fld, rim=rim, pose_hint=(0.0, 0.0, 0.0))
+    res = selfcal.fit_field(start, [fr], fld, params=selfcal.FIT_PARAMS + CONIC_PARAMS)
+    return RingMatResult(res.calib, res, start, ring_px, fr, radii_mm, line_width_mm)
+
+
+def _ring_of(result: RingMatResult) -> np.ndarray:
+    """Index of the nearest ring for each of the frame's pixels (under the fit)."""
+    x, y, st = result.frame.ground(result.calib)
+    X, Y = field_from_robot(result.fit.poses[0], x, y)
+    rho = np.hypot(X, Y)
+    k = np.argmin(np.abs(rho[:, None] - result.radii_mm[None, :]), axis=1)
+    near = np.abs(rho - result.radii_mm[k]) < 0.25 * np.min(np.diff(result.radii_mm))
+    return np.where(near & (st == 0), k, -1)
+
+
+def _subframe(fr, idx):
+    return selfcal.Frame(u_px=fr.u_px[idx], v_px=fr.v_px[idx], res_mm_per_px=fr.res_mm_per_px[idx],
+                         pose0=fr.pose0, rim=fr.rim, lens=fr.lens,
+                         offset_mm=None if fr.offset_mm is None else (fr.offset_mm[0][idx], fr.offset_mm[1][idx]))
+
+
+def leave_one_ring_out(result: RingMatResult) -> list[dict]:
+    """For each ring: fit the conic set-up and the radial-only model to the
+    other rings' pixels, map the left-out ring's pixels with each, and give
+    the median and 90th percentile of |distance from the rings' centre -
+    the ring's radius| (mm), with the number of pixels."""
+    ring = _ring_of(result)
+    fr = result.frame
+    rows = []
+    for k, r_k in enumerate(result.radii_mm):
+        train = np.nonzero((ring >= 0) & (ring != k))[0]
+        test = np.nonzero(ring == k)[0]
+        if test.size < 10:
+            continue
+        others = np.delete(result.radii_mm, k)
+        fld = selfcal.rings_field(others, line_width_mm=result.line_width_mm)
+        sub = _subframe(fr, train)
+        sub.pose0 = np.array(result.fit.poses[0])
+        res = selfcal.fit_field(result.start, [sub], fld, params=selfcal.FIT_PARAMS + CONIC_PARAMS)
+        tf = _subframe(fr, test)
+        x, y, _ = tf.ground(res.calib)
+        X, Y = field_from_robot(res.poses[0], x, y)
+        e_full = np.abs(np.hypot(X, Y) - r_k)
+        # the radial model starts from a tan(b rho) through the other rings'
+        # image radii (from the start calibration's map it matched each ring
+        # to its neighbour)
+        keep = np.arange(result.radii_mm.size) != k
+        rm, pose = selfcal.fit_radial_model(result.start, sub, fld, pose=tuple(result.fit.poses[0]),
+                                            start_ab=selfcal.fit_tan_model(result.ring_px[keep], others))
+        xr, yr = rm.ground_from_pixel(tf.u_px, tf.v_px)
+        Xr, Yr = field_from_robot(pose, xr, yr)
+        e_rad = np.abs(np.hypot(Xr, Yr) - r_k)
+        rows.append({"ring_mm": float(r_k), "pixels": int(test.size),
+                     "full_median_mm": float(np.median(e_full)), "full_p90_mm": float(np.percentile(e_full, 90)),
+                     "radial_median_mm": float(np.median(e_rad)),
+                     "radial_p90_mm": float(np.percentile(e_rad, 90)),
+                     "resolution_mm_per_px": float(np.median(fr.res_mm_per_px[test]))})
+    return rows

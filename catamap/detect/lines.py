@@ -1,0 +1,216 @@
+"""White field-line pixels in the camera image, with sub-pixel centres.
+
+Steger's ridge detector at several scales: for each scale sigma the Hessian
+of the Gaussian-smoothed luminance gives, per pixel, the direction n across a
+bright ridge (the eigenvector of the most negative eigenvalue) and the
+ridge centre's sub-pixel offset ``t = -(n . grad) / (n^T H n)`` along it; a
+pixel is a line centre where |t n| <= 0.5 px in both axes.  Lines in a mirror
+image are 1 px wide far away and 10 px wide near the robot, so each pixel
+keeps the scale with the strongest scale-normalised response
+(``-sigma^2 lambda``).  A ridge counts as a field line only if it is bright
+and unsaturated in colour, and the carpet on both sides, sampled across the
+ridge, is green: this rejects walls, people, the lens body and the goals'
+nets, which are bright but not bordered by green on both sides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+SCALES_PX = (1.1, 2.0, 3.6)
+
+
+@dataclass
+class LinePixels:
+    """Detected line-centre points.
+
+    u_px, v_px : (N,) sub-pixel centre positions
+    strength : (N,) scale-normalised ridge strength (luminance units)
+    sigma_px : (N,) the scale that found each point
+    normal : (N, 2) unit direction across the line in the image (u, v)
+    confidence : (N,) 0..1, from strength and colour contrast
+    """
+
+    u_px: np.ndarray
+    v_px: np.ndarray
+    strength: np.ndarray
+    sigma_px: np.ndarray
+    normal: np.ndarray
+    confidence: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.u_px.size)
+
+    def subset(self, idx) -> "LinePixels":
+        return LinePixels(self.u_px[idx], self.v_px[idx], self.strength[idx], self.sigma_px[idx],
+                          self.normal[idx], self.confidence[idx])
+
+
+def _hessian(L: np.ndarray, sigma: float):
+    k = int(np.ceil(3.5 * sigma)) * 2 + 1
+    S = cv2.GaussianBlur(L, (k, k), sigma, borderType=cv2.BORDER_REFLECT)
+    gx = cv2.Sobel(S, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
+    gy = cv2.Sobel(S, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+    hxx = cv2.Sobel(S, cv2.CV_32F, 2, 0, ksize=1)
+    hyy = cv2.Sobel(S, cv2.CV_32F, 0, 2, ksize=1)
+    hxy = cv2.Sobel(gx, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+    return gx, gy, hxx, hxy, hyy
+
+
+def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
+                       scales=SCALES_PX, min_strength: float = 6.0,
+                       min_green_margin: float = 6.0) -> LinePixels:
+    """Find field-line centre pixels.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 RGB camera frame (or (H, W) grey: the colour
+        test is then skipped).
+    mask : (H, W), optional
+        Non-zero where real-time analysis may look (catamap.features' mask);
+        points within 2 px of its edge are dropped.
+    scales : Gaussian scales in pixels.
+    min_strength : minimum ``-sigma^2 lambda`` (luminance levels).
+    min_green_margin : how much greener (G - max(R, B)) the carpet on both
+        sides must be.
+
+    Returns
+    -------
+    LinePixels
+    """
+    img = np.asarray(image)
+    H0, W0 = img.shape[:2]
+    # work on the mask's bounding box (plus a margin for the filters): the
+    # mirror image is a fraction of the frame
+    u0 = v0 = 0
+    if mask is not None:
+        vs, us = np.nonzero(np.asarray(mask) > 0)
+        if us.size:
+            pad = 16
+            u0, v0 = max(int(us.min()) - pad, 0), max(int(vs.min()) - pad, 0)
+            u1, v1 = min(int(us.max()) + pad + 1, W0), min(int(vs.max()) + pad + 1, H0)
+            img = img[v0:v1, u0:u1]
+            mask = np.asarray(mask)[v0:v1, u0:u1]
+    H, W = img.shape[:2]
+    if img.ndim == 3:
+        rgb = img.astype(np.float32)
+        L = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
+        green = rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
+        chroma = rgb.max(axis=2) - rgb.min(axis=2)
+    else:
+        L = img.astype(np.float32)
+        green = chroma = None
+    if mask is None:
+        ok_mask = np.ones((H, W), bool)
+    else:
+        ok_mask = cv2.erode((np.asarray(mask) > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+
+    best = np.zeros((H, W), np.float32)
+    out = {k: np.zeros((H, W), np.float32) for k in ("tu", "tv", "nx", "ny", "sigma")}
+    for s in scales:
+        gx, gy, hxx, hxy, hyy = _hessian(L, s)
+        # eigen-decomposition of the 2 x 2 Hessian, most negative eigenvalue
+        tr = 0.5 * (hxx + hyy)
+        d = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
+        lam = tr - d
+        # eigenvector of lam: (hxy, lam - hxx) or (lam - hyy, hxy)
+        ax = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), hxy, lam - hyy)
+        ay = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), lam - hxx, hxy)
+        nrm = np.sqrt(ax * ax + ay * ay) + 1e-12
+        nx, ny = ax / nrm, ay / nrm
+        resp = -s * s * lam
+        den = hxx * nx * nx + 2 * hxy * nx * ny + hyy * ny * ny
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -(gx * nx + gy * ny) / den
+            tu, tv = t * nx, t * ny
+        ridge = (lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best) & (resp > min_strength)
+        best[ridge] = resp[ridge]
+        out["tu"][ridge] = tu[ridge]
+        out["tv"][ridge] = tv[ridge]
+        out["nx"][ridge] = nx[ridge]
+        out["ny"][ridge] = ny[ridge]
+        out["sigma"][ridge] = s
+    cand = (best > 0) & ok_mask
+    vv, uu = np.nonzero(cand)
+    nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
+    uc = uu + out["tu"][vv, uu]
+    vc = vv + out["tv"][vv, uu]
+    strength = best[vv, uu]
+    conf = np.clip(strength / (4 * min_strength), 0, 1)
+    keep = np.ones(uu.size, bool)
+    if green is not None:
+        # the carpet on both sides, beyond the line's half-width (about
+        # sqrt(3) sigma for a bar the scale matched), must be green; the line
+        # itself bright and unsaturated
+        off = 2.2 * sig + 1.5
+        sides = []
+        for sgn in (-1.0, 1.0):
+            su = np.clip(np.rint(uc + sgn * off * nx), 0, W - 1).astype(int)
+            sv = np.clip(np.rint(vc + sgn * off * ny), 0, H - 1).astype(int)
+            sides.append((green[sv, su], L[sv, su], ok_mask[sv, su]))
+        lc = L[vv, uu]
+        keep = ((sides[0][0] > min_green_margin) & (sides[1][0] > min_green_margin)
+                & sides[0][2] & sides[1][2]
+                & (lc > sides[0][1] + 8) & (lc > sides[1][1] + 8)
+                & (chroma[vv, uu] < 0.6 * lc + 20))
+        contrast = np.minimum(lc - sides[0][1], lc - sides[1][1])
+        conf = conf * np.clip(contrast / 60.0, 0, 1)
+    idx = np.nonzero(keep)[0]
+    return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
+                      sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
+
+
+def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: float = 1.0):
+    """Where a painted line's centre lies on the ground relative to its
+    image ridge, mapped: a robot-frame offset (dx, dy) mm per line pixel.
+
+    A ridge detector finds the middle of the line's image (the midpoint of
+    its two edges, or for a line narrower than a pixel the centroid of its
+    coverage, which is the same).  The mirror compresses the ground more the
+    farther it is, so the image midpoint of a line of width w maps to a point
+    nearer the robot than the line's centre.  With g(t) = m . G(p + t n) the
+    ground position across the line (m the line's ground normal) along the
+    image normal n, expanded as g0 + g1 t + g2 t^2, the centre is at
+    g0 + g2 w^2 / (4 g1^2) (to first order in g2): 1.2 to 1.8 mm outward
+    (median) for the 125 mm lines of an MSL field at 0.5 to 3.5 m on the
+    rendered knocked robot.
+
+    Parameters
+    ----------
+    calib : Calibration or trace.Geometry used to map (the starting one)
+    lines : the detected line pixels (their ``normal`` is used)
+    line_width_mm : the painted line width
+    step_px : finite-difference step along the image normal and tangent
+
+    Returns
+    -------
+    dx_mm, dy_mm : (N,) float64, 0 where the mapping is not defined.
+    """
+    from catamap.model import trace
+
+    u, v = lines.u_px, lines.v_px
+    nu, nv = lines.normal[:, 0], lines.normal[:, 1]
+    h = float(step_px)
+    us = np.concatenate([u, u + h * nu, u - h * nu, u - h * nv, u + h * nv])
+    vs = np.concatenate([v, v + h * nv, v - h * nv, v + h * nu, v - h * nu])
+    x, y, st = trace.ground_from_pixel(calib, us, vs)
+    n = u.size
+    P = np.stack([x, y], axis=-1).reshape(5, n, 2)
+    ok = (st.reshape(5, n) == 0).all(axis=0)
+    d1 = (P[1] - P[2]) / (2 * h)                 # along the image normal
+    d2 = (P[1] - 2 * P[0] + P[2]) / (h * h)
+    along = P[3] - P[4]                           # along the line on the ground
+    m = np.stack([-along[:, 1], along[:, 0]], axis=-1)
+    with np.errstate(all="ignore"):
+        m /= np.linalg.norm(m, axis=1, keepdims=True)
+        m *= np.sign((m * d1).sum(axis=1))[:, None]
+        g1 = (m * d1).sum(axis=1)
+        g2 = 0.5 * (m * d2).sum(axis=1)
+        delta = g2 * line_width_mm ** 2 / (4.0 * g1 * g1)
+    ok &= np.isfinite(delta) & (np.abs(delta) < 0.25 * line_width_mm)
+    delta = np.where(ok, delta, 0.0)
+    m = np.where(ok[:, None], m, 0.0)
+    return delta * m[:, 0], delta * m[:, 1]

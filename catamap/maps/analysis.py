@@ -1,0 +1,211 @@
+"""What a calibration implies: resolution, rim and horizon, the distance to
+the single-viewpoint set-up, and the sensitivity of ground distances to the
+parameters that are measured by hand (``catamap analyse``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from catamap.model import trace
+from catamap.maps.distance_map import DistanceMap, compute_map
+
+RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
+
+# The source chapter's claims (MODEL.md, last section), printed beside ours.
+CHAPTER_RESOLUTION_MM = {1000.0: 20.0, 3000.0: 50.0, 5000.0: 250.0}
+CHAPTER_ERROR_MM = {1000.0: 15.0, 2000.0: 40.0, 5000.0: 200.0}
+
+
+def resolution_table(dmap: DistanceMap, radii=RADII_MM) -> list[dict]:
+    """Per radius: median, min and max (the spread over azimuth) of the
+    radial resolution in mm/px, from pixels within 5 % of the radius."""
+    return [dmap.resolution_at(r) for r in radii]
+
+
+def fit_circle(u, v) -> tuple[float, float, float]:
+    """Least-squares (Kasa) circle through points: centre u, v and radius."""
+    u = np.asarray(u, float)
+    v = np.asarray(v, float)
+    A = np.c_[2 * u, 2 * v, np.ones_like(u)]
+    b = u * u + v * v
+    (cu, cv, c), *_ = np.linalg.lstsq(A, b, rcond=None)
+    return float(cu), float(cv), float(math.sqrt(c + cu * cu + cv * cv))
+
+
+def rim_in_image(calib, n: int = 720) -> dict:
+    """Where the mirror rim falls in the image: the rim circle of the mirror
+    projected through the lens (exact, an ellipse under sensor tilt), its
+    best-fit circle, and the fraction of it inside the frame.  ``calib`` may
+    be a Calibration or a trace.Geometry (fitting loops)."""
+    g = trace.geometry(calib)
+    prof, calib = g.profile, g.calib
+    R = calib.mirror.rim_radius_mm
+    mcx, mcz = calib.mirror.axis_offset_mm
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.c_[mcx + R * np.cos(a), np.full(n, calib.mirror.apex_height_mm + prof.sag(R)), mcz + R * np.sin(a)]
+    u, v = trace.pixel_from_camera_point(g, pts)
+    W, H = calib.image_size
+    inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
+    cu, cv, r = fit_circle(u, v)
+    return {"center_px": (cu, cv), "radius_px": r, "visible_fraction": float(inside.mean()),
+            "u": u, "v": v}
+
+
+def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top_mm: float = 0.0):
+    """Where the camera sees its own lens: the pixel whose reflected ray
+    passes through the lens axis ``lens_top_mm`` above the pinhole (0: the
+    ray reflects straight back into the pinhole, the mirror normal passing
+    through it; the automatic mode uses the white lens body's top, about
+    3 mm up, which moves the point by a few hundredths of a pixel).  With the
+    mirror axis offset this is not the apex's image: near the apex the mirror
+    is a sphere of radius R about (mcx, mtf + R, mcz), so the point lies ~mcx
+    R / (mtf + R) from the apex towards the lens axis (about 4 px for a 2 mm
+    offset on the reference robot).
+
+    Newton's method on trace.mirror_rays_from_pixel from the apex's image,
+    or from ``start`` (a previous answer: fitting loops warm-start with it,
+    and ``return_start`` gives it back).  ``calib`` may be a Calibration or a
+    trace.Geometry.  Returns (u, v) px."""
+    g = trace.geometry(calib)
+    if start is None:
+        mcx, mcz = g.calib.mirror.axis_offset_mm
+        gu, gv = trace.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
+        start = (float(gu[0]), float(gv[0]))
+    u, v = start
+    h = 1e-3
+
+    def miss(uu, vv):
+        # where the reflected rays cross the height lens_top_mm: (x, z)
+        st, hit, d = trace.mirror_rays_from_pixel(g, np.asarray(uu, float), np.asarray(vv, float))
+        t = (lens_top_mm - hit[..., 1]) / np.where(np.abs(d[..., 1]) > 1e-12, d[..., 1], 1e-12)
+        p = hit + t[..., None] * d
+        return p[..., 0], p[..., 2], st
+
+    for _ in range(20):
+        x, z, st = miss([u, u + h, u], [v, v, v + h])
+        if np.any(st != 0):
+            break
+        J = np.array([[(x[1] - x[0]) / h, (x[2] - x[0]) / h], [(z[1] - z[0]) / h, (z[2] - z[0]) / h]])
+        try:
+            du, dv = np.linalg.solve(J, [-x[0], -z[0]])
+        except np.linalg.LinAlgError:
+            break
+        u, v = u + du, v + dv
+        if abs(du) + abs(dv) < 1e-10:
+            break
+    if return_start:
+        return (float(u), float(v)), (float(u), float(v))
+    return float(u), float(v)
+
+
+def horizon(dmap: DistanceMap, centre_px) -> dict:
+    """Whether the horizon falls inside the mirror, and at what image radius."""
+    st = dmap.status
+    ys, xs = np.nonzero(st == trace.HORIZON)
+    if xs.size == 0:
+        return {"inside_mirror": False}
+    rr = np.hypot(xs - centre_px[0], ys - centre_px[1])
+    return {"inside_mirror": True, "min_radius_px": float(rr.min()), "pixels": int(xs.size)}
+
+
+def svp_offset_mm(calib) -> float | None:
+    """Distance of the pinhole from the position that would make the set-up
+    single-viewpoint (the mirror's outer focus), for hyperboloids; None for
+    profiles without a focus."""
+    prof = calib.profile()
+    k = getattr(prof, "conic_constant", None)
+    if calib.mirror.profile not in ("hyperbolic", "conic") or k is None or k >= -1.0:
+        return None
+    a = -prof.radius_mm / (1.0 + k)
+    c = a * math.sqrt(-k)
+    mcx, mcz = calib.mirror.axis_offset_mm
+    return float(math.sqrt(mcx ** 2 + (calib.mirror.apex_height_mm - a - c) ** 2 + mcz ** 2))
+
+
+def perturbations(calib) -> list[tuple[str, dict]]:
+    """The hand-measured parameters and the errors the chapter discusses."""
+    g = calib.ground
+    f = calib.camera.focal_mm
+    tx, tz = g.tilt_deg
+    return [
+        ("hmf +10 mm", {"ground.mirror_height_mm": g.mirror_height_mm + 10}),
+        ("hmf -10 mm", {"ground.mirror_height_mm": g.mirror_height_mm - 10}),
+        ("tau_x +1 deg", {"ground.tilt_deg": [tx + 1, tz]}),
+        ("tau_x -1 deg", {"ground.tilt_deg": [tx - 1, tz]}),
+        ("tau_z +1 deg", {"ground.tilt_deg": [tx, tz + 1]}),
+        ("tau_z -1 deg", {"ground.tilt_deg": [tx, tz - 1]}),
+        ("focal +1 %", {"camera.focal_mm": f * 1.01}),
+        ("focal -1 %", {"camera.focal_mm": f * 0.99}),
+    ]
+
+
+def sensitivity(calib, dmap: DistanceMap | None = None, radii=RADII_MM) -> list[dict]:
+    """Relative ground-distance change (%) when one measured parameter is
+    off, raw (nothing refitted): for the pixels that the calibration puts at
+    each radius, mean and max over azimuth of |r' - r| / r."""
+    dmap = dmap if dmap is not None else compute_map(calib)
+    rows = []
+    rings = []
+    for R in radii:
+        sel = dmap.valid & (np.abs(dmap.r_mm - R) <= 0.02 * R)
+        vv, uu = np.nonzero(sel)
+        rings.append((R, uu, vv, dmap.r_mm[sel].astype(float)))
+    for name, change in perturbations(calib):
+        c2 = calib.with_values(change)
+        row = {"change": name}
+        for R, uu, vv, r0 in rings:
+            if uu.size == 0:
+                row[R] = (math.nan, math.nan)
+                continue
+            x, y, st = trace.ground_from_pixel(c2, uu, vv)
+            rel = np.abs(np.hypot(x, y) - r0) / r0 * 100.0
+            rel = rel[st == 0]
+            row[R] = (float(np.mean(rel)), float(np.max(rel))) if rel.size else (math.nan, math.nan)
+        rows.append(row)
+    return rows
+
+
+def report(calib) -> str:
+    """The text that ``catamap analyse`` prints."""
+    dmap = compute_map(calib)
+    W, H = calib.image_size
+    lines = [f"calibration: {calib.source}", f"image: {W} x {H} px, valid pixels "
+             f"{100 * dmap.valid.mean():.1f} %", ""]
+    lines.append("radial resolution (mm/px): median, and min..max over azimuth")
+    lines.append(f"  {'r':>6}  {'median':>8}  {'spread':>17}  {'chapter claim':>13}")
+    for row in resolution_table(dmap):
+        claim = CHAPTER_RESOLUTION_MM.get(row["r_mm"])
+        cl = f"{claim:.0f}" if claim else "-"
+        lines.append(f"  {row['r_mm'] / 1000:>4.0f} m  {row['median']:>8.1f}  "
+                     f"{row['min']:>7.1f} .. {row['max']:>6.1f}  {cl:>13}")
+    lines.append("  (the chapter's 20 / 50 / 250 mm/px at 1 / 3 / 5 m cannot all hold for one mirror;"
+                 " compare the measured column)")
+    rim = rim_in_image(calib)
+    lines += ["", f"mirror rim in the image: centre ({rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}) px, "
+              f"radius {rim['radius_px']:.2f} px, {100 * rim['visible_fraction']:.1f} % inside the frame"]
+    lc = lens_centre_in_image(calib)
+    lines.append(f"lens (its reflection at the mirror centre) in the image: ({lc[0]:.2f}, {lc[1]:.2f}) px")
+    hz = horizon(dmap, rim["center_px"])
+    if hz["inside_mirror"]:
+        lines.append(f"horizon: inside the mirror from {hz['min_radius_px']:.1f} px from the rim centre "
+                     f"({hz['pixels']} pixels)")
+    else:
+        lines.append("horizon: not inside the mirror (every mirror pixel sees the ground)")
+    svp = svp_offset_mm(calib)
+    if svp is None:
+        lines.append("single viewpoint: the profile has no outer focus (not a hyperboloid)")
+    else:
+        lines.append(f"single viewpoint: the pinhole is {svp:.2f} mm from the mirror's outer focus "
+                     f"(0 would make the set-up single-viewpoint)")
+    lines += ["", "sensitivity of ground distance to measured parameters, raw (nothing refitted):",
+              "  mean / max over azimuth of |dr| / r, in %"]
+    head = "  " + f"{'change':<14}" + "".join(f"{f'{R / 1000:.0f} m':>16}" for R in RADII_MM)
+    lines.append(head)
+    for row in sensitivity(calib, dmap):
+        cells = "".join(f"{row[R][0]:>7.2f} / {row[R][1]:>6.2f}" for R in RADII_MM)
+        lines.append(f"  {row['change']:<14}{cells}")
+    lines.append("  chapter's claim: 10 mm of hmf < 0.2 %, 1 degree of ground tilt < 0.16 %"
+                 " (raw figures above; the chapter's hold only after htf and mtf are refitted)")
+    return "\n".join(lines)

@@ -1,0 +1,233 @@
+"""The per-pixel distance map (MODEL.md, "What a distance map holds").
+
+For a W x H image: float32 ``x_mm``, ``y_mm``, ``r_mm``, ``phi_rad`` (robot
+frame), uint8 ``status`` (0 valid, 1 misses the mirror, 2 horizon, 3 masked,
+4 beyond the maximum range) and float32 ``resolution_mm_per_px``, the larger
+singular value of d(x, y)/d(u, v): how far the ground point moves for one
+pixel step.  The calibration text travels with it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from catamap.util.jit import jit, pjit
+
+from catamap.model import calibration as calib_mod
+from catamap.util.fileio import InputError, write_with
+from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, geometry
+
+MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
+
+
+@dataclass
+class DistanceMap:
+    x_mm: np.ndarray
+    y_mm: np.ndarray
+    r_mm: np.ndarray
+    phi_rad: np.ndarray
+    status: np.ndarray
+    resolution_mm_per_px: np.ndarray
+    calibration_yaml: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.status.shape
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.status == VALID
+
+    def calibration(self) -> calib_mod.Calibration:
+        return calib_mod.loads(self.calibration_yaml, "<map calibration>")
+
+    def save(self, path: str | Path) -> None:
+        """Write the map as ``.npz`` (atomically)."""
+        arrays = {k: getattr(self, k) for k in MAP_KEYS}
+        arrays["calibration_yaml"] = np.array(self.calibration_yaml)
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+        write_with(path, write)
+
+    def resolution_at(self, r_mm: float, band: float = 0.05) -> dict:
+        """Radial resolution statistics of the valid pixels within
+        ``r_mm * (1 +- band)``: median, min, max (mm/px) and the pixel count."""
+        sel = self.valid & (np.abs(self.r_mm - r_mm) <= band * r_mm)
+        vals = self.resolution_mm_per_px[sel]
+        if vals.size == 0:
+            return {"r_mm": r_mm, "count": 0, "median": math.nan, "min": math.nan, "max": math.nan}
+        return {"r_mm": r_mm, "count": int(vals.size), "median": float(np.median(vals)),
+                "min": float(vals.min()), "max": float(vals.max())}
+
+
+def load_map(path: str | Path) -> DistanceMap:
+    """Read a map written by :meth:`DistanceMap.save`, checking every key."""
+    path = Path(path)
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except Exception as exc:  # zipfile/pickle errors for corrupt files
+        raise InputError(f"{path}: not a catamap distance map (.npz): {exc}") from None
+    with npz:
+        missing = [k for k in MAP_KEYS + ("calibration_yaml",) if k not in npz.files]
+        if missing:
+            raise InputError(f"{path}: missing key {missing[0]!r}; expected {', '.join(MAP_KEYS)}, calibration_yaml")
+        arrays = {k: npz[k] for k in MAP_KEYS}
+        text = str(npz["calibration_yaml"])
+    shape = arrays["status"].shape
+    for k, a in arrays.items():
+        if a.shape != shape or a.ndim != 2:
+            raise InputError(f"{path}: key {k!r} has shape {a.shape}, expected {shape}")
+    return DistanceMap(**arrays, calibration_yaml=text)
+
+
+@jit(inline="always")
+def _sv_max(j11, j12, j21, j22):
+    e = 0.5 * (j11 * j11 + j12 * j12 + j21 * j21 + j22 * j22)
+    det = j11 * j22 - j12 * j21
+    return math.sqrt(e + math.sqrt(max(e * e - det * det, 0.0)))
+
+
+@pjit
+def _map_kernel(W, H, P, kind, coef, xs, ys, st):
+    for j in nb.prange(H):
+        for i in range(W):
+            s, x, y = _ground_one(float(i), float(j), P, kind, coef)
+            st[j, i] = s
+            xs[j, i] = x
+            ys[j, i] = y
+
+
+@jit(inline="always")
+def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
+    """Derivative of (x, y) along one pixel axis at (i, j): the five-point
+    stencil (fourth order) of the traced grid where the two neighbours on
+    each side are valid, else (a band two pixels wide along the rim and the
+    frame) traced quarter-pixel steps, central or one-sided."""
+    i1, j1, i0, j0 = i + du, j + dv, i - du, j - dv
+    i2, j2, im, jm = i + 2 * du, j + 2 * dv, i - 2 * du, j - 2 * dv
+    if (0 <= im and 0 <= jm and i2 < W and j2 < H and st[j1, i1] == 0 and st[j0, i0] == 0
+            and st[j2, i2] == 0 and st[jm, im] == 0):
+        return ((8.0 * (xs[j1, i1] - xs[j0, i0]) - (xs[j2, i2] - xs[jm, im])) / 12.0,
+                (8.0 * (ys[j1, i1] - ys[j0, i0]) - (ys[j2, i2] - ys[jm, im])) / 12.0)
+    h = 0.25
+    sa, xa, ya = _ground_call(i + h * du, j + h * dv, P, kind, coef)
+    sb, xb, yb = _ground_call(i - h * du, j - h * dv, P, kind, coef)
+    if sa == 0 and sb == 0:
+        return (xa - xb) / (2 * h), (ya - yb) / (2 * h)
+    if sa == 0:
+        return (xa - xs[j, i]) / h, (ya - ys[j, i]) / h
+    if sb == 0:
+        return (xs[j, i] - xb) / h, (ys[j, i] - yb) / h
+    return np.nan, np.nan
+
+
+@pjit
+def _finish_kernel(W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32):
+    for j in nb.prange(H):
+        for i in range(W):
+            if st[j, i] != 0:
+                x32[j, i] = np.nan
+                y32[j, i] = np.nan
+                r32[j, i] = np.nan
+                phi32[j, i] = np.nan
+                res32[j, i] = np.nan
+                continue
+            x, y = xs[j, i], ys[j, i]
+            x32[j, i] = x
+            y32[j, i] = y
+            r32[j, i] = math.sqrt(x * x + y * y)
+            phi32[j, i] = math.atan2(y, x)
+            a, c = _diff(P, kind, coef, xs, ys, st, j, i, 1, 0, W, H)
+            b, d = _diff(P, kind, coef, xs, ys, st, j, i, 0, 1, W, H)
+            res32[j, i] = _sv_max(a, b, c, d)
+
+
+_WORK = threading.local()
+
+
+def _work_buffers(H: int, W: int):
+    """The float64 x, y grids of the trace, reused between calls of the same
+    size in the same thread: fresh ones cost their page faults, 1.7 ms of
+    the 16 ms map at 640 x 480 (medians of 40 interleaved runs)."""
+    bufs = getattr(_WORK, "bufs", None)
+    if bufs is None or bufs[0].shape != (H, W):
+        bufs = _WORK.bufs = (np.empty((H, W)), np.empty((H, W)))
+    return bufs
+
+
+def compute_map(calib, mask: np.ndarray | None = None, max_range_mm: float | None = None) -> DistanceMap:
+    """The distance map of a calibration.
+
+    Parameters
+    ----------
+    calib : Calibration
+    mask : (H, W) array, optional
+        0 where pixels are to be ignored (status 3: body, lens, posts, ...).
+    max_range_mm : float, optional
+        Valid pixels whose ground point is farther get status 4.
+    """
+    g = geometry(calib)
+    W, H = g.image_size
+    xs, ys = _work_buffers(H, W)
+    st = np.empty((H, W), dtype=np.uint8)
+    _map_kernel(W, H, g.P, g.kind, g.coef, xs, ys, st)
+    out = [np.empty((H, W), dtype=np.float32) for _ in range(5)]
+    _finish_kernel(W, H, g.P, g.kind, g.coef, xs, ys, st, *out)
+    x32, y32, r32, phi32, res32 = out
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != (H, W):
+            raise InputError(f"mask is {mask.shape[1]} x {mask.shape[0]} px, expected {W} x {H}")
+        st[(mask == 0) & (st == VALID)] = MASKED
+    if max_range_mm is not None:
+        st[(st == VALID) & (r32 > max_range_mm)] = RANGE
+    return DistanceMap(x32, y32, r32, phi32, st, res32, calib.to_yaml())
+
+
+def read_mask(path: str | Path, size: tuple[int, int]) -> np.ndarray:
+    """A mask image (0 = ignore) as a boolean-ish uint8 array of (H, W)."""
+    from catamap.util.fileio import read_image
+
+    img = read_image(path, expected_size=size, grey=True)
+    return (img > 0).astype(np.uint8)
+
+
+STATUS_RGB = {1: (0, 0, 0), 2: (90, 90, 140), 3: (70, 40, 40), 4: (40, 40, 40)}
+
+
+def preview_rgb(dmap: DistanceMap, ring_mm: float = 500.0) -> np.ndarray:
+    """A picture of the map: hue by ground azimuth, brightness falling with
+    distance, white rings every ``ring_mm`` to 3 m, then every metre to 8 m;
+    statuses 1-4 in flat colours.
+    Returns (H, W, 3) uint8."""
+    import cv2
+
+    H, W = dmap.shape
+    ok = dmap.valid
+    r = np.where(ok, dmap.r_mm, 0.0)
+    phi = np.where(ok, dmap.phi_rad, 0.0)
+    hue = ((phi + np.pi) / (2 * np.pi) * 180).astype(np.uint8)
+    val = (255 * np.clip(1.0 - np.log1p(r / 1000.0) / np.log1p(8.0), 0.15, 1.0)).astype(np.uint8)
+    hsv = np.dstack([hue, np.full_like(hue, 170), val])
+    rgb = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    # rings where a pixel straddles a multiple of ring_mm (a ring is one
+    # resolution wide, so it stays visible far out)
+    res = np.where(ok, dmap.resolution_mm_per_px, 1.0)
+    step = np.where(r < 3000.0 + 0.5 * ring_mm, ring_mm, 1000.0)
+    k = np.round(r / step)
+    ring = ok & (np.abs(r - k * step) < 0.5 * res) & (k > 0) & (r < 8500.0)
+    rgb[ring] = 255
+    for code, col in STATUS_RGB.items():
+        rgb[dmap.status == code] = col
+    return rgb

@@ -1,0 +1,206 @@
+"""Parameters from features against the true calibration, the full
+automatic mode, its command and its report."""
+
+from __future__ import annotations
+
+import base64
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from catamap.maps import analysis
+from catamap.calibrate import autocal
+from catamap.model import calibration as calib_mod
+from catamap.detect.features import Features
+
+render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
+knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")
+
+
+def test_thin_lens_matches_model_md():
+    """MODEL.md: B = 2.54 mm, G/B = 27.6, g = 130 mm for the reference robot."""
+    ref = calib_mod.reference()
+    r = analysis.rim_in_image(ref)["radius_px"]
+    tl = autocal.thin_lens(r, ref)
+    assert abs(tl["B_mm"] - 2.54) < 0.01
+    assert abs(tl["magnification"] - 27.6) < 0.1
+    assert abs(tl["g_mm"] - 130.0) < 0.5
+    assert abs(tl["mtf_mm"] - (tl["g_mm"] - 15.55)) < 0.01
+
+
+def test_rim_lens_posts_solve_recovers_the_knock():
+    """Exact observations of a knocked robot (its own predicted rim, lens
+    reflection and posts' vanishing point) give back its mtf, CCD offset,
+    mirror-axis offset and sensor tilt from the reference start."""
+    ref = calib_mod.reference()
+    true = knock.random_knock(ref, 11)
+    # keep what the image cannot give (focal length, distortion) at the base's values
+    true = true.with_values({"camera.focal_mm": ref.camera.focal_mm, "lens.radial_correction": list(ref.lens.radial_correction)})
+    obs = autocal.predict_rim_lens(true, with_vanishing=True)
+    vu, vv = obs[5], obs[6]
+    # three post lines through the vanishing point
+    posts = [{"line_px": [vu + 100 * np.cos(a), vv + 100 * np.sin(a), np.cos(a), np.sin(a)]} for a in (0.3, 2.4, 4.4)]
+    rim = {"center_px": [obs[0], obs[1]], "radius_px": obs[2]}
+    lens = {"center_px": [obs[3], obs[4]]}
+    start = ref.with_values({"camera.ccd_rotation_deg": [true.camera.ccd_rotation_deg[0], 0.0, 0.0]})
+    c, res, _ = autocal.solve_rim_lens(start, rim, lens, posts=posts)
+    assert np.max(np.abs(res)) < 0.01
+    assert abs(c.mirror.apex_height_mm - true.mirror.apex_height_mm) < 0.05
+    for k in ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]"):
+        assert abs(c.get(k) - true.get(k)) < 2e-4
+    for k in ("mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]"):
+        assert abs(c.get(k) - true.get(k)) < 0.02
+    for k in ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]"):
+        assert abs(c.get(k) - true.get(k)) < 0.02
+
+
+@pytest.fixture(scope="module")
+def knocked_frame():
+    ref = calib_mod.reference()
+    c = knock.random_knock(ref, 7)
+    img, truth = render.render(c, "knocked", noise_scale=2.0)
+    return c, img, truth
+
+
+def test_alpha_and_robot_centre_from_the_true_outline(knocked_frame):
+    """The renderer's true body outline, traced with the true calibration but
+    alpha and the robot offset zeroed, gives back alpha and (ox, oy)."""
+    c, img, truth = knocked_frame
+    outline = truth["body_outline_px"]
+    start = c.with_values({"camera.ccd_rotation_deg": [0.0, c.camera.ccd_rotation_deg[1], c.camera.ccd_rotation_deg[2]],
+                           "robot.center_offset_mm": [0.0, 0.0]})
+    top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    a, err = autocal.alpha_from_body(start, outline, top_below_pinhole_mm=top)
+    assert abs(a - c.camera.ccd_rotation_deg[0]) < 0.05
+    s2 = start.with_values({"camera.ccd_rotation_deg": [a, c.camera.ccd_rotation_deg[1], c.camera.ccd_rotation_deg[2]]})
+    bp = autocal.body_on_plane(s2, outline, top_below_pinhole_mm=top)
+    assert abs(bp["cx"] - c.robot.center_offset_mm[0]) < 0.5
+    assert abs(bp["cy"] - c.robot.center_offset_mm[1]) < 0.5
+    assert abs(bp["radius_mm"] - 250.0) < 0.5
+
+
+def test_front_direction_on_the_true_plane(knocked_frame):
+    """The notch's bottom edge, traced onto the robot-top plane with the true
+    calibration, points along the robot's +x axis: the front measurement
+    that alpha comes from (the half-crossings' midpoint it used before was
+    0.5 to 1.4 degrees off on knocked robots)."""
+    c, img, truth = knocked_frame
+    feats = autocal.find_features(img, calib_mod.reference())
+    top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    bp = autocal.body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm=top)
+    assert abs((bp["front_deg"] + 180.0) % 360.0 - 180.0) < 0.35
+    assert abs(bp["front_mm"] - 160.0) < 2.0      # the knocked scene's notch: 250 - 90 mm
+
+
+def test_full_automatic_mode_on_a_knocked_robot(knocked_frame):
+    c, img, truth = knocked_frame
+    res = autocal.calibrate(img, calib_mod.reference(), compute_map=True)
+    d = autocal.features_dict(res.features, res.parameters)
+    assert np.hypot(*(np.array(d["lens"]["center_px"]) - truth["lens_center_px"])) < 0.5
+    assert abs((d["body"]["heading_deg"] - truth["heading_deg"] + 180) % 360 - 180) < 0.5
+    got = np.sort([p["angle_deg"] for p in d["posts"]])
+    assert np.max(np.abs((got - np.sort(truth["post_angles_deg"]) + 180) % 360 - 180)) < 0.5
+    # parameters the image gives, against the truth
+    assert abs(res.calib.camera.ccd_offset_mm[0] - c.camera.ccd_offset_mm[0]) < 0.01
+    assert abs(res.calib.camera.ccd_offset_mm[1] - c.camera.ccd_offset_mm[1]) < 0.01
+    assert abs(res.calib.camera.ccd_rotation_deg[0] - c.camera.ccd_rotation_deg[0]) < 1.0
+    # every key the image gives says which feature gave it
+    assert {"mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "robot.center_offset_mm[0]"} <= set(res.parameters.values)
+    # the map: ground distances against the true map, within 2 m (the focal
+    # length and hmf are not in the image, so a few per cent remain)
+    dm = res.dmap
+    ok = (dm.status == 0) & (truth["status"] == 0)
+    rt = np.hypot(truth["x_mm"], truth["y_mm"])
+    sel = ok & (rt > 800) & (rt < 2000)
+    err = np.hypot(dm.x_mm - truth["x_mm"], dm.y_mm - truth["y_mm"])[sel] / rt[sel]
+    assert np.median(err) < 0.08
+    # the mask removes the masked labels
+    assert (res.mask[truth["mask"] == 0] == 0).mean() > 0.97
+
+
+def test_report_is_self_contained_html(tmp_path):
+    from catamap.report.html import Report
+
+    rep = Report("a <b> & c")
+    rep.section("s").paragraph("x < y").table(["k", "v"], [["a", 1.5], ["b", 2]])
+    img = np.zeros((8, 10, 3), np.uint8)
+    img[2:4, 3:6] = (255, 0, 0)
+    rep.image(img, "red")
+    html = rep.to_html()
+    assert "a &lt;b&gt; &amp; c" in html and "x &lt; y" in html
+    m = re.search(r'src="data:image/png;base64,([^"]+)"', html)
+    import cv2
+
+    dec = cv2.imdecode(np.frombuffer(base64.b64decode(m.group(1)), np.uint8), cv2.IMREAD_COLOR)
+    assert dec.shape == (8, 10, 3) and tuple(dec[3, 4]) == (0, 0, 255)  # BGR
+    rep.write(tmp_path / "r.html")
+    assert (tmp_path / "r.html").read_text().startswith("<!DOCTYPE html>")
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "catamap", *map(str, args)], cwd=cwd, capture_output=True, text=True)
+
+
+def test_calibrate_command(tmp_path, knocked_frame):
+    from catamap.maps.distance_map import load_map
+    from catamap.util.fileio import write_png
+
+    c, img, truth = knocked_frame
+    write_png(tmp_path / "frame.png", img)
+    r = _cli("calibrate", "frame.png", "-o", "out.yaml", "--map", "map.npz", "--report", "rep.html",
+             "--features", "f.json", "--mask", "m.png", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = calib_mod.load(tmp_path / "out.yaml")
+    assert abs(out.camera.ccd_offset_mm[0] - c.camera.ccd_offset_mm[0]) < 0.01
+    assert "autocal" in out.extra and "mirror.apex_height_mm" in out.extra["autocal"]["keys"]
+    # keys the image cannot give are the base's
+    assert out.ground.mirror_height_mm == 680.0 and out.camera.focal_mm == 4.56
+    dm = load_map(tmp_path / "map.npz")
+    assert dm.shape == (480, 640) and (dm.status == 3).any()
+    html = (tmp_path / "rep.html").read_text()
+    assert html.count("data:image/png;base64,") >= 2 and "mirror.apex_height_mm" in html
+
+
+def test_calibrate_bad_input_writes_nothing(tmp_path):
+    from catamap.util.fileio import write_png
+
+    write_png(tmp_path / "blank.png", np.full((480, 640, 3), 90, np.uint8))
+    write_png(tmp_path / "small.png", np.full((464, 482, 3), 90, np.uint8))
+    (tmp_path / "cut.png").write_bytes((tmp_path / "blank.png").read_bytes()[:300])
+    for name, msg in (("blank.png", "no mirror"), ("small.png", "expects 640 x 480"), ("cut.png", "truncated")):
+        r = _cli("calibrate", name, "-o", "out.yaml", "--map", "map.npz", "--report", "r.html", cwd=tmp_path)
+        assert r.returncode == 2 and msg in r.stderr, (name, r.stderr)
+        assert not any((tmp_path / f).exists() for f in ("out.yaml", "map.npz", "r.html"))
+
+
+def test_field_option_without_selfcal(tmp_path, monkeypatch):
+    """With no catamap.selfcal, --field is a clear error; with it, refine is called."""
+    import builtins
+    import importlib
+
+    from catamap.cli import CommandError
+    from catamap.commands import features as cmd
+
+    real_import = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name == "catamap.calibrate.selfcal" or (name == "catamap" and a and a[2] and "selfcal" in a[2]):
+            raise ModuleNotFoundError("No module named 'catamap.calibrate.selfcal'", name="catamap.calibrate.selfcal")
+        return real_import(name, *a, **k)
+
+    import types
+
+    args = types.SimpleNamespace(top_below_pinhole_mm=250.0, base=None, image=str(tmp_path / "x.png"),
+                                 field="msl2023", output=str(tmp_path / "o.yaml"), map=None, report=None,
+                                 features=None, mask=None, more_images=[], lens_calibrated=False)
+    from catamap.util.fileio import write_png
+
+    write_png(tmp_path / "x.png", np.full((480, 640, 3), 90, np.uint8))
+    monkeypatch.setattr(builtins, "__import__", fake)
+    with pytest.raises(CommandError, match="field-line fit not available yet"):
+        cmd.cmd_calibrate(args)
+    assert not (tmp_path / "o.yaml").exists()
+    importlib.invalidate_caches()

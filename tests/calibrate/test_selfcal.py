@@ -1,0 +1,299 @@
+"""Self-calibration from the field image, floor points, rings and drift,
+against the renderer's truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from catamap.model import calibration as calib_mod
+from catamap.calibrate import selfcal
+from catamap.model import trace
+from catamap.cli import main
+from catamap.synth.field import field_from_robot, load_field
+from catamap.detect.lines import detect_line_pixels
+
+
+@pytest.fixture(scope="module")
+def knocked_frame():
+    from catamap.synth import render
+
+    scene = render.load_scene("knocked")
+    true = render.resolve_calibration(scene.calibration) if getattr(scene, "calibration", None) else None
+    from catamap.model.presets import knocked_preset
+
+    true = true or knocked_preset()
+    img, truth = render.render(true, scene)
+    return img, truth, true
+
+
+def test_line_pixels_lie_on_the_field_lines(knocked_frame):
+    img, truth, true = knocked_frame
+    lp = detect_line_pixels(img, truth["mask"])
+    assert len(lp) > 1000
+    x, y, st = trace.ground_from_pixel(true, lp.u_px, lp.v_px)
+    X, Y = field_from_robot(truth["pose"], x, y)
+    d = load_field(str(truth["field_name"])).distance_to_lines(X, Y)
+    r = np.hypot(x, y)
+    near = (st == 0) & (r < 4000)
+    # sub-pixel centres: the median mapped point is within a few mm of the
+    # line centre, and almost none is off the line
+    assert np.median(d[near]) < 10.0
+    assert np.mean(d[near] < 62.5) > 0.97
+
+
+def test_ridge_offset_puts_a_wide_line_back_on_its_centre():
+    """Physics of a wide line's image: a 125 mm line across the ray at
+    1.5 m images with edges at P(r - w/2) and P(r + w/2); the detector finds
+    their image midpoint, which maps nearer the robot than r.  The ridge
+    offset moves it back to the line's centre."""
+    from catamap.detect.lines import LinePixels, ridge_offsets_mm
+
+    c = calib_mod.reference()
+    w = 125.0
+    phis = np.radians([0.0, 35.0, 100.0, 210.0])
+    out = []
+    for r in (1000.0, 1500.0, 2500.0):
+        xs = np.concatenate([(r - w / 2) * np.cos(phis), (r + w / 2) * np.cos(phis)])
+        ys = np.concatenate([(r - w / 2) * np.sin(phis), (r + w / 2) * np.sin(phis)])
+        u, v, st = trace.pixel_from_ground(c, xs, ys)
+        assert (st == 0).all()
+        n = phis.size
+        mu, mv = 0.5 * (u[:n] + u[n:]), 0.5 * (v[:n] + v[n:])
+        nrm = np.c_[u[n:] - u[:n], v[n:] - v[:n]]
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        lp = LinePixels(mu, mv, np.ones(n), np.ones(n), nrm, np.ones(n))
+        x, y, _ = trace.ground_from_pixel(c, mu, mv)
+        dx, dy = ridge_offsets_mm(c, lp, w)
+        before = np.hypot(x, y) - r
+        after = np.hypot(x + dx, y + dy) - r
+        assert np.all(before < -0.5)                 # the midpoint maps too near
+        assert np.all(np.abs(after) < 0.1 * np.abs(before)), (r, before, after)
+        out.append(after)
+    assert np.max(np.abs(out)) < 0.2
+
+
+def test_heading_modulo_90_and_pose_search_with_the_true_calibration(knocked_frame):
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    lp = detect_line_pixels(img, truth["mask"])
+    h, strength = selfcal.heading_modulo_90(true, lp)
+    assert abs(math.remainder(h - truth["pose"][2], math.pi / 2)) < math.radians(1.5)
+    cands = selfcal.search_pose(true, lp, field)
+    best = cands[0][0]
+    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    assert min(math.hypot(best[0] - q[0], best[1] - q[1]) for q in equiv) < 400
+
+
+def test_full_chain_from_the_image_alone_beats_the_resolution(knocked_frame):
+    """Features, parameters, line pixels, pose search and the fit, from the
+    knocked robot's frame alone; then the map error against the true map."""
+    from catamap.calibrate import autocal
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    result = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field)
+    est = result.calib
+    fit = selfcal.refine.last
+    # the pose is the true one or its symmetric twin
+    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    p = fit.poses[0]
+    assert min(math.hypot(p[0] - q[0], p[1] - q[1]) for q in equiv) < 60
+    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for row in rows:
+        assert row["count"] > 100
+        # below half the resolution everywhere (issue 7's target; the bench
+        # reports it on more frames)
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+    # and far better than the automatic mode alone
+    auto = selfcal.map_error_by_distance(result.features and autocal.parameters_from_features(
+        calib_mod.reference(), result.features)[1], truth["x_mm"], truth["y_mm"], truth["status"])
+    assert rows[1]["median_mm"] < 0.5 * auto[1]["median_mm"]
+    assert "field_fit" in est.extra
+
+
+def test_floor_points_check_and_fit(tmp_path, capsys, knocked_frame):
+    _, _, true = knocked_frame
+    rng = np.random.default_rng(2)
+    r = rng.uniform(500, 4500, 40)
+    a = rng.uniform(-np.pi, np.pi, 40)
+    u, v, st = trace.pixel_from_ground(true, r * np.cos(a), r * np.sin(a))
+    ok = st == 0
+    pts = np.c_[u[ok] + rng.normal(0, 0.2, ok.sum()), v[ok] + rng.normal(0, 0.2, ok.sum()),
+                (r * np.cos(a))[ok], (r * np.sin(a))[ok]]
+    path = tmp_path / "points.csv"
+    path.write_text("u,v,x_mm,y_mm\n" + "\n".join(",".join(f"{x:.3f}" for x in row) for row in pts))
+    ref = calib_mod.reference()
+    before = selfcal.check_points(ref, selfcal.read_points(path))
+    out = selfcal.fit_points(ref, selfcal.read_points(path))
+    after = selfcal.check_points(out["calib"], selfcal.read_points(path))
+    assert np.median(before["error_mm"]) > 100
+    assert np.median(after["error_mm"]) < 15
+    # every point within twice the resolution, the chapter's criterion
+    assert all(row["within_2_resolution"] == 1.0 for row in after["table"])
+    ref.save(tmp_path / "ref.yaml")
+    assert main(["check", str(tmp_path / "ref.yaml"), str(path)]) == 0
+    assert "median mm" in capsys.readouterr().out
+    assert main(["fit-points", str(tmp_path / "ref.yaml"), str(path), "-o", str(tmp_path / "fit.yaml")]) == 0
+    assert calib_mod.load(tmp_path / "fit.yaml").ground.tilt_deg != (0.0, 0.0)
+
+
+def test_points_file_errors(tmp_path):
+    from catamap.util.fileio import InputError
+
+    p = tmp_path / "p.csv"
+    p.write_text("u,v,x_mm,y_mm\n1,2,3\n")
+    with pytest.raises(InputError, match="line 2.*four"):
+        selfcal.read_points(p)
+    p.write_text("1,2,3,nan\n")
+    with pytest.raises(InputError, match="line 1"):
+        selfcal.read_points(p)
+    p.write_text("# nothing\n")
+    with pytest.raises(InputError, match="no points"):
+        selfcal.read_points(p)
+
+
+def test_rings_field_is_circles():
+    f = selfcal.rings_field([1000, 2000])
+    assert f.distance_to_lines(1500.0, 0.0) == pytest.approx(500.0)
+    assert f.distance_to_lines(0.0, -2000.0) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, knocked_frame):
+    from catamap.synth import render
+    from catamap.util.fileio import write_png
+
+    img, truth, true = knocked_frame
+    scene2 = render.load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0})
+    img2, _ = render.render(true, scene2)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    write_png(a, img)
+    write_png(b, img2)
+    out = tmp_path / "joint.yaml"
+    assert main(["calibrate", str(a), str(b), "--field", "msl2023", "-o", str(out)]) == 0
+    est = calib_mod.load(out)
+    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for row in rows:
+        assert row["median_mm"] < row["resolution_mm_per_px"], row
+    assert len(selfcal.refine.last.poses) == 2
+    # one frame alone without --field cannot be several
+    assert main(["calibrate", str(a), str(b), "-o", str(tmp_path / "x.yaml")]) == 2
+    assert "give --field" in capsys.readouterr().err
+
+
+RING_MAT = """field: 1
+name: ring-mat
+length_mm: 12000
+width_mm: 12000
+line_width_mm: 125
+border_mm: 500
+circles:
+  - {center_mm: [0, 0], outer_radius_mm: 1062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 1562.5}
+  - {center_mm: [0, 0], outer_radius_mm: 2062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 3062.5}
+  - {center_mm: [0, 0], outer_radius_mm: 4062.5}
+"""
+
+
+def test_ring_mat_calibration(tmp_path, capsys, knocked_frame):
+    """A mat of rings at 1, 1.5, 2, 3, 4 m (centre lines) rendered around
+    the knocked robot, 80 mm off its centre: `catamap rings` from the
+    reference calibration."""
+    from catamap.synth import render
+    from catamap.util.fileio import write_png
+
+    _, _, true = knocked_frame
+    (tmp_path / "mat.yaml").write_text(RING_MAT)
+    scene = render.load_scene("knocked").replace(field=str(tmp_path / "mat.yaml"),
+                                                 **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
+    img, truth = render.render(true, scene)
+    write_png(tmp_path / "mat.png", img)
+    calib_mod.reference().save(tmp_path / "ref.yaml")
+    out = tmp_path / "rings.yaml"
+    assert main(["rings", str(tmp_path / "mat.png"), str(tmp_path / "ref.yaml"),
+                 "--radii-mm", "1000,1500,2000,3000,4000", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "from the rings' centre" in text
+    est = calib_mod.load(out)
+    before = selfcal.map_error_by_distance(calib_mod.reference(), truth["x_mm"], truth["y_mm"], truth["status"])
+    after = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    for b, a in zip(before, after):
+        assert a["median_mm"] < 0.25 * b["median_mm"], (b, a)
+        assert a["median_mm"] < 1.5 * a["resolution_mm_per_px"], a
+
+
+def test_drift_tells_a_knock_from_a_held_calibration(knocked_frame):
+    from catamap.calibrate import autocal
+    from catamap.detect.features import find_features
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    feats = find_features(img, true)
+    mask = selfcal._mask_from(feats, true)
+    held = selfcal.drift(true, [img], [mask], field)
+    assert not held["moved"]
+    assert held["map_shift_mm"][1000] < 10
+    # the same frame against the calibration it had before the knock
+    before = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": true.get("camera.ccd_rotation_deg[0]")})
+    moved = selfcal.drift(before, [img], [selfcal._mask_from(find_features(img, before), before)], field)
+    assert moved["moved"]
+    assert moved["residual_before_px"][0] > 2 * moved["residual_after_px"][0]
+    assert moved["map_shift_mm"][1000] > 50
+    del autocal
+
+
+def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
+    """The lens calibrated first (its focal length and radial correction in
+    the base, here off by the lens calibration's worst measured errors): the
+    field fit holds them, and the map meets half the resolution in median
+    and 95th percentile."""
+    from catamap.calibrate import autocal
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    k = list(true.lens.radial_correction)
+    k[3] += 6.5e-5 / 0.5 ** 3
+    base = calib_mod.reference().with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012,
+                                              "lens.radial_correction": k})
+    res = autocal.calibrate(img, base, compute_map=False, field_model=field, hold_lens=True)
+    assert res.calib.camera.focal_mm == base.camera.focal_mm
+    assert list(res.calib.lens.radial_correction) == k
+    held = {h["key"] for h in selfcal.refine.last.held}
+    assert set(selfcal.LENS_KEYS) <= held
+    for row in selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"]):
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+        assert row["p95_mm"] < 0.5 * row["resolution_mm_per_px"], row
+    # the flag needs the field and the base it holds
+    from catamap.util.fileio import write_png
+
+    write_png(tmp_path / "f.png", img)
+    out = tmp_path / "never.yaml"
+    assert main(["calibrate", str(tmp_path / "f.png"), "--lens-calibrated", "-o", str(out)]) != 0
+    assert not out.exists()
+
+
+def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
+    """A robot whose top is 200 mm below the pinhole (not the default 250):
+    the spin and centre re-derived after the field fit use the plane the
+    caller gave, as the automatic mode did."""
+    from catamap.calibrate import autocal
+    from catamap.synth import render
+
+    _, _, true = knocked_frame
+    scene = render.load_scene("knocked").replace(**{"robot.top_height_mm": 370.0})
+    img, truth = render.render(true, scene)
+    top = true.ground.mirror_height_mm - true.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    field = load_field(str(truth["field_name"]))
+    errs = {}
+    for t in (top, autocal.TOP_BELOW_PINHOLE_MM):
+        res = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field,
+                                top_below_pinhole_mm=t)
+        # the robot centre comes from the outline on that plane: a wrong
+        # height scales its offset from the mirror axis
+        errs[t] = (math.hypot(*(np.subtract(res.calib.robot.center_offset_mm, true.robot.center_offset_mm))),
+                   selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"])[0])
+    centre_err, row = errs[top]
+    assert centre_err < 1.0, errs
+    assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+    assert centre_err < errs[autocal.TOP_BELOW_PINHOLE_MM][0], errs

@@ -1,0 +1,90 @@
+"""The commands, as a user runs them."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.cli import main
+
+
+def run(capsys, *args):
+    rc = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.fixture()
+def calib_file(ref, tmp_path):
+    p = tmp_path / "c.yaml"
+    ref.with_values({"camera.ccd_offset_mm": [0.05, -0.03], "ground.tilt_deg": [0.5, 0.2]}).save(p)
+    return p
+
+
+def test_trace_json_matches_the_library(capsys, calib_file):
+    rc, out, _ = run(capsys, "trace", calib_file, 100, 200, 320.5, 10.25, 0, 0, "--json")
+    assert rc == 0
+    rows = [json.loads(line) for line in out.splitlines()]
+    c = calib_mod.load(calib_file)
+    x, y, st = trace.ground_from_pixel(c, [100, 320.5, 0], [200, 10.25, 0])
+    assert [r["status"] for r in rows] == list(st)
+    assert rows[0]["x_mm"] == pytest.approx(x[0], rel=1e-12) and rows[0]["y_mm"] == pytest.approx(y[0], rel=1e-12)
+    assert rows[0]["r_mm"] == pytest.approx(np.hypot(x[0], y[0]))
+    assert set(rows[0]) == {"u", "v", "x_mm", "y_mm", "r_mm", "phi_rad", "status"}
+    assert rows[2]["x_mm"] is None and rows[2]["status"] == 1
+
+
+def test_project_json_inverts_trace(capsys, calib_file):
+    rc, out, _ = run(capsys, "project", calib_file, 1500, -700, "--json")
+    row = json.loads(out)
+    rc, out, _ = run(capsys, "trace", calib_file, row["u"], row["v"], "--json")
+    back = json.loads(out)
+    assert back["x_mm"] == pytest.approx(1500, abs=1e-6) and back["y_mm"] == pytest.approx(-700, abs=1e-6)
+
+
+def test_map_info_and_outputs(capsys, calib_file, tmp_path):
+    out_npz = tmp_path / "sub" / "m.npz"
+    rc, out, _ = run(capsys, "map", calib_file, "-o", out_npz, "--lut", tmp_path / "m.bin",
+                     "--preview", tmp_path / "m.png", "--max-range-mm", 4000)
+    assert rc == 0 and out_npz.exists() and (tmp_path / "m.bin").exists() and (tmp_path / "m.png").exists()
+    rc, out, _ = run(capsys, "info", out_npz)
+    assert "size: 640 x 480 px" in out and "status 4 (beyond the maximum range)" in out
+    assert "1 m:" in out
+
+
+def test_bad_calibration_is_a_clear_error_and_writes_nothing(capsys, ref, tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text(ref.to_yaml().replace("focal_mm: 4.56", "focal_mm: .nan"))
+    out = tmp_path / "m.npz"
+    rc, _, err = run(capsys, "map", p, "-o", out)
+    assert rc == 2
+    assert str(p) in err and "camera.focal_mm" in err and "finite" in err
+    assert not out.exists()
+    rc, _, err = run(capsys, "trace", p, 1, 2, 3)
+    assert rc == 2
+
+
+def test_failed_write_keeps_the_old_file(capsys, calib_file, tmp_path):
+    target = tmp_path / "m.npz"
+    target.write_bytes(b"precious")
+    rc, _, err = run(capsys, "map", calib_file, "-o", target, "--mask", tmp_path / "missing.png")
+    assert rc == 2 and "missing.png" in err
+    assert target.read_bytes() == b"precious"
+
+
+def test_analyse_prints_measured_and_claimed_figures(capsys):
+    rc, out, _ = run(capsys, "analyse")
+    assert rc == 0
+    assert "radial resolution" in out and "chapter claim" in out
+    assert "hmf +10 mm" in out and "1.44" in out   # MODEL.md: about 1.4 % for 10 mm
+    assert "273." in out                          # rim radius in px
+    assert "33.66 mm from the mirror's outer focus" in out
+
+
+def test_console_entry_point_runs():
+    r = subprocess.run([sys.executable, "-m", "catamap", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "trace" in r.stdout and "map" in r.stdout
