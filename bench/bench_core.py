@@ -1,11 +1,11 @@
 """Core benchmarks: the distance map and the forward projection."""
 
 import numpy as np
-
 from baseline_numpy import map_numpy, pixel_from_ground_numpy
+
+from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
-from catamap.maps.distance_map import compute_map
 
 REF = calib_mod.reference()
 BIG = REF.with_values({"camera.image_size_px": [2048, 1536],

@@ -16,10 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from catamap.calibrate import autocal
-from catamap.model import calibration as calib_mod
 from catamap.detect import features as F
-from catamap.synth import render
 from catamap.maps.distance_map import compute_map
+from catamap.model import calibration as calib_mod
+from catamap.synth import render
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
 CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}

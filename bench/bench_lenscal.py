@@ -11,9 +11,9 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from catamap.calibrate import lens as lc
 from catamap.model import calibration as calib_mod
 from catamap.synth import chessboard as cb
-from catamap.calibrate import lens as lc
 
 SPEC = cb.BoardSpec(8, 5, 2.5)
 

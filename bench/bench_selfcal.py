@@ -20,12 +20,11 @@ import time
 
 import numpy as np
 
-from catamap.calibrate import autocal
+from catamap.calibrate import autocal, selfcal
 from catamap.model import calibration as calib_mod
-from catamap.synth import render
-from catamap.calibrate import selfcal
-from catamap.synth.field import load_field
 from catamap.model.presets import knocked_preset, random_knock
+from catamap.synth import render
+from catamap.synth.field import load_field
 
 N_RANDOM = int(os.environ.get("CATAMAP_BENCH_KNOCKS", "4"))
 SCENE = render.load_scene("knocked")

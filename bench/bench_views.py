@@ -27,10 +27,10 @@ import itertools
 import cv2
 import numpy as np
 
-from catamap.model import presets as knock
-from catamap.model import trace
 from catamap import views
 from catamap.maps.distance_map import compute_map
+from catamap.model import presets as knock
+from catamap.model import trace
 
 MM, EXTENT = 10.0, 6000.0
 BASE = knock.knocked_preset()

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from catamap.calibrate import selfcal
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-from catamap.calibrate import selfcal
 from catamap.model import trace
 from catamap.synth.field import Field, field_from_robot
 

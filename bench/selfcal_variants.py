@@ -25,17 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from catamap.calibrate import autocal
-from catamap.model import calibration as calib_mod
-from catamap.synth import render
+from catamap.calibrate import autocal, selfcal
 from catamap.calibrate import rings as ringmat
-from catamap.calibrate import selfcal
-from catamap.model import trace
 from catamap.cli import main as cli
 from catamap.detect.features import find_features
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.model.presets import knocked_preset
+from catamap.synth import render
 from catamap.synth.field import field_from_robot, load_field
 from catamap.util.fileio import write_png
-from catamap.model.presets import knocked_preset
 
 RADII_MM = (1000, 2000, 3000, 5000)
 

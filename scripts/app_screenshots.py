@@ -29,7 +29,6 @@ import tempfile
 from pathlib import Path
 
 import cv2
-import numpy as np
 
 CHROMIUM = "/usr/bin/chromium"
 LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -139,9 +138,9 @@ def main(argv=None) -> int:
         print(f"{CHROMIUM} is missing: apt-get install chromium", file=sys.stderr)
         return 2
 
+    from catamap.app.server import App, address, start_in_thread
     from catamap.model import calibration as calib_mod
     from catamap.synth import render
-    from catamap.app.server import App, address, start_in_thread
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,8 +26,8 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT))
 
 from catamap.calibrate import autocal  # noqa: E402
-from catamap.model import calibration as calib_mod
 from catamap.detect import features as F
+from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image, write_png  # noqa: E402
 
 

@@ -25,9 +25,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from catamap.calibrate import lens as lc
 from catamap.model import calibration as calib_mod
 from catamap.synth import chessboard as cb
-from catamap.calibrate import lens as lc
 from catamap.util.fileio import write_png
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"

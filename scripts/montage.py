@@ -26,11 +26,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from catamap.util.fileio import read_image, write_bytes_atomic  # noqa: E402
+from catamap.model.trace import ground_from_pixel  # noqa: E402
 from catamap.synth.field import field_from_robot, load_field  # noqa: E402
 from catamap.synth.render import render, resolve_calibration  # noqa: E402
-from catamap.model.trace import ground_from_pixel  # noqa: E402
 from catamap.synth.scene import load_scene  # noqa: E402
+from catamap.util.fileio import read_image, write_bytes_atomic  # noqa: E402
 
 TILE_H = 185
 RENDERED = ("reference", "knocked", "lab", "poor-light")

@@ -29,10 +29,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from catamap import views
 from catamap.model import calibration as calib_mod  # noqa: E402
 from catamap.model import presets as knock  # noqa: E402
 from catamap.synth import render
-from catamap import views
 from catamap.synth.field import load_field  # noqa: E402
 from catamap.util.fileio import write_bytes_atomic  # noqa: E402
 

@@ -217,7 +217,7 @@ class Engine:
     def __init__(self, calib, image=None, image_name="image"):
         self.modules = module_status()
         self.start_calib = calib
-        self.images: "OrderedDict[str, dict]" = OrderedDict()
+        self.images: OrderedDict[str, dict] = OrderedDict()
         self.images_lock = threading.Lock()
         self.views = _LRU(6)
         self.features_cache = _LRU(8)

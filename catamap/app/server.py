@@ -47,14 +47,13 @@ import struct
 import tempfile
 import threading
 import urllib.parse
-from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-from catamap.model import calibration as calib_mod
-from catamap.util.fileio import InputError, write_bytes_atomic, write_text_atomic
 from catamap.app import params as params_mod
 from catamap.app.engine import MAX_UPLOAD_BYTES, Engine
+from catamap.model import calibration as calib_mod
+from catamap.util.fileio import InputError, write_bytes_atomic, write_text_atomic
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MAX_JSON_BYTES = 4 * 1024 * 1024

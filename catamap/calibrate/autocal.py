@@ -46,9 +46,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from catamap.detect.features import Features, find_features, half_crossings, image_angle_deg, mask_from_features
 from catamap.maps import analysis
 from catamap.model import trace
-from catamap.detect.features import Features, find_features, half_crossings, image_angle_deg, mask_from_features
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -590,8 +590,8 @@ def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, 
     """The HTML report of the full automatic mode: overlay, features,
     parameters (base -> found, and from which feature), constraints,
     the map's figures and the timings."""
-    from catamap.maps.distance_map import preview_rgb
     from catamap.detect.features import overlay
+    from catamap.maps.distance_map import preview_rgb
     from catamap.report.html import Report
 
     feats = result.features

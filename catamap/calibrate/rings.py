@@ -37,9 +37,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks
 
+from catamap.calibrate import selfcal
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-from catamap.calibrate import selfcal
 from catamap.model import trace
 from catamap.synth.field import field_from_robot
 

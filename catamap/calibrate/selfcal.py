@@ -51,17 +51,18 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 
 import numba as nb
 import numpy as np
 from scipy.optimize import least_squares
 
+from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
 from catamap.maps import analysis
 from catamap.model import trace
-from catamap.util.jit import pjit, threads_for
 from catamap.synth.field import Field, field_from_robot
-from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
+from catamap.util.jit import pjit, threads_for
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("camera.focal_mm", 0.3, "mm"),      # MODEL.md's knock range is +-0.3

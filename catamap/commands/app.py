@@ -23,9 +23,9 @@ def register(sub) -> None:
 
 
 def cmd_app(args) -> int:
+    from catamap.app.server import App, address, make_server
     from catamap.cli import CommandError
     from catamap.util.fileio import read_image
-    from catamap.app.server import App, address, make_server
 
     if not 0 <= args.port <= 65535:
         raise CommandError(f"--port: expected 0..65535, got {args.port}")

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from catamap.maps import analysis
-from catamap.model import calibration as calib_mod
-from catamap.model import trace
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
 from catamap.maps.export import write_lut
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
 from catamap.util.fileio import write_png, write_text_atomic
 
 
@@ -156,9 +156,8 @@ def cmd_demo(args):
              analysis.report(calib), ""]
     # 2. a knocked robot: render its frame, calibrate from the frame alone
     try:
-        from catamap.calibrate import autocal
+        from catamap.calibrate import autocal, selfcal
         from catamap.synth import render
-        from catamap.calibrate import selfcal
         from catamap.synth.field import load_field
     except ImportError as exc:  # a part not built yet
         lines.append(f"(the knocked-robot part needs {exc.name}, not available)")

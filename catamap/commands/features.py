@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from catamap.calibrate import autocal
-from catamap.model import calibration as calib_mod
 from catamap.detect.features import NoMirrorError, find_features, mask_from_features, overlay
+from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 

@@ -7,9 +7,9 @@ from __future__ import annotations
 import json
 import time
 
+from catamap.calibrate import lens as lenscal
 from catamap.model import calibration as calib_mod
 from catamap.synth import chessboard
-from catamap.calibrate import lens as lenscal
 
 
 def register(sub) -> None:

@@ -7,8 +7,8 @@ import time
 
 from catamap.synth import render as render_mod
 from catamap.synth.field import load_field
-from catamap.util.fileio import write_png
 from catamap.synth.scene import load_scene
+from catamap.util.fileio import write_png
 
 
 def register(sub) -> None:

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from catamap.model import calibration as calib_mod
 from catamap.calibrate import selfcal
+from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image, write_text_atomic
 
 
@@ -122,9 +122,9 @@ def cmd_rings(args):
 
 
 def _rings_unknown_mirror(args, radii):
+    from catamap.calibrate import rings as ringmat
     from catamap.cli import CommandError
     from catamap.detect.features import NoMirrorError, find_features
-    from catamap.calibrate import rings as ringmat
 
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from catamap.model import calibration as calib_mod
 from catamap import views
+from catamap.model import calibration as calib_mod
 from catamap.util.fileio import InputError, read_image, write_png, write_with
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")

@@ -44,7 +44,7 @@ class LinePixels:
     def __len__(self) -> int:
         return int(self.u_px.size)
 
-    def subset(self, idx) -> "LinePixels":
+    def subset(self, idx) -> LinePixels:
         return LinePixels(self.u_px[idx], self.v_px[idx], self.strength[idx], self.sigma_px[idx],
                           self.normal[idx], self.confidence[idx])
 

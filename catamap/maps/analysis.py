@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from catamap.model import trace
 from catamap.maps.distance_map import DistanceMap, compute_map
+from catamap.model import trace
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 

@@ -17,11 +17,10 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from catamap.util.jit import jit, pjit
-
 from catamap.model import calibration as calib_mod
-from catamap.util.fileio import InputError, write_with
 from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, geometry
+from catamap.util.fileio import InputError, write_with
+from catamap.util.jit import jit, pjit
 
 MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
 

@@ -124,7 +124,7 @@ class Calibration:
             value = getattr(sec, name)
         return value if index is None else value[index]
 
-    def with_values(self, values: dict[str, Any], validate: bool = True) -> "Calibration":
+    def with_values(self, values: dict[str, Any], validate: bool = True) -> Calibration:
         """A copy with the given dotted keys replaced (``"camera.focal_mm"``,
         ``"ground.tilt_deg[1]"``).  Validated like a file unless
         ``validate=False``, the fast path for fitting loops (~20 us instead
@@ -144,7 +144,7 @@ class Calibration:
                 doc[section][name] = seq
         return from_dict(doc, self.source)
 
-    def _replaced(self, values: dict[str, Any]) -> "Calibration":
+    def _replaced(self, values: dict[str, Any]) -> Calibration:
         changes: dict[str, dict[str, Any]] = {}
         for key, value in values.items():
             section, name, index = _split_key(key)

@@ -27,11 +27,10 @@ import math
 import numba as nb
 import numpy as np
 
-from catamap.util.jit import jit, pjit, threads_for
-
 from catamap.model import lens as lens_mod
 from catamap.model import mirror as mirror_mod
 from catamap.model.sensor import ccd_rotation, rot_x, rot_z
+from catamap.util.jit import jit, pjit, threads_for
 
 VALID, MISS, HORIZON, MASKED, RANGE, OUTSIDE = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = {VALID: "valid", MISS: "misses the mirror", HORIZON: "at or above the horizon",

@@ -52,21 +52,21 @@ class Report:
         self.title = title
         self.parts: list[str] = [f"<h1>{html.escape(title)}</h1>"]
 
-    def section(self, title: str) -> "Report":
+    def section(self, title: str) -> Report:
         self.parts.append(f"<h2>{html.escape(title)}</h2>")
         return self
 
-    def paragraph(self, text: str, cls: str | None = None) -> "Report":
+    def paragraph(self, text: str, cls: str | None = None) -> Report:
         c = f' class="{cls}"' if cls else ""
         self.parts.append(f"<p{c}>{html.escape(text)}</p>")
         return self
 
-    def html(self, raw: str) -> "Report":
+    def html(self, raw: str) -> Report:
         """Raw HTML, not escaped (for sections other tools build)."""
         self.parts.append(raw)
         return self
 
-    def table(self, header, rows) -> "Report":
+    def table(self, header, rows) -> Report:
         out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"]
         for row in rows:
             cells = []
@@ -78,7 +78,7 @@ class Report:
         self.parts.append("\n".join(out))
         return self
 
-    def image(self, image, caption: str = "", width_px: int | None = None) -> "Report":
+    def image(self, image, caption: str = "", width_px: int | None = None) -> Report:
         """Embed a picture: a uint8 array or PNG bytes."""
         data = image if isinstance(image, (bytes, bytearray)) else png_bytes(image)
         b64 = base64.b64encode(bytes(data)).decode("ascii")

@@ -37,15 +37,16 @@ extends to +x (behind the +x goal line), ``post_mm`` the post thickness.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from pathlib import Path
 
 import numba as nb
 import numpy as np
 import yaml
 
-from catamap.util.jit import pjit
 from catamap.util.fileio import InputError
+from catamap.util.jit import pjit
 
 FORMAT_VERSION = 1
 BUILTIN_FIELDS = ("msl2023", "msl2008", "lab6x4", "cambada-lab")
@@ -181,7 +182,7 @@ class Field:
             d = np.minimum(d, np.hypot(x - cx, y - cy) - r)
         return d
 
-    def distance_table(self, cell_mm: float = 20.0, margin_mm: float = 2000.0) -> "DistanceTable":
+    def distance_table(self, cell_mm: float = 20.0, margin_mm: float = 2000.0) -> DistanceTable:
         """A precomputed grid of :meth:`distance_to_lines` over the field plus
         ``margin_mm`` on every side, for fast bilinear look-ups in fits."""
         hx = 0.5 * self.length_mm + margin_mm

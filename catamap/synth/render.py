@@ -34,19 +34,18 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
-import numba as nb
-
 from catamap.maps import analysis
-from catamap.model import trace
-from catamap.util.jit import jit, pjit
-from catamap.model import calibration as calib_mod
 from catamap.maps.distance_map import compute_map
-from catamap.synth.field import Field, load_field, robot_from_field
-from catamap.util.fileio import InputError, write_with
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
 from catamap.model.presets import knocked_preset
+from catamap.synth.field import Field, load_field, robot_from_field
 from catamap.synth.scene import PRESETS, Scene, SceneError, load_scene
+from catamap.util.fileio import InputError, write_with
+from catamap.util.jit import jit, pjit
 
 __all__ = ["render", "load_scene", "Scene", "save_truth", "load_truth", "resolve_calibration", "scene_calibration",
            "LABELS", "plate_calibration", "PRESETS"]

@@ -122,7 +122,7 @@ class Scene:
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
 
-    def replace(self, **changes) -> "Scene":
+    def replace(self, **changes) -> Scene:
         """A validated copy with top-level keys or ``section.key`` values replaced."""
         doc = self.to_dict()
         for k, v in changes.items():

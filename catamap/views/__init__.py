@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from catamap.maps.distance_map import compute_map
 from catamap.model import trace
 from catamap.util.jit import jit
-from catamap.maps.distance_map import compute_map
 
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
 

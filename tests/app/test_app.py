@@ -6,7 +6,6 @@ previous version and survive concurrent writers."""
 from __future__ import annotations
 
 import http.client
-import io
 import json
 import math
 import os
@@ -14,16 +13,15 @@ import struct
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from catamap.app import params as params_mod
+from catamap.app.server import App, RequestError, safe_path, start_in_thread
+from catamap.cli import build_parser
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
-from catamap.app import params as params_mod
-from catamap.app.server import App, address, safe_path, RequestError, start_in_thread
-from catamap.cli import build_parser
 from catamap.util.fileio import write_png
 
 W, H = 640, 480

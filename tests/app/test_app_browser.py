@@ -30,8 +30,8 @@ except ImportError:
     pytest.skip("playwright is missing (pip install playwright; no 'playwright install' needed)",
                 allow_module_level=True)
 
-from catamap.model import calibration as calib_mod  # noqa: E402
 from catamap.app.server import App, address, start_in_thread  # noqa: E402
+from catamap.model import calibration as calib_mod  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import SHARED_DATA
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
@@ -17,6 +16,7 @@ pytestmark = pytest.mark.skipif(not (REAL / "nubot-robot1-field-a.png").exists()
 
 def test_nubot_fit_beats_the_teams_calibration_on_their_own_pixels():
     import nubot_study as nubot
+
     from catamap.detect.features import find_features
     from catamap.util.fileio import read_image
 

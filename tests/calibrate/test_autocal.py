@@ -11,10 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from catamap.maps import analysis
 from catamap.calibrate import autocal
+from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-from catamap.detect.features import Features
 
 render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
 knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")

@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-from catamap.model import calibration as calib_mod
-from catamap.synth import chessboard as cb
-from catamap.model import lens as lens_mod
 from catamap.calibrate import lens as lc
 from catamap.cli import main
+from catamap.model import calibration as calib_mod
+from catamap.model import lens as lens_mod
+from catamap.synth import chessboard as cb
 
 SPEC = cb.BoardSpec(8, 5, 2.5)
 N_BOARDS = 12  # the measurement in docs/lens.md uses 15

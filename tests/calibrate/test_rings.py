@@ -3,13 +3,11 @@ a rendered mat with its truth, and the real cnc-msl carpet frame."""
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_DATA
 
 from catamap.calibrate import rings as ringmat
-from catamap.calibrate import selfcal
-from catamap.model import trace
 from catamap.cli import main
+from catamap.model import trace
 from catamap.synth.field import field_from_robot
 
 RADII = [1000, 1500, 2000, 2500, 3000, 4000, 5000]
@@ -19,9 +17,9 @@ MAT = "field: 1\nname: ring-mat\nlength_mm: 12000\nwidth_mm: 12000\nline_width_m
 
 @pytest.fixture(scope="module")
 def rendered_mat(tmp_path_factory):
-    from catamap.synth import render
     from catamap.detect.features import find_features
     from catamap.model.presets import knocked_preset
+    from catamap.synth import render
 
     d = tmp_path_factory.mktemp("mat")
     (d / "mat.yaml").write_text(MAT)

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from catamap.model import calibration as calib_mod
 from catamap.calibrate import selfcal
-from catamap.model import trace
 from catamap.cli import main
-from catamap.synth.field import field_from_robot, load_field
 from catamap.detect.lines import detect_line_pixels
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.synth.field import field_from_robot, load_field
 
 
 @pytest.fixture(scope="module")

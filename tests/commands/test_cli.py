@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
+from catamap.cli import main
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
-from catamap.cli import main
 
 
 def run(capsys, *args):

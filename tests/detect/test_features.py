@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from catamap.model import calibration as calib_mod
 from catamap.detect import features as F
+from catamap.model import calibration as calib_mod
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
 

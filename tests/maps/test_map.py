@@ -6,12 +6,12 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import REPO, knocked
 
 from catamap.maps import distance_map as dm
 from catamap.maps import export
 from catamap.model import trace
 from catamap.util.fileio import InputError, write_png
-from conftest import REPO, knocked
 
 
 @pytest.fixture(scope="module")

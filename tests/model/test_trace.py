@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
-
 import scalar_tracer
-from catamap.model import trace
-from catamap.maps.analysis import rim_in_image
 from conftest import knocked
+
+from catamap.maps.analysis import rim_in_image
+from catamap.model import trace
 
 
 def _grid(W, H, step=7):

@@ -5,7 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from catamap.synth.field import BUILTIN_FIELDS, FieldError, field_from_dict, field_from_robot, load_field, loads_field, robot_from_field
+from catamap.synth.field import (
+    BUILTIN_FIELDS,
+    FieldError,
+    field_from_dict,
+    field_from_robot,
+    load_field,
+    loads_field,
+    robot_from_field,
+)
 
 
 def small_field(**extra):

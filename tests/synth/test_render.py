@@ -3,17 +3,30 @@ image against the truth (lines bright where the truth puts them, posts and
 the mount dark, the lens white), determinism, scenes and the command."""
 
 import math
+
 import numpy as np
 import pytest
 
+from catamap.cli import main as cli_main
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.model import trace
-from catamap.cli import main as cli_main
 from catamap.synth.field import field_from_robot, load_field
-from catamap.synth.render import BODY, GOAL, LENS, MOUNT, POST, load_truth, plate_calibration, render, resolve_calibration, save_truth
+from catamap.synth.render import (
+    BODY,
+    GOAL,
+    LENS,
+    MOUNT,
+    POST,
+    load_truth,
+    plate_calibration,
+    render,
+    resolve_calibration,
+    save_truth,
+)
 from catamap.synth.scene import SceneError, load_scene, loads_scene
+
 
 def luminance(img):
     return img.astype(float) @ np.array([0.299, 0.587, 0.114])

@@ -19,11 +19,11 @@ import cv2
 import numpy as np
 import pytest
 
+from catamap import views
+from catamap.maps.analysis import fit_circle
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.model import trace
-from catamap import views
-from catamap.maps.analysis import fit_circle
 
 HALF_LINE = 62.5
 BG = (40, 110, 40)
@@ -433,7 +433,7 @@ def knocked_file(tmp_path_factory, knocked):
 
 
 def test_cli_birdseye_image_folder_video(tmp_path, knocked, knocked_file, lines_image):
-    from catamap.util.fileio import read_image, write_png
+    from catamap.util.fileio import write_png
 
     src = tmp_path / "cam.png"
     write_png(src, lines_image)
