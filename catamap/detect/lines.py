@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from catamap.model import trace
+
 SCALES_PX = (1.1, 2.0, 3.6)
 
 
@@ -44,7 +46,8 @@ class LinePixels:
     def __len__(self) -> int:
         return int(self.u_px.size)
 
-    def subset(self, idx) -> LinePixels:
+    def subset(self, idx: np.ndarray | slice) -> LinePixels:
+        """The points at ``idx`` (indices, a boolean (N,) or a slice)."""
         return LinePixels(self.u_px[idx], self.v_px[idx], self.strength[idx], self.sigma_px[idx],
                           self.normal[idx], self.confidence[idx])
 
@@ -60,8 +63,99 @@ def _hessian(L: np.ndarray, sigma: float):
     return gx, gy, hxx, hxy, hyy
 
 
+def _crop_to_mask(img, mask):
+    """The image and mask cut to the mask's bounding box plus a margin for
+    the filters (the mirror image is a fraction of the frame), and the
+    crop's offset (u0, v0)."""
+    u0 = v0 = 0
+    if mask is not None:
+        vs, us = np.nonzero(np.asarray(mask) > 0)
+        if us.size:
+            pad = 16
+            H0, W0 = img.shape[:2]
+            u0, v0 = max(int(us.min()) - pad, 0), max(int(vs.min()) - pad, 0)
+            u1, v1 = min(int(us.max()) + pad + 1, W0), min(int(vs.max()) + pad + 1, H0)
+            img = img[v0:v1, u0:u1]
+            mask = np.asarray(mask)[v0:v1, u0:u1]
+    return img, mask, u0, v0
+
+
+def _colour_planes(img):
+    """Luminance (BT.601), greenness G - max(R, B) and chroma max - min, each
+    (H, W) float32; greenness and chroma None for a grey image."""
+    if img.ndim != 3:
+        return img.astype(np.float32), None, None
+    rgb = img.astype(np.float32)
+    L = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
+    green = rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
+    chroma = rgb.max(axis=2) - rgb.min(axis=2)
+    return L, green, chroma
+
+
+def _ridge_at_scale(L, s):
+    """Steger's ridge test at scale ``s``: the response ``-s^2 lambda``, the
+    ridge-centre offset (tu, tv), the unit normal (nx, ny) and the
+    most-negative eigenvalue lambda, each (H, W)."""
+    gx, gy, hxx, hxy, hyy = _hessian(L, s)
+    # eigen-decomposition of the 2 x 2 Hessian, most negative eigenvalue
+    tr = 0.5 * (hxx + hyy)
+    d = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
+    lam = tr - d
+    # eigenvector of lam: (hxy, lam - hxx) or (lam - hyy, hxy)
+    ax = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), hxy, lam - hyy)
+    ay = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), lam - hxx, hxy)
+    nrm = np.sqrt(ax * ax + ay * ay) + 1e-12
+    nx, ny = ax / nrm, ay / nrm
+    resp = -s * s * lam
+    den = hxx * nx * nx + 2 * hxy * nx * ny + hyy * ny * ny
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -(gx * nx + gy * ny) / den
+        tu, tv = t * nx, t * ny
+    return resp, tu, tv, nx, ny, lam
+
+
+def _best_ridges(L, scales, min_strength):
+    """Per pixel, the strongest scale-normalised ridge response over the
+    scales (0 where none) and that scale's offset, normal and sigma."""
+    H, W = L.shape
+    best = np.zeros((H, W), np.float32)
+    out = {k: np.zeros((H, W), np.float32) for k in ("tu", "tv", "nx", "ny", "sigma")}
+    for s in scales:
+        resp, tu, tv, nx, ny, lam = _ridge_at_scale(L, s)
+        ridge = (lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best) & (resp > min_strength)
+        best[ridge] = resp[ridge]
+        out["tu"][ridge] = tu[ridge]
+        out["tv"][ridge] = tv[ridge]
+        out["nx"][ridge] = nx[ridge]
+        out["ny"][ridge] = ny[ridge]
+        out["sigma"][ridge] = s
+    return best, out
+
+
+def _bordered_by_green(L, green, chroma, ok_mask, pts, min_green_margin):
+    """The colour test: the carpet on both sides, beyond the line's
+    half-width (about sqrt(3) sigma for a bar the scale matched), must be
+    green, the line itself bright and unsaturated.  Returns the keep flags
+    and the contrast factor of the confidence."""
+    H, W = L.shape
+    vv, uu, uc, vc, nx, ny, sig = pts
+    off = 2.2 * sig + 1.5
+    sides = []
+    for sgn in (-1.0, 1.0):
+        su = np.clip(np.rint(uc + sgn * off * nx), 0, W - 1).astype(int)
+        sv = np.clip(np.rint(vc + sgn * off * ny), 0, H - 1).astype(int)
+        sides.append((green[sv, su], L[sv, su], ok_mask[sv, su]))
+    lc = L[vv, uu]
+    keep = ((sides[0][0] > min_green_margin) & (sides[1][0] > min_green_margin)
+            & sides[0][2] & sides[1][2]
+            & (lc > sides[0][1] + 8) & (lc > sides[1][1] + 8)
+            & (chroma[vv, uu] < 0.6 * lc + 20))
+    contrast = np.minimum(lc - sides[0][1], lc - sides[1][1])
+    return keep, np.clip(contrast / 60.0, 0, 1)
+
+
 def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
-                       scales=SCALES_PX, min_strength: float = 6.0,
+                       scales: tuple[float, ...] = SCALES_PX, min_strength: float = 6.0,
                        min_green_margin: float = 6.0) -> LinePixels:
     """Find field-line centre pixels.
 
@@ -70,8 +164,9 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     image : (H, W, 3) uint8 RGB camera frame (or (H, W) grey: the colour
         test is then skipped).
     mask : (H, W), optional
-        Non-zero where real-time analysis may look (catamap.features' mask);
-        points within 2 px of its edge are dropped.
+        Non-zero where real-time analysis may look
+        (:func:`catamap.detect.mask.mask_from_features`); points within 2 px
+        of its edge are dropped.
     scales : Gaussian scales in pixels.
     min_strength : minimum ``-sigma^2 lambda`` (luminance levels).
     min_green_margin : how much greener (G - max(R, B)) the carpet on both
@@ -81,60 +176,15 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     -------
     LinePixels
     """
-    img = np.asarray(image)
-    H0, W0 = img.shape[:2]
-    # work on the mask's bounding box (plus a margin for the filters): the
-    # mirror image is a fraction of the frame
-    u0 = v0 = 0
-    if mask is not None:
-        vs, us = np.nonzero(np.asarray(mask) > 0)
-        if us.size:
-            pad = 16
-            u0, v0 = max(int(us.min()) - pad, 0), max(int(vs.min()) - pad, 0)
-            u1, v1 = min(int(us.max()) + pad + 1, W0), min(int(vs.max()) + pad + 1, H0)
-            img = img[v0:v1, u0:u1]
-            mask = np.asarray(mask)[v0:v1, u0:u1]
+    img, mask, u0, v0 = _crop_to_mask(np.asarray(image), mask)
     H, W = img.shape[:2]
-    if img.ndim == 3:
-        rgb = img.astype(np.float32)
-        L = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
-        green = rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
-        chroma = rgb.max(axis=2) - rgb.min(axis=2)
-    else:
-        L = img.astype(np.float32)
-        green = chroma = None
+    L, green, chroma = _colour_planes(img)
     if mask is None:
         ok_mask = np.ones((H, W), bool)
     else:
         ok_mask = cv2.erode((np.asarray(mask) > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-
-    best = np.zeros((H, W), np.float32)
-    out = {k: np.zeros((H, W), np.float32) for k in ("tu", "tv", "nx", "ny", "sigma")}
-    for s in scales:
-        gx, gy, hxx, hxy, hyy = _hessian(L, s)
-        # eigen-decomposition of the 2 x 2 Hessian, most negative eigenvalue
-        tr = 0.5 * (hxx + hyy)
-        d = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
-        lam = tr - d
-        # eigenvector of lam: (hxy, lam - hxx) or (lam - hyy, hxy)
-        ax = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), hxy, lam - hyy)
-        ay = np.where(np.abs(hxx - lam) > np.abs(hyy - lam), lam - hxx, hxy)
-        nrm = np.sqrt(ax * ax + ay * ay) + 1e-12
-        nx, ny = ax / nrm, ay / nrm
-        resp = -s * s * lam
-        den = hxx * nx * nx + 2 * hxy * nx * ny + hyy * ny * ny
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = -(gx * nx + gy * ny) / den
-            tu, tv = t * nx, t * ny
-        ridge = (lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best) & (resp > min_strength)
-        best[ridge] = resp[ridge]
-        out["tu"][ridge] = tu[ridge]
-        out["tv"][ridge] = tv[ridge]
-        out["nx"][ridge] = nx[ridge]
-        out["ny"][ridge] = ny[ridge]
-        out["sigma"][ridge] = s
-    cand = (best > 0) & ok_mask
-    vv, uu = np.nonzero(cand)
+    best, out = _best_ridges(L, scales, min_strength)
+    vv, uu = np.nonzero((best > 0) & ok_mask)
     nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
     uc = uu + out["tu"][vv, uu]
     vc = vv + out["tv"][vv, uu]
@@ -142,28 +192,16 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     conf = np.clip(strength / (4 * min_strength), 0, 1)
     keep = np.ones(uu.size, bool)
     if green is not None:
-        # the carpet on both sides, beyond the line's half-width (about
-        # sqrt(3) sigma for a bar the scale matched), must be green; the line
-        # itself bright and unsaturated
-        off = 2.2 * sig + 1.5
-        sides = []
-        for sgn in (-1.0, 1.0):
-            su = np.clip(np.rint(uc + sgn * off * nx), 0, W - 1).astype(int)
-            sv = np.clip(np.rint(vc + sgn * off * ny), 0, H - 1).astype(int)
-            sides.append((green[sv, su], L[sv, su], ok_mask[sv, su]))
-        lc = L[vv, uu]
-        keep = ((sides[0][0] > min_green_margin) & (sides[1][0] > min_green_margin)
-                & sides[0][2] & sides[1][2]
-                & (lc > sides[0][1] + 8) & (lc > sides[1][1] + 8)
-                & (chroma[vv, uu] < 0.6 * lc + 20))
-        contrast = np.minimum(lc - sides[0][1], lc - sides[1][1])
-        conf = conf * np.clip(contrast / 60.0, 0, 1)
+        keep, contrast = _bordered_by_green(L, green, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
+                                            min_green_margin)
+        conf = conf * contrast
     idx = np.nonzero(keep)[0]
     return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
 
 
-def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: float = 1.0):
+def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float,
+                     step_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Where a painted line's centre lies on the ground relative to its
     image ridge, mapped: a robot-frame offset (dx, dy) mm per line pixel.
 
@@ -174,9 +212,7 @@ def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: fl
     nearer the robot than the line's centre.  With g(t) = m . G(p + t n) the
     ground position across the line (m the line's ground normal) along the
     image normal n, expanded as g0 + g1 t + g2 t^2, the centre is at
-    g0 + g2 w^2 / (4 g1^2) (to first order in g2): 1.2 to 1.8 mm outward
-    (median) for the 125 mm lines of an MSL field at 0.5 to 3.5 m on the
-    rendered knocked robot.
+    g0 + g2 w^2 / (4 g1^2) (to first order in g2).
 
     Parameters
     ----------
@@ -189,8 +225,6 @@ def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: fl
     -------
     dx_mm, dy_mm : (N,) float64, 0 where the mapping is not defined.
     """
-    from catamap.model import trace
-
     u, v = lines.u_px, lines.v_px
     nu, nv = lines.normal[:, 0], lines.normal[:, 1]
     h = float(step_px)

@@ -10,6 +10,7 @@ import numpy as np
 
 from catamap.maps.distance_map import DistanceMap, compute_map
 from catamap.model import trace
+from catamap.util.fit2d import fit_circle
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -22,16 +23,6 @@ def resolution_table(dmap: DistanceMap, radii=RADII_MM) -> list[dict]:
     """Per radius: median, min and max (the spread over azimuth) of the
     radial resolution in mm/px, from pixels within 5 % of the radius."""
     return [dmap.resolution_at(r) for r in radii]
-
-
-def fit_circle(u, v) -> tuple[float, float, float]:
-    """Least-squares (Kasa) circle through points: centre u, v and radius."""
-    u = np.asarray(u, float)
-    v = np.asarray(v, float)
-    A = np.c_[2 * u, 2 * v, np.ones_like(u)]
-    b = u * u + v * v
-    (cu, cv, c), *_ = np.linalg.lstsq(A, b, rcond=None)
-    return float(cu), float(cv), float(math.sqrt(c + cu * cu + cv * cv))
 
 
 def rim_in_image(calib, n: int = 720) -> dict:

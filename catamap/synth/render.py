@@ -45,6 +45,7 @@ from catamap.model.presets import knocked_preset
 from catamap.synth.field import Field, load_field, robot_from_field
 from catamap.synth.scene import PRESETS, Scene, SceneError, load_scene
 from catamap.util.fileio import InputError, write_with
+from catamap.util.fit2d import ellipse_params, image_angle_deg
 from catamap.util.jit import jit, pjit
 
 __all__ = ["render", "load_scene", "Scene", "save_truth", "load_truth", "resolve_calibration", "scene_calibration",
@@ -107,11 +108,6 @@ def plate_calibration(calib, height_mm: float) -> calib_mod.Calibration:
 
 def _lin(rgb) -> np.ndarray:
     return (np.asarray(rgb, np.float64) / 255.0) ** _GAMMA
-
-
-def _image_angle(du, dv):
-    """Image-angle convention: degrees counter-clockwise from +u, v down."""
-    return np.degrees(np.arctan2(-np.asarray(dv, float), np.asarray(du, float))) % 360.0
 
 
 class _Noise:
@@ -702,20 +698,6 @@ def render(calib, scene, supersample: int | None = None, noise_scale: float = 1.
     return image, truth
 
 
-def _fit_ellipse(u, v):
-    """(cx, cy, a, b, angle_deg): semi-axes a >= b, angle of the a axis in the
-    image-angle convention (counter-clockwise from +u, v down), in [0, 180)."""
-    import cv2
-
-    (cx, cy), (w, h), ang = cv2.fitEllipse(np.c_[u, v].astype(np.float32))
-    if w >= h:
-        a, b, th = 0.5 * w, 0.5 * h, ang
-    else:
-        a, b, th = 0.5 * h, 0.5 * w, ang + 90.0
-    # OpenCV's angle turns +u towards +v (clockwise on screen)
-    return np.array([cx, cy, a, b, (-th) % 180.0])
-
-
 def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_mm):
     W, H = calib.image_size
     mask = (~np.isin(labels, MASKED_LABELS)).astype(np.uint8)
@@ -730,7 +712,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
     outline = world.outline_points()
     pu, pv, pst = trace.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
     robot_c = np.array([pu[0], pv[0]])
-    heading = float(_image_angle(pu[1] - pu[0], pv[1] - pv[0]))
+    heading = float(image_angle_deg(pu[1] - pu[0], pv[1] - pv[0]))
     # posts: image of each post's axis where it meets the mirror; width from its two edges
     P = world.post_c
     ytop = world.post_top
@@ -739,7 +721,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
     pts = np.concatenate([P, P + perp, P - perp])
     pts3 = np.c_[pts[:, 0], np.full(len(pts), ytop), pts[:, 1]]
     qu, qv = trace.pixel_from_camera_point(calib, pts3)
-    ang = _image_angle(qu - lens_c[0], qv - lens_c[1])
+    ang = image_angle_deg(qu - lens_c[0], qv - lens_c[1])
     post_angles = ang[:3]
     e1, e2 = ang[3:6], ang[6:9]
     post_widths = np.abs((e1 - e2 + 180.0) % 360.0 - 180.0)
@@ -767,7 +749,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
         "x_mm": dmap.x_mm, "y_mm": dmap.y_mm, "status": dmap.status,
         "mask": mask, "labels": labels.astype(np.uint8),
         "rim_center_px": np.array(rim["center_px"]), "rim_radius_px": float(rim["radius_px"]),
-        "rim_ellipse": _fit_ellipse(rim["u"], rim["v"]),
+        "rim_ellipse": np.array(ellipse_params(rim["u"], rim["v"])),
         "rim_points_px": np.c_[rim["u"], rim["v"]],
         "lens_center_px": lens_c,
         "robot_center_px": robot_c,

@@ -11,13 +11,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from catamap.detect import features as F
+from catamap.detect.errors import NoMirrorError
+from catamap.detect.features import find_features
+from catamap.detect.mask import mask_from_features
+from catamap.detect.planes import planes
+from catamap.detect.posts import post_angles_about
+from catamap.detect.rim import find_rim
 from catamap.model import calibration as calib_mod
+from catamap.model import presets as knock
+from catamap.synth import render
+from catamap.util.fit2d import fit_ellipse
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
-
-render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
-knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")
 
 
 def _angle_diff(a, b):
@@ -37,7 +42,7 @@ def rendered():
 @pytest.mark.parametrize("name", ["reference", "knock7x2"])
 def test_rim_posts_mask_on_rendered_robots(rendered, name):
     img, truth = rendered[name]
-    f = F.find_features(img, calib_mod.reference())
+    f = find_features(img, calib_mod.reference())
     d = f.to_dict()
     rim = d["rim"]
     assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.3
@@ -45,11 +50,11 @@ def test_rim_posts_mask_on_rendered_robots(rendered, name):
     # the reference robot's rim is cut off at the top and bottom of the frame
     assert 0.5 < rim["visible_fraction"] < 0.9
     # post angles about the true lens centre (the calibration's is tested in test_autocal)
-    posts = F.post_angles_about(d["posts"], truth["lens_center_px"])
+    posts = post_angles_about(d["posts"], truth["lens_center_px"])
     assert len(posts) == 3
     got = np.sort([p["angle_deg"] for p in posts])
     assert np.max(np.abs(_angle_diff(got, np.sort(truth["post_angles_deg"])))) < 0.5
-    m = F.mask_from_features(d["image_size_px"], d)
+    m = mask_from_features(d["image_size_px"], d)
     tm = truth["mask"]
     iou = ((m == 1) & (tm == 1)).sum() / ((m == 1) | (tm == 1)).sum()
     assert iou >= 0.98
@@ -58,7 +63,7 @@ def test_rim_posts_mask_on_rendered_robots(rendered, name):
 def test_rim_without_a_calibration(rendered):
     """The first guess from the image alone (dark mount, bright mirror)."""
     img, truth = rendered["knock7x2"]
-    rim = F.find_rim(F.planes(img), None, planes_enc=F.planes(img, gamma=1.0))
+    rim = find_rim(planes(img), None, planes_enc=planes(img, gamma=1.0))
     assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.3
     assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.3
 
@@ -70,7 +75,7 @@ def test_lens_reflection_is_where_the_lens_axis_is_seen(rendered):
     from catamap.calibrate import autocal
 
     img, truth = rendered["knock7x2"]
-    f = F.find_features(img, calib_mod.reference())
+    f = find_features(img, calib_mod.reference())
     true_c = calib_mod.loads(truth["calibration_yaml"])
     assert np.hypot(*(np.array(f.lens["center_px"]) - autocal.lens_image(true_c))) < 0.3
     assert f.lens["visible"]
@@ -82,7 +87,7 @@ def test_lens_when_a_field_line_runs_up_to_the_body():
     lens's.  The lens is still found (the first pass keeps the better of the
     strongest and the first strong edge per ray)."""
     img, truth = render.render(knock.random_knock(calib_mod.reference(), 10), "reference")
-    f = F.find_features(img, calib_mod.reference())
+    f = find_features(img, calib_mod.reference())
     assert np.hypot(*(np.array(f.lens["center_px"]) - truth["lens_center_px"])) < 0.3
     assert abs(_angle_diff(f.body["heading_deg"], truth["heading_deg"])) < 2.0
 
@@ -93,7 +98,7 @@ def test_rim_of_a_strong_knock_beyond_the_calibration_window(seed):
     than the calibration guess's first window (radius 326 and 244 px against
     the reference's 273): the image's own guess takes over."""
     img, truth = render.render(knock.random_knock(calib_mod.reference(), seed), "knocked")
-    rim = F.find_features(img, calib_mod.reference(), posts=False, body=False).rim
+    rim = find_features(img, calib_mod.reference(), posts=False, body=False).rim
     assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.3
     assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.3
 
@@ -103,8 +108,8 @@ def test_post_cut_by_the_frame_is_found():
     post leaves the frame before half its length and is judged on its
     in-frame radii beyond its top."""
     img, truth = render.render(knock.random_knock(calib_mod.reference(), 16), "knocked")
-    f = F.find_features(img, calib_mod.reference())
-    posts = F.post_angles_about(f.to_dict()["posts"], truth["lens_center_px"])
+    f = find_features(img, calib_mod.reference())
+    posts = post_angles_about(f.to_dict()["posts"], truth["lens_center_px"])
     got = np.sort([p["angle_deg"] for p in posts])
     assert got.size == 3
     assert np.max(np.abs(_angle_diff(got, np.sort(truth["post_angles_deg"])))) < 0.5
@@ -123,8 +128,8 @@ def test_gamma_is_undone_before_edges():
     lin = cv2.GaussianBlur(lin, (0, 0), 1.5)
     enc = np.round(255 * lin ** (1 / 2.2)).astype(np.uint8)
     img = np.dstack([enc] * 3)
-    good = F.find_rim(F.planes(img), (321, 239, 201), planes_enc=F.planes(img, gamma=1.0))
-    bad = F.find_rim(F.planes(img, gamma=1.0), (321, 239, 201))
+    good = find_rim(planes(img), (321, 239, 201), planes_enc=planes(img, gamma=1.0))
+    bad = find_rim(planes(img, gamma=1.0), (321, 239, 201))
     assert abs(good["radius_px"] - 200.0) < 0.05
     assert bad["radius_px"] - 200.0 > 0.1
 
@@ -136,8 +141,8 @@ def test_no_mirror_is_an_error():
     for img in (np.full((H, W, 3), 128, np.uint8), np.dstack([chess] * 3),
                 rng.integers(0, 256, (H, W, 3)).astype(np.uint8)):
         for c in (None, calib_mod.reference()):
-            with pytest.raises(F.NoMirrorError, match="no mirror"):
-                F.find_features(img, c)
+            with pytest.raises(NoMirrorError, match="no mirror"):
+                find_features(img, c)
 
 
 def _real(name):
@@ -151,7 +156,7 @@ def _real(name):
 
 def test_nubot_rim_agrees_with_the_team_roi():
     img = _real("nubot-robot1-field-a.png")
-    f = F.find_features(img)
+    f = find_features(img)
     cu, cv = f.rim["center_px"]
     r = f.rim["radius_px"]
     # the team's hand-set ROI: centre col 249, row 235, radius 239 (within a few px)
@@ -169,7 +174,7 @@ def test_nubot_frame_b_rim():
     (the ROI was set on another frame); it must still be a 239 px circle
     fitted to 95 % of its visible edge."""
     img = _real("nubot-robot1-field-b.png")
-    f = F.find_features(img)
+    f = find_features(img)
     assert abs(f.rim["radius_px"] - 239) < 2.0
     assert f.rim["support_fraction"] > 0.9 and f.rim["rms_px"] < 1.2
     # its left edge touches the frame's left border (u = 2 in the image)
@@ -178,7 +183,7 @@ def test_nubot_frame_b_rim():
 
 def test_carpet_posts_and_body():
     img = _real("cnc-carpet-rings.png")
-    f = F.find_features(img)
+    f = find_features(img)
     # the three support posts, by eye at about 30, 150 and 270 degrees
     ang = np.sort([p["angle_deg"] for p in f.posts])
     assert len(ang) == 3
@@ -238,6 +243,6 @@ def test_rim_ellipse_angle_convention():
     x, y = a * np.cos(t), b * np.sin(t)
     u = 320 + x * np.cos(th) - y * np.sin(th)
     v = 240 - (x * np.sin(th) + y * np.cos(th))   # v down
-    e = F.fit_ellipse(u, v)
+    e = fit_ellipse(u, v)
     assert abs(e["angle_deg"] - 30.0) < 0.1
     assert abs(e["semi_axes_px"][0] - a) < 0.1 and abs(e["semi_axes_px"][1] - b) < 0.1
