@@ -1,0 +1,60 @@
+"""The 2-D fits on points with a known answer."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from catamap.util.fit2d import (
+    ellipse_params,
+    fit_circle,
+    fit_circle_robust,
+    fit_ellipse,
+    fit_line,
+    image_angle_deg,
+    ransac_circle,
+)
+
+
+def _circle(cu, cv, r, n=200):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return cu + r * np.cos(t), cv - r * np.sin(t)
+
+
+def test_image_angle_counter_clockwise_with_v_down():
+    assert np.allclose(image_angle_deg([1, 0, -1, 0], [0, -1, 0, 1]), [0, 90, 180, 270])
+    assert image_angle_deg(1.0, 1e-12) >= 0.0
+
+
+def test_circle_fits_recover_an_exact_circle():
+    u, v = _circle(320.5, 240.25, 200.0)
+    for fit in (fit_circle(u, v), ransac_circle(u, v, 0.5), fit_circle_robust(u, v)[:3]):
+        assert np.allclose(fit, (320.5, 240.25, 200.0), atol=1e-6)
+
+
+def test_robust_fit_rejects_outliers():
+    u, v = _circle(300.0, 200.0, 150.0)
+    rng = np.random.default_rng(1)
+    bad = rng.choice(u.size, 40, replace=False)
+    grow = 1 + np.where(np.isin(np.arange(u.size), bad), rng.uniform(0.1, 0.3, u.size), 0.0)
+    u, v = 300.0 + (u - 300.0) * grow, 200.0 + (v - 200.0) * grow   # outliers 15 to 45 px out
+    cu, cv, r, keep, rms = fit_circle_robust(u, v, ransac_px=2.0)
+    assert np.hypot(cu - 300.0, cv - 200.0) < 0.02 and abs(r - 150.0) < 0.02
+    assert not keep[bad].any() and rms < 0.02
+
+
+def test_ellipse_layouts_agree():
+    t = np.linspace(0, 2 * np.pi, 100, endpoint=False)
+    u, v = 320 + 100 * np.cos(t), 240 - 60 * np.sin(t)
+    cu, cv, a, b, ang = ellipse_params(u, v)
+    d = fit_ellipse(u, v)
+    assert d == {"center_px": [cu, cv], "semi_axes_px": [a, b], "angle_deg": ang}
+    assert abs(a - 100) < 0.1 and abs(b - 60) < 0.1 and min(ang, 180 - ang) < 0.1
+    assert fit_ellipse(u[:19], v[:19]) is None
+
+
+def test_line_direction_follows_the_points():
+    s = np.linspace(0, 10, 11)
+    p, d = fit_line(5 - 0.6 * s, 2 + 0.8 * s)
+    assert np.allclose(d, [-0.6, 0.8]) and np.allclose(p, [5 - 3.0, 2 + 4.0])
+    _, d2 = fit_line((5 - 0.6 * s)[::-1], (2 + 0.8 * s)[::-1])
+    assert np.allclose(d2, [0.6, -0.8])
