@@ -24,6 +24,7 @@ from catamap.detect.lens_centre import find_lens, lens_is_bright
 from catamap.detect.planes import planes, smooth
 from catamap.detect.posts import find_posts, refine_post
 from catamap.detect.rim import rim_from_either_guess, rim_guess_from_calib
+from catamap.model.calibration import Calibration
 
 RIM_KEYS = ("center_px", "radius_px", "visible_fraction", "support_fraction", "rms_px", "ellipse", "sectors")
 ANGLE_CONVENTION = "image degrees counter-clockwise from +u as displayed (v down), [0, 360)"
@@ -113,7 +114,8 @@ def _posts(pl, pe, rim, lens, bd):
     return out
 
 
-def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool = True) -> Features:
+def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bool = True,
+                  body: bool = True) -> Features:
     """Rim, lens, body, heading and posts of one frame.
 
     Parameters
@@ -145,7 +147,6 @@ def find_features(image: np.ndarray, calib=None, posts: bool = True, body: bool 
         bd, lens = _body_and_lens(pe, rim, lens, notes)
     pts = _posts(pl, pe, rim, lens, bd) if posts else []
     return Features((W, H), rim, lens, bd, pts, notes)
-
 
 # Temporary: the old names, until the call sites import from the defining
 # modules (removed by the "call sites" commit).

@@ -117,7 +117,8 @@ def _first_strong_maximum(e: np.ndarray, fraction: float) -> np.ndarray:
 
 
 def ray_edges(sm: np.ndarray, centre: ArrayLike, r0: float, r1: float, n_rays: int = N_RAYS,
-              step: float = 0.5, first_fraction: float | None = None):
+              step: float = 0.5, first_fraction: float | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per ray, the radius of the strongest edge in [r0, r1] (or, with
     ``first_fraction``, of the first edge stronger than that fraction of the
     ray's strongest), sub-pixel.

@@ -20,6 +20,7 @@ from catamap.detect.polar import (
     subpixel_peak,
 )
 from catamap.maps.analysis import rim_in_image
+from catamap.model.calibration import Calibration
 from catamap.util.fit2d import fit_circle_robust, fit_ellipse
 
 N_SECTORS = 6         # independent angular sectors of the rim search (the chapter's six)
@@ -293,7 +294,7 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
     return _assess(sm_enc, circle, pts, ang, noise, (W, H))
 
 
-def rim_guess_from_calib(calib, size: tuple[int, int]) -> tuple[float, float, float] | None:
+def rim_guess_from_calib(calib: Calibration | None, size: tuple[int, int]) -> tuple[float, float, float] | None:
     """The rim circle a calibration predicts (analysis.rim_in_image).
 
     Parameters
