@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 
 from catamap.detect.features import Features
-from catamap.detect.mask import edge_from_top
+from catamap.detect.mask import FIXED_POINT, edge_from_top
 
-S = 16                 # OpenCV drawing with shift=4: coordinates in 1/16 px
+S = FIXED_POINT        # OpenCV drawing with shift=4
 RIM = (0, 255, 0)
 RIM_POINTS = (255, 255, 0)
 LENS = (0, 255, 255)
