@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 from catamap.calibrate import autocal
-from catamap.detect import features as F
+from catamap.detect.features import find_features
+from catamap.detect.planes import planes
+from catamap.detect.rim import find_rim, rim_guess_from_calib
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
 from catamap.synth import render
@@ -142,13 +144,13 @@ def accuracy() -> dict:
 
 
 def _features():
-    F.find_features(_ref_frame(), calib_mod.reference())
+    find_features(_ref_frame(), calib_mod.reference())
 
 
 def _rim_only():
     img = _ref_frame()
-    F.find_rim(F.planes(img), F.rim_guess_from_calib(calib_mod.reference(), (640, 480)),
-               planes_enc=F.planes(img, gamma=1.0))
+    find_rim(planes(img), rim_guess_from_calib(calib_mod.reference(), (640, 480)),
+             planes_enc=planes(img, gamma=1.0))
 
 
 def _calibrate():

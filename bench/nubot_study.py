@@ -121,7 +121,7 @@ def calibrate_nubot(image, whites_uv, features, asphere: bool = False) -> NubotR
     """Fit the NuBot set-up to one frame (see the module docstring).  With
     ``asphere`` the conic result is refitted as an even asphere (a4, a6
     free from 0, prior spreads 1e-7 and 1e-9 per mm^3 and mm^5)."""
-    from catamap.detect.features import mask_from_features
+    from catamap.detect.mask import mask_from_features
 
     H, W = image.shape[:2]
     rim = (float(features.rim["center_px"][0]), float(features.rim["center_px"][1]), float(features.rim["radius_px"]))

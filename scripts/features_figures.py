@@ -26,8 +26,10 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT))
 
 from catamap.calibrate import autocal  # noqa: E402
-from catamap.detect import features as F
+from catamap.detect.features import find_features  # noqa: E402
+from catamap.detect.mask import mask_from_features  # noqa: E402
 from catamap.model import calibration as calib_mod
+from catamap.report.overlay import overlay  # noqa: E402
 from catamap.util.fileio import read_image, write_png  # noqa: E402
 
 
@@ -53,9 +55,9 @@ def real_frames() -> None:
                       ("nubot-robot1-field-b.png", "features-nubot-b.png"),
                       ("cnc-carpet-rings.png", "features-carpet.png")):
         img = read_image(REAL / src)
-        f = F.find_features(img)
+        f = find_features(img)
         d = f.to_dict()
-        ov = F.overlay(img, f, F.mask_from_features(d["image_size_px"], d))
+        ov = overlay(img, f, mask_from_features(d["image_size_px"], d))
         if src.startswith("nubot"):
             # the team's ROI (centre col 249, row 235, radius 239) in white
             cv2.circle(ov, (249 * 16, 235 * 16), 239 * 16, (255, 255, 255), 1, cv2.LINE_AA, 4)
@@ -74,7 +76,7 @@ def rendered_frames() -> None:
                                   ("features-rendered-knocked.png", knock.random_knock(ref, 3), "knocked", 2.0)):
         img, truth = render.render(c, scene, noise_scale=noise)
         res = autocal.calibrate(img, ref, compute_map=False)
-        ov = F.overlay(img, res.features, res.mask)
+        ov = overlay(img, res.features, res.mask)
         u, v = truth["rim_center_px"]
         cv2.circle(ov, (int(round(u * 16)), int(round(v * 16))), int(round(truth["rim_radius_px"] * 16)),
                    (255, 255, 255), 1, cv2.LINE_AA, 4)

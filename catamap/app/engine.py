@@ -29,6 +29,7 @@ from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
 from catamap.util.fileio import InputError
+from catamap.util.fit2d import fit_circle
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 # magic numbers of the image formats accepted (others are refused before
@@ -53,7 +54,7 @@ def module_status() -> dict:
     """Which optional modules are usable: name -> (module or None, reason)."""
     return {
         "views": _optional("catamap.views", ("birdseye", "birdseye_table", "grid_curves")),
-        "features": _optional("catamap.detect.features", ("find_features", "mask_from_features")),
+        "features": _optional("catamap.detect", ("find_features", "mask_from_features")),
         "autocal": _optional("catamap.calibrate.autocal", ("calibrate",)),
         "selfcal": _optional("catamap.calibrate.selfcal", ("refine",)),
         "render": _optional("catamap.synth.render", ("render", "load_scene")),
@@ -324,7 +325,7 @@ class Engine:
         curves = _Curves()
         t1 = time.perf_counter()
         rim_uv, lens_uv = rim_and_lens_in_image(calib)
-        cu, cv, r = analysis.fit_circle(rim_uv[:, 0], rim_uv[:, 1])
+        cu, cv, r = fit_circle(rim_uv[:, 0], rim_uv[:, 1])
         header["overlays"]["rim"] = {"center_px": [cu, cv], "radius_px": r,
                                       "curve": curves.add(np.r_[rim_uv[:, 0], rim_uv[:1, 0]],
                                                           np.r_[rim_uv[:, 1], rim_uv[:1, 1]])}

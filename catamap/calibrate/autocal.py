@@ -46,9 +46,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from catamap.detect.features import Features, find_features, half_crossings, image_angle_deg, mask_from_features
+from catamap.detect.features import Features, find_features
+from catamap.detect.mask import mask_from_features
+from catamap.detect.polar import half_crossings
 from catamap.maps import analysis
 from catamap.model import trace
+from catamap.util.fit2d import image_angle_deg
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -296,7 +299,7 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
     30-degree sector where the outline departs most from that circle, its
     weighted mean direction (``front_deg``, robot-frame degrees from +x
     towards +y) and its mean distance from the centre (``front_mm``)."""
-    from catamap.detect.features import fit_circle_robust
+    from catamap.util.fit2d import fit_circle_robust
 
     pts = np.asarray(outline_px, float)
     x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
@@ -340,20 +343,20 @@ def body_on_plane(calib, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PIN
             # notch's corners unseen, unequally when misaligned, which
             # biased it by +0.5 to 1.4 degrees on rendered knocked robots
             # (docs/features.md); it only picks the points here.
-            from catamap.detect.features import _fit_line
+            from catamap.util.fit2d import fit_line
 
             hw = 0.5 * (f_hi - f_lo) + 5.0
             peak = float(df[pk])
             cand = (np.abs((phi - front + 180.0) % 360.0 - 180.0) < hw) & (np.abs(rr - rad) > 0.3 * peak)
             if cand.sum() >= 8:
                 inl = cand
-                p0, dl = _fit_line(x[inl], y[inl])
+                p0, dl = fit_line(x[inl], y[inl])
                 for _ in range(3):
                     off = (x - p0[0]) * dl[1] - (y - p0[1]) * dl[0]
                     inl = cand & (np.abs(off) < 1.5)
                     if inl.sum() < 8:
                         break
-                    p0, dl = _fit_line(x[inl], y[inl])
+                    p0, dl = fit_line(x[inl], y[inl])
                 nrm = np.array([dl[1], -dl[0]])
                 if nrm @ np.array([math.cos(math.radians(front)), math.sin(math.radians(front))]) < 0:
                     nrm = -nrm
@@ -487,7 +490,7 @@ def derive_image_positions(calib, feats: Features, ps: ParameterSet,
                 pass
     ps.derived["lens_center_px"] = list(analysis.lens_centre_in_image(calib))
     if posts:
-        from catamap.detect.features import post_angles_about
+        from catamap.detect.posts import post_angles_about
 
         ps.derived["posts"] = post_angles_about(posts, ps.derived["lens_center_px"])
 
@@ -579,9 +582,9 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
         d["body"]["center_px"] = [round(float(x), 4) for x in dv["robot_center_px"]]
         d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
     if dv.get("posts"):
-        from catamap.detect.features import _jsonable
+        from catamap.detect.features import jsonable
 
-        d["posts"] = _jsonable(dv["posts"])
+        d["posts"] = jsonable(dv["posts"])
     d["derived_through_calibration"] = True
     return d
 
@@ -590,9 +593,9 @@ def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, 
     """The HTML report of the full automatic mode: overlay, features,
     parameters (base -> found, and from which feature), constraints,
     the map's figures and the timings."""
-    from catamap.detect.features import overlay
     from catamap.maps.distance_map import preview_rgb
     from catamap.report.html import Report
+    from catamap.report.overlay import overlay
 
     feats = result.features
     ps = result.parameters

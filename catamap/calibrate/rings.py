@@ -160,7 +160,7 @@ def calibrate_unknown_mirror(image, radii_mm, features, line_width_mm: float = 1
     ``features`` : catamap.features.Features of the frame (rim, lens, body,
     posts: they make the mask).  The rings are searched between
     ``r_min_fraction`` and ``r_max_fraction`` of the rim radius."""
-    from catamap.detect.features import mask_from_features
+    from catamap.detect.mask import mask_from_features
 
     img = np.asarray(image)
     H, W = img.shape[:2]

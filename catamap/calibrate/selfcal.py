@@ -546,7 +546,7 @@ def map_error_by_distance(calib_est, truth_x, truth_y, truth_status, radii_mm=(1
 
 def _mask_from(features, calib):
     from catamap.calibrate.autocal import features_dict
-    from catamap.detect.features import mask_from_features
+    from catamap.detect.mask import mask_from_features
 
     return mask_from_features(calib.image_size, features_dict(features))
 

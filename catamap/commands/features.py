@@ -12,8 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from catamap.calibrate import autocal
-from catamap.detect.features import NoMirrorError, find_features, mask_from_features, overlay
+from catamap.detect.errors import NoMirrorError
+from catamap.detect.features import find_features
+from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
+from catamap.report.overlay import overlay
 from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 

@@ -124,7 +124,8 @@ def cmd_rings(args):
 def _rings_unknown_mirror(args, radii):
     from catamap.calibrate import rings as ringmat
     from catamap.cli import CommandError
-    from catamap.detect.features import NoMirrorError, find_features
+    from catamap.detect.errors import NoMirrorError
+    from catamap.detect.features import find_features
 
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
@@ -152,11 +153,12 @@ def _rings_unknown_mirror(args, radii):
 
 def _features(path, img, calib):
     from catamap.cli import CommandError
-    from catamap.detect.features import NoMirrorError
+    from catamap.detect.errors import NoMirrorError
 
     try:
         from catamap.calibrate.autocal import features_dict
-        from catamap.detect.features import find_features, mask_from_features
+        from catamap.detect.features import find_features
+        from catamap.detect.mask import mask_from_features
     except ImportError:
         return None, None
     try:

@@ -148,19 +148,3 @@ def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bo
     pts = _posts(pl, pe, rim, lens, bd) if posts else []
     return Features((W, H), rim, lens, bd, pts, notes)
 
-# Temporary: the old names, until the call sites import from the defining
-# modules (removed by the "call sites" commit).
-from catamap.detect.mask import mask_from_features  # noqa: E402, F401
-from catamap.detect.polar import half_crossings  # noqa: E402, F401
-from catamap.detect.posts import post_angles_about  # noqa: E402, F401
-from catamap.detect.rim import find_rim  # noqa: E402, F401
-from catamap.util.fit2d import fit_circle_robust, fit_ellipse, image_angle_deg  # noqa: E402, F401
-from catamap.util.fit2d import fit_line as _fit_line  # noqa: E402, F401
-
-_jsonable = jsonable
-
-
-def overlay(image, feats, mask=None):
-    from catamap.report.overlay import overlay as draw  # deferred: temporary re-export, breaks a cycle
-
-    return draw(image, feats, mask)

@@ -416,14 +416,14 @@ def test_deterministic_across_processes(tmp_path):
 def test_rim_ellipse_convention(angle):
     """rim_ellipse's angle is the image angle (counter-clockwise from +u with
     v down) of the major axis, a >= b."""
-    from catamap.synth.render import _fit_ellipse
+    from catamap.util.fit2d import ellipse_params
 
     s = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     th = math.radians(angle)
     du, dv = math.cos(th), -math.sin(th)          # the major axis on screen
     u = 300 + 100 * np.cos(s) * du - 60 * np.sin(s) * dv
     v = 200 + 100 * np.cos(s) * dv + 60 * np.sin(s) * du
-    cx, cy, a, b, ang = _fit_ellipse(u, v)
+    cx, cy, a, b, ang = ellipse_params(u, v)
     assert (cx, cy, a, b) == (pytest.approx(300, abs=1e-3), pytest.approx(200, abs=1e-3),
                               pytest.approx(100, abs=1e-2), pytest.approx(60, abs=1e-2))
     assert abs((ang - angle + 90) % 180 - 90) < 0.01

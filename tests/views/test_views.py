@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from catamap import views
-from catamap.maps.analysis import fit_circle
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.model import trace
+from catamap.util.fit2d import fit_circle
 
 HALF_LINE = 62.5
 BG = (40, 110, 40)
