@@ -416,7 +416,7 @@ def test_deterministic_across_processes(tmp_path):
 def test_rim_ellipse_convention(angle):
     """rim_ellipse's angle is the image angle (counter-clockwise from +u with
     v down) of the major axis, a >= b."""
-    from catamap.synth.render import _fit_ellipse
+    from catamap.synth.render.truth import _fit_ellipse
 
     s = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     th = math.radians(angle)
