@@ -24,6 +24,8 @@ from catamap.maps.analysis import fit_circle
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.model import trace
+from catamap.synth import render
+from catamap.synth.scene import loads_scene
 
 HALF_LINE = 62.5
 BG = (40, 110, 40)
@@ -561,16 +563,12 @@ circles:
 
 @pytest.fixture(scope="module")
 def rendered_knocked():
-    render = pytest.importorskip("catamap.synth.render")
     image, truth = render.render("knocked", "knocked")
     return image, truth
 
 
 @pytest.fixture(scope="module")
 def rendered_rings(tmp_path_factory):
-    render = pytest.importorskip("catamap.synth.render")
-    from catamap.synth.scene import loads_scene
-
     d = tmp_path_factory.mktemp("rings")
     (d / "rings.yaml").write_text(RINGS_FIELD)
     scene = loads_scene(f"scene: 1\nname: rings\ncalibration: knocked\nfield: {d / 'rings.yaml'}\n"
@@ -700,10 +698,10 @@ def test_warm_started_table_equals_cold(knocked, reference):
     built from scratch (a nudged calibration, and a very different one)."""
     nudged = knocked.with_values({"camera.focal_mm": 4.57, "ground.tilt_deg": [1.2, 0.1]})
     for first, second in ((knocked, nudged), (reference, knocked)):
-        views._LAST_NODES.clear()
-        cold = views._build_table(second, 20.0, 12000.0, 4)
-        views._build_table(first, 20.0, 12000.0, 4)
-        warm = views._build_table(second, 20.0, 12000.0, 4)
+        views.table._LAST_NODES.clear()
+        cold = views.table._build_table(second, 20.0, 12000.0, 4)
+        views.table._build_table(first, 20.0, 12000.0, 4)
+        warm = views.table._build_table(second, 20.0, 12000.0, 4)
         assert np.array_equal(cold.valid, warm.valid)
         assert np.abs(cold.map_u - warm.map_u).max() < 1e-4 and np.abs(cold.map_v - warm.map_v).max() < 1e-4
     # a wrong guess costs time, never a wrong answer
