@@ -16,13 +16,13 @@ times a second.
 
 Modules: :mod:`.project` (forward projection with a warm start),
 :mod:`.table` (the bird's-eye remap table and its geometry),
-:mod:`.birdseye` (the view, its splat method, scale bar, flattening),
+:mod:`.overhead` (the bird's-eye view, its splat method, scale bar, flattening),
 :mod:`.grid` (grid and field curves, the overlay), :mod:`.images`.
 """
 
 from __future__ import annotations
 
-from catamap.views.birdseye import birdseye, draw_scale_bar_and_robot, flatten
+from catamap.views.overhead import birdseye, draw_scale_bar_and_robot, flatten
 from catamap.views.grid import GRID_COLOURS, Curve, field_curves, grid_curves, grid_overlay
 from catamap.views.project import OUTSIDE, VALID, project_ground
 from catamap.views.table import (

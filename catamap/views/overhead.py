@@ -1,4 +1,4 @@
-"""The bird's-eye view: the camera image re-projected onto the ground seen
+"""The bird's-eye (overhead) view: the camera image re-projected onto the ground seen
 from above (the source chapter's figure 12), in which the field's lines must
 come out straight and parallel and its circles round; its scale bar and
 robot outline, and compositing over a neutral background.
