@@ -2,17 +2,13 @@
 
 :class:`Engine` holds the images (by id) and caches the views of recent
 calibrations.  Every number it gives comes from the one tracer
-(:mod:`catamap.trace`) and the views module; nothing here traces rays.
-
-Optional modules (written by other engineers) are found at start-up by
-:func:`module_status`; a missing one disables its button in the page with
-the reason as tooltip.
+(:mod:`catamap.model.trace`) and the views package; nothing here traces rays.
 """
 
 from __future__ import annotations
 
+import base64
 import hashlib
-import importlib
 import inspect
 import json
 import math
@@ -23,12 +19,20 @@ import time
 import uuid
 from collections import OrderedDict
 
+import cv2
 import numpy as np
 
+from catamap import views
+from catamap.calibrate import autocal, selfcal
+from catamap.detect import features as features_mod
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
-from catamap.util.fileio import InputError
+from catamap.synth import field as field_mod
+from catamap.synth.render import render
+from catamap.synth.scene import load_scene
+from catamap.util.cache import LRUCache
+from catamap.util.fileio import InputError, read_image
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 # magic numbers of the image formats accepted (others are refused before
@@ -37,41 +41,26 @@ IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "png", b"\xff\xd8\xff": "jpg", b"BM": "bmp"
                b"II*\x00": "tif", b"MM\x00*": "tif", b"P5": "pgm", b"P6": "ppm"}
 
 
-def _optional(name: str, attrs: tuple[str, ...]):
-    """(module or None, reason) for an optional catamap module."""
-    try:
-        mod = importlib.import_module(name)
-    except ImportError as exc:
-        return None, f"{name} is not available yet ({exc})"
-    missing = [a for a in attrs if not hasattr(mod, a)]
-    if missing:
-        return None, f"{name} has no {', '.join(missing)} yet"
-    return mod, ""
-
-
-def module_status() -> dict:
-    """Which optional modules are usable: name -> (module or None, reason)."""
-    return {
-        "views": _optional("catamap.views", ("birdseye", "birdseye_table", "grid_curves")),
-        "features": _optional("catamap.detect.features", ("find_features", "mask_from_features")),
-        "autocal": _optional("catamap.calibrate.autocal", ("calibrate",)),
-        "selfcal": _optional("catamap.calibrate.selfcal", ("refine",)),
-        "render": _optional("catamap.synth.render", ("render", "load_scene")),
-        "field": _optional("catamap.synth.field", ("load_field", "BUILTIN_FIELDS")),
-    }
-
-
-def autocal_entry(mod):
-    """The automatic mode's entry point, ``catamap.autocal.calibrate``, or None."""
-    return getattr(mod, "calibrate", None) if mod is not None else None
-
-
 def decode_image(data: bytes, filename: str) -> np.ndarray:
-    """Uploaded bytes -> RGB uint8 (H, W, 3), through catamap.fileio.read_image
-    (the same checks as the command line).  Raises InputError naming
-    ``filename``."""
-    from catamap.util.fileio import read_image
+    """Uploaded bytes -> RGB uint8 (H, W, 3), through catamap.util.fileio.read_image
+    (the same checks as the command line).
 
+    Parameters
+    ----------
+    data : bytes
+        The uploaded file.
+    filename : str
+        The name errors give.
+
+    Returns
+    -------
+    (H, W, 3) uint8 RGB
+
+    Raises
+    ------
+    InputError
+        Empty, over the upload limit, not an image format, or undecodable.
+    """
     if not data:
         raise InputError(f"{filename}: empty file, expected an image (PNG, JPEG or BMP)")
     if len(data) > MAX_UPLOAD_BYTES:
@@ -90,8 +79,7 @@ def decode_image(data: bytes, filename: str) -> np.ndarray:
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    import cv2
-
+    """An RGB (H, W, 3), RGBA (H, W, 4) or grey (H, W) uint8 image as PNG bytes."""
     img = np.asarray(image)
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
@@ -103,8 +91,8 @@ def encode_png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def calib_from_doc(doc, source: str = "<page>") -> calib_mod.Calibration:
-    """Validate a calibration document sent by the page."""
+def calib_from_doc(doc: dict, source: str = "<page>") -> calib_mod.Calibration:
+    """Validate a calibration document sent by the page (CalibrationError if invalid)."""
     return calib_mod.from_dict(doc, source)
 
 
@@ -129,32 +117,17 @@ class _Curves:
         return np.concatenate(self.parts).tobytes() if self.parts else b""
 
 
-def rim_and_lens_in_image(calib, n: int = 180):
+def rim_and_lens_in_image(calib: calib_mod.Calibration, n: int = 180) -> tuple[np.ndarray, np.ndarray]:
     """The mirror rim (analysis.rim_in_image) and where the camera sees its
     own lens (analysis.lens_centre_in_image) in the image.
 
-    Returns (n, 2) rim pixels and the (2,) lens-centre pixel."""
+    Returns
+    -------
+    rim : (n, 2) float64, pixels (u, v)
+    lens : (2,) float64, the lens-centre pixel
+    """
     rim = analysis.rim_in_image(calib, n)
     return np.c_[rim["u"], rim["v"]], np.array(analysis.lens_centre_in_image(calib))
-
-
-class _LRU(OrderedDict):
-    def __init__(self, size):
-        super().__init__()
-        self.size = size
-        self.lock = threading.Lock()
-
-    def get_or(self, key, make):
-        with self.lock:
-            if key in self:
-                self.move_to_end(key)
-                return self[key]
-        value = make()
-        with self.lock:
-            self[key] = value
-            while len(self) > self.size:
-                self.popitem(last=False)
-        return value
 
 
 class Job:
@@ -209,19 +182,19 @@ class Engine:
     calib : Calibration
         The calibration the page starts with.
     image : (H, W, 3) uint8 or None
-        The starting image; None renders the reference robot (catamap.render)
-        or, if the renderer is missing, a grey frame with a note.
+        The starting image; None renders the reference scene
+        (:func:`catamap.synth.render.render`).
     image_name : str
     """
 
-    def __init__(self, calib, image=None, image_name="image"):
-        self.modules = module_status()
+    def __init__(self, calib: calib_mod.Calibration, image: np.ndarray | None = None, image_name: str = "image"):
         self.start_calib = calib
         self.images: OrderedDict[str, dict] = OrderedDict()
         self.images_lock = threading.Lock()
-        self.views = _LRU(6)
-        self.features_cache = _LRU(8)
-        self.maps = _LRU(4)
+        self.views = LRUCache(6)
+        self.features_cache = LRUCache(8)
+        self.maps = LRUCache(4)
+        self._fields = LRUCache(16)
         # one computation at a time: the two cores are busy with one anyway,
         # and the caches of the modules underneath are not made for threads
         self.compute_lock = threading.RLock()
@@ -247,20 +220,14 @@ class Engine:
 
     # -- images ------------------------------------------------------------
     def _start_image(self, calib):
-        render, why = self.modules["render"]
-        if render is not None:
-            scene = render.load_scene("reference")
-            out = render.render(calib, scene)
-            image = out[0] if isinstance(out, tuple) else out
-            pose = getattr(scene, "pose", None)
-            if isinstance(pose, dict):  # the field lines' pose, for the overlay
-                self.scene_pose = {"field": getattr(scene, "field", "msl2023"), **pose}
-            return np.asarray(image, dtype=np.uint8), "rendered reference robot"
-        W, H = calib.image_size
-        self.notes.append(f"No image given and the renderer is missing ({why}): open an image.")
-        return np.full((H, W, 3), 64, np.uint8), "blank (no renderer)"
+        scene = load_scene("reference")
+        image, _ = render(calib, scene)
+        # the field lines' pose, for the overlay
+        self.scene_pose = {"field": scene.field, **scene.pose}
+        return np.asarray(image, dtype=np.uint8), "rendered reference robot"
 
     def add_image(self, image: np.ndarray, name: str) -> str:
+        """Keep an image (the last 8); returns its id (a hash of its pixels)."""
         img = np.ascontiguousarray(image[..., :3] if image.ndim == 3 else np.stack([image] * 3, -1))
         iid = hashlib.sha1(img.tobytes() + str(img.shape).encode()).hexdigest()[:16]
         with self.images_lock:
@@ -272,6 +239,7 @@ class Engine:
         return iid
 
     def image(self, iid: str) -> dict:
+        """The entry of an image id: ``image`` (H, W, 3) uint8, ``name``, ``png``."""
         with self.images_lock:
             entry = self.images.get(iid)
         if entry is None:
@@ -279,12 +247,14 @@ class Engine:
         return entry
 
     def image_png(self, iid: str) -> bytes:
+        """The image as PNG bytes (encoded once)."""
         entry = self.image(iid)
         if entry["png"] is None:
             entry["png"] = encode_png(entry["image"])
         return entry["png"]
 
     def image_info(self, iid: str) -> dict:
+        """``{"id", "name", "width", "height"}`` of an image."""
         e = self.image(iid)
         H, W = e["image"].shape[:2]
         return {"id": iid, "name": e["name"], "width": W, "height": H}
@@ -330,47 +300,47 @@ class Engine:
                                                           np.r_[rim_uv[:, 1], rim_uv[:1, 1]])}
         header["overlays"]["lens"] = {"center_px": [float(lens_uv[0]), float(lens_uv[1])]}
         timings["rim_ms"] = (time.perf_counter() - t1) * 1e3
-        views, why = self.modules["views"]
-        mm_per_px = float(opts.get("mm_per_px", 10.0))
-        extent = float(opts.get("extent_mm", 6000.0))
-        header["birdseye"] = {"available": views is not None, "reason": why,
-                              "mm_per_px": mm_per_px, "extent_mm": extent}
-        # draft (while a slider is dragged): a coarser remap table (nodes every
-        # 16 output px instead of 4) and grid curves sampled every 60 mm, not
-        # 20: about half the time (measured by scripts/app_screenshots.py);
-        # the full views replace them when the slider is released
-        step = 60.0 if draft else float(opts.get("grid_step_mm", 20.0))
-        if views is not None:
-            t2 = time.perf_counter()
-            table = views.birdseye_table(calib, mm_per_px, extent, coarse=16 if draft else 4)
-            be = views.birdseye(image, calib, table=table)
-            timings["birdseye_ms"] = (time.perf_counter() - t2) * 1e3
-            header["birdseye"]["size"] = int(be.shape[0])
-            blocks.append(("birdseye", np.ascontiguousarray(be).tobytes()))
-            t3 = time.perf_counter()
-            spacing = float(opts.get("grid_spacing_mm", 500.0))
-            circles = tuple(float(c) for c in opts.get("grid_circles_mm", (1000.0, 2000.0)))
-            grid = views.grid_curves(calib, spacing, circles, extent, step_mm=step)
-            header["overlays"]["grid"] = [{"kind": c.kind, "value_mm": c.value_mm, "label": c.label,
-                                           "label_px": c.label_px, "curve": curves.add(c.u, c.v)}
-                                          for c in grid]
-            timings["grid_ms"] = (time.perf_counter() - t3) * 1e3
-            fld = opts.get("field")
-            if fld:
-                t4 = time.perf_counter()
-                header["overlays"]["field"] = self._field_overlay(views, calib, fld, opts, extent, step, curves)
-                timings["field_ms"] = (time.perf_counter() - t4) * 1e3
+        self._views(calib, image, opts, draft, header, blocks, curves, timings)
         blocks.append(("curves", curves.data()))
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         header["timings"] = {k: round(v, 1) for k, v in timings.items()}
         return header, blocks
 
-    def ground_map(self, doc) -> tuple[dict, list[tuple[str, bytes]]]:
+    def _views(self, calib, image, opts, draft, header, blocks, curves, timings):
+        """The bird's-eye view, the grid and the field overlay of :meth:`_compute`."""
+        mm_per_px = float(opts.get("mm_per_px", 10.0))
+        extent = float(opts.get("extent_mm", 6000.0))
+        header["birdseye"] = {"available": True, "reason": "", "mm_per_px": mm_per_px, "extent_mm": extent}
+        # draft (while a slider is dragged): a coarser remap table (nodes every
+        # 16 output px instead of 4) and grid curves sampled every 60 mm, not
+        # 20; the full views replace them when the slider is released
+        step = 60.0 if draft else float(opts.get("grid_step_mm", 20.0))
+        t2 = time.perf_counter()
+        table = views.birdseye_table(calib, mm_per_px, extent, coarse=16 if draft else 4)
+        be = views.birdseye(image, calib, table=table)
+        timings["birdseye_ms"] = (time.perf_counter() - t2) * 1e3
+        header["birdseye"]["size"] = int(be.shape[0])
+        blocks.append(("birdseye", np.ascontiguousarray(be).tobytes()))
+        t3 = time.perf_counter()
+        spacing = float(opts.get("grid_spacing_mm", 500.0))
+        circles = tuple(float(c) for c in opts.get("grid_circles_mm", (1000.0, 2000.0)))
+        grid = views.grid_curves(calib, spacing, circles, extent, step_mm=step)
+        header["overlays"]["grid"] = [{"kind": c.kind, "value_mm": c.value_mm, "label": c.label,
+                                       "label_px": c.label_px, "curve": curves.add(c.u, c.v)}
+                                      for c in grid]
+        timings["grid_ms"] = (time.perf_counter() - t3) * 1e3
+        fld = opts.get("field")
+        if fld:
+            t4 = time.perf_counter()
+            header["overlays"]["field"] = self._field_overlay(calib, fld, opts, extent, step, curves)
+            timings["field_ms"] = (time.perf_counter() - t4) * 1e3
+
+    def ground_map(self, doc: dict) -> tuple[dict, list[tuple[str, bytes]]]:
         """The ground point of every pixel centre, for the readout: blocks
         ``x_mm``, ``y_mm`` (H x W float32, NaN where the status is not 0) and
         ``status`` (H x W uint8) -- exactly ``catamap trace`` of the integer
-        pixels (catamap.trace.ground_from_pixel), rounded to float32.  Kept
-        out of :meth:`update` so that dragging a slider redraws the views
+        pixels (catamap.model.trace.ground_from_pixel), rounded to float32.
+        Kept out of :meth:`update` so that dragging a slider redraws the views
         without waiting for it."""
         calib = calib_from_doc(doc)
 
@@ -386,20 +356,15 @@ class Engine:
         with self.compute_lock:
             return self.maps.get_or(calib.to_yaml(), make)
 
-    _GRIDS: dict = {}
+    _GRIDS = LRUCache(4)
 
     @classmethod
     def _pixel_grid(cls, W, H):
-        g = cls._GRIDS.get((W, H))
-        if g is None:
-            g = cls._GRIDS[(W, H)] = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        return g
+        return cls._GRIDS.get_or((W, H), lambda: np.meshgrid(np.arange(W, dtype=np.float64),
+                                                             np.arange(H, dtype=np.float64)))
 
-    def _field_overlay(self, views, calib, name, opts, extent, step, curves):
-        field_mod, why = self.modules["field"]
-        if field_mod is None:
-            return {"error": why}
-        fld = self._field(field_mod, name)
+    def _field_overlay(self, calib, name, opts, extent, step, curves):
+        fld = self._field(name)
         pose = (float(opts.get("pose_x_mm", 0.0)), float(opts.get("pose_y_mm", 0.0)),
                 math.radians(float(opts.get("pose_heading_deg", 0.0))))
         lines = views.grid_curves(calib, None, (), extent, field=fld, pose=pose, step_mm=step)
@@ -407,14 +372,11 @@ class Engine:
         ground = [curves.add(c[2], c[3]) for c in views.field_curves(fld, pose, step)]
         return {"image": [curves.add(c.u, c.v) for c in lines], "ground": ground}
 
-    def _field(self, field_mod, name):
-        cache = self.__dict__.setdefault("_fields", {})
-        if name not in cache:
-            cache[name] = field_mod.load_field(name)
-        return cache[name]
+    def _field(self, name):
+        return self._fields.get_or(name, lambda: field_mod.load_field(name))
 
     # -- pointer queries -----------------------------------------------------
-    def trace_points(self, doc, points) -> list[dict]:
+    def trace_points(self, doc: dict, points) -> list[dict]:
         """``catamap trace CALIB U V --json`` for each (u, v): same keys."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -430,7 +392,7 @@ class Engine:
                         "status": int(st[i])})
         return out
 
-    def project_points(self, doc, points) -> list[dict]:
+    def project_points(self, doc: dict, points) -> list[dict]:
         """``catamap project CALIB X Y --json`` for each ground point."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -442,22 +404,17 @@ class Engine:
                 for i in range(pts.shape[0])]
 
     # -- features -------------------------------------------------------------
-    def features(self, iid: str, doc) -> dict:
+    def features(self, iid: str, doc: dict) -> dict:
         """Rim, lens, body and posts found in the image, and the mask as a
         PNG (base64: red where pixels are ignored)."""
-        feats_mod, why = self.modules["features"]
-        if feats_mod is None:
-            raise InputError(why)
         calib = calib_from_doc(doc)
 
         def make():
-            import base64
-
             image = self.image(iid)["image"]
-            f = feats_mod.find_features(image, calib if tuple(calib.image_size) == image.shape[1::-1] else None)
+            f = features_mod.find_features(image, calib if tuple(calib.image_size) == image.shape[1::-1] else None)
             d = f.to_dict()
             H, W = image.shape[:2]
-            mask = feats_mod.mask_from_features((W, H), d)
+            mask = features_mod.mask_from_features((W, H), d)
             rgba = np.zeros((H, W, 4), np.uint8)
             rgba[mask == 0] = (255, 40, 40, 110)
             d["mask_png_base64"] = base64.b64encode(encode_png(rgba)).decode("ascii")
@@ -468,42 +425,16 @@ class Engine:
             return self.features_cache.get_or((iid, calib.to_yaml()), make)
 
     # -- jobs ------------------------------------------------------------------
-    def start_job(self, kind: str, doc, iid: str, field_name: str | None = None) -> Job:
-        """Start the automatic mode (``autocal``: catamap.autocal.calibrate)
-        or the field-line fit (``selfcal``: catamap.selfcal.refine on the
-        frame's features and the field model ``field_name``)."""
+    def start_job(self, kind: str, doc: dict, iid: str, field_name: str | None = None) -> Job:
+        """Start the automatic mode (``autocal``: catamap.calibrate.autocal.calibrate)
+        or the field-line fit (``selfcal``: catamap.calibrate.selfcal.refine on
+        the frame's features and the field model ``field_name``)."""
         calib = calib_from_doc(doc)
         image = self.image(iid)["image"]
         if kind == "autocal":
-            mod, why = self.modules["autocal"]
-            fn = autocal_entry(mod)
-            if fn is None:
-                raise InputError(why or "catamap.autocal has no entry point (autocalibrate/calibrate)")
-            kwargs = {}
-            if "compute_map" in inspect.signature(fn).parameters:
-                kwargs["compute_map"] = False   # the page computes its own views
-            target = lambda job: _call_with_progress(fn, job, image, calib, **kwargs)  # noqa: E731
+            target = _autocal_target(image, calib)
         elif kind == "selfcal":
-            mod, why = self.modules["selfcal"]
-            if mod is None:
-                raise InputError(why)
-            field_mod, why_f = self.modules["field"]
-            feats_mod, why_ft = self.modules["features"]
-            if field_mod is None or feats_mod is None:
-                raise InputError(why_f or why_ft)
-            fld = self._field(field_mod, field_name or "msl2023")
-
-            def target(job):
-                job.report(0.0, "features")
-                feats = feats_mod.find_features(image, calib)
-                out = _call_with_progress(mod.refine, job, image, calib, feats, fld)
-                last = getattr(mod.refine, "last", None)
-                extra = {}
-                if last is not None and getattr(last, "poses", None):
-                    x, y, h = (float(t) for t in last.poses[0])
-                    extra["pose"] = {"field": fld.name, "x_mm": x, "y_mm": y, "heading_deg": math.degrees(h)}
-                    extra["cost_px"] = last.cost_px
-                return out, extra
+            target = _selfcal_target(image, calib, self._field(field_name or "msl2023"))
         else:
             raise InputError(f"unknown job kind {kind!r} (expected autocal or selfcal)")
         job = Job(kind)
@@ -522,6 +453,33 @@ class Engine:
 
         threading.Thread(target=run, name=f"catamap-{kind}-{job.id}", daemon=True).start()
         return job
+
+
+def _autocal_target(image, calib):
+    """The automatic mode as a job body."""
+    fn = autocal.calibrate
+    kwargs = {}
+    if "compute_map" in inspect.signature(fn).parameters:
+        kwargs["compute_map"] = False   # the page computes its own views
+    return lambda job: _call_with_progress(fn, job, image, calib, **kwargs)
+
+
+def _selfcal_target(image, calib, fld):
+    """The field-line fit on the frame's features as a job body."""
+
+    def target(job):
+        job.report(0.0, "features")
+        feats = features_mod.find_features(image, calib)
+        out = _call_with_progress(selfcal.refine, job, image, calib, feats, fld)
+        last = getattr(selfcal.refine, "last", None)
+        extra = {}
+        if last is not None and getattr(last, "poses", None):
+            x, y, h = (float(t) for t in last.poses[0])
+            extra["pose"] = {"field": fld.name, "x_mm": x, "y_mm": y, "heading_deg": math.degrees(h)}
+            extra["cost_px"] = last.cost_px
+        return out, extra
+
+    return target
 
 
 def _job_result(res) -> dict:

@@ -10,7 +10,7 @@ Routes (JSON in and out unless said otherwise; errors are
     GET  /                      the page;  GET /static/<name>: its assets
     GET  /files/<path>          a file of the working folder (read only)
     GET  /api/state             start calibration, parameter specs, image,
-                                optional modules, working-folder files
+                                modules (all available), working-folder files
     POST /api/params            {calib} -> slider specs for that document
     POST /api/update            {calib, image, options} -> binary: "CMAP",
                                 uint32 header length, JSON header, then the
@@ -40,24 +40,34 @@ Only 127.0.0.1 is bound unless the caller passes another host.
 
 from __future__ import annotations
 
+import base64
 import json
 import mimetypes
 import os
 import struct
 import tempfile
 import threading
+import traceback
 import urllib.parse
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+import cv2
+import numpy as np
+
 from catamap.app import params as params_mod
-from catamap.app.engine import MAX_UPLOAD_BYTES, Engine
+from catamap.app.engine import MAX_UPLOAD_BYTES, Engine, decode_image
+from catamap.maps.distance_map import compute_map
+from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
+from catamap.synth.field import BUILTIN_FIELDS
 from catamap.util.fileio import InputError, write_bytes_atomic, write_text_atomic
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MAX_JSON_BYTES = 4 * 1024 * 1024
 CALIB_SUFFIXES = (".yaml", ".yml")
+# the page's modules, all part of catamap (/api/state still lists them)
+MODULES = ("views", "features", "autocal", "selfcal", "render", "field")
 
 
 class RequestError(Exception):
@@ -120,12 +130,10 @@ class App:
         self.save_lock = threading.Lock()
 
     def state(self) -> dict:
+        """The answer of GET /api/state (see the module docstring)."""
         doc = self.calib.to_dict()
-        mods = {k: {"available": m is not None, "reason": why} for k, (m, why) in self.engine.modules.items()}
-        fields = []
-        fmod = self.engine.modules["field"][0]
-        if fmod is not None:
-            fields = list(getattr(fmod, "BUILTIN_FIELDS", ()))
+        mods = {k: {"available": True, "reason": ""} for k in MODULES}
+        fields = list(BUILTIN_FIELDS)
         return {"calib": doc, "calib_source": self.calib.source, "params": params_mod.parameter_specs(doc),
                 "image": self.engine.image_info(self.engine.start_image_id), "modules": mods,
                 "fields": fields, "scene_pose": self.engine.scene_pose, "notes": self.engine.notes,
@@ -147,6 +155,7 @@ class App:
                 "backup": (path.name + "~") if existed else None}
 
     def open(self, name: str) -> dict:
+        """The document, name and parameter specs of a calibration in the working folder."""
         path = safe_path(self.workdir, name)
         calib = calib_mod.load(path)
         doc = calib.to_dict()
@@ -155,10 +164,12 @@ class App:
 
     def export(self, req: dict) -> tuple[bytes, str, str]:
         """The distance map of the page's calibration as .npz or the binary
-        LUT (catamap.export.write_lut); optionally also saved in the folder."""
-        from catamap.maps.distance_map import compute_map
-        from catamap.maps.export import write_lut
+        LUT (catamap.maps.export.write_lut); optionally also saved in the folder.
 
+        Returns
+        -------
+        (file bytes, content type, download name)
+        """
         fmt = req.get("format", "npz")
         if fmt not in ("npz", "bin"):
             raise RequestError(400, f"format: expected npz or bin, got {fmt!r}")
@@ -188,11 +199,6 @@ class App:
 
 def _mask_from_png(b64: str):
     """The usable mask (1 usable) back from the page's red mask PNG."""
-    import base64
-
-    import cv2
-    import numpy as np
-
     img = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_UNCHANGED)
     return (img[..., 3] == 0).astype(np.uint8)
 
@@ -213,220 +219,280 @@ def pack_update(header: dict, blocks: list[tuple[str, bytes]]) -> bytes:
     return b"".join(parts)
 
 
-def make_handler(app: App):
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "catamap-app"
-        protocol_version = "HTTP/1.1"
-        timeout = 120  # seconds: an idle keep-alive connection does not hold a thread for ever
+# (method, path) -> handler method; a path ending in "/" (other than "/") is a
+# folder: its handler gets the rest of the path.  HEAD is served as GET.
+ROUTES = {
+    ("GET", "/"): "get_index",
+    ("GET", "/index.html"): "get_index",
+    ("GET", "/static/"): "get_static",
+    ("GET", "/files/"): "get_file",
+    ("GET", "/api/state"): "get_state",
+    ("GET", "/api/image"): "get_image",
+    ("GET", "/api/job"): "get_job",
+    ("GET", "/favicon.ico"): "get_favicon",
+    ("POST", "/api/update"): "post_update",
+    ("POST", "/api/trace"): "post_trace",
+    ("POST", "/api/map"): "post_map",
+    ("POST", "/api/project"): "post_project",
+    ("POST", "/api/upload"): "post_upload",
+    ("POST", "/api/features"): "post_features",
+    ("POST", "/api/job"): "post_job",
+    ("POST", "/api/parse"): "post_parse",
+    ("POST", "/api/open"): "post_open",
+    ("POST", "/api/save"): "post_save",
+    ("POST", "/api/yaml"): "post_yaml",
+    ("POST", "/api/export"): "post_export",
+    ("POST", "/api/params"): "post_params",
+}
 
-        def log_message(self, fmt, *args):  # quiet: the terminal shows only the address
-            if os.environ.get("CATAMAP_APP_LOG"):
-                super().log_message(fmt, *args)
 
-        # -- plumbing ---------------------------------------------------------
-        def _send(self, status, body: bytes, ctype: str, extra=None):
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.send_header("X-Content-Type-Options", "nosniff")
-            # the page may load nothing from anywhere else (no CDN), nor be framed
-            self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' data: blob:; "
-                                                        "connect-src 'self'; frame-ancestors 'none'")
-            for k, v in (extra or {}).items():
-                self.send_header(k, v)
-            self.end_headers()
-            if self.command != "HEAD":
-                self.wfile.write(body)
+def route(method: str, path: str) -> tuple[str, str] | None:
+    """The handler method name and its argument (the path, or the rest of it
+    under a folder route) for a request; None if no route matches."""
+    for (m, prefix), name in ROUTES.items():
+        folder = prefix != "/" and prefix.endswith("/")
+        if m == method and (path == prefix or (folder and path.startswith(prefix))):
+            return name, (path[len(prefix):] if folder else path)
+    return None
 
-        def _json(self, obj, status=200):
-            self._send(status, json.dumps(obj, allow_nan=False, default=float).encode("utf-8"),
-                       "application/json; charset=utf-8")
 
-        def _error(self, status, message):
-            self._json({"error": message}, status)
+class AppServer(ThreadingHTTPServer):
+    """A threading HTTP server that serves one :class:`App` (``self.app``)."""
 
-        def _body(self, limit: int) -> bytes:
-            n = int(self.headers.get("Content-Length") or 0)
-            if n > limit:
-                # read and drop the body so the browser sees the answer, not a reset
-                left = n
-                while left > 0:
-                    chunk = self.rfile.read(min(left, 1 << 20))
-                    if not chunk:
-                        break
-                    left -= len(chunk)
-                raise RequestError(413, f"upload of {n} bytes is over the limit of {limit} bytes "
-                                        f"({limit // (1024 * 1024)} MB)")
-            return self.rfile.read(n) if n > 0 else b""
+    daemon_threads = True
 
-        def _json_body(self) -> dict:
-            data = self._body(MAX_JSON_BYTES)
-            try:
-                obj = json.loads(data.decode("utf-8") or "{}")
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise RequestError(400, f"request body: not valid JSON ({exc})") from None
-            if not isinstance(obj, dict):
-                raise RequestError(400, "request body: expected a JSON object")
-            return obj
+    def __init__(self, address: tuple[str, int], app: App):
+        self.app = app
+        super().__init__(address, Handler)
 
-        def _dispatch(self, routes):
-            url = urllib.parse.urlsplit(self.path)
-            self.query = dict(urllib.parse.parse_qsl(url.query))
-            path = urllib.parse.unquote(url.path)
-            try:
-                for prefix, fn in routes:
-                    sub = prefix != "/" and prefix.endswith("/")  # a folder of files
-                    if path == prefix or (sub and path.startswith(prefix)):
-                        return fn(path[len(prefix):] if sub else path)
+
+class Handler(BaseHTTPRequestHandler):
+    """One request of the tool: :data:`ROUTES` picks the method; a
+    :class:`RequestError` or an invalid input becomes a JSON error answer."""
+
+    server_version = "catamap-app"
+    protocol_version = "HTTP/1.1"
+    timeout = 120  # seconds: an idle keep-alive connection does not hold a thread for ever
+    server: AppServer
+
+    @property
+    def app(self) -> App:
+        """The tool this request is for."""
+        return self.server.app
+
+    def log_message(self, fmt: str, *args) -> None:  # quiet: the terminal shows only the address
+        if os.environ.get("CATAMAP_APP_LOG"):
+            super().log_message(fmt, *args)
+
+    def do_GET(self) -> None:
+        self._dispatch("GET")
+
+    def do_HEAD(self) -> None:
+        self._dispatch("GET")
+
+    def do_POST(self) -> None:
+        self._dispatch("POST")
+
+    # -- plumbing ---------------------------------------------------------
+    def _send(self, status, body: bytes, ctype: str, extra=None):
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        # the page may load nothing from anywhere else (no CDN), nor be framed
+        self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' data: blob:; "
+                                                    "connect-src 'self'; frame-ancestors 'none'")
+        for k, v in (extra or {}).items():
+            self.send_header(k, v)
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def _json(self, obj, status=200):
+        self._send(status, json.dumps(obj, allow_nan=False, default=float).encode("utf-8"),
+                   "application/json; charset=utf-8")
+
+    def _error(self, status, message):
+        self._json({"error": message}, status)
+
+    def _body(self, limit: int) -> bytes:
+        n = int(self.headers.get("Content-Length") or 0)
+        if n > limit:
+            # read and drop the body so the browser sees the answer, not a reset
+            left = n
+            while left > 0:
+                chunk = self.rfile.read(min(left, 1 << 20))
+                if not chunk:
+                    break
+                left -= len(chunk)
+            raise RequestError(413, f"upload of {n} bytes is over the limit of {limit} bytes "
+                                    f"({limit // (1024 * 1024)} MB)")
+        return self.rfile.read(n) if n > 0 else b""
+
+    def _json_body(self) -> dict:
+        data = self._body(MAX_JSON_BYTES)
+        try:
+            obj = json.loads(data.decode("utf-8") or "{}")
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise RequestError(400, f"request body: not valid JSON ({exc})") from None
+        if not isinstance(obj, dict):
+            raise RequestError(400, "request body: expected a JSON object")
+        return obj
+
+    def _dispatch(self, method: str):
+        url = urllib.parse.urlsplit(self.path)
+        self.query = dict(urllib.parse.parse_qsl(url.query))
+        path = urllib.parse.unquote(url.path)
+        try:
+            found = route(method, path)
+            if found is None:
                 raise RequestError(404, f"{path}: no such page")
-            except RequestError as exc:
-                self._error(exc.status, str(exc))
-            except (calib_mod.CalibrationError, InputError, ValueError, KeyError, TypeError) as exc:
-                self._error(400, str(exc) if not isinstance(exc, KeyError) else f"missing {exc}")
-            except (BrokenPipeError, ConnectionResetError):
-                pass
-            except Exception as exc:  # a bug: tell the page instead of dropping the connection
-                self.log_error("internal error on %s: %r", path, exc)
-                import traceback
+            name, arg = found
+            getattr(self, name)(arg)
+        except RequestError as exc:
+            self._error(exc.status, str(exc))
+        except (calib_mod.CalibrationError, InputError, ValueError, KeyError, TypeError) as exc:
+            self._error(400, str(exc) if not isinstance(exc, KeyError) else f"missing {exc}")
+        except (BrokenPipeError, ConnectionResetError):
+            pass
+        except Exception as exc:  # a bug: tell the page instead of dropping the connection
+            self.log_error("internal error on %s: %r", path, exc)
+            traceback.print_exc()
+            self._error(500, f"internal error: {type(exc).__name__}: {exc}")
 
-                traceback.print_exc()
-                self._error(500, f"internal error: {type(exc).__name__}: {exc}")
+    # -- static -----------------------------------------------------------
+    def get_index(self, _: str) -> None:
+        self._static_file("index.html")
 
-        def do_GET(self):
-            self._dispatch([("/", self.get_index), ("/index.html", self.get_index), ("/static/", self.get_static),
-                            ("/files/", self.get_file), ("/api/state", lambda p: self._json(app.state())),
-                            ("/api/image", self.get_image), ("/api/job", self.get_job),
-                            ("/favicon.ico", lambda p: self._send(204, b"", "image/x-icon"))])
+    def get_static(self, name: str) -> None:
+        self._static_file(name)
 
-        do_HEAD = do_GET
+    def get_favicon(self, _: str) -> None:
+        self._send(204, b"", "image/x-icon")
 
-        def do_POST(self):
-            self._dispatch([("/api/update", self.post_update), ("/api/trace", self.post_trace), ("/api/map", self.post_map),
-                            ("/api/project", self.post_project), ("/api/upload", self.post_upload),
-                            ("/api/features", self.post_features), ("/api/job", self.post_job),
-                            ("/api/parse", self.post_parse), ("/api/open", self.post_open),
-                            ("/api/save", self.post_save), ("/api/yaml", self.post_yaml),
-                            ("/api/export", self.post_export), ("/api/params", self.post_params)])
+    def _static_file(self, name):
+        # only the files that ship in static/, by exact name
+        allowed = {p.name: p for p in STATIC_DIR.iterdir() if p.is_file()}
+        if name not in allowed:
+            raise RequestError(404, f"/static/{name}: no such asset")
+        ctype = mimetypes.guess_type(name)[0] or "application/octet-stream"
+        if ctype.startswith("text/") or ctype.endswith("javascript"):
+            ctype += "; charset=utf-8"
+        self._send(200, allowed[name].read_bytes(), ctype)
 
-        # -- static -----------------------------------------------------------
-        def get_index(self, _):
-            self._static_file("index.html")
+    def get_file(self, rel: str) -> None:
+        path = safe_path(self.app.workdir, rel)
+        ctype = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+        if not (ctype.startswith("image/") and "svg" not in ctype):
+            # a page or script in the folder must not run as part of the tool
+            ctype = "text/plain; charset=utf-8" if ctype.startswith("text/") or path.suffix in CALIB_SUFFIXES \
+                else "application/octet-stream"
+        self._send(200, path.read_bytes(), ctype)
 
-        def get_static(self, name):
-            self._static_file(name)
+    # -- API --------------------------------------------------------------
+    def get_state(self, _: str) -> None:
+        self._json(self.app.state())
 
-        def _static_file(self, name):
-            # only the files that ship in static/, by exact name
-            allowed = {p.name: p for p in STATIC_DIR.iterdir() if p.is_file()}
-            if name not in allowed:
-                raise RequestError(404, f"/static/{name}: no such asset")
-            ctype = mimetypes.guess_type(name)[0] or "application/octet-stream"
-            if ctype.startswith("text/") or ctype.endswith("javascript"):
-                ctype += "; charset=utf-8"
-            self._send(200, allowed[name].read_bytes(), ctype)
+    def get_image(self, _: str) -> None:
+        self._send(200, self.app.engine.image_png(self.query.get("id", "")), "image/png")
 
-        def get_file(self, rel):
-            path = safe_path(app.workdir, rel)
-            ctype = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
-            if not (ctype.startswith("image/") and "svg" not in ctype):
-                # a page or script in the folder must not run as part of the tool
-                ctype = "text/plain; charset=utf-8" if ctype.startswith("text/") or path.suffix in CALIB_SUFFIXES \
-                    else "application/octet-stream"
-            self._send(200, path.read_bytes(), ctype)
+    def post_update(self, _: str) -> None:
+        req = self._json_body()
+        header, blocks = self.app.engine.update(req.get("calib"), req.get("image", ""), req.get("options") or {})
+        self._send(200, pack_update(header, blocks), "application/octet-stream")
 
-        # -- API --------------------------------------------------------------
-        def get_image(self, _):
-            self._send(200, app.engine.image_png(self.query.get("id", "")), "image/png")
+    def post_map(self, _: str) -> None:
+        header, blocks = self.app.engine.ground_map(self._json_body().get("calib"))
+        self._send(200, pack_update(header, blocks), "application/octet-stream")
 
-        def post_update(self, _):
-            req = self._json_body()
-            header, blocks = app.engine.update(req.get("calib"), req.get("image", ""), req.get("options") or {})
-            self._send(200, pack_update(header, blocks), "application/octet-stream")
+    def post_trace(self, _: str) -> None:
+        req = self._json_body()
+        self._json({"points": self.app.engine.trace_points(req.get("calib"), req.get("points", []))})
 
-        def post_map(self, _):
-            header, blocks = app.engine.ground_map(self._json_body().get("calib"))
-            self._send(200, pack_update(header, blocks), "application/octet-stream")
+    def post_project(self, _: str) -> None:
+        req = self._json_body()
+        self._json({"points": self.app.engine.project_points(req.get("calib"), req.get("points", []))})
 
-        def post_trace(self, _):
-            req = self._json_body()
-            self._json({"points": app.engine.trace_points(req.get("calib"), req.get("points", []))})
+    def post_upload(self, _: str) -> None:
+        name = os.path.basename(self.query.get("name", "upload")) or "upload"
+        data = self._body(MAX_UPLOAD_BYTES)
+        image = decode_image(data, name)
+        iid = self.app.engine.add_image(image, name)
+        self._json(self.app.engine.image_info(iid))
 
-        def post_project(self, _):
-            req = self._json_body()
-            self._json({"points": app.engine.project_points(req.get("calib"), req.get("points", []))})
+    def post_features(self, _: str) -> None:
+        req = self._json_body()
+        self._json(self.app.engine.features(req.get("image", ""), req.get("calib")))
 
-        def post_upload(self, _):
-            name = os.path.basename(self.query.get("name", "upload")) or "upload"
-            data = self._body(MAX_UPLOAD_BYTES)
-            from catamap.app.engine import decode_image
+    def post_job(self, _: str) -> None:
+        req = self._json_body()
+        job = self.app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""),
+                                        req.get("field"))
+        self._json(job.to_dict())
 
-            image = decode_image(data, name)
-            iid = app.engine.add_image(image, name)
-            self._json(app.engine.image_info(iid))
+    def get_job(self, _: str) -> None:
+        job = self.app.engine.jobs.get(self.query.get("id", ""))
+        if job is None:
+            raise RequestError(404, f"job {self.query.get('id')!r}: no such job")
+        self._json(job.to_dict())
 
-        def post_features(self, _):
-            req = self._json_body()
-            self._json(app.engine.features(req.get("image", ""), req.get("calib")))
+    def post_parse(self, _: str) -> None:
+        req = self._json_body()
+        name = os.path.basename(str(req.get("name") or "upload.yaml"))
+        calib = calib_mod.loads(str(req.get("text", "")), name)
+        doc = calib.to_dict()
+        self._json({"calib": doc, "name": name, "params": params_mod.parameter_specs(doc)})
 
-        def post_job(self, _):
-            req = self._json_body()
-            job = app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""), req.get("field"))
-            self._json(job.to_dict())
+    def post_params(self, _: str) -> None:
+        req = self._json_body()
+        doc = calib_mod.from_dict(req.get("calib"), "<page>").to_dict()
+        self._json({"params": params_mod.parameter_specs(doc)})
 
-        def get_job(self, _):
-            job = app.engine.jobs.get(self.query.get("id", ""))
-            if job is None:
-                raise RequestError(404, f"job {self.query.get('id')!r}: no such job")
-            self._json(job.to_dict())
+    def post_open(self, _: str) -> None:
+        self._json(self.app.open(self._json_body().get("name")))
 
-        def post_parse(self, _):
-            req = self._json_body()
-            name = os.path.basename(str(req.get("name") or "upload.yaml"))
-            calib = calib_mod.loads(str(req.get("text", "")), name)
-            doc = calib.to_dict()
-            self._json({"calib": doc, "name": name, "params": params_mod.parameter_specs(doc)})
+    def post_save(self, _: str) -> None:
+        req = self._json_body()
+        res = self.app.save(req.get("name"), req.get("calib"))
+        res["files"] = workdir_files(self.app.workdir)
+        self._json(res)
 
-        def post_params(self, _):
-            req = self._json_body()
-            doc = calib_mod.from_dict(req.get("calib"), "<page>").to_dict()
-            self._json({"params": params_mod.parameter_specs(doc)})
+    def post_yaml(self, _: str) -> None:
+        calib = calib_mod.from_dict(self._json_body().get("calib"), "<page>")
+        self._send(200, calib.to_yaml().encode("utf-8"), "application/x-yaml; charset=utf-8",
+                   {"Content-Disposition": 'attachment; filename="calibration.yaml"'})
 
-        def post_open(self, _):
-            self._json(app.open(self._json_body().get("name")))
-
-        def post_save(self, _):
-            req = self._json_body()
-            res = app.save(req.get("name"), req.get("calib"))
-            res["files"] = workdir_files(app.workdir)
-            self._json(res)
-
-        def post_yaml(self, _):
-            calib = calib_mod.from_dict(self._json_body().get("calib"), "<page>")
-            self._send(200, calib.to_yaml().encode("utf-8"), "application/x-yaml; charset=utf-8",
-                       {"Content-Disposition": 'attachment; filename="calibration.yaml"'})
-
-        def post_export(self, _):
-            data, ctype, fname = app.export(self._json_body())
-            self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{fname}"'})
-
-    return Handler
+    def post_export(self, _: str) -> None:
+        data, ctype, fname = self.app.export(self._json_body())
+        self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{fname}"'})
 
 
-def make_server(app: App, host: str = "127.0.0.1", port: int = 8765) -> ThreadingHTTPServer:
-    """A server bound to (host, port); port 0 picks a free port."""
-    server = ThreadingHTTPServer((host, port), make_handler(app))
-    server.daemon_threads = True
+def make_server(app: App, host: str = "127.0.0.1", port: int = 8765) -> AppServer:
+    """A server bound to (host, port); port 0 picks a free port.
+
+    Parameters
+    ----------
+    app : App
+    host : str
+    port : int
+
+    Returns
+    -------
+    AppServer (not yet serving: call ``serve_forever``)
+    """
+    server = AppServer((host, port), app)
     threading.Thread(target=app.engine.warm_up, name="catamap-warm-up", daemon=True).start()
     return server
 
 
-def address(server) -> str:
+def address(server: ThreadingHTTPServer) -> str:
+    """The server's URL, ``http://host:port/``."""
     host, port = server.server_address[:2]
     return f"http://{host}:{port}/"
 
 
-def start_in_thread(app: App, host: str = "127.0.0.1", port: int = 0):
+def start_in_thread(app: App, host: str = "127.0.0.1", port: int = 0) -> AppServer:
     """Serve ``app`` from a daemon thread (tests, screenshots).  Returns the
     server; ``server.shutdown(); server.server_close()`` stops it."""
     server = make_server(app, host, port)

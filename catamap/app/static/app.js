@@ -9,7 +9,6 @@ const $ = (id) => document.getElementById(id);
 const S = {
   doc: null,            // the calibration document (Calibration.to_dict())
   specs: [],            // slider specs from the server
-  modules: {},
   image: null,          // {id, name, width, height}
   imageEl: null,        // HTMLImageElement of the camera image
   view: null,           // last /api/update answer: header + typed arrays
@@ -256,7 +255,7 @@ function updateUndo() {
 // ---------------------------------------------------------------------------
 function options() {
   const o = {mm_per_px: +$("be-scale").value, extent_mm: 600 * +$("be-scale").value};
-  if (isOn("field") && S.modules.field && S.modules.field.available) {
+  if (isOn("field")) {
     o.field = $("field-name").value;
     o.pose_x_mm = +$("pose-x").value || 0;
     o.pose_y_mm = +$("pose-y").value || 0;
@@ -483,13 +482,6 @@ function drawBirdseye() {
   const V = S.view;
   const cv = $("birdseye");
   const ctx = cv.getContext("2d");
-  if (!V.birdseye.available) {
-    ctx.fillStyle = "#222"; ctx.fillRect(0, 0, cv.width, cv.height);
-    ctx.fillStyle = "#ccc"; ctx.font = "13px sans-serif";
-    ctx.fillText("bird's-eye view not available: " + V.birdseye.reason, 10, 20);
-    cv.title = V.birdseye.reason;
-    return;
-  }
   const n = V.birdseye.size;
   if (cv.width !== n) { cv.width = n; cv.height = n; }
   ctx.fillStyle = "#606060";
@@ -614,7 +606,7 @@ async function projectHover(x, y) {
 }
 
 function onBirdseyeMove(ev) {
-  if (!S.view || !S.view.birdseye.available) return;
+  if (!S.view) return;
   const [c, r] = pointerPixel($("birdseye"), ev);
   const [x, y] = groundFromBe(c, r);
   S.hover = {view: "birdseye", x, y};
@@ -711,7 +703,6 @@ async function setImage(info) {
 }
 
 async function findFeatures() {
-  if (!S.modules.features || !S.modules.features.available) return;
   const id = S.image.id;
   try {
     const f = await api("/api/features", {calib: S.doc, image: id});
@@ -820,30 +811,6 @@ async function runJob(kind) {
   btn.disabled = false;
 }
 
-function disableUnavailable() {
-  const m = S.modules;
-  const off = (el, why) => { el.disabled = true; el.title = why; };
-  if (!m.autocal.available) off($("autocal"), `Not available yet: ${m.autocal.reason}`);
-  if (!m.selfcal.available) off($("selfcal"), `Not available yet: ${m.selfcal.reason}`);
-  for (const name of ["body", "posts", "mask"]) {
-    if (!m.features.available) {
-      const el = document.querySelector(`input[data-overlay="${name}"]`);
-      el.checked = false;
-      off(el, `Not available yet: ${m.features.reason}`);
-      el.parentElement.title = el.title;
-    }
-  }
-  for (const name of ["grid", "field"]) {
-    const need = name === "grid" ? m.views : (m.views.available ? m.field : m.views);
-    if (!need.available) {
-      const el = document.querySelector(`input[data-overlay="${name}"]`);
-      el.checked = false;
-      off(el, `Not available yet: ${need.reason}`);
-      el.parentElement.title = el.title;
-    }
-  }
-}
-
 // ---------------------------------------------------------------------------
 // start
 // ---------------------------------------------------------------------------
@@ -851,7 +818,6 @@ async function start() {
   const st = await api("/api/state");
   S.doc = st.calib;
   S.specs = st.params;
-  S.modules = st.modules;
   S.maxUpload = st.max_upload_bytes;
   buildParams();
   fillFolder(st.files);
@@ -861,7 +827,6 @@ async function start() {
     fsel.value = st.scene_pose.field;
     $("pose-x").value = st.scene_pose.x_mm; $("pose-y").value = st.scene_pose.y_mm; $("pose-h").value = st.scene_pose.heading_deg;
   }
-  disableUnavailable();
   $("image-file").addEventListener("change", (e) => { if (e.target.files[0]) uploadImage(e.target.files[0]); e.target.value = ""; });
   $("calib-file").addEventListener("change", (e) => { if (e.target.files[0]) openCalibFile(e.target.files[0]); e.target.value = ""; });
   $("open-folder").addEventListener("click", openFromFolder);
@@ -886,7 +851,7 @@ async function start() {
     addPin({view: "camera", u: Math.round(u), v: Math.round(v)});
   });
   be.addEventListener("click", (ev) => {
-    if (!S.view || !S.view.birdseye.available) return;
+    if (!S.view) return;
     const [c, r] = pointerPixel(be, ev);
     const [x, y] = groundFromBe(c, r);
     addPin({view: "birdseye", x_mm: x, y_mm: y, status: 0});
