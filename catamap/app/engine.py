@@ -21,6 +21,7 @@ from collections import OrderedDict
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap import views
 from catamap.calibrate import autocal, selfcal
@@ -145,7 +146,7 @@ class Job:
         self.started = time.time()
         self.finished = None
 
-    def report(self, *args):
+    def report(self, *args) -> None:
         """Progress callback: accepts ``(step_name, fraction)`` (catamap.autocal)
         or ``(fraction, message)``, or either alone."""
         for a in args:
@@ -376,7 +377,7 @@ class Engine:
         return self._fields.get_or(name, lambda: field_mod.load_field(name))
 
     # -- pointer queries -----------------------------------------------------
-    def trace_points(self, doc: dict, points) -> list[dict]:
+    def trace_points(self, doc: dict, points: ArrayLike) -> list[dict]:
         """``catamap trace CALIB U V --json`` for each (u, v): same keys."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -392,7 +393,7 @@ class Engine:
                         "status": int(st[i])})
         return out
 
-    def project_points(self, doc: dict, points) -> list[dict]:
+    def project_points(self, doc: dict, points: ArrayLike) -> list[dict]:
         """``catamap project CALIB X Y --json`` for each ground point."""
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)

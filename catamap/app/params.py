@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from catamap.model import mirror as mirror_mod
+
 # key (with component index) -> (low, high, step) for the reference robot.
 # Why these: twice MODEL.md's knock ranges, centred on the nominal values.
 KNOCK_RANGES = {
@@ -111,7 +113,6 @@ def parameter_specs(doc: dict) -> list[dict]:
             elif isinstance(value, str):
                 choices = [value]
                 if base == "mirror.profile":
-                    from catamap.model import mirror as mirror_mod
                     choices = list(mirror_mod.PROFILES)
                 # a profile change needs other keys: done in the file, shown here
                 specs.append(dict(entry, key=base, label=name, kind="fixed", value=value, choices=choices))

@@ -121,7 +121,8 @@ def workdir_files(workdir: Path, limit: int = 200) -> dict:
 class App:
     """The tool's state: the engine, the working folder and the save lock."""
 
-    def __init__(self, calib, image=None, image_name="image", workdir: str | Path = "."):
+    def __init__(self, calib: calib_mod.Calibration, image: np.ndarray | None = None, image_name: str = "image",
+                 workdir: str | Path = "."):
         self.workdir = Path(workdir).resolve()
         if not self.workdir.is_dir():
             raise InputError(f"{workdir}: the working folder does not exist")
@@ -140,7 +141,7 @@ class App:
                 "workdir": str(self.workdir), "files": workdir_files(self.workdir),
                 "max_upload_bytes": MAX_UPLOAD_BYTES}
 
-    def save(self, name: str, doc) -> dict:
+    def save(self, name: str, doc: dict) -> dict:
         """Validate and write a calibration into the working folder: atomic
         rename, the previous version kept as ``name~``; concurrent saves are
         serialised (last write wins)."""

@@ -25,10 +25,12 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
+from catamap.util.fileio import InputError, write_png, write_text_atomic
 
 # Reflectances (0..1) and the level that white paper reaches at the centre.
 PAPER_WHITE = 0.92
@@ -55,10 +57,12 @@ class BoardSpec:
 
     @property
     def margin(self) -> float:
+        """The white margin round the squares (mm): one square unless given."""
         return self.square_mm if self.margin_mm is None else self.margin_mm
 
     @property
     def n_corners(self) -> int:
+        """Inner corners of the board."""
         return self.cols * self.rows
 
     def object_points(self) -> np.ndarray:
@@ -67,6 +71,7 @@ class BoardSpec:
         return np.c_[i.ravel() * self.square_mm, j.ravel() * self.square_mm, np.zeros(i.size)]
 
     def centre(self) -> np.ndarray:
+        """(3,) the middle of the inner corners, board frame (mm)."""
         return np.array([(self.cols - 1) * self.square_mm / 2, (self.rows - 1) * self.square_mm / 2, 0.0])
 
     def reflectance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -81,6 +86,7 @@ class BoardSpec:
         return np.where(black, INK_BLACK, out)
 
     def to_dict(self) -> dict:
+        """The spec as written in truth.json."""
         return {"cols": self.cols, "rows": self.rows, "square_mm": self.square_mm, "margin_mm": self.margin}
 
 
@@ -113,7 +119,7 @@ def six_mm() -> calib_mod.Calibration:
     return dataclasses.replace(c, source="<reference robot, 6 mm lens>")
 
 
-def corners_px(calib, spec: BoardSpec, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def corners_px(calib: calib_mod.Calibration, spec: BoardSpec, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """True inner-corner pixels (cols * rows, 2) of a board at pose (R, t)."""
     X = spec.object_points() @ np.asarray(R).T + np.asarray(t)
     u, v = trace.pixel_from_camera_point(calib, X)
@@ -163,8 +169,8 @@ def target_positions(count: int) -> np.ndarray:
     return np.array(pts)
 
 
-def random_poses(calib, spec: BoardSpec, count: int, rng: np.random.Generator,
-                 distance_mm=DISTANCE_RANGE_MM, tilt_deg=TILT_RANGE_DEG,
+def random_poses(calib: calib_mod.Calibration, spec: BoardSpec, count: int, rng: np.random.Generator,
+                 distance_mm: tuple[float, float] = DISTANCE_RANGE_MM, tilt_deg: tuple[float, float] = TILT_RANGE_DEG,
                  border_px: float = 3.0) -> list[dict]:
     """Board poses whose squares plus half the white margin lie inside the
     image, each pushed as far towards its target position as it fits.
@@ -174,8 +180,8 @@ def random_poses(calib, spec: BoardSpec, count: int, rng: np.random.Generator,
     cu, cv = (W - 1) / 2, (H - 1) / 2
     outline = _outline(spec, 0.5 * spec.margin)
     poses = []
-    for k, target in enumerate(target_positions(count)):
-        for attempt in range(400):
+    for target in target_positions(count):
+        for _attempt in range(400):
             dist = rng.uniform(*distance_mm)
             tilt = math.radians(rng.uniform(*tilt_deg))
             psi = rng.uniform(0, 2 * math.pi)
@@ -221,8 +227,9 @@ def _reflectance_along(spec: BoardSpec, R, t, d):
     return np.where(s > 0, refl, BACKGROUND)
 
 
-def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersample: int = 8,
-                 blur_px: float = 0.7, noise: float = 2.0) -> np.ndarray:
+def render_board(calib: calib_mod.Calibration, spec: BoardSpec, R: np.ndarray, t: np.ndarray,
+                 rng: np.random.Generator, supersample: int = 8, blur_px: float = 0.7,
+                 noise: float = 2.0) -> np.ndarray:
     """One 8-bit grey image (H, W) of the board at pose (R, t).
 
     supersample : sub-pixels per axis (a box filter over the pixel), used
@@ -230,8 +237,6 @@ def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersa
     blur_px : sigma of the Gaussian lens blur, pixels (0: none)
     noise : sigma of the additive sensor noise, 8-bit levels
     """
-    import cv2
-
     W, H = calib.image_size
     R = np.asarray(R, float)
     t = np.asarray(t, float)
@@ -268,7 +273,7 @@ def render_board(calib, spec: BoardSpec, R, t, rng: np.random.Generator, supersa
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def render_set(calib, spec: BoardSpec, count: int = 15, seed: int = 0, noise: float = 2.0,
+def render_set(calib: calib_mod.Calibration, spec: BoardSpec, count: int = 15, seed: int = 0, noise: float = 2.0,
                supersample: int = 8, blur_px: float = 0.7) -> tuple[list[np.ndarray], dict]:
     """Render ``count`` boards; return the images and the truth document."""
     rng = np.random.default_rng(seed)
@@ -289,8 +294,6 @@ def render_set(calib, spec: BoardSpec, count: int = 15, seed: int = 0, noise: fl
 
 def write_set(folder: str | Path, images: list[np.ndarray], truth: dict) -> list[Path]:
     """Write board_NN.png and truth.json (each atomically)."""
-    from catamap.util.fileio import write_png, write_text_atomic
-
     folder = Path(folder)
     written = []
     for img, b in zip(images, truth["boards"]):
@@ -303,8 +306,6 @@ def write_set(folder: str | Path, images: list[np.ndarray], truth: dict) -> list
 
 def load_truth(path: str | Path) -> dict:
     """Read a truth.json written by :func:`write_set`."""
-    from catamap.util.fileio import InputError
-
     path = Path(path)
     try:
         doc = json.loads(path.read_text())

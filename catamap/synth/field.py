@@ -44,8 +44,9 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike
 
-from catamap.util.fileio import InputError
+from catamap.util.fileio import InputError, read_builtin_or_path
 from catamap.util.jit import pjit
 
 FORMAT_VERSION = 1
@@ -107,7 +108,7 @@ class Field:
             out.append(np.c_[cx + r * np.cos(a), cy + r * np.sin(a)])
         return np.concatenate(out) if out else np.zeros((0, 2))
 
-    def distance_to_lines(self, x_mm, y_mm) -> np.ndarray:
+    def distance_to_lines(self, x_mm: ArrayLike, y_mm: ArrayLike) -> np.ndarray:
         """Exact distance (mm) from points to the nearest line centre-line.
 
         Parameters
@@ -160,7 +161,7 @@ class Field:
         self.__dict__["_candidate_grid"] = cache
         return cache
 
-    def covered(self, x_mm, y_mm) -> np.ndarray:
+    def covered(self, x_mm: ArrayLike, y_mm: ArrayLike) -> np.ndarray:
         """Whether field points lie on paint: within half a line width of a
         line centre-line, or inside a mark (bool, the broadcast shape).
         Same geometry as :meth:`distance_to_lines`, with bounding-box culling
@@ -173,7 +174,7 @@ class Field:
                         np.ascontiguousarray(self.marks, np.float64), 0.5 * self.line_width_mm, out)
         return out.reshape(x.shape)
 
-    def distance_to_marks(self, x_mm, y_mm) -> np.ndarray:
+    def distance_to_marks(self, x_mm: ArrayLike, y_mm: ArrayLike) -> np.ndarray:
         """Signed distance (mm) to the nearest mark's edge (negative inside)."""
         x = np.asarray(x_mm, np.float64)
         y = np.asarray(y_mm, np.float64)
@@ -208,7 +209,7 @@ class DistanceTable:
     cell_mm: float
     table: np.ndarray
 
-    def lookup(self, x_mm, y_mm):
+    def lookup(self, x_mm: ArrayLike, y_mm: ArrayLike) -> np.ndarray:
         """Bilinear distance and its gradient at field points.
 
         Points outside the grid are clamped to its edge (the gradient there
@@ -345,7 +346,8 @@ def _covered_kernel(x, y, seg, arcs, marks, hw, out):
 # Poses
 # ---------------------------------------------------------------------------
 
-def field_from_robot(pose, x_mm, y_mm):
+def field_from_robot(pose: tuple[float, float, float], x_mm: ArrayLike,
+                     y_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Robot-frame points -> field frame.
 
     Parameters
@@ -365,7 +367,8 @@ def field_from_robot(pose, x_mm, y_mm):
     return px + c * x - s * y, py + s * x + c * y
 
 
-def robot_from_field(pose, X_mm, Y_mm):
+def robot_from_field(pose: tuple[float, float, float], X_mm: ArrayLike,
+                     Y_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Field-frame points -> robot frame (the inverse of :func:`field_from_robot`)."""
     px, py, h = (float(p) for p in pose)
     c, s = math.cos(h), math.sin(h)
@@ -411,7 +414,7 @@ def _value(source, key, v, kind):
     return _num(source, key, v, positive=(kind == "pos"))
 
 
-def field_from_dict(doc, source: str = "<memory>") -> Field:
+def field_from_dict(doc: dict, source: str = "<memory>") -> Field:
     """Validate a parsed field document and build a :class:`Field`."""
     if not isinstance(doc, dict):
         raise FieldError(source, "<document>", "expected a YAML mapping at the top level")
@@ -484,6 +487,7 @@ def field_from_dict(doc, source: str = "<memory>") -> Field:
 
 
 def loads_field(text: str, source: str = "<string>") -> Field:
+    """A field from YAML text (FieldError naming ``source`` if invalid)."""
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -491,11 +495,9 @@ def loads_field(text: str, source: str = "<string>") -> Field:
     return field_from_dict(doc, source)
 
 
-def load_field(name_or_path) -> Field:
+def load_field(name_or_path: Field | str | Path) -> Field:
     """A built-in field by name (``msl2023``, ``msl2008``, ``lab6x4``,
     ``cambada-lab``) or a field YAML file by path."""
     if isinstance(name_or_path, Field):
         return name_or_path
-    from catamap.util.fileio import read_builtin_or_path
-
     return loads_field(*read_builtin_or_path(name_or_path, BUILTIN_FIELDS, "fields", FieldError, "field"))

@@ -42,10 +42,11 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import yaml
 
-from catamap.util.fileio import InputError
+from catamap.util.fileio import InputError, read_builtin_or_path
 
 FORMAT_VERSION = 1
 PRESETS = ("reference", "knocked", "corner", "lab", "poor-light")
@@ -112,6 +113,7 @@ class Scene:
         return float(p["x_mm"]), float(p["y_mm"]), math.radians(p["heading_deg"])
 
     def to_dict(self) -> dict:
+        """The scene as a document (every key, defaults filled in)."""
         d = {"scene": FORMAT_VERSION}
         for k in ("name", "calibration", "field", "pose", "seed", "supersample", "lighting", "noise",
                   "blur", "vignetting", "jpeg_quality", "carpet", "robot", "lens", "posts",
@@ -120,6 +122,7 @@ class Scene:
         return d
 
     def to_yaml(self) -> str:
+        """The scene as YAML text."""
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
 
     def replace(self, **changes) -> Scene:
@@ -197,12 +200,13 @@ def _check(source, key, v, kind):
     raise AssertionError(kind)
 
 
-def scene_from_dict(doc, source: str = "<memory>") -> Scene:
+def scene_from_dict(doc: dict, source: str = "<memory>") -> Scene:
     """Validate a parsed scene document, fill defaults, build a :class:`Scene`."""
     if not isinstance(doc, dict):
         raise SceneError(source, "<document>", "expected a YAML mapping at the top level")
     if doc.get("scene") != FORMAT_VERSION or isinstance(doc.get("scene"), bool):
-        raise SceneError(source, "scene", f"expected 'scene: {FORMAT_VERSION}' (the format version), got {doc.get('scene')!r}")
+        raise SceneError(source, "scene",
+                         f"expected 'scene: {FORMAT_VERSION}' (the format version), got {doc.get('scene')!r}")
     allowed = set(_TOP) | set(_SPEC)
     bad = sorted(set(doc) - allowed)
     if bad:
@@ -234,6 +238,7 @@ def scene_from_dict(doc, source: str = "<memory>") -> Scene:
 
 
 def loads_scene(text: str, source: str = "<string>") -> Scene:
+    """A scene from YAML text (SceneError naming ``source`` if invalid)."""
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -241,11 +246,9 @@ def loads_scene(text: str, source: str = "<string>") -> Scene:
     return scene_from_dict(doc, source)
 
 
-def load_scene(name_or_path) -> Scene:
+def load_scene(name_or_path: Scene | str | Path) -> Scene:
     """A preset by name (``reference``, ``knocked``, ``corner``, ``lab``,
     ``poor-light``) or a scene YAML file by path."""
     if isinstance(name_or_path, Scene):
         return name_or_path
-    from catamap.util.fileio import read_builtin_or_path
-
     return loads_scene(*read_builtin_or_path(name_or_path, PRESETS, "scenes", SceneError, "scene preset"))

@@ -22,8 +22,8 @@ Modules: :mod:`.project` (forward projection with a warm start),
 
 from __future__ import annotations
 
-from catamap.views.overhead import birdseye, draw_scale_bar_and_robot, flatten
 from catamap.views.grid import GRID_COLOURS, Curve, field_curves, grid_curves, grid_overlay
+from catamap.views.overhead import birdseye, draw_scale_bar_and_robot, flatten
 from catamap.views.project import OUTSIDE, VALID, project_ground
 from catamap.views.table import (
     NO_SOURCE,

@@ -7,6 +7,7 @@ so an interactive tool may redraw them many times a second."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -86,7 +87,7 @@ def _ground_curves(spacing_mm, circles_mm, extent_mm, step_mm):
     return out
 
 
-def field_curves(field: Field, pose, step_mm: float) -> list[tuple]:
+def field_curves(field: Field, pose: Sequence[float], step_mm: float) -> list[tuple]:
     """The field model's line centres in the robot frame.
 
     Parameters
@@ -118,8 +119,9 @@ def field_curves(field: Field, pose, step_mm: float) -> list[tuple]:
     return curves
 
 
-def grid_curves(calib: calib_mod.Calibration, spacing_mm: float | None = 500.0, circles_mm=(1000.0, 2000.0),
-                extent_mm: float = 6000.0, field: Field | None = None, pose=None,
+def grid_curves(calib: calib_mod.Calibration, spacing_mm: float | None = 500.0,
+                circles_mm: Sequence[float] = (1000.0, 2000.0), extent_mm: float = 6000.0,
+                field: Field | None = None, pose: Sequence[float] | None = None,
                 step_mm: float = 40.0) -> list[Curve]:
     """The ground grid (and optionally a field's lines) projected into the
     camera image by forward projection, one :class:`Curve` per line.
@@ -189,7 +191,8 @@ GRID_COLOURS = {"x": (255, 80, 60), "y": (60, 160, 255), "circle": (255, 230, 0)
 
 
 def grid_overlay(image: np.ndarray, calib: calib_mod.Calibration, spacing_mm: float | None = 500.0,
-                 circles_mm=(1000.0, 2000.0), extent_mm: float = 6000.0, field: Field | None = None, pose=None,
+                 circles_mm: Sequence[float] = (1000.0, 2000.0), extent_mm: float = 6000.0,
+                 field: Field | None = None, pose: Sequence[float] | None = None,
                  thickness: int = 1, labels: bool = True, colours: dict | None = None,
                  step_mm: float = 40.0) -> np.ndarray:
     """The ground grid drawn over a camera image.

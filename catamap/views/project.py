@@ -4,6 +4,7 @@ warm start (the same points' pixels under a slightly different calibration)."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
@@ -11,7 +12,7 @@ from catamap.model import trace
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
 
 
-def project_ground(calib: calib_mod.Calibration, x_mm, y_mm,
+def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLike,
                    guess: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`catamap.model.trace.pixel_from_ground`, with a fallback for a
     bad warm start.

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.model import calibration as calib_mod
 from catamap.util.cache import LRUCache
@@ -70,7 +71,7 @@ def output_size(mm_per_px: float, extent_mm: float) -> int:
     return n
 
 
-def ground_from_output_pixel(col, row, n: int, mm_per_px: float) -> tuple[np.ndarray, np.ndarray]:
+def ground_from_output_pixel(col: ArrayLike, row: ArrayLike, n: int, mm_per_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Robot-frame ground point of bird's-eye output pixels.
 
     Parameters
@@ -89,7 +90,8 @@ def ground_from_output_pixel(col, row, n: int, mm_per_px: float) -> tuple[np.nda
     return (c - np.asarray(row, float)) * mm_per_px, (c - np.asarray(col, float)) * mm_per_px
 
 
-def output_pixel_from_ground(x_mm, y_mm, n: int, mm_per_px: float) -> tuple[np.ndarray, np.ndarray]:
+def output_pixel_from_ground(x_mm: ArrayLike, y_mm: ArrayLike, n: int,
+                             mm_per_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Bird's-eye output pixel of robot-frame ground points.
 
     Parameters
@@ -142,11 +144,11 @@ class BirdseyeTable:
         """Side N of the output (px)."""
         return self.map_u.shape[0]
 
-    def ground_from_output_pixel(self, col, row) -> tuple[np.ndarray, np.ndarray]:
+    def ground_from_output_pixel(self, col: ArrayLike, row: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """:func:`ground_from_output_pixel` for this table's size and resolution."""
         return ground_from_output_pixel(col, row, self.size, self.mm_per_px)
 
-    def output_pixel_from_ground(self, x_mm, y_mm) -> tuple[np.ndarray, np.ndarray]:
+    def output_pixel_from_ground(self, x_mm: ArrayLike, y_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """:func:`output_pixel_from_ground` for this table's size and resolution."""
         return output_pixel_from_ground(x_mm, y_mm, self.size, self.mm_per_px)
 

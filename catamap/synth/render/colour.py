@@ -4,11 +4,12 @@ one display gamma (the camera model encodes with its inverse)."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 GAMMA = 2.2
 
 
-def linear_rgb(rgb) -> np.ndarray:
+def linear_rgb(rgb: ArrayLike) -> np.ndarray:
     """0-255 colour(s) -> linear light in [0, 1] (same shape, float64).
 
     Parameters

@@ -4,6 +4,7 @@ texture of the carpet, the walls and every other surface of a scene."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numba as nb
 import numpy as np
@@ -47,7 +48,8 @@ class ValueNoise:
                             1.0 / cell, self.tab[layer], out)
         return out.reshape(x.shape)
 
-    def octaves(self, x: np.ndarray, y: np.ndarray, cells, weights, layers) -> np.ndarray:
+    def octaves(self, x: np.ndarray, y: np.ndarray, cells: Sequence[float], weights: Sequence[float],
+                layers: Sequence[int]) -> np.ndarray:
         """A weighted sum of noise fields (one pass over the points).
 
         Parameters
