@@ -245,8 +245,7 @@ def render_board(calib: calib_mod.Calibration, spec: BoardSpec, R: np.ndarray, t
     acc = _reflectance_along(spec, R, t, d0)
     # Only pixels next to a colour change can hold an edge (every feature
     # of the board spans many pixels): supersample those, N x N stratified
-    # (jittered) sub-pixels; a regular grid would alias straight edges into
-    # a corner bias of ~0.05 px, jitter turns it into noise.
+    # (jittered) sub-pixels, so that straight edges do not alias into a bias.
     change = np.zeros((H, W), bool)
     dh = acc[:, 1:] != acc[:, :-1]
     dv = acc[1:, :] != acc[:-1, :]
