@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numba as nb
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike
 
+from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
 from catamap.util.jit import pjit
 
@@ -488,11 +488,7 @@ def field_from_dict(doc: dict, source: str = "<memory>") -> Field:
 
 def loads_field(text: str, source: str = "<string>") -> Field:
     """A field from YAML text (FieldError naming ``source`` if invalid)."""
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise FieldError(source, "<document>", f"not valid YAML ({exc})") from None
-    return field_from_dict(doc, source)
+    return field_from_dict(parse_yaml(text, source, FieldError), source)
 
 
 def load_field(name_or_path: Field | str | Path) -> Field:

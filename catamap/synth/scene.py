@@ -46,6 +46,7 @@ from pathlib import Path
 
 import yaml
 
+from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
 
 FORMAT_VERSION = 1
@@ -239,11 +240,7 @@ def scene_from_dict(doc: dict, source: str = "<memory>") -> Scene:
 
 def loads_scene(text: str, source: str = "<string>") -> Scene:
     """A scene from YAML text (SceneError naming ``source`` if invalid)."""
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SceneError(source, "<document>", f"not valid YAML ({exc})") from None
-    return scene_from_dict(doc, source)
+    return scene_from_dict(parse_yaml(text, source, SceneError), source)
 
 
 def load_scene(name_or_path: Scene | str | Path) -> Scene:

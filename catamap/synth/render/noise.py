@@ -42,11 +42,10 @@ class ValueNoise:
         -------
         ndarray of the broadcast shape, float64
         """
-        x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
-        out = np.empty(x.size)
-        _value_noise_kernel(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
-                            1.0 / cell, self.tab[layer], out)
-        return out.reshape(x.shape)
+        shape, xf, yf = _flat(x, y)
+        out = np.empty(xf.size)
+        _value_noise_kernel(xf, yf, 1.0 / cell, self.tab[layer], out)
+        return out.reshape(shape)
 
     def octaves(self, x: np.ndarray, y: np.ndarray, cells: Sequence[float], weights: Sequence[float],
                 layers: Sequence[int]) -> np.ndarray:
@@ -63,12 +62,17 @@ class ValueNoise:
         -------
         ndarray of the broadcast shape, float64
         """
-        x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
-        out = np.zeros(x.size)
-        _octaves_kernel(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
-                        1.0 / np.asarray(cells, np.float64), np.asarray(weights, np.float64),
+        shape, xf, yf = _flat(x, y)
+        out = np.zeros(xf.size)
+        _octaves_kernel(xf, yf, 1.0 / np.asarray(cells, np.float64), np.asarray(weights, np.float64),
                         np.ascontiguousarray(self.tab[list(layers)]), out)
-        return out.reshape(x.shape)
+        return out.reshape(shape)
+
+
+def _flat(x, y):
+    """Broadcast shape and contiguous flat float64 copies of x and y."""
+    x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
+    return x.shape, np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel()
 
 
 @jit(inline="always")

@@ -1,0 +1,28 @@
+"""Reading the YAML documents of fields and scenes: one parse, one error form."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import yaml
+
+
+def parse_yaml(text: str, source: str, error: Callable[[str, str, str], Exception]) -> object:
+    """The parsed YAML document of ``text``.
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Where the text came from (a path or ``<string>``), for the error.
+    error : callable (source, key, message) -> Exception
+        The document type's error class (FieldError, SceneError).
+
+    Returns
+    -------
+    The document (any YAML value; the caller checks it is a mapping).
+    """
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(source, "<document>", f"not valid YAML ({exc})") from None
