@@ -422,7 +422,8 @@ def test_jobs_refuse_unknown_kinds_images_and_missing_modules(server):
 def test_command_defaults_to_localhost_and_reports_bad_files(tmp_path):
     args = build_parser().parse_args(["app"])
     assert args.host == "127.0.0.1" and args.port == 8765 and args.calib is None and args.image is None
-    out = subprocess.run([sys.executable, "-m", "catamap", "app", "--calib", str(tmp_path / "none.yaml"), "--port", "0"],
+    out = subprocess.run([sys.executable, "-m", "catamap", "app", "--calib", str(tmp_path / "none.yaml"),
+                          "--port", "0"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "none.yaml" in out.stderr and "no such file" in out.stderr
     bad = tmp_path / "notes.png"

@@ -80,7 +80,8 @@ def settle(pg, timeout=30000):
 
 def canvas_pixels(pg, cid):
     return pg.evaluate(f"""() => {{ const c = document.getElementById('{cid}');
-        return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data.filter((_, i) => i % 7 === 0)); }}""")
+        return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data
+                          .filter((_, i) => i % 7 === 0)); }}""")
 
 
 def changed_fraction(a, b):
@@ -133,7 +134,8 @@ def test_slider_changes_both_views_and_readout_equals_catamap_trace(page, tmp_pa
     settle(pg)
     hmf1 = pg.evaluate("catamap.doc.ground.mirror_height_mm")
     assert hmf1 > hmf0 + 5, "the drag did not move the slider"
-    assert float(pg.locator('input[type=number][data-key="ground.mirror_height_mm"]').input_value()) == pytest.approx(hmf1)
+    hmf_box = pg.locator('input[type=number][data-key="ground.mirror_height_mm"]')
+    assert float(hmf_box.input_value()) == pytest.approx(hmf1)
     cam1, be1 = canvas_pixels(pg, "camera"), canvas_pixels(pg, "birdseye")
     # a higher mirror shrinks the grid in the image and the ground in the bird's-eye view
     assert changed_fraction(cam0, cam1) > 0.002, "camera view (grid overlay) did not change"
@@ -309,4 +311,5 @@ def test_upload_of_a_real_image(page, tmp_path):
     settle(pg)
     # the calibration follows the image's size (482 x 464), and the views are redrawn at it
     assert pg.evaluate("catamap.doc.camera.image_size_px") == [482, 464]
-    assert pg.evaluate("[document.getElementById('camera').width, document.getElementById('camera').height]") == [482, 464]
+    size = pg.evaluate("[document.getElementById('camera').width, document.getElementById('camera').height]")
+    assert size == [482, 464]

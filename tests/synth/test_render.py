@@ -205,7 +205,7 @@ def test_posts_in_the_truth_and_in_the_image(ref):
 
 
 def test_rim_truth_matches_analysis_and_image(ref, knocked):
-    for img, t in (ref, knocked):
+    for _img, t in (ref, knocked):
         calib = calib_mod.loads(t["calibration_yaml"])
         rim = analysis.rim_in_image(calib)
         np.testing.assert_allclose(t["rim_center_px"], rim["center_px"], atol=1e-9)
@@ -276,7 +276,10 @@ def test_supersampling_antialiases_line_edges(ref):
     g1 = one[..., 1][m].astype(int)
     g4 = four[..., 1][m].astype(int)
     lo, hi = np.percentile(g1, 5), np.percentile(g1, 99.9)
-    between = lambda g: np.mean((g > lo + 15) & (g < hi - 15))
+
+    def between(g):
+        return np.mean((g > lo + 15) & (g < hi - 15))
+
     assert between(g1) < 0.001
     assert between(g4) > 0.01
 

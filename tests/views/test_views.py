@@ -394,7 +394,7 @@ def test_grid_field_lines_for_a_pose(knocked):
         segs.append((x0, y0, x1, y1))
     circles = []
     full = [a for a in field.arcs if abs(a[4] - a[3] - 2 * math.pi) < 1e-9]
-    for cx, cy, r, a0, a1 in full:
+    for cx, cy, r, _a0, _a1 in full:
         x, y = robot_from_field(pose, cx, cy)
         circles.append((float(x), float(y), r))
     img, cov = paint(knocked, segments=segs, circles=circles, ss=2)
