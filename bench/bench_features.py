@@ -19,7 +19,7 @@ from catamap.calibrate import autocal
 from catamap.detect import features as F
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.synth import render
+from catamap.synth.scene import load_scene
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
 CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}
@@ -49,7 +49,7 @@ def _field():
     if "field" not in _cache:
         from catamap.synth.field import load_field
 
-        _cache["field"] = load_field(render.load_scene("knocked").field)
+        _cache["field"] = load_field(load_scene("knocked").field)
     return _cache["field"]
 
 

@@ -25,9 +25,10 @@ from catamap.model import calibration as calib_mod
 from catamap.model.presets import knocked_preset, random_knock
 from catamap.synth import render
 from catamap.synth.field import load_field
+from catamap.synth.scene import load_scene
 
 N_RANDOM = int(os.environ.get("CATAMAP_BENCH_KNOCKS", "4"))
-SCENE = render.load_scene("knocked")
+SCENE = load_scene("knocked")
 FIELD = load_field(SCENE.field)
 REF = calib_mod.reference()
 

@@ -68,18 +68,18 @@ def run_frame():
 
 def base_frame():
     c = _fresh()
-    t = views._build_table(c, MM, EXTENT, max(1, int(views.NODE_MM // MM)))
+    t = views.table._build_table(c, MM, EXTENT, max(1, int(views.NODE_MM // MM)))
     views.birdseye(FRAME, c, table=t)
 
 
 def run_build():
     # warm start from the previous (nudged) calibration: the interactive case
-    views._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
+    views.table._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
 
 
 def run_build_cold():
-    views._LAST_NODES.clear()
-    views._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
+    views.table._LAST_NODES.clear()
+    views.table._build_table(_fresh(), MM, EXTENT, max(1, int(views.NODE_MM // MM)))
 
 
 def base_build():
@@ -88,7 +88,7 @@ def base_build():
 
 def table_error():
     c = BASE.with_values({"camera.focal_mm": 4.61})
-    t = views._build_table(c, MM, EXTENT, max(1, int(views.NODE_MM // MM)))
+    t = views.table._build_table(c, MM, EXTENT, max(1, int(views.NODE_MM // MM)))
     mu, mv, ok, _ = _exact_table(c)
     both = ok & t.valid
     err = max(float(np.abs(mu - t.map_u)[both].max()), float(np.abs(mv - t.map_v)[both].max()))
@@ -96,7 +96,7 @@ def table_error():
             "output_px": int(t.size), "nodes_every_px": int(t.coarse)}
 
 
-views._ground_map(BASE)
+views.overhead._ground_map(BASE)
 
 
 def run_splat():
@@ -105,7 +105,6 @@ def run_splat():
 
 def base_splat():
     c = _fresh()
-    views._MAP_CACHE.pop(c.to_yaml(), None)
     compute_map(c)
     views.birdseye(FRAME, BASE, MM, EXTENT, method="splat")
 

@@ -21,6 +21,7 @@ from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.synth import render
 from catamap.synth.field import load_field
+from catamap.synth.scene import load_scene
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_features import feature_errors  # noqa: E402
@@ -31,7 +32,7 @@ TARGETS = {"rim_center_px": 0.3, "rim_radius_px": 0.3, "lens_center_px": 0.5, "p
 
 def main(n: int) -> None:
     ref = calib_mod.reference()
-    field = load_field(render.load_scene("knocked").field)
+    field = load_field(load_scene("knocked").field)
     rows = []
     for seed in range(1, n + 1):
         img, truth = render.render(knock.random_knock(ref, seed), "knocked")

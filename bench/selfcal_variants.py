@@ -34,6 +34,7 @@ from catamap.model import trace
 from catamap.model.presets import knocked_preset
 from catamap.synth import render
 from catamap.synth.field import field_from_robot, load_field
+from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png
 
 RADII_MM = (1000, 2000, 3000, 5000)
@@ -51,7 +52,7 @@ def _rows(calib, truth):
 
 def two_frames():
     true, ref = knocked_preset(), calib_mod.reference()
-    scene = render.load_scene("knocked")
+    scene = load_scene("knocked")
     field = load_field(scene.field)
     a, truth = render.render(true, scene)
     b, _ = render.render(true, scene.replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0}))
@@ -64,7 +65,7 @@ def two_frames():
 def mat_from_reference(tmp: Path):
     radii = (1000, 1500, 2000, 3000, 4000)
     (tmp / "mat.yaml").write_text(_mat(radii))
-    scene = render.load_scene("knocked").replace(field=str(tmp / "mat.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
+    scene = load_scene("knocked").replace(field=str(tmp / "mat.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(knocked_preset(), scene)
     write_png(tmp / "mat.png", img)
     calib_mod.reference().save(tmp / "ref.yaml")
@@ -77,7 +78,7 @@ def mat_from_reference(tmp: Path):
 def mat_unknown_mirror(tmp: Path):
     radii = (1000, 1500, 2000, 2500, 3000, 4000, 5000)
     (tmp / "mat7.yaml").write_text(_mat(radii))
-    scene = render.load_scene("knocked").replace(field=str(tmp / "mat7.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
+    scene = load_scene("knocked").replace(field=str(tmp / "mat7.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(knocked_preset(), scene)
     res = ringmat.calibrate_unknown_mirror(img, radii, find_features(img, None))
     vv, uu = np.nonzero(truth["status"] == 0)

@@ -14,6 +14,7 @@ from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_m
 from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
+from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png, write_text_atomic
 
 
@@ -178,7 +179,7 @@ DEMO_KEYS = ("camera.focal_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm
 
 
 def _demo_knocked(out, autocal, render, selfcal, load_field):
-    scene = render.load_scene("knocked")
+    scene = load_scene("knocked")
     true = render.resolve_calibration(scene.calibration or "knocked")
     image, truth = render.render(true, scene)
     write_png(out / "knocked-camera.png", image)

@@ -7,7 +7,7 @@ import time
 
 from catamap.synth import render as render_mod
 from catamap.synth.field import load_field
-from catamap.synth.scene import load_scene
+from catamap.synth.scene import PRESETS, load_scene
 from catamap.util.fileio import write_png
 
 
@@ -21,7 +21,7 @@ def register(sub) -> None:
                         "(default: the scene's own calibration, else the reference robot)")
     p.add_argument("-o", "--output", required=True, metavar="IMAGE.png", help="image to write (PNG)")
     p.add_argument("--scene", default="reference", metavar="SCENE.yaml|PRESET",
-                   help="scene file or preset: " + ", ".join(render_mod.PRESETS) + " (default: reference)")
+                   help="scene file or preset: " + ", ".join(PRESETS) + " (default: reference)")
     p.add_argument("--field", metavar="FIELD", help="field name (msl2023, msl2008, lab6x4, cambada-lab) "
                                                     "or field YAML; overrides the scene's")
     p.add_argument("--pose", metavar="X_MM,Y_MM,HEADING_DEG",

@@ -14,8 +14,8 @@ import pytest
 from catamap.calibrate import autocal
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
+from catamap.synth import render
 
-render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
 knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")
 
 

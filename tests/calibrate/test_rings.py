@@ -20,10 +20,11 @@ def rendered_mat(tmp_path_factory):
     from catamap.detect.features import find_features
     from catamap.model.presets import knocked_preset
     from catamap.synth import render
+    from catamap.synth.scene import load_scene
 
     d = tmp_path_factory.mktemp("mat")
     (d / "mat.yaml").write_text(MAT)
-    scene = render.load_scene("knocked").replace(field=str(d / "mat.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
+    scene = load_scene("knocked").replace(field=str(d / "mat.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(knocked_preset(), scene)
     res = ringmat.calibrate_unknown_mirror(img, RADII, find_features(img, None))
     return d, img, truth, res

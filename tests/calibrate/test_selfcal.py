@@ -17,8 +17,9 @@ from catamap.synth.field import field_from_robot, load_field
 @pytest.fixture(scope="module")
 def knocked_frame():
     from catamap.synth import render
+    from catamap.synth.scene import load_scene
 
-    scene = render.load_scene("knocked")
+    scene = load_scene("knocked")
     true = render.resolve_calibration(scene.calibration) if getattr(scene, "calibration", None) else None
     from catamap.model.presets import knocked_preset
 
@@ -161,10 +162,11 @@ def test_rings_field_is_circles():
 
 def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, knocked_frame):
     from catamap.synth import render
+    from catamap.synth.scene import load_scene
     from catamap.util.fileio import write_png
 
     img, truth, true = knocked_frame
-    scene2 = render.load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0})
+    scene2 = load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0})
     img2, _ = render.render(true, scene2)
     a, b = tmp_path / "a.png", tmp_path / "b.png"
     write_png(a, img)
@@ -201,11 +203,12 @@ def test_ring_mat_calibration(tmp_path, capsys, knocked_frame):
     the knocked robot, 80 mm off its centre: `catamap rings` from the
     reference calibration."""
     from catamap.synth import render
+    from catamap.synth.scene import load_scene
     from catamap.util.fileio import write_png
 
     _, _, true = knocked_frame
     (tmp_path / "mat.yaml").write_text(RING_MAT)
-    scene = render.load_scene("knocked").replace(field=str(tmp_path / "mat.yaml"),
+    scene = load_scene("knocked").replace(field=str(tmp_path / "mat.yaml"),
                                                  **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(true, scene)
     write_png(tmp_path / "mat.png", img)
@@ -279,9 +282,10 @@ def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
     caller gave, as the automatic mode did."""
     from catamap.calibrate import autocal
     from catamap.synth import render
+    from catamap.synth.scene import load_scene
 
     _, _, true = knocked_frame
-    scene = render.load_scene("knocked").replace(**{"robot.top_height_mm": 370.0})
+    scene = load_scene("knocked").replace(**{"robot.top_height_mm": 370.0})
     img, truth = render.render(true, scene)
     top = true.ground.mirror_height_mm - true.mirror.apex_height_mm - truth["robot_top_height_mm"]
     field = load_field(str(truth["field_name"]))

@@ -13,10 +13,10 @@ import pytest
 
 from catamap.detect import features as F
 from catamap.model import calibration as calib_mod
+from catamap.synth import render
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
 
-render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
 knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")
 
 

@@ -51,7 +51,6 @@ from catamap.synth.render.labels import (
     SURROUNDINGS,
 )
 from catamap.synth.render.truth import load_truth, save_truth
-from catamap.synth.scene import PRESETS, Scene, load_scene  # noqa: F401  transitional: callers move to catamap.synth.scene
 
 __all__ = ["render", "save_truth", "load_truth", "resolve_calibration", "scene_calibration", "plate_calibration",
            "LABELS", "MASKED_LABELS", "GROUND", "MOUNT", "LENS", "BODY", "POST", "GOAL", "SURROUNDINGS"]
