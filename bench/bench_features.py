@@ -21,7 +21,7 @@ from catamap.detect.planes import planes
 from catamap.detect.rim import find_rim, rim_guess_from_calib
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.synth import render
+from catamap.synth.scene import load_scene
 
 RADII = (1000.0, 2000.0, 3000.0, 5000.0)
 CHAPTER_MM = {1000.0: 15.0, 2000.0: 40.0, 3000.0: None, 5000.0: 200.0}
@@ -51,7 +51,7 @@ def _field():
     if "field" not in _cache:
         from catamap.synth.field import load_field
 
-        _cache["field"] = load_field(render.load_scene("knocked").field)
+        _cache["field"] = load_field(load_scene("knocked").field)
     return _cache["field"]
 
 
