@@ -10,6 +10,7 @@ import numpy as np
 
 from catamap.maps.distance_map import DistanceMap, compute_map
 from catamap.model import trace
+from catamap.model.calibration import Calibration
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -110,18 +111,15 @@ def horizon(dmap: DistanceMap, centre_px) -> dict:
     return {"inside_mirror": True, "min_radius_px": float(rr.min()), "pixels": int(xs.size)}
 
 
-def svp_offset_mm(calib) -> float | None:
-    """Distance of the pinhole from the position that would make the set-up
-    single-viewpoint (the mirror's outer focus), for hyperboloids; None for
-    profiles without a focus."""
-    prof = calib.profile()
-    k = getattr(prof, "conic_constant", None)
-    if calib.mirror.profile not in ("hyperbolic", "conic") or k is None or k >= -1.0:
+def svp_offset_mm(calib: Calibration) -> float | None:
+    """Distance (mm) of the pinhole from the position that would make the
+    set-up single-viewpoint (the mirror's outer focus); None for profiles
+    without a focus."""
+    focus = calib.profile().focus_height_mm(calib.mirror.apex_height_mm)
+    if focus is None:
         return None
-    a = -prof.radius_mm / (1.0 + k)
-    c = a * math.sqrt(-k)
     mcx, mcz = calib.mirror.axis_offset_mm
-    return float(math.sqrt(mcx ** 2 + (calib.mirror.apex_height_mm - a - c) ** 2 + mcz ** 2))
+    return float(math.sqrt(mcx ** 2 + focus ** 2 + mcz ** 2))
 
 
 def perturbations(calib) -> list[tuple[str, dict]]:

@@ -29,7 +29,6 @@ radians in code)::
 from __future__ import annotations
 
 import io
-import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -38,17 +37,14 @@ from typing import Any
 import yaml
 
 from catamap.model import mirror as mirror_mod
+from catamap.model.errors import CalibrationError
+from catamap.util.fileio import write_text_atomic
+from catamap.util.validate import Spec, check_value
+
+__all__ = ["FORMAT_VERSION", "CalibrationError", "Camera", "Lens", "Mirror", "Ground", "Robot", "Calibration",
+           "from_dict", "loads", "load", "reference", "builtin", "load_or_reference", "BUILTIN_NAMES"]
 
 FORMAT_VERSION = 1
-
-
-class CalibrationError(ValueError):
-    """A calibration file or value is invalid; the message names file and key."""
-
-    def __init__(self, source: str, key: str, message: str):
-        self.source = source
-        self.key = key
-        super().__init__(f"{source}: {key}: {message}")
 
 
 @dataclass(frozen=True)
@@ -205,8 +201,6 @@ class Calibration:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (the old file is intact if anything fails)."""
-        from catamap.util.fileio import write_text_atomic
-
         write_text_atomic(path, self.to_yaml())
 
 
@@ -245,74 +239,37 @@ def _split_key(key: str) -> tuple[str, str, int | None]:
 # Validation
 # ---------------------------------------------------------------------------
 
-# key -> (kind, length or None, lower, upper, lower-inclusive, upper-inclusive)
-_SPEC: dict[str, dict[str, tuple]] = {
+# section -> key -> what its value must be
+_SPEC: dict[str, dict[str, Spec]] = {
     "camera": {
-        "image_size_px": ("int", 2, 1, 100000, True, True),
-        "pixel_pitch_mm": ("float", 2, 0.0, 1.0, False, True),
-        "focal_mm": ("float", None, 0.0, 1000.0, False, True),
-        "flip_horizontal": ("bool", None, None, None, True, True),
-        "ccd_offset_mm": ("float", 2, -20.0, 20.0, True, True),
-        "ccd_rotation_deg": ("float", 3, -30.0, 30.0, True, True),
+        "image_size_px": Spec("int", 2, 1, 100000, True, True),
+        "pixel_pitch_mm": Spec("float", 2, 0.0, 1.0, False, True),
+        "focal_mm": Spec("float", None, 0.0, 1000.0, False, True),
+        "flip_horizontal": Spec("bool", None, None, None, True, True),
+        "ccd_offset_mm": Spec("float", 2, -20.0, 20.0, True, True),
+        "ccd_rotation_deg": Spec("float", 3, -30.0, 30.0, True, True),
     },
     "lens": {
-        "radial_correction": ("float", 4, -10.0, 10.0, True, True),
+        "radial_correction": Spec("float", 4, -10.0, 10.0, True, True),
     },
     "mirror": {
-        "profile": ("str", None, None, None, True, True),
-        "rim_radius_mm": ("float", None, 0.0, 10000.0, False, True),
-        "apex_height_mm": ("float", None, 0.0, 10000.0, False, True),
-        "axis_offset_mm": ("float", 2, -100.0, 100.0, True, True),
+        "profile": Spec("str", None, None, None, True, True),
+        "rim_radius_mm": Spec("float", None, 0.0, 10000.0, False, True),
+        "apex_height_mm": Spec("float", None, 0.0, 10000.0, False, True),
+        "axis_offset_mm": Spec("float", 2, -100.0, 100.0, True, True),
     },
     "ground": {
-        "mirror_height_mm": ("float", None, 0.0, 100000.0, False, True),
-        "tilt_deg": ("float", 2, -20.0, 20.0, True, True),
+        "mirror_height_mm": Spec("float", None, 0.0, 100000.0, False, True),
+        "tilt_deg": Spec("float", 2, -20.0, 20.0, True, True),
     },
     "robot": {
-        "center_offset_mm": ("float", 2, -5000.0, 5000.0, True, True),
+        "center_offset_mm": Spec("float", 2, -5000.0, 5000.0, True, True),
     },
 }
 
 # Why these ranges: a rotation above 30 degrees or a ground tilt above 20
 # degrees is not a misalignment but a different set-up, and almost always a
 # value typed in the wrong unit (radians, or degrees where mm were meant).
-
-
-def check_value(source: str, key: str, value: Any, spec: tuple) -> Any:
-    """Validate one value against a spec tuple; return it normalised."""
-    kind, length, lo, hi, lo_inc, hi_inc = spec
-    if length is not None:
-        if not isinstance(value, (list, tuple)) or len(value) != length:
-            raise CalibrationError(source, key, f"expected a list of {length} {kind} values, got {value!r}")
-        return tuple(check_value(source, f"{key}[{i}]", v, (kind, None, lo, hi, lo_inc, hi_inc))
-                     for i, v in enumerate(value))
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise CalibrationError(source, key, f"expected true or false, got {value!r}")
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            raise CalibrationError(source, key, f"expected a string, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CalibrationError(source, key, f"expected a number, got {value!r}")
-    if kind == "int":
-        if isinstance(value, float) and not value.is_integer():
-            raise CalibrationError(source, key, f"expected a whole number, got {value!r}")
-        value = int(value)
-    else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise CalibrationError(source, key, f"expected a finite number, got {value!r}")
-    if lo is not None:
-        if value < lo or (value == lo and not lo_inc):
-            rel = ">=" if lo_inc else ">"
-            raise CalibrationError(source, key, f"expected a value {rel} {lo}, got {value!r}")
-    if hi is not None:
-        if value > hi or (value == hi and not hi_inc):
-            rel = "<=" if hi_inc else "<"
-            raise CalibrationError(source, key, f"expected a value {rel} {hi}, got {value!r}")
-    return value
 
 
 def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
@@ -334,7 +291,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
         for key, spec in keys.items():
             if key not in sec:
                 raise CalibrationError(source, f"{section}.{key}", "missing key")
-            out[key] = check_value(source, f"{section}.{key}", sec[key], spec)
+            out[key] = check_value(source, f"{section}.{key}", sec[key], spec, CalibrationError)
         values[section] = out
         if section == "mirror":
             prof = out["profile"]
@@ -346,15 +303,16 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
             for key, spec in shape_spec.items():
                 if key not in sec:
                     raise CalibrationError(source, f"mirror.{key}", f"missing key (profile {prof})")
-                shape[key] = mirror_mod.check_shape_value(source, f"mirror.{key}", sec[key], spec)
+                shape[key] = mirror_mod.check_key(source, f"mirror.{key}", sec[key], spec)
             unknown = set(sec) - set(keys) - set(shape_spec)
             out["shape"] = shape
         else:
             unknown = set(sec) - set(keys)
         if unknown:
             k = sorted(unknown)[0]
-            raise CalibrationError(source, f"{section}.{k}",
-                                   f"unknown key; expected one of {', '.join(list(keys) + (list(mirror_mod.PROFILES[values['mirror']['profile']].KEYS) if section == 'mirror' else []))}")
+            known = list(keys) + (list(mirror_mod.PROFILES[values["mirror"]["profile"]].KEYS)
+                                  if section == "mirror" else [])
+            raise CalibrationError(source, f"{section}.{k}", f"unknown key; expected one of {', '.join(known)}")
     extra = {k: v for k, v in doc.items() if k not in _SPEC and k != "catamap"}
     for k, v in extra.items():
         if not isinstance(v, dict):
@@ -384,23 +342,39 @@ def loads(text: str, source: str = "<string>") -> Calibration:
     return from_dict(doc, source)
 
 
-BUILTIN_NAMES = ("reference", "knocked")
+# The robots shipped in catamap/data: name -> (file, the source errors name).
+_BUILTINS = {"reference": ("data/reference.yaml", "<reference robot>"),
+             "knocked": ("data/knocked.yaml", "<knocked robot>")}
+BUILTIN_NAMES = tuple(_BUILTINS)
+
+
+def builtin(name: str) -> Calibration:
+    """A calibration shipped with the package: ``reference`` (the reference
+    robot of MODEL.md) or ``knocked`` (the renderer's knocked preset)."""
+    path, source = _BUILTINS[name]
+    return loads(resources.files("catamap").joinpath(path).read_text(), source)
 
 
 def load(path: str | Path) -> Calibration:
-    """Load and validate a calibration file.  The words ``reference`` and
-    ``knocked`` (when no such file exists) name the built-in reference robot
-    and the renderer's knocked preset."""
+    """Load and validate a calibration file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A YAML file; the words ``reference`` and ``knocked`` (when no such
+        file exists) name the built-in robots (:func:`builtin`).
+
+    Raises
+    ------
+    CalibrationError
+        Naming the file and the key, for any invalid or unreadable file.
+    """
     path = Path(path)
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        if str(path) == "reference":
-            return reference()
-        if str(path) == "knocked":
-            from catamap.model.presets import knocked_preset
-
-            return knocked_preset()
+        if str(path) in _BUILTINS:
+            return builtin(str(path))
         raise CalibrationError(str(path), "<file>",
                                f"no such file (and not a built-in: {', '.join(BUILTIN_NAMES)})") from None
     except OSError as exc:
@@ -414,9 +388,9 @@ def load(path: str | Path) -> Calibration:
 
 def reference() -> Calibration:
     """The reference robot of MODEL.md, shipped with the package."""
-    text = resources.files("catamap").joinpath("data/reference.yaml").read_text()
-    return loads(text, "<reference robot>")
+    return builtin("reference")
 
 
 def load_or_reference(path: str | Path | None) -> Calibration:
+    """The calibration at ``path``, or the reference robot when ``path`` is None."""
     return reference() if path is None else load(path)

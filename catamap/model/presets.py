@@ -3,8 +3,6 @@ knocked" ranges, a random draw within them, and the shipped preset."""
 
 from __future__ import annotations
 
-from importlib import resources
-
 import numpy as np
 
 from catamap.model import calibration as calib_mod
@@ -42,8 +40,7 @@ def random_knock(base_calib: calib_mod.Calibration, rng: np.random.Generator) ->
 
 def knocked_preset() -> calib_mod.Calibration:
     """The shipped knocked robot (``catamap/data/knocked.yaml``)."""
-    text = resources.files("catamap").joinpath("data/knocked.yaml").read_text()
-    return calib_mod.loads(text, "<knocked robot>")
+    return calib_mod.builtin("knocked")
 
 
 def in_knock_ranges(calib: calib_mod.Calibration) -> dict[str, bool]:

@@ -1,0 +1,126 @@
+"""The conic profile: sag = c r^2 / (1 + sqrt(1 - (1+k) c^2 r^2)), c = 1/R.
+
+Keys, in file order::
+
+    radius_mm        R, the radius of curvature at the apex
+    conic_constant   k: 0 sphere, -1 < k < 0 or k > 0 ellipsoid, -1 paraboloid,
+                     k < -1 hyperboloid
+
+Coefficients: ``[R, k]``.  Rays meet it in closed form (a quadratic).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from catamap.model.mirror.base import Profile
+from catamap.util.jit import jit
+from catamap.util.validate import Spec
+
+KIND = 0
+
+
+class Conic(Profile):
+    """A conic of revolution (sphere, ellipsoid, paraboloid, hyperboloid)."""
+
+    KEYS = {"radius_mm": Spec("float", None, 0.0, 1e6, False, True),
+            "conic_constant": Spec("float", None, -1e3, 1e3, True, True)}
+    KIND = KIND
+    RIM_KEY = "mirror.radius_mm"
+
+    def pack(self, keys: dict[str, Any]) -> np.ndarray:
+        self.radius_mm = float(keys["radius_mm"])
+        self.conic_constant = float(keys["conic_constant"])
+        return np.array([self.radius_mm, self.conic_constant])
+
+    def focus_height_mm(self, apex_height_mm: float) -> float | None:
+        """The outer focus of a hyperboloid (k < -1): a = -R/(1+k) from the
+        centre to the apex, c = a sqrt(-k) from the centre to the focus."""
+        k = self.conic_constant
+        if k >= -1.0:
+            return None
+        a = -self.radius_mm / (1.0 + k)
+        c = a * math.sqrt(-k)
+        return apex_height_mm - a - c
+
+
+@jit(inline="always")
+def conic_sag(R, k, r):
+    c = 1.0 / R
+    q = 1.0 - (1.0 + k) * c * c * r * r
+    if q < 0.0:
+        return np.nan
+    return c * r * r / (1.0 + math.sqrt(q))
+
+
+@jit(inline="always")
+def conic_slope(R, k, r):
+    c = 1.0 / R
+    q = 1.0 - (1.0 + k) * c * c * r * r
+    if q <= 0.0:
+        return np.nan
+    return c * r / math.sqrt(q)
+
+
+@jit(inline="always")
+def sag(coef, r):
+    return conic_sag(coef[0], coef[1], r)
+
+
+@jit(inline="always")
+def slope(coef, r):
+    return conic_slope(coef[0], coef[1], r)
+
+
+@jit(inline="always")
+def intersect(coef, rim, ox, oy, oz, dx, dy, dz):
+    """First root t >= 0 of r^2 + (1+k) y^2 - 2 R y = 0 along o + t d on the
+    sheet through the apex ((1+k) y <= R), or -1 when it misses or meets the
+    surface beyond the rim.  Straight-line code with one division shared by
+    the two roots (the trace's hottest step)."""
+    R = coef[0]
+    e = 1.0 + coef[1]
+    a = dx * dx + dz * dz + e * dy * dy
+    b = ox * dx + oz * dz + e * oy * dy - R * dy
+    c = ox * ox + oz * oz + e * oy * oy - 2.0 * R * oy
+    disc = b * b - a * c
+    if disc < 0.0:
+        return -1.0
+    sq = math.sqrt(disc)
+    q = -(b + sq) if b >= 0.0 else sq - b
+    aq = a * q
+    if aq == 0.0:
+        # a == 0: a single root c / q (a ray parallel to a paraboloid's axis)
+        if q == 0.0:
+            return -1.0
+        t1 = c / q
+        t2 = -1.0
+    else:
+        inv = 1.0 / aq
+        t1 = c * a * inv   # c / q
+        t2 = q * q * inv   # q / a
+        if t1 > t2:
+            t1, t2 = t2, t1
+    t = -1.0
+    if t1 >= 0.0 and e * (oy + t1 * dy) <= R:
+        t = t1
+    elif t2 >= 0.0 and e * (oy + t2 * dy) <= R:
+        t = t2
+    if t < 0.0:
+        return -1.0
+    x = ox + t * dx
+    z = oz + t * dz
+    if x * x + z * z > rim * rim:
+        return -1.0
+    return t
+
+
+@jit(inline="always")
+def normal(coef, x, y, z):
+    """Half the gradient of r^2 + e y^2 - 2 R y: (0, -R, 0) at the apex."""
+    R = coef[0]
+    e = 1.0 + coef[1]
+    return x, e * y - R, z
