@@ -9,8 +9,9 @@ import math
 import numpy as np
 
 from catamap.maps.distance_map import DistanceMap, compute_map
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.model.calibration import Calibration
+from catamap.model.geometry import geometry
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -39,14 +40,14 @@ def rim_in_image(calib, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
     best-fit circle, and the fraction of it inside the frame.  ``calib`` may
-    be a Calibration or a trace.Geometry (fitting loops)."""
-    g = trace.geometry(calib)
+    be a Calibration or a Geometry (fitting loops)."""
+    g = geometry(calib)
     prof, calib = g.profile, g.calib
     R = calib.mirror.rim_radius_mm
     mcx, mcz = calib.mirror.axis_offset_mm
     a = np.linspace(0, 2 * np.pi, n, endpoint=False)
     pts = np.c_[mcx + R * np.cos(a), np.full(n, calib.mirror.apex_height_mm + prof.sag(R)), mcz + R * np.sin(a)]
-    u, v = trace.pixel_from_camera_point(g, pts)
+    u, v = project.pixel_from_camera_point(g, pts)
     W, H = calib.image_size
     inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
     cu, cv, r = fit_circle(u, v)
@@ -68,11 +69,11 @@ def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top
     Newton's method on trace.mirror_rays_from_pixel from the apex's image,
     or from ``start`` (a previous answer: fitting loops warm-start with it,
     and ``return_start`` gives it back).  ``calib`` may be a Calibration or a
-    trace.Geometry.  Returns (u, v) px."""
-    g = trace.geometry(calib)
+    Geometry.  Returns (u, v) px."""
+    g = geometry(calib)
     if start is None:
         mcx, mcz = g.calib.mirror.axis_offset_mm
-        gu, gv = trace.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
+        gu, gv = project.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
         start = (float(gu[0]), float(gv[0]))
     u, v = start
     h = 1e-3

@@ -18,7 +18,8 @@ import numba as nb
 import numpy as np
 
 from catamap.model import calibration as calib_mod
-from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, geometry
+from catamap.model.geometry import geometry
+from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one
 from catamap.util.fileio import InputError, write_with
 from catamap.util.jit import jit, pjit
 

@@ -10,7 +10,7 @@ import scalar_tracer
 from conftest import knocked
 
 from catamap.maps.analysis import rim_in_image
-from catamap.model import trace
+from catamap.model import project, trace
 
 
 def _grid(W, H, step=7):
@@ -136,7 +136,7 @@ def test_round_trip_pixel_ground_pixel_under_misalignment(ref):
         v = rng.uniform(0, 479, 20000)
         x, y, st = trace.ground_from_pixel(c, u, v)
         ok = st == 0
-        u2, v2, st2 = trace.pixel_from_ground(c, x[ok], y[ok])
+        u2, v2, st2 = project.pixel_from_ground(c, x[ok], y[ok])
         assert np.all(st2 == 0)
         err = np.hypot(u2 - u[ok], v2 - v[ok])
         assert err.max() < 1e-6
@@ -148,7 +148,7 @@ def test_round_trip_ground_pixel_ground(ref):
     r = rng.uniform(100, 6000, 5000)
     a = rng.uniform(-np.pi, np.pi, 5000)
     x, y = r * np.cos(a), r * np.sin(a)
-    u, v, st = trace.pixel_from_ground(c, x, y)
+    u, v, st = project.pixel_from_ground(c, x, y)
     seen = st != trace.MISS
     assert seen.mean() > 0.99
     x2, y2, st2 = trace.ground_from_pixel(c, u[seen], v[seen])
@@ -178,7 +178,7 @@ def test_forward_projection_of_unseen_points(ref):
     # sees a ground point beyond the horizon-limited range... but every
     # finite ground point is below the horizon: it is seen, possibly outside
     # the frame
-    u, v, st = trace.pixel_from_ground(ref, [0.0, 0.0, 1e5], [0.0, 1500.0, 0.0])
+    u, v, st = project.pixel_from_ground(ref, [0.0, 0.0, 1e5], [0.0, 1500.0, 0.0])
     assert st[0] == 0 and abs(u[0] - 319.5) < 1e-6 and abs(v[0] - 239.5) < 1e-6
     assert st[1] == 0 and u[1] > 319.5
     assert st[2] in (trace.MISS, trace.OUTSIDE)
@@ -202,12 +202,12 @@ def test_forward_projection_from_a_given_guess(ref):
     c = knocked(rng)
     x = rng.uniform(-4000, 4000, 500)
     y = rng.uniform(-4000, 4000, 500)
-    u, v, st = trace.pixel_from_ground(c, x, y)
+    u, v, st = project.pixel_from_ground(c, x, y)
     # a warm start a few pixels off (a previous calibration's answer) gives
     # the same solution; NaN guesses fall back to the built-in table
     gu = u + rng.normal(0, 3, u.size)
     gu[::7] = np.nan
-    u2, v2, st2 = trace.pixel_from_ground(c, x, y, guess=(gu, v + rng.normal(0, 3, v.size)))
+    u2, v2, st2 = project.pixel_from_ground(c, x, y, guess=(gu, v + rng.normal(0, 3, v.size)))
     ok = st == 0
     assert np.array_equal(st, st2)
     assert np.abs(u2[ok] - u[ok]).max() < 1e-6 and np.abs(v2[ok] - v[ok]).max() < 1e-6

@@ -1,0 +1,323 @@
+"""Forward projection: ground points and camera-frame points to pixels.
+
+``pixel_from_ground`` solves the non-single-viewpoint projection by damped
+Newton on the trace itself (:func:`catamap.model.trace.ground_from_pixel`),
+from the guesses of a coarse inverse table; ``pixel_from_camera_point``
+projects points seen directly through the lens (no mirror).
+
+Status codes: those of :mod:`catamap.model.trace`, plus 5 (``OUTSIDE``):
+seen by the mirror but outside the image frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from catamap.model import layout as L
+from catamap.model import lens as lens_mod
+from catamap.model.geometry import Geometry, geometry
+from catamap.model.trace import MISS, OUTSIDE, VALID, _ground_call, flat_broadcast, ground_from_pixel
+from catamap.util.cache import LRUCache
+from catamap.util.jit import jit, pjit, threads_for
+
+# ---------------------------------------------------------------------------
+# Bare camera
+# ---------------------------------------------------------------------------
+
+
+@pjit
+def _camera_point_kernel(p, P, u, v):
+    """Bare camera projection: camera-frame points -> pixels."""
+    R = P[L.RCCD:L.RCCD + 9]
+    # sensor normal N = R_ccd (0, 1, 0), sensor centre S0 = (0, -htf, 0)
+    Nx, Ny, Nz = R[1], R[4], R[7]
+    htf = P[L.HTF]
+    for i in nb.prange(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        inv = 1.0 / math.sqrt(x * x + y * y + z * z)
+        ex, ey, ez = lens_mod.unbend(x * inv, y * inv, z * inv, P[L.K], P[L.K + 1], P[L.K + 2], P[L.K + 3])
+        # Pp = -s e on the plane (Pp - S0).N = 0
+        den = ex * Nx + ey * Ny + ez * Nz
+        s = htf * Ny / den
+        qx, qy, qz = -s * ex, -s * ey + htf, -s * ez
+        # q = R^T (Pp - S0)
+        ax = R[0] * qx + R[3] * qy + R[6] * qz
+        az = R[2] * qx + R[5] * qy + R[8] * qz
+        u[i] = (ax - P[L.DX]) / (P[L.SIGN] * P[L.SU]) + 0.5 * (P[L.W] - 1.0)
+        v[i] = (az - P[L.DZ]) / P[L.SV] + 0.5 * (P[L.H] - 1.0)
+
+
+def pixel_from_camera_point(calib: Any, points_mm: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of camera-frame points seen directly through the lens (no
+    mirror; used for lens calibration).
+
+    Parameters
+    ----------
+    calib : Calibration or Geometry
+    points_mm : (..., 3) array_like
+        Camera-frame points (mm).
+
+    Returns
+    -------
+    u, v : (...) float64 ndarrays
+        Pixels (centres at whole numbers).
+    """
+    g = geometry(calib)
+    p = np.asarray(points_mm, dtype=np.float64)
+    shape = p.shape[:-1]
+    pf = np.ascontiguousarray(p.reshape(-1, 3))
+    u = np.empty(pf.shape[0])
+    v = np.empty(pf.shape[0])
+    with threads_for(pf.shape[0]):
+        _camera_point_kernel(pf, g.P, u, v)
+    return u.reshape(shape), v.reshape(shape)
+
+
+# ---------------------------------------------------------------------------
+# Newton on the trace
+# ---------------------------------------------------------------------------
+
+_H = 1e-4   # px: central differences of the trace, accurate to ~1e-9 relative on this smooth map
+
+
+@jit(inline="always")
+def _one_side(s, x, y, gx, gy):
+    """A neighbour's ground point and step, or the centre's and 0 when it is off the mirror."""
+    if s != VALID:
+        return gx, gy, 0.0
+    return x, y, _H
+
+
+@jit(inline="always")
+def _jacobian(uu, vv, gx, gy, P, kind, coef):
+    """(ok, j11, j21, j12, j22): d(x, y)/d(u, v) by central differences,
+    one-sided at the rim; ok is False where neither side is on the mirror."""
+    h = _H
+    s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
+    s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
+    s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
+    s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
+    if s1 != VALID or s2 != VALID or s3 != VALID or s4 != VALID:
+        ax, ay, hu1 = _one_side(s1, ax, ay, gx, gy)
+        bx, by, hu2 = _one_side(s2, bx, by, gx, gy)
+        cx, cy, hv1 = _one_side(s3, cx, cy, gx, gy)
+        dx, dy, hv2 = _one_side(s4, dx, dy, gx, gy)
+        if hu1 + hu2 == 0.0 or hv1 + hv2 == 0.0:
+            return False, 0.0, 0.0, 0.0, 0.0
+        return (True, (ax - bx) / (hu1 + hu2), (ay - by) / (hu1 + hu2),
+                (cx - dx) / (hv1 + hv2), (cy - dy) / (hv1 + hv2))
+    return True, (ax - bx) / (2 * h), (ay - by) / (2 * h), (cx - dx) / (2 * h), (cy - dy) / (2 * h)
+
+
+@jit(inline="always")
+def _line_search(uu, vv, du, dv, step, err0, tx, ty, P, kind, coef):
+    """(ok, lam, status, x, y): halve the step until it lands on the mirror
+    closer to the target (or the step is below 1e-7 px)."""
+    lam = 1.0
+    for _ in range(30):
+        sn, nx_, ny_ = _ground_call(uu + lam * du, vv + lam * dv, P, kind, coef)
+        if sn == VALID:
+            en = (nx_ - tx) ** 2 + (ny_ - ty) ** 2
+            if en < err0 or lam * step < 1e-7:
+                return True, lam, sn, nx_, ny_
+        lam *= 0.5
+    return False, lam, sn, nx_, ny_
+
+
+@jit(inline="always")
+def _newton(uu, vv, tx, ty, P, kind, coef):
+    """(status, u, v): damped Newton on ground_from_pixel(u, v) = (tx, ty) from (uu, vv)."""
+    st = MISS
+    s0, gx, gy = _ground_call(uu, vv, P, kind, coef)
+    for _ in range(40):
+        if s0 != VALID:
+            break
+        ex, ey = gx - tx, gy - ty
+        ok, j11, j21, j12, j22 = _jacobian(uu, vv, gx, gy, P, kind, coef)
+        if not ok:
+            break
+        det = j11 * j22 - j12 * j21
+        if det == 0.0:
+            break
+        du = -(j22 * ex - j12 * ey) / det
+        dv = -(-j21 * ex + j11 * ey) / det
+        # damp: never jump more than 64 px, and backtrack off the mirror
+        step = math.sqrt(du * du + dv * dv)
+        if step > 64.0:
+            du *= 64.0 / step
+            dv *= 64.0 / step
+            step = 64.0
+        ok, lam, sn, nx_, ny_ = _line_search(uu, vv, du, dv, step, ex * ex + ey * ey, tx, ty, P, kind, coef)
+        if not ok:
+            break
+        uu += lam * du
+        vv += lam * dv
+        s0, gx, gy = sn, nx_, ny_
+        if lam * step < 1e-10:
+            st = VALID
+            break
+    if s0 == VALID and st != VALID:
+        # converged to the ground point within 1e-6 of the local scale?
+        if (gx - tx) ** 2 + (gy - ty) ** 2 < 1e-12 * (1.0 + tx * tx + ty * ty):
+            st = VALID
+    return st, uu, vv
+
+
+@pjit
+def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
+    """Forward projection of each (x, y) by :func:`_newton` from (u0, v0)."""
+    for i in nb.prange(x.size):
+        uu, vv = u0[i], v0[i]
+        if not (math.isfinite(uu) and math.isfinite(vv)):
+            status[i] = MISS
+            u[i] = np.nan
+            v[i] = np.nan
+            continue
+        st, uu, vv = _newton(uu, vv, x[i], y[i], P, kind, coef)
+        status[i] = st
+        if st == VALID:
+            u[i] = uu
+            v[i] = vv
+            if uu < -0.5 or vv < -0.5 or uu > P[L.W] - 0.5 or vv > P[L.H] - 0.5:
+                status[i] = OUTSIDE
+        else:
+            u[i] = np.nan
+            v[i] = np.nan
+
+
+# ---------------------------------------------------------------------------
+# Starting points
+# ---------------------------------------------------------------------------
+
+class _InverseTable:
+    """Coarse pixel guesses for ground points: a log-polar grid in the robot
+    frame filled from a traced pixel grid (built once per calibration)."""
+
+    N_PHI = 720
+    N_R = 400
+    R_MIN = 50.0
+    R_MAX = 1e6
+
+    def __init__(self, calib: Any):
+        W, H = calib.image_size
+        calib = geometry(calib)
+        # pad beyond the frame: the mirror may extend past the image edges
+        pad = 0.35 * max(W, H)
+        step = 2.0
+        us = np.arange(-pad, W - 1 + pad + step, step)
+        vs = np.arange(-pad, H - 1 + pad + step, step)
+        U, V = np.meshgrid(us, vs)
+        x, y, st = ground_from_pixel(calib, U, V)
+        ok = st == VALID
+        U, V, x, y = U[ok], V[ok], x[ok], y[ok]
+        self.log_r0 = math.log(self.R_MIN)
+        self.dlog = (math.log(self.R_MAX) - self.log_r0) / self.N_R
+        iphi, ir = self._bins(x, y)
+        idx = iphi * self.N_R + ir
+        # one traced sample per bin is enough: the Newton step mends a guess a bin wide
+        table_u = np.full(self.N_PHI * self.N_R, np.nan)
+        table_v = np.full(self.N_PHI * self.N_R, np.nan)
+        table_u[idx] = U
+        table_v[idx] = V
+        tu = table_u.reshape(self.N_PHI, self.N_R)
+        tv = table_v.reshape(self.N_PHI, self.N_R)
+        # fill empty bins: along r from the nearest filled bin (outwards,
+        # then inwards), then empty rows from neighbouring rows in phi
+        for arr in (tu, tv):
+            _fill_nearest(arr, axis=1)
+            _fill_nearest(arr, axis=0, wrap=True)
+        self.tu, self.tv = tu, tv
+        # ground points under the mirror axis: the centre of the image
+        self.r_min_seen = float(np.min(np.hypot(x, y))) if x.size else 0.0
+
+    def _bins(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        phi = np.arctan2(y, x)
+        iphi = np.floor((phi + np.pi) / (2 * np.pi) * self.N_PHI).astype(np.int64) % self.N_PHI
+        lr = np.log(np.maximum(np.hypot(x, y), self.R_MIN))
+        ir = np.clip(((lr - self.log_r0) / self.dlog).astype(np.int64), 0, self.N_R - 1)
+        return iphi, ir
+
+    def guess(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Starting pixels (u, v) for robot-frame ground points (x, y), mm."""
+        iphi, ir = self._bins(x, y)
+        return self.tu[iphi, ir], self.tv[iphi, ir]
+
+
+def _fill_nearest(a: np.ndarray, axis: int, wrap: bool = False) -> None:
+    """Fill NaNs in place from the last non-NaN value before them along
+    ``axis``, then from the first after them (vectorised forward fill)."""
+    if axis == 0:
+        a = a.T
+    n = a.shape[1]
+    for rev in (False, True):
+        b = a[:, ::-1] if rev else a
+        if wrap:
+            b2 = np.concatenate([b, b], axis=1)
+        else:
+            b2 = b
+        idx = np.where(~np.isnan(b2), np.arange(b2.shape[1]), 0)
+        np.maximum.accumulate(idx, axis=1, out=idx)
+        filled = np.take_along_axis(b2, idx, axis=1)
+        filled = filled[:, -n:] if wrap else filled
+        miss = np.isnan(b)
+        b[miss] = filled[miss]
+
+
+_INVERSE_TABLES = LRUCache(16)
+
+
+def inverse_table(calib: Any) -> _InverseTable:
+    """The coarse inverse table of a calibration (cached on its YAML text)."""
+    if isinstance(calib, Geometry):
+        calib = calib.calib
+    return _INVERSE_TABLES.get_or(calib.to_yaml(), lambda: _InverseTable(calib))
+
+
+def pixel_from_ground(calib: Any, x_mm: Any, y_mm: Any,
+                      guess: tuple[Any, Any] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Forward projection of robot-frame ground points to sub-pixels.
+
+    Solves the non-single-viewpoint projection by Newton's method on the
+    trace itself, so it holds under every misalignment and round-trips with
+    :func:`~catamap.model.trace.ground_from_pixel` to better than 1e-6 px.
+
+    Parameters
+    ----------
+    calib : Calibration or Geometry
+    x_mm, y_mm : array_like
+        Robot frame (mm), broadcast together to a shape S.
+    guess : (u, v) arrays of shape S, optional
+        Starting pixels (e.g. a previous calibration's solution, for tools
+        that re-project the same ground points on every parameter change);
+        non-finite entries fall back to the built-in inverse table.
+
+    Returns
+    -------
+    u, v : (S) float64 ndarrays
+        Pixels, NaN where no pixel sees the point.
+    status : (S) uint8 ndarray
+        0 seen inside the image, 1 not seen by the mirror, 5 seen by the
+        mirror but outside the image frame.
+    """
+    g = geometry(calib)
+    shape, (xf, yf) = flat_broadcast(x_mm, y_mm)
+    if guess is not None:
+        u0 = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel().copy()
+        v0 = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel().copy()
+        bad = ~(np.isfinite(u0) & np.isfinite(v0))
+        if bad.any():
+            gu, gv = inverse_table(calib).guess(xf[bad], yf[bad])
+            u0[bad], v0[bad] = gu, gv
+    else:
+        u0, v0 = inverse_table(calib).guess(xf, yf)
+    u = np.empty(xf.size)
+    v = np.empty(xf.size)
+    st = np.empty(xf.size, dtype=np.uint8)
+    # each point costs ~20 traces: parallel pays from ~2000 points
+    with threads_for(20 * xf.size):
+        _project_kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+    return u.reshape(shape), v.reshape(shape), st.reshape(shape)
