@@ -47,6 +47,7 @@ import yaml
 
 from catamap.util.fileio import InputError
 from catamap.util.jit import pjit
+from catamap.util.validate import Spec, check_value
 
 FORMAT_VERSION = 1
 BUILTIN_FIELDS = ("msl2023", "msl2008", "lab6x4", "cambada-lab")
@@ -391,12 +392,12 @@ _ITEM_KEYS = {
 }
 
 
+_NUMBER = Spec("finite")
+_POSITIVE = Spec("finite", lo=0, lo_inclusive=False)
+
+
 def _num(source, key, v, positive=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise FieldError(source, key, f"expected a finite number, got {v!r}")
-    if positive and not v > 0:
-        raise FieldError(source, key, f"expected a value > 0, got {v!r}")
-    return float(v)
+    return check_value(source, key, v, _POSITIVE if positive else _NUMBER, FieldError)
 
 
 def _value(source, key, v, kind):

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import yaml
 
 from catamap.util.fileio import InputError
+from catamap.util.validate import Spec, check_value
 
 FORMAT_VERSION = 1
 PRESETS = ("reference", "knocked", "corner", "lab", "poor-light")
@@ -134,31 +135,17 @@ class Scene:
         return scene_from_dict(doc, self.source)
 
 
-def _check(source, key, v, kind):
-    def num():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise SceneError(source, key, f"expected a finite number, got {v!r}")
-        return float(v)
+# the plain number kinds of _SPEC and _TOP, as shared validator specs
+_NUMBERS = {"num": Spec("finite"), "pos": Spec("finite", lo=0, lo_inclusive=False),
+            "opt-pos": Spec("finite", lo=0, lo_inclusive=False), "nonneg": Spec("finite", lo=0),
+            "unit": Spec("finite", lo=0, hi=1), "count": Spec("whole", lo=0)}
 
-    if kind == "num":
-        return num()
-    if kind in ("pos", "opt-pos"):
-        if kind == "opt-pos" and v is None:
-            return None
-        x = num()
-        if not x > 0:
-            raise SceneError(source, key, f"expected a value > 0, got {v!r}")
-        return x
-    if kind == "nonneg":
-        x = num()
-        if x < 0:
-            raise SceneError(source, key, f"expected a value >= 0, got {v!r}")
-        return x
-    if kind == "unit":
-        x = num()
-        if not 0 <= x <= 1:
-            raise SceneError(source, key, f"expected a value from 0 to 1, got {v!r}")
-        return x
+
+def _check(source, key, v, kind):
+    if kind == "opt-pos" and v is None:
+        return None
+    if kind in _NUMBERS:
+        return check_value(source, key, v, _NUMBERS[kind], SceneError)
     if kind in ("rgb", "gains", "angles3"):
         if not isinstance(v, (list, tuple)) or len(v) != 3:
             what = {"rgb": "[r, g, b] from 0 to 255", "gains": "[r, g, b] gains > 0",
@@ -180,13 +167,10 @@ def _check(source, key, v, kind):
         if v not in ("flat", "notch"):
             raise SceneError(source, key, f"expected 'flat' or 'notch', got {v!r}")
         return v
-    if kind == "count":
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise SceneError(source, key, f"expected a whole number >= 0, got {v!r}")
-        return int(v)
     if kind == "supersample":
         if isinstance(v, bool) or not isinstance(v, int) or v < 1 or math.isqrt(v) ** 2 != v:
-            raise SceneError(source, key, f"expected samples per pixel as a square number (1, 4, 9, 16, ...), got {v!r}")
+            raise SceneError(source, key,
+                             f"expected samples per pixel as a square number (1, 4, 9, 16, ...), got {v!r}")
         return int(v)
     if kind == "opt-quality":
         if v is None:
