@@ -5,13 +5,16 @@ parameters that are measured by hand (``catamap analyse``)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.maps.distance_map import DistanceMap, compute_map
 from catamap.model import project, trace
 from catamap.model.calibration import Calibration
-from catamap.model.geometry import geometry
+from catamap.model.geometry import Geometry, geometry
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -20,13 +23,13 @@ CHAPTER_RESOLUTION_MM = {1000.0: 20.0, 3000.0: 50.0, 5000.0: 250.0}
 CHAPTER_ERROR_MM = {1000.0: 15.0, 2000.0: 40.0, 5000.0: 200.0}
 
 
-def resolution_table(dmap: DistanceMap, radii=RADII_MM) -> list[dict]:
+def resolution_table(dmap: DistanceMap, radii: Sequence[float] = RADII_MM) -> list[dict]:
     """Per radius: median, min and max (the spread over azimuth) of the
     radial resolution in mm/px, from pixels within 5 % of the radius."""
     return [dmap.resolution_at(r) for r in radii]
 
 
-def fit_circle(u, v) -> tuple[float, float, float]:
+def fit_circle(u: ArrayLike, v: ArrayLike) -> tuple[float, float, float]:
     """Least-squares (Kasa) circle through points: centre u, v and radius."""
     u = np.asarray(u, float)
     v = np.asarray(v, float)
@@ -36,7 +39,7 @@ def fit_circle(u, v) -> tuple[float, float, float]:
     return float(cu), float(cv), float(math.sqrt(c + cu * cu + cv * cv))
 
 
-def rim_in_image(calib, n: int = 720) -> dict:
+def rim_in_image(calib: Calibration | Geometry, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
     best-fit circle, and the fraction of it inside the frame.  ``calib`` may
@@ -55,7 +58,8 @@ def rim_in_image(calib, n: int = 720) -> dict:
             "u": u, "v": v}
 
 
-def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top_mm: float = 0.0):
+def lens_centre_in_image(calib: Calibration | Geometry, start: tuple[float, float] | None = None,
+                         return_start: bool = False, lens_top_mm: float = 0.0) -> Any:
     """Where the camera sees its own lens: the pixel whose reflected ray
     passes through the lens axis ``lens_top_mm`` above the pinhole (0: the
     ray reflects straight back into the pinhole, the mirror normal passing
@@ -102,7 +106,7 @@ def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top
     return float(u), float(v)
 
 
-def horizon(dmap: DistanceMap, centre_px) -> dict:
+def horizon(dmap: DistanceMap, centre_px: tuple[float, float]) -> dict:
     """Whether the horizon falls inside the mirror, and at what image radius."""
     st = dmap.status
     ys, xs = np.nonzero(st == trace.HORIZON)
@@ -123,7 +127,7 @@ def svp_offset_mm(calib: Calibration) -> float | None:
     return float(math.sqrt(mcx ** 2 + focus ** 2 + mcz ** 2))
 
 
-def perturbations(calib) -> list[tuple[str, dict]]:
+def perturbations(calib: Calibration) -> list[tuple[str, dict]]:
     """The hand-measured parameters and the errors the chapter discusses."""
     g = calib.ground
     f = calib.camera.focal_mm
@@ -140,7 +144,8 @@ def perturbations(calib) -> list[tuple[str, dict]]:
     ]
 
 
-def sensitivity(calib, dmap: DistanceMap | None = None, radii=RADII_MM) -> list[dict]:
+def sensitivity(calib: Calibration, dmap: DistanceMap | None = None,
+                radii: Sequence[float] = RADII_MM) -> list[dict]:
     """Relative ground-distance change (%) when one measured parameter is
     off, raw (nothing refitted): for the pixels that the calibration puts at
     each radius, mean and max over azimuth of |r' - r| / r."""
@@ -166,7 +171,7 @@ def sensitivity(calib, dmap: DistanceMap | None = None, radii=RADII_MM) -> list[
     return rows
 
 
-def report(calib) -> str:
+def report(calib: Calibration) -> str:
     """The text that ``catamap analyse`` prints."""
     dmap = compute_map(calib)
     W, H = calib.image_size

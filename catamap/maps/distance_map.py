@@ -20,7 +20,7 @@ import numpy as np
 from catamap.model import calibration as calib_mod
 from catamap.model.geometry import geometry
 from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one
-from catamap.util.fileio import InputError, write_with
+from catamap.util.fileio import InputError, read_image, write_with
 from catamap.util.jit import jit, pjit
 
 MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
@@ -28,6 +28,8 @@ MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
 
 @dataclass
 class DistanceMap:
+    """A distance map: (H, W) arrays (see the module docstring) and the calibration text it came from."""
+
     x_mm: np.ndarray
     y_mm: np.ndarray
     r_mm: np.ndarray
@@ -38,13 +40,16 @@ class DistanceMap:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(H, W) px."""
         return self.status.shape
 
     @property
     def valid(self) -> np.ndarray:
+        """(H, W) bool, True where the status is 0."""
         return self.status == VALID
 
     def calibration(self) -> calib_mod.Calibration:
+        """The calibration the map was computed from."""
         return calib_mod.loads(self.calibration_yaml, "<map calibration>")
 
     def save(self, path: str | Path) -> None:
@@ -158,15 +163,15 @@ _WORK = threading.local()
 
 def _work_buffers(H: int, W: int):
     """The float64 x, y grids of the trace, reused between calls of the same
-    size in the same thread: fresh ones cost their page faults, 1.7 ms of
-    the 16 ms map at 640 x 480 (medians of 40 interleaved runs)."""
+    size in the same thread: fresh ones cost their page faults on every map."""
     bufs = getattr(_WORK, "bufs", None)
     if bufs is None or bufs[0].shape != (H, W):
         bufs = _WORK.bufs = (np.empty((H, W)), np.empty((H, W)))
     return bufs
 
 
-def compute_map(calib, mask: np.ndarray | None = None, max_range_mm: float | None = None) -> DistanceMap:
+def compute_map(calib: calib_mod.Calibration, mask: np.ndarray | None = None,
+                max_range_mm: float | None = None) -> DistanceMap:
     """The distance map of a calibration.
 
     Parameters
@@ -176,6 +181,11 @@ def compute_map(calib, mask: np.ndarray | None = None, max_range_mm: float | Non
         0 where pixels are to be ignored (status 3: body, lens, posts, ...).
     max_range_mm : float, optional
         Valid pixels whose ground point is farther get status 4.
+
+    Returns
+    -------
+    DistanceMap
+        (H, W) arrays for the calibration's image size.
     """
     g = geometry(calib)
     W, H = g.image_size
@@ -197,8 +207,6 @@ def compute_map(calib, mask: np.ndarray | None = None, max_range_mm: float | Non
 
 def read_mask(path: str | Path, size: tuple[int, int]) -> np.ndarray:
     """A mask image (0 = ignore) as a boolean-ish uint8 array of (H, W)."""
-    from catamap.util.fileio import read_image
-
     img = read_image(path, expected_size=size, grey=True)
     return (img > 0).astype(np.uint8)
 
@@ -211,7 +219,7 @@ def preview_rgb(dmap: DistanceMap, ring_mm: float = 500.0) -> np.ndarray:
     distance, white rings every ``ring_mm`` to 3 m, then every metre to 8 m;
     statuses 1-4 in flat colours.
     Returns (H, W, 3) uint8."""
-    import cv2
+    import cv2  # deferred: OpenCV's start-up time, paid only for a preview
 
     H, W = dmap.shape
     ok = dmap.valid

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from catamap.maps.distance_map import DistanceMap
 from catamap.util.fileio import InputError, write_bytes_atomic
 
 MAGIC = b"CATAMAP\x00"
@@ -44,8 +45,8 @@ def _align(n: int, a: int = 64) -> int:
     return (n + a - 1) // a * a
 
 
-def lut_bytes(dmap) -> bytes:
-    """Serialise a DistanceMap to the binary format."""
+def lut_bytes(dmap: DistanceMap) -> bytes:
+    """Serialise a DistanceMap to the binary format (layout in the module docstring)."""
     H, W = dmap.shape
     text = dmap.calibration_yaml.encode("utf-8")
     pos = _HEADER.size + _ENTRY.size * len(FIELDS) + len(text)
@@ -68,7 +69,8 @@ def lut_bytes(dmap) -> bytes:
     return bytes(out)
 
 
-def write_lut(path: str | Path, dmap) -> None:
+def write_lut(path: str | Path, dmap: DistanceMap) -> None:
+    """Write a DistanceMap to ``path`` in the binary format, atomically."""
     write_bytes_atomic(path, lut_bytes(dmap))
 
 

@@ -49,6 +49,8 @@ FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class Camera:
+    """The camera section: sensor size, pitch, focal length and CCD misalignment (mm, degrees)."""
+
     image_size_px: tuple[int, int] = (640, 480)
     pixel_pitch_mm: tuple[float, float] = (0.00465, 0.00465)
     focal_mm: float = 4.56
@@ -59,11 +61,15 @@ class Camera:
 
 @dataclass(frozen=True)
 class Lens:
+    """The lens section: the radial correction C(theta) = k0 + k1 t + k2 t^2 + k3 t^3 (radians)."""
+
     radial_correction: tuple[float, float, float, float] = (0.0, 0.0, 0.001, 0.0045)
 
 
 @dataclass(frozen=True)
 class Mirror:
+    """The mirror section: the profile, its keys (``shape``), rim, apex height and axis offset (mm)."""
+
     profile: str = "hyperbolic"
     # profile-specific keys, validated by catamap.mirror (kept in file order)
     shape: dict = field(default_factory=lambda: {"A_mm2": 1000.0, "B_mm2": 1000.0})
@@ -74,12 +80,16 @@ class Mirror:
 
 @dataclass(frozen=True)
 class Ground:
+    """The ground section: the apex's height above the ground and the ground's tilt (mm, degrees)."""
+
     mirror_height_mm: float = 680.0
     tilt_deg: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class Robot:
+    """The robot section: the robot centre's offset from the mirror axis's foot (mm)."""
+
     center_offset_mm: tuple[float, float] = (0.0, 0.0)
 
 
@@ -123,8 +133,8 @@ class Calibration:
     def with_values(self, values: dict[str, Any], validate: bool = True) -> Calibration:
         """A copy with the given dotted keys replaced (``"camera.focal_mm"``,
         ``"ground.tilt_deg[1]"``).  Validated like a file unless
-        ``validate=False``, the fast path for fitting loops (~20 us instead
-        of ~1 ms), which only checks that the keys exist."""
+        ``validate=False``, the fast path for fitting loops, which only
+        checks that the keys exist."""
         if not validate:
             return self._replaced(values)
         doc = self.to_dict()
@@ -167,6 +177,7 @@ class Calibration:
 
     # -- serialisation ---------------------------------------------------
     def to_dict(self) -> dict:
+        """The calibration as a plain YAML-ready document, keys in file order."""
         c, l, m, g, r = self.camera, self.lens, self.mirror, self.ground, self.robot
         doc = {
             "catamap": FORMAT_VERSION,
@@ -192,7 +203,8 @@ class Calibration:
         return doc
 
     def to_yaml(self) -> str:
-        # cached: the geometry caches key on it, and dumping costs ~2 ms
+        """The calibration file's text (computed once per calibration)."""
+        # cached: the geometry caches key on it, and dumping is slow next to a trace
         text = self.__dict__.get("_yaml")
         if text is None:
             text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
@@ -335,6 +347,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
 
 
 def loads(text: str, source: str = "<string>") -> Calibration:
+    """Parse and validate a calibration from YAML ``text``; ``source`` names it in errors."""
     try:
         doc = yaml.safe_load(io.StringIO(text))
     except yaml.YAMLError as exc:

@@ -23,6 +23,7 @@ from catamap.util.jit import jit
 
 @jit(inline="always")
 def theta_out_from_in(theta, k0, k1, k2, k3):
+    """theta + C(theta), radians."""
     return theta + k0 + theta * (k1 + theta * (k2 + theta * k3))
 
 

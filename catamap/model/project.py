@@ -317,7 +317,7 @@ def pixel_from_ground(calib: Any, x_mm: Any, y_mm: Any,
     u = np.empty(xf.size)
     v = np.empty(xf.size)
     st = np.empty(xf.size, dtype=np.uint8)
-    # each point costs ~20 traces: parallel pays from ~2000 points
+    # each point costs about 20 traces: weigh the work, not the points
     with threads_for(20 * xf.size):
         _project_kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)

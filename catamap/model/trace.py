@@ -74,10 +74,9 @@ def _ground_one(u, v, P, kind, coef):
 
 @jit
 def _ground_call(u, v, P, kind, coef):
-    """:func:`_ground_one` as a real call: kernels that trace one point many
-    times (the Newton projection, the rim steps of the map's resolution)
-    call this, because inlining the whole trace at each of their call sites
-    made them take minutes to compile."""
+    """:func:`_ground_one` as a real call, for kernels that trace one point
+    many times (the Newton projection, the rim steps of the map's
+    resolution): inlining the whole trace at each call site is slow to compile."""
     return _ground_one(u, v, P, kind, coef)
 
 

@@ -34,6 +34,7 @@ class Asphere(Profile):
     RIM_KEY = "mirror.coefficients"
 
     def pack(self, keys: dict[str, Any]) -> np.ndarray:
+        """The coefficients (see the module docstring) of the validated keys."""
         self.radius_mm = float(keys["radius_mm"])
         self.conic_constant = float(keys["conic_constant"])
         self.coefficients = tuple(float(a) for a in keys["coefficients"])
@@ -43,6 +44,7 @@ class Asphere(Profile):
 
 @jit(inline="always")
 def sag(coef, r):
+    """Sag (mm) at radius r (mm)."""
     s = conic_sag(coef[0], coef[1], r)
     m = int(coef[2])
     r2 = r * r
@@ -55,6 +57,7 @@ def sag(coef, r):
 
 @jit(inline="always")
 def slope(coef, r):
+    """d sag / d r at radius r (mm)."""
     d = conic_slope(coef[0], coef[1], r)
     m = int(coef[2])
     r2 = r * r

@@ -32,6 +32,7 @@ class Conic(Profile):
     RIM_KEY = "mirror.radius_mm"
 
     def pack(self, keys: dict[str, Any]) -> np.ndarray:
+        """The coefficients (see the module docstring) of the validated keys."""
         self.radius_mm = float(keys["radius_mm"])
         self.conic_constant = float(keys["conic_constant"])
         return np.array([self.radius_mm, self.conic_constant])
@@ -49,6 +50,7 @@ class Conic(Profile):
 
 @jit(inline="always")
 def conic_sag(R, k, r):
+    """The conic's sag (mm) at radius r for apex radius R and constant k; NaN past its extent."""
     c = 1.0 / R
     q = 1.0 - (1.0 + k) * c * c * r * r
     if q < 0.0:
@@ -58,6 +60,7 @@ def conic_sag(R, k, r):
 
 @jit(inline="always")
 def conic_slope(R, k, r):
+    """The conic's d sag / d r at radius r; NaN where the surface turns vertical or ends."""
     c = 1.0 / R
     q = 1.0 - (1.0 + k) * c * c * r * r
     if q <= 0.0:
@@ -67,11 +70,13 @@ def conic_slope(R, k, r):
 
 @jit(inline="always")
 def sag(coef, r):
+    """Sag (mm) at radius r (mm)."""
     return conic_sag(coef[0], coef[1], r)
 
 
 @jit(inline="always")
 def slope(coef, r):
+    """d sag / d r at radius r (mm)."""
     return conic_slope(coef[0], coef[1], r)
 
 

@@ -51,6 +51,7 @@ def slope_scalar(kind, coef, r):
 
 @jit
 def sag_array(kind, coef, r):
+    """:func:`sag_scalar` over a 1-D float64 array of radii (mm)."""
     out = np.empty_like(r)
     for i in range(r.size):
         out[i] = sag_scalar(kind, coef, r[i])
@@ -59,6 +60,7 @@ def sag_array(kind, coef, r):
 
 @jit
 def slope_array(kind, coef, r):
+    """:func:`slope_scalar` over a 1-D float64 array of radii (mm)."""
     out = np.empty_like(r)
     for i in range(r.size):
         out[i] = slope_scalar(kind, coef, r[i])

@@ -28,6 +28,7 @@ class Hyperbolic(conic.Conic):
             "B_mm2": Spec("float", None, 0.0, 1e8, False, True)}
 
     def pack(self, keys: dict[str, Any]) -> np.ndarray:
+        """The coefficients (see the module docstring) of the validated keys."""
         A, B = float(keys["A_mm2"]), float(keys["B_mm2"])
         self.A_mm2, self.B_mm2 = A, B
         return super().pack({"radius_mm": B / math.sqrt(A), "conic_constant": -(1.0 + B / A)})

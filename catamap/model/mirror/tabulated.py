@@ -33,6 +33,7 @@ class Tabulated(Profile):
     RIM_KEY = "mirror.table_mm"
 
     def pack(self, keys: dict[str, Any]) -> np.ndarray:
+        """The coefficients (see the module docstring) of the validated keys."""
         t = np.asarray(keys["table_mm"], dtype=np.float64)
         source, key, rim = self.source, self.RIM_KEY, self.rim_radius_mm
         if t.ndim != 2 or t.shape[1] != 2 or t.shape[0] < 4:
@@ -66,6 +67,7 @@ def _locate(coef, r):
 
 @jit(inline="always")
 def sag(coef, r):
+    """Sag (mm) at radius r (mm)."""
     n = int(coef[0])
     i = _locate(coef, r)
     dx = r - coef[1 + i]
@@ -80,6 +82,7 @@ def sag(coef, r):
 
 @jit(inline="always")
 def slope(coef, r):
+    """d sag / d r at radius r (mm)."""
     n = int(coef[0])
     i = _locate(coef, r)
     dx = r - coef[1 + i]
