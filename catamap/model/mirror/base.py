@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from catamap.model.errors import CalibrationError
+from catamap.util.jit import jit
 from catamap.util.validate import Spec, check_value
 
 _TABLE_VALUE = Spec("float", None, -1e6, 1e6, True, True)
@@ -79,6 +80,16 @@ class Profile:
         if np.any(d < -1e-12):
             raise CalibrationError(self.source, key,
                                    "expected a convex mirror whose sag grows from the apex to the rim")
+
+
+@jit(inline="always")
+def within_rim(t, ox, oz, dx, dz, rim):
+    """t where the ray o + t d is inside the rim radius there, else -1.0 (a miss)."""
+    x = ox + t * dx
+    z = oz + t * dz
+    if x * x + z * z > rim * rim:
+        return -1.0
+    return t
 
 
 def check_key(source: str, key: str, value: Any, spec: Spec) -> Any:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from catamap.model.mirror.base import Profile
+from catamap.model.mirror.base import Profile, within_rim
 from catamap.util.jit import jit
 from catamap.util.validate import Spec
 
@@ -116,11 +116,7 @@ def intersect(coef, rim, ox, oy, oz, dx, dy, dz):
         t = t2
     if t < 0.0:
         return -1.0
-    x = ox + t * dx
-    z = oz + t * dz
-    if x * x + z * z > rim * rim:
-        return -1.0
-    return t
+    return within_rim(t, ox, oz, dx, dz, rim)
 
 
 @jit(inline="always")

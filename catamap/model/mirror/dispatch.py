@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from catamap.model.mirror import asphere, conic, tabulated
+from catamap.model.mirror.base import within_rim
 from catamap.util.jit import jit
 
 KIND_CONIC = conic.KIND
@@ -126,11 +127,7 @@ def _intersect_sag(kind, coef, rim, ox, oy, oz, dx, dy, dz):
             t = tn
             break
         t = tn
-    x = ox + t * dx
-    z = oz + t * dz
-    if x * x + z * z > rim * rim:
-        return -1.0
-    return t
+    return within_rim(t, ox, oz, dx, dz, rim)
 
 
 @jit(inline="always")

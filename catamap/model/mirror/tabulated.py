@@ -66,29 +66,25 @@ def _locate(coef, r):
 
 
 @jit(inline="always")
-def sag(coef, r):
-    """Sag (mm) at radius r (mm)."""
+def _piece(coef, r):
+    """(dx, c3, c2, c1, c0): r's offset into its interval and that interval's cubic."""
     n = int(coef[0])
     i = _locate(coef, r)
-    dx = r - coef[1 + i]
     base = 1 + n
     m = n - 1
-    c3 = coef[base + i]
-    c2 = coef[base + m + i]
-    c1 = coef[base + 2 * m + i]
-    c0 = coef[base + 3 * m + i]
+    return (r - coef[1 + i], coef[base + i], coef[base + m + i], coef[base + 2 * m + i],
+            coef[base + 3 * m + i])
+
+
+@jit(inline="always")
+def sag(coef, r):
+    """Sag (mm) at radius r (mm)."""
+    dx, c3, c2, c1, c0 = _piece(coef, r)
     return ((c3 * dx + c2) * dx + c1) * dx + c0
 
 
 @jit(inline="always")
 def slope(coef, r):
     """d sag / d r at radius r (mm)."""
-    n = int(coef[0])
-    i = _locate(coef, r)
-    dx = r - coef[1 + i]
-    base = 1 + n
-    m = n - 1
-    c3 = coef[base + i]
-    c2 = coef[base + m + i]
-    c1 = coef[base + 2 * m + i]
+    dx, c3, c2, c1, _c0 = _piece(coef, r)
     return (3.0 * c3 * dx + 2.0 * c2) * dx + c1
