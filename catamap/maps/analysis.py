@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -14,7 +13,7 @@ from numpy.typing import ArrayLike
 from catamap.maps.distance_map import DistanceMap, compute_map
 from catamap.model import project, trace
 from catamap.model.calibration import Calibration
-from catamap.model.geometry import Geometry, geometry
+from catamap.model.geometry import CalibrationLike, geometry
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -39,7 +38,7 @@ def fit_circle(u: ArrayLike, v: ArrayLike) -> tuple[float, float, float]:
     return float(cu), float(cv), float(math.sqrt(c + cu * cu + cv * cv))
 
 
-def rim_in_image(calib: Calibration | Geometry, n: int = 720) -> dict:
+def rim_in_image(calib: CalibrationLike, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
     best-fit circle, and the fraction of it inside the frame.  ``calib`` may
@@ -58,8 +57,9 @@ def rim_in_image(calib: Calibration | Geometry, n: int = 720) -> dict:
             "u": u, "v": v}
 
 
-def lens_centre_in_image(calib: Calibration | Geometry, start: tuple[float, float] | None = None,
-                         return_start: bool = False, lens_top_mm: float = 0.0) -> Any:
+def lens_centre_in_image(calib: CalibrationLike, start: tuple[float, float] | None = None,
+                         return_start: bool = False, lens_top_mm: float = 0.0
+                         ) -> tuple[float, float] | tuple[tuple[float, float], tuple[float, float]]:
     """Where the camera sees its own lens: the pixel whose reflected ray
     passes through the lens axis ``lens_top_mm`` above the pinhole (0: the
     ray reflects straight back into the pinhole, the mirror normal passing

@@ -17,7 +17,7 @@ radians in code)::
     camera.ccd_rotation_deg    [alpha about Y, beta about X, gamma about Z]
     lens.radial_correction     [k0, k1, k2, k3], C(theta), theta in radians
     mirror.profile             hyperbolic | conic | asphere | tabulated
-    mirror.<profile keys>      see catamap.mirror
+    mirror.<profile keys>      see catamap.model.mirror
     mirror.rim_radius_mm       radius of the usable surface
     mirror.apex_height_mm      mtf, apex above the pinhole
     mirror.axis_offset_mm      [mcx, mcz], mirror axis from the lens axis
@@ -71,7 +71,7 @@ class Mirror:
     """The mirror section: the profile, its keys (``shape``), rim, apex height and axis offset (mm)."""
 
     profile: str = "hyperbolic"
-    # profile-specific keys, validated by catamap.mirror (kept in file order)
+    # profile-specific keys, validated by catamap.model.mirror (kept in file order)
     shape: dict = field(default_factory=lambda: {"A_mm2": 1000.0, "B_mm2": 1000.0})
     rim_radius_mm: float = 35.0
     apex_height_mm: float = 110.0

@@ -4,11 +4,12 @@ and the robot frame, built once per calibration and cached on its values."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypeAlias
 
 import numpy as np
 
 from catamap.model import layout as L
+from catamap.model.calibration import Calibration
 from catamap.model.ground import robot_frame
 from catamap.model.lens import lens_poly_cached
 from catamap.model.sensor import ccd_rotation
@@ -33,7 +34,7 @@ class Geometry:
     image_size : (W, H) px
     """
 
-    def __init__(self, calib: Any, exact_lens: bool = False):
+    def __init__(self, calib: Calibration, exact_lens: bool = False):
         self.calib = calib
         cam, mir = calib.camera, calib.mirror
         P = np.zeros(L.NP)
@@ -63,10 +64,13 @@ class Geometry:
         self.image_size = tuple(int(s) for s in cam.image_size_px)
 
 
+# what the trace, the projection and the maps take: a calibration or its packing
+CalibrationLike: TypeAlias = "Calibration | Geometry"
+
 _GEOMETRIES = LRUCache(64)
 
 
-def geometry(calib: Any) -> Geometry:
+def geometry(calib: CalibrationLike) -> Geometry:
     """The packed geometry of a calibration (cached on its YAML text); a
     Geometry is returned as it is."""
     if isinstance(calib, Geometry):

@@ -9,16 +9,15 @@ camera's +Z projected onto the ground, its origin the axis foot moved by
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from catamap.model import layout as L
+from catamap.model.calibration import Calibration
 from catamap.model.sensor import rot_x, rot_z
 from catamap.util.jit import jit
 
 
-def robot_frame(calib: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def robot_frame(calib: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The robot frame and the ground plane of a calibration.
 
     Returns

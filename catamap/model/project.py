@@ -12,14 +12,14 @@ seen by the mirror but outside the image frame.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numba as nb
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.model import layout as L
 from catamap.model import lens as lens_mod
-from catamap.model.geometry import Geometry, geometry
+from catamap.model.geometry import CalibrationLike, Geometry, geometry
 from catamap.model.trace import MISS, OUTSIDE, VALID, _ground_call, flat_broadcast, ground_from_pixel
 from catamap.util.cache import LRUCache
 from catamap.util.jit import jit, pjit, threads_for
@@ -51,7 +51,7 @@ def _camera_point_kernel(p, P, u, v):
         v[i] = (az - P[L.DZ]) / P[L.SV] + 0.5 * (P[L.H] - 1.0)
 
 
-def pixel_from_camera_point(calib: Any, points_mm: Any) -> tuple[np.ndarray, np.ndarray]:
+def pixel_from_camera_point(calib: CalibrationLike, points_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of camera-frame points seen directly through the lens (no
     mirror; used for lens calibration).
 
@@ -202,7 +202,7 @@ class _InverseTable:
     R_MIN = 50.0
     R_MAX = 1e6
 
-    def __init__(self, calib: Any):
+    def __init__(self, calib: CalibrationLike):
         W, H = calib.image_size
         calib = geometry(calib)
         # pad beyond the frame: the mirror may extend past the image edges
@@ -270,15 +270,15 @@ def _fill_nearest(a: np.ndarray, axis: int, wrap: bool = False) -> None:
 _INVERSE_TABLES = LRUCache(16)
 
 
-def inverse_table(calib: Any) -> _InverseTable:
+def inverse_table(calib: CalibrationLike) -> _InverseTable:
     """The coarse inverse table of a calibration (cached on its YAML text)."""
     if isinstance(calib, Geometry):
         calib = calib.calib
     return _INVERSE_TABLES.get_or(calib.to_yaml(), lambda: _InverseTable(calib))
 
 
-def pixel_from_ground(calib: Any, x_mm: Any, y_mm: Any,
-                      guess: tuple[Any, Any] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,
+                      guess: tuple[ArrayLike, ArrayLike] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forward projection of robot-frame ground points to sub-pixels.
 
     Solves the non-single-viewpoint projection by Newton's method on the

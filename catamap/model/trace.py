@@ -24,14 +24,13 @@ mirror but outside the image frame.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numba as nb
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.model import layout as L
 from catamap.model import mirror as mirror_mod
-from catamap.model.geometry import geometry
+from catamap.model.geometry import CalibrationLike, geometry
 from catamap.model.ground import ground_point
 from catamap.model.lens import lens_ray
 from catamap.util.jit import jit, pjit, threads_for
@@ -113,14 +112,14 @@ def _lens_kernel(u, v, P, out):
 # Public API
 # ---------------------------------------------------------------------------
 
-def flat_broadcast(*arrays: Any) -> tuple[tuple[int, ...], list[np.ndarray]]:
+def flat_broadcast(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[np.ndarray]]:
     """Broadcast arrays together; return the shape and contiguous 1-D float64 copies."""
     arrays = np.broadcast_arrays(*[np.asarray(a, dtype=np.float64) for a in arrays])
     shape = arrays[0].shape
     return shape, [np.ascontiguousarray(a).ravel() for a in arrays]
 
 
-def ground_from_pixel(calib: Any, u: Any, v: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ground_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Robot-frame ground points of (sub)pixels.
 
     Parameters
@@ -146,7 +145,8 @@ def ground_from_pixel(calib: Any, u: Any, v: Any) -> tuple[np.ndarray, np.ndarra
     return x.reshape(shape), y.reshape(shape), st.reshape(shape)
 
 
-def mirror_rays_from_pixel(calib: Any, u: Any, v: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mirror_rays_from_pixel(calib: CalibrationLike, u: ArrayLike,
+                           v: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mirror hit points and reflected unit directions, camera frame (mm).
 
     Parameters
@@ -172,7 +172,7 @@ def mirror_rays_from_pixel(calib: Any, u: Any, v: Any) -> tuple[np.ndarray, np.n
     return st.reshape(shape), hit.reshape(shape + (3,)), rd.reshape(shape + (3,))
 
 
-def camera_rays_from_pixel(calib: Any, u: Any, v: Any) -> np.ndarray:
+def camera_rays_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike) -> np.ndarray:
     """World-side unit directions (camera frame) of the rays leaving the lens.
 
     Parameters
@@ -193,7 +193,7 @@ def camera_rays_from_pixel(calib: Any, u: Any, v: Any) -> np.ndarray:
     return out.reshape(shape + (3,))
 
 
-def robot_from_camera(calib: Any) -> tuple[np.ndarray, np.ndarray]:
+def robot_from_camera(calib: CalibrationLike) -> tuple[np.ndarray, np.ndarray]:
     """(R, O) with p_robot = R @ (p_cam - O): R (3, 3) has the robot axes as
     rows, O (3,) is the robot origin in the camera frame (mm)."""
     g = geometry(calib)
