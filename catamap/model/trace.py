@@ -175,15 +175,9 @@ def mirror_rays_from_pixel(calib: CalibrationLike, u: ArrayLike,
 def camera_rays_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike) -> np.ndarray:
     """World-side unit directions (camera frame) of the rays leaving the lens.
 
-    Parameters
-    ----------
-    calib : Calibration or Geometry
-    u, v : array_like
-        Pixels, broadcast together to a shape S.
-
-    Returns
-    -------
-    (S, 3) float64 ndarray
+    ``u``, ``v`` (px) broadcast together to a shape S; ``calib`` is a
+    Calibration or a Geometry.  Returns an (S, 3) float64 array: the rays
+    before the mirror, for lens calibration and the reflection checks.
     """
     g = geometry(calib)
     shape, (uf, vf) = flat_broadcast(u, v)
