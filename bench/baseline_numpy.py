@@ -3,8 +3,8 @@
 
 import numpy as np
 
+from catamap.model.geometry import geometry
 from catamap.model.sensor import ccd_rotation
-from catamap.model.trace import geometry
 
 
 def ground_from_pixel_numpy(calib, u, v):

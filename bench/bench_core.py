@@ -5,7 +5,7 @@ from baseline_numpy import map_numpy, pixel_from_ground_numpy
 
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 
 REF = calib_mod.reference()
 BIG = REF.with_values({"camera.image_size_px": [2048, 1536],
@@ -18,17 +18,17 @@ PX, PY = _r * np.cos(_a), _r * np.sin(_a)
 
 
 def _project():
-    u, v, st = trace.pixel_from_ground(REF, PX, PY)
+    u, v, st = project.pixel_from_ground(REF, PX, PY)
     return u
 
 
 def _project_baseline():
-    g0 = trace._inverse_table(REF).guess(PX, PY)
+    g0 = project.inverse_table(REF).guess(PX, PY)
     pixel_from_ground_numpy(REF, PX, PY, *g0)
 
 
 def _project_accuracy():
-    u, v, st = trace.pixel_from_ground(REF, PX, PY)
+    u, v, st = project.pixel_from_ground(REF, PX, PY)
     ok = st == 0
     x, y, _ = trace.ground_from_pixel(REF, u[ok], v[ok])
     return {"solved_fraction": round(float((st != trace.MISS).mean()), 5),

@@ -11,13 +11,13 @@ parameter nudged from the last (the interactive tool's case: every slider
 step), nodes every 80 mm, warm-started from the last table's nodes, cubic
 interpolation; ``birdseye_table_build_cold``: the same without the warm
 start; baseline: every output pixel through the public
-``trace.pixel_from_ground``.  ``table_error_px``: the largest difference
+``project.pixel_from_ground``.  ``table_error_px``: the largest difference
 between the two tables over valid pixels (camera pixels).
 ``birdseye_splat_640x480``: the chapter's splat method on a cached distance
 map; baseline: the same with the distance map computed too.
 ``grid_overlay_640x480``: the default grid (0.5 m lines over 6 m, 1 and 2 m
 circles) for a new calibration, projected and drawn; baseline: the same
-projection through the public ``trace.pixel_from_ground``.
+projection through the public ``project.pixel_from_ground``.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 from catamap import views
 from catamap.maps.distance_map import compute_map
 from catamap.model import presets as knock
-from catamap.model import trace
+from catamap.model import project, trace
 
 MM, EXTENT = 10.0, 6000.0
 BASE = knock.knocked_preset()
@@ -52,7 +52,7 @@ def _exact_table(calib):
     n = views.output_size(MM, EXTENT)
     cols, rows = np.meshgrid(np.arange(n), np.arange(n))
     x, y = views.ground_from_output_pixel(cols, rows, n, MM)
-    u, v, st = trace.pixel_from_ground(calib, x, y)
+    u, v, st = project.pixel_from_ground(calib, x, y)
     ok = st == trace.VALID
     mu = np.where(ok, np.clip(u, 0, 639), views.NO_SOURCE).astype(np.float32)
     mv = np.where(ok, np.clip(v, 0, 479), views.NO_SOURCE).astype(np.float32)
@@ -116,7 +116,7 @@ def run_grid():
 
 def base_grid():
     saved = views.project_ground
-    views.project_ground = trace.pixel_from_ground
+    views.project_ground = project.pixel_from_ground
     try:
         views.grid_overlay(FRAME, _fresh())
     finally:
@@ -127,12 +127,12 @@ BENCHMARKS = [
     {"name": "birdseye_640x480", "run": run_frame, "baseline": base_frame,
      "baseline_name": "table build for the frame's calibration + sampling", "target_ms": 5.0, "repeat": 31},
     {"name": "birdseye_table_build", "run": run_build, "baseline": base_build,
-     "baseline_name": "every output pixel through trace.pixel_from_ground", "repeat": 9,
+     "baseline_name": "every output pixel through project.pixel_from_ground", "repeat": 9,
      "baseline_repeat": 5, "extra": table_error},
     {"name": "birdseye_table_build_cold", "run": run_build_cold, "baseline": base_build,
-     "baseline_name": "every output pixel through trace.pixel_from_ground", "repeat": 9, "baseline_repeat": 5},
+     "baseline_name": "every output pixel through project.pixel_from_ground", "repeat": 9, "baseline_repeat": 5},
     {"name": "birdseye_splat_640x480", "run": run_splat, "baseline": base_splat,
      "baseline_name": "splat with the distance map computed", "repeat": 5},
     {"name": "grid_overlay_640x480", "run": run_grid, "baseline": base_grid,
-     "baseline_name": "projection through trace.pixel_from_ground", "repeat": 9, "baseline_repeat": 5},
+     "baseline_name": "projection through project.pixel_from_ground", "repeat": 9, "baseline_repeat": 5},
 ]

@@ -39,6 +39,7 @@ from catamap.calibrate import selfcal
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
+from catamap.model.geometry import Geometry
 from catamap.synth.field import Field, field_from_robot
 
 # the team's calibration of robot 1 (../shared/data/real/nubot-robot1-mirror_calib.xml)
@@ -101,7 +102,7 @@ def _start(size, rim, flip: bool):
     keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm"]
 
     def rim_fit(x):
-        ri = analysis.rim_in_image(trace.Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True))
+        ri = analysis.rim_in_image(Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True))
         return np.array([ri["center_px"][0] - rim[0], ri["center_px"][1] - rim[1], ri["radius_px"] - rim[2]])
 
     x = least_squares(rim_fit, np.array([c.get(k) for k in keys]), diff_step=1e-5).x

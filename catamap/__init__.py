@@ -18,4 +18,5 @@ from threadpoolctl import threadpool_limits as _threadpool_limits  # noqa: E402
 _threadpool_limits(limits=1, user_api="blas")
 
 from catamap.model.calibration import Calibration, CalibrationError, load, reference  # noqa: F401
-from catamap.model.trace import ground_from_pixel, pixel_from_ground  # noqa: F401
+from catamap.model.project import pixel_from_ground  # noqa: F401
+from catamap.model.trace import ground_from_pixel  # noqa: F401

@@ -27,7 +27,7 @@ import numpy as np
 
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.util.fileio import InputError
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
@@ -435,7 +435,7 @@ class Engine:
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         with self.compute_lock:
-            u, v, st = trace.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
+            u, v, st = project.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
         return [{"x_mm": float(pts[i, 0]), "y_mm": float(pts[i, 1]),
                  "u": float(u[i]) if math.isfinite(u[i]) else None,
                  "v": float(v[i]) if math.isfinite(v[i]) else None, "status": int(st[i])}

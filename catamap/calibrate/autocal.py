@@ -48,7 +48,8 @@ import numpy as np
 
 from catamap.detect.features import Features, find_features, half_crossings, image_angle_deg, mask_from_features
 from catamap.maps import analysis
-from catamap.model import trace
+from catamap.model import project, trace
+from catamap.model.geometry import Geometry
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -129,9 +130,9 @@ def lens_image(calib, guess=None) -> tuple[float, float]:
 
 
 def fast_geometry(calib):
-    """A trace.Geometry for one evaluation of a fitting loop (exact lens
+    """A Geometry for one evaluation of a fitting loop (exact lens
     correction, no polynomial fit, no cache key); a Geometry is passed on."""
-    return calib if isinstance(calib, trace.Geometry) else trace.Geometry(calib, exact_lens=True)
+    return calib if isinstance(calib, Geometry) else Geometry(calib, exact_lens=True)
 
 
 def rim_circle(calib, n: int = 180) -> tuple[float, float, float]:
@@ -151,7 +152,7 @@ def predict_rim_lens(calib, n: int = 180, with_vanishing: bool = False, lens_gue
     lu, lv = lens_image(g, lens_guess)
     out = [cu, cv, r, lu, lv]
     if with_vanishing:
-        pu, pv = trace.pixel_from_camera_point(g, np.array([[0.0, 1e7, 0.0]]))
+        pu, pv = project.pixel_from_camera_point(g, np.array([[0.0, 1e7, 0.0]]))
         out += [float(pu[0]), float(pv[0])]
     return np.array(out)
 

@@ -46,7 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from catamap.model import lens as lens_mod
-from catamap.model import trace
+from catamap.model import project, trace
+from catamap.model.geometry import Geometry
 from catamap.synth.chessboard import BoardSpec
 from catamap.util.fileio import InputError, read_image
 
@@ -211,7 +212,7 @@ class _Problem:
                                    "lens.radial_correction": [float(x) for x in k]})
         # the packed geometry with the exact lens formula: no cache key to
         # dump and no lens polynomial to fit for a calibration used once
-        g = trace.Geometry(c, exact_lens=True)
+        g = Geometry(c, exact_lens=True)
         self.t_calib += time.perf_counter() - t0
         return g
 
@@ -227,7 +228,7 @@ class _Problem:
 
     def project(self, calib, rv, tt):
         self.n_calls += 1
-        u, v = trace.pixel_from_camera_point(calib, self.points(rv, tt))
+        u, v = project.pixel_from_camera_point(calib, self.points(rv, tt))
         return np.c_[u, v]
 
     def residuals(self, x, calib=None):
@@ -277,7 +278,7 @@ class _Problem:
             c = self.base.with_values({"camera.focal_mm": float(val["htf"]),
                                        "camera.ccd_offset_mm": [float(val["dx"]), float(val["dz"])],
                                        "lens.radial_correction": k})
-            out.append(self.project(trace.Geometry(c, exact_lens=True), rv, tt).ravel())
+            out.append(self.project(Geometry(c, exact_lens=True), rv, tt).ravel())
         return (out[0] - out[1]) / (2 * h)
 
 

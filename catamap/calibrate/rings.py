@@ -41,6 +41,7 @@ from catamap.calibrate import selfcal
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
+from catamap.model.geometry import Geometry
 from catamap.synth.field import field_from_robot
 
 CONIC_PARAMS = (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
@@ -122,7 +123,7 @@ def conic_start(size, axis_px, rim_radius_px: float, rho_px, ranges_mm, flip: bo
 
     def fun(x):
         try:
-            g = trace.Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+            g = Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
             X, Y, st = trace.ground_from_pixel(g, u, v)
             rr = analysis.rim_in_image(g)["radius_px"]
         except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim

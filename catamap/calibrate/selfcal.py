@@ -61,6 +61,7 @@ from scipy.optimize import least_squares
 from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
 from catamap.maps import analysis
 from catamap.model import trace
+from catamap.model.geometry import Geometry
 from catamap.synth.field import Field, field_from_robot
 from catamap.util.jit import pjit, threads_for
 
@@ -284,7 +285,7 @@ class _Problem:
         """Fix, for the coming stage, which pixels lie beyond its range (as
         mapped by ``z``)."""
         theta, _ = self.unpack(z)
-        g = trace.Geometry(self.calib_of(theta), exact_lens=True)
+        g = Geometry(self.calib_of(theta), exact_lens=True)
         far = []
         for fr in self.frames:
             x, y, _ = fr.ground(g)
@@ -307,7 +308,7 @@ class _Problem:
     def residuals(self, z):
         theta, poses = self.unpack(z)
         calib = self.calib_of(theta)
-        g = trace.Geometry(calib, exact_lens=True)
+        g = Geometry(calib, exact_lens=True)
         out = []
         c = self.c_px
         for k, (fr, pose) in enumerate(zip(self.frames, poses)):
@@ -800,7 +801,7 @@ def fit_points(base, points: np.ndarray, params=POINT_PARAMS) -> dict:
 
     def fun(z):
         c = base.with_values(dict(zip(keys, th0 + sig * z)), validate=False)
-        x, y, st = trace.ground_from_pixel(trace.Geometry(c, exact_lens=True), u, v)
+        x, y, st = trace.ground_from_pixel(Geometry(c, exact_lens=True), u, v)
         ex = np.where(st == 0, (x - xm) / res, 50.0)
         ey = np.where(st == 0, (y - ym) / res, 50.0)
         return np.concatenate([ex, ey, z])

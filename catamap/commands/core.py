@@ -13,7 +13,7 @@ from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
 from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.util.fileio import write_png, write_text_atomic
 
 
@@ -125,7 +125,7 @@ def cmd_trace(args):
 def cmd_project(args):
     calib = calib_mod.load(args.calib)
     x, y = _pairs(args.coords, "X_MM Y_MM")
-    u, v, st = trace.pixel_from_ground(calib, x, y)
+    u, v, st = project.pixel_from_ground(calib, x, y)
     for i in range(x.size):
         if args.json:
             print(json.dumps({"x_mm": x[i], "y_mm": y[i], "u": _num(u[i]), "v": _num(v[i]), "status": int(st[i])}))

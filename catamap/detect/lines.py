@@ -180,7 +180,7 @@ def ridge_offsets_mm(calib, lines: LinePixels, line_width_mm: float, step_px: fl
 
     Parameters
     ----------
-    calib : Calibration or trace.Geometry used to map (the starting one)
+    calib : Calibration or Geometry used to map (the starting one)
     lines : the detected line pixels (their ``normal`` is used)
     line_width_mm : the painted line width
     step_px : finite-difference step along the image normal and tangent

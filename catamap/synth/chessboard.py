@@ -8,7 +8,7 @@ sub-pixel (:func:`catamap.trace.camera_rays_from_pixel`, the one lens model)
 is intersected with the board plane and reads the checker's reflectance;
 then vignetting (cos^4 of the ray's angle), a Gaussian lens blur and sensor
 noise are applied.  The true inner-corner pixels come from
-:func:`catamap.trace.pixel_from_camera_point`.
+:func:`catamap.model.project.pixel_from_camera_point`.
 
 Board frame (mm): inner corner (i, j) at (i s, j s, 0), i < cols, j < rows,
 listed row by row (index j * cols + i), as OpenCV lists object points.  The
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 
 # Reflectances (0..1) and the level that white paper reaches at the centre.
 PAPER_WHITE = 0.92
@@ -116,7 +116,7 @@ def six_mm() -> calib_mod.Calibration:
 def corners_px(calib, spec: BoardSpec, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """True inner-corner pixels (cols * rows, 2) of a board at pose (R, t)."""
     X = spec.object_points() @ np.asarray(R).T + np.asarray(t)
-    u, v = trace.pixel_from_camera_point(calib, X)
+    u, v = project.pixel_from_camera_point(calib, X)
     return np.c_[u, v]
 
 
@@ -193,7 +193,7 @@ def random_poses(calib, spec: BoardSpec, count: int, rng: np.random.Generator,
                 X = outline @ R.T + t
                 if np.any(X[:, 1] <= 1.0):
                     continue
-                u, v = trace.pixel_from_camera_point(calib, X)
+                u, v = project.pixel_from_camera_point(calib, X)
                 if (np.all(np.isfinite(u)) and u.min() >= border_px and u.max() <= W - 1 - border_px
                         and v.min() >= border_px and v.max() <= H - 1 - border_px):
                     placed = {"R": R, "t": t, "target_px": (float(pu), float(pv))}

@@ -40,7 +40,7 @@ import numpy as np
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.model.presets import knocked_preset
 from catamap.synth.field import Field, load_field, robot_from_field
 from catamap.synth.scene import PRESETS, Scene, SceneError, load_scene
@@ -728,7 +728,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
     front_x = r["radius_mm"] - (r["notch_depth_mm"] if r["front"] == "notch" else
                                 r["radius_mm"] - math.sqrt(r["radius_mm"] ** 2 - (0.5 * r["front_size_mm"]) ** 2))
     outline = world.outline_points()
-    pu, pv, pst = trace.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
+    pu, pv, pst = project.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
     robot_c = np.array([pu[0], pv[0]])
     heading = float(_image_angle(pu[1] - pu[0], pv[1] - pv[0]))
     # posts: image of each post's axis where it meets the mirror; width from its two edges
@@ -738,7 +738,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
     perp = np.c_[-dirn[:, 1], dirn[:, 0]] * world.post_r
     pts = np.concatenate([P, P + perp, P - perp])
     pts3 = np.c_[pts[:, 0], np.full(len(pts), ytop), pts[:, 1]]
-    qu, qv = trace.pixel_from_camera_point(calib, pts3)
+    qu, qv = project.pixel_from_camera_point(calib, pts3)
     ang = _image_angle(qu - lens_c[0], qv - lens_c[1])
     post_angles = ang[:3]
     e1, e2 = ang[3:6], ang[6:9]
@@ -747,7 +747,7 @@ def _truth(calib, scene, field, world, labels, samples, noise_scale, line_step_m
     # reaches the carpet, and the pixel is not masked)
     pf = field.sample_centre_points(line_step_mm)
     xr, yr = robot_from_field(world.pose, pf[:, 0], pf[:, 1])
-    lu, lv, lst = trace.pixel_from_ground(calib, xr, yr)
+    lu, lv, lst = project.pixel_from_ground(calib, xr, yr)
     ok = lst == trace.VALID
     if ok.any():
         _, lab, _ = world.shade(lu[ok], lv[ok], want_rgb=False)

@@ -21,7 +21,7 @@ and conversely ``row = N/2 - 0.5 - x_mm / mm_per_px``,
 ``col = N/2 - 0.5 - y_mm / mm_per_px``.
 
 Everything here calls the one tracer, :mod:`catamap.trace`: the remap table
-is :func:`catamap.trace.pixel_from_ground` (forward projection) of the
+is :func:`catamap.model.project.pixel_from_ground` (forward projection) of the
 output pixel centres; the splat method and the test images use
 :func:`catamap.trace.ground_from_pixel`.  Tables and projected grids are
 cached per calibration (keyed on ``calib.to_yaml()``), so an interactive tool
@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from catamap.maps.distance_map import compute_map
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.util.jit import jit
 
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
@@ -99,7 +99,7 @@ def _guess_index(calib) -> _GuessIndex:
 
 
 def project_ground(calib, x_mm, y_mm, guess=None):
-    """:func:`catamap.trace.pixel_from_ground`, with cheaper starting points.
+    """:func:`catamap.model.project.pixel_from_ground`, with cheaper starting points.
 
     Same contract: returns ``u, v`` (float64, NaN where no pixel sees the
     point) and ``status`` (uint8: 0 inside the image, 1 not seen by the
@@ -121,15 +121,15 @@ def project_ground(calib, x_mm, y_mm, guess=None):
     yf = np.ascontiguousarray(y).ravel()
     index = _guess_index(calib)
     if guess is None:
-        u, v, st = trace.pixel_from_ground(calib, xf, yf, guess=index.guess(xf, yf))
+        u, v, st = project.pixel_from_ground(calib, xf, yf, guess=index.guess(xf, yf))
     else:
         gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
         gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
-        u, v, st = trace.pixel_from_ground(calib, xf, yf, guess=(gu, gv))
+        u, v, st = project.pixel_from_ground(calib, xf, yf, guess=(gu, gv))
         redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
         if redo.size:
             xr, yr = xf[redo], yf[redo]
-            u[redo], v[redo], st[redo] = trace.pixel_from_ground(calib, xr, yr, guess=index.guess(xr, yr))
+            u[redo], v[redo], st[redo] = project.pixel_from_ground(calib, xr, yr, guess=index.guess(xr, yr))
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)
 
 

@@ -21,7 +21,7 @@ from catamap.app import params as params_mod
 from catamap.app.server import App, RequestError, safe_path, start_in_thread
 from catamap.cli import build_parser
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.util.fileio import write_png
 
 W, H = 640, 480
@@ -178,7 +178,7 @@ def test_birdseye_view_shows_the_pixel_that_sees_each_ground_point(server):
     cols = np.round(n / 2 - 0.5 - ground[:, 1] / 10).astype(int)
     # the ground point of those output pixel centres, and the pixel that sees it
     gx, gy = (n / 2 - 0.5 - rows) * 10.0, (n / 2 - 0.5 - cols) * 10.0
-    u, v, st = trace.pixel_from_ground(calib, gx, gy)
+    u, v, st = project.pixel_from_ground(calib, gx, gy)
     ok = (st == 0) & (be[rows, cols, 3] == 255)
     assert ok.sum() > 100
     u_seen = be[rows, cols, 0][ok].astype(float) * (W - 1) / 255.0

@@ -73,7 +73,7 @@ def test_rendered_squares_have_their_colour_where_the_projection_puts_them(ref_b
     for b in truth["boards"][:4]:
         img = cv2.imread(str(folder / b["file"]), cv2.IMREAD_GRAYSCALE).astype(float)
         R, t = np.array(b["R"]), np.array(b["t_mm"])
-        u, v = cb.trace.pixel_from_camera_point(calib, P @ R.T + t)
+        u, v = cb.project.pixel_from_camera_point(calib, P @ R.T + t)
         val = img[np.rint(v).astype(int), np.rint(u).astype(int)]
         assert val[black].max() < 60 and val[~black].min() > 120
 

@@ -10,7 +10,7 @@ from catamap.calibrate import selfcal
 from catamap.cli import main
 from catamap.detect.lines import detect_line_pixels
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.synth.field import field_from_robot, load_field
 
 
@@ -56,7 +56,7 @@ def test_ridge_offset_puts_a_wide_line_back_on_its_centre():
     for r in (1000.0, 1500.0, 2500.0):
         xs = np.concatenate([(r - w / 2) * np.cos(phis), (r + w / 2) * np.cos(phis)])
         ys = np.concatenate([(r - w / 2) * np.sin(phis), (r + w / 2) * np.sin(phis)])
-        u, v, st = trace.pixel_from_ground(c, xs, ys)
+        u, v, st = project.pixel_from_ground(c, xs, ys)
         assert (st == 0).all()
         n = phis.size
         mu, mv = 0.5 * (u[:n] + u[n:]), 0.5 * (v[:n] + v[n:])
@@ -117,7 +117,7 @@ def test_floor_points_check_and_fit(tmp_path, capsys, knocked_frame):
     rng = np.random.default_rng(2)
     r = rng.uniform(500, 4500, 40)
     a = rng.uniform(-np.pi, np.pi, 40)
-    u, v, st = trace.pixel_from_ground(true, r * np.cos(a), r * np.sin(a))
+    u, v, st = project.pixel_from_ground(true, r * np.cos(a), r * np.sin(a))
     ok = st == 0
     pts = np.c_[u[ok] + rng.normal(0, 0.2, ok.sum()), v[ok] + rng.normal(0, 0.2, ok.sum()),
                 (r * np.cos(a))[ok], (r * np.sin(a))[ok]]

@@ -23,7 +23,7 @@ from catamap import views
 from catamap.maps.analysis import fit_circle
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
-from catamap.model import trace
+from catamap.model import project, trace
 
 HALF_LINE = 62.5
 BG = (40, 110, 40)
@@ -108,7 +108,7 @@ def test_project_ground_matches_trace(seed, reference):
     calib = reference if seed is None else knock.random_knock(reference, seed)
     rng = np.random.default_rng(5)
     x, y = rng.uniform(-7000, 7000, (2, 4000))
-    u1, v1, s1 = trace.pixel_from_ground(calib, x, y)
+    u1, v1, s1 = project.pixel_from_ground(calib, x, y)
     u2, v2, s2 = views.project_ground(calib, x, y)
     assert (s1 == s2).mean() > 0.999
     both = (s1 == 0) & (s2 == 0)
@@ -136,11 +136,11 @@ def test_table_round_trips_and_validity(knocked):
     # mm/px far out (11 m at the corners): a fraction of an output pixel
     assert err.max() < 0.25 * mm, err.max()
     assert np.median(err) < 0.02 * mm
-    ue, ve, _ = trace.pixel_from_ground(knocked, xt, yt)
+    ue, ve, _ = project.pixel_from_ground(knocked, xt, yt)
     assert np.abs(ue - t.map_u[rows, cols]).max() < 0.02 and np.abs(ve - t.map_v[rows, cols]).max() < 0.02
     cc, rr = np.meshgrid(np.arange(n), np.arange(n))
     xs, ys = t.ground_from_output_pixel(cc, rr)
-    _, _, s = trace.pixel_from_ground(knocked, xs, ys)
+    _, _, s = project.pixel_from_ground(knocked, xs, ys)
     assert ((s == 0) == t.valid).mean() > 0.9995
     assert np.all(t.map_u[~t.valid] == views.NO_SOURCE)
 
@@ -366,7 +366,7 @@ def test_grid_breaks_where_unseen(knocked):
     tilted = knocked.with_values({"ground.tilt_deg": [5.0, 0.0]})
     curves = views.grid_curves(tilted, spacing_mm=1000.0, circles_mm=(9000.0,), extent_mm=20000.0)
     far = [c for c in curves if c.kind == "circle"][0]
-    _, _, st = trace.pixel_from_ground(tilted, 9000 * np.cos(np.linspace(0, 2 * np.pi, 200)),
+    _, _, st = project.pixel_from_ground(tilted, 9000 * np.cos(np.linspace(0, 2 * np.pi, 200)),
                                        9000 * np.sin(np.linspace(0, 2 * np.pi, 200)))
     assert 0.1 < (st == 1).mean() < 0.5
     assert 0.1 < np.isnan(far.u).mean() < 0.5
@@ -708,7 +708,7 @@ def test_warm_started_table_equals_cold(knocked, reference):
         assert np.abs(cold.map_u - warm.map_u).max() < 1e-4 and np.abs(cold.map_v - warm.map_v).max() < 1e-4
     # a wrong guess costs time, never a wrong answer
     x, y = np.meshgrid(np.linspace(-5000, 5000, 40), np.linspace(-5000, 5000, 40))
-    u1, v1, s1 = trace.pixel_from_ground(knocked, x, y)
+    u1, v1, s1 = project.pixel_from_ground(knocked, x, y)
     u2, v2, s2 = views.project_ground(knocked, x, y, guess=(np.full(x.shape, 5.0), np.full(x.shape, 470.0)))
     assert np.array_equal(s1, s2)
     ok = s1 == 0
