@@ -29,7 +29,7 @@ from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.synth import field as field_mod
 from catamap.synth.render import render
 from catamap.synth.scene import load_scene
@@ -400,7 +400,7 @@ class Engine:
         calib = calib_from_doc(doc)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         with self.compute_lock:
-            u, v, st = trace.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
+            u, v, st = project.pixel_from_ground(calib, pts[:, 0], pts[:, 1])
         return [{"x_mm": float(pts[i, 0]), "y_mm": float(pts[i, 1]),
                  "u": float(u[i]) if math.isfinite(u[i]) else None,
                  "v": float(v[i]) if math.isfinite(v[i]) else None, "status": int(st[i])}

@@ -22,6 +22,7 @@ import numpy as np
 
 from catamap.model import trace
 from catamap.model.calibration import Calibration
+from catamap.model.geometry import Geometry
 
 SCALES_PX = (1.1, 2.0, 3.6)
 
@@ -201,7 +202,7 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
 
 
-def ridge_offsets_mm(calib: Calibration | trace.Geometry, lines: LinePixels, line_width_mm: float,
+def ridge_offsets_mm(calib: Calibration | Geometry, lines: LinePixels, line_width_mm: float,
                      step_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Where a painted line's centre lies on the ground relative to its
     image ridge, mapped: a robot-frame offset (dx, dy) mm per line pixel.
@@ -217,7 +218,7 @@ def ridge_offsets_mm(calib: Calibration | trace.Geometry, lines: LinePixels, lin
 
     Parameters
     ----------
-    calib : Calibration or trace.Geometry used to map (the starting one)
+    calib : Calibration or Geometry used to map (the starting one)
     lines : the detected line pixels (their ``normal`` is used)
     line_width_mm : the painted line width
     step_px : finite-difference step along the image normal and tangent

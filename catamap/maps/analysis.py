@@ -5,11 +5,14 @@ parameters that are measured by hand (``catamap analyse``)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from catamap.maps.distance_map import DistanceMap, compute_map
-from catamap.model import trace
+from catamap.model import project, trace
+from catamap.model.calibration import Calibration
+from catamap.model.geometry import CalibrationLike, geometry
 from catamap.util.fit2d import fit_circle
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
@@ -19,24 +22,24 @@ CHAPTER_RESOLUTION_MM = {1000.0: 20.0, 3000.0: 50.0, 5000.0: 250.0}
 CHAPTER_ERROR_MM = {1000.0: 15.0, 2000.0: 40.0, 5000.0: 200.0}
 
 
-def resolution_table(dmap: DistanceMap, radii=RADII_MM) -> list[dict]:
+def resolution_table(dmap: DistanceMap, radii: Sequence[float] = RADII_MM) -> list[dict]:
     """Per radius: median, min and max (the spread over azimuth) of the
     radial resolution in mm/px, from pixels within 5 % of the radius."""
     return [dmap.resolution_at(r) for r in radii]
 
 
-def rim_in_image(calib, n: int = 720) -> dict:
+def rim_in_image(calib: CalibrationLike, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
     best-fit circle, and the fraction of it inside the frame.  ``calib`` may
-    be a Calibration or a trace.Geometry (fitting loops)."""
-    g = trace.geometry(calib)
+    be a Calibration or a Geometry (fitting loops)."""
+    g = geometry(calib)
     prof, calib = g.profile, g.calib
     R = calib.mirror.rim_radius_mm
     mcx, mcz = calib.mirror.axis_offset_mm
     a = np.linspace(0, 2 * np.pi, n, endpoint=False)
     pts = np.c_[mcx + R * np.cos(a), np.full(n, calib.mirror.apex_height_mm + prof.sag(R)), mcz + R * np.sin(a)]
-    u, v = trace.pixel_from_camera_point(g, pts)
+    u, v = project.pixel_from_camera_point(g, pts)
     W, H = calib.image_size
     inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
     cu, cv, r = fit_circle(u, v)
@@ -44,7 +47,9 @@ def rim_in_image(calib, n: int = 720) -> dict:
             "u": u, "v": v}
 
 
-def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top_mm: float = 0.0):
+def lens_centre_in_image(calib: CalibrationLike, start: tuple[float, float] | None = None,
+                         return_start: bool = False, lens_top_mm: float = 0.0
+                         ) -> tuple[float, float] | tuple[tuple[float, float], tuple[float, float]]:
     """Where the camera sees its own lens: the pixel whose reflected ray
     passes through the lens axis ``lens_top_mm`` above the pinhole (0: the
     ray reflects straight back into the pinhole, the mirror normal passing
@@ -58,11 +63,11 @@ def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top
     Newton's method on trace.mirror_rays_from_pixel from the apex's image,
     or from ``start`` (a previous answer: fitting loops warm-start with it,
     and ``return_start`` gives it back).  ``calib`` may be a Calibration or a
-    trace.Geometry.  Returns (u, v) px."""
-    g = trace.geometry(calib)
+    Geometry.  Returns (u, v) px."""
+    g = geometry(calib)
     if start is None:
         mcx, mcz = g.calib.mirror.axis_offset_mm
-        gu, gv = trace.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
+        gu, gv = project.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
         start = (float(gu[0]), float(gv[0]))
     u, v = start
     h = 1e-3
@@ -91,7 +96,7 @@ def lens_centre_in_image(calib, start=None, return_start: bool = False, lens_top
     return float(u), float(v)
 
 
-def horizon(dmap: DistanceMap, centre_px) -> dict:
+def horizon(dmap: DistanceMap, centre_px: tuple[float, float]) -> dict:
     """Whether the horizon falls inside the mirror, and at what image radius."""
     st = dmap.status
     ys, xs = np.nonzero(st == trace.HORIZON)
@@ -101,21 +106,18 @@ def horizon(dmap: DistanceMap, centre_px) -> dict:
     return {"inside_mirror": True, "min_radius_px": float(rr.min()), "pixels": int(xs.size)}
 
 
-def svp_offset_mm(calib) -> float | None:
-    """Distance of the pinhole from the position that would make the set-up
-    single-viewpoint (the mirror's outer focus), for hyperboloids; None for
-    profiles without a focus."""
-    prof = calib.profile()
-    k = getattr(prof, "conic_constant", None)
-    if calib.mirror.profile not in ("hyperbolic", "conic") or k is None or k >= -1.0:
+def svp_offset_mm(calib: Calibration) -> float | None:
+    """Distance (mm) of the pinhole from the position that would make the
+    set-up single-viewpoint (the mirror's outer focus); None for profiles
+    without a focus."""
+    focus = calib.profile().focus_height_mm(calib.mirror.apex_height_mm)
+    if focus is None:
         return None
-    a = -prof.radius_mm / (1.0 + k)
-    c = a * math.sqrt(-k)
     mcx, mcz = calib.mirror.axis_offset_mm
-    return float(math.sqrt(mcx ** 2 + (calib.mirror.apex_height_mm - a - c) ** 2 + mcz ** 2))
+    return float(math.sqrt(mcx ** 2 + focus ** 2 + mcz ** 2))
 
 
-def perturbations(calib) -> list[tuple[str, dict]]:
+def perturbations(calib: Calibration) -> list[tuple[str, dict]]:
     """The hand-measured parameters and the errors the chapter discusses."""
     g = calib.ground
     f = calib.camera.focal_mm
@@ -132,7 +134,8 @@ def perturbations(calib) -> list[tuple[str, dict]]:
     ]
 
 
-def sensitivity(calib, dmap: DistanceMap | None = None, radii=RADII_MM) -> list[dict]:
+def sensitivity(calib: Calibration, dmap: DistanceMap | None = None,
+                radii: Sequence[float] = RADII_MM) -> list[dict]:
     """Relative ground-distance change (%) when one measured parameter is
     off, raw (nothing refitted): for the pixels that the calibration puts at
     each radius, mean and max over azimuth of |r' - r| / r."""
@@ -158,7 +161,7 @@ def sensitivity(calib, dmap: DistanceMap | None = None, radii=RADII_MM) -> list[
     return rows
 
 
-def report(calib) -> str:
+def report(calib: Calibration) -> str:
     """The text that ``catamap analyse`` prints."""
     dmap = compute_map(calib)
     W, H = calib.image_size

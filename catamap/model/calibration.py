@@ -17,7 +17,7 @@ radians in code)::
     camera.ccd_rotation_deg    [alpha about Y, beta about X, gamma about Z]
     lens.radial_correction     [k0, k1, k2, k3], C(theta), theta in radians
     mirror.profile             hyperbolic | conic | asphere | tabulated
-    mirror.<profile keys>      see catamap.mirror
+    mirror.<profile keys>      see catamap.model.mirror
     mirror.rim_radius_mm       radius of the usable surface
     mirror.apex_height_mm      mtf, apex above the pinhole
     mirror.axis_offset_mm      [mcx, mcz], mirror axis from the lens axis
@@ -29,7 +29,6 @@ radians in code)::
 from __future__ import annotations
 
 import io
-import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -38,21 +37,20 @@ from typing import Any
 import yaml
 
 from catamap.model import mirror as mirror_mod
+from catamap.model.errors import CalibrationError
+from catamap.util.fileio import write_text_atomic
+from catamap.util.validate import Spec, check_value
+
+__all__ = ["FORMAT_VERSION", "CalibrationError", "Camera", "Lens", "Mirror", "Ground", "Robot", "Calibration",
+           "from_dict", "loads", "load", "reference", "builtin", "load_or_reference", "BUILTIN_NAMES"]
 
 FORMAT_VERSION = 1
 
 
-class CalibrationError(ValueError):
-    """A calibration file or value is invalid; the message names file and key."""
-
-    def __init__(self, source: str, key: str, message: str):
-        self.source = source
-        self.key = key
-        super().__init__(f"{source}: {key}: {message}")
-
-
 @dataclass(frozen=True)
 class Camera:
+    """The camera section: sensor size, pitch, focal length and CCD misalignment (mm, degrees)."""
+
     image_size_px: tuple[int, int] = (640, 480)
     pixel_pitch_mm: tuple[float, float] = (0.00465, 0.00465)
     focal_mm: float = 4.56
@@ -63,13 +61,17 @@ class Camera:
 
 @dataclass(frozen=True)
 class Lens:
+    """The lens section: the radial correction C(theta) = k0 + k1 t + k2 t^2 + k3 t^3 (radians)."""
+
     radial_correction: tuple[float, float, float, float] = (0.0, 0.0, 0.001, 0.0045)
 
 
 @dataclass(frozen=True)
 class Mirror:
+    """The mirror section: the profile, its keys (``shape``), rim, apex height and axis offset (mm)."""
+
     profile: str = "hyperbolic"
-    # profile-specific keys, validated by catamap.mirror (kept in file order)
+    # profile-specific keys, validated by catamap.model.mirror (kept in file order)
     shape: dict = field(default_factory=lambda: {"A_mm2": 1000.0, "B_mm2": 1000.0})
     rim_radius_mm: float = 35.0
     apex_height_mm: float = 110.0
@@ -78,12 +80,16 @@ class Mirror:
 
 @dataclass(frozen=True)
 class Ground:
+    """The ground section: the apex's height above the ground and the ground's tilt (mm, degrees)."""
+
     mirror_height_mm: float = 680.0
     tilt_deg: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class Robot:
+    """The robot section: the robot centre's offset from the mirror axis's foot (mm)."""
+
     center_offset_mm: tuple[float, float] = (0.0, 0.0)
 
 
@@ -127,8 +133,8 @@ class Calibration:
     def with_values(self, values: dict[str, Any], validate: bool = True) -> Calibration:
         """A copy with the given dotted keys replaced (``"camera.focal_mm"``,
         ``"ground.tilt_deg[1]"``).  Validated like a file unless
-        ``validate=False``, the fast path for fitting loops (~20 us instead
-        of ~1 ms), which only checks that the keys exist."""
+        ``validate=False``, the fast path for fitting loops, which only
+        checks that the keys exist."""
         if not validate:
             return self._replaced(values)
         doc = self.to_dict()
@@ -171,6 +177,7 @@ class Calibration:
 
     # -- serialisation ---------------------------------------------------
     def to_dict(self) -> dict:
+        """The calibration as a plain YAML-ready document, keys in file order."""
         c, l, m, g, r = self.camera, self.lens, self.mirror, self.ground, self.robot
         doc = {
             "catamap": FORMAT_VERSION,
@@ -196,7 +203,8 @@ class Calibration:
         return doc
 
     def to_yaml(self) -> str:
-        # cached: the geometry caches key on it, and dumping costs ~2 ms
+        """The calibration file's text (computed once per calibration)."""
+        # cached: the geometry caches key on it, and dumping is slow next to a trace
         text = self.__dict__.get("_yaml")
         if text is None:
             text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
@@ -205,8 +213,6 @@ class Calibration:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (the old file is intact if anything fails)."""
-        from catamap.util.fileio import write_text_atomic
-
         write_text_atomic(path, self.to_yaml())
 
 
@@ -245,74 +251,37 @@ def _split_key(key: str) -> tuple[str, str, int | None]:
 # Validation
 # ---------------------------------------------------------------------------
 
-# key -> (kind, length or None, lower, upper, lower-inclusive, upper-inclusive)
-_SPEC: dict[str, dict[str, tuple]] = {
+# section -> key -> what its value must be
+_SPEC: dict[str, dict[str, Spec]] = {
     "camera": {
-        "image_size_px": ("int", 2, 1, 100000, True, True),
-        "pixel_pitch_mm": ("float", 2, 0.0, 1.0, False, True),
-        "focal_mm": ("float", None, 0.0, 1000.0, False, True),
-        "flip_horizontal": ("bool", None, None, None, True, True),
-        "ccd_offset_mm": ("float", 2, -20.0, 20.0, True, True),
-        "ccd_rotation_deg": ("float", 3, -30.0, 30.0, True, True),
+        "image_size_px": Spec("int", 2, 1, 100000, True, True),
+        "pixel_pitch_mm": Spec("float", 2, 0.0, 1.0, False, True),
+        "focal_mm": Spec("float", None, 0.0, 1000.0, False, True),
+        "flip_horizontal": Spec("bool", None, None, None, True, True),
+        "ccd_offset_mm": Spec("float", 2, -20.0, 20.0, True, True),
+        "ccd_rotation_deg": Spec("float", 3, -30.0, 30.0, True, True),
     },
     "lens": {
-        "radial_correction": ("float", 4, -10.0, 10.0, True, True),
+        "radial_correction": Spec("float", 4, -10.0, 10.0, True, True),
     },
     "mirror": {
-        "profile": ("str", None, None, None, True, True),
-        "rim_radius_mm": ("float", None, 0.0, 10000.0, False, True),
-        "apex_height_mm": ("float", None, 0.0, 10000.0, False, True),
-        "axis_offset_mm": ("float", 2, -100.0, 100.0, True, True),
+        "profile": Spec("str", None, None, None, True, True),
+        "rim_radius_mm": Spec("float", None, 0.0, 10000.0, False, True),
+        "apex_height_mm": Spec("float", None, 0.0, 10000.0, False, True),
+        "axis_offset_mm": Spec("float", 2, -100.0, 100.0, True, True),
     },
     "ground": {
-        "mirror_height_mm": ("float", None, 0.0, 100000.0, False, True),
-        "tilt_deg": ("float", 2, -20.0, 20.0, True, True),
+        "mirror_height_mm": Spec("float", None, 0.0, 100000.0, False, True),
+        "tilt_deg": Spec("float", 2, -20.0, 20.0, True, True),
     },
     "robot": {
-        "center_offset_mm": ("float", 2, -5000.0, 5000.0, True, True),
+        "center_offset_mm": Spec("float", 2, -5000.0, 5000.0, True, True),
     },
 }
 
 # Why these ranges: a rotation above 30 degrees or a ground tilt above 20
 # degrees is not a misalignment but a different set-up, and almost always a
 # value typed in the wrong unit (radians, or degrees where mm were meant).
-
-
-def check_value(source: str, key: str, value: Any, spec: tuple) -> Any:
-    """Validate one value against a spec tuple; return it normalised."""
-    kind, length, lo, hi, lo_inc, hi_inc = spec
-    if length is not None:
-        if not isinstance(value, (list, tuple)) or len(value) != length:
-            raise CalibrationError(source, key, f"expected a list of {length} {kind} values, got {value!r}")
-        return tuple(check_value(source, f"{key}[{i}]", v, (kind, None, lo, hi, lo_inc, hi_inc))
-                     for i, v in enumerate(value))
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise CalibrationError(source, key, f"expected true or false, got {value!r}")
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            raise CalibrationError(source, key, f"expected a string, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CalibrationError(source, key, f"expected a number, got {value!r}")
-    if kind == "int":
-        if isinstance(value, float) and not value.is_integer():
-            raise CalibrationError(source, key, f"expected a whole number, got {value!r}")
-        value = int(value)
-    else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise CalibrationError(source, key, f"expected a finite number, got {value!r}")
-    if lo is not None:
-        if value < lo or (value == lo and not lo_inc):
-            rel = ">=" if lo_inc else ">"
-            raise CalibrationError(source, key, f"expected a value {rel} {lo}, got {value!r}")
-    if hi is not None:
-        if value > hi or (value == hi and not hi_inc):
-            rel = "<=" if hi_inc else "<"
-            raise CalibrationError(source, key, f"expected a value {rel} {hi}, got {value!r}")
-    return value
 
 
 def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
@@ -334,7 +303,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
         for key, spec in keys.items():
             if key not in sec:
                 raise CalibrationError(source, f"{section}.{key}", "missing key")
-            out[key] = check_value(source, f"{section}.{key}", sec[key], spec)
+            out[key] = check_value(source, f"{section}.{key}", sec[key], spec, CalibrationError)
         values[section] = out
         if section == "mirror":
             prof = out["profile"]
@@ -346,15 +315,16 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
             for key, spec in shape_spec.items():
                 if key not in sec:
                     raise CalibrationError(source, f"mirror.{key}", f"missing key (profile {prof})")
-                shape[key] = mirror_mod.check_shape_value(source, f"mirror.{key}", sec[key], spec)
+                shape[key] = mirror_mod.check_key(source, f"mirror.{key}", sec[key], spec)
             unknown = set(sec) - set(keys) - set(shape_spec)
             out["shape"] = shape
         else:
             unknown = set(sec) - set(keys)
         if unknown:
             k = sorted(unknown)[0]
-            raise CalibrationError(source, f"{section}.{k}",
-                                   f"unknown key; expected one of {', '.join(list(keys) + (list(mirror_mod.PROFILES[values['mirror']['profile']].KEYS) if section == 'mirror' else []))}")
+            known = list(keys) + (list(mirror_mod.PROFILES[values["mirror"]["profile"]].KEYS)
+                                  if section == "mirror" else [])
+            raise CalibrationError(source, f"{section}.{k}", f"unknown key; expected one of {', '.join(known)}")
     extra = {k: v for k, v in doc.items() if k not in _SPEC and k != "catamap"}
     for k, v in extra.items():
         if not isinstance(v, dict):
@@ -377,6 +347,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
 
 
 def loads(text: str, source: str = "<string>") -> Calibration:
+    """Parse and validate a calibration from YAML ``text``; ``source`` names it in errors."""
     try:
         doc = yaml.safe_load(io.StringIO(text))
     except yaml.YAMLError as exc:
@@ -384,23 +355,39 @@ def loads(text: str, source: str = "<string>") -> Calibration:
     return from_dict(doc, source)
 
 
-BUILTIN_NAMES = ("reference", "knocked")
+# The robots shipped in catamap/data: name -> (file, the source errors name).
+_BUILTINS = {"reference": ("data/reference.yaml", "<reference robot>"),
+             "knocked": ("data/knocked.yaml", "<knocked robot>")}
+BUILTIN_NAMES = tuple(_BUILTINS)
+
+
+def builtin(name: str) -> Calibration:
+    """A calibration shipped with the package: ``reference`` (the reference
+    robot of MODEL.md) or ``knocked`` (the renderer's knocked preset)."""
+    path, source = _BUILTINS[name]
+    return loads(resources.files("catamap").joinpath(path).read_text(), source)
 
 
 def load(path: str | Path) -> Calibration:
-    """Load and validate a calibration file.  The words ``reference`` and
-    ``knocked`` (when no such file exists) name the built-in reference robot
-    and the renderer's knocked preset."""
+    """Load and validate a calibration file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A YAML file; the words ``reference`` and ``knocked`` (when no such
+        file exists) name the built-in robots (:func:`builtin`).
+
+    Raises
+    ------
+    CalibrationError
+        Naming the file and the key, for any invalid or unreadable file.
+    """
     path = Path(path)
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        if str(path) == "reference":
-            return reference()
-        if str(path) == "knocked":
-            from catamap.model.presets import knocked_preset
-
-            return knocked_preset()
+        if str(path) in _BUILTINS:
+            return builtin(str(path))
         raise CalibrationError(str(path), "<file>",
                                f"no such file (and not a built-in: {', '.join(BUILTIN_NAMES)})") from None
     except OSError as exc:
@@ -414,9 +401,9 @@ def load(path: str | Path) -> Calibration:
 
 def reference() -> Calibration:
     """The reference robot of MODEL.md, shipped with the package."""
-    text = resources.files("catamap").joinpath("data/reference.yaml").read_text()
-    return loads(text, "<reference robot>")
+    return builtin("reference")
 
 
 def load_or_reference(path: str | Path | None) -> Calibration:
+    """The calibration at ``path``, or the reference robot when ``path`` is None."""
     return reference() if path is None else load(path)

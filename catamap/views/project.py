@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
 
@@ -44,12 +44,12 @@ def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLik
     xf = np.ascontiguousarray(x).ravel()
     yf = np.ascontiguousarray(y).ravel()
     if guess is None:
-        u, v, st = trace.pixel_from_ground(calib, xf, yf)
+        u, v, st = project.pixel_from_ground(calib, xf, yf)
     else:
         gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
         gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
-        u, v, st = trace.pixel_from_ground(calib, xf, yf, guess=(gu, gv))
+        u, v, st = project.pixel_from_ground(calib, xf, yf, guess=(gu, gv))
         redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
         if redo.size:
-            u[redo], v[redo], st[redo] = trace.pixel_from_ground(calib, xf[redo], yf[redo])
+            u[redo], v[redo], st[redo] = project.pixel_from_ground(calib, xf[redo], yf[redo])
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)

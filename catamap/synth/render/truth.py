@@ -18,7 +18,7 @@ import yaml
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.synth.field import Field, robot_from_field
 from catamap.synth.render.calibrations import plate_calibration
 from catamap.synth.render.labels import GROUND, MASKED_LABELS
@@ -86,7 +86,7 @@ def _robot_truth(calib, scene, world) -> dict:
     front_x = r["radius_mm"] - (r["notch_depth_mm"] if r["front"] == "notch" else
                                 r["radius_mm"] - math.sqrt(r["radius_mm"] ** 2 - (0.5 * r["front_size_mm"]) ** 2))
     outline = world.outline_points()
-    pu, pv, pst = trace.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
+    pu, pv, pst = project.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
     return {"robot_center_px": np.array([pu[0], pv[0]]),
             "body_outline_px": np.c_[pu[2:], pv[2:]],
             "robot_top_height_mm": float(world.top_h),
@@ -101,7 +101,7 @@ def _post_truth(calib, world, lens_c) -> dict:
     perp = np.c_[-dirn[:, 1], dirn[:, 0]] * world.post_r
     pts = np.concatenate([P, P + perp, P - perp])
     pts3 = np.c_[pts[:, 0], np.full(len(pts), ytop), pts[:, 1]]
-    qu, qv = trace.pixel_from_camera_point(calib, pts3)
+    qu, qv = project.pixel_from_camera_point(calib, pts3)
     ang = image_angle_deg(qu - lens_c[0], qv - lens_c[1])
     e1, e2 = ang[3:6], ang[6:9]
     return {"post_angles_deg": np.asarray(ang[:3], float),
@@ -115,7 +115,7 @@ def _line_truth(calib, field, world, mask, line_step_mm) -> dict:
     W, H = calib.image_size
     pf = field.sample_centre_points(line_step_mm)
     xr, yr = robot_from_field(world.pose, pf[:, 0], pf[:, 1])
-    lu, lv, lst = trace.pixel_from_ground(calib, xr, yr)
+    lu, lv, lst = project.pixel_from_ground(calib, xr, yr)
     ok = lst == trace.VALID
     if ok.any():
         _, lab, _ = shade(world, lu[ok], lv[ok], want_rgb=False)
