@@ -195,19 +195,22 @@ def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
 
 class _InverseTable:
     """Coarse pixel guesses for ground points: a log-polar grid in the robot
-    frame filled from a traced pixel grid (built once per calibration)."""
+    frame filled from a pixel grid traced every ``step_px`` (built once per
+    calibration and step)."""
 
     N_PHI = 720
     N_R = 400
     R_MIN = 50.0
     R_MAX = 1e6
 
-    def __init__(self, calib: CalibrationLike):
+    def __init__(self, calib: CalibrationLike, step_px: float = 2.0):
         W, H = calib.image_size
         calib = geometry(calib)
         # pad beyond the frame: the mirror may extend past the image edges
         pad = 0.35 * max(W, H)
-        step = 2.0
+        step = step_px
+        # bins as fine as the samples: a coarser grid fills a smaller table
+        self.N_PHI, self.N_R = (self.N_PHI, self.N_R) if step_px <= 2.0 else (self.N_PHI // 2, self.N_R // 2)
         us = np.arange(-pad, W - 1 + pad + step, step)
         vs = np.arange(-pad, H - 1 + pad + step, step)
         U, V = np.meshgrid(us, vs)
@@ -227,9 +230,8 @@ class _InverseTable:
         tv = table_v.reshape(self.N_PHI, self.N_R)
         # fill empty bins: along r from the nearest filled bin (outwards,
         # then inwards), then empty rows from neighbouring rows in phi
-        for arr in (tu, tv):
-            _fill_nearest(arr, axis=1)
-            _fill_nearest(arr, axis=0, wrap=True)
+        _fill_nearest(tu)
+        _fill_nearest(tv)
         self.tu, self.tv = tu, tv
         # ground points under the mirror axis: the centre of the image
         self.r_min_seen = float(np.min(np.hypot(x, y))) if x.size else 0.0
@@ -247,34 +249,49 @@ class _InverseTable:
         return self.tu[iphi, ir], self.tv[iphi, ir]
 
 
-def _fill_nearest(a: np.ndarray, axis: int, wrap: bool = False) -> None:
-    """Fill NaNs in place from the last non-NaN value before them along
-    ``axis``, then from the first after them (vectorised forward fill)."""
-    if axis == 0:
-        a = a.T
-    n = a.shape[1]
-    for rev in (False, True):
-        b = a[:, ::-1] if rev else a
-        if wrap:
-            b2 = np.concatenate([b, b], axis=1)
-        else:
-            b2 = b
-        idx = np.where(~np.isnan(b2), np.arange(b2.shape[1]), 0)
-        np.maximum.accumulate(idx, axis=1, out=idx)
-        filled = np.take_along_axis(b2, idx, axis=1)
-        filled = filled[:, -n:] if wrap else filled
-        miss = np.isnan(b)
-        b[miss] = filled[miss]
+@jit
+def _fill_nearest(a):
+    """Fill NaNs of a (n_phi, n_r) table in place: along r from the nearest
+    filled bin before, then after; then rows left empty, around phi (wrapping)
+    from the nearest filled row before.  One pass per direction, O(bins)."""
+    n_phi, n_r = a.shape
+    for i in range(n_phi):
+        last = np.nan
+        for j in range(n_r):
+            if np.isnan(a[i, j]):
+                a[i, j] = last
+            else:
+                last = a[i, j]
+        nxt = np.nan
+        for j in range(n_r - 1, -1, -1):
+            if np.isnan(a[i, j]):
+                a[i, j] = nxt
+            else:
+                nxt = a[i, j]
+    for j in range(n_r):
+        last = np.nan
+        for i in range(n_phi - 1, -1, -1):
+            if not np.isnan(a[i, j]):
+                last = a[i, j]
+                break
+        for i in range(n_phi):
+            if np.isnan(a[i, j]):
+                a[i, j] = last
+            else:
+                last = a[i, j]
 
 
 _INVERSE_TABLES = LRUCache(16)
 
 
-def inverse_table(calib: CalibrationLike) -> _InverseTable:
-    """The coarse inverse table of a calibration (cached on its YAML text)."""
+def inverse_table(calib: CalibrationLike, step_px: float = 2.0) -> _InverseTable:
+    """The inverse table of a calibration, traced every ``step_px`` pixels
+    (cached on its YAML text and the step).  The default's starts suit
+    projections of many points; a coarser table (8 px) is 16 times cheaper to
+    build, for callers that build one per calibration, such as the views."""
     if isinstance(calib, Geometry):
         calib = calib.calib
-    return _INVERSE_TABLES.get_or(calib.to_yaml(), lambda: _InverseTable(calib))
+    return _INVERSE_TABLES.get_or((calib.to_yaml(), step_px), lambda: _InverseTable(calib, step_px))
 
 
 def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,

@@ -11,6 +11,10 @@ from catamap.model import project, trace
 
 VALID, OUTSIDE = trace.VALID, trace.OUTSIDE
 
+# The views build a table per calibration (every slider move in the app): a
+# coarse one, whose starts Newton mends in a step or two more.
+GUESS_STEP_PX = 8.0
+
 
 def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLike,
                    guess: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -21,7 +25,7 @@ def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLik
     point) and ``status`` (uint8: 0 inside the image, 1 not seen by the
     mirror, 5 seen by the mirror but outside the image frame), broadcast
     shape of the inputs.  Without ``guess`` the starting pixels come from the
-    trace's own inverse table.
+    trace's own inverse table, traced every ``GUESS_STEP_PX``.
 
     Parameters
     ----------
@@ -44,7 +48,11 @@ def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLik
     xf = np.ascontiguousarray(x).ravel()
     yf = np.ascontiguousarray(y).ravel()
     if guess is None:
-        u, v, st = project.pixel_from_ground(calib, xf, yf)
+        u, v, st = project.pixel_from_ground(calib, xf, yf,
+                                             guess=project.inverse_table(calib, GUESS_STEP_PX).guess(xf, yf))
+        redo = np.nonzero((st != VALID) & (st != OUTSIDE))[0]
+        if redo.size:
+            u[redo], v[redo], st[redo] = project.pixel_from_ground(calib, xf[redo], yf[redo])
     else:
         gu = np.broadcast_to(np.asarray(guess[0], np.float64), shape).ravel()
         gv = np.broadcast_to(np.asarray(guess[1], np.float64), shape).ravel()
