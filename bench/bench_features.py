@@ -114,7 +114,8 @@ def accuracy() -> dict:
         rf = autocal.calibrate(img, ref, compute_map=False, field_model=_field())
         df_ = autocal.features_dict(rf.features, rf.parameters)
         e["heading_after_field_fit_deg"] = float(abs(_angle(df_["body"]["heading_deg"] - truth["heading_deg"])))
-        worst["heading_after_field_fit_deg"] = max(worst["heading_after_field_fit_deg"], e["heading_after_field_fit_deg"])
+        key = "heading_after_field_fit_deg"
+        worst[key] = max(worst[key], e[key])
         frames.append({"seed": seed, "noise": noise, **{k: round(v, 4) for k, v in e.items()}})
         # the map against the true map
         true_map = compute_map(c)

@@ -84,9 +84,9 @@ def _evaluate():
             "full_median_p95_mm": _table(full),
             "auto_only_median_p95_mm": _table(auto),
             "radial_only_aligned_median_p95_mm": _table(radial),
-            "full_below_half_resolution": {f"{r['r_mm'] / 1000:.0f}m": bool(r["median_mm"] < 0.5 * r["resolution_mm_per_px"]
-                                                                            and r["p95_mm"] < 0.5 * r["resolution_mm_per_px"])
-                                           for r in full},
+            "full_below_half_resolution": {
+                f"{r['r_mm'] / 1000:.0f}m": bool(max(r["median_mm"], r["p95_mm"]) < 0.5 * r["resolution_mm_per_px"])
+                for r in full},
             "lens_calibrated_median_p95_mm": _table(lens_rows),
             "lens_calibrated_below_half_resolution": {
                 f"{r['r_mm'] / 1000:.0f}m": bool(r["median_mm"] < 0.5 * r["resolution_mm_per_px"]

@@ -4,9 +4,12 @@ image reading with clear errors."""
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 
@@ -55,8 +58,6 @@ def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> N
             try:
                 os.link(path, bak)
             except OSError:
-                import shutil
-
                 shutil.copy2(path, bak)
         os.replace(tmp, path)
     except BaseException:
@@ -96,8 +97,6 @@ def write_with(path: str | Path, writer, suffix: str | None = None) -> None:
 def png_bytes(image: np.ndarray, compression: int = 3) -> bytes:
     """PNG encoding of an 8-bit grey, RGB or RGBA array (RGB order);
     ``compression`` 0-9 as zlib's level."""
-    import cv2
-
     img = np.asarray(image)
     if img.dtype != np.uint8:
         raise ValueError(f"expected a uint8 image, got {img.dtype}")
@@ -124,8 +123,6 @@ def read_builtin_or_path(name_or_path, builtins, folder: str, error, kind: str) 
     """The text and source name of a built-in data file
     (``catamap/data/<folder>/<name>.yaml``) or of a UTF-8 file by path;
     ``error(source, key, message)`` is raised for a file that cannot be read."""
-    from importlib import resources
-
     s = str(name_or_path)
     if s in builtins:
         return resources.files("catamap").joinpath(f"data/{folder}/{s}.yaml").read_text(), f"<{kind} {s}>"
@@ -143,8 +140,6 @@ def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,
 
     Raises InputError naming the file for a missing, unreadable or truncated
     file, and for a size other than ``expected_size`` (W, H)."""
-    import cv2
-
     path = Path(path)
     try:
         data = path.read_bytes()

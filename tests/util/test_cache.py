@@ -29,7 +29,7 @@ def test_threads_share_it_without_losing_the_bound():
 
     def work(base):
         for i in range(500):
-            c.get_or((base, i % 20), lambda: i)
+            c.get_or((base, i % 20), lambda i=i: i)
 
     ts = [threading.Thread(target=work, args=(b,)) for b in range(4)]
     for t in ts:
