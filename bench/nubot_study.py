@@ -14,7 +14,7 @@ Steps (:func:`calibrate_nubot`):
    their optical centre, which becomes the CCD offset) along eight image
    radii and the rim's image radius; then mtf and the mirror-axis offset
    solved so that the predicted rim circle is the one found in the frame;
-2. the field fit (catamap.selfcal) with the conic's two parameters free too,
+2. the field fit (catamap.calibrate.field_fit) with the conic's two parameters free too,
    on the lines of the 6 x 4 m lab field that are certain: the outer
    rectangle, the halfway line and the 0.6 m centre circle (the penalty
    areas' sizes are not published; their pixels are outliers under the
@@ -35,7 +35,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from catamap.calibrate import selfcal
+from catamap.calibrate.field_fit import FIT_PARAMS, fit_field
+from catamap.calibrate.frames import prepare_frame
+from catamap.calibrate.rings import conic_start
+from catamap.detect.features import mask_from_features
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
@@ -90,8 +93,6 @@ def search_pose(x, y, field: Field):
 
 
 def _start(size, rim, flip: bool):
-    from catamap.calibrate.rings import conic_start
-
     # 1a. the team's radial model along image radii about their optical
     # centre (the lens axis's image), and the rim's radius
     rho = np.linspace(20, 200, 19)
@@ -121,19 +122,17 @@ def calibrate_nubot(image, whites_uv, features, asphere: bool = False) -> NubotR
     """Fit the NuBot set-up to one frame (see the module docstring).  With
     ``asphere`` the conic result is refitted as an even asphere (a4, a6
     free from 0, prior spreads 1e-7 and 1e-9 per mm^3 and mm^5)."""
-    from catamap.detect.features import mask_from_features
-
     H, W = image.shape[:2]
     rim = (float(features.rim["center_px"][0]), float(features.rim["center_px"][1]), float(features.rim["radius_px"]))
     field = certain_lab_lines()
     mask = mask_from_features((W, H), features.to_dict())
     pose_team = search_pose(*team_ground_from_pixel(whites_uv[:, 0], whites_uv[:, 1]), field)
-    params = selfcal.FIT_PARAMS + (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
+    params = FIT_PARAMS + (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
     best = None
     for flip in (False, True):
         start = _start((W, H), rim, flip)
-        fr, lines = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
-        res = selfcal.fit_field(start, [fr], field, params=params)
+        fr, lines = prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(pose_team))
+        res = fit_field(start, [fr], field, params=params)
         # the robust cost decides: most of this frame's line pixels lie on
         # lines left out of the model, so their median distance says little
         if best is None or res.cost_px["robust"] < best.fit.cost_px["robust"]:
@@ -145,8 +144,8 @@ def calibrate_nubot(image, whites_uv, features, asphere: bool = False) -> NubotR
                        "coefficients": [0.0, 0.0], "rim_radius_mm": m["rim_radius_mm"],
                        "apex_height_mm": m["apex_height_mm"], "axis_offset_mm": m["axis_offset_mm"]}
         start = calib_mod.from_dict(d, "<nubot asphere start>")
-        fr, lines = selfcal.prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(best.fit.poses[0]))
-        res = selfcal.fit_field(start, [fr], field, params=params + (("mirror.coefficients[0]", 1e-7, ""),
+        fr, lines = prepare_frame(image, start, mask, field, rim=rim, pose_hint=tuple(best.fit.poses[0]))
+        res = fit_field(start, [fr], field, params=params + (("mirror.coefficients[0]", 1e-7, ""),
                                                                      ("mirror.coefficients[1]", 1e-9, "")))
         best = NubotResult(res.calib, best.flip_horizontal, res, pose_team, np.c_[lines.u_px, lines.v_px])
     return best

@@ -5,7 +5,7 @@ needs no truth (leave one ring out).
 Teams with a calibration mat lay concentric rings at known radii around the
 robot (FIELD.md; the cnc-msl frame in ../shared/data has marks at 1, 1.5, 2,
 2.5, 3, 4, 5, 6 and 7 m). With the reference calibration as a start the
-field fit (``selfcal.fit_rings``) serves a robot like the reference one; for
+field fit (:func:`fit_rings`) serves a robot like the reference one; for
 another mirror the start must come from the image:
 
 1. the rings' image radii (:func:`ring_radii_px`): radial luminance
@@ -18,14 +18,14 @@ another mirror the start must come from the image:
    length, mtf and hmf fitted so that the trace puts each ring's image
    radius at its ground radius along eight directions and the rim at its
    image radius;
-3. the fit: ``selfcal.fit_field`` on the ring pixels with the conic's two
+3. the fit: ``field_fit.fit_field`` on the ring pixels with the conic's two
    parameters free as well, the robot's offset from the rings' centre in
    the pose;
 4. the validation (:func:`leave_one_ring_out`): each ring in turn is left
    out, the calibration fitted to the others, and the left-out ring's
    pixels mapped: their distance from the rings' centre against the ring's
    radius is an error measured on a ring the fit has not seen.  The same is
-   done with the radial-only model (``selfcal.RadialModel``).
+   done with the radial-only model (``radial_baseline.RadialModel``).
 """
 
 from __future__ import annotations
@@ -34,14 +34,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import map_coordinates
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks
 
-from catamap.calibrate import selfcal
+from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
+from catamap.calibrate.frames import prepare_frame
+from catamap.calibrate.radial_baseline import fit_radial_model, fit_tan_model
+from catamap.detect.features import mask_from_features
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
-from catamap.synth.field import field_from_robot
+from catamap.synth.field import Field, field_from_robot
 
 CONIC_PARAMS = (("mirror.radius_mm", 2.0, "mm"), ("mirror.conic_constant", 0.3, ""))
 
@@ -53,6 +57,28 @@ def _grey(image) -> np.ndarray:
     return img.astype(np.float32)
 
 
+def rings_field(radii_mm, line_width_mm: float = 125.0) -> Field:
+    """A calibration mat of concentric rings (centre-line radii, mm) as a
+    field model, so that the field fit serves the mat as it is."""
+    radii = np.asarray(radii_mm, float)
+    arcs = np.c_[np.zeros_like(radii), np.zeros_like(radii), radii, np.zeros_like(radii),
+                 np.full_like(radii, 2 * math.pi)]
+    ext = 2 * radii.max() + 1000
+    return Field(name="rings", length_mm=ext, width_mm=ext, line_width_mm=line_width_mm, border_mm=0.0,
+                 arcs=arcs, source="<rings>")
+
+
+def fit_rings(image: np.ndarray, base: calib_mod.Calibration, radii_mm, mask: np.ndarray | None = None,
+              rim: tuple | None = None, lens: tuple | None = None, progress=None) -> FitResult:
+    """Calibrate from an image of a ring mat centred (roughly) on the robot:
+    the robot's offset from the rings' centre is fitted with the rest (the
+    heading is meaningless for circles and stays 0).  ``rim`` (u, v,
+    radius) and ``lens`` (u, v) px are kept as constraints."""
+    fld = rings_field(radii_mm)
+    fr, _ = prepare_frame(image, base, mask, fld, rim=rim, lens=lens, pose_hint=(0.0, 0.0, 0.0))
+    return fit_field(base, [fr], fld, progress=progress)
+
+
 def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_px: float,
                   n_rays: int = 180, prominence: float = 15.0) -> np.ndarray:
     """Image radii (px) of the first ``n_rings`` bright rings outward from
@@ -62,8 +88,6 @@ def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_p
 
     Returns (n_rings,) float64.  Raises ValueError when fewer than a quarter
     of the rays show that many rings."""
-    from scipy.ndimage import map_coordinates
-
     Y = _grey(image)
     H, W = Y.shape
     radii = np.arange(r_min_px, r_max_px, 0.5)
@@ -145,10 +169,10 @@ def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
 @dataclass
 class RingMatResult:
     calib: object               # the fitted calibration
-    fit: object                 # selfcal.FitResult
+    fit: FitResult              # the field fit's result
     start: object               # the start from the ring radii
     ring_px: np.ndarray         # the rings' image radii found (px)
-    frame: object               # selfcal.Frame of the ring pixels
+    frame: Frame                # the ring pixels
     radii_mm: np.ndarray
     line_width_mm: float
 
@@ -160,8 +184,6 @@ def calibrate_unknown_mirror(image, radii_mm, features, line_width_mm: float = 1
     ``features`` : catamap.features.Features of the frame (rim, lens, body,
     posts: they make the mask).  The rings are searched between
     ``r_min_fraction`` and ``r_max_fraction`` of the rim radius."""
-    from catamap.detect.features import mask_from_features
-
     img = np.asarray(image)
     H, W = img.shape[:2]
     radii_mm = np.sort(np.asarray(radii_mm, float))
@@ -170,10 +192,10 @@ def calibrate_unknown_mirror(image, radii_mm, features, line_width_mm: float = 1
     mask = mask_from_features((W, H), features.to_dict())
     ring_px = ring_radii_px(img, rim[:2], mask, radii_mm.size, r_min_fraction * rim[2], r_max_fraction * rim[2])
     start = start_for_unknown_mirror((W, H), rim, ring_px, radii_mm)
-    fld = selfcal.rings_field(radii_mm, line_width_mm=line_width_mm)
+    fld = rings_field(radii_mm, line_width_mm=line_width_mm)
     grey = _grey(img)
-    fr, _ = selfcal.prepare_frame(grey, start, mask, fld, rim=rim, pose_hint=(0.0, 0.0, 0.0))
-    res = selfcal.fit_field(start, [fr], fld, params=selfcal.FIT_PARAMS + CONIC_PARAMS)
+    fr, _ = prepare_frame(grey, start, mask, fld, rim=rim, pose_hint=(0.0, 0.0, 0.0))
+    res = fit_field(start, [fr], fld, params=FIT_PARAMS + CONIC_PARAMS)
     return RingMatResult(res.calib, res, start, ring_px, fr, radii_mm, line_width_mm)
 
 
@@ -188,7 +210,7 @@ def _ring_of(result: RingMatResult) -> np.ndarray:
 
 
 def _subframe(fr, idx):
-    return selfcal.Frame(u_px=fr.u_px[idx], v_px=fr.v_px[idx], res_mm_per_px=fr.res_mm_per_px[idx],
+    return Frame(u_px=fr.u_px[idx], v_px=fr.v_px[idx], res_mm_per_px=fr.res_mm_per_px[idx],
                          pose0=fr.pose0, rim=fr.rim, lens=fr.lens,
                          offset_mm=None if fr.offset_mm is None else (fr.offset_mm[0][idx], fr.offset_mm[1][idx]))
 
@@ -207,10 +229,10 @@ def leave_one_ring_out(result: RingMatResult) -> list[dict]:
         if test.size < 10:
             continue
         others = np.delete(result.radii_mm, k)
-        fld = selfcal.rings_field(others, line_width_mm=result.line_width_mm)
+        fld = rings_field(others, line_width_mm=result.line_width_mm)
         sub = _subframe(fr, train)
         sub.pose0 = np.array(result.fit.poses[0])
-        res = selfcal.fit_field(result.start, [sub], fld, params=selfcal.FIT_PARAMS + CONIC_PARAMS)
+        res = fit_field(result.start, [sub], fld, params=FIT_PARAMS + CONIC_PARAMS)
         tf = _subframe(fr, test)
         x, y, _ = tf.ground(res.calib)
         X, Y = field_from_robot(res.poses[0], x, y)
@@ -219,8 +241,8 @@ def leave_one_ring_out(result: RingMatResult) -> list[dict]:
         # image radii (from the start calibration's map it matched each ring
         # to its neighbour)
         keep = np.arange(result.radii_mm.size) != k
-        rm, pose = selfcal.fit_radial_model(result.start, sub, fld, pose=tuple(result.fit.poses[0]),
-                                            start_ab=selfcal.fit_tan_model(result.ring_px[keep], others))
+        rm, pose = fit_radial_model(result.start, sub, fld, pose=tuple(result.fit.poses[0]),
+                                            start_ab=fit_tan_model(result.ring_px[keep], others))
         xr, yr = rm.ground_from_pixel(tf.u_px, tf.v_px)
         Xr, Yr = field_from_robot(pose, xr, yr)
         e_rad = np.abs(np.hypot(Xr, Yr) - r_k)

@@ -6,7 +6,7 @@ embedded PNG pictures (base64 data URIs), one file with nothing beside it.
     rep.paragraph("The rim was found on 96 % of its visible length.")
     rep.table(["key", "value"], [["mtf", "110.0 mm"]])
     rep.image(rgb_array, "overlay")          # (H, W[, 3]) uint8, or PNG bytes
-    rep.write("report.html")                 # atomic (catamap.fileio)
+    rep.write("report.html")                 # atomic (catamap.util.fileio)
 
 Any tool may reuse it; text is HTML-escaped, raw HTML goes through
 :meth:`Report.html`.
@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from catamap.util.fileio import png_bytes, write_text_atomic
+
 _STYLE = """
 body{font-family:system-ui,sans-serif;max-width:980px;margin:2em auto;padding:0 1em;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px solid #ccc}
@@ -28,13 +30,6 @@ th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
 figure{margin:.8em 0}figcaption{font-size:.9em;color:#555}img{max-width:100%;image-rendering:auto}
 .bad{color:#a00}.good{color:#070}
 """
-
-
-def png_bytes(image: np.ndarray) -> bytes:
-    """PNG encoding of an 8-bit grey, RGB or RGBA array (RGB order)."""
-    from catamap.util.fileio import png_bytes as _png
-
-    return _png(image)
 
 
 def _cell(v) -> tuple[str, bool]:
@@ -94,6 +89,5 @@ class Report:
                 f"<body>\n{body}\n</body></html>\n")
 
     def write(self, path: str | Path) -> None:
-        from catamap.util.fileio import write_text_atomic
-
+        """Write the document to ``path`` atomically."""
         write_text_atomic(path, self.to_html())

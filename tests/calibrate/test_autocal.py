@@ -11,19 +11,19 @@ import sys
 import numpy as np
 import pytest
 
-from catamap.calibrate import autocal
+from catamap.calibrate import body_plane, from_features, pipeline, rim_lens
+from catamap.detect.features import find_features
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
-
-render = pytest.importorskip("catamap.synth.render", reason="the renderer (catamap.render) is not built")
-knock = pytest.importorskip("catamap.model.presets", reason="catamap.knock is not built")
+from catamap.model import presets as knock
+from catamap.synth import render
 
 
 def test_thin_lens_matches_model_md():
     """MODEL.md: B = 2.54 mm, G/B = 27.6, g = 130 mm for the reference robot."""
     ref = calib_mod.reference()
     r = analysis.rim_in_image(ref)["radius_px"]
-    tl = autocal.thin_lens(r, ref)
+    tl = rim_lens.thin_lens(r, ref)
     assert abs(tl["B_mm"] - 2.54) < 0.01
     assert abs(tl["magnification"] - 27.6) < 0.1
     assert abs(tl["g_mm"] - 130.0) < 0.5
@@ -37,15 +37,16 @@ def test_rim_lens_posts_solve_recovers_the_knock():
     ref = calib_mod.reference()
     true = knock.random_knock(ref, 11)
     # keep what the image cannot give (focal length, distortion) at the base's values
-    true = true.with_values({"camera.focal_mm": ref.camera.focal_mm, "lens.radial_correction": list(ref.lens.radial_correction)})
-    obs = autocal.predict_rim_lens(true, with_vanishing=True)
+    true = true.with_values({"camera.focal_mm": ref.camera.focal_mm,
+                             "lens.radial_correction": list(ref.lens.radial_correction)})
+    obs = rim_lens.predict_rim_lens(true, with_vanishing=True)
     vu, vv = obs[5], obs[6]
     # three post lines through the vanishing point
     posts = [{"line_px": [vu + 100 * np.cos(a), vv + 100 * np.sin(a), np.cos(a), np.sin(a)]} for a in (0.3, 2.4, 4.4)]
     rim = {"center_px": [obs[0], obs[1]], "radius_px": obs[2]}
     lens = {"center_px": [obs[3], obs[4]]}
     start = ref.with_values({"camera.ccd_rotation_deg": [true.camera.ccd_rotation_deg[0], 0.0, 0.0]})
-    c, res, _ = autocal.solve_rim_lens(start, rim, lens, posts=posts)
+    c, res, _ = rim_lens.solve_rim_lens(start, rim, lens, posts=posts)
     assert np.max(np.abs(res)) < 0.01
     assert abs(c.mirror.apex_height_mm - true.mirror.apex_height_mm) < 0.05
     for k in ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]"):
@@ -72,10 +73,10 @@ def test_alpha_and_robot_centre_from_the_true_outline(knocked_frame):
     start = c.with_values({"camera.ccd_rotation_deg": [0.0, c.camera.ccd_rotation_deg[1], c.camera.ccd_rotation_deg[2]],
                            "robot.center_offset_mm": [0.0, 0.0]})
     top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
-    a, err = autocal.alpha_from_body(start, outline, top_below_pinhole_mm=top)
+    a, err = body_plane.alpha_from_body(start, outline, top_below_pinhole_mm=top)
     assert abs(a - c.camera.ccd_rotation_deg[0]) < 0.05
     s2 = start.with_values({"camera.ccd_rotation_deg": [a, c.camera.ccd_rotation_deg[1], c.camera.ccd_rotation_deg[2]]})
-    bp = autocal.body_on_plane(s2, outline, top_below_pinhole_mm=top)
+    bp = body_plane.body_on_plane(s2, outline, top_below_pinhole_mm=top)
     assert abs(bp["cx"] - c.robot.center_offset_mm[0]) < 0.5
     assert abs(bp["cy"] - c.robot.center_offset_mm[1]) < 0.5
     assert abs(bp["radius_mm"] - 250.0) < 0.5
@@ -87,17 +88,17 @@ def test_front_direction_on_the_true_plane(knocked_frame):
     that alpha comes from (the half-crossings' midpoint it used before was
     0.5 to 1.4 degrees off on knocked robots)."""
     c, img, truth = knocked_frame
-    feats = autocal.find_features(img, calib_mod.reference())
+    feats = find_features(img, calib_mod.reference())
     top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
-    bp = autocal.body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm=top)
+    bp = body_plane.body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm=top)
     assert abs((bp["front_deg"] + 180.0) % 360.0 - 180.0) < 0.35
     assert abs(bp["front_mm"] - 160.0) < 2.0      # the knocked scene's notch: 250 - 90 mm
 
 
 def test_full_automatic_mode_on_a_knocked_robot(knocked_frame):
     c, img, truth = knocked_frame
-    res = autocal.calibrate(img, calib_mod.reference(), compute_map=True)
-    d = autocal.features_dict(res.features, res.parameters)
+    res = pipeline.calibrate(img, calib_mod.reference(), compute_map=True)
+    d = from_features.features_dict(res.features, res.parameters)
     assert np.hypot(*(np.array(d["lens"]["center_px"]) - truth["lens_center_px"])) < 0.5
     assert abs((d["body"]["heading_deg"] - truth["heading_deg"] + 180) % 360 - 180) < 0.5
     got = np.sort([p["angle_deg"] for p in d["posts"]])
@@ -107,7 +108,8 @@ def test_full_automatic_mode_on_a_knocked_robot(knocked_frame):
     assert abs(res.calib.camera.ccd_offset_mm[1] - c.camera.ccd_offset_mm[1]) < 0.01
     assert abs(res.calib.camera.ccd_rotation_deg[0] - c.camera.ccd_rotation_deg[0]) < 1.0
     # every key the image gives says which feature gave it
-    assert {"mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "robot.center_offset_mm[0]"} <= set(res.parameters.values)
+    keys = {"mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "robot.center_offset_mm[0]"}
+    assert keys <= set(res.parameters.values)
     # the map: ground distances against the true map, within 2 m (the focal
     # length and hmf are not in the image, so a few per cent remain)
     dm = res.dmap
@@ -175,8 +177,8 @@ def test_calibrate_bad_input_writes_nothing(tmp_path):
         assert not any((tmp_path / f).exists() for f in ("out.yaml", "map.npz", "r.html"))
 
 
-def test_field_option_without_selfcal(tmp_path, monkeypatch):
-    """With no catamap.selfcal, --field is a clear error; with it, refine is called."""
+def test_field_option_without_the_field_fit(tmp_path, monkeypatch):
+    """With no catamap.calibrate.field_fit, --field is a clear error; with it, refine is called."""
     import builtins
     import importlib
 
@@ -186,8 +188,9 @@ def test_field_option_without_selfcal(tmp_path, monkeypatch):
     real_import = builtins.__import__
 
     def fake(name, *a, **k):
-        if name == "catamap.calibrate.selfcal" or (name == "catamap" and a and a[2] and "selfcal" in a[2]):
-            raise ModuleNotFoundError("No module named 'catamap.calibrate.selfcal'", name="catamap.calibrate.selfcal")
+        if name == "catamap.calibrate.field_fit" or (name == "catamap" and a and a[2] and "field_fit" in a[2]):
+            raise ModuleNotFoundError("No module named 'catamap.calibrate.field_fit'",
+                                      name="catamap.calibrate.field_fit")
         return real_import(name, *a, **k)
 
     import types

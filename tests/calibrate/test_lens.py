@@ -166,7 +166,8 @@ def test_flipped_offset_spun_sensor(tmp_path):
         "camera.ccd_rotation_deg": [3.0, 0.0, 0.0], "lens.radial_correction": [0, 0, 0.0015, 0.003]})
     images, truth = cb.render_set(true, SPEC, 8, seed=2)
     cb.write_set(tmp_path, images, truth)
-    base = calib_mod.reference().with_values({"camera.flip_horizontal": True, "camera.ccd_rotation_deg": [3.0, 0.0, 0.0]})
+    base = calib_mod.reference().with_values({"camera.flip_horizontal": True,
+                                              "camera.ccd_rotation_deg": [3.0, 0.0, 0.0]})
     dets = lc.detect_images(lc.image_paths([str(tmp_path)]), SPEC, base.image_size)
     fit = lc.calibrate_lens(base, SPEC, dets)
     cmp = lc.compare_with_truth(fit, truth)

@@ -6,7 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from catamap.calibrate import selfcal
+from catamap.calibrate import (
+    body_plane,
+    drift,
+    evaluate,
+    field_fit,
+    floor_points,
+    from_features,
+    pipeline,
+    pose_search,
+    rings,
+)
 from catamap.cli import main
 from catamap.detect.lines import detect_line_pixels
 from catamap.model import calibration as calib_mod
@@ -77,36 +87,35 @@ def test_heading_modulo_90_and_pose_search_with_the_true_calibration(knocked_fra
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
     lp = detect_line_pixels(img, truth["mask"])
-    h, strength = selfcal.heading_modulo_90(true, lp)
+    h, strength = pose_search.heading_modulo_90(true, lp)
     assert abs(math.remainder(h - truth["pose"][2], math.pi / 2)) < math.radians(1.5)
-    cands = selfcal.search_pose(true, lp, field)
+    cands = pose_search.search_pose(true, lp, field)
     best = cands[0][0]
-    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    equiv = [tuple(truth["pose"])] + pose_search.symmetric_poses(tuple(truth["pose"]), field)
     assert min(math.hypot(best[0] - q[0], best[1] - q[1]) for q in equiv) < 400
 
 
 def test_full_chain_from_the_image_alone_beats_the_resolution(knocked_frame):
     """Features, parameters, line pixels, pose search and the fit, from the
     knocked robot's frame alone; then the map error against the true map."""
-    from catamap.calibrate import autocal
 
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
-    result = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field)
+    result = pipeline.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field)
     est = result.calib
-    fit = selfcal.refine.last
+    fit = result.field_fit
     # the pose is the true one or its symmetric twin
-    equiv = [tuple(truth["pose"])] + selfcal.symmetric_poses(tuple(truth["pose"]), field)
+    equiv = [tuple(truth["pose"])] + pose_search.symmetric_poses(tuple(truth["pose"]), field)
     p = fit.poses[0]
     assert min(math.hypot(p[0] - q[0], p[1] - q[1]) for q in equiv) < 60
-    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    rows = evaluate.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
     for row in rows:
         assert row["count"] > 100
         # below half the resolution everywhere (issue 7's target; the bench
         # reports it on more frames)
         assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
     # and far better than the automatic mode alone
-    auto = selfcal.map_error_by_distance(result.features and autocal.parameters_from_features(
+    auto = evaluate.map_error_by_distance(result.features and from_features.parameters_from_features(
         calib_mod.reference(), result.features)[1], truth["x_mm"], truth["y_mm"], truth["status"])
     assert rows[1]["median_mm"] < 0.5 * auto[1]["median_mm"]
     assert "field_fit" in est.extra
@@ -124,9 +133,9 @@ def test_floor_points_check_and_fit(tmp_path, capsys, knocked_frame):
     path = tmp_path / "points.csv"
     path.write_text("u,v,x_mm,y_mm\n" + "\n".join(",".join(f"{x:.3f}" for x in row) for row in pts))
     ref = calib_mod.reference()
-    before = selfcal.check_points(ref, selfcal.read_points(path))
-    out = selfcal.fit_points(ref, selfcal.read_points(path))
-    after = selfcal.check_points(out["calib"], selfcal.read_points(path))
+    before = floor_points.check_points(ref, floor_points.read_points(path))
+    out = floor_points.fit_points(ref, floor_points.read_points(path))
+    after = floor_points.check_points(out["calib"], floor_points.read_points(path))
     assert np.median(before["error_mm"]) > 100
     assert np.median(after["error_mm"]) < 15
     # every point within twice the resolution, the chapter's criterion
@@ -144,38 +153,42 @@ def test_points_file_errors(tmp_path):
     p = tmp_path / "p.csv"
     p.write_text("u,v,x_mm,y_mm\n1,2,3\n")
     with pytest.raises(InputError, match="line 2.*four"):
-        selfcal.read_points(p)
+        floor_points.read_points(p)
     p.write_text("1,2,3,nan\n")
     with pytest.raises(InputError, match="line 1"):
-        selfcal.read_points(p)
+        floor_points.read_points(p)
     p.write_text("# nothing\n")
     with pytest.raises(InputError, match="no points"):
-        selfcal.read_points(p)
+        floor_points.read_points(p)
 
 
 def test_rings_field_is_circles():
-    f = selfcal.rings_field([1000, 2000])
+    f = rings.rings_field([1000, 2000])
     assert f.distance_to_lines(1500.0, 0.0) == pytest.approx(500.0)
     assert f.distance_to_lines(0.0, -2000.0) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, knocked_frame):
+def test_two_frames_from_different_poses_are_fitted_jointly(tmp_path, capsys, knocked_frame, monkeypatch):
     from catamap.synth import render
     from catamap.util.fileio import write_png
 
     img, truth, true = knocked_frame
-    scene2 = render.load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0})
+    scene2 = render.load_scene("knocked").replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0,
+                                                      "pose.heading_deg": 120.0})
     img2, _ = render.render(true, scene2)
     a, b = tmp_path / "a.png", tmp_path / "b.png"
     write_png(a, img)
     write_png(b, img2)
     out = tmp_path / "joint.yaml"
+    seen = []
+    real_refine = pipeline.refine
+    monkeypatch.setattr(pipeline, "refine", lambda *a, **k: seen.append(real_refine(*a, **k)) or seen[-1])
     assert main(["calibrate", str(a), str(b), "--field", "msl2023", "-o", str(out)]) == 0
     est = calib_mod.load(out)
-    rows = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    rows = evaluate.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
     for row in rows:
         assert row["median_mm"] < row["resolution_mm_per_px"], row
-    assert len(selfcal.refine.last.poses) == 2
+    assert len(seen[-1].fit.poses) == 2
     # one frame alone without --field cannot be several
     assert main(["calibrate", str(a), str(b), "-o", str(tmp_path / "x.yaml")]) == 2
     assert "give --field" in capsys.readouterr().err
@@ -216,31 +229,29 @@ def test_ring_mat_calibration(tmp_path, capsys, knocked_frame):
     text = capsys.readouterr().out
     assert "from the rings' centre" in text
     est = calib_mod.load(out)
-    before = selfcal.map_error_by_distance(calib_mod.reference(), truth["x_mm"], truth["y_mm"], truth["status"])
-    after = selfcal.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
+    before = evaluate.map_error_by_distance(calib_mod.reference(), truth["x_mm"], truth["y_mm"], truth["status"])
+    after = evaluate.map_error_by_distance(est, truth["x_mm"], truth["y_mm"], truth["status"])
     for b, a in zip(before, after):
         assert a["median_mm"] < 0.25 * b["median_mm"], (b, a)
         assert a["median_mm"] < 1.5 * a["resolution_mm_per_px"], a
 
 
 def test_drift_tells_a_knock_from_a_held_calibration(knocked_frame):
-    from catamap.calibrate import autocal
     from catamap.detect.features import find_features
 
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
     feats = find_features(img, true)
-    mask = selfcal._mask_from(feats, true)
-    held = selfcal.drift(true, [img], [mask], field)
+    mask = pipeline.ground_mask(feats, true)
+    held = drift.drift(true, [img], [mask], field)
     assert not held["moved"]
     assert held["map_shift_mm"][1000] < 10
     # the same frame against the calibration it had before the knock
     before = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": true.get("camera.ccd_rotation_deg[0]")})
-    moved = selfcal.drift(before, [img], [selfcal._mask_from(find_features(img, before), before)], field)
+    moved = drift.drift(before, [img], [pipeline.ground_mask(find_features(img, before), before)], field)
     assert moved["moved"]
     assert moved["residual_before_px"][0] > 2 * moved["residual_after_px"][0]
     assert moved["map_shift_mm"][1000] > 50
-    del autocal
 
 
 def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
@@ -248,7 +259,6 @@ def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
     the base, here off by the lens calibration's worst measured errors): the
     field fit holds them, and the map meets half the resolution in median
     and 95th percentile."""
-    from catamap.calibrate import autocal
 
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
@@ -256,12 +266,12 @@ def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
     k[3] += 6.5e-5 / 0.5 ** 3
     base = calib_mod.reference().with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012,
                                               "lens.radial_correction": k})
-    res = autocal.calibrate(img, base, compute_map=False, field_model=field, hold_lens=True)
+    res = pipeline.calibrate(img, base, compute_map=False, field_model=field, hold_lens=True)
     assert res.calib.camera.focal_mm == base.camera.focal_mm
     assert list(res.calib.lens.radial_correction) == k
-    held = {h["key"] for h in selfcal.refine.last.held}
-    assert set(selfcal.LENS_KEYS) <= held
-    for row in selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"]):
+    held = {h["key"] for h in res.field_fit.held}
+    assert set(field_fit.LENS_KEYS) <= held
+    for row in evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"]):
         assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
         assert row["p95_mm"] < 0.5 * row["resolution_mm_per_px"], row
     # the flag needs the field and the base it holds
@@ -277,7 +287,6 @@ def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
     """A robot whose top is 200 mm below the pinhole (not the default 250):
     the spin and centre re-derived after the field fit use the plane the
     caller gave, as the automatic mode did."""
-    from catamap.calibrate import autocal
     from catamap.synth import render
 
     _, _, true = knocked_frame
@@ -286,14 +295,14 @@ def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
     top = true.ground.mirror_height_mm - true.mirror.apex_height_mm - truth["robot_top_height_mm"]
     field = load_field(str(truth["field_name"]))
     errs = {}
-    for t in (top, autocal.TOP_BELOW_PINHOLE_MM):
-        res = autocal.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field,
+    for t in (top, body_plane.TOP_BELOW_PINHOLE_MM):
+        res = pipeline.calibrate(img, calib_mod.reference(), compute_map=False, field_model=field,
                                 top_below_pinhole_mm=t)
         # the robot centre comes from the outline on that plane: a wrong
         # height scales its offset from the mirror axis
         errs[t] = (math.hypot(*(np.subtract(res.calib.robot.center_offset_mm, true.robot.center_offset_mm))),
-                   selfcal.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"])[0])
+                   evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"])[0])
     centre_err, row = errs[top]
     assert centre_err < 1.0, errs
     assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
-    assert centre_err < errs[autocal.TOP_BELOW_PINHOLE_MM][0], errs
+    assert centre_err < errs[body_plane.TOP_BELOW_PINHOLE_MM][0], errs

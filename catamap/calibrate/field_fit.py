@@ -1,0 +1,345 @@
+"""The joint robust fit of calibration parameters and robot poses to the
+white line pixels of one or more frames.
+
+The misalignment parameters of MODEL.md and the robot's unknown pose on the
+field are fitted together so that the line pixels, mapped through the
+calibration, fall on the field model's lines.  The rim and the lens centre
+found in the image stay as constraints, and every parameter has a prior
+(its starting value, with a spread of about half MODEL.md's knock range), so
+that combinations the image cannot separate stay at their priors instead of
+wandering; what the data did determine is read off the posterior spread.
+
+The fit (Gauss-Newton / trust region, scipy.optimize.least_squares) runs
+coarse to fine: the per-pixel residual is the distance of the mapped point
+to the nearest line centre, in image pixels (divided by the local
+resolution), passed through the bounded cost ``rho(e) = c^2 e^2 / (c^2 +
+e^2)`` (Lauer et al.'s line-matching cost, whose square root is used as the
+residual), with c shrinking from 8 px to 1 px as the fit closes in.
+Uncertainties come from the Jacobian at the solution; a parameter whose
+posterior spread is below half its prior counts as determined.
+
+Parameters, in order (key, prior sigma, unit)::
+
+    camera.focal_mm                0.3 mm     (MODEL.md's whole half-range)
+    camera.ccd_offset_mm[0..1]     0.08 mm
+    camera.ccd_rotation_deg[1..2]  0.3 deg    (sensor tilt beta, gamma: the
+                                              automatic mode has it from the posts)
+    lens.radial_correction[2..3]   0.001, 0.003
+    mirror.apex_height_mm          8 mm
+    mirror.axis_offset_mm[0..1]    1.0 mm
+    ground.mirror_height_mm        40 mm
+    ground.tilt_deg[0..1]          0.8 deg
+
+Held: camera.ccd_rotation_deg[0] (alpha: the sensor spin is, in one frame,
+the same as the robot's heading on the field; the body's front feature
+gives it) and robot.center_offset_mm (a shift of the robot centre is the
+same as a shift of the pose; the body outline gives it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from catamap.calibrate.pose_search import field_table, symmetric_poses
+from catamap.maps import analysis
+from catamap.model import trace
+from catamap.model.calibration import Calibration
+from catamap.synth.field import Field, field_from_robot
+from catamap.util.jit import threads_for
+
+FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
+    ("camera.focal_mm", 0.3, "mm"),      # MODEL.md's knock range is +-0.3
+    ("camera.ccd_offset_mm[0]", 0.08, "mm"),
+    ("camera.ccd_offset_mm[1]", 0.08, "mm"),
+    ("camera.ccd_rotation_deg[1]", 0.3, "deg"),
+    ("camera.ccd_rotation_deg[2]", 0.3, "deg"),
+    ("lens.radial_correction[2]", 0.001, ""),
+    ("lens.radial_correction[3]", 0.003, ""),
+    ("mirror.apex_height_mm", 8.0, "mm"),
+    ("mirror.axis_offset_mm[0]", 1.0, "mm"),
+    ("mirror.axis_offset_mm[1]", 1.0, "mm"),
+    ("ground.mirror_height_mm", 40.0, "mm"),
+    ("ground.tilt_deg[0]", 0.8, "deg"),
+    ("ground.tilt_deg[1]", 0.8, "deg"),
+)
+HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
+# what a lens calibration (catamap lens, chessboards) measures: held at the
+# base's values with ``hold_lens`` (one frame cannot separate them well from
+# mtf and hmf, and a knock does not change them)
+LENS_KEYS = ("camera.focal_mm", "lens.radial_correction[2]", "lens.radial_correction[3]")
+RIM_SIGMA_PX = 0.3
+LENS_SIGMA_PX = 0.5
+
+
+def fit_params(hold_lens: bool = False) -> tuple:
+    """FIT_PARAMS, without the lens's keys (LENS_KEYS) when the lens is calibrated."""
+    return tuple(p for p in FIT_PARAMS if not (hold_lens and p[0] in LENS_KEYS))
+
+
+@dataclass
+class Frame:
+    """One camera frame's data for the fit.
+
+    u_px, v_px : (N,) line-centre pixels; res_mm_per_px : (N,) the starting
+    map's resolution there; pose0 : (x_mm, y_mm, heading_rad) start.
+    """
+
+    u_px: np.ndarray
+    v_px: np.ndarray
+    res_mm_per_px: np.ndarray
+    pose0: np.ndarray
+    rim: tuple | None = None          # (cu, cv, radius) px, from the features
+    lens: tuple | None = None         # (u, v) px, from the features
+    candidates: list = dc_field(default_factory=list)
+    # robot-frame offset (mm) from each mapped ridge to the painted line's
+    # centre (lines.ridge_offsets_mm); None: no offset
+    offset_mm: tuple | None = None
+
+    def ground(self, calib) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The line centres on the ground under ``calib``: (N,) x_mm, y_mm, status."""
+        x, y, st = trace.ground_from_pixel(calib, self.u_px, self.v_px)
+        if self.offset_mm is not None:
+            x, y = x + self.offset_mm[0], y + self.offset_mm[1]
+        return x, y, st
+
+
+@dataclass
+class FitResult:
+    """The field fit's calibration, poses, parameter table and residuals."""
+
+    calib: object
+    poses: list
+    params: list                      # dicts: key, start, value, sigma, prior_sigma, determined
+    held: list
+    cost_px: dict
+    residuals_mm: list                # per frame (N,) after the fit
+    ranges_mm: list                   # per frame (N,) robot-frame distance of each pixel
+    azimuth_rad: list
+    timings_ms: dict
+    ambiguous_poses: list
+    n_points: list
+
+
+class FieldProblem:
+    """Residuals of the joint fit: z = [theta (normalised by the priors),
+    per frame: x/1000, y/1000, heading]."""
+
+    def __init__(self, base: Calibration, frames: list[Frame], field: Field, params, lens_weight: bool = True):
+        self.base = base
+        self.frames = frames
+        self.field = field
+        self.keys = [k for k, _, _ in params]
+        self.sig = np.array([s for _, s, _ in params])
+        self.theta0 = np.array([float(base.get(k)) for k in self.keys])
+        self.nf = len(frames)
+        self.c_px = 8.0
+        self.max_range_mm = 6000.0
+        self.fix_params = False
+        self.use_lens = lens_weight
+        self._lens_start = None
+        # coarse stages look distances up in a 25 mm table; the last stage
+        # uses the exact distance, since the table rounds off the V of |d|
+        # at the line centre
+        self.table = field_table(field, 25.0)
+        self.exact = False
+        self.far = None
+        self.stages: list = []
+        self.nfev = 0
+        self.njev = 0
+
+    def fix_far(self, z: np.ndarray) -> None:
+        """Fix, for the coming stage, which pixels lie beyond its range (as
+        mapped by ``z``)."""
+        theta, _ = self.unpack(z)
+        g = trace.Geometry(self.calib_of(theta), exact_lens=True)
+        far = []
+        for fr in self.frames:
+            x, y, _ = fr.ground(g)
+            far.append(~(np.hypot(x, y) <= self.max_range_mm))
+        self.far = far
+
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, list]:
+        """(parameter values, per-frame poses (x_mm, y_mm, heading_rad)) of ``z``."""
+        theta = self.theta0 + self.sig * z[:len(self.keys)]
+        poses = []
+        for f in range(self.nf):
+            q = z[len(self.keys) + 3 * f: len(self.keys) + 3 * f + 3]
+            p0 = self.frames[f].pose0
+            poses.append((p0[0] + 1000 * q[0], p0[1] + 1000 * q[1], p0[2] + q[2]))
+        return theta, poses
+
+    def calib_of(self, theta: np.ndarray) -> Calibration:
+        """The base calibration with the fitted keys at ``theta`` (not validated)."""
+        return self.base.with_values(dict(zip(self.keys, theta)), validate=False)
+
+    def _line_residual(self, k, fr, g, pose):
+        """The bounded line cost of frame ``k``'s pixels."""
+        c = self.c_px
+        x, y, st = fr.ground(g)
+        X, Y = field_from_robot(pose, x, y)
+        if self.exact:
+            d = self.field.distance_to_lines(X, Y)
+        else:
+            fin = np.isfinite(X) & np.isfinite(Y)   # the table cannot index NaN
+            d = np.where(fin, self.table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], np.inf)
+        e = d / fr.res_mm_per_px
+        # the stage's pixels are chosen once, at its start (fix_far), so that
+        # no pixel jumps between the constant and its line distance
+        far = self.far[k] if self.far is not None else np.hypot(x, y) > self.max_range_mm
+        e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
+        # the plain bounded cost, not a smoothed |e| (docs/decisions/calibrate.md)
+        r = c * e / np.sqrt(c * c + e * e)
+        # pixels beyond the stage's range count as a constant: no pull
+        r = np.where(far, c, r)
+        return r / math.sqrt(max(fr.u_px.size, 1) / 1000.0)
+
+    def residuals(self, z: np.ndarray) -> np.ndarray:
+        """All residuals at ``z``: lines, rims, lens centres and priors."""
+        theta, poses = self.unpack(z)
+        calib = self.calib_of(theta)
+        g = trace.Geometry(calib, exact_lens=True)
+        out = []
+        for k, (fr, pose) in enumerate(zip(self.frames, poses)):
+            out.append(self._line_residual(k, fr, g, pose))
+            if fr.rim is not None:
+                out.append(self._rim_residual(g, calib, fr.rim))
+            if fr.lens is not None and self.use_lens:
+                (lu, lv), self._lens_start = analysis.lens_centre_in_image(
+                    g, start=self._lens_start, return_start=True)
+                out.append(np.array([lu - fr.lens[0], lv - fr.lens[1]]) / LENS_SIGMA_PX)
+        out.append(z[:len(self.keys)])   # the priors
+        return np.concatenate(out)
+
+    def _rim_residual(self, g, calib, rim):
+        r = analysis.rim_in_image(g, n=48)
+        d = [r["center_px"][0] - rim[0], r["center_px"][1] - rim[1], r["radius_px"] - rim[2]]
+        return np.array(d) / RIM_SIGMA_PX
+
+    def line_errors_mm(self, z: np.ndarray) -> list:
+        """Per frame: ((N,) distance to the nearest line centre mm, (N,)
+        robot-frame range mm, (N,) robot-frame azimuth rad)."""
+        theta, poses = self.unpack(z)
+        calib = self.calib_of(theta)
+        out = []
+        for fr, pose in zip(self.frames, poses):
+            x, y, st = fr.ground(calib)
+            X, Y = field_from_robot(pose, x, y)
+            out.append((self.field.distance_to_lines(X, Y), np.hypot(x, y), np.arctan2(y, x)))
+        return out
+
+
+def solve_stages(prob: FieldProblem, z: np.ndarray, stages, free_mask: np.ndarray | None = None,
+                 max_nfev: int = 60) -> tuple[np.ndarray, object]:
+    """Run ``least_squares`` once per stage (c_px, max_range_mm) over the
+    entries of ``z`` in ``free_mask`` (all by default); the last stage at
+    c <= 1 px uses the exact line distance.  Returns (z, the last solution)."""
+    n = z.size
+    free = np.ones(n, bool) if free_mask is None else free_mask
+    for c_px, rng in stages:
+        prob.c_px, prob.max_range_mm = c_px, rng
+        prob.exact = (c_px, rng) == stages[-1] and c_px <= 1.0
+        prob.fix_far(z)
+
+        def fun(zf, z=z):
+            zz = z.copy()
+            zz[free] = zf
+            return prob.residuals(zz)
+
+        last = (c_px, rng) == stages[-1]
+        tol = 1e-8 if last else 1e-4
+        sol = least_squares(fun, z[free], method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=max_nfev,
+                            xtol=tol, ftol=tol)
+        z = z.copy()
+        z[free] = sol.x
+        prob.stages = prob.stages + [(c_px, rng, int(sol.nfev), int(sol.njev or 0), int(sol.status),
+                                      float(sol.cost))]
+        prob.nfev = prob.nfev + sol.nfev
+        prob.njev = prob.njev + (sol.njev or 0)
+    return z, sol
+
+
+def fit_field(base: Calibration, frames: list[Frame], field: Field, params=FIT_PARAMS,
+              progress=None) -> FitResult:
+    """Fit calibration parameters and poses to line pixels of one or more frames.
+
+    Parameters
+    ----------
+    base : Calibration
+        The starting calibration (the automatic mode's).
+    frames : list of Frame
+        The line pixels and starting poses.
+    field : Field
+        The field model whose lines the pixels should fall on.
+    params : tuple of (key, prior sigma, unit)
+        The keys fitted (default FIT_PARAMS).
+    progress : callable(step, fraction), optional
+
+    Returns
+    -------
+    FitResult
+    """
+    with threads_for(0):   # thousands of small evaluations: one thread
+        return _fit_field(base, frames, field, params, progress)
+
+
+def _parameter_rows(prob: FieldProblem, params, theta, sol) -> list[dict]:
+    """The parameter table: start, value, posterior sigma and whether the image determined it.
+
+    The covariance of the normalised parameters is taken in the noise the
+    residuals assume (1 px per line pixel, as if 1000 of them; the rim
+    0.3 px, the lens 0.5 px), not rescaled by the residuals' measured spread
+    (on rendered frames the errors are biases more than noise)."""
+    J = sol.jac
+    try:
+        cov = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.linalg.pinv(J.T @ J)
+    rows = []
+    for i, (k, s, unit) in enumerate(params):
+        post = float(math.sqrt(max(cov[i, i], 0.0))) * s
+        rows.append({"key": k, "unit": unit, "start": float(prob.theta0[i]), "value": float(theta[i]),
+                     "sigma": post, "prior_sigma": s, "determined": bool(post < 0.5 * s)})
+    return rows
+
+
+def _fit_field(base, frames, field, params, progress):
+    t0 = time.perf_counter()
+    prob = FieldProblem(base, frames, field, params)
+    npar = len(prob.keys)
+    z = np.zeros(npar + 3 * len(frames))
+    timings = {}
+    # 1. poses alone, near points, a wide cost
+    pose_mask = np.zeros(z.size, bool)
+    pose_mask[npar:] = True
+    if progress:
+        progress("fitting the pose", 0.45)
+    z, _ = solve_stages(prob, z, [(8.0, 4000.0)], pose_mask, max_nfev=40)
+    timings["pose_ms"] = (time.perf_counter() - t0) * 1000
+    # 2. everything, coarse to fine
+    if progress:
+        progress("fitting the calibration", 0.6)
+    z, sol = solve_stages(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=60)
+    timings["fit_ms"] = (time.perf_counter() - t0) * 1000 - timings["pose_ms"]
+    timings["evaluations"] = prob.nfev
+    timings["jacobians"] = prob.njev
+    timings["stages"] = prob.stages
+    theta, poses = prob.unpack(z)
+    calib = base.with_values(dict(zip(prob.keys, theta)))
+    rows = _parameter_rows(prob, params, theta, sol)
+    errs = prob.line_errors_mm(z)
+    held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
+    held += [{"key": k, "value": base.get(k)} for k in LENS_KEYS if k not in prob.keys]
+    amb = [symmetric_poses(p, field) for p in poses]
+    cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)]))),
+            # what the last stage minimised (lines, rim, lens, priors)
+            "robust": float(sol.cost)}
+    return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
+                     cost_px=cost, residuals_mm=[e[0] for e in errs], ranges_mm=[e[1] for e in errs],
+                     azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
+                     n_points=[int(f.u_px.size) for f in frames])

@@ -1,0 +1,104 @@
+"""Frames for the field fit from images: line pixels, their resolution, the
+ridge offsets and the starting pose; and the fit over the best few starts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
+from catamap.calibrate.pose_search import search_pose
+from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
+from catamap.maps.distance_map import compute_map
+from catamap.model.calibration import Calibration
+from catamap.synth.field import Field
+
+
+def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None, field: Field,
+                  rim: tuple | None = None, lens: tuple | None = None, max_points: int = 2000, seed: int = 0,
+                  pose_hint: tuple | None = None, ridge_offsets: bool = True) -> tuple[Frame, LinePixels]:
+    """Detect line pixels in one frame and find its starting pose.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 or (H, W) array
+    calib : Calibration
+        Maps the pixels for the resolution, the pose search and the offsets.
+    mask : (H, W) array or None
+        Zero where the pixels do not see the ground.
+    rim, lens : tuple, optional
+        (u, v, radius) and (u, v) px from the features, kept as constraints.
+    max_points : int
+        At most this many line pixels (a seeded random subset).
+    pose_hint : (x_mm, y_mm, heading_rad), optional
+        The start instead of the pose search.
+    ridge_offsets : bool
+        Each pixel carries the ground offset from its mapped ridge to the
+        painted line's centre (lines.ridge_offsets_mm, computed once with
+        ``calib``); without it the lines' centres come out too near the robot.
+
+    Returns
+    -------
+    (Frame, LinePixels) : the frame and all the line pixels found.
+    """
+    lines = detect_line_pixels(image, mask)
+    if len(lines) < 30:
+        raise ValueError(f"only {len(lines)} field-line pixels found: is there a field in view?")
+    rng = np.random.default_rng(seed)
+    if len(lines) > max_points:
+        # balance near and far: keep far pixels (few, precious) preferentially
+        keep = np.sort(rng.choice(len(lines), max_points, replace=False))
+        lines_fit = lines.subset(keep)
+    else:
+        lines_fit = lines
+    dmap = compute_map(calib)
+    ui = np.clip(np.rint(lines_fit.u_px).astype(int), 0, dmap.shape[1] - 1)
+    vi = np.clip(np.rint(lines_fit.v_px).astype(int), 0, dmap.shape[0] - 1)
+    res = dmap.resolution_mm_per_px[vi, ui].astype(float)
+    ok = np.isfinite(res) & (dmap.status[vi, ui] == 0)
+    lines_fit = lines_fit.subset(np.nonzero(ok)[0])
+    res = np.maximum(res[ok], 2.0)
+    if pose_hint is not None:
+        cands = [(tuple(pose_hint), 0.0)]
+    else:
+        cands = search_pose(calib, lines_fit, field)
+        if not cands:
+            raise ValueError("no pose on the field explains the line pixels")
+    off = ridge_offsets_mm(calib, lines_fit, field.line_width_mm) if ridge_offsets else None
+    fr = Frame(u_px=lines_fit.u_px, v_px=lines_fit.v_px, res_mm_per_px=res, pose0=np.array(cands[0][0]),
+               rim=rim, lens=lens, candidates=cands, offset_mm=off)
+    return fr, lines
+
+
+def calibrate_from_frames(base: Calibration, images: list, masks: list, field: Field, rims: list | None = None,
+                          lenses: list | None = None, progress=None, params=FIT_PARAMS,
+                          pose_hints: list | None = None, candidates_to_try: int = 3) -> tuple[FitResult, list]:
+    """Everything after the features: line pixels, pose search, the fit.
+
+    Several frames (different poses) are fitted jointly; the first frame's
+    best ``candidates_to_try`` poses are tried and the fit with the lowest
+    median residual kept.  ``rims``, ``lenses``, ``pose_hints``: per frame,
+    as :func:`prepare_frame` takes them.  Returns (FitResult, per-frame
+    LinePixels)."""
+    frames, all_lines = [], []
+    n = len(images)
+    for i, img in enumerate(images):
+        if progress:
+            progress(f"line pixels and pose, frame {i + 1}/{n}", 0.2 + 0.2 * i / max(n, 1))
+        fr, ln = prepare_frame(img, base, masks[i], field, rim=(rims[i] if rims else None),
+                               lens=(lenses[i] if lenses else None), seed=i,
+                               pose_hint=(pose_hints[i] if pose_hints else None))
+        frames.append(fr)
+        all_lines.append(ln)
+    best = None
+    # try the best few pose candidates of the first frame (the others keep
+    # their best): the basin of the joint fit is the pose's
+    tried = frames[0].candidates[:candidates_to_try] if frames[0].candidates else [(frames[0].pose0, 0)]
+    for cand, _ in tried:
+        frames[0].pose0 = np.array(cand)
+        res = fit_field(base, frames, field, params=params, progress=progress)
+        if best is None or res.cost_px["median_px"] < best.cost_px["median_px"]:
+            best = res
+        if res.cost_px["median_px"] < 0.6:
+            break
+    return best, all_lines
+

@@ -1,0 +1,224 @@
+"""Calibration values from one frame's features: the chapter's base
+application, which reads the calibration's starting point from the image.
+
+Order (:func:`parameters_from_features`): the thin lens (reported, and the
+start of mtf), the exact rim + lens (+ posts' vanishing point) solve
+(catamap.calibrate.rim_lens), the sensor spin alpha from the body's front on
+the robot-top plane (catamap.calibrate.body_plane), the solve again (alpha
+moves the offsets' image), the robot centre from the body.
+
+Heading -> alpha: the image angle of the robot's front predicted by the
+calibration is matched to the measured front; body -> robot centre: the
+centre of the circle through the outline on the robot-top plane, in the
+robot frame under the current calibration, is the correction to (ox, oy).
+
+The result is a :class:`ParameterSet`: dotted calibration keys -> value,
+with the feature that determined each, the formula and, where known, the
+residual.  A later field-line fit takes the set, keeps the rim and lens
+observations as constraints (``constraints``), and refines the values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane, robot_in_image
+from catamap.calibrate.rim_lens import (
+    SOLVED_KEYS,
+    TILT_KEYS,
+    posts_vanishing_point,
+    predict_rim_lens,
+    solve_rim_lens,
+    thin_lens,
+)
+from catamap.detect.features import Features, _jsonable, post_angles_about
+from catamap.maps import analysis
+from catamap.model.calibration import Calibration
+
+# which feature determines each solved key
+_SOURCES = {"mirror.apex_height_mm": "rim radius", "camera.ccd_offset_mm[0]": "rim centre",
+            "camera.ccd_offset_mm[1]": "rim centre", "mirror.axis_offset_mm[0]": "lens centre - rim centre",
+            "mirror.axis_offset_mm[1]": "lens centre - rim centre",
+            "camera.ccd_rotation_deg[1]": "posts' vanishing point",
+            "camera.ccd_rotation_deg[2]": "posts' vanishing point"}
+_OBSERVATION_NAMES = ["rim u", "rim v", "rim radius", "lens u", "lens v", "posts vanishing u", "posts vanishing v"]
+
+
+@dataclass
+class Parameter:
+    """One calibration value found from the image."""
+
+    key: str
+    value: float
+    source: str       # which feature determined it
+    formula: str
+    initial: float | None = None
+
+
+@dataclass
+class ParameterSet:
+    """Calibration values found from the image, for a later fit to refine.
+
+    ``values``: dotted key -> Parameter; ``constraints``: the observations
+    the values reproduce (name -> measured, predicted, unit) that a fit
+    should keep; ``derived``: the chapter's thin-lens figures and the image
+    positions the calibration implies."""
+
+    values: dict = field(default_factory=dict)
+    constraints: dict = field(default_factory=dict)
+    derived: dict = field(default_factory=dict)
+
+    def set(self, key: str, value: float, source: str, formula: str, initial: float | None = None) -> None:
+        """Record ``key`` = ``value``, found from ``source`` by ``formula``."""
+        self.values[key] = Parameter(key, float(value), source, formula,
+                                     None if initial is None else float(initial))
+
+    def as_changes(self) -> dict:
+        """Dotted key -> value, for Calibration.with_values."""
+        return {k: p.value for k, p in self.values.items()}
+
+    def to_dict(self) -> dict:
+        """The set as plain data (values, constraints, derived)."""
+        return {"values": {k: {"value": p.value, "initial": p.initial, "from": p.source, "formula": p.formula}
+                           for k, p in self.values.items()},
+                "constraints": self.constraints, "derived": self.derived}
+
+
+def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm):
+    """Alpha from the body's front, and the rim + lens solve again under it."""
+    rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
+    al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm)
+    if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
+        rot = list(c.camera.ccd_rotation_deg)
+        c = c.with_values({"camera.ccd_rotation_deg": [al[0], rot[1], rot[2]]})
+        c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+        ps.set("camera.ccd_rotation_deg[0]", al[0], "body front",
+               "alpha putting the body's front feature on the robot's +x axis (robot-top plane)",
+               base.camera.ccd_rotation_deg[0])
+        ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
+    return c
+
+
+def _record_solved(base, c, feats, ps, vp) -> None:
+    """The solved keys and the observations they reproduce, into ``ps``."""
+    rim, lens = feats.rim, feats.lens
+    for key in SOLVED_KEYS + (TILT_KEYS if vp is not None else ()):
+        if lens is None and key.startswith("mirror.axis_offset"):
+            continue
+        start = "thin lens start mtf = f (1 + G/B) - depth, then " if key == "mirror.apex_height_mm" else ""
+        formula = start + "Gauss-Newton: predicted rim circle, lens centre" + \
+            (", posts' vanishing point" if vp else "") + " = measured"
+        ps.set(key, c.get(key), _SOURCES[key], formula, base.get(key))
+    pred = predict_rim_lens(c, with_vanishing=vp is not None, lens_guess=tuple(lens["center_px"]) if lens else None)
+    obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]] + (list(lens["center_px"]) if lens else [])
+    if vp is not None and lens is not None:
+        obs += list(vp)
+    for i, o in enumerate(obs):
+        ps.constraints[_OBSERVATION_NAMES[i]] = {"measured_px": float(o), "predicted_px": float(pred[i])}
+
+
+def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
+    """The robot centre offset from the circle through the body outline."""
+    bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm)
+    if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
+        ox0, oy0 = c.robot.center_offset_mm
+        ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]
+        c = c.with_values({"robot.center_offset_mm": [ox, oy]})
+        for i, val in enumerate((ox, oy)):
+            ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
+                   "centre of the circle through the outline on the robot-top plane (front left out)",
+                   base.robot.center_offset_mm[i])
+    return c
+
+
+def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
+                             top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[ParameterSet, Calibration]:
+    """The ParameterSet and the calibration the features give.
+
+    Parameters
+    ----------
+    base : Calibration
+        The start; the keys the image cannot give are kept.
+    feats : Features
+        The frame's rim, lens, body and posts.
+    solve_alpha : bool
+        Find the sensor spin from the body's front.
+    top_below_pinhole_mm : float
+        The robot top's plane below the pinhole, mm.
+
+    Returns
+    -------
+    (ParameterSet, Calibration)
+        ``ps.derived`` also holds the image positions the calibration
+        implies (:func:`derive_image_positions`).
+    """
+    ps = ParameterSet()
+    rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
+    tl = thin_lens(rim["radius_px"], base)
+    ps.derived["thin_lens"] = tl
+    c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
+    jac: dict = {}
+    c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+    has_front = body is not None and body.get("outline_px")
+    if solve_alpha and has_front:
+        c = _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm)
+    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+    _record_solved(base, c, feats, ps, vp)
+    if has_front:
+        c = _centre_from_body(base, c, feats, ps, top_below_pinhole_mm)
+    derive_image_positions(c, feats, ps, top_below_pinhole_mm)
+    return ps, c
+
+
+def derive_image_positions(calib: Calibration, feats: Features, ps: ParameterSet,
+                           top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> None:
+    """Fill ``ps.derived`` with the image positions a calibration implies:
+    the lens centre (the apex's image, px), the robot centre (px) and
+    heading (degrees) on the robot-top plane (from the body outline), and
+    the posts' angles about that lens centre.  Called again after a
+    field-line fit."""
+    body, posts = feats.body, feats.posts
+    if body is not None and body.get("outline_px"):
+        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm)
+        if bp is not None:
+            ps.derived["body_on_top_plane"] = bp
+            try:
+                rc, hd = robot_in_image(calib, bp, body["center_px"], top_below_pinhole_mm)
+                ps.derived["robot_center_px"] = rc
+                ps.derived["heading_deg"] = hd
+            except Exception:  # noqa: BLE001 - a report figure, not a result
+                pass
+    ps.derived["lens_center_px"] = list(analysis.lens_centre_in_image(calib))
+    if posts:
+        ps.derived["posts"] = post_angles_about(posts, ps.derived["lens_center_px"])
+
+
+def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
+    """The FEATURES.json document.  With a ParameterSet (from a calibration),
+    ``lens.center_px`` is the mirror apex's image the calibration implies
+    (the measured reflection centre kept as ``lens.reflection_center_px``),
+    ``body.center_px`` and ``body.heading_deg`` are the robot centre's image
+    and heading on the robot-top plane (the outline-only values kept as
+    ``body.outline_center_px`` and ``body.outline_heading_deg``) and the
+    posts' angles are about that lens centre."""
+    d = feats.to_dict()
+    if ps is None:
+        d["derived_through_calibration"] = False
+        return d
+    dv = ps.derived
+    if d.get("lens") and "lens_center_px" in dv:
+        d["lens"]["reflection_center_px"] = d["lens"]["center_px"]
+        d["lens"]["center_px"] = [round(float(x), 4) for x in dv["lens_center_px"]]
+    if d.get("body") and "robot_center_px" in dv:
+        d["body"]["outline_center_px"] = d["body"]["center_px"]
+        d["body"]["outline_heading_deg"] = d["body"]["heading_deg"]
+        d["body"]["center_px"] = [round(float(x), 4) for x in dv["robot_center_px"]]
+        d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
+    if dv.get("posts"):
+        d["posts"] = _jsonable(dv["posts"])
+    d["derived_through_calibration"] = True
+    return d
+

@@ -1,0 +1,220 @@
+"""The rim, the lens and the posts' vanishing point in the image, predicted by
+a calibration and solved for the calibration keys they determine.
+
+Thin lens (the chapter's first guess, :func:`thin_lens`): the rim's image
+diameter on the sensor B = 2 r_px su, the real rim diameter G = 2 R_rim,
+magnification m = G / B; with 1/f = 1/g + 1/b and G/B = g/b the
+lens-to-rim-plane distance is g = f (1 + m), and mtf = g - depth, depth the
+mirror's sag at the rim.
+
+Exact rim and lens (:func:`solve_rim_lens`): the tracer's projection of the
+rim circle (``analysis.rim_in_image``) and of the lens's reflection predict
+the rim centre (u_r, v_r), the rim radius r and the lens centre (u_l, v_l)
+for any mtf, CCD offset (dx, dz) and mirror-axis offset (mcx, mcz).
+Gauss-Newton solves these five observations for those five unknowns, htf
+kept (it comes from the lens calibration).  The rim centre and the lens
+centre move together under a CCD offset but by different amounts under a
+mirror-axis offset (the apex is 15.5 mm nearer the lens than the rim), which
+is what separates the two offsets.  Posts parallel to the lens axis add
+their vanishing point, which gives the sensor tilt (beta, gamma).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from catamap.maps import analysis
+from catamap.model import trace
+from catamap.model.calibration import Calibration
+
+SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
+               "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
+# solved too when the three posts' tops are seen (sensor tilt beta, gamma)
+TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+# finite-difference steps for the keys above (mm, degrees)
+_STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5,
+          "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
+          "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
+LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
+
+Geometric = Calibration | trace.Geometry
+
+
+def thin_lens(rim_radius_px: float, calib: Calibration) -> dict:
+    """The chapter's thin-lens first guess of mtf from the rim's image size.
+
+    Parameters
+    ----------
+    rim_radius_px : float
+        The rim's image radius, px.
+    calib : Calibration
+        Supplies the pixel pitch, the focal length, the rim radius and the
+        mirror's depth.
+
+    Returns
+    -------
+    dict
+        ``B_mm`` = 2 r su (on the sensor), ``G_mm`` = 2 R_rim,
+        ``magnification`` = G / B, ``g_mm`` = f (1 + m) (lens to rim plane),
+        ``depth_mm`` and ``mtf_mm`` = g - depth.
+    """
+    su = float(np.mean(calib.camera.pixel_pitch_mm))
+    f = calib.camera.focal_mm
+    B = 2.0 * rim_radius_px * su
+    G = 2.0 * calib.mirror.rim_radius_mm
+    m = G / B
+    g = f * (1.0 + m)
+    depth = float(calib.profile().depth_mm)
+    return {"B_mm": B, "G_mm": G, "magnification": m, "g_mm": g, "depth_mm": depth, "mtf_mm": g - depth}
+
+
+def fast_geometry(calib: Geometric) -> trace.Geometry:
+    """A trace.Geometry for one evaluation of a fitting loop (exact lens
+    correction, no polynomial fit, no cache key); a Geometry is passed on."""
+    return calib if isinstance(calib, trace.Geometry) else trace.Geometry(calib, exact_lens=True)
+
+
+def lens_image(calib: Geometric, guess: tuple | None = None) -> tuple[float, float]:
+    """The pixel (u, v) that sees the lens's own centre in the mirror.
+
+    That is the pixel whose reflected ray passes through the lens axis at
+    the lens top (``LENS_TOP_MM`` above the pinhole), where the white lens
+    body's reflection is centred (to first order); not the apex's image
+    when the mirror axis is offset (analysis.lens_centre_in_image).
+    ``guess`` : a start pixel for the search.
+    """
+    return analysis.lens_centre_in_image(fast_geometry(calib), start=guess, lens_top_mm=LENS_TOP_MM)
+
+
+def rim_circle(calib: Geometric, n: int = 180) -> tuple[float, float, float]:
+    """The rim circle a calibration predicts (analysis.rim_in_image with
+    ``n`` points): centre u, v and radius, px."""
+    r = analysis.rim_in_image(fast_geometry(calib), n)
+    return r["center_px"][0], r["center_px"][1], r["radius_px"]
+
+
+def predict_rim_lens(calib: Geometric, n: int = 180, with_vanishing: bool = False,
+                     lens_guess: tuple | None = None) -> np.ndarray:
+    """What a calibration predicts: (5,) [rim u, rim v, rim radius, lens u,
+    lens v] px, the rim by :func:`rim_circle`, the lens by
+    :func:`lens_image`; ``with_vanishing`` appends [u, v] (7,) of the
+    vanishing point of lines parallel to the lens axis (+Y), where the
+    images of the vertical posts meet."""
+    g = fast_geometry(calib)
+    cu, cv, r = rim_circle(g, n)
+    lu, lv = lens_image(g, lens_guess)
+    out = [cu, cv, r, lu, lv]
+    if with_vanishing:
+        pu, pv = trace.pixel_from_camera_point(g, np.array([[0.0, 1e7, 0.0]]))
+        out += [float(pu[0]), float(pv[0])]
+    return np.array(out)
+
+
+def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
+    """Where the posts' centre lines meet, (u, v) px.
+
+    Least squares over the lines' perpendicular distances: posts parallel
+    to the lens axis are straight lines through the image of that axis's
+    direction.  None with fewer than three refined posts (``line_px`` =
+    x0, y0, dx, dy) or nearly parallel lines.
+    """
+    lines = [p["line_px"] for p in posts if "line_px" in p]
+    if len(lines) < 3:
+        return None
+    A = np.zeros((2, 2))
+    b = np.zeros(2)
+    for x0, y0, dx, dy in lines:
+        nrm = np.array([-dy, dx])
+        A += np.outer(nrm, nrm)
+        b += nrm * (nrm @ np.array([x0, y0]))
+    if np.linalg.cond(A) > 1e4:
+        return None
+    u, v = np.linalg.solve(A, b)
+    return float(u), float(v)
+
+
+def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple) -> tuple:
+    """(observations px, the keys they determine, the posts' vanishing point or None)."""
+    obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]]
+    if lens is not None:
+        obs += list(lens["center_px"])
+    else:
+        keys = tuple(k for k in keys if not k.startswith("mirror.axis_offset"))
+    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+    if vp is not None:
+        obs += [vp[0], vp[1]]
+        keys = tuple(keys) + TILT_KEYS
+    return np.asarray(obs, float), keys, vp
+
+
+def _forward_jacobian(f, x: np.ndarray, p: np.ndarray, keys: tuple) -> np.ndarray:
+    """(m, n) forward differences of ``f`` at ``x`` (predictions ``p``), steps by key."""
+    J = np.empty((p.size, x.size))
+    for j, k in enumerate(keys):
+        xj = x.copy()
+        xj[j] += _STEPS.get(k, 1e-3)
+        J[:, j] = (f(xj)[1] - p) / _STEPS.get(k, 1e-3)
+    return J
+
+
+def _within_bounds(keys: tuple, x: np.ndarray) -> np.ndarray:
+    """Keep a step inside the physical bounds (calibration validation would refuse)."""
+    return np.array([np.clip(v, -19.0, 19.0) if ("offset" in k or "rotation" in k) else max(v, 1.0)
+                     for k, v in zip(keys, x)])
+
+
+def solve_rim_lens(calib: Calibration, rim: dict, lens: dict | None, keys: tuple = SOLVED_KEYS,
+                   iterations: int = 6, posts: list | None = None,
+                   jacobian: dict | None = None) -> tuple[Calibration, np.ndarray, int]:
+    """Gauss-Newton on ``keys`` so that the predicted rim circle and lens
+    centre (and the posts' vanishing point) match the measured ones.
+
+    Parameters
+    ----------
+    calib : Calibration
+        The start; its other keys are kept.
+    rim, lens : dict
+        The features (``center_px``, ``radius_px``); without a lens centre
+        the mirror-axis offset is kept and the rest solved from the rim alone.
+    keys : tuple of str
+        Default: mtf, CCD offset, mirror-axis offset.
+    posts : list of dict, optional
+        Refined posts; three or more add the sensor tilt (TILT_KEYS).
+    jacobian : dict, optional
+        Reused (and received) between calls: forward differences once, then
+        Broyden's update.
+
+    Returns
+    -------
+    (Calibration, (m,) residual px, iterations used)
+    """
+    obs, keys, vp = _observations(rim, lens, posts, keys)
+    m = obs.size
+    x = np.array([float(calib.get(k)) for k in keys])
+    lens_guess = tuple(lens["center_px"]) if lens is not None else None
+
+    def f(xv):
+        c = calib.with_values(dict(zip(keys, map(float, xv))), validate=False)
+        return c, predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess)[:m]
+
+    c, p = f(x)
+    it = 0
+    J = jacobian["J"] if jacobian is not None and jacobian.get("keys") == tuple(keys) else None
+    if J is None:
+        J = _forward_jacobian(f, x, p, keys)
+    for _ in range(iterations):
+        it += 1
+        r = obs - p
+        if np.max(np.abs(r)) < 0.005:
+            break
+        dx, *_ = np.linalg.lstsq(J, r, rcond=None)
+        xn = _within_bounds(keys, x + dx)
+        cn, pn = f(xn)
+        s_ = xn - x
+        if s_ @ s_ > 0:
+            J = J + np.outer((pn - p) - J @ s_, s_) / (s_ @ s_)
+        x, c, p = xn, cn, pn
+    if jacobian is not None:
+        jacobian["keys"], jacobian["J"] = tuple(keys), J
+    c = calib.with_values(dict(zip(keys, map(float, x))))  # validated
+    return c, obs - p, it
