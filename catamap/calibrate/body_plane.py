@@ -16,16 +16,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from catamap.calibrate.rim_lens import Geometric, fast_geometry
-from catamap.detect.features import _fit_line, fit_circle_robust, half_crossings, image_angle_deg
+from catamap.detect.features import Features, _fit_line, fit_circle_robust, half_crossings, image_angle_deg
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 
 
-def plane_from_pixel(calib: Geometric, u, v,
+def plane_from_pixel(calib: Geometric, u: ArrayLike, v: ArrayLike,
                      top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[np.ndarray, np.ndarray]:
     """Robot-frame (x, y) (mm, the shape of ``u`` and ``v``) where the
     reflected rays of pixels (u, v) cut the horizontal plane of the robot's
@@ -46,7 +47,8 @@ def plane_from_pixel(calib: Geometric, u, v,
     return x, y
 
 
-def pixel_from_plane(calib: Geometric, x, y, guess_uv, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+def pixel_from_plane(calib: Geometric, x: ArrayLike, y: ArrayLike, guess_uv: tuple,
+                     top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
                      iterations: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (u, v) whose reflected rays reach robot-frame points (x, y)
     (mm) on the robot-top plane: Newton's method on :func:`plane_from_pixel`
@@ -136,7 +138,7 @@ def _front_feature(x, y, phi, rr, rad):
     return front, dg
 
 
-def body_on_plane(calib: Geometric, outline_px, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+def body_on_plane(calib: Geometric, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
                   front_half_width_deg: float = 50.0) -> dict | None:
     """The body outline on the robot-top plane (robot frame, mm).
 
@@ -178,7 +180,7 @@ def body_on_plane(calib: Geometric, outline_px, top_below_pinhole_mm: float = TO
             "departure_mm": float(dg.max() - np.median(dg))}
 
 
-def alpha_from_body(calib: Calibration, outline_px, iterations: int = 4,
+def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
                     top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[float, float] | None:
     """The sensor spin alpha (degrees) that puts the body's front feature on
     the robot's +x axis on the robot-top plane (secant search; the robot
@@ -208,7 +210,7 @@ def alpha_from_body(calib: Calibration, outline_px, iterations: int = 4,
 
 
 
-def robot_in_image(calib: Geometric, body_plane: dict, guess_uv,
+def robot_in_image(calib: Geometric, body_plane: dict, guess_uv: tuple,
                    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[list[float], float]:
     """Image of the robot centre and heading, on the robot-top plane: the
     pixels of (0, 0) and of the front (front_mm, 0), and the image angle
@@ -220,7 +222,8 @@ def robot_in_image(calib: Geometric, body_plane: dict, guess_uv,
 
 
 
-def spin_and_centre_from_body(calib: Calibration, features, top_below_pinhole_mm: float | None = None) -> Calibration:
+def spin_and_centre_from_body(calib: Calibration, features: Features,
+                              top_below_pinhole_mm: float | None = None) -> Calibration:
     """The sensor spin and the robot centre once more from the body outline,
     through ``calib`` (a field-line fit's): the automatic mode found them
     through its own calibration, whose focal length, hmf and ground tilt were

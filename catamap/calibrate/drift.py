@@ -5,6 +5,7 @@ refit, compared with their uncertainties and by the map's change."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -48,7 +49,8 @@ def _map_shift(calib, refit) -> tuple:
     return change, m0
 
 
-def drift(calib: Calibration, images: list, masks: list, field: Field, progress=None) -> dict:
+def drift(calib: Calibration, images: list, masks: list, field: Field,
+          progress: Callable[[str, float], None] | None = None) -> dict:
     """Has a robot's calibration moved (a knock)?
 
     From ordinary match frames: each frame's line pixels are fitted with

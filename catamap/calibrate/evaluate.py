@@ -13,7 +13,8 @@ from catamap.model.calibration import Calibration
 
 
 def map_error_by_distance(calib_est: Calibration, truth_x: np.ndarray, truth_y: np.ndarray,
-                          truth_status: np.ndarray, radii_mm=(1000, 2000, 3000, 5000), band: float = 0.1) -> list[dict]:
+                          truth_status: np.ndarray, radii_mm: tuple = (1000, 2000, 3000, 5000),
+                          band: float = 0.1) -> list[dict]:
     """Distance-map error of a calibration against a true map.
 
     For the valid true pixels whose true range lies within ``band`` of each

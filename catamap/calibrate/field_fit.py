@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 
@@ -101,7 +102,7 @@ class Frame:
     # centre (lines.ridge_offsets_mm); None: no offset
     offset_mm: tuple | None = None
 
-    def ground(self, calib) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def ground(self, calib: Calibration | trace.Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The line centres on the ground under ``calib``: (N,) x_mm, y_mm, status."""
         x, y, st = trace.ground_from_pixel(calib, self.u_px, self.v_px)
         if self.offset_mm is not None:
@@ -130,7 +131,8 @@ class FieldProblem:
     """Residuals of the joint fit: z = [theta (normalised by the priors),
     per frame: x/1000, y/1000, heading]."""
 
-    def __init__(self, base: Calibration, frames: list[Frame], field: Field, params, lens_weight: bool = True):
+    def __init__(self, base: Calibration, frames: list[Frame], field: Field, params: tuple,
+                 lens_weight: bool = True):
         self.base = base
         self.frames = frames
         self.field = field
@@ -234,7 +236,7 @@ class FieldProblem:
         return out
 
 
-def solve_stages(prob: FieldProblem, z: np.ndarray, stages, free_mask: np.ndarray | None = None,
+def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.ndarray | None = None,
                  max_nfev: int = 60) -> tuple[np.ndarray, object]:
     """Run ``least_squares`` once per stage (c_px, max_range_mm) over the
     entries of ``z`` in ``free_mask`` (all by default); the last stage at
@@ -264,8 +266,8 @@ def solve_stages(prob: FieldProblem, z: np.ndarray, stages, free_mask: np.ndarra
     return z, sol
 
 
-def fit_field(base: Calibration, frames: list[Frame], field: Field, params=FIT_PARAMS,
-              progress=None) -> FitResult:
+def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tuple = FIT_PARAMS,
+              progress: Callable[[str, float], None] | None = None) -> FitResult:
     """Fit calibration parameters and poses to line pixels of one or more frames.
 
     Parameters

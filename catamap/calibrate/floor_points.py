@@ -57,7 +57,7 @@ def read_points(path: str | Path) -> np.ndarray:
     return np.array(rows)
 
 
-def check_points(calib: Calibration, points: np.ndarray, bins_mm=(0, 1500, 2500, 4000, 6000, 1e9)) -> dict:
+def check_points(calib: Calibration, points: np.ndarray, bins_mm: tuple = (0, 1500, 2500, 4000, 6000, 1e9)) -> dict:
     """Errors of a calibration at measured floor points ((N, 4): u, v, x_mm, y_mm).
 
     Returns per point (u, v, measured x/y, mapped x/y, error mm, resolution
@@ -87,7 +87,7 @@ def check_points(calib: Calibration, points: np.ndarray, bins_mm=(0, 1500, 2500,
             "table": rows}
 
 
-def fit_points(base: Calibration, points: np.ndarray, params=POINT_PARAMS) -> dict:
+def fit_points(base: Calibration, points: np.ndarray, params: tuple = POINT_PARAMS) -> dict:
     """Fit the calibration to measured floor points (u, v, x_mm, y_mm).
 
     The residual of each point is its mapped position's error in the

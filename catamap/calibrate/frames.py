@@ -3,6 +3,8 @@ ridge offsets and the starting pose; and the fit over the best few starts."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
@@ -11,6 +13,17 @@ from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_m
 from catamap.maps.distance_map import compute_map
 from catamap.model.calibration import Calibration
 from catamap.synth.field import Field
+
+
+def _on_the_ground(lines: LinePixels, calib: Calibration) -> tuple[LinePixels, np.ndarray]:
+    """The line pixels that ``calib`` maps to the ground, with the map's
+    resolution there (mm/px, at least 2)."""
+    dmap = compute_map(calib)
+    ui = np.clip(np.rint(lines.u_px).astype(int), 0, dmap.shape[1] - 1)
+    vi = np.clip(np.rint(lines.v_px).astype(int), 0, dmap.shape[0] - 1)
+    res = dmap.resolution_mm_per_px[vi, ui].astype(float)
+    ok = np.isfinite(res) & (dmap.status[vi, ui] == 0)
+    return lines.subset(np.nonzero(ok)[0]), np.maximum(res[ok], 2.0)
 
 
 def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None, field: Field,
@@ -50,13 +63,7 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
         lines_fit = lines.subset(keep)
     else:
         lines_fit = lines
-    dmap = compute_map(calib)
-    ui = np.clip(np.rint(lines_fit.u_px).astype(int), 0, dmap.shape[1] - 1)
-    vi = np.clip(np.rint(lines_fit.v_px).astype(int), 0, dmap.shape[0] - 1)
-    res = dmap.resolution_mm_per_px[vi, ui].astype(float)
-    ok = np.isfinite(res) & (dmap.status[vi, ui] == 0)
-    lines_fit = lines_fit.subset(np.nonzero(ok)[0])
-    res = np.maximum(res[ok], 2.0)
+    lines_fit, res = _on_the_ground(lines_fit, calib)
     if pose_hint is not None:
         cands = [(tuple(pose_hint), 0.0)]
     else:
@@ -70,7 +77,8 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
 
 
 def calibrate_from_frames(base: Calibration, images: list, masks: list, field: Field, rims: list | None = None,
-                          lenses: list | None = None, progress=None, params=FIT_PARAMS,
+                          lenses: list | None = None, progress: Callable[[str, float], None] | None = None,
+                          params: tuple = FIT_PARAMS,
                           pose_hints: list | None = None, candidates_to_try: int = 3) -> tuple[FitResult, list]:
     """Everything after the features: line pixels, pose search, the fit.
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -90,8 +91,9 @@ def _with_fit_record(calib: Calibration, res: FitResult, field_model: Field) -> 
     return dataclasses.replace(calib, extra=extra)
 
 
-def refine(image: np.ndarray, calib: Calibration, features: Features, field: Field, progress=None,
-           pose_hint: tuple | None = None, extra_images=(), hold_lens: bool = False,
+def refine(image: np.ndarray, calib: Calibration, features: Features, field: Field,
+           progress: Callable[[str, float], None] | None = None,
+           pose_hint: tuple | None = None, extra_images: tuple | list = (), hold_lens: bool = False,
            top_below_pinhole_mm: float | None = None) -> Refinement:
     """Refine an automatic-mode calibration by the field-line fit.
 
@@ -125,9 +127,10 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res)
 
 
-def calibrate(image: np.ndarray, base: Calibration, progress=None, compute_map: bool = True,
+def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, float], None] | None = None,
+              compute_map: bool = True,
               field_model: Field | None = None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-              extra_images=(), hold_lens: bool = False) -> CalibrationResult:
+              extra_images: tuple | list = (), hold_lens: bool = False) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
     automatic mode).
 

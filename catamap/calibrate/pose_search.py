@@ -22,7 +22,7 @@ from catamap.synth.field import Field
 from catamap.util.jit import pjit
 
 
-def field_table(field: Field, cell_mm: float):
+def field_table(field: Field, cell_mm: float) -> object:
     """The field's distance table (Field.distance_table, 2 m margin), built
     once per field object and cell size (mm)."""
     cache = field.__dict__.setdefault("_selfcal_tables", {})

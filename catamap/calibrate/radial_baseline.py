@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from catamap.calibrate.field_fit import Frame
@@ -34,7 +35,7 @@ class RadialModel:
     a_mm: float
     b_per_px: float
 
-    def ground_from_pixel(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+    def ground_from_pixel(self, u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Robot-frame (x, y) mm of pixels (u, v) (any shape)."""
         du = np.asarray(u, float) - self.cu
         dv = np.asarray(v, float) - self.cv
@@ -129,7 +130,7 @@ def fit_radial_model(base: Calibration, frame: Frame, field: Field, pose: tuple 
 
 
 def radial_map_error(model: RadialModel, truth_x: np.ndarray, truth_y: np.ndarray, truth_status: np.ndarray,
-                     radii_mm=(1000, 2000, 3000, 5000), band: float = 0.1, align: bool = True) -> list[dict]:
+                     radii_mm: tuple = (1000, 2000, 3000, 5000), band: float = 0.1, align: bool = True) -> list[dict]:
     """Map error of the radial model against the true map.  With ``align``
     the model's map is first moved by the best rigid motion onto the true
     one (its robot frame is the image centre's, with an unknown heading),

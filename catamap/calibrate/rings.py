@@ -31,9 +31,11 @@ another mirror the start must come from the image:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.ndimage import map_coordinates
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks
@@ -41,7 +43,7 @@ from scipy.signal import find_peaks
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
 from catamap.calibrate.frames import prepare_frame
 from catamap.calibrate.radial_baseline import fit_radial_model, fit_tan_model
-from catamap.detect.features import mask_from_features
+from catamap.detect.features import Features, mask_from_features
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
@@ -57,7 +59,7 @@ def _grey(image) -> np.ndarray:
     return img.astype(np.float32)
 
 
-def rings_field(radii_mm, line_width_mm: float = 125.0) -> Field:
+def rings_field(radii_mm: ArrayLike, line_width_mm: float = 125.0) -> Field:
     """A calibration mat of concentric rings (centre-line radii, mm) as a
     field model, so that the field fit serves the mat as it is."""
     radii = np.asarray(radii_mm, float)
@@ -68,8 +70,9 @@ def rings_field(radii_mm, line_width_mm: float = 125.0) -> Field:
                  arcs=arcs, source="<rings>")
 
 
-def fit_rings(image: np.ndarray, base: calib_mod.Calibration, radii_mm, mask: np.ndarray | None = None,
-              rim: tuple | None = None, lens: tuple | None = None, progress=None) -> FitResult:
+def fit_rings(image: np.ndarray, base: calib_mod.Calibration, radii_mm: ArrayLike, mask: np.ndarray | None = None,
+              rim: tuple | None = None, lens: tuple | None = None,
+              progress: Callable[[str, float], None] | None = None) -> FitResult:
     """Calibrate from an image of a ring mat centred (roughly) on the robot:
     the robot's offset from the rings' centre is fitted with the rest (the
     heading is meaningless for circles and stays 0).  ``rim`` (u, v,
@@ -79,8 +82,8 @@ def fit_rings(image: np.ndarray, base: calib_mod.Calibration, radii_mm, mask: np
     return fit_field(base, [fr], fld, progress=progress)
 
 
-def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_px: float,
-                  n_rays: int = 180, prominence: float = 15.0) -> np.ndarray:
+def ring_radii_px(image: np.ndarray, centre_px: tuple, mask: np.ndarray | None, n_rings: int, r_min_px: float,
+                  r_max_px: float, n_rays: int = 180, prominence: float = 15.0) -> np.ndarray:
     """Image radii (px) of the first ``n_rings`` bright rings outward from
     ``centre_px``: per ray (outside the mask's zeros) the bright peaks of
     the luminance profile between ``r_min_px`` and ``r_max_px``; on the rays
@@ -116,8 +119,8 @@ def ring_radii_px(image, centre_px, mask, n_rings: int, r_min_px: float, r_max_p
     return np.median(np.array(found), axis=0)
 
 
-def conic_start(size, axis_px, rim_radius_px: float, rho_px, ranges_mm, flip: bool = False,
-                source: str = "<conic start>"):
+def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho_px: ArrayLike, ranges_mm: ArrayLike,
+                flip: bool = False, source: str = "<conic start>") -> calib_mod.Calibration:
     """A conic set-up whose trace puts the pixels at image radii ``rho_px``
     (K,) about ``axis_px`` (the lens axis's image), along eight directions,
     at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
@@ -159,7 +162,8 @@ def conic_start(size, axis_px, rim_radius_px: float, rho_px, ranges_mm, flip: bo
     return base.with_values(dict(zip(keys, x)))
 
 
-def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
+def start_for_unknown_mirror(size: tuple[int, int], rim: tuple, ring_px: ArrayLike, radii_mm: ArrayLike,
+                             flip: bool = False) -> calib_mod.Calibration:
     """A conic set-up whose trace puts the ring radii ``ring_px`` (about the
     rim centre, taken as the lens axis's image) at ``radii_mm`` and the rim
     at its image radius.  ``rim`` = (u, v, radius) px."""
@@ -168,6 +172,8 @@ def start_for_unknown_mirror(size, rim, ring_px, radii_mm, flip: bool = False):
 
 @dataclass
 class RingMatResult:
+    """A ring-mat calibration of an unknown mirror: the fit, its start and the rings found."""
+
     calib: object               # the fitted calibration
     fit: FitResult              # the field fit's result
     start: object               # the start from the ring radii
@@ -177,11 +183,11 @@ class RingMatResult:
     line_width_mm: float
 
 
-def calibrate_unknown_mirror(image, radii_mm, features, line_width_mm: float = 125.0,
+def calibrate_unknown_mirror(image: np.ndarray, radii_mm: ArrayLike, features: Features, line_width_mm: float = 125.0,
                              r_min_fraction: float = 0.2, r_max_fraction: float = 0.97) -> RingMatResult:
     """Fit a conic set-up to one ring-mat frame (see the module docstring).
 
-    ``features`` : catamap.features.Features of the frame (rim, lens, body,
+    ``features`` : catamap.detect.features.Features of the frame (rim, lens, body,
     posts: they make the mask).  The rings are searched between
     ``r_min_fraction`` and ``r_max_fraction`` of the rim radius."""
     img = np.asarray(image)

@@ -48,10 +48,12 @@ class Report:
         self.parts: list[str] = [f"<h1>{html.escape(title)}</h1>"]
 
     def section(self, title: str) -> Report:
+        """A heading."""
         self.parts.append(f"<h2>{html.escape(title)}</h2>")
         return self
 
     def paragraph(self, text: str, cls: str | None = None) -> Report:
+        """A paragraph of text (escaped), with an optional CSS class."""
         c = f' class="{cls}"' if cls else ""
         self.parts.append(f"<p{c}>{html.escape(text)}</p>")
         return self
@@ -61,7 +63,8 @@ class Report:
         self.parts.append(raw)
         return self
 
-    def table(self, header, rows) -> Report:
+    def table(self, header: list, rows: list) -> Report:
+        """A table: ``header`` cells and ``rows`` of cells (numbers right-aligned)."""
         out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>"]
         for row in rows:
             cells = []
@@ -73,8 +76,8 @@ class Report:
         self.parts.append("\n".join(out))
         return self
 
-    def image(self, image, caption: str = "", width_px: int | None = None) -> Report:
-        """Embed a picture: a uint8 array or PNG bytes."""
+    def image(self, image: np.ndarray | bytes, caption: str = "", width_px: int | None = None) -> Report:
+        """Embed a picture: a uint8 (H, W) or (H, W, 3|4) RGB array, or PNG bytes."""
         data = image if isinstance(image, (bytes, bytearray)) else png_bytes(image)
         b64 = base64.b64encode(bytes(data)).decode("ascii")
         w = f' width="{int(width_px)}"' if width_px else ""
@@ -83,6 +86,7 @@ class Report:
         return self
 
     def to_html(self) -> str:
+        """The whole document."""
         body = "\n".join(self.parts)
         return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
                 f"<title>{html.escape(self.title)}</title><style>{_STYLE}</style></head>\n"

@@ -147,7 +147,7 @@ def residuals_png(fit: LensFit, scale: float = 200.0) -> np.ndarray:
     return img
 
 
-def correction_png(fit: LensFit, truth_k=None) -> np.ndarray:
+def correction_png(fit: LensFit, truth_k: tuple | None = None) -> np.ndarray:
     """C(theta) fitted with its 2-sigma band over the mirror's angles, beside
     the reference lenses (and the truth's k0..k3 ``truth_k`` when known),
     RGB uint8 (420, 720, 3)."""
@@ -198,7 +198,7 @@ def _tables_html(fit: LensFit) -> tuple[str, str, str, str]:
     return rows, rej, prm, notes
 
 
-def report_html(fit: LensFit, truth_cmp: dict | None = None, truth_k=None,
+def report_html(fit: LensFit, truth_cmp: dict | None = None, truth_k: tuple | None = None,
                 title: str = "catamap lens calibration") -> str:
     """A self-contained HTML report (PNG pictures embedded): the summary
     text, the parameters, per-image figures, the rejected images and the

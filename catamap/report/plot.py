@@ -90,7 +90,8 @@ def _labels(img, title, xlabel, ylabel, series, bands, vlines):
         cv2.putText(img, lab, (L + 40, y0), _FONT, 0.4, (20, 20, 20), 1, cv2.LINE_AA)
 
 
-def plot_png(series, xlabel: str, ylabel: str, title: str, xlim=None, ylim=None, bands=(), vlines=(),
+def plot_png(series: list, xlabel: str, ylabel: str, title: str, xlim: tuple | None = None,
+             ylim: tuple | None = None, bands: tuple | list = (), vlines: tuple | list = (),
              size: tuple[int, int] = (720, 420), xfmt: str = "{:g}", yfmt: str = "{:g}") -> np.ndarray:
     """A line plot drawn with OpenCV: RGB uint8 (H, W, 3), ``size`` = (W, H) px.
 

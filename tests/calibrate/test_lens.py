@@ -326,3 +326,14 @@ def test_render_command_writes_images_and_truth(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["board_00.png", "board_01.png", "truth.json"]
     b = truth["boards"][0]
     assert len(b["corners_px"]) == 40 and math.isclose(np.linalg.det(np.array(b["R"])), 1.0)
+
+
+def test_the_lens_report_plot_has_round_ticks_and_the_asked_size():
+    from catamap.report.plot import nice_ticks, plot_png
+
+    assert list(nice_ticks(0.0, 10.0)) == [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]
+    x = np.linspace(0, 1, 20)
+    img = plot_png([(x, x ** 2, (200, 30, 30), "x^2")], "x", "y", "t", bands=[(x, x - 0.1, x + 0.1, (0, 0, 200), "")],
+                   vlines=[(0.5, (0, 160, 0), "half")], size=(300, 200))
+    assert img.shape == (200, 300, 3) and img.dtype == np.uint8
+    assert (img != 255).any()

@@ -40,7 +40,7 @@ def coverage(fit: LensFit, radius_px: float = 40.0) -> dict:
 
 
 def compare_with_truth(fit: LensFit, truth: dict) -> dict:
-    """Errors of a fit against a truth.json (catamap.chessboard): focal
+    """Errors of a fit against a truth.json (catamap.synth.chessboard): focal
     length, principal point, C(theta) over the mirror's angles, the ray
     angle over the mirror's pixels, and the detector's corner error.
     ``truth``: the parsed truth.json (``calibration``, ``boards``)."""

@@ -57,6 +57,7 @@ class Detection:
 
     @property
     def ok(self) -> bool:
+        """The image gave usable corners."""
         return self.corners is not None
 
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -184,7 +185,7 @@ class LensFit:
     theta_max_rad: float
     timing: dict = field(default_factory=dict)
 
-    def correction_sigma(self, theta) -> np.ndarray:
+    def correction_sigma(self, theta: ArrayLike) -> np.ndarray:
         """1-sigma uncertainty of C(theta) (radians) from the fit."""
         th = np.asarray(theta, float)
         if not self.k_free:
@@ -193,7 +194,7 @@ class LensFit:
         return np.sqrt(np.einsum("...i,ij,...j->...", G, self.cov_k, G))
 
 
-def opencv_column(u, calib: Calibration):
+def opencv_column(u: ArrayLike, calib: Calibration) -> np.ndarray:
     """Column u (px, any shape) as OpenCV should see it: mirrored for
     flip_horizontal cameras, so that OpenCV's (proper, right-handed) frame
     is x_cv = X."""
@@ -300,7 +301,7 @@ def _per_image(fit: dict, detections: list[Detection], used: list) -> list[dict]
     return per_image
 
 
-def calibrate_lens(base: Calibration, spec: BoardSpec, detections: list[Detection], free_k=(2, 3),
+def calibrate_lens(base: Calibration, spec: BoardSpec, detections: list[Detection], free_k: tuple = (2, 3),
                    f_scale_px: float = F_SCALE_PX, min_boards: int = 3) -> LensFit:
     """Fit htf, (dx, dz), the free k's and every board's pose.
 
