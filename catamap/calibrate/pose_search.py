@@ -18,11 +18,11 @@ import numpy as np
 from catamap.detect.lines import LinePixels
 from catamap.model import trace
 from catamap.model.calibration import Calibration
-from catamap.synth.field import Field
+from catamap.synth.field import DistanceTable, Field
 from catamap.util.jit import pjit
 
 
-def field_table(field: Field, cell_mm: float) -> object:
+def field_table(field: Field, cell_mm: float) -> DistanceTable:
     """The field's distance table (Field.distance_table, 2 m margin), built
     once per field object and cell size (mm)."""
     cache = field.__dict__.setdefault("_selfcal_tables", {})
