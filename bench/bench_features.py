@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from catamap.calibrate import autocal
+from catamap.calibrate import from_features, pipeline
 from catamap.detect import features as F
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
@@ -65,7 +65,7 @@ def feature_errors(res, truth) -> dict:
     """The automatic mode's features against the renderer's truth: rim
     centre and radius, lens centre (px), heading, worst post angle (degrees,
     inf when the count differs), mask intersection over union."""
-    d = autocal.features_dict(res.features, res.parameters)
+    d = from_features.features_dict(res.features, res.parameters)
     e = {
         "rim_center_px": float(np.hypot(*(np.array(d["rim"]["center_px"]) - truth["rim_center_px"]))),
         "rim_radius_px": float(abs(d["rim"]["radius_px"] - truth["rim_radius_px"])),
@@ -89,7 +89,7 @@ def accuracy() -> dict:
     res_r = {R: [] for R in RADII}
     frames = []
     for seed, noise, c, img, truth in _frames():
-        res = autocal.calibrate(img, ref, compute_map=True)
+        res = pipeline.calibrate(img, ref, compute_map=True)
         e = feature_errors(res, truth)
         for k in worst:
             if k not in e and k != "mask_iou_min":
@@ -103,14 +103,14 @@ def accuracy() -> dict:
         # tilted ground)
         base_g = ref.with_values({"ground.mirror_height_mm": c.ground.mirror_height_mm,
                                   "ground.tilt_deg": list(c.ground.tilt_deg)})
-        rg = autocal.calibrate(img, base_g, compute_map=False)
-        dg = autocal.features_dict(rg.features, rg.parameters)
+        rg = pipeline.calibrate(img, base_g, compute_map=False)
+        dg = from_features.features_dict(rg.features, rg.parameters)
         e["heading_true_ground_deg"] = float(abs(_angle(dg["body"]["heading_deg"] - truth["heading_deg"])))
         worst["heading_true_ground_deg"] = max(worst["heading_true_ground_deg"], e["heading_true_ground_deg"])
         # and after the field-line fit (calibrate --field), which finds the
         # ground tilt that the body outline cannot tell from a shift
-        rf = autocal.calibrate(img, ref, compute_map=False, field_model=_field())
-        df_ = autocal.features_dict(rf.features, rf.parameters)
+        rf = pipeline.calibrate(img, ref, compute_map=False, field_model=_field())
+        df_ = from_features.features_dict(rf.features, rf.parameters)
         e["heading_after_field_fit_deg"] = float(abs(_angle(df_["body"]["heading_deg"] - truth["heading_deg"])))
         worst["heading_after_field_fit_deg"] = max(worst["heading_after_field_fit_deg"], e["heading_after_field_fit_deg"])
         frames.append({"seed": seed, "noise": noise, **{k: round(v, 4) for k, v in e.items()}})
@@ -152,7 +152,7 @@ def _rim_only():
 
 
 def _calibrate():
-    autocal.calibrate(_ref_frame(), calib_mod.reference(), compute_map=True)
+    pipeline.calibrate(_ref_frame(), calib_mod.reference(), compute_map=True)
 
 
 def _map_only():

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from catamap.calibrate import autocal, selfcal
+from catamap.calibrate import evaluate, frames, from_features, pipeline, radial_baseline
 from catamap.model import calibration as calib_mod
 from catamap.model.presets import knocked_preset, random_knock
 from catamap.synth import render
@@ -58,16 +58,16 @@ def _evaluate():
     for name, true in _frames():
         img, truth = _rendered(name, true)
         t0 = time.perf_counter()
-        result = autocal.calibrate(img, REF, compute_map=False, field_model=FIELD)
+        result = pipeline.calibrate(img, REF, compute_map=False, field_model=FIELD)
         dt = (time.perf_counter() - t0) * 1000
-        fit = selfcal.refine.last
-        full = selfcal.map_error_by_distance(result.calib, truth["x_mm"], truth["y_mm"], truth["status"])
-        _, auto_c = autocal.parameters_from_features(REF, result.features)
-        auto = selfcal.map_error_by_distance(auto_c, truth["x_mm"], truth["y_mm"], truth["status"])
-        mask = selfcal._mask_from(result.features, auto_c)
-        fr, _ = selfcal.prepare_frame(img, auto_c, mask, FIELD, pose_hint=fit.poses[0])
-        rm, _ = selfcal.fit_radial_model(auto_c, fr, FIELD)
-        radial = selfcal.radial_map_error(rm, truth["x_mm"], truth["y_mm"], truth["status"])
+        fit = result.field_fit
+        full = evaluate.map_error_by_distance(result.calib, truth["x_mm"], truth["y_mm"], truth["status"])
+        _, auto_c = from_features.parameters_from_features(REF, result.features)
+        auto = evaluate.map_error_by_distance(auto_c, truth["x_mm"], truth["y_mm"], truth["status"])
+        mask = pipeline.ground_mask(result.features, auto_c)
+        fr, _ = frames.prepare_frame(img, auto_c, mask, FIELD, pose_hint=fit.poses[0])
+        rm, _ = radial_baseline.fit_radial_model(auto_c, fr, FIELD)
+        radial = radial_baseline.radial_map_error(rm, truth["x_mm"], truth["y_mm"], truth["status"])
         # the workflow with the lens calibrated first (catamap lens): the
         # base holds its focal length and radial correction, off by the lens
         # calibration's worst measured errors (docs/lens.md: focal 0.12 %,
@@ -75,8 +75,8 @@ def _evaluate():
         k = list(true.lens.radial_correction)
         k[3] += 6.5e-5 / 0.5 ** 3
         lens_base = REF.with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012, "lens.radial_correction": k})
-        lens_res = autocal.calibrate(img, lens_base, compute_map=False, field_model=FIELD, hold_lens=True)
-        lens_rows = selfcal.map_error_by_distance(lens_res.calib, truth["x_mm"], truth["y_mm"], truth["status"])
+        lens_res = pipeline.calibrate(img, lens_base, compute_map=False, field_model=FIELD, hold_lens=True)
+        lens_rows = evaluate.map_error_by_distance(lens_res.calib, truth["x_mm"], truth["y_mm"], truth["status"])
         res_all[name] = {
             "calibrate_ms": round(dt, 1),
             "resolution_mm_per_px": {f"{r['r_mm'] / 1000:.0f}m": round(r["resolution_mm_per_px"], 1) for r in full},
@@ -100,12 +100,12 @@ def _accuracy():
 
 def _run_full():
     img, _ = _rendered("preset", knocked_preset())
-    autocal.calibrate(img, REF, compute_map=True, field_model=FIELD)
+    pipeline.calibrate(img, REF, compute_map=True, field_model=FIELD)
 
 
 def _run_auto():
     img, _ = _rendered("preset", knocked_preset())
-    autocal.calibrate(img, REF, compute_map=True)
+    pipeline.calibrate(img, REF, compute_map=True)
 
 
 BENCHMARKS = [

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from catamap.calibrate import autocal
+from catamap.calibrate import pipeline
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.synth import render
@@ -35,8 +35,8 @@ def main(n: int) -> None:
     rows = []
     for seed in range(1, n + 1):
         img, truth = render.render(knock.random_knock(ref, seed), "knocked")
-        e = {"seed": seed, **feature_errors(autocal.calibrate(img, ref, compute_map=False), truth)}
-        rf = autocal.calibrate(img, ref, compute_map=False, field_model=field)
+        e = {"seed": seed, **feature_errors(pipeline.calibrate(img, ref, compute_map=False), truth)}
+        rf = pipeline.calibrate(img, ref, compute_map=False, field_model=field)
         e["heading_after_field_fit_deg"] = feature_errors(rf, truth)["heading_deg"]
         rows.append(e)
         print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in e.items()}), flush=True)

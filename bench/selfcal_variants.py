@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from catamap.calibrate import autocal, selfcal
+from catamap.calibrate import evaluate, pipeline
 from catamap.calibrate import rings as ringmat
 from catamap.cli import main as cli
 from catamap.detect.features import find_features
@@ -46,7 +46,7 @@ def _mat(radii):
 
 def _rows(calib, truth):
     return {f"{r['r_mm'] / 1000:.0f}m": [round(r["median_mm"], 1), round(r["p95_mm"], 1)]
-            for r in selfcal.map_error_by_distance(calib, truth["x_mm"], truth["y_mm"], truth["status"])}
+            for r in evaluate.map_error_by_distance(calib, truth["x_mm"], truth["y_mm"], truth["status"])}
 
 
 def two_frames():
@@ -55,8 +55,8 @@ def two_frames():
     field = load_field(scene.field)
     a, truth = render.render(true, scene)
     b, _ = render.render(true, scene.replace(**{"pose.x_mm": 2500.0, "pose.y_mm": 1500.0, "pose.heading_deg": 120.0}))
-    one = autocal.calibrate(a, ref, compute_map=False, field_model=field)
-    both = autocal.calibrate(a, ref, compute_map=False, field_model=field, extra_images=[b])
+    one = pipeline.calibrate(a, ref, compute_map=False, field_model=field)
+    both = pipeline.calibrate(a, ref, compute_map=False, field_model=field, extra_images=[b])
     return {"variant": "two frames jointly (preset robot)", "one_frame_median_p95_mm": _rows(one.calib, truth),
             "two_frames_median_p95_mm": _rows(both.calib, truth)}
 

@@ -25,7 +25,7 @@ REAL = ROOT.parent / "shared" / "data" / "real"
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT))
 
-from catamap.calibrate import autocal  # noqa: E402
+from catamap.calibrate import pipeline  # noqa: E402
 from catamap.detect import features as F
 from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image, write_png  # noqa: E402
@@ -73,7 +73,7 @@ def rendered_frames() -> None:
     for name, c, scene, noise in (("features-rendered-reference.png", ref, "reference", 1.0),
                                   ("features-rendered-knocked.png", knock.random_knock(ref, 3), "knocked", 2.0)):
         img, truth = render.render(c, scene, noise_scale=noise)
-        res = autocal.calibrate(img, ref, compute_map=False)
+        res = pipeline.calibrate(img, ref, compute_map=False)
         ov = F.overlay(img, res.features, res.mask)
         u, v = truth["rim_center_px"]
         cv2.circle(ov, (int(round(u * 16)), int(round(v * 16))), int(round(truth["rim_radius_px"] * 16)),

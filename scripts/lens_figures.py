@@ -27,6 +27,7 @@ import numpy as np
 
 from catamap.calibrate import lens as lc
 from catamap.model import calibration as calib_mod
+from catamap.report import lens as lens_report
 from catamap.synth import chessboard as cb
 from catamap.util.fileio import write_png
 
@@ -130,11 +131,11 @@ def main(argv):
             if seed == seeds[0] and not args.no_figures:
                 tk = truth["calibration"]["lens"]["radial_correction"]
                 tag = "" if lens_name == "reference" else "_6mm"
-                write_png(DOCS / f"lens_correction{tag}.png", lc.correction_png(fit, tk))
+                write_png(DOCS / f"lens_correction{tag}.png", lens_report.correction_png(fit, tk))
                 if lens_name == "reference":
                     write_png(DOCS / "lens_boards.png", montage(images))
-                    write_png(DOCS / "lens_coverage.png", lc.coverage_png(fit))
-                    write_png(DOCS / "lens_residuals.png", lc.residuals_png(fit))
+                    write_png(DOCS / "lens_coverage.png", lens_report.coverage_png(fit))
+                    write_png(DOCS / "lens_residuals.png", lens_report.residuals_png(fit))
                 print(f"<!-- {lens_name} seed {seed}: k fitted {c['k_fit'][2]:.5f}, {c['k_fit'][3]:.5f} "
                       f"+- {fit.sigma['k2']:.5f}, {fit.sigma['k3']:.5f}; true {c['k_true'][2]}, {c['k_true'][3]}; "
                       f"render {t_render:.1f} s -->")

@@ -54,8 +54,8 @@ def module_status() -> dict:
     return {
         "views": _optional("catamap.views", ("birdseye", "birdseye_table", "grid_curves")),
         "features": _optional("catamap.detect.features", ("find_features", "mask_from_features")),
-        "autocal": _optional("catamap.calibrate.autocal", ("calibrate",)),
-        "selfcal": _optional("catamap.calibrate.selfcal", ("refine",)),
+        "autocal": _optional("catamap.calibrate.pipeline", ("calibrate",)),
+        "selfcal": _optional("catamap.calibrate.pipeline", ("refine",)),
         "render": _optional("catamap.synth.render", ("render", "load_scene")),
         "field": _optional("catamap.synth.field", ("load_field", "BUILTIN_FIELDS")),
     }
@@ -497,7 +497,7 @@ class Engine:
                 job.report(0.0, "features")
                 feats = feats_mod.find_features(image, calib)
                 out = _call_with_progress(mod.refine, job, image, calib, feats, fld)
-                last = getattr(mod.refine, "last", None)
+                last = out.fit
                 extra = {}
                 if last is not None and getattr(last, "poses", None):
                     x, y, h = (float(t) for t in last.poses[0])

@@ -156,13 +156,14 @@ def cmd_demo(args):
              analysis.report(calib), ""]
     # 2. a knocked robot: render its frame, calibrate from the frame alone
     try:
-        from catamap.calibrate import autocal, selfcal
+        from catamap import calibrate
+        from catamap.report import calibration as calibration_report
         from catamap.synth import render
         from catamap.synth.field import load_field
     except ImportError as exc:  # a part not built yet
         lines.append(f"(the knocked-robot part needs {exc.name}, not available)")
     else:
-        lines += _demo_knocked(out, autocal, render, selfcal, load_field)
+        lines += _demo_knocked(out, calibrate, render, calibration_report, load_field)
     lines.append(f"demo took {time.perf_counter() - t_start:.1f} s (the first run includes compilation)")
     summary = "\n".join(lines)
     write_text_atomic(out / "summary.txt", summary + "\n")
@@ -177,7 +178,7 @@ DEMO_KEYS = ("camera.focal_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm
              "robot.center_offset_mm[0]", "robot.center_offset_mm[1]")
 
 
-def _demo_knocked(out, autocal, render, selfcal, load_field):
+def _demo_knocked(out, calibrate, render, calibration_report, load_field):
     scene = render.load_scene("knocked")
     true = render.resolve_calibration(scene.calibration or "knocked")
     image, truth = render.render(true, scene)
@@ -186,18 +187,18 @@ def _demo_knocked(out, autocal, render, selfcal, load_field):
     field = load_field(scene.field)
     base = calib_mod.reference()
     t0 = time.perf_counter()
-    result = autocal.calibrate(image, base, compute_map=True, field_model=field)
+    result = calibrate.calibrate(image, base, compute_map=True, field_model=field)
     dt = (time.perf_counter() - t0) * 1000
-    found = autocal.with_provenance(result, "knocked-camera.png", base.source)
+    found = calibrate.with_provenance(result, "knocked-camera.png", base.source)
     found.save(out / "knocked-calibrated.yaml")
     result.dmap.calibration_yaml = found.to_yaml()
     result.dmap.save(out / "knocked-map.npz")
     write_lut(out / "knocked-map.bin", result.dmap)
-    _, auto_only = autocal.parameters_from_features(base, result.features)
-    errs = {name: selfcal.map_error_by_distance(c, truth["x_mm"], truth["y_mm"], truth["status"])
+    _, auto_only = calibrate.parameters_from_features(base, result.features)
+    errs = {name: calibrate.map_error_by_distance(c, truth["x_mm"], truth["y_mm"], truth["status"])
             for name, c in (("uncorrected (reference calibration)", base), ("automatic mode alone", auto_only),
                             ("automatic mode + field-line fit", found))}
-    rep = autocal.build_report(result, image, "knocked-camera.png", base.source)
+    rep = calibration_report.build_report(result, image, "knocked-camera.png", base.source)
     rep.section("Errors against the truth (the renderer's)")
     rows = [[k, float(true.get(k)), float(auto_only.get(k)), float(found.get(k)),
              float(found.get(k)) - float(true.get(k))] for k in DEMO_KEYS]

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from catamap.calibrate import autocal
+from catamap.calibrate import body_plane, from_features, pipeline
 from catamap.detect.features import NoMirrorError, find_features, mask_from_features, overlay
 from catamap.model import calibration as calib_mod
+from catamap.report import calibration as calibration_report
 from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="FEATURES.json to write")
     p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=autocal.TOP_BELOW_PINHOLE_MM,
+    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s); "
                         "used with --calib")
     p.set_defaults(func=cmd_features)
@@ -45,7 +46,7 @@ def register(sub) -> None:
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=autocal.TOP_BELOW_PINHOLE_MM,
+    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s)")
     p.set_defaults(func=cmd_calibrate)
 
@@ -74,8 +75,8 @@ def cmd_features(args):
     feats = _find(args.image, img, calib)
     ps = None
     if calib is not None:
-        ps, _ = autocal.parameters_from_features(calib, feats, top_below_pinhole_mm=args.top_below_pinhole_mm)
-    doc = autocal.features_dict(feats, ps)
+        ps, _ = from_features.parameters_from_features(calib, feats, top_below_pinhole_mm=args.top_below_pinhole_mm)
+    doc = from_features.features_dict(feats, ps)
     dt = (time.perf_counter() - t0) * 1000
     mask = mask_from_features(doc["image_size_px"], doc)
     # everything computed before anything is written
@@ -128,9 +129,9 @@ def cmd_calibrate(args):
     field_model = None
     if args.field:
         try:
-            import catamap.calibrate.selfcal  # noqa: F401
+            import catamap.calibrate.field_fit  # noqa: F401
         except ModuleNotFoundError as exc:
-            if exc.name == "catamap.calibrate.selfcal":
+            if exc.name == "catamap.calibrate.field_fit":
                 raise CommandError("--field: field-line fit not available yet (catamap.selfcal is not built)") from None
             raise
         from catamap.synth.field import load_field
@@ -138,18 +139,18 @@ def cmd_calibrate(args):
         field_model = load_field(args.field)
     progress = _Progress()
     try:
-        result = autocal.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
+        result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
                                    field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm,
                                    extra_images=more, hold_lens=args.lens_calibrated)
     except NoMirrorError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
-    out_calib = autocal.with_provenance(result, str(args.image), base.source)
+    out_calib = pipeline.with_provenance(result, str(args.image), base.source)
     # everything computed before anything is written
     yaml_text = out_calib.to_yaml()
     report_text = None
     if args.report:
-        report_text = autocal.build_report(result, img, Path(args.image).name, base.source).to_html()
-    feats_text = json.dumps(autocal.features_dict(result.features, result.parameters), indent=1) + "\n" \
+        report_text = calibration_report.build_report(result, img, Path(args.image).name, base.source).to_html()
+    feats_text = json.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
         if args.features else None
     write_text_atomic(args.output, yaml_text)
     written = [args.output]

@@ -9,6 +9,7 @@ import time
 
 from catamap.calibrate import lens as lenscal
 from catamap.model import calibration as calib_mod
+from catamap.report import lens as lens_report
 from catamap.synth import chessboard
 
 
@@ -114,7 +115,7 @@ def cmd_lens(args):
     if not any(d.ok for d in dets):
         reasons = sorted({d.reason for d in dets})
         raise _error(f"no usable {spec.cols}x{spec.rows} board in any of the {len(dets)} images "
-                     f"({'; '.join(reasons)}){lenscal._size_hint(paths, spec)}")
+                     f"({'; '.join(reasons)}){lenscal.size_hint(paths, spec)}")
     try:
         fit = lenscal.calibrate_lens(base, spec, dets, free_k=free_k)
     except lenscal.LensCalError as exc:
@@ -123,7 +124,7 @@ def cmd_lens(args):
     truth_k = truth["calibration"]["lens"]["radial_correction"] if truth else None
     # everything is computed before anything is written
     yaml_text = _header(fit, args) + fit.calib.to_yaml()
-    html = lenscal.report_html(fit, cmp, truth_k) if args.report else None
+    html = lens_report.report_html(fit, cmp, truth_k) if args.report else None
     from catamap.util.fileio import write_text_atomic
 
     written = []
@@ -136,7 +137,7 @@ def cmd_lens(args):
     if html is not None:
         write_text_atomic(args.report, html)
         written.append(args.report)
-    print(lenscal.summary_text(fit, cmp))
+    print(lens_report.summary_text(fit, cmp))
     print(f"\nwrote {', '.join(written)}")
     if cmp is not None:
         print("truth: " + json.dumps({k: cmp[k] for k in ("focal_error_pct", "C_max_abs_error_rad", "rms_px")}))

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from catamap.calibrate import selfcal
+from catamap.calibrate import drift, floor_points, rings
 from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image, write_text_atomic
 
@@ -48,8 +48,8 @@ def register(sub) -> None:
 
 def cmd_check(args):
     calib = calib_mod.load(args.calib)
-    pts = selfcal.read_points(args.points)
-    out = selfcal.check_points(calib, pts)
+    pts = floor_points.read_points(args.points)
+    out = floor_points.check_points(calib, pts)
     if args.json:
         for row in out["table"]:
             print(json.dumps(row))
@@ -72,14 +72,14 @@ def _param_table(rows):
 
 def cmd_fit_points(args):
     calib = calib_mod.load(args.calib)
-    pts = selfcal.read_points(args.points)
+    pts = floor_points.read_points(args.points)
     if len(pts) < 6:
         from catamap.cli import CommandError
 
         raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
-    before = selfcal.check_points(calib, pts)
-    out = selfcal.fit_points(calib, pts)
-    after = selfcal.check_points(out["calib"], pts)
+    before = floor_points.check_points(calib, pts)
+    out = floor_points.fit_points(calib, pts)
+    after = floor_points.check_points(out["calib"], pts)
     print(f"median error {np.median(before['error_mm']):.1f} mm -> {np.median(after['error_mm']):.1f} mm "
           f"over {len(pts)} points")
     _param_table(out["params"])
@@ -102,7 +102,7 @@ def cmd_rings(args):
     img = read_image(args.image, expected_size=calib.image_size)
     # the automatic mode first: rings are round, so the sensor spin and the
     # robot centre (the rings' centre is not the robot's) come from the body
-    from catamap.calibrate.autocal import parameters_from_features
+    from catamap.calibrate.from_features import parameters_from_features
 
     feats, _ = _features(args.image, img, calib)
     _, start = parameters_from_features(calib, feats)
@@ -110,7 +110,7 @@ def cmd_rings(args):
     rim = (feats.rim["center_px"][0], feats.rim["center_px"][1], feats.rim["radius_px"])
     lens = (feats.lens["center_px"][0], feats.lens["center_px"][1]) if feats.lens else None
     try:
-        res = selfcal.fit_rings(img, start, radii, mask=mask, rim=rim, lens=lens)
+        res = rings.fit_rings(img, start, radii, mask=mask, rim=rim, lens=lens)
     except ValueError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.poses[0]
@@ -122,7 +122,6 @@ def cmd_rings(args):
 
 
 def _rings_unknown_mirror(args, radii):
-    from catamap.calibrate import rings as ringmat
     from catamap.cli import CommandError
     from catamap.detect.features import NoMirrorError, find_features
 
@@ -131,7 +130,7 @@ def _rings_unknown_mirror(args, radii):
     img = read_image(args.image)
     try:
         feats = find_features(img, None)
-        res = ringmat.calibrate_unknown_mirror(img, radii, feats, line_width_mm=args.line_width_mm)
+        res = rings.calibrate_unknown_mirror(img, radii, feats, line_width_mm=args.line_width_mm)
     except (NoMirrorError, ValueError) as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.fit.poses[0]
@@ -143,7 +142,7 @@ def _rings_unknown_mirror(args, radii):
         print("each ring left out in turn, fitted to the others: |distance - ring radius| of its pixels (mm)")
         print(f"{'ring mm':>8} {'pixels':>6} {'catamap median':>14} {'p90':>7} {'radial-only median':>18} {'p90':>7} "
               f"{'res mm/px':>9}")
-        for r in ringmat.leave_one_ring_out(res):
+        for r in rings.leave_one_ring_out(res):
             print(f"{r['ring_mm']:>8.0f} {r['pixels']:>6} {r['full_median_mm']:>14.1f} {r['full_p90_mm']:>7.1f} "
                   f"{r['radial_median_mm']:>18.1f} {r['radial_p90_mm']:>7.1f} {r['resolution_mm_per_px']:>9.1f}")
     write_text_atomic(args.output, res.calib.to_yaml())
@@ -155,7 +154,7 @@ def _features(path, img, calib):
     from catamap.detect.features import NoMirrorError
 
     try:
-        from catamap.calibrate.autocal import features_dict
+        from catamap.calibrate.from_features import features_dict
         from catamap.detect.features import find_features, mask_from_features
     except ImportError:
         return None, None
@@ -179,7 +178,7 @@ def cmd_drift(args):
         imgs.append(img)
         masks.append(mask)
     try:
-        out = selfcal.drift(calib, imgs, masks, field)
+        out = drift.drift(calib, imgs, masks, field)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.json:

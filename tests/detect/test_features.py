@@ -65,14 +65,14 @@ def test_rim_without_a_calibration(rendered):
 
 def test_lens_reflection_is_where_the_lens_axis_is_seen(rendered):
     """The white lens's reflection is centred on the pixel whose reflected ray
-    comes back along the lens axis (autocal.lens_image of the true
+    comes back along the lens axis (rim_lens.lens_image of the true
     calibration): the physics the parameter solve relies on."""
-    from catamap.calibrate import autocal
+    from catamap.calibrate import rim_lens
 
     img, truth = rendered["knock7x2"]
     f = F.find_features(img, calib_mod.reference())
     true_c = calib_mod.loads(truth["calibration_yaml"])
-    assert np.hypot(*(np.array(f.lens["center_px"]) - autocal.lens_image(true_c))) < 0.3
+    assert np.hypot(*(np.array(f.lens["center_px"]) - rim_lens.lens_image(true_c))) < 0.3
     assert f.lens["visible"]
 
 
