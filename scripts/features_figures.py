@@ -25,9 +25,9 @@ REAL = ROOT.parent / "shared" / "data" / "real"
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT))
 
-from catamap.calibrate import autocal  # noqa: E402
-from catamap.detect.features import find_features  # noqa: E402
-from catamap.detect.mask import mask_from_features  # noqa: E402
+from catamap.calibrate import pipeline
+from catamap.detect.features import find_features
+from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
 from catamap.report.overlay import overlay  # noqa: E402
 from catamap.util.fileio import read_image, write_png  # noqa: E402
@@ -75,7 +75,7 @@ def rendered_frames() -> None:
     for name, c, scene, noise in (("features-rendered-reference.png", ref, "reference", 1.0),
                                   ("features-rendered-knocked.png", knock.random_knock(ref, 3), "knocked", 2.0)):
         img, truth = render.render(c, scene, noise_scale=noise)
-        res = autocal.calibrate(img, ref, compute_map=False)
+        res = pipeline.calibrate(img, ref, compute_map=False)
         ov = overlay(img, res.features, res.mask)
         u, v = truth["rim_center_px"]
         cv2.circle(ov, (int(round(u * 16)), int(round(v * 16))), int(round(truth["rim_radius_px"] * 16)),

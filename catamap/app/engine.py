@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from catamap import views
-from catamap.calibrate import autocal, selfcal
+from catamap.calibrate import pipeline
 from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.maps import analysis
@@ -429,8 +429,8 @@ class Engine:
 
     # -- jobs ------------------------------------------------------------------
     def start_job(self, kind: str, doc: dict, iid: str, field_name: str | None = None) -> Job:
-        """Start the automatic mode (``autocal``: catamap.calibrate.autocal.calibrate)
-        or the field-line fit (``selfcal``: catamap.calibrate.selfcal.refine on
+        """Start the automatic mode (``autocal``: catamap.calibrate.pipeline.calibrate)
+        or the field-line fit (``selfcal``: catamap.calibrate.pipeline.refine on
         the frame's features and the field model ``field_name``)."""
         calib = calib_from_doc(doc)
         image = self.image(iid)["image"]
@@ -460,7 +460,7 @@ class Engine:
 
 def _autocal_target(image, calib):
     """The automatic mode as a job body."""
-    fn = autocal.calibrate
+    fn = pipeline.calibrate
     kwargs = {}
     if "compute_map" in inspect.signature(fn).parameters:
         kwargs["compute_map"] = False   # the page computes its own views
@@ -473,8 +473,8 @@ def _selfcal_target(image, calib, fld):
     def target(job):
         job.report(0.0, "features")
         feats = find_features(image, calib)
-        out = _call_with_progress(selfcal.refine, job, image, calib, feats, fld)
-        last = getattr(selfcal.refine, "last", None)
+        out = _call_with_progress(pipeline.refine, job, image, calib, feats, fld)
+        last = out.fit
         extra = {}
         if last is not None and getattr(last, "poses", None):
             x, y, h = (float(t) for t in last.poses[0])
@@ -493,7 +493,7 @@ def _job_result(res) -> dict:
         calib = res
     elif isinstance(res, tuple):
         for item in res:
-            if isinstance(item, tuple):  # (Calibration, report section) of selfcal.refine
+            if isinstance(item, tuple):  # pipeline.refine's Refinement(calib, section, fit)
                 item = next((i for i in item if isinstance(i, calib_mod.Calibration)), None)
             if isinstance(item, calib_mod.Calibration) and calib is None:
                 calib = item
@@ -502,7 +502,7 @@ def _job_result(res) -> dict:
     elif isinstance(res, dict):
         calib = res.get("calibration") or res.get("calib")
         report = {k: v for k, v in res.items() if k not in ("calibration", "calib")}
-    else:  # catamap.autocal.CalibrationResult and the like
+    else:  # catamap.calibrate.pipeline.CalibrationResult and the like
         calib = getattr(res, "calibration", None) or getattr(res, "calib", None)
         for name in ("parameters", "features"):
             part = getattr(res, name, None)

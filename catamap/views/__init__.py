@@ -7,7 +7,7 @@ parallel and its circles round, and a ground grid (lines of constant x and
 y every 0.5 m, circles of given radii) drawn over the camera image.
 
 Everything here calls the one tracer, :mod:`catamap.model.trace`: the remap
-table is :func:`catamap.model.trace.pixel_from_ground` (forward projection)
+table is :func:`catamap.model.project.pixel_from_ground` (forward projection)
 of the output pixel centres; the splat method and the test images use
 :func:`catamap.model.trace.ground_from_pixel`.  Tables and projected grids
 are cached per calibration (keyed on ``calib.to_yaml()``), so an

@@ -18,7 +18,7 @@ GUESS_STEP_PX = 8.0
 
 def project_ground(calib: calib_mod.Calibration, x_mm: ArrayLike, y_mm: ArrayLike,
                    guess: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`catamap.model.trace.pixel_from_ground`, with a fallback for a
+    """:func:`catamap.model.project.pixel_from_ground`, with a fallback for a
     bad warm start.
 
     Same contract: returns ``u, v`` (float64, NaN where no pixel sees the

@@ -15,7 +15,7 @@ numbers, shows the ground point::
 and conversely ``row = N/2 - 0.5 - x_mm / mm_per_px``,
 ``col = N/2 - 0.5 - y_mm / mm_per_px``.
 
-The table is the forward projection (:func:`catamap.model.trace.pixel_from_ground`)
+The table is the forward projection (:func:`catamap.model.project.pixel_from_ground`)
 of traced nodes, interpolated by a local cubic; tables are cached per
 calibration (keyed on ``calib.to_yaml()``).
 """

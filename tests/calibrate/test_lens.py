@@ -166,7 +166,8 @@ def test_flipped_offset_spun_sensor(tmp_path):
         "camera.ccd_rotation_deg": [3.0, 0.0, 0.0], "lens.radial_correction": [0, 0, 0.0015, 0.003]})
     images, truth = cb.render_set(true, SPEC, 8, seed=2)
     cb.write_set(tmp_path, images, truth)
-    base = calib_mod.reference().with_values({"camera.flip_horizontal": True, "camera.ccd_rotation_deg": [3.0, 0.0, 0.0]})
+    base = calib_mod.reference().with_values({"camera.flip_horizontal": True,
+                                              "camera.ccd_rotation_deg": [3.0, 0.0, 0.0]})
     dets = lc.detect_images(lc.image_paths([str(tmp_path)]), SPEC, base.image_size)
     fit = lc.calibrate_lens(base, SPEC, dets)
     cmp = lc.compare_with_truth(fit, truth)
@@ -325,3 +326,14 @@ def test_render_command_writes_images_and_truth(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["board_00.png", "board_01.png", "truth.json"]
     b = truth["boards"][0]
     assert len(b["corners_px"]) == 40 and math.isclose(np.linalg.det(np.array(b["R"])), 1.0)
+
+
+def test_the_lens_report_plot_has_round_ticks_and_the_asked_size():
+    from catamap.report.plot import nice_ticks, plot_png
+
+    assert list(nice_ticks(0.0, 10.0)) == [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]
+    x = np.linspace(0, 1, 20)
+    img = plot_png([(x, x ** 2, (200, 30, 30), "x^2")], "x", "y", "t", bands=[(x, x - 0.1, x + 0.1, (0, 0, 200), "")],
+                   vlines=[(0.5, (0, 160, 0), "half")], size=(300, 200))
+    assert img.shape == (200, 300, 3) and img.dtype == np.uint8
+    assert (img != 255).any()

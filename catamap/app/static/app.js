@@ -589,7 +589,7 @@ function onCameraMove(ev) {
 
 let projectBusy = false, projectNext = null;
 async function projectHover(x, y) {
-  // the pixel that sees a bird's-eye point: catamap.trace.pixel_from_ground
+  // the pixel that sees a bird's-eye point: catamap.model.project.pixel_from_ground
   if (projectBusy) { projectNext = [x, y]; return; }
   projectBusy = true;
   try {
