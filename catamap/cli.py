@@ -7,6 +7,8 @@ import argparse
 import importlib
 import sys
 
+from catamap import __version__
+from catamap.commands.errors import CommandError
 from catamap.model.calibration import CalibrationError
 from catamap.util.fileio import InputError
 
@@ -14,27 +16,14 @@ from catamap.util.fileio import InputError
 COMMAND_MODULES = ("core", "render", "features", "lenscal", "views", "selfcal", "app")
 
 
-class CommandError(Exception):
-    """A user-facing error: printed without a traceback, exit code 2."""
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from catamap import __version__
-
     parser = argparse.ArgumentParser(
         prog="catamap",
         description="Distance maps for catadioptric robot cameras by back-propagation ray tracing.")
     parser.add_argument("--version", action="version", version=f"catamap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        modname = f"catamap.commands.{name}"
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name == modname:  # that command group is not built yet
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(f"catamap.commands.{name}").register(sub)
     return parser
 
 

@@ -5,7 +5,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from catamap.app.server import App, address, make_server
+from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
+from catamap.util.fileio import read_image
 
 
 def register(sub) -> None:
@@ -23,10 +26,6 @@ def register(sub) -> None:
 
 
 def cmd_app(args) -> int:
-    from catamap.app.server import App, address, make_server
-    from catamap.cli import CommandError
-    from catamap.util.fileio import read_image
-
     if not 0 <= args.port <= 65535:
         raise CommandError(f"--port: expected 0..65535, got {args.port}")
     calib = calib_mod.load_or_reference(args.calib)

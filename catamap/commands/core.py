@@ -9,11 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
+from catamap import calibrate
+from catamap.commands.errors import CommandError
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
 from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
 from catamap.model import project, trace
+from catamap.report import calibration as calibration_report
+from catamap.synth import render
+from catamap.synth.field import load_field
 from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png, write_text_atomic
 
@@ -55,7 +60,6 @@ def register(sub) -> None:
 
 def _pairs(values, what):
     if len(values) % 2:
-        from catamap.cli import CommandError
 
         raise CommandError(f"expected {what} in pairs, got {len(values)} numbers")
     a = np.asarray(values, dtype=float).reshape(-1, 2)
@@ -156,15 +160,7 @@ def cmd_demo(args):
     lines = ["catamap demo", "", "1. The reference robot of MODEL.md", "", info_text(dmap), "",
              analysis.report(calib), ""]
     # 2. a knocked robot: render its frame, calibrate from the frame alone
-    try:
-        from catamap import calibrate
-        from catamap.report import calibration as calibration_report
-        from catamap.synth import render
-        from catamap.synth.field import load_field
-    except ImportError as exc:  # a part not built yet
-        lines.append(f"(the knocked-robot part needs {exc.name}, not available)")
-    else:
-        lines += _demo_knocked(out, calibrate, render, calibration_report, load_field)
+    lines += _demo_knocked(out)
     lines.append(f"demo took {time.perf_counter() - t_start:.1f} s (the first run includes compilation)")
     summary = "\n".join(lines)
     write_text_atomic(out / "summary.txt", summary + "\n")
@@ -179,7 +175,7 @@ DEMO_KEYS = ("camera.focal_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm
              "robot.center_offset_mm[0]", "robot.center_offset_mm[1]")
 
 
-def _demo_knocked(out, calibrate, render, calibration_report, load_field):
+def _demo_knocked(out: Path) -> list[str]:
     scene = load_scene("knocked")
     true = render.resolve_calibration(scene.calibration or "knocked")
     image, truth = render.render(true, scene)

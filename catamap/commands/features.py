@@ -12,12 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from catamap.calibrate import body_plane, from_features, pipeline
+from catamap.commands.errors import CommandError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
 from catamap.report import calibration as calibration_report
 from catamap.report.overlay import overlay
+from catamap.synth.field import load_field
 from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 
@@ -55,15 +57,11 @@ def register(sub) -> None:
 
 
 def _check_top(value):
-    from catamap.cli import CommandError
-
     if not (value > 0 and np.isfinite(value)):
         raise CommandError(f"--top-below-pinhole-mm: expected a positive number of mm, got {value}")
 
 
 def _find(path, img, calib):
-    from catamap.cli import CommandError
-
     try:
         return find_features(img, calib)
     except NoMirrorError as exc:
@@ -118,8 +116,6 @@ class _Progress:
 
 
 def cmd_calibrate(args):
-    from catamap.cli import CommandError
-
     _check_top(args.top_below_pinhole_mm)
     base = calib_mod.load_or_reference(args.base)
     img = read_image(args.image, expected_size=base.image_size)
@@ -131,13 +127,6 @@ def cmd_calibrate(args):
     more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
     field_model = None
     if args.field:
-        try:
-            import catamap.calibrate.field_fit  # noqa: F401
-        except ModuleNotFoundError as exc:
-            if exc.name == "catamap.calibrate.field_fit":
-                raise CommandError("--field: field-line fit not available yet (catamap.selfcal is not built)") from None
-            raise
-        from catamap.synth.field import load_field
 
         field_model = load_field(args.field)
     progress = _Progress()

@@ -8,9 +8,11 @@ import json
 import time
 
 from catamap.calibrate import lens as lenscal
+from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.report import lens as lens_report
 from catamap.synth import chessboard
+from catamap.util.fileio import write_text_atomic
 
 
 def register(sub) -> None:
@@ -53,8 +55,6 @@ def register(sub) -> None:
 
 
 def _error(msg):
-    from catamap.cli import CommandError
-
     return CommandError(msg)
 
 
@@ -125,7 +125,6 @@ def cmd_lens(args):
     # everything is computed before anything is written
     yaml_text = _header(fit, args) + fit.calib.to_yaml()
     html = lens_report.report_html(fit, cmp, truth_k) if args.report else None
-    from catamap.util.fileio import write_text_atomic
 
     written = []
     if args.output:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+from catamap.commands.errors import CommandError
 from catamap.synth import render as render_mod
 from catamap.synth.field import load_field
 from catamap.synth.scene import PRESETS, load_scene
@@ -36,8 +37,6 @@ def register(sub) -> None:
 
 
 def _parse_pose(text: str):
-    from catamap.cli import CommandError
-
     parts = text.split(",")
     try:
         vals = [float(p) for p in parts]
@@ -49,8 +48,6 @@ def _parse_pose(text: str):
 
 
 def cmd_render(args):
-    from catamap.cli import CommandError
-
     if not str(args.output).lower().endswith(".png"):
         raise CommandError(f"-o {args.output}: expected a .png file name")
     if args.truth and not str(args.truth).lower().endswith(".npz"):

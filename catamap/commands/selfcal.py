@@ -8,7 +8,13 @@ import math
 import numpy as np
 
 from catamap.calibrate import drift, floor_points, rings
+from catamap.calibrate.from_features import features_dict, parameters_from_features
+from catamap.commands.errors import CommandError
+from catamap.detect.errors import NoMirrorError
+from catamap.detect.features import find_features
+from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
+from catamap.synth.field import load_field
 from catamap.util.fileio import read_image, write_text_atomic
 
 
@@ -74,7 +80,6 @@ def cmd_fit_points(args):
     calib = calib_mod.load(args.calib)
     pts = floor_points.read_points(args.points)
     if len(pts) < 6:
-        from catamap.cli import CommandError
 
         raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
     before = floor_points.check_points(calib, pts)
@@ -88,8 +93,6 @@ def cmd_fit_points(args):
 
 
 def cmd_rings(args):
-    from catamap.cli import CommandError
-
     try:
         radii = [float(r) for r in args.radii_mm.split(",")]
     except ValueError:
@@ -102,7 +105,6 @@ def cmd_rings(args):
     img = read_image(args.image, expected_size=calib.image_size)
     # the automatic mode first: rings are round, so the sensor spin and the
     # robot centre (the rings' centre is not the robot's) come from the body
-    from catamap.calibrate.from_features import parameters_from_features
 
     feats, _ = _features(args.image, img, calib)
     _, start = parameters_from_features(calib, feats)
@@ -122,10 +124,6 @@ def cmd_rings(args):
 
 
 def _rings_unknown_mirror(args, radii):
-    from catamap.cli import CommandError
-    from catamap.detect.errors import NoMirrorError
-    from catamap.detect.features import find_features
-
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
     img = read_image(args.image)
@@ -151,15 +149,6 @@ def _rings_unknown_mirror(args, radii):
 
 
 def _features(path, img, calib):
-    from catamap.cli import CommandError
-    from catamap.detect.errors import NoMirrorError
-
-    try:
-        from catamap.calibrate.from_features import features_dict
-        from catamap.detect.features import find_features
-        from catamap.detect.mask import mask_from_features
-    except ImportError:
-        return None, None
     try:
         feats = find_features(img, calib)
     except NoMirrorError as exc:
@@ -168,9 +157,6 @@ def _features(path, img, calib):
 
 
 def cmd_drift(args):
-    from catamap.cli import CommandError
-    from catamap.synth.field import load_field
-
     calib = calib_mod.load(args.calib)
     field = load_field(args.field)
     imgs, masks = [], []

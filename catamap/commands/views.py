@@ -9,10 +9,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from catamap import views
+from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
+from catamap.synth.field import load_field
 from catamap.util.fileio import InputError, read_image, write_png, write_with
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -49,19 +52,20 @@ def register(sub) -> None:
     p.add_argument("calib", metavar="CALIB.yaml", help="calibration file, or 'reference' for the reference robot")
     p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="PNG to write")
     p.add_argument("--spacing-mm", type=float, default=500.0, help="grid line spacing (default 500; 0: no lines)")
-    p.add_argument("--circles-mm", default="1000,2000", help="comma-separated circle radii (default 1000,2000; '' none)")
+    p.add_argument("--circles-mm", default="1000,2000",
+                   help="comma-separated circle radii (default 1000,2000; '' none)")
     p.add_argument("--extent-mm", type=float, default=6000.0, help="side of the square the lines span (default 6000)")
-    p.add_argument("--field", help="field model: a built-in name (msl2023, msl2008, lab6x4, cambada-lab) or a YAML file")
+    p.add_argument("--field",
+                   help="field model: a built-in name (msl2023, msl2008, lab6x4, cambada-lab) or a YAML file")
     p.add_argument("--pose", metavar="X,Y,HEADING",
-                   help="the robot on the field: x_mm, y_mm and heading in degrees (counter-clockwise from the field's +x)")
+                   help="the robot on the field: x_mm, y_mm and heading in degrees "
+                        "(counter-clockwise from the field's +x)")
     p.add_argument("--thickness", type=int, default=1, help="line thickness in pixels (default 1)")
     p.add_argument("--no-labels", action="store_true", help="do not write the distances")
     p.set_defaults(func=cmd_grid)
 
 
 def _error(msg):
-    from catamap.cli import CommandError
-
     return CommandError(msg)
 
 
@@ -161,8 +165,6 @@ def _birdseye_folder(src: Path, out: Path, calib, render) -> int:
 
 
 def _birdseye_video(src: Path, out: Path, calib, render) -> int:
-    import cv2
-
     codec = VIDEO_CODECS.get(out.suffix.lower())
     if codec is None:
         raise _error(f"{out}: expected a video output ({', '.join(VIDEO_CODECS)}) for a video input")
@@ -233,7 +235,6 @@ def cmd_grid(args):
     if args.field or args.pose:
         if not (args.field and args.pose):
             raise _error("--field and --pose go together (the field's lines need the robot's pose on it)")
-        from catamap.synth.field import load_field
 
         field = load_field(args.field)
         x, y, heading_deg = _floats(args.pose, "--pose", 3)
