@@ -196,7 +196,7 @@ class FieldProblem:
         # no pixel jumps between the constant and its line distance
         far = self.far[k] if self.far is not None else np.hypot(x, y) > self.max_range_mm
         e = np.where((st != 0) | ~np.isfinite(e), 1e3, e)
-        # the plain bounded cost, not a smoothed |e| (docs/decisions/calibrate.md)
+        # the plain bounded cost, not a smoothed |e| (docs/decisions.md)
         r = c * e / np.sqrt(c * c + e * e)
         # pixels beyond the stage's range count as a constant: no pull
         r = np.where(far, c, r)

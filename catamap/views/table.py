@@ -189,7 +189,7 @@ def _table_kernel(au, av, c, n, W, H, map_u, map_v, valid, redo):
     i*c, NaN where unseen) to every output pixel, the in-frame test, the
     clamp of the half-pixel margin and float32 storage.  A pixel whose 4 x 4
     support holds an unseen node gets ``redo`` (traced exactly afterwards).
-    One thread: a parallel loop did not pay (docs/decisions/synth-views-app.md)."""
+    One thread: a parallel loop did not pay (docs/decisions.md)."""
     k = au.shape[0]
     # the weights depend on the position only: once per output column
     I0 = np.empty(n, np.int64)
