@@ -33,6 +33,14 @@ def _set_mode(tmp: str, path: Path) -> None:
     os.chmod(tmp, mode)
 
 
+def _discard(tmp: str) -> None:
+    """Remove a temporary file of a write that failed, if it is still there."""
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass
+
+
 def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder
     and an atomic rename.  With ``backup``, an existing file is kept as
@@ -61,10 +69,7 @@ def write_bytes_atomic(path: str | Path, data: bytes, backup: bool = False) -> N
                 shutil.copy2(path, bak)
         os.replace(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        _discard(tmp)
         raise
 
 
@@ -87,10 +92,7 @@ def write_with(path: str | Path, writer, suffix: str | None = None) -> None:
         _set_mode(tmp, path)
         os.replace(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        _discard(tmp)
         raise
 
 

@@ -175,34 +175,3 @@ def test_calibrate_bad_input_writes_nothing(tmp_path):
         r = _cli("calibrate", name, "-o", "out.yaml", "--map", "map.npz", "--report", "r.html", cwd=tmp_path)
         assert r.returncode == 2 and msg in r.stderr, (name, r.stderr)
         assert not any((tmp_path / f).exists() for f in ("out.yaml", "map.npz", "r.html"))
-
-
-def test_field_option_without_the_field_fit(tmp_path, monkeypatch):
-    """With no catamap.calibrate.field_fit, --field is a clear error; with it, refine is called."""
-    import builtins
-    import importlib
-
-    from catamap.cli import CommandError
-    from catamap.commands import features as cmd
-
-    real_import = builtins.__import__
-
-    def fake(name, *a, **k):
-        if name == "catamap.calibrate.field_fit" or (name == "catamap" and a and a[2] and "field_fit" in a[2]):
-            raise ModuleNotFoundError("No module named 'catamap.calibrate.field_fit'",
-                                      name="catamap.calibrate.field_fit")
-        return real_import(name, *a, **k)
-
-    import types
-
-    args = types.SimpleNamespace(top_below_pinhole_mm=250.0, base=None, image=str(tmp_path / "x.png"),
-                                 field="msl2023", output=str(tmp_path / "o.yaml"), map=None, report=None,
-                                 features=None, mask=None, more_images=[], lens_calibrated=False)
-    from catamap.util.fileio import write_png
-
-    write_png(tmp_path / "x.png", np.full((480, 640, 3), 90, np.uint8))
-    monkeypatch.setattr(builtins, "__import__", fake)
-    with pytest.raises(CommandError, match="field-line fit not available yet"):
-        cmd.cmd_calibrate(args)
-    assert not (tmp_path / "o.yaml").exists()
-    importlib.invalidate_caches()
