@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("app", help="interactive calibration tool in the browser (local web server)",
                        description="Start the interactive calibration tool: a local web server; open the "
                                    "address it prints in a browser.")

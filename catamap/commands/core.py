@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import time
@@ -23,7 +24,7 @@ from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png, write_text_atomic
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("map", help="compute the per-pixel distance map of a calibration")
     p.add_argument("calib", help="calibration YAML")
     p.add_argument("-o", "--output", required=True, help="MAP.npz to write")
@@ -70,7 +71,7 @@ def _num(x):
     return None if not math.isfinite(x) else float(x)
 
 
-def cmd_map(args):
+def cmd_map(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     mask = read_mask(args.mask, calib.image_size) if args.mask else None
     t0 = time.perf_counter()
@@ -108,11 +109,11 @@ def info_text(dmap) -> str:
     return "\n".join(lines)
 
 
-def cmd_info(args):
+def cmd_info(args: argparse.Namespace) -> int | None:
     print(info_text(load_map(args.map)))
 
 
-def cmd_trace(args):
+def cmd_trace(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     u, v = _pairs(args.coords, "U V")
     x, y, st = trace.ground_from_pixel(calib, u, v)
@@ -127,7 +128,7 @@ def cmd_trace(args):
                   f"phi_rad {phi:.5f} status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")
 
 
-def cmd_project(args):
+def cmd_project(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     x, y = _pairs(args.coords, "X_MM Y_MM")
     u, v, st = project.pixel_from_ground(calib, x, y)
@@ -139,12 +140,12 @@ def cmd_project(args):
                   f"status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")
 
 
-def cmd_analyse(args):
+def cmd_analyse(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load_or_reference(args.calib)
     print(analysis.report(calib))
 
 
-def cmd_demo(args):
+def cmd_demo(args: argparse.Namespace) -> int | None:
     """The main job on the built-in default: the reference robot's map, then
     a knocked robot's rendered frame calibrated from that frame alone, with
     the errors against the truth."""

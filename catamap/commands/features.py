@@ -4,6 +4,7 @@ map and report)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -23,7 +24,7 @@ from catamap.synth.field import load_field
 from catamap.util.fileio import read_image, write_png, write_text_atomic
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("features", help="mirror rim, lens centre, robot body and heading, posts and mask of a frame")
     p.add_argument("image", help="camera frame (PNG, JPEG, BMP)")
     p.add_argument("--calib", help="calibration YAML: first rim guess, the frame's expected size, and image "
@@ -68,7 +69,7 @@ def _find(path, img, calib):
         raise CommandError(f"{path}: {exc}") from None
 
 
-def cmd_features(args):
+def cmd_features(args: argparse.Namespace) -> int | None:
     _check_top(args.top_below_pinhole_mm)
     calib = calib_mod.load(args.calib) if args.calib else None
     img = read_image(args.image, expected_size=calib.image_size if calib else None)
@@ -115,7 +116,7 @@ class _Progress:
         self.stream.flush()
 
 
-def cmd_calibrate(args):
+def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_top(args.top_below_pinhole_mm)
     base = calib_mod.load_or_reference(args.base)
     img = read_image(args.image, expected_size=base.image_size)

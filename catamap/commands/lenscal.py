@@ -4,6 +4,7 @@ from chessboard images)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 
@@ -15,7 +16,7 @@ from catamap.synth import chessboard
 from catamap.util.fileio import write_text_atomic
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render-chessboard",
                        help="render chessboards seen through the bare lens (mirror removed), with their truth")
     p.add_argument("calib", metavar="CALIB.yaml",
@@ -68,7 +69,7 @@ def _spec(args) -> chessboard.BoardSpec:
     return chessboard.BoardSpec(cols, rows, float(args.square_mm))
 
 
-def cmd_render_chessboard(args):
+def cmd_render_chessboard(args: argparse.Namespace) -> int | None:
     spec = _spec(args)
     if args.count < 1:
         raise _error(f"--count: expected at least 1 board, got {args.count}")
@@ -101,7 +102,7 @@ def _free_k(text):
     return ks
 
 
-def cmd_lens(args):
+def cmd_lens(args: argparse.Namespace) -> int | None:
     spec = _spec(args)
     free_k = _free_k(args.radial_terms)
     if not args.output and not args.update:

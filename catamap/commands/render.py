@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 
@@ -12,7 +13,7 @@ from catamap.synth.scene import PRESETS, load_scene
 from catamap.util.fileio import write_png
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render a synthetic camera image of a scene, with ground truth",
                        description="Render the image the robot's camera would deliver for a calibration "
                                    "and a scene (field, pose, lighting, noise, robot body, posts), and "
@@ -47,7 +48,7 @@ def _parse_pose(text: str):
     return {"x_mm": vals[0], "y_mm": vals[1], "heading_deg": vals[2]}
 
 
-def cmd_render(args):
+def cmd_render(args: argparse.Namespace) -> int | None:
     if not str(args.output).lower().endswith(".png"):
         raise CommandError(f"-o {args.output}: expected a .png file name")
     if args.truth and not str(args.truth).lower().endswith(".npz"):

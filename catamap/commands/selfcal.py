@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
@@ -18,7 +19,7 @@ from catamap.synth.field import load_field
 from catamap.util.fileio import read_image, write_text_atomic
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check", help="errors of a calibration at measured floor points (POINTS.csv: u, v, x_mm, y_mm)")
     p.add_argument("calib")
     p.add_argument("points", help="CSV rows u, v, x_mm, y_mm (robot frame, measured on the floor)")
@@ -52,7 +53,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_drift)
 
 
-def cmd_check(args):
+def cmd_check(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     pts = floor_points.read_points(args.points)
     out = floor_points.check_points(calib, pts)
@@ -76,7 +77,7 @@ def _param_table(rows):
         print(f"  {p['key']:<30} {p['start']:>10.4f} -> {p['value']:>10.4f} +- {p['sigma']:.4f} {p['unit']:<4} {flag}")
 
 
-def cmd_fit_points(args):
+def cmd_fit_points(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     pts = floor_points.read_points(args.points)
     if len(pts) < 6:
@@ -92,7 +93,7 @@ def cmd_fit_points(args):
     print(f"wrote {args.output}")
 
 
-def cmd_rings(args):
+def cmd_rings(args: argparse.Namespace) -> int | None:
     try:
         radii = [float(r) for r in args.radii_mm.split(",")]
     except ValueError:
@@ -156,7 +157,7 @@ def _features(path, img, calib):
     return feats, mask_from_features(calib.image_size, features_dict(feats))
 
 
-def cmd_drift(args):
+def cmd_drift(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
     field = load_field(args.field)
     imgs, masks = [], []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import shutil
@@ -22,7 +23,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("birdseye", help="the camera image re-projected onto the ground, seen from above",
                        description="Bird's-eye view in the robot frame: front at the top, left on the left, "
                                    "robot at the centre. IMAGE gives OUT.png (RGBA, transparent where no "
@@ -69,7 +70,7 @@ def _error(msg):
     return CommandError(msg)
 
 
-def load_calibration(arg: str):
+def load_calibration(arg: str) -> calib_mod.Calibration:
     """A calibration file, or the reference robot for the word 'reference'."""
     return calib_mod.reference() if arg == "reference" else calib_mod.load(arg)
 
@@ -110,7 +111,7 @@ class _Renderer:
         return out
 
 
-def cmd_birdseye(args):
+def cmd_birdseye(args: argparse.Namespace) -> int | None:
     calib = load_calibration(args.calib)
     src = Path(args.input)
     out = Path(args.output)
@@ -218,7 +219,7 @@ def _floats(text, option, n=None):
     return vals
 
 
-def cmd_grid(args):
+def cmd_grid(args: argparse.Namespace) -> int | None:
     calib = load_calibration(args.calib)
     image = read_image(args.image, expected_size=calib.image_size)
     if not (math.isfinite(args.spacing_mm) and args.spacing_mm >= 0):
