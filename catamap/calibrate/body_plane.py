@@ -18,17 +18,18 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from catamap.calibrate.rim_lens import Geometric, fast_geometry
+from catamap.calibrate.rim_lens import fast_geometry
 from catamap.detect.features import Features
 from catamap.detect.polar import half_crossings
 from catamap.model import trace
 from catamap.model.calibration import Calibration
+from catamap.model.geometry import CalibrationLike
 from catamap.util.fit2d import fit_circle_robust, fit_line, image_angle_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 
 
-def plane_from_pixel(calib: Geometric, u: ArrayLike, v: ArrayLike,
+def plane_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike,
                      top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[np.ndarray, np.ndarray]:
     """Robot-frame (x, y) (mm, the shape of ``u`` and ``v``) where the
     reflected rays of pixels (u, v) cut the horizontal plane of the robot's
@@ -49,7 +50,7 @@ def plane_from_pixel(calib: Geometric, u: ArrayLike, v: ArrayLike,
     return x, y
 
 
-def pixel_from_plane(calib: Geometric, x: ArrayLike, y: ArrayLike, guess_uv: tuple,
+def pixel_from_plane(calib: CalibrationLike, x: ArrayLike, y: ArrayLike, guess_uv: tuple,
                      top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
                      iterations: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (u, v) whose reflected rays reach robot-frame points (x, y)
@@ -140,7 +141,7 @@ def _front_feature(x, y, phi, rr, rad):
     return front, dg
 
 
-def body_on_plane(calib: Geometric, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
                   front_half_width_deg: float = 50.0) -> dict | None:
     """The body outline on the robot-top plane (robot frame, mm).
 
@@ -212,7 +213,7 @@ def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int =
 
 
 
-def robot_in_image(calib: Geometric, body_plane: dict, guess_uv: tuple,
+def robot_in_image(calib: CalibrationLike, body_plane: dict, guess_uv: tuple,
                    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[list[float], float]:
     """Image of the robot centre and heading, on the robot-top plane: the
     pixels of (0, 0) and of the front (front_mm, 0), and the image angle

@@ -51,7 +51,7 @@ from catamap.calibrate.pose_search import field_table, symmetric_poses
 from catamap.maps import analysis
 from catamap.model import trace
 from catamap.model.calibration import Calibration
-from catamap.model.geometry import Geometry
+from catamap.model.geometry import CalibrationLike, Geometry
 from catamap.synth.field import Field, field_from_robot
 from catamap.util.jit import threads_for
 
@@ -103,7 +103,7 @@ class Frame:
     # centre (lines.ridge_offsets_mm); None: no offset
     offset_mm: tuple | None = None
 
-    def ground(self, calib: Calibration | Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def ground(self, calib: CalibrationLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The line centres on the ground under ``calib``: (N,) x_mm, y_mm, status."""
         x, y, st = trace.ground_from_pixel(calib, self.u_px, self.v_px)
         if self.offset_mm is not None:

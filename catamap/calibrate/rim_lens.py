@@ -26,7 +26,7 @@ import numpy as np
 from catamap.maps import analysis
 from catamap.model import project
 from catamap.model.calibration import Calibration
-from catamap.model.geometry import Geometry
+from catamap.model.geometry import CalibrationLike, Geometry
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -38,7 +38,6 @@ _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05
           "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
 LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
 
-Geometric = Calibration | Geometry
 
 
 def thin_lens(rim_radius_px: float, calib: Calibration) -> dict:
@@ -69,13 +68,13 @@ def thin_lens(rim_radius_px: float, calib: Calibration) -> dict:
     return {"B_mm": B, "G_mm": G, "magnification": m, "g_mm": g, "depth_mm": depth, "mtf_mm": g - depth}
 
 
-def fast_geometry(calib: Geometric) -> Geometry:
+def fast_geometry(calib: CalibrationLike) -> Geometry:
     """A Geometry for one evaluation of a fitting loop (exact lens
     correction, no polynomial fit, no cache key); a Geometry is passed on."""
     return calib if isinstance(calib, Geometry) else Geometry(calib, exact_lens=True)
 
 
-def lens_image(calib: Geometric, guess: tuple | None = None) -> tuple[float, float]:
+def lens_image(calib: CalibrationLike, guess: tuple | None = None) -> tuple[float, float]:
     """The pixel (u, v) that sees the lens's own centre in the mirror.
 
     That is the pixel whose reflected ray passes through the lens axis at
@@ -87,14 +86,14 @@ def lens_image(calib: Geometric, guess: tuple | None = None) -> tuple[float, flo
     return analysis.lens_centre_in_image(fast_geometry(calib), start=guess, lens_top_mm=LENS_TOP_MM)
 
 
-def rim_circle(calib: Geometric, n: int = 180) -> tuple[float, float, float]:
+def rim_circle(calib: CalibrationLike, n: int = 180) -> tuple[float, float, float]:
     """The rim circle a calibration predicts (analysis.rim_in_image with
     ``n`` points): centre u, v and radius, px."""
     r = analysis.rim_in_image(fast_geometry(calib), n)
     return r["center_px"][0], r["center_px"][1], r["radius_px"]
 
 
-def predict_rim_lens(calib: Geometric, n: int = 180, with_vanishing: bool = False,
+def predict_rim_lens(calib: CalibrationLike, n: int = 180, with_vanishing: bool = False,
                      lens_guess: tuple | None = None) -> np.ndarray:
     """What a calibration predicts: (5,) [rim u, rim v, rim radius, lens u,
     lens v] px, the rim by :func:`rim_circle`, the lens by

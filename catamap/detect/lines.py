@@ -21,8 +21,7 @@ import cv2
 import numpy as np
 
 from catamap.model import trace
-from catamap.model.calibration import Calibration
-from catamap.model.geometry import Geometry
+from catamap.model.geometry import CalibrationLike
 
 SCALES_PX = (1.1, 2.0, 3.6)
 
@@ -202,7 +201,7 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
 
 
-def ridge_offsets_mm(calib: Calibration | Geometry, lines: LinePixels, line_width_mm: float,
+def ridge_offsets_mm(calib: CalibrationLike, lines: LinePixels, line_width_mm: float,
                      step_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Where a painted line's centre lies on the ground relative to its
     image ridge, mapped: a robot-frame offset (dx, dy) mm per line pixel.

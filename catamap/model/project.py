@@ -209,8 +209,9 @@ class _InverseTable:
         # pad beyond the frame: the mirror may extend past the image edges
         pad = 0.35 * max(W, H)
         step = step_px
-        # bins as fine as the samples: a coarser grid fills a smaller table
-        self.N_PHI, self.N_R = (self.N_PHI, self.N_R) if step_px <= 2.0 else (self.N_PHI // 2, self.N_R // 2)
+        # bins about as fine as the samples: a coarser grid fills half the bins per axis
+        scale = 1 if step_px <= 2.0 else 2
+        self.n_phi, self.n_r = self.N_PHI // scale, self.N_R // scale
         us = np.arange(-pad, W - 1 + pad + step, step)
         vs = np.arange(-pad, H - 1 + pad + step, step)
         U, V = np.meshgrid(us, vs)
@@ -218,16 +219,16 @@ class _InverseTable:
         ok = st == VALID
         U, V, x, y = U[ok], V[ok], x[ok], y[ok]
         self.log_r0 = math.log(self.R_MIN)
-        self.dlog = (math.log(self.R_MAX) - self.log_r0) / self.N_R
+        self.dlog = (math.log(self.R_MAX) - self.log_r0) / self.n_r
         iphi, ir = self._bins(x, y)
-        idx = iphi * self.N_R + ir
+        idx = iphi * self.n_r + ir
         # one traced sample per bin is enough: the Newton step mends a guess a bin wide
-        table_u = np.full(self.N_PHI * self.N_R, np.nan)
-        table_v = np.full(self.N_PHI * self.N_R, np.nan)
+        table_u = np.full(self.n_phi * self.n_r, np.nan)
+        table_v = np.full(self.n_phi * self.n_r, np.nan)
         table_u[idx] = U
         table_v[idx] = V
-        tu = table_u.reshape(self.N_PHI, self.N_R)
-        tv = table_v.reshape(self.N_PHI, self.N_R)
+        tu = table_u.reshape(self.n_phi, self.n_r)
+        tv = table_v.reshape(self.n_phi, self.n_r)
         # fill empty bins: along r from the nearest filled bin (outwards,
         # then inwards), then empty rows from neighbouring rows in phi
         _fill_nearest(tu)
@@ -238,9 +239,9 @@ class _InverseTable:
 
     def _bins(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         phi = np.arctan2(y, x)
-        iphi = np.floor((phi + np.pi) / (2 * np.pi) * self.N_PHI).astype(np.int64) % self.N_PHI
+        iphi = np.floor((phi + np.pi) / (2 * np.pi) * self.n_phi).astype(np.int64) % self.n_phi
         lr = np.log(np.maximum(np.hypot(x, y), self.R_MIN))
-        ir = np.clip(((lr - self.log_r0) / self.dlog).astype(np.int64), 0, self.N_R - 1)
+        ir = np.clip(((lr - self.log_r0) / self.dlog).astype(np.int64), 0, self.n_r - 1)
         return iphi, ir
 
     def guess(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
