@@ -8,6 +8,7 @@ import importlib
 import sys
 
 from catamap import __version__
+from catamap.calibrate.errors import StepError
 from catamap.commands.errors import CommandError
 from catamap.model.calibration import CalibrationError
 from catamap.util.fileio import InputError
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = args.func(args)
-    except (CalibrationError, InputError, CommandError) as exc:
+    except (CalibrationError, InputError, CommandError, StepError) as exc:
         print(f"catamap: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

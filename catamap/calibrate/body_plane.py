@@ -226,18 +226,20 @@ def robot_in_image(calib: CalibrationLike, body_plane: dict, guess_uv: tuple,
 
 
 def spin_and_centre_from_body(calib: Calibration, features: Features,
-                              top_below_pinhole_mm: float | None = None) -> Calibration:
+                              top_below_pinhole_mm: float | None = None, spin: bool = True) -> Calibration:
     """The sensor spin and the robot centre once more from the body outline,
     through ``calib`` (a field-line fit's): the automatic mode found them
     through its own calibration, whose focal length, hmf and ground tilt were
     the base's (a single frame cannot give them to the field fit: they are
     the pose's heading and position).  ``features``: catamap.detect.features.Features;
-    ``calib`` is returned unchanged without a body outline."""
+    ``calib`` is returned unchanged without a body outline.  With ``spin``
+    False the spin is kept (it came from the user or the motion) and only
+    the centre is found again."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px"):
         return calib
-    al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top)
+    al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top) if spin else None
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         calib = calib.with_values({"camera.ccd_rotation_deg[0]": float(al[0])})
     bp = body_on_plane(calib, body["outline_px"], top)

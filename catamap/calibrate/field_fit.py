@@ -121,11 +121,13 @@ class FitResult:
     held: list
     cost_px: dict
     residuals_mm: list                # per frame (N,) after the fit
+    residuals_px: list                # per frame (N,) the same in image pixels (over the local resolution)
     ranges_mm: list                   # per frame (N,) robot-frame distance of each pixel
     azimuth_rad: list
     timings_ms: dict
     ambiguous_poses: list
     n_points: list
+    pose_sigma: list = dc_field(default_factory=list)   # per frame (x_mm, y_mm, heading_rad) posterior sigmas
 
 
 class FieldProblem:
@@ -311,6 +313,17 @@ def _parameter_rows(prob: FieldProblem, params, theta, sol) -> list[dict]:
     return rows
 
 
+def _pose_sigmas(sol, nf: int) -> list:
+    """Per frame (x_mm, y_mm, heading_rad) posterior sigmas, in the noise
+    the residuals assume (as :func:`_parameter_rows`)."""
+    J = sol.jac
+    cov = np.linalg.pinv(J.T @ J)
+    d = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    free = J.shape[1] - 3 * nf   # the poses are the last 3 nf entries
+    return [(1000 * float(d[free + 3 * f]), 1000 * float(d[free + 3 * f + 1]), float(d[free + 3 * f + 2]))
+            for f in range(nf)]
+
+
 def _fit_field(base, frames, field, params, progress):
     t0 = time.perf_counter()
     prob = FieldProblem(base, frames, field, params)
@@ -343,6 +356,8 @@ def _fit_field(base, frames, field, params, progress):
             # what the last stage minimised (lines, rim, lens, priors)
             "robust": float(sol.cost)}
     return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
-                     cost_px=cost, residuals_mm=[e[0] for e in errs], ranges_mm=[e[1] for e in errs],
+                     cost_px=cost, residuals_mm=[e[0] for e in errs],
+                     residuals_px=[e[0] / f.res_mm_per_px for e, f in zip(errs, frames)],
+                     ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
-                     n_points=[int(f.u_px.size) for f in frames])
+                     n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)))

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
 from catamap.calibrate.pose_search import search_pose
 from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
@@ -55,7 +56,8 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
     """
     lines = detect_line_pixels(image, mask)
     if len(lines) < 30:
-        raise ValueError(f"only {len(lines)} field-line pixels found: is there a field in view?")
+        raise StepError("line pixels", f"only {len(lines)} field-line pixels found in the mirror image "
+                                       "(at least 30 are needed): is there a field in view?")
     rng = np.random.default_rng(seed)
     if len(lines) > max_points:
         # balance near and far: keep far pixels (few, precious) preferentially
@@ -69,7 +71,7 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
     else:
         cands = search_pose(calib, lines_fit, field)
         if not cands:
-            raise ValueError("no pose on the field explains the line pixels")
+            raise StepError("pose search", "no pose on the field explains the line pixels")
     off = ridge_offsets_mm(calib, lines_fit, field.line_width_mm) if ridge_offsets else None
     fr = Frame(u_px=lines_fit.u_px, v_px=lines_fit.v_px, res_mm_per_px=res, pose0=np.array(cands[0][0]),
                rim=rim, lens=lens, candidates=cands, offset_mm=off)

@@ -12,13 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, spin_and_centre_from_body
+from catamap.calibrate.errors import StepError
+from catamap.calibrate.field_choice import choose_field, screen_fields
 from catamap.calibrate.field_fit import FitResult, fit_params
 from catamap.calibrate.frames import calibrate_from_frames
 from catamap.calibrate.from_features import (
@@ -27,11 +29,14 @@ from catamap.calibrate.from_features import (
     features_dict,
     parameters_from_features,
 )
+from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
+from catamap.calibrate.verdict import Verdict, judge, line_recall, spin_evidence
 from catamap.detect.features import Features, find_features
+from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
 from catamap.maps.distance_map import DistanceMap
 from catamap.maps.distance_map import compute_map as compute_distance_map
-from catamap.model.calibration import Calibration
+from catamap.model.calibration import Calibration, CalibrationError
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
 
@@ -48,6 +53,7 @@ class CalibrationResult:
     timings_ms: dict
     sections: list = field(default_factory=list)   # extra report sections (title, html)
     field_fit: FitResult | None = None             # the field-line fit's numbers, when it ran
+    verdict: Verdict | None = None                 # whether the evidence supports the calibration
 
 
 class Refinement(NamedTuple):
@@ -56,6 +62,7 @@ class Refinement(NamedTuple):
     calib: Calibration
     section: tuple          # (title, html) for the automatic mode's report
     fit: FitResult          # the fit's poses, parameters and residuals
+    recall: dict | None = None   # verdict.line_recall of the first frame at the fitted pose
 
 
 def ground_mask(features: Features, calib: Calibration) -> np.ndarray:
@@ -95,7 +102,7 @@ def _with_fit_record(calib: Calibration, res: FitResult, field_model: Field) -> 
 def refine(image: np.ndarray, calib: Calibration, features: Features, field: Field,
            progress: Callable[[str, float], None] | None = None,
            pose_hint: tuple | None = None, extra_images: tuple | list = (), hold_lens: bool = False,
-           top_below_pinhole_mm: float | None = None) -> Refinement:
+           top_below_pinhole_mm: float | None = None, spin_from_body: bool = True) -> Refinement:
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -112,35 +119,150 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
         from a lens calibration: hold them (field_fit.LENS_KEYS)
     top_below_pinhole_mm : the robot top's plane for the body (default
         body_plane.TOP_BELOW_PINHOLE_MM), as the automatic mode used it
+    spin_from_body : take the sensor spin from the body's front again after
+        the fit (False: the spin came from elsewhere and is kept)
 
     Returns
     -------
     Refinement
         The fitted calibration, a report section (title, html) and the fit
         result with the numbers.
+
+    Raises
+    ------
+    StepError
+        When the line pixels, the pose search or the fit fail on this frame.
     """
     images, masks, rims, lenses = _frames_of(image, calib, features, extra_images)
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
-    res, _ = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses, params=fit_params(hold_lens),
-                                   progress=progress, pose_hints=hints)
-    out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm)
+    try:
+        res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
+                                           params=fit_params(hold_lens), progress=progress, pose_hints=hints)
+    except CalibrationError as exc:
+        # the fit left the valid range: the data, not the base file, is the cause
+        raise StepError("field-line fit", f"diverged: {exc.key} {str(exc).split(': ', 2)[-1]}; "
+                        f"is {field.name} the field in view?") from None
+    out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, spin=spin_from_body)
     out = _with_fit_record(out, res, field)
-    return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res)
+    recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
+    return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res, recall)
+
+
+@dataclass
+class Options:
+    """What the user tells the automatic mode beyond the frame.
+
+    fields : field models for the field-line fit: none (features only), one,
+        or several to choose from (``--field auto``)
+    top_below_pinhole_mm : the robot top's plane below the pinhole, mm
+    front_deg : the robot's front in the image (image degrees), given
+    heading_deg : the robot's heading on the field (degrees), given
+    motion_image : a second frame after the robot drove straight forward
+    extra_images : more frames from other poses, fitted jointly
+    hold_lens : the base's lens comes from a lens calibration
+    """
+
+    fields: tuple = ()
+    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM
+    front_deg: float | None = None
+    heading_deg: float | None = None
+    motion_image: np.ndarray | None = None
+    extra_images: tuple = ()
+    hold_lens: bool = False
+
+    def spin_source(self, features: Features) -> str:
+        """Where the sensor spin comes from: the user's front, the heading,
+        the motion, the body's front, or the image's top (no front)."""
+        if self.front_deg is not None:
+            return "user"
+        if self.heading_deg is not None:
+            return "heading"
+        if self.motion_image is not None:
+            return "motion"
+        body = features.body or {}
+        return "front" if body.get("front_found", bool(body.get("outline_px"))) else "image-top"
+
+
+def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
+    """The field-line fit on the user's field, or on the best of several
+    (field_choice); returns (Refinement, field, choice record or None)."""
+    extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
+
+    def fit_one(f):
+        r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
+                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
+        return r, r.fit
+
+    if len(opts.fields) == 1:
+        r, _ = fit_one(opts.fields[0])
+        return r, opts.fields[0], None
+    mask = ground_mask(feats, calib)
+    lines = detect_line_pixels(image, mask)
+
+    def screen(fields):
+        return screen_fields(calib, lines, fields)
+
+    try:
+        f, r, record = choose_field(opts.fields, fit_one, screen)
+    except ValueError as exc:
+        raise StepError("field choice", str(exc)) from None
+    return r, f, record
+
+
+def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[Calibration, float | None]:
+    """The sensor spin from the user's heading or the motion; (calib, sigma_deg)."""
+    try:
+        if opts.heading_deg is not None:
+            calib, _ = spin_from_heading(calib, fit.poses[0][2], math.radians(opts.heading_deg))
+            sig = fit.pose_sigma[0][2] if fit.pose_sigma else None
+            return calib, None if sig is None else math.degrees(sig)
+        if opts.motion_image is not None:
+            k = len(fit.poses) - 1     # the motion frame is the last one fitted
+            sig = fit.pose_sigma or [None] * len(fit.poses)
+            travel, sigma = heading_from_motion(fit.poses[0], fit.poses[k], sig[0], sig[k])
+            calib, _ = spin_from_heading(calib, fit.poses[0][2], travel, period_rad=2 * math.pi)
+            return calib, sigma
+    except SpinError as exc:
+        raise StepError("sensor spin", str(exc)) from None
+    return calib, None
+
+
+def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | None:
+    """The map's median resolution (mm/px) at 0.9 to 1.1 m from the robot."""
+    dmap = dmap if dmap is not None else compute_distance_map(calib)
+    r = np.hypot(dmap.x_mm, dmap.y_mm)
+    ring = (dmap.status == 0) & (r > 900) & (r < 1100) & np.isfinite(dmap.resolution_mm_per_px)
+    return float(np.median(dmap.resolution_mm_per_px[ring])) if ring.any() else None
+
+
+def _spin_sigma_from_body(features: Features) -> float | None:
+    body = features.body or {}
+    s = body.get("heading_sigma_deg")
+    return None if s is None else float(s)
 
 
 def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, float], None] | None = None,
               compute_map: bool = True,
-              field_model: Field | None = None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-              extra_images: tuple | list = (), hold_lens: bool = False) -> CalibrationResult:
+              field_model: Field | Sequence[Field] | None = None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+              extra_images: tuple | list = (), hold_lens: bool = False,
+              options: Options | None = None) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
-    automatic mode).
+    automatic mode), and the verdict on them.
 
     ``progress(step, fraction)`` is called between steps.  With
-    ``field_model``, :func:`refine` refines the result, jointly over
-    ``extra_images`` (frames of the same robot from other poses) if given,
-    holding the base's focal length and radial correction with
-    ``hold_lens`` (the base comes from a lens calibration).
+    ``field_model`` (one Field, or several to choose from), :func:`refine`
+    refines the result, jointly over ``extra_images`` (frames of the same
+    robot from other poses) if given, holding the base's focal length and
+    radial correction with ``hold_lens`` (the base comes from a lens
+    calibration).  ``options`` (:class:`Options`) carries everything at
+    once and wins over the separate keywords.
     """
+    if options is None:
+        fields = () if field_model is None else (
+            (field_model,) if isinstance(field_model, Field) else tuple(field_model))
+        options = Options(fields=fields, top_below_pinhole_mm=top_below_pinhole_mm,
+                          extra_images=tuple(extra_images), hold_lens=hold_lens)
+    opts = options
     prog = progress or (lambda step, frac: None)
     t = {}
     t0 = time.perf_counter()
@@ -149,19 +271,27 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     t["features"] = (time.perf_counter() - t0) * 1000
     prog("parameters", 0.35)
     t1 = time.perf_counter()
-    ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=top_below_pinhole_mm)
+    source = opts.spin_source(feats)
+    ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm)
     t["parameters"] = (time.perf_counter() - t1) * 1000
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
-    fit = None
-    if field_model is not None:
+    fit = recall = None
+    choice = None
+    field_used = None
+    spin_sigma = _spin_sigma_from_body(feats) if source == "front" else None
+    if opts.fields:
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
-        calib, section, fit = refine(image, calib, feats, field_model, prog, extra_images=extra_images,
-                                     hold_lens=hold_lens, top_below_pinhole_mm=top_below_pinhole_mm)
+        (calib, section, fit, recall), field_used, choice = _fit_fields(image, calib, feats, opts, prog,
+                                                                         source == "front")
+        calib, user_sigma = _spin_from_user(calib, fit, opts)
+        if source in ("heading", "motion"):
+            spin_sigma = user_sigma
+            calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
         sections.append(section)
         # the image positions through the refined calibration
-        derive_image_positions(calib, feats, ps, top_below_pinhole_mm)
+        derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)
         t["field_fit"] = (time.perf_counter() - t2) * 1000
     dmap = None
     if compute_map:
@@ -169,9 +299,13 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t3 = time.perf_counter()
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
+    res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
+    verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m), field_used.name if field_used else None, choice,
+                    recall)
+    calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)
-    return CalibrationResult(calib, feats, ps, mask, dmap, t, sections, fit)
+    return CalibrationResult(calib, feats, ps, mask, dmap, t, sections, fit, verdict=verdict)
 
 
 def with_provenance(result: CalibrationResult, image_name: str, base_name: str) -> Calibration:

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from catamap.calibrate import body_plane, from_features, pipeline
+from catamap.calibrate.errors import StepError
+from catamap.calibrate.field_choice import builtin_fields
 from catamap.commands.errors import CommandError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
@@ -48,12 +50,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", help="also write an HTML report (overlay, parameters, map figures)")
     p.add_argument("--features", help="also write FEATURES.json")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
-    p.add_argument("--field", help="field model (name or file) for the field-line fit (catamap.selfcal)")
+    p.add_argument("--field", help="field model (a built-in name, a field file, or `auto` to try the built-in "
+                                   "fields and keep the best) for the field-line fit")
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
     p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s)")
+    p.add_argument("--front-deg", type=float, help="the robot's front in the image (image degrees, as the "
+                                                   "features' heading): the sensor spin puts it ahead")
+    p.add_argument("--heading-deg", type=float,
+                   help="the robot's heading on the field in this frame (degrees; 0 faces the +x goal): the "
+                        "field's lines give the spin (needs --field)")
+    p.add_argument("--front-from-motion", metavar="FRAME2",
+                   help="a second frame after the robot drove straight forward (at least 0.3 m): the direction "
+                        "between the two fitted poses gives the front (needs --field)")
     p.set_defaults(func=cmd_calibrate)
 
 
@@ -116,30 +127,33 @@ class _Progress:
         self.stream.flush()
 
 
-def cmd_calibrate(args: argparse.Namespace) -> int | None:
+def _fields_of(spec: str | None) -> tuple:
+    """The field models ``--field`` names: none, one, or every built-in one for ``auto``."""
+    if not spec:
+        return ()
+    return tuple(builtin_fields()) if spec == "auto" else (load_field(spec),)
+
+
+def _check_calibrate_args(args: argparse.Namespace) -> None:
     _check_top(args.top_below_pinhole_mm)
-    base = calib_mod.load_or_reference(args.base)
-    img = read_image(args.image, expected_size=base.image_size)
     if args.more_images and not args.field:
         raise CommandError("several frames are fitted jointly by the field-line fit: give --field")
     if args.lens_calibrated and not (args.field and args.base):
         raise CommandError("--lens-calibrated: the field-line fit holds the lens of the base calibration: "
                            "give --field and --base (the output of `catamap lens`)")
-    more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
-    field_model = None
-    if args.field:
+    given = [n for n in ("front_deg", "heading_deg", "front_from_motion") if getattr(args, n) is not None]
+    if len(given) > 1:
+        raise CommandError("give the robot's front one way: --" + " or --".join(g.replace("_", "-") for g in given))
+    if (args.heading_deg is not None or args.front_from_motion) and not args.field:
+        raise CommandError("--heading-deg and --front-from-motion need the field-line fit: give --field")
+    for name in ("front_deg", "heading_deg"):
+        val = getattr(args, name)
+        if val is not None and not np.isfinite(val):
+            raise CommandError(f"--{name.replace('_', '-')}: expected a finite angle in degrees, got {val}")
 
-        field_model = load_field(args.field)
-    progress = _Progress()
-    try:
-        result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
-                                   field_model=field_model, top_below_pinhole_mm=args.top_below_pinhole_mm,
-                                   extra_images=more, hold_lens=args.lens_calibrated)
-    except NoMirrorError as exc:
-        raise CommandError(f"{args.image}: {exc}") from None
-    out_calib = pipeline.with_provenance(result, str(args.image), base.source)
-    # everything computed before anything is written
-    yaml_text = out_calib.to_yaml()
+
+def _write_outputs(args, result, img, base, yaml_text) -> list:
+    """Every output of ``calibrate``, computed first, then written."""
     report_text = None
     if args.report:
         report_text = calibration_report.build_report(result, img, Path(args.image).name, base.source).to_html()
@@ -160,9 +174,49 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     if args.mask:
         write_png(args.mask, (result.mask * 255).astype(np.uint8))
         written.append(args.mask)
+    return written
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int | None:
+    _check_calibrate_args(args)
+    base = calib_mod.load_or_reference(args.base)
+    img = read_image(args.image, expected_size=base.image_size)
+    more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
+    motion = read_image(args.front_from_motion, expected_size=base.image_size) if args.front_from_motion else None
+    opts = pipeline.Options(fields=_fields_of(args.field), top_below_pinhole_mm=args.top_below_pinhole_mm,
+                            front_deg=args.front_deg, heading_deg=args.heading_deg, motion_image=motion,
+                            extra_images=tuple(more), hold_lens=args.lens_calibrated)
+    progress = _Progress()
+    try:
+        result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
+                                    options=opts)
+    except NoMirrorError as exc:
+        raise CommandError(f"{args.image}: {exc}") from None
+    except StepError as exc:
+        raise CommandError(f"{args.image}: {exc}") from None
+    out_calib = pipeline.with_provenance(result, str(args.image), base.source)
+    # everything computed before anything is written
+    written = _write_outputs(args, result, img, base, out_calib.to_yaml())
     c = result.calib
     print(f"mtf {c.mirror.apex_height_mm:.2f} mm, CCD offset ({c.camera.ccd_offset_mm[0]:.4f}, "
           f"{c.camera.ccd_offset_mm[1]:.4f}) mm, mirror axis offset ({c.mirror.axis_offset_mm[0]:.3f}, "
           f"{c.mirror.axis_offset_mm[1]:.3f}) mm, alpha {c.camera.ccd_rotation_deg[0]:.2f} deg, robot centre "
           f"({c.robot.center_offset_mm[0]:.1f}, {c.robot.center_offset_mm[1]:.1f}) mm; "
           f"{result.timings_ms['total']:.0f} ms; wrote {', '.join(written)}")
+    choice = result.verdict.evidence.get("field_choice")
+    if choice:
+        runner = f", runner-up {choice['runner_up']} by {choice['margin']:.3f}" if choice["runner_up"] else ""
+        print(f"field: {choice['best']} (lowest robust residual of {len(choice['tried'])} fields{runner})")
+    return _report_verdict(result.verdict)
+
+
+def _report_verdict(verdict) -> int:
+    """Print the verdict (and its notes) and return the exit status: 0
+    good, 3 doubtful (the calibration was written, for inspection)."""
+    for note in verdict.notes:
+        print(f"note: {note}")
+    if verdict.ok:
+        print(verdict.summary())
+        return 0
+    print(verdict.summary(), file=sys.stderr)
+    return 3

@@ -1,0 +1,182 @@
+"""A stress bench that catamap's own renderer cannot flatter.
+
+Frames (at least 40 by default):
+
+- catamap renders of random knocks over all of MODEL.md's ranges
+  (catamap.model.presets.random_knock), at random poses anywhere on the
+  field, a share of them near the touch lines, the corners and the goals,
+  on every built-in field, in the knocked scene, the poor-light scene, with
+  JPEG at quality 70 and with double noise;
+- the six frames of ``../shared/data/independent/``, from a renderer that is
+  not catamap's (their own look, robot top and posts), with their true
+  calibrations.
+
+Each frame is calibrated from the frame alone with its field
+(``catamap calibrate FRAME --field F``, through the library), and the map
+compared with the true map: per frame the median and 95th percentile of the
+error at 1, 2, 3 and 5 m, the resolution there, and the verdict.  The table
+at the end crosses the verdict with the true outcome:
+
+- ``half``: the median error within half the resolution at 1, 2 and 3 m
+  (the target);
+- ``res``: within the resolution, not half;
+- ``bad``: more than the resolution off somewhere in 1 to 3 m.
+
+A ``good`` verdict on a ``bad`` frame is the failure that must not happen.
+
+Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--json OUT.json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from catamap.calibrate import evaluate, pipeline
+from catamap.calibrate.errors import StepError
+from catamap.detect.errors import NoMirrorError
+from catamap.maps.distance_map import compute_map
+from catamap.model import calibration as calib_mod
+from catamap.model.presets import random_knock
+from catamap.synth import render
+from catamap.synth.field import BUILTIN_FIELDS, load_field
+from catamap.synth.scene import load_scene
+from catamap.util.fileio import read_image
+
+INDEPENDENT = Path(__file__).resolve().parents[2] / "shared" / "data" / "independent"
+RANGES_MM = (1000.0, 2000.0, 3000.0, 5000.0)
+REF = calib_mod.reference()
+
+
+def _pose(rng: np.random.Generator, field, kind: str) -> dict:
+    """A robot pose of ``kind`` (anywhere, touch line, corner, goal) on ``field``."""
+    hx, hy = field.length_mm / 2, field.width_mm / 2
+    m = 300.0      # how far inside the line the robot's centre may stand
+    if kind == "touch line":
+        x, y = rng.uniform(-hx, hx), rng.choice([-1, 1]) * (hy - rng.uniform(m, 2 * m))
+    elif kind == "corner":
+        x, y = rng.choice([-1, 1]) * (hx - rng.uniform(m, 3 * m)), rng.choice([-1, 1]) * (hy - rng.uniform(m, 3 * m))
+    elif kind == "goal":
+        x, y = rng.choice([-1, 1]) * (hx - rng.uniform(m, 4 * m)), rng.uniform(-1000, 1000)
+    else:
+        x, y = rng.uniform(-hx, hx), rng.uniform(-hy, hy)
+    return {"x_mm": float(x), "y_mm": float(y), "heading_deg": float(rng.uniform(0, 360))}
+
+
+LOOKS = ("knocked", "poor-light", "jpeg70", "noise x2")
+POSES = ("anywhere", "touch line", "corner", "goal")
+
+
+def rendered_cases(n: int, seed: int):
+    """(name, image, true calibration, field, description) of ``n`` catamap renders."""
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        field_name = BUILTIN_FIELDS[k % len(BUILTIN_FIELDS)]
+        field = load_field(field_name)
+        look = LOOKS[(k // len(BUILTIN_FIELDS)) % len(LOOKS)]
+        kind = POSES[k % len(POSES)] if k % 3 else "anywhere"
+        true = random_knock(REF, rng)
+        pose = _pose(rng, field, kind)
+        scene = load_scene("poor-light" if look == "poor-light" else "knocked")
+        changes = {"field": field_name, "pose": pose, "seed": int(rng.integers(1, 10_000))}
+        if look == "jpeg70":
+            changes["jpeg_quality"] = 70
+        scene = scene.replace(**changes)
+        img, truth = render.render(true, scene, noise_scale=2.0 if look == "noise x2" else 1.0)
+        desc = f"{field_name}, {look}, {kind} ({pose['x_mm']:.0f}, {pose['y_mm']:.0f}, {pose['heading_deg']:.0f})"
+        yield f"render{k:02d}", img, (truth["x_mm"], truth["y_mm"], truth["status"]), field, desc
+
+
+def independent_cases():
+    """The six frames of the independent renderer, when ../shared/data is there."""
+    if not INDEPENDENT.is_dir():
+        return
+    for i in range(6):
+        png = INDEPENDENT / f"synth{i}.png"
+        if not png.exists():
+            continue
+        true = calib_mod.load(INDEPENDENT / f"synth{i}.yaml")
+        tm = compute_map(true)
+        yield f"indep{i}", read_image(png), (tm.x_mm, tm.y_mm, tm.status), load_field("msl2008"), \
+            "independent renderer, msl2008"
+
+
+def outcome(rows: list) -> str:
+    """``half``, ``res`` or ``bad`` from the map error rows at 1, 2 and 3 m."""
+    near = [r for r in rows if r["r_mm"] <= 3000.0]
+    if any(not math.isfinite(r["median_mm"]) or r["median_mm"] > r["resolution_mm_per_px"] for r in near):
+        return "bad"
+    if all(r["median_mm"] <= 0.5 * r["resolution_mm_per_px"] for r in near):
+        return "half"
+    return "res"
+
+
+def run_case(name, img, truth, field, desc) -> dict:
+    t0 = time.perf_counter()
+    try:
+        res = pipeline.calibrate(img, REF, compute_map=False, field_model=field)
+    except (StepError, NoMirrorError) as exc:
+        return {"frame": name, "desc": desc, "verdict": "error", "outcome": "error", "error": str(exc),
+                "seconds": round(time.perf_counter() - t0, 2)}
+    rows = evaluate.map_error_by_distance(res.calib, *truth, radii_mm=RANGES_MM)
+    return {"frame": name, "desc": desc, "verdict": res.verdict.status, "outcome": outcome(rows),
+            "reasons": res.verdict.reasons, "seconds": round(time.perf_counter() - t0, 2),
+            "errors": [{"r_m": r["r_mm"] / 1000, "median_mm": round(r["median_mm"], 1),
+                        "p95_mm": round(r["p95_mm"], 1), "res_mm": round(r["resolution_mm_per_px"], 1)}
+                       for r in rows]}
+
+
+def _print_row(r: dict) -> None:
+    if r["verdict"] == "error":
+        print(f"{r['frame']:9s} {'error':9s} {'':5s} {r['seconds']:5.1f}s  {r['desc']}: {r['error']}")
+        return
+    errs = "  ".join(f"{e['median_mm']:6.1f}/{e['p95_mm']:6.1f} ({e['res_mm']:4.1f})" for e in r["errors"])
+    print(f"{r['frame']:9s} {r['verdict']:9s} {r['outcome']:5s} {r['seconds']:5.1f}s  {errs}  {r['desc']}")
+    if r["verdict"] != "good":
+        print(f"{'':9s}   why: {'; '.join(r['reasons'])[:200]}")
+
+
+def _print_table(results: list) -> dict:
+    verdicts = ("good", "doubtful", "error")
+    outcomes = ("half", "res", "bad", "error")
+    table = {v: {o: 0 for o in outcomes} for v in verdicts}
+    for r in results:
+        table[r["verdict"]][r["outcome"]] += 1
+    print("\nverdict \\ true outcome  " + "  ".join(f"{o:>6s}" for o in outcomes))
+    for v in verdicts:
+        print(f"{v:22s}  " + "  ".join(f"{table[v][o]:6d}" for o in outcomes))
+    n = len(results)
+    silent = table["good"]["bad"]
+    half = sum(1 for r in results if r["outcome"] == "half")
+    print(f"\n{n} frames: {half} within half the resolution at 1-3 m; {silent} exit 0 with a map more than "
+          f"the resolution off ({100 * silent / max(n, 1):.1f} %)")
+    return table
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=34, help="catamap renders (the 6 independent frames come on top)")
+    ap.add_argument("--seed", type=int, default=13)
+    ap.add_argument("--json", help="also write the results as JSON")
+    args = ap.parse_args(argv)
+    print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m")
+    results = []
+    for case in list(independent_cases()) + list(rendered_cases(args.frames, args.seed)):
+        r = run_case(*case)
+        _print_row(r)
+        sys.stdout.flush()
+        results.append(r)
+    table = _print_table(results)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"results": results, "table": table}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

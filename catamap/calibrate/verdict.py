@@ -1,0 +1,246 @@
+"""The verdict on a calibration: is the evidence the tool has enough to trust it?
+
+A field-line fit always returns numbers; this module says whether they can
+be believed, from what the fit itself shows (no truth needed):
+
+- the residuals: the median distance of the line pixels to the field's
+  lines, in image pixels, and the share of them that lies within 1 px of a
+  line (the share the model *explains*; a wrong field or a wrong pose leaves
+  most of them far from every line even when the median is small);
+- the parameters: how far the fit moved each one from its start, in units
+  of its prior spread (half MODEL.md's knock range); a fit that needs a
+  knock of several ranges to explain the lines has explained something
+  else (a wrong field scale is absorbed by the mirror height);
+- the recall: the share of the field's lines in view that the image shows
+  at the fitted pose (a model with lines where the carpet has none);
+- the coverage: the azimuth sectors and the range the explained pixels
+  reach; the map beyond the last explained range is an extrapolation;
+- the robot frame: where the sensor spin came from (the body's front, the
+  user, the motion, or the convention of the image's top), and its
+  uncertainty turned into a map error at 1 m, against the resolution there.
+
+The thresholds are set from the meaning of the quantities (one pixel, the
+prior's spread, the resolution), not from any frame; their measured
+separation of good from bad fits is in ``bench/selfcal_stress.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from catamap.calibrate.field_fit import FitResult
+from catamap.detect.lines import LinePixels
+from catamap.model import project
+from catamap.model.geometry import CalibrationLike
+from catamap.synth.field import Field, robot_from_field
+
+# the limits, in their own units
+MAX_MEDIAN_PX = 1.0            # the line pixels' median distance to the lines
+MIN_EXPLAINED = 0.5            # share of the line pixels within EXPLAINED_PX of a line
+EXPLAINED_PX = 1.0
+MAX_PRIOR_SIGMAS = 4.0         # a parameter's move from its start, in prior spreads
+MIN_SECTORS = 8                # of 12 azimuth sectors of 30 degrees with explained pixels
+MIN_SECTOR_POINTS = 5
+MIN_RANGE_MM = 2000.0          # the explained pixels must reach at least this far
+MIN_RECALL = 0.7               # share of the field's lines in view (0.5 to 5 m) that were seen
+RECALL_PX = 2.0                # "seen": a line pixel within this distance of the line's image
+
+
+@dataclass
+class Verdict:
+    """The verdict: ``ok`` (the evidence supports the calibration) or not,
+    the reasons when not, notes that do not make it doubtful, and the
+    evidence itself (numbers, JSON-ready)."""
+
+    ok: bool
+    reasons: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    evidence: dict = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """``"good"`` or ``"doubtful"``."""
+        return "good" if self.ok else "doubtful"
+
+    def summary(self) -> str:
+        """One line: the status and, when doubtful, why."""
+        if self.ok:
+            return "verdict: good (" + _evidence_line(self.evidence) + ")"
+        return "verdict: doubtful: " + "; ".join(self.reasons)
+
+    def to_dict(self) -> dict:
+        """The verdict as a document (for the calibration file and the report)."""
+        return {"status": self.status, "reasons": list(self.reasons), "notes": list(self.notes),
+                "evidence": self.evidence}
+
+
+def _evidence_line(ev: dict) -> str:
+    parts = []
+    if "median_residual_px" in ev:
+        parts.append(f"median residual {ev['median_residual_px']:.2f} px")
+    if "explained_share" in ev:
+        parts.append(f"{100 * ev['explained_share']:.0f} % of {ev['line_pixels']} line pixels on the lines")
+    if "explained_range_mm" in ev:
+        parts.append(f"lines seen to {ev['explained_range_mm'] / 1000:.1f} m")
+    return ", ".join(parts)
+
+
+def residual_evidence(fit: FitResult) -> dict:
+    """Residual, coverage and parameter evidence of a field fit.
+
+    Returns
+    -------
+    dict
+        ``line_pixels``, ``median_residual_px``, ``p90_residual_px``,
+        ``explained_share`` (within EXPLAINED_PX), ``sectors_covered`` (of
+        12), ``explained_range_mm`` (95th percentile of the explained
+        pixels' range), ``largest_move`` ({key, prior_sigmas}) and
+        ``determined`` (the keys the data determined).
+    """
+    e = np.concatenate([np.asarray(r, float) for r in fit.residuals_px]) if fit.residuals_px else np.zeros(0)
+    rng = np.concatenate([np.asarray(r, float) for r in fit.ranges_mm]) if fit.ranges_mm else np.zeros(0)
+    az = np.concatenate([np.asarray(a, float) for a in fit.azimuth_rad]) if fit.azimuth_rad else np.zeros(0)
+    e = np.where(np.isfinite(e), e, np.inf)
+    near = e < EXPLAINED_PX
+    ok_az = near & np.isfinite(az)
+    sector = np.floor((az[ok_az] % (2 * math.pi)) / (math.pi / 6)).astype(int) % 12
+    counts = np.bincount(sector, minlength=12)
+    moves = [(p["key"], (p["value"] - p["start"]) / p["prior_sigma"]) for p in fit.params if p["prior_sigma"] > 0]
+    worst = max(moves, key=lambda kv: abs(kv[1])) if moves else ("", 0.0)
+    finite = e[np.isfinite(e)]
+    return {
+        "line_pixels": int(e.size),
+        "median_residual_px": round(float(np.median(e)), 4) if e.size else math.inf,
+        "p90_residual_px": round(float(np.percentile(finite, 90)), 4) if finite.size else math.inf,
+        "explained_share": round(float(near.mean()), 4) if e.size else 0.0,
+        "sectors_covered": int((counts >= MIN_SECTOR_POINTS).sum()),
+        "explained_range_mm": round(float(np.percentile(rng[near & np.isfinite(rng)], 95)), 1)
+        if (near & np.isfinite(rng)).any() else 0.0,
+        "largest_move": {"key": worst[0], "prior_sigmas": round(float(worst[1]), 3)},
+        "determined": [p["key"] for p in fit.params if p["determined"]],
+    }
+
+
+def line_recall(calib: CalibrationLike, pose: tuple, field: Field, lines: LinePixels, mask: np.ndarray,
+                range_mm: tuple = (500.0, 5000.0), step_mm: float = 50.0) -> dict:
+    """How much of the field's lines in view the image shows at the fitted pose.
+
+    The field's line centres every ``step_mm``, within ``range_mm`` of the
+    robot, are projected into the image (catamap.model.project); of those
+    that land in the mask, the share with a detected line pixel within
+    RECALL_PX.  The converse of the explained share: a field model with
+    lines that are not on the carpet (a wrong size, a wrong pose) predicts
+    lines where the image has none.
+
+    Returns
+    -------
+    dict
+        ``recall`` (0..1, None with no line in view) and ``predicted`` (how
+        many line points were in view).
+    """
+    P = field.sample_centre_points(step_mm)
+    x, y = robot_from_field(pose, P[:, 0], P[:, 1])
+    r = np.hypot(x, y)
+    sel = (r > range_mm[0]) & (r < range_mm[1])
+    u, v, st = project.pixel_from_ground(calib, x[sel], y[sel])
+    m = np.asarray(mask) > 0
+    ok = (st == 0) & np.isfinite(u) & np.isfinite(v)
+    ui = np.clip(np.rint(np.where(ok, u, 0)).astype(int), 0, m.shape[1] - 1)
+    vi = np.clip(np.rint(np.where(ok, v, 0)).astype(int), 0, m.shape[0] - 1)
+    ok &= m[vi, ui]
+    if not ok.any() or len(lines) == 0:
+        return {"recall": None, "predicted": int(ok.sum())}
+    d, _ = cKDTree(np.c_[lines.u_px, lines.v_px]).query(np.c_[u[ok], v[ok]])
+    return {"recall": round(float(np.mean(d < RECALL_PX)), 4), "predicted": int(ok.sum())}
+
+
+def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float | None) -> dict:
+    """Where the sensor spin came from and what its uncertainty does to the
+    map: ``source`` (``"front"``, ``"user"``, ``"heading"``, ``"motion"``,
+    ``"image-top"``), ``sigma_deg`` and ``error_at_1m_mm`` = 1000 mm x
+    sigma (rad), beside the resolution at 1 m."""
+    out = {"source": source, "sigma_deg": None if sigma_deg is None else round(float(sigma_deg), 4)}
+    if sigma_deg is not None:
+        out["error_at_1m_mm"] = round(1000.0 * math.radians(float(sigma_deg)), 2)
+    if resolution_1m_mm is not None:
+        out["resolution_1m_mm"] = round(float(resolution_1m_mm), 2)
+    return out
+
+
+def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | None = None,
+          field_choice: dict | None = None, recall: dict | None = None) -> Verdict:
+    """The verdict on a calibration from its field fit's evidence.
+
+    Parameters
+    ----------
+    fit : the field fit (None when no field was given: the calibration rests
+        on the features alone, which is recorded as a note)
+    spin : :func:`spin_evidence` of the sensor spin, optional
+    field_name : the field model fitted, for the messages
+    field_choice : ``--field auto``'s record (fields tried, best, runner-up)
+    recall : :func:`line_recall` at the fitted pose, optional
+
+    Returns
+    -------
+    Verdict
+    """
+    v = Verdict(ok=True)
+    if fit is None:
+        v.notes.append("no field given: the mirror height, the ground tilt and the optics are the base's")
+    else:
+        ev = residual_evidence(fit)
+        v.evidence.update(ev)
+        _judge_residuals(v, ev, field_name or "the field")
+    if recall is not None:
+        v.evidence["line_recall"] = recall
+        if recall["recall"] is not None and recall["recall"] < MIN_RECALL:
+            v.reasons.append(f"only {100 * recall['recall']:.0f} % of {field_name or 'the field'}'s lines in view "
+                             "were found in the image: the model has lines where the carpet has none (wrong "
+                             "field, or a wrong pose)")
+    if spin is not None:
+        v.evidence["spin"] = spin
+        _judge_spin(v, spin)
+    if field_choice is not None:
+        v.evidence["field_choice"] = field_choice
+        if field_choice.get("ambiguous"):
+            v.notes.append(f"field {field_choice['best']} chosen over {field_choice['runner_up']} by a small "
+                           f"margin ({field_choice['margin']:.3f})")
+    v.ok = not v.reasons
+    return v
+
+
+def _judge_residuals(v: Verdict, ev: dict, field_name: str) -> None:
+    if ev["line_pixels"] == 0:
+        v.reasons.append("no line pixels were fitted")
+        return
+    if ev["explained_share"] < MIN_EXPLAINED:
+        v.reasons.append(f"only {100 * ev['explained_share']:.0f} % of the line pixels lie within "
+                         f"{EXPLAINED_PX:g} px of {field_name}'s lines: the field model does not fit them "
+                         "(wrong field, or a wrong pose)")
+    if ev["median_residual_px"] > MAX_MEDIAN_PX:
+        v.reasons.append(f"the line pixels' median distance to the lines is {ev['median_residual_px']:.2f} px "
+                         f"(more than {MAX_MEDIAN_PX:g} px)")
+    move = ev["largest_move"]
+    if abs(move["prior_sigmas"]) > MAX_PRIOR_SIGMAS:
+        v.reasons.append(f"the fit moved {move['key']} by {move['prior_sigmas']:+.1f} times its prior spread "
+                         "to explain the lines (wrong field scale, or a wrong start)")
+    if ev["sectors_covered"] < MIN_SECTORS:
+        v.reasons.append(f"lines explained in only {ev['sectors_covered']} of 12 directions around the robot")
+    if ev["explained_range_mm"] < MIN_RANGE_MM:
+        v.reasons.append(f"the explained lines reach only {ev['explained_range_mm'] / 1000:.1f} m: the map "
+                         "beyond is an extrapolation")
+
+
+def _judge_spin(v: Verdict, spin: dict) -> None:
+    if spin["source"] == "image-top":
+        v.notes.append("no front found on the robot's body: the robot frame's front is the top of the image "
+                       "(give --front-deg, --heading-deg or --front-from-motion to set it)")
+        return
+    err, res = spin.get("error_at_1m_mm"), spin.get("resolution_1m_mm")
+    if err is not None and res is not None and err > res:
+        v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
+                         f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm)")

@@ -1,0 +1,144 @@
+"""The verdict on a calibration, the spin from the user's heading or the
+motion, and the field choice: on built fit results, and end to end on a
+rendered frame (a wrong field must be warned about and exit 3)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from catamap.calibrate import field_choice, pipeline, spin, verdict
+from catamap.calibrate.field_fit import FitResult
+from catamap.cli import main
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.model.presets import knocked_preset
+from catamap.synth import render
+from catamap.synth.field import load_field
+from catamap.synth.scene import load_scene
+from catamap.util.fileio import write_png
+
+
+def _fit(e_px, az=None, rng_mm=None, moves=None) -> FitResult:
+    n = len(e_px)
+    az = np.linspace(-math.pi, math.pi, n, endpoint=False) if az is None else az
+    rng_mm = np.linspace(500, 6000, n) if rng_mm is None else rng_mm
+    params = [{"key": k, "start": 0.0, "value": m * s, "sigma": 0.1 * s, "prior_sigma": s, "determined": True}
+              for k, m, s in (moves or [("ground.mirror_height_mm", 0.5, 40.0)])]
+    e = np.asarray(e_px, float)
+    return FitResult(calib=None, poses=[(0.0, 0.0, 0.0)], params=params, held=[], cost_px={}, residuals_mm=[10 * e],
+                     residuals_px=[e], ranges_mm=[np.asarray(rng_mm)], azimuth_rad=[np.asarray(az)],
+                     timings_ms={}, ambiguous_poses=[[]], n_points=[n])
+
+
+def test_a_fit_that_explains_its_lines_is_good():
+    v = verdict.judge(_fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200))), field_name="msl2023")
+    assert v.ok, v.reasons
+    assert v.evidence["explained_share"] > 0.9
+    assert v.evidence["sectors_covered"] == 12
+    assert v.summary().startswith("verdict: good")
+
+
+def test_most_pixels_off_the_lines_is_a_wrong_field():
+    e = np.r_[np.zeros(300), np.full(900, 7.0)]    # a quarter on the lines: a small median is not enough
+    np.random.default_rng(1).shuffle(e)
+    v = verdict.judge(_fit(e), field_name="lab6x4")
+    assert not v.ok
+    assert any("lab6x4" in r and "field" in r for r in v.reasons)
+
+
+def test_a_parameter_pushed_far_beyond_its_prior_is_doubtful():
+    v = verdict.judge(_fit(np.zeros(1000), moves=[("ground.mirror_height_mm", -11.6, 40.0)]))
+    assert not v.ok
+    assert any("ground.mirror_height_mm" in r for r in v.reasons)
+
+
+def test_lines_seen_on_one_side_only_or_only_near_are_doubtful():
+    n = 1000
+    one_side = verdict.judge(_fit(np.zeros(n), az=np.linspace(0, 1.0, n)))
+    assert any("directions" in r for r in one_side.reasons)
+    near_only = verdict.judge(_fit(np.zeros(n), rng_mm=np.linspace(300, 1500, n)))
+    assert any("extrapolation" in r for r in near_only.reasons)
+
+
+def test_an_uncertain_spin_is_doubtful_and_no_front_is_a_note():
+    ev = verdict.spin_evidence("front", 2.0, 12.0)       # 35 mm at 1 m against 12 mm/px
+    v = verdict.judge(_fit(np.zeros(1000)), spin=ev)
+    assert not v.ok and any("spin" in r for r in v.reasons)
+    v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("image-top", None, 12.0))
+    assert v.ok and any("top of the image" in n for n in v.notes)
+
+
+def test_turning_the_robot_frame_turns_the_mapped_ground():
+    c = knocked_preset()
+    delta = math.radians(3.0)
+    turned = spin.turn_robot_frame(c, delta)
+    W, H = c.image_size
+    ang = np.linspace(0, 2 * math.pi, 16, endpoint=False)
+    u, v = W / 2 + 150 * np.cos(ang), H / 2 + 150 * np.sin(ang)
+    x0, y0, s0 = trace.ground_from_pixel(c, u, v)
+    x1, y1, s1 = trace.ground_from_pixel(turned, u, v)
+    ok = (s0 == 0) & (s1 == 0)
+    d = np.angle(np.exp(1j * (np.arctan2(y1, x1) - np.arctan2(y0, x0))))[ok]
+    # about the robot's z axis: the optical axis is off it by the centre offset
+    assert np.degrees(np.median(d)) == pytest.approx(3.0, abs=0.1)
+
+
+def test_heading_and_motion_give_the_turn_or_say_why_not():
+    c = knocked_preset()
+    out, turn = spin.spin_from_heading(c, math.radians(182.0), 0.0)   # the field's symmetry: 2 deg
+    assert turn == pytest.approx(2.0)
+    assert out.camera.ccd_rotation_deg[0] != c.camera.ccd_rotation_deg[0]
+    with pytest.raises(spin.SpinError, match="heading"):
+        spin.spin_from_heading(c, math.radians(60.0), 0.0)
+    h, sig = spin.heading_from_motion((0.0, 0.0, 0.1), (800.0, 800.0, 0.11), (3.0, 3.0), (3.0, 3.0))
+    assert h == pytest.approx(math.pi / 4) and 0 < sig < 0.5
+    with pytest.raises(spin.SpinError, match="moved only"):
+        spin.heading_from_motion((0.0, 0.0, 0.0), (100.0, 0.0, 0.0))
+    with pytest.raises(spin.SpinError, match="turned"):
+        spin.heading_from_motion((0.0, 0.0, 0.0), (1000.0, 0.0, 0.3))
+
+
+@pytest.fixture(scope="module")
+def msl2023_frame(tmp_path_factory):
+    scene = load_scene("knocked")
+    true = knocked_preset()
+    img, truth = render.render(true, scene)
+    path = tmp_path_factory.mktemp("frame") / "knocked.png"
+    write_png(path, img)
+    return path, img, truth, true, scene
+
+
+def test_a_wrong_field_is_warned_about_and_exits_3(tmp_path, capsys, msl2023_frame):
+    path = msl2023_frame[0]
+    out = tmp_path / "c.yaml"
+    rc = main(["calibrate", str(path), "--field", "lab6x4", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "doubtful" in err and "lab6x4" in err
+    # the calibration is written anyway, for inspection, with the verdict
+    doc = calib_mod.load(out)
+    assert doc.extra["verdict"]["status"] == "doubtful"
+
+
+def test_the_right_field_is_good_and_the_heading_gives_the_spin(msl2023_frame):
+    _, img, truth, true, scene = msl2023_frame
+    heading = scene.pose["heading_deg"]
+    res = pipeline.calibrate(img, calib_mod.reference(), compute_map=False, options=pipeline.Options(
+        fields=(load_field(scene.field),), heading_deg=heading))
+    assert res.verdict.ok, res.verdict.reasons
+    assert res.verdict.evidence["spin"]["source"] == "heading"
+    assert res.calib.camera.ccd_rotation_deg[0] == pytest.approx(true.camera.ccd_rotation_deg[0], abs=0.3)
+
+
+def test_field_choice_keeps_the_lowest_robust_residual():
+    fields = [load_field("msl2023"), load_field("lab6x4")]
+
+    def fit_one(f):
+        e = np.zeros(500) if f.name == "msl2023" else np.full(500, 3.0)
+        return f.name, _fit(e)
+
+    best, out, record = field_choice.choose_field(fields, fit_one)
+    assert best.name == "msl2023" and out == "msl2023"
+    assert record["runner_up"] == "lab6x4" and record["margin"] == pytest.approx(0.9, abs=1e-3)
+    assert not record["ambiguous"]
