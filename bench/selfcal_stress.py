@@ -88,9 +88,16 @@ def rendered_cases(n: int, seed: int):
         if look == "jpeg70":
             changes["jpeg_quality"] = 70
         scene = scene.replace(**changes)
-        img, truth = render.render(true, scene, noise_scale=2.0 if look == "noise x2" else 1.0)
         desc = f"{field_name}, {look}, {kind} ({pose['x_mm']:.0f}, {pose['y_mm']:.0f}, {pose['heading_deg']:.0f})"
-        yield f"render{k:02d}", img, (truth["x_mm"], truth["y_mm"], truth["status"]), field, desc
+        yield f"render{k:02d}", _renderer(true, scene, 2.0 if look == "noise x2" else 1.0), field, desc
+
+
+def _renderer(true, scene, noise_scale):
+    """The frame and its true map, rendered when asked for."""
+    def make():
+        img, truth = render.render(true, scene, noise_scale=noise_scale)
+        return img, (truth["x_mm"], truth["y_mm"], truth["status"])
+    return make
 
 
 def independent_cases():
@@ -101,10 +108,15 @@ def independent_cases():
         png = INDEPENDENT / f"synth{i}.png"
         if not png.exists():
             continue
-        true = calib_mod.load(INDEPENDENT / f"synth{i}.yaml")
-        tm = compute_map(true)
-        yield f"indep{i}", read_image(png), (tm.x_mm, tm.y_mm, tm.status), load_field("msl2008"), \
+        yield f"indep{i}", _reader(png, INDEPENDENT / f"synth{i}.yaml"), load_field("msl2008"), \
             "independent renderer, msl2008"
+
+
+def _reader(png, yaml_path):
+    def make():
+        tm = compute_map(calib_mod.load(yaml_path))
+        return read_image(png), (tm.x_mm, tm.y_mm, tm.status)
+    return make
 
 
 def outcome(rows: list) -> str:
@@ -117,7 +129,8 @@ def outcome(rows: list) -> str:
     return "res"
 
 
-def run_case(name, img, truth, field, desc) -> dict:
+def run_case(name, make, field, desc) -> dict:
+    img, truth = make()
     t0 = time.perf_counter()
     try:
         res = pipeline.calibrate(img, REF, compute_map=False, field_model=field)
@@ -164,10 +177,14 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=34, help="catamap renders (the 6 independent frames come on top)")
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--json", help="also write the results as JSON")
+    ap.add_argument("--only", help="comma-separated frame names to run (the others are skipped)")
     args = ap.parse_args(argv)
     print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m")
     results = []
+    only = set(args.only.split(",")) if args.only else None
     for case in list(independent_cases()) + list(rendered_cases(args.frames, args.seed)):
+        if only is not None and case[0] not in only:
+            continue
         r = run_case(*case)
         _print_row(r)
         sys.stdout.flush()

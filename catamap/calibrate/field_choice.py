@@ -18,6 +18,7 @@ import numpy as np
 
 from catamap.calibrate.field_fit import FitResult
 from catamap.calibrate.pose_search import search_pose
+from catamap.calibrate.verdict import robust_residual
 from catamap.detect.lines import LinePixels
 from catamap.model.calibration import Calibration
 from catamap.synth.field import BUILTIN_FIELDS, Field, load_field
@@ -29,13 +30,6 @@ FITTED = 2                 # the screen's best this many fields are fitted
 def builtin_fields() -> list[Field]:
     """Every built-in field model (catamap.synth.field.BUILTIN_FIELDS)."""
     return [load_field(name) for name in BUILTIN_FIELDS]
-
-
-def robust_residual(fit: FitResult) -> float:
-    """Mean bounded cost e^2 / (1 + e^2) of the fit's line pixels (e in px)."""
-    e = np.concatenate([np.asarray(r, float) for r in fit.residuals_px])
-    e = np.where(np.isfinite(e), e, 1e6)
-    return float(np.mean(e * e / (1.0 + e * e))) if e.size else 1.0
 
 
 def screen_fields(calib: Calibration, lines: LinePixels, fields: Sequence[Field]) -> list[tuple[float, Field]]:

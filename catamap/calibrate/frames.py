@@ -10,10 +10,16 @@ import numpy as np
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
 from catamap.calibrate.pose_search import search_pose
+from catamap.calibrate.verdict import MAX_PRIOR_SIGMAS, line_recall, robust_residual
 from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
 from catamap.maps.distance_map import compute_map
-from catamap.model.calibration import Calibration
+from catamap.model.calibration import Calibration, CalibrationError
 from catamap.synth.field import Field
+
+# a start is kept at once when its fit leaves the median pixel this close to
+# its line, shows this share of the lines in view, and needs no impossible knock
+CONVERGED_MEDIAN_PX = 0.6
+CONVERGED_RECALL = 0.85
 
 
 def _on_the_ground(lines: LinePixels, calib: Calibration) -> tuple[LinePixels, np.ndarray]:
@@ -81,13 +87,15 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
 def calibrate_from_frames(base: Calibration, images: list, masks: list, field: Field, rims: list | None = None,
                           lenses: list | None = None, progress: Callable[[str, float], None] | None = None,
                           params: tuple = FIT_PARAMS,
-                          pose_hints: list | None = None, candidates_to_try: int = 3) -> tuple[FitResult, list]:
+                          pose_hints: list | None = None, candidates_to_try: int = 5) -> tuple[FitResult, list]:
     """Everything after the features: line pixels, pose search, the fit.
 
     Several frames (different poses) are fitted jointly; the first frame's
-    best ``candidates_to_try`` poses are tried and the fit with the lowest
-    median residual kept.  ``rims``, ``lenses``, ``pose_hints``: per frame,
-    as :func:`prepare_frame` takes them.  Returns (FitResult, per-frame
+    best ``candidates_to_try`` poses are tried, until one converges (its
+    median residual below CONVERGED_MEDIAN_PX, its line recall at least
+    CONVERGED_RECALL, no impossible knock), and the fit with the lowest :func:`candidate_score`
+    kept.  ``rims``, ``lenses``, ``pose_hints``: per frame, as
+    :func:`prepare_frame` takes them.  Returns (FitResult, per-frame
     LinePixels)."""
     frames, all_lines = [], []
     n = len(images)
@@ -101,14 +109,37 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
         all_lines.append(ln)
     best = None
     # try the best few pose candidates of the first frame (the others keep
-    # their best): the basin of the joint fit is the pose's
+    # their best): the basin of the joint fit is the pose's; a fit that had
+    # to push a parameter far beyond its prior sits in a wrong basin
     tried = frames[0].candidates[:candidates_to_try] if frames[0].candidates else [(frames[0].pose0, 0)]
+    failure = None
     for cand, _ in tried:
         frames[0].pose0 = np.array(cand)
-        res = fit_field(base, frames, field, params=params, progress=progress)
-        if best is None or res.cost_px["median_px"] < best.cost_px["median_px"]:
-            best = res
-        if res.cost_px["median_px"] < 0.6:
+        try:
+            res = fit_field(base, frames, field, params=params, progress=progress)
+        except CalibrationError as exc:     # this start's fit left the valid range: try the next
+            failure = exc
+            continue
+        recall = line_recall(res.calib, res.poses[0], field, all_lines[0], masks[0])["recall"]
+        score = candidate_score(res, recall)
+        if best is None or score < best[0]:
+            best = (score, res)
+        if res.cost_px["median_px"] < CONVERGED_MEDIAN_PX and (recall or 0.0) >= CONVERGED_RECALL and score < 1.0:
             break
-    return best, all_lines
+    if best is None:
+        raise StepError("field-line fit", f"diverged from every start: {failure.key} "
+                        f"{str(failure).split(': ', 2)[-1]}; is {field.name} the field in view?")
+    return best[1], all_lines
 
+
+def candidate_score(res: FitResult, recall: float | None = None) -> float:
+    """How well a fit from one start explains the image, lower is better:
+    the mean bounded cost e^2 / (1 + e^2) of the line pixels (e in px), plus
+    the share of the field's lines in view that the image does not show
+    (1 - ``recall``, verdict.line_recall), plus 1 when a parameter moved
+    more than MAX_PRIOR_SIGMAS prior spreads (such a fit has explained the
+    lines with an impossible knock)."""
+    robust = robust_residual(res)
+    moves = [abs(p["value"] - p["start"]) / p["prior_sigma"] for p in res.params if p["prior_sigma"] > 0]
+    missing = 1.0 - recall if recall is not None else 0.5
+    return robust + missing + (1.0 if moves and max(moves) > MAX_PRIOR_SIGMAS else 0.0)

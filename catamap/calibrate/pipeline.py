@@ -36,7 +36,7 @@ from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
 from catamap.maps.distance_map import DistanceMap
 from catamap.maps.distance_map import compute_map as compute_distance_map
-from catamap.model.calibration import Calibration, CalibrationError
+from catamap.model.calibration import Calibration
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
 
@@ -135,13 +135,8 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     """
     images, masks, rims, lenses = _frames_of(image, calib, features, extra_images)
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
-    try:
-        res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
-                                           params=fit_params(hold_lens), progress=progress, pose_hints=hints)
-    except CalibrationError as exc:
-        # the fit left the valid range: the data, not the base file, is the cause
-        raise StepError("field-line fit", f"diverged: {exc.key} {str(exc).split(': ', 2)[-1]}; "
-                        f"is {field.name} the field in view?") from None
+    res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
+                                       params=fit_params(hold_lens), progress=progress, pose_hints=hints)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, spin=spin_from_body)
     out = _with_fit_record(out, res, field)
     recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
@@ -219,7 +214,8 @@ def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[
         if opts.motion_image is not None:
             k = len(fit.poses) - 1     # the motion frame is the last one fitted
             sig = fit.pose_sigma or [None] * len(fit.poses)
-            travel, sigma = heading_from_motion(fit.poses[0], fit.poses[k], sig[0], sig[k])
+            travel, sigma = heading_from_motion(fit.poses[0], fit.poses[k], sig[0], sig[k],
+                                                symmetric=bool(fit.ambiguous_poses and fit.ambiguous_poses[0]))
             calib, _ = spin_from_heading(calib, fit.poses[0][2], travel, period_rad=2 * math.pi)
             return calib, sigma
     except SpinError as exc:

@@ -3,8 +3,9 @@
 The heading modulo 90 degrees comes from the mapped lines' directions (field
 lines are axis-parallel, :func:`heading_modulo_90`); then every position on
 a grid over the field and four headings is scored with a precomputed
-distance table and a bounded cost (400 mm, 2.5 degree steps: the pose-only
-fit that follows closes such gaps, :func:`search_pose`); poses the field's
+distance table and a bounded cost (400 mm, 2.5 degree steps), and the best
+cells are refined on finer local grids before the candidates are picked
+(:func:`search_pose`); poses the field's
 symmetry makes equivalent are reported by :func:`symmetric_poses`.
 """
 
@@ -20,6 +21,10 @@ from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.synth.field import DistanceTable, Field
 from catamap.util.jit import pjit
+
+C_MM = 150.0      # the bounded cost's width
+REFINED = 60      # the grid's best distinct cells refined before the candidates are picked
+SCANNED = 5000    # at most this many of the best cells are looked at to find them
 
 
 def field_table(field: Field, cell_mm: float) -> DistanceTable:
@@ -116,19 +121,51 @@ def search_pose(calib: Calibration, lines: LinePixels, field: Field, *, step_mm:
     Xs = np.arange(-hx, hx + 1e-9, step_mm)
     Ys = np.arange(-hy, hy + 1e-9, step_mm)
     out = np.empty(Xs.size * Ys.size * hs.size)
-    _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, 150.0 ** 2, out)
+    _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, C_MM ** 2, out)
     order = np.argsort(out)
-    cands = []
-    for k in order:
+    grid = []
+    for k in order[:SCANNED]:
         ih = k % hs.size
         ij = k // hs.size
         p = (Xs[ij // Ys.size], Ys[ij % Ys.size], hs[ih])
+        # one cell per basin: a line seen alone scores alike all along it
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 1.5 * step_mm or
+               abs(math.remainder(p[2] - q[2], 2 * math.pi)) > math.radians(10) for q in grid):
+            grid.append(p)
+        if len(grid) >= REFINED:
+            break
+    # the grid is coarser than the cost's width: the true pose's cell can
+    # score worse than a wrong one's, so the best cells are refined first
+    refined = sorted((_refine_locally(x, y, w, table, p, step_mm) for p in grid), key=lambda pc: pc[1])
+    cands, seen = [], []
+    for p, cost in refined:
+        # distinct from every candidate so far and from its symmetric twin
         if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 500 or
-               abs(math.remainder(p[2] - q[2], 2 * math.pi)) > math.radians(10) for q, _ in cands):
-            cands.append((p, float(out[k]) / x.size))
+               abs(math.remainder(p[2] - q[2], 2 * math.pi)) > math.radians(10) for q in seen):
+            cands.append((p, cost / x.size))
+            seen += [p] + symmetric_poses(p, field)
         if len(cands) >= top:
             break
     return cands
+
+
+def _refine_locally(x, y, w, table, pose, step_mm: float, rounds: int = 3) -> tuple[tuple, float]:
+    """A pose refined on local 5 x 5 x 5 grids about ``pose``, each round at
+    half the last one's steps (from half the search's step and 1.25
+    degrees); returns (pose, score)."""
+    best, cost = tuple(pose), math.inf
+    dx, dh = 0.5 * step_mm, math.radians(1.25)
+    offs = np.arange(-2, 3, dtype=float)
+    out = np.empty(125)
+    for _ in range(rounds):
+        Xs, Ys, hs = best[0] + dx * offs, best[1] + dx * offs, best[2] + dh * offs
+        _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, C_MM ** 2, out)
+        k = int(np.argmin(out))
+        if out[k] < cost:
+            cost = float(out[k])
+            best = (float(Xs[(k // 5) // 5]), float(Ys[(k // 5) % 5]), float(hs[k % 5]))
+        dx, dh = 0.5 * dx, 0.5 * dh
+    return best, cost
 
 
 def symmetric_poses(pose: tuple, field: Field, tol_mm: float = 1.0) -> list[tuple]:
@@ -138,7 +175,9 @@ def symmetric_poses(pose: tuple, field: Field, tol_mm: float = 1.0) -> list[tupl
     heading_rad)."""
     X, Y, h = pose
     rot = (-X, -Y, math.remainder(h + math.pi, 2 * math.pi))
-    pts = field.sample_centre_points(200.0)
-    d = field.distance_to_lines(-pts[:, 0], -pts[:, 1])
-    return [rot] if np.all(d < tol_mm) else []
+    cache = field.__dict__.setdefault("_symmetric", {})
+    if tol_mm not in cache:
+        pts = field.sample_centre_points(200.0)
+        cache[tol_mm] = bool(np.all(field.distance_to_lines(-pts[:, 0], -pts[:, 1]) < tol_mm))
+    return [rot] if cache[tol_mm] else []
 

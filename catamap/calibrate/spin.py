@@ -82,13 +82,17 @@ def spin_from_heading(calib: Calibration, fitted_heading_rad: float, true_headin
 
 
 def heading_from_motion(pose1: tuple, pose2: tuple, sigma1: tuple | None = None,
-                        sigma2: tuple | None = None) -> tuple[float, float]:
+                        sigma2: tuple | None = None, symmetric: bool = True) -> tuple[float, float]:
     """The direction of travel (rad, field frame) from pose 1 to pose 2
     (x_mm, y_mm, heading_rad each) of a robot that drove straight forward,
     and its uncertainty (deg) from the poses' position sigmas (mm).
 
-    Raises SpinError when the robot moved less than MIN_TRAVEL_MM or turned
-    more than MAX_TURN_DEG."""
+    Each frame's pose is fitted up to the field's symmetry: with
+    ``symmetric``, pose 2 is replaced by its half-turn twin when that one
+    faces the way pose 1 does.  Raises SpinError when the robot moved less
+    than MIN_TRAVEL_MM or turned more than MAX_TURN_DEG."""
+    if symmetric and abs(wrap_rad(pose2[2] - pose1[2])) > math.pi / 2:
+        pose2 = (-pose2[0], -pose2[1], wrap_rad(pose2[2] + math.pi))
     dx, dy = pose2[0] - pose1[0], pose2[1] - pose1[1]
     dist = math.hypot(dx, dy)
     if not dist >= MIN_TRAVEL_MM:

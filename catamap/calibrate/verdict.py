@@ -89,6 +89,14 @@ def _evidence_line(ev: dict) -> str:
     return ", ".join(parts)
 
 
+def robust_residual(fit: FitResult) -> float:
+    """Mean bounded cost e^2 / (1 + e^2) of the fit's line pixels (e in px):
+    0 when every pixel lies on a line, 1 when none does."""
+    e = np.concatenate([np.asarray(r, float) for r in fit.residuals_px]) if fit.residuals_px else np.zeros(0)
+    e = np.where(np.isfinite(e), e, 1e6)
+    return float(np.mean(e * e / (1.0 + e * e))) if e.size else 1.0
+
+
 def residual_evidence(fit: FitResult) -> dict:
     """Residual, coverage and parameter evidence of a field fit.
 

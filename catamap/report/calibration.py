@@ -69,6 +69,42 @@ def _map_section(rep: Report, dm) -> None:
     rep.image(preview_rgb(dm), "map preview: hue by ground azimuth, rings every 0.5 m")
 
 
+def _verdict_rows(ev: dict) -> list:
+    """Rows [evidence, value] of a verdict's evidence."""
+    rows = []
+    if "median_residual_px" in ev:
+        rows += [["line pixels fitted", ev["line_pixels"]],
+                 ["median distance to the lines", f"{ev['median_residual_px']:.2f} px"],
+                 ["90th percentile", f"{ev['p90_residual_px']:.2f} px"],
+                 ["explained (within 1 px of a line)", f"{100 * ev['explained_share']:.0f} %"],
+                 ["directions covered (of 12)", ev["sectors_covered"]],
+                 ["explained lines reach", f"{ev['explained_range_mm'] / 1000:.1f} m"],
+                 ["largest parameter move", f"{ev['largest_move']['key']}: "
+                                            f"{ev['largest_move']['prior_sigmas']:+.2f} prior spreads"]]
+    rec = ev.get("line_recall")
+    if rec and rec.get("recall") is not None:
+        rows.append(["field lines in view that were seen", f"{100 * rec['recall']:.0f} % of {rec['predicted']}"])
+    spin = ev.get("spin")
+    if spin:
+        sig = "unknown" if spin.get("sigma_deg") is None else f"{spin['sigma_deg']:.2f} deg"
+        at1 = f", {spin['error_at_1m_mm']:.1f} mm at 1 m" if spin.get("error_at_1m_mm") is not None else ""
+        res = f" (resolution {spin['resolution_1m_mm']:.1f} mm)" if spin.get("resolution_1m_mm") else ""
+        rows.append(["sensor spin from", f"{spin['source']}; uncertainty {sig}{at1}{res}"])
+    choice = ev.get("field_choice")
+    if choice:
+        rows.append(["field (auto)", f"{choice['best']}; runner-up {choice['runner_up']}, margin {choice['margin']}"])
+    return rows
+
+
+def _verdict_section(rep: Report, verdict) -> None:
+    rep.section(f"Verdict: {verdict.status}")
+    for r in verdict.reasons:
+        rep.paragraph(r, "bad")
+    for n in verdict.notes:
+        rep.paragraph("Note: " + n)
+    rep.table(["evidence", "value"], _verdict_rows(verdict.evidence))
+
+
 def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, base_name: str) -> Report:
     """The HTML report of the full automatic mode.
 
@@ -93,6 +129,8 @@ def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, 
     rep.paragraph(f"Base calibration: {base_name}. Total time {result.timings_ms['total']:.0f} ms "
                   f"(features {result.timings_ms['features']:.0f}, parameters {result.timings_ms['parameters']:.0f}"
                   + (f", map {result.timings_ms['map']:.0f}" if "map" in result.timings_ms else "") + " ms).")
+    if result.verdict is not None:
+        _verdict_section(rep, result.verdict)
     rep.section("Features")
     rep.image(overlay(image, feats, result.mask),
               "green: rim circle (yellow dots: its edge points); cyan: lens; yellow: body outline; "

@@ -97,6 +97,9 @@ def test_heading_and_motion_give_the_turn_or_say_why_not():
         spin.heading_from_motion((0.0, 0.0, 0.0), (100.0, 0.0, 0.0))
     with pytest.raises(spin.SpinError, match="turned"):
         spin.heading_from_motion((0.0, 0.0, 0.0), (1000.0, 0.0, 0.3))
+    # the second pose fitted as the field's half-turn twin: the same motion
+    h2, _ = spin.heading_from_motion((0.0, 0.0, 0.1), (-800.0, -800.0, 0.1 + math.pi))
+    assert h2 == pytest.approx(math.pi / 4)
 
 
 @pytest.fixture(scope="module")
@@ -142,3 +145,19 @@ def test_field_choice_keeps_the_lowest_robust_residual():
     assert best.name == "msl2023" and out == "msl2023"
     assert record["runner_up"] == "lab6x4" and record["margin"] == pytest.approx(0.9, abs=1e-3)
     assert not record["ambiguous"]
+
+
+def test_the_front_from_motion_gives_the_spin(msl2023_frame):
+    """The robot drove 1 m straight forward: the direction between the two
+    fitted poses is its front, whatever the body shows."""
+    _, img, truth, true, scene = msl2023_frame
+    p = scene.pose
+    h = math.radians(p["heading_deg"])
+    moved = scene.replace(pose={"x_mm": p["x_mm"] + 1000 * math.cos(h), "y_mm": p["y_mm"] + 1000 * math.sin(h),
+                                "heading_deg": p["heading_deg"]})
+    img2, _ = render.render(true, moved)
+    res = pipeline.calibrate(img, calib_mod.reference(), compute_map=False, options=pipeline.Options(
+        fields=(load_field(scene.field),), motion_image=img2))
+    spin_ev = res.verdict.evidence["spin"]
+    assert spin_ev["source"] == "motion" and spin_ev["sigma_deg"] < 0.5
+    assert res.calib.camera.ccd_rotation_deg[0] == pytest.approx(true.camera.ccd_rotation_deg[0], abs=0.5)
