@@ -122,16 +122,19 @@ def ring_radii_px(image: np.ndarray, centre_px: tuple, mask: np.ndarray | None, 
 
 
 def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho_px: ArrayLike, ranges_mm: ArrayLike,
-                flip: bool = False, source: str = "<conic start>") -> calib_mod.Calibration:
+                flip: bool = False, source: str = "<conic start>",
+                base: calib_mod.Calibration | None = None) -> calib_mod.Calibration:
     """A conic set-up whose trace puts the pixels at image radii ``rho_px``
     (K,) about ``axis_px`` (the lens axis's image), along eight directions,
     at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
 
-    The rim radius and the pixel pitch stay at the reference robot's (they
-    fix the one arbitrary scale); the focal length, the conic's apex radius
-    and constant, mtf and hmf are fitted."""
+    The rim radius and the pixel pitch stay at ``base``'s (default the
+    reference robot's: they fix the one arbitrary scale); the focal length,
+    the conic's apex radius and constant, mtf and hmf are fitted."""
     W, H = size
-    doc = calib_mod.reference().to_dict()
+    doc = (base or calib_mod.reference()).to_dict()
+    for k in ("field_fit", "autocal"):
+        doc.pop(k, None)
     doc["camera"]["image_size_px"] = [W, H]
     doc["camera"]["flip_horizontal"] = flip
     su, sv = doc["camera"]["pixel_pitch_mm"]
@@ -142,7 +145,7 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
     doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
                      "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
                      "axis_offset_mm": m["axis_offset_mm"]}
-    base = calib_mod.from_dict(doc, source)
+    start = calib_mod.from_dict(doc, source)
     keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
             "ground.mirror_height_mm"]
     A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.asarray(rho_px, float))
@@ -151,7 +154,7 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
 
     def fun(x):
         try:
-            g = Geometry(base.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+            g = Geometry(start.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
             X, Y, st = trace.ground_from_pixel(g, u, v)
             rr = analysis.rim_in_image(g)["radius_px"]
         except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
@@ -159,9 +162,12 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
         e = np.where(st == 0, (np.hypot(X, Y) - want) / (0.02 * want), 50.0)
         return np.r_[e.ravel(), (rr - rim_radius_px) / 0.5]
 
-    x = least_squares(fun, np.array([base.get(k) for k in keys]), x_scale=[0.3, 5.0, 0.5, 10.0, 50.0],
+    # bounds keep the conic a mirror (a runaway start once went to k = -8650)
+    lo, hi = [0.5, 1.0, -40.0, 10.0, 50.0], [50.0, 2000.0, 5.0, 2000.0, 20000.0]
+    x0 = np.clip([start.get(k) for k in keys], lo, hi)
+    x = least_squares(fun, x0, x_scale=[0.3, 5.0, 0.5, 10.0, 50.0], bounds=(lo, hi),
                       diff_step=1e-4, max_nfev=300).x
-    return base.with_values(dict(zip(keys, x)))
+    return start.with_values(dict(zip(keys, x)))
 
 
 def start_for_unknown_mirror(size: tuple[int, int], rim: tuple, ring_px: ArrayLike, radii_mm: ArrayLike,

@@ -1,0 +1,269 @@
+"""The coarse global search that starts an unknown mirror: which radial
+mapping (pixel radius -> ground range) and which pose on the field put the
+frame's line pixels on the field's lines.
+
+A single frame cannot tell a mirror twice as large and twice as far from the
+original, nor the robot's pose: these are what the image cannot pin down, so
+they are searched, not guessed.  The mapping is the two-parameter family
+r = a tan(b rho) about the lens axis's image (rho px), with the ground
+azimuth following the image azimuth; it spans the single-viewpoint mirrors
+met in practice (hyperbolic, conic, NuBot's).  Steps:
+
+1. a grid over the shape s = b rho_rim (how fast the range grows towards the
+   rim) and the range at half the rim radius; for each model the heading
+   modulo 90 degrees comes from the mapped lines' directions and every
+   position on a grid over the field is scored by the compiled chamfer
+   score (catamap.calibrate.pose_search) with a bounded cost
+   (:func:`coarse_search`);
+2. the best few (model, pose), twins under the field's symmetry left out,
+   refined by least squares on the tabled line distance (:func:`refine`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from scipy.optimize import least_squares
+
+from catamap.calibrate.pose_search import field_table, symmetric_poses
+from catamap.detect.lines import LinePixels
+from catamap.synth.field import Field, field_from_robot
+from catamap.util.jit import pjit
+
+# the coarse grid: shape s = b * rho_rim and the range (mm) at half the rim radius
+SHAPES = np.linspace(1.0, 1.5, 5)
+HALF_RANGES_MM = np.geomspace(250.0, 3500.0, 14)
+# the bounded cost's scale: a fraction of each point's mapped range (so that
+# no model wins by shrinking the points into a blob), at least a floor (mm)
+_COARSE_FRACTION, _FLOOR_MM = 0.12, 60.0
+_STEP_MM = 500.0          # the position grid
+REFINE_FRACTIONS = (0.06, 0.03)
+_HEADING_OFFSETS = np.radians([-3.0, 0.0, 3.0])
+
+
+@dataclass
+class RadialCandidate:
+    """A radial model r = a tan(b rho (1 + e (rho / rho_rim)^2)) about (cu, cv)
+    and a pose, with its cost (mean bounded cost per pixel, 0..1).  The
+    coarse search keeps e = 0; the refinement frees it (the tan form alone
+    is some 5 % off a hyperbolic mirror's mapping)."""
+
+    cu: float
+    cv: float
+    a_mm: float
+    b_per_px: float
+    pose: tuple
+    cost: float
+    e: float = 0.0
+    rim_px: float = 1.0
+
+    def range_mm(self, rho_px: np.ndarray) -> np.ndarray:
+        """Ground range (mm) at image radii ``rho_px``."""
+        return radial_range(rho_px, self.a_mm, self.b_per_px, self.e, self.rim_px)
+
+    def ground(self, u: np.ndarray, v: np.ndarray, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Robot-frame (x, y) mm of pixels (image up = front, image right =
+        left unless ``flip``)."""
+        return radial_ground(u, v, self.cu, self.cv, self.a_mm, self.b_per_px, flip, self.e, self.rim_px)
+
+
+def radial_range(rho, a_mm, b_per_px, e=0.0, rim_px=1.0) -> np.ndarray:
+    """r = a tan(b rho (1 + e (rho / rim_px)^2)) mm, the angle clipped at 1.5 rad."""
+    rho = np.asarray(rho, float)
+    return a_mm * np.tan(np.clip(b_per_px * rho * (1.0 + e * (rho / rim_px) ** 2), 0.0, 1.5))
+
+
+def radial_ground(u, v, cu, cv, a_mm, b_per_px, flip=False, e=0.0, rim_px=1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-frame (x, y) mm of pixels (u, v) under the radial model about
+    (cu, cv) px (:func:`radial_range`); any shape."""
+    du = np.asarray(u, float) - cu
+    dv = np.asarray(v, float) - cv
+    rho = np.hypot(du, dv)
+    r = radial_range(rho, a_mm, b_per_px, e, rim_px)
+    s = np.where(rho > 0, r / np.where(rho > 0, rho, 1.0), 0.0)
+    return -dv * s, (-du if flip else du) * s
+
+
+def _heading90(ang: np.ndarray) -> float:
+    """The robot heading modulo 90 degrees (rad, [0, pi/2)) from mapped line
+    directions ``ang`` (robot frame, rad): field lines are axis-parallel."""
+    nb = 180
+    idx = (np.floor(((4 * ang) % (2 * np.pi)) / (2 * np.pi) * nb)).astype(int) % nb
+    hist = np.bincount(idx, minlength=nb).astype(float)
+    k = np.exp(-0.5 * (np.arange(-8, 9) / 2.0) ** 2)
+    hs = np.convolve(np.r_[hist[-8:], hist, hist[:8]], k, mode="same")[8:-8]
+    a4 = (int(np.argmax(hs)) + 0.5) / nb * 2 * np.pi
+    z = np.exp(4j * ang) * np.exp(-1j * a4)
+    near = np.abs(np.angle(z)) < 0.5
+    if near.sum() > 5:
+        a4 += float(np.angle(np.mean(z[near])))
+    return float((-(a4 / 4.0)) % (np.pi / 2))
+
+
+@pjit
+def _scaled_scores(x, y, c2, Xs, Ys, hs, x0, y0, cell, table, out):
+    # pose_search's chamfer score with a bounded-cost scale per point
+    ny, nx = table.shape
+    nh = hs.size
+    for k in nb.prange(Xs.size * Ys.size * nh):
+        ih = k % nh
+        ij = k // nh
+        iy = ij % Ys.size
+        ix = ij // Ys.size
+        ch, sh = math.cos(hs[ih]), math.sin(hs[ih])
+        s = 0.0
+        for i in range(x.size):
+            fx = (Xs[ix] + ch * x[i] - sh * y[i] - x0) / cell
+            fy = (Ys[iy] + sh * x[i] + ch * y[i] - y0) / cell
+            if fx < 0.0 or fy < 0.0 or fx > nx - 1.001 or fy > ny - 1.001:
+                s += 1.0
+                continue
+            i0 = int(fx)
+            j0 = int(fy)
+            tx = fx - i0
+            ty = fy - j0
+            a = table[j0, i0] + (table[j0, i0 + 1] - table[j0, i0]) * tx
+            b = table[j0 + 1, i0] + (table[j0 + 1, i0 + 1] - table[j0 + 1, i0]) * tx
+            d = a + (b - a) * ty
+            s += d * d / (c2[i] + d * d)
+        out[k] = s
+
+
+def cost_scale_mm(x: np.ndarray, y: np.ndarray, fraction: float) -> np.ndarray:
+    """(N,) the bounded cost's scale (mm) of points at robot-frame (x, y) mm."""
+    return np.maximum(fraction * np.hypot(x, y), _FLOOR_MM)
+
+
+def _score_model(u, v, tu, tv, cu, cv, a, b, flip, field, table, Xs, Ys):
+    """Best (cost, pose) of one radial model over the position grid and the
+    headings the lines' directions allow."""
+    x, y = radial_ground(u, v, cu, cv, a, b, flip)
+    x0, y0 = radial_ground(u - tu, v - tv, cu, cv, a, b, flip)
+    x1, y1 = radial_ground(u + tu, v + tv, cu, cv, a, b, flip)
+    near = np.hypot(x, y) < 4000.0
+    h90 = _heading90(np.arctan2(y1 - y0, x1 - x0)[near] if near.sum() > 10 else np.arctan2(y1 - y0, x1 - x0))
+    hs = np.array([h90 + k * np.pi / 2 + d for k in range(4) for d in _HEADING_OFFSETS])
+    out = np.empty(Xs.size * Ys.size * hs.size)
+    c2 = cost_scale_mm(x, y, _COARSE_FRACTION) ** 2
+    _scaled_scores(x, y, c2, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, out)
+    return out, hs
+
+
+def coarse_search(lines: LinePixels, centre_px: tuple, rim_radius_px: float, field: Field, flip: bool = False,
+                  n_points: int = 100, top: int = 4, seed: int = 0) -> list[RadialCandidate]:
+    """Grid search of the radial model and the pose (step 1 of the module
+    docstring).
+
+    Parameters
+    ----------
+    lines : LinePixels
+        The frame's line pixels (those within 0.85 of the rim radius of
+        ``centre_px`` are used, at most ``n_points`` of them).
+    centre_px : (u, v) px, the lens axis's image
+    rim_radius_px : the rim's image radius px (sets the grid's shapes)
+    field : the field model
+    flip : the camera delivers the image mirror-flipped
+    top : how many candidates to return
+
+    Returns
+    -------
+    list of RadialCandidate, best first: distinct models or poses, the
+    field's symmetric twin of a pose already kept left out.  Empty with
+    fewer than 20 usable pixels.
+    """
+    cu, cv = float(centre_px[0]), float(centre_px[1])
+    rho = np.hypot(lines.u_px - cu, lines.v_px - cv)
+    ok = np.nonzero((rho < 0.85 * rim_radius_px) & (rho > 0.05 * rim_radius_px))[0]
+    if ok.size < 20:
+        return []
+    rng = np.random.default_rng(seed)
+    if ok.size > n_points:
+        ok = np.sort(rng.choice(ok, n_points, replace=False))
+    u, v = lines.u_px[ok], lines.v_px[ok]
+    # half a pixel along the line either side, for its mapped direction
+    tu, tv = -0.75 * lines.normal[ok, 1], 0.75 * lines.normal[ok, 0]
+    table = field_table(field, 40.0)
+    hx, hy = 0.5 * field.length_mm, 0.5 * field.width_mm
+    Xs = np.arange(-hx, hx + 1e-9, _STEP_MM)
+    Ys = np.arange(-hy, hy + 1e-9, _STEP_MM)
+    found = []
+    for s in SHAPES:
+        b = s / rim_radius_px
+        for rh in HALF_RANGES_MM:
+            a = rh / math.tan(0.5 * s)
+            out, hs = _score_model(u, v, tu, tv, cu, cv, a, b, flip, field, table, Xs, Ys)
+            for k in np.argsort(out)[:3]:
+                ih, ij = k % hs.size, k // hs.size
+                pose = (float(Xs[ij // Ys.size]), float(Ys[ij % Ys.size]), float(hs[ih]))
+                found.append(RadialCandidate(cu, cv, a, b, pose, float(out[k]) / u.size, 0.0, rim_radius_px))
+    found.sort(key=lambda c: c.cost)
+    return distinct(found, field, top)
+
+
+def _same(p: RadialCandidate, q: RadialCandidate, field: Field) -> bool:
+    """Whether two candidates are the same model and pose (or the pose's
+    symmetric twin): within 10 % in range at the rim's half, 0.6 m and 12 degrees."""
+    rp, rq = p.range_mm(0.5 * p.rim_px), q.range_mm(0.5 * q.rim_px)
+    if abs(math.log(max(rp, 1e-3) / max(rq, 1e-3))) > 0.1:
+        return False
+    for pose in [q.pose] + symmetric_poses(q.pose, field):
+        if (math.hypot(p.pose[0] - pose[0], p.pose[1] - pose[1]) < 600.0 and
+                abs(math.remainder(p.pose[2] - pose[2], 2 * math.pi)) < math.radians(12)):
+            return True
+    return False
+
+
+def distinct(cands: list[RadialCandidate], field: Field, top: int) -> list[RadialCandidate]:
+    """The best ``top`` of ``cands`` (sorted by cost) with no two the same
+    (:func:`_same`, symmetric twins included)."""
+    out: list[RadialCandidate] = []
+    for c in cands:
+        if not any(_same(c, q, field) for q in out):
+            out.append(c)
+        if len(out) >= top:
+            break
+    return out
+
+
+def refine(cand: RadialCandidate, lines: LinePixels, rim_radius_px: float, field: Field, flip: bool = False,
+           n_points: int = 600, seed: int = 1) -> RadialCandidate:
+    """The radial model, its centre and the pose refined by least squares on
+    the line distance (the field's 25 mm table; bounded cost at 6 % then 3 % of each point's range) of up to
+    ``n_points`` pixels within 0.9 of the rim radius.  Returns a new
+    candidate whose cost is the mean bounded cost at 3 % (0..1)."""
+    rho = np.hypot(lines.u_px - cand.cu, lines.v_px - cand.cv)
+    ok = np.nonzero((rho < 0.9 * rim_radius_px) & (rho > 0.05 * rim_radius_px))[0]
+    rng = np.random.default_rng(seed)
+    if ok.size > n_points:
+        ok = np.sort(rng.choice(ok, n_points, replace=False))
+    u, v = lines.u_px[ok], lines.v_px[ok]
+    b_hi = 1.5 / (0.9 * rim_radius_px)
+    table = field_table(field, 25.0)
+
+    def unpack(z):
+        return (cand.cu + z[0], cand.cv + z[1], cand.a_mm * math.exp(z[2]), min(cand.b_per_px * math.exp(z[3]), b_hi),
+                (cand.pose[0] + 1000 * z[4], cand.pose[1] + 1000 * z[5], cand.pose[2] + z[6]), cand.e + z[7])
+
+    def fun(z, frac):
+        cu, cv, a, b, pose, e = unpack(z)
+        x, y = radial_ground(u, v, cu, cv, a, b, flip, e, rim_radius_px)
+        X, Y = field_from_robot(pose, x, y)
+        fin = np.isfinite(X) & np.isfinite(Y)
+        d = np.where(fin, table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], 1e5)
+        c = cost_scale_mm(x, y, frac)
+        return np.r_[d / np.sqrt(c * c + d * d), z[:2] / 20.0]
+
+    z = np.zeros(8)
+    lo = [-30, -30, -0.4, -0.3, -2, -2, -0.5, -0.25]
+    hi = [30, 30, 0.4, 0.3, 2, 2, 0.5, 0.25]
+    for frac, free_e in zip(REFINE_FRACTIONS, (False, True)):
+        # the shape term only once the model is near (it trades off against a and b)
+        hi[7], lo[7] = (0.25, -0.25) if free_e else (z[7] + 1e-9, z[7] - 1e-9)
+        z = least_squares(fun, np.clip(z, lo, hi), args=(frac,), bounds=(lo, hi),
+                          x_scale=[2, 2, 0.05, 0.05, 0.1, 0.1, 0.02, 0.02], diff_step=1e-4, max_nfev=60).x
+    cu, cv, a, b, pose, e = unpack(z)
+    r = fun(z, REFINE_FRACTIONS[-1])[:-2]
+    return RadialCandidate(cu, cv, a, b, pose, float(np.mean(r * r)), e, rim_radius_px)

@@ -1,0 +1,261 @@
+"""Any mirror, from the frame alone: ``catamap calibrate FRAME --field FIELD
+--mirror unknown`` with no base file.
+
+1. the features with no calibration (the rim guessed from the image), the
+   generic start (catamap.calibrate.start.base_for_frame), the mask and the
+   line pixels;
+2. the coarse global search over what one frame cannot pin down, the
+   radial mapping and the robot's pose (catamap.calibrate.radial_search),
+   the field's symmetric twins left out, and the best few refined;
+3. each refined radial model turned into a conic set-up
+   (catamap.calibrate.rings.conic_start, then the rim circle), the field
+   fit with the conic's two parameters free (catamap.calibrate.field_fit),
+   the lowest robust cost kept;
+4. with ``asphere="auto"`` the even asphere (a4, a6 free from 0) is fitted
+   from the conic result and kept only when it lowers the robust cost by
+   ASPHERE_GAIN (``"always"``/``"never"`` force it).
+
+The sensor spin (camera.ccd_rotation_deg[0]) is not fitted (one frame
+cannot tell a spin of the sensor from a turn of the robot): it is
+``spin_deg``, from the body's front or the user, 0 by default.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from catamap.calibrate import radial_search
+from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, fit_field
+from catamap.calibrate.frames import prepare_frame
+from catamap.calibrate.rings import CONIC_PARAMS, conic_start
+from catamap.calibrate.start import base_for_frame, frame_circles
+from catamap.detect.features import Features, find_features
+from catamap.detect.lines import detect_line_pixels
+from catamap.detect.mask import mask_from_features
+from catamap.maps import analysis
+from catamap.model import calibration as calib_mod
+from catamap.model import trace
+from catamap.model.errors import CalibrationError
+from catamap.model.geometry import Geometry
+from catamap.synth.field import Field
+
+ASPHERE_PARAMS = (("mirror.coefficients[0]", 1e-7, ""), ("mirror.coefficients[1]", 1e-9, ""))
+# the asphere must lower the robust cost by this fraction to be kept
+ASPHERE_GAIN = 0.10
+MIN_LINE_PIXELS = 30
+FITS_TO_TRY = 2
+# a runner-up radial model is fitted too only when its search cost is this close to the best's
+RUNNER_UP_RATIO = 1.5
+MAX_POINTS = 1000
+
+
+class CalibrationStepError(CalibrationError):
+    """A step of the calibration failed (not an input file): the message
+    names the step, e.g. ``field-line fit diverged: ground.mirror_height_mm
+    went to -16.4``."""
+
+    def __init__(self, step: str, message: str, key: str = ""):
+        self.step = step
+        ValueError.__init__(self, f"{step}: {message}")
+        self.source = step
+        self.key = key
+
+
+def diverged(step: str, exc: CalibrationError) -> CalibrationStepError:
+    """The step-named error for a calibration that came out of ``step``
+    invalid (``exc`` from validation, which names the key)."""
+    m = re.search(r"got (\S+)", str(exc))
+    what = f"went to {m.group(1).rstrip(',.')}" if m else str(exc).split(": ")[-1]
+    return CalibrationStepError(f"{step} diverged", f"{exc.key} {what}", exc.key)
+
+
+@dataclass
+class UnknownMirrorResult:
+    """A calibration of an unknown mirror from one frame.
+
+    calib : the fitted Calibration; fit : its FitResult; pose : (x_mm, y_mm,
+    heading_rad) on the field; profile : "conic" or "asphere"; search : the
+    global search's evidence (best_cost, runner_up_cost: mean bounded cost
+    per pixel, 0..1, of the best and the runner-up refined radial models,
+    and robust costs of the fits tried); flip_horizontal : the image
+    delivered mirror-flipped; lines_uv : (N, 2) the line pixels found.
+    """
+
+    calib: calib_mod.Calibration
+    fit: FitResult
+    pose: tuple
+    profile: str
+    flip_horizontal: bool
+    search: dict
+    lines_uv: np.ndarray
+    timings_ms: dict = field(default_factory=dict)
+    fits: dict = field(default_factory=dict)   # "conic" (and "asphere" when tried): FitResult
+
+
+def start_from_radial(size: tuple[int, int], cand: radial_search.RadialCandidate, rim: tuple, base:
+                      calib_mod.Calibration, flip: bool = False, spin_deg: float = 0.0) -> calib_mod.Calibration:
+    """A conic set-up that reproduces the radial model ``cand`` (image radii
+    0.1 to 0.85 of the rim radius about its centre, which becomes the lens
+    axis's image) and the rim circle ``rim`` = (u, v, radius) px, with the
+    sensor spin ``spin_deg``.  Raises CalibrationStepError when no valid
+    conic does."""
+    rho = np.linspace(0.1, 0.85, 16) * rim[2]
+    ranges = cand.range_mm(rho)
+    try:
+        c = conic_start(size, (cand.cu, cand.cv), rim[2], rho, ranges, flip, "<unknown-mirror start>", base=base)
+        c = c.with_values({"camera.ccd_rotation_deg[0]": float(spin_deg)})
+    except CalibrationError as exc:
+        raise diverged("mirror start", exc) from exc
+    keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm"]
+
+    def rim_fit(x):
+        ri = analysis.rim_in_image(Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True), n=96)
+        return np.array([ri["center_px"][0] - rim[0], ri["center_px"][1] - rim[1], ri["radius_px"] - rim[2]])
+
+    x = least_squares(rim_fit, np.array([c.get(k) for k in keys]), diff_step=1e-5, max_nfev=40).x
+    try:
+        return c.with_values(dict(zip(keys, x)))
+    except CalibrationError as exc:
+        raise diverged("mirror start (rim circle)", exc) from exc
+
+
+def pose_in_calibration(cand: radial_search.RadialCandidate, calib: calib_mod.Calibration, flip: bool) -> tuple:
+    """The candidate's pose re-expressed in ``calib``'s robot frame (the two
+    differ by a turn, the sensor spin's, and a small shift)."""
+    W, H = calib.image_size
+    a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    r = 0.5 * math.hypot(W, H) * 0.25
+    u, v = cand.cu + r * np.cos(a), cand.cv + r * np.sin(a)
+    xr, yr = cand.ground(u, v, flip)
+    xc, yc, st = trace.ground_from_pixel(calib, u, v)
+    ok = st == 0
+    if ok.sum() < 4:
+        return cand.pose
+    d = float(np.angle(np.mean(np.exp(1j * (np.arctan2(yc[ok], xc[ok]) - np.arctan2(yr[ok], xr[ok]))))))
+    return (cand.pose[0], cand.pose[1], cand.pose[2] - d)
+
+
+def _fit(image, start, mask, fld, rim, lens, pose, params, step):
+    """prepare_frame and fit_field, a validation failure named as the step's."""
+    fr, lines = prepare_frame(image, start, mask, fld, rim=rim, lens=lens, pose_hint=pose, max_points=MAX_POINTS)
+    try:
+        return fit_field(start, [fr], fld, params=params), lines
+    except CalibrationError as exc:
+        raise diverged(step, exc) from exc
+
+
+def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
+    """The conic set-up as an even asphere with a4 = a6 = 0 (the same surface)."""
+    d = calib.to_dict()
+    m = d["mirror"]
+    d["mirror"] = {"profile": "asphere", "radius_mm": m["radius_mm"], "conic_constant": m["conic_constant"],
+                   "coefficients": [0.0, 0.0], "rim_radius_mm": m["rim_radius_mm"],
+                   "apex_height_mm": m["apex_height_mm"], "axis_offset_mm": m["axis_offset_mm"]}
+    d.pop("field_fit", None)
+    return calib_mod.from_dict(d, "<unknown-mirror asphere start>")
+
+
+def _search(lines, centre, rim, fld, flip, prog):
+    """Steps 2 of the module docstring: coarse candidates, refined, best first."""
+    prog("global search: radial mapping and pose", 0.3)
+    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip)
+    if not cands:
+        raise CalibrationStepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
+    prog("refining the best radial models", 0.45)
+    refined = sorted((radial_search.refine(c, lines, rim[2], fld, flip=flip) for c in cands), key=lambda c: c.cost)
+    return radial_search.distinct(refined, fld, len(refined))
+
+
+def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
+    """Step 3: a conic start and a field fit per candidate; the lowest robust
+    cost kept.  A candidate no conic reproduces is skipped unless it is the
+    last one left.  Returns (FitResult, LinePixels, robust costs)."""
+    best, tried, err = None, [], None
+    for i, cand in enumerate(cands):
+        prog(f"field-line fit {i + 1}/{len(cands)}", 0.55 + 0.1 * i)
+        try:
+            start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg)
+        except CalibrationStepError as exc:
+            err = exc
+            continue
+        res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
+                       FIT_PARAMS + CONIC_PARAMS, "field-line fit")
+        tried.append(res.cost_px["robust"])
+        if best is None or res.cost_px["robust"] < best[0].cost_px["robust"]:
+            best = (res, ln)
+    if best is None:
+        raise err
+    return best[0], best[1], tried
+
+
+def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Features | None = None,
+                             progress: Callable[[str, float], None] | None = None, asphere: str = "auto",
+                             spin_deg: float = 0.0, flip: bool = False) -> UnknownMirrorResult:
+    """Calibrate a robot whose mirror is unknown from one frame and the field.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 RGB or (H, W) grey frame, any size
+    field_model : catamap.synth.field.Field the robot stands on
+    features : the frame's Features (found with no calibration if None)
+    progress : callable(step, fraction), optional
+    asphere : "auto" (kept when it lowers the robust cost by ASPHERE_GAIN),
+        "always" or "never"
+    spin_deg : the sensor spin camera.ccd_rotation_deg[0] (deg), held
+    flip : the camera delivers the image mirror-flipped (on a field with
+        mirror-symmetric lines one frame cannot tell)
+
+    Returns
+    -------
+    UnknownMirrorResult
+
+    Raises
+    ------
+    CalibrationStepError
+        Too few line pixels, no conic reproducing the search's model, or a
+        fit that diverged; the message names the step.
+    """
+    prog = progress or (lambda step, frac: None)
+    t0 = time.perf_counter()
+    img = np.asarray(image)
+    H, W = img.shape[:2]
+    prog("features", 0.0)
+    feats = features if features is not None else find_features(img, None)
+    rim, lens_c = frame_circles(feats)
+    lens = lens_c if feats.lens.get("visible", True) else None
+    base = base_for_frame((W, H), feats)
+    mask = mask_from_features((W, H), feats.to_dict())
+    prog("line pixels", 0.2)
+    lines = detect_line_pixels(img, mask)
+    if len(lines) < MIN_LINE_PIXELS:
+        raise CalibrationStepError("line pixels", f"only {len(lines)} field-line pixels found: is there a field "
+                                   "in view?")
+    t = {"features_ms": (time.perf_counter() - t0) * 1000}
+    centre = lens_c if lens is not None else rim[:2]
+    cands = _search(lines, centre, rim, field_model, flip, prog)
+    t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
+    todo = [c for c in cands[:FITS_TO_TRY] if c.cost <= RUNNER_UP_RATIO * cands[0].cost]
+    res, ln, tried = _conic_fits(img, todo, rim, base, mask, field_model, lens, flip, spin_deg, prog)
+    t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
+    profile = "conic"
+    fits = {"conic": res}
+    if asphere in ("auto", "always"):
+        prog("asphere", 0.85)
+        res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
+                           FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
+        fits["asphere"] = res_a
+        if asphere == "always" or res_a.cost_px["robust"] < (1 - ASPHERE_GAIN) * res.cost_px["robust"]:
+            res, ln, profile = res_a, ln_a, "asphere"
+    t["total_ms"] = (time.perf_counter() - t0) * 1000
+    search = {"best_cost": cands[0].cost, "runner_up_cost": cands[1].cost if len(cands) > 1 else math.nan,
+              "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost) for c in cands],
+              "fit_robust_costs": tried}
+    prog("done", 1.0)
+    return UnknownMirrorResult(res.calib, res, res.poses[0], profile, flip, search, np.c_[ln.u_px, ln.v_px], t, fits)
