@@ -41,7 +41,7 @@ HALF_RANGES_MM = np.geomspace(250.0, 3500.0, 14)
 _COARSE_FRACTION, _FLOOR_MM = 0.12, 60.0
 _STEP_MM = 500.0          # the position grid
 REFINE_FRACTIONS = (0.06, 0.03)
-_HEADING_OFFSETS = np.radians([-3.0, 0.0, 3.0])
+_HEADING_OFFSETS = np.radians([0.0])
 
 
 @dataclass
