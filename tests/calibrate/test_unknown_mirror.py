@@ -1,0 +1,114 @@
+"""Any mirror from the frame alone (catamap.calibrate.unknown_mirror): a
+render with a non-reference conic mirror and no base, a frame of another
+size, an independent renderer's frame, and the errors that name their step."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+
+from catamap.calibrate import unknown_mirror as um
+from catamap.calibrate.evaluate import map_error_by_distance
+from catamap.calibrate.start import base_for_frame
+from catamap.detect.features import find_features
+from catamap.maps import analysis
+from catamap.maps.distance_map import compute_map
+from catamap.model import calibration as calib_mod
+from catamap.model.errors import CalibrationError
+from catamap.synth import render
+from catamap.synth.field import load_field
+from catamap.synth.scene import load_scene
+
+INDEPENDENT = SHARED_DATA / "independent"
+
+
+def _conic_robot() -> calib_mod.Calibration:
+    d = calib_mod.reference().to_dict()
+    d["mirror"] = {"profile": "conic", "radius_mm": 40.0, "conic_constant": -1.6, "rim_radius_mm": 35.0,
+                   "apex_height_mm": 105.0, "axis_offset_mm": [0.8, -0.5]}
+    d["camera"]["ccd_offset_mm"] = [0.05, -0.04]
+    d["ground"]["mirror_height_mm"] = 720.0
+    d["ground"]["tilt_deg"] = [0.5, -0.3]
+    return calib_mod.from_dict(d, "<conic robot>")
+
+
+@pytest.fixture(scope="module")
+def conic_frame():
+    scene = load_scene("knocked")
+    img, truth = render.render(_conic_robot(), scene, supersample=1)
+    return img, truth, load_field(scene.field)
+
+
+def test_a_conic_mirror_with_no_base_maps_within_half_the_resolution(conic_frame):
+    """No base, no prior calibration: the global search finds the radial
+    mapping and the pose, the conic fit the rest.  Measured 1.8 and 4.4 mm
+    at 1 and 2 m (resolution 11 and 29 mm/px) on this frame at supersample 4."""
+    img, truth, field = conic_frame
+    res = um.calibrate_unknown_mirror(img, field, asphere="never")
+    assert res.profile == "conic" and res.calib.mirror.profile == "conic"
+    assert res.calib.image_size == (640, 480)
+    # the pose on the field (no symmetric twin can explain a view off the centre spot this well)
+    X, Y, h = res.pose
+    assert np.hypot(X - truth["pose"][0], Y - truth["pose"][1]) < 60.0
+    assert abs(np.degrees(np.remainder(h - truth["pose"][2] + np.pi, 2 * np.pi) - np.pi)) < 1.0
+    assert res.search["best_cost"] < 0.5 * res.search["runner_up_cost"]
+    for row in map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
+                                     radii_mm=(1000, 2000)):
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+
+
+def test_too_few_line_pixels_name_the_step(conic_frame):
+    """A frame whose ground shows no lines: one line naming the step, a
+    CalibrationError (no traceback, no innocent file blamed)."""
+    img, _, field = conic_frame
+    feats = find_features(img, None)
+    blank = np.empty_like(img)
+    blank[:] = np.median(img.reshape(-1, 3), axis=0).astype(np.uint8)
+    with pytest.raises(um.CalibrationStepError, match=r"^line pixels: only \d+ field-line pixels") as exc:
+        um.calibrate_unknown_mirror(blank, field, features=feats)
+    assert isinstance(exc.value, CalibrationError) and exc.value.step == "line pixels"
+
+
+def test_a_diverged_fit_names_the_step_not_the_file():
+    err = CalibrationError("base.yaml", "ground.mirror_height_mm", "expected a value > 0.0, got -16.4")
+    out = um.diverged("field-line fit", err)
+    assert str(out) == "field-line fit diverged: ground.mirror_height_mm went to -16.4"
+    assert "base.yaml" not in str(out) and out.key == "ground.mirror_height_mm"
+
+
+def test_a_frame_of_another_size_gets_a_base_from_the_frame():
+    """An 800 x 600 camera over the reference optics (pitch scaled by 0.8):
+    the base found from the frame's rim and lens is that set-up, so its map
+    is within half the resolution of the truth at 1 and 2 m."""
+    ref = calib_mod.reference()
+    true = ref.with_values({"camera.image_size_px": [800, 600],
+                            "camera.pixel_pitch_mm": [0.8 * p for p in ref.camera.pixel_pitch_mm]})
+    img, truth = render.render(true, load_scene("reference"), supersample=1)
+    feats = find_features(img, None)
+    base = base_for_frame((800, 600), feats)
+    assert base.image_size == (800, 600)
+    assert abs(analysis.rim_in_image(base)["radius_px"] - feats.rim["radius_px"]) < 0.5
+    tm = compute_map(true)
+    for row in map_error_by_distance(base, tm.x_mm, tm.y_mm, tm.status, radii_mm=(1000, 2000)):
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+
+
+@pytest.mark.skipif(not (INDEPENDENT / "synth3.png").exists(), reason=f"independent frames not found in {INDEPENDENT}")
+def test_an_independent_renderers_frame_with_no_base():
+    """A frame catamap did not make (hyperbolic mirror, knocks, a flat-front
+    top), the spin given as the body would give it: measured 5.1 and 9.6 mm
+    at 1 and 2 m (resolution 11.5 and 26 mm/px), the pose to 15 mm.  About
+    5 s (two fits)."""
+    from catamap.util.fileio import read_image
+
+    img = read_image(INDEPENDENT / "synth3.png")
+    true = calib_mod.load(INDEPENDENT / "synth3.yaml")
+    pose = json.loads((INDEPENDENT / "cases.json").read_text())["synth3"]["pose"]
+    res = um.calibrate_unknown_mirror(img, load_field("msl2008"), spin_deg=true.camera.ccd_rotation_deg[0])
+    # the pose, up to the field's 180-degree symmetry
+    assert min(np.hypot(res.pose[0] - s * pose[0], res.pose[1] - s * pose[1]) for s in (1, -1)) < 60.0
+    est = res.calib.with_values({"robot.center_offset_mm": list(true.robot.center_offset_mm)})
+    tm = compute_map(true)
+    for row in map_error_by_distance(est, tm.x_mm, tm.y_mm, tm.status, radii_mm=(1000, 2000)):
+        assert row["median_mm"] < 0.75 * row["resolution_mm_per_px"], row
