@@ -80,7 +80,7 @@ def mat_unknown_mirror(tmp: Path):
     (tmp / "mat7.yaml").write_text(_mat(radii))
     scene = load_scene("knocked").replace(field=str(tmp / "mat7.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(knocked_preset(), scene)
-    res = ringmat.calibrate_unknown_mirror(img, radii, find_features(img, None))
+    res = ringmat.calibrate_ring_mat(img, radii, find_features(img, None))
     vv, uu = np.nonzero(truth["status"] == 0)
     x, y, st = trace.ground_from_pixel(res.calib, uu.astype(float), vv.astype(float))
     Xe, Ye = field_from_robot(res.fit.poses[0], x, y)

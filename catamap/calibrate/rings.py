@@ -191,7 +191,7 @@ class RingMatResult:
     line_width_mm: float
 
 
-def calibrate_unknown_mirror(image: np.ndarray, radii_mm: ArrayLike, features: Features, line_width_mm: float = 125.0,
+def calibrate_ring_mat(image: np.ndarray, radii_mm: ArrayLike, features: Features, line_width_mm: float = 125.0,
                              r_min_fraction: float = 0.2, r_max_fraction: float = 0.97) -> RingMatResult:
     """Fit a conic set-up to one ring-mat frame (see the module docstring).
 

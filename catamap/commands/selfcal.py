@@ -130,7 +130,7 @@ def _rings_unknown_mirror(args, radii):
     img = read_image(args.image)
     try:
         feats = find_features(img, None)
-        res = rings.calibrate_unknown_mirror(img, radii, feats, line_width_mm=args.line_width_mm)
+        res = rings.calibrate_ring_mat(img, radii, feats, line_width_mm=args.line_width_mm)
     except (NoMirrorError, ValueError) as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.fit.poses[0]

@@ -26,7 +26,7 @@ def rendered_mat(tmp_path_factory):
     (d / "mat.yaml").write_text(MAT)
     scene = load_scene("knocked").replace(field=str(d / "mat.yaml"), **{"pose.x_mm": 80.0, "pose.y_mm": -40.0})
     img, truth = render.render(knocked_preset(), scene)
-    res = ringmat.calibrate_unknown_mirror(img, RADII, find_features(img, None))
+    res = ringmat.calibrate_ring_mat(img, RADII, find_features(img, None))
     return d, img, truth, res
 
 
@@ -92,7 +92,7 @@ def test_real_carpet_mat_unknown_mirror():
 
     img = read_image(REAL)
     radii = [1000, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 7000]
-    res = ringmat.calibrate_unknown_mirror(img, radii, find_features(img, None))
+    res = ringmat.calibrate_ring_mat(img, radii, find_features(img, None))
     assert res.ring_px.size == 9 and np.all(np.diff(res.ring_px) > 0)
     assert res.fit.cost_px["median_px"] < 0.4
     rows = ringmat.leave_one_ring_out(res)
