@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from catamap.calibrate.evaluate import map_error_by_distance
+from catamap.calibrate.pose_search import _pose_scores, field_table
 from catamap.calibrate.unknown_mirror import CalibrationStepError, UnknownMirrorResult, calibrate_unknown_mirror
 from catamap.detect.features import find_features
 from catamap.maps.distance_map import compute_map
@@ -86,17 +87,22 @@ def fit_pose(x, y, field: Field, pose0, c_mm: float = 100.0) -> np.ndarray:
     return least_squares(fun, np.asarray(pose0, float), x_scale=[100.0, 100.0, 0.05]).x
 
 
-def search_pose(x, y, field: Field) -> np.ndarray:
-    """Best pose over a coarse grid of starts (the team model's frame)."""
-    best = None
-    for h in np.radians(np.arange(0, 360, 15)):
-        for x0 in (-1000.0, 0.0, 1000.0):
-            for y0 in (-700.0, 0.0, 700.0):
-                p = fit_pose(x, y, field, (x0, y0, h))
-                d = float(np.median(field.distance_to_lines(*field_from_robot(p, x, y))))
-                if best is None or d < best[1]:
-                    best = (p, d)
-    return best[0]
+def search_pose(x, y, field: Field, n_points: int = 300) -> np.ndarray:
+    """Best pose of robot-frame points (the team model's frame): the compiled
+    chamfer score (catamap.calibrate.pose_search) over a 200 mm, 3 degree
+    grid on ``n_points`` of them, then polished on all (bounded cost)."""
+    sel = np.random.default_rng(0).choice(x.size, min(n_points, x.size), replace=False)
+    xs, ys = np.ascontiguousarray(x[sel], float), np.ascontiguousarray(y[sel], float)
+    table = field_table(field, 40.0)
+    Xs = np.arange(-0.5 * field.length_mm, 0.5 * field.length_mm + 1e-9, 200.0)
+    Ys = np.arange(-0.5 * field.width_mm, 0.5 * field.width_mm + 1e-9, 200.0)
+    hs = np.radians(np.arange(0.0, 360.0, 3.0))
+    out = np.empty(Xs.size * Ys.size * hs.size)
+    _pose_scores(xs, ys, np.ones_like(xs), Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table,
+                 150.0 ** 2, out)
+    k = int(np.argmin(out))
+    ij = k // hs.size
+    return fit_pose(x, y, field, (Xs[ij // Ys.size], Ys[ij % Ys.size], hs[k % hs.size]))
 
 
 def load_whites(path: str | Path) -> np.ndarray:
@@ -132,12 +138,12 @@ def compare(res: UnknownMirrorResult, whites_uv: np.ndarray, pose_team, near_mm:
             "catamap_median_mm": float(np.median(do)), "frame_angle_deg": frame_angle_deg(res.calib)}
 
 
-def nubot_rows() -> list[dict]:
-    """Part 1 of the module docstring, one row per NuBot frame."""
+def nubot_rows(tags: tuple = ("a", "b")) -> list[dict]:
+    """Part 1 of the module docstring, one row per NuBot frame (``tags``)."""
     whites = load_whites(REAL / "nubot-robot1-whites.txt")
     pose_team = search_pose(*team_ground_from_pixel(whites[:, 0], whites[:, 1]), certain_lab_lines())
     rows = []
-    for tag in ("a", "b"):
+    for tag in tags:
         img = read_image(REAL / f"nubot-robot1-field-{tag}.png").copy()
         img[..., 2] = (img[..., 2] * 0.9).astype(np.uint8)   # the detector's stand-in (module docstring)
         t0 = time.perf_counter()

@@ -11,9 +11,10 @@
    (catamap.calibrate.rings.conic_start, then the rim circle), the field
    fit with the conic's two parameters free (catamap.calibrate.field_fit),
    the lowest robust cost kept;
-4. with ``asphere="auto"`` the even asphere (a4, a6 free from 0) is fitted
-   from the conic result and kept only when it lowers the robust cost by
-   ASPHERE_GAIN (``"always"``/``"never"`` force it).
+4. with ``asphere="auto"``, when the conic leaves a median line residual
+   above ASPHERE_TRIGGER_PX, the even asphere (a4, a6 free from 0) is
+   fitted from the conic result and kept only when it lowers the robust
+   cost by ASPHERE_GAIN (``"always"`` keeps it, ``"never"`` skips it).
 
 The sensor spin (camera.ccd_rotation_deg[0]) is not fitted (one frame
 cannot tell a spin of the sensor from a turn of the robot): it is
@@ -49,6 +50,8 @@ from catamap.synth.field import Field
 ASPHERE_PARAMS = (("mirror.coefficients[0]", 1e-7, ""), ("mirror.coefficients[1]", 1e-9, ""))
 # the asphere must lower the robust cost by this fraction to be kept
 ASPHERE_GAIN = 0.10
+# ... and is tried ("auto") only when the conic leaves this median line residual (px)
+ASPHERE_TRIGGER_PX = 0.15
 MIN_LINE_PIXELS = 30
 FITS_TO_TRY = 2
 # a runner-up radial model is fitted too only when its search cost is this close to the best's
@@ -165,7 +168,7 @@ def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
 def _search(lines, centre, rim, fld, flip, prog):
     """Steps 2 of the module docstring: coarse candidates, refined, best first."""
     prog("global search: radial mapping and pose", 0.3)
-    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip)
+    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=3)
     if not cands:
         raise CalibrationStepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
@@ -206,8 +209,9 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     field_model : catamap.synth.field.Field the robot stands on
     features : the frame's Features (found with no calibration if None)
     progress : callable(step, fraction), optional
-    asphere : "auto" (kept when it lowers the robust cost by ASPHERE_GAIN),
-        "always" or "never"
+    asphere : "auto" (tried when the conic leaves more than
+        ASPHERE_TRIGGER_PX, kept when it lowers the robust cost by
+        ASPHERE_GAIN), "always" or "never"
     spin_deg : the sensor spin camera.ccd_rotation_deg[0] (deg), held
     flip : the camera delivers the image mirror-flipped (on a field with
         mirror-symmetric lines one frame cannot tell)
@@ -246,7 +250,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
     fits = {"conic": res}
-    if asphere in ("auto", "always"):
+    if asphere == "always" or (asphere == "auto" and res.cost_px["median_px"] > ASPHERE_TRIGGER_PX):
         prog("asphere", 0.85)
         res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
                            FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
