@@ -75,8 +75,8 @@ def diverged(step: str, exc: CalibrationError) -> CalibrationStepError:
     """The step-named error for a calibration that came out of ``step``
     invalid (``exc`` from validation, which names the key)."""
     m = re.search(r"got (\S+)", str(exc))
-    what = f"went to {m.group(1).rstrip(',.')}" if m else str(exc).split(": ")[-1]
-    return CalibrationStepError(f"{step} diverged", f"{exc.key} {what}", exc.key)
+    what = f" went to {m.group(1).rstrip(',.')}" if m else ": " + str(exc).split(": ")[-1]
+    return CalibrationStepError(f"{step} diverged", f"{exc.key}{what}", exc.key)
 
 
 @dataclass
@@ -99,7 +99,8 @@ class UnknownMirrorResult:
     search: dict
     lines_uv: np.ndarray
     timings_ms: dict = field(default_factory=dict)
-    fits: dict = field(default_factory=dict)   # "conic" (and "asphere" when tried): FitResult
+    # "conic" (and "asphere" when tried): FitResult; "asphere_error": why the asphere was dropped
+    fits: dict = field(default_factory=dict)
 
 
 def start_from_radial(size: tuple[int, int], cand: radial_search.RadialCandidate, rim: tuple, base:
@@ -252,11 +253,18 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     fits = {"conic": res}
     if asphere == "always" or (asphere == "auto" and res.cost_px["median_px"] > ASPHERE_TRIGGER_PX):
         prog("asphere", 0.85)
-        res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
-                           FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
-        fits["asphere"] = res_a
-        if asphere == "always" or res_a.cost_px["robust"] < (1 - ASPHERE_GAIN) * res.cost_px["robust"]:
-            res, ln, profile = res_a, ln_a, "asphere"
+        try:
+            res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
+                               FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
+        except CalibrationStepError as exc:
+            if asphere == "always":
+                raise
+            # the asphere is an option on top of a valid conic: keep the conic, say why
+            fits["asphere_error"] = str(exc)
+        else:
+            fits["asphere"] = res_a
+            if asphere == "always" or res_a.cost_px["robust"] < (1 - ASPHERE_GAIN) * res.cost_px["robust"]:
+                res, ln, profile = res_a, ln_a, "asphere"
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     search = {"best_cost": cands[0].cost, "runner_up_cost": cands[1].cost if len(cands) > 1 else math.nan,
               "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost) for c in cands],
