@@ -18,8 +18,9 @@ a team's own calibration and against the truth.
    the bench short) and the six frames of ../shared/data/independent (a
    renderer that is not catamap's): the map error against the true map at
    1, 2 and 3 m (median mm, with the resolution there) and the time per
-   frame.  The sensor spin and the robot-centre offset are the body's (or
-   the user's) job, not the lines': both are given from the truth here.
+   frame (wall and process CPU seconds: the machine is shared).  The
+   sensor spin and the robot-centre offset are the body's (or the user's)
+   job, not the lines': both are given from the truth here.
 
 Run: ``PYTHONPATH=. python bench/nubot_compare.py`` (about a minute).
 """
@@ -162,7 +163,7 @@ def nubot_rows(tags: tuple = ("a", "b")) -> list[dict]:
 def _mirror(kind: str) -> dict:
     if kind == "conic":
         return {"profile": "conic", "radius_mm": 40.0, "conic_constant": -1.6}
-    return {"profile": "asphere", "radius_mm": 35.0, "conic_constant": -1.8, "coefficients": [2e-6, 0.0]}
+    return {"profile": "asphere", "radius_mm": 35.0, "conic_constant": -1.8, "coefficients": [5e-7, 0.0]}
 
 
 def rendered_cases(n: int, seed: int = 7) -> list[tuple[str, calib_mod.Calibration, object]]:
@@ -185,15 +186,16 @@ def rendered_cases(n: int, seed: int = 7) -> list[tuple[str, calib_mod.Calibrati
 def truth_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: Field) -> dict:
     """Map error at RADII_MM of ``--mirror unknown`` on a frame with its true calibration."""
     tm = compute_map(true)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         res = calibrate_unknown_mirror(img, field, spin_deg=true.camera.ccd_rotation_deg[0])
     except CalibrationStepError as exc:
         return {"frame": name, "error": str(exc), "s": time.perf_counter() - t0}
     dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     est = res.calib.with_values({"robot.center_offset_mm": list(true.robot.center_offset_mm)})
     err = map_error_by_distance(est, tm.x_mm, tm.y_mm, tm.status, radii_mm=RADII_MM)
-    return {"frame": name, "s": dt, "profile": res.profile, "search_cost": res.search["best_cost"],
+    return {"frame": name, "s": dt, "cpu_s": cpu, "profile": res.profile, "search_cost": res.search["best_cost"],
             "runner_up": res.search["runner_up_cost"], "median_px": res.fit.cost_px["median_px"],
             **{f"e{r['r_mm'] // 1000}m": r["median_mm"] for r in err},
             **{f"res{r['r_mm'] // 1000}m": r["resolution_mm_per_px"] for r in err}}
@@ -232,7 +234,7 @@ def main() -> None:
     print("\nMap error against the truth (median mm; resolution mm/px), spin and centre offset from the truth")
     rows = truth_rows(int(os.environ.get("CATAMAP_BENCH_RENDERS", "4")))
     _print(rows, ["frame", "e1m", "res1m", "e2m", "res2m", "e3m", "res3m", "profile", "median_px", "search_cost",
-                  "runner_up", "s"])
+                  "runner_up", "s", "cpu_s"])
     print(json.dumps(rows, default=float))
 
 

@@ -209,11 +209,20 @@ def _same(p: RadialCandidate, q: RadialCandidate, field: Field) -> bool:
     rp, rq = p.range_mm(0.5 * p.rim_px), q.range_mm(0.5 * q.rim_px)
     if abs(math.log(max(rp, 1e-3) / max(rq, 1e-3))) > 0.1:
         return False
-    for pose in [q.pose] + symmetric_poses(q.pose, field):
+    for pose in [q.pose] + _twins(q.pose, field):
         if (math.hypot(p.pose[0] - pose[0], p.pose[1] - pose[1]) < 600.0 and
                 abs(math.remainder(p.pose[2] - pose[2], 2 * math.pi)) < math.radians(12)):
             return True
     return False
+
+
+def _twins(pose: tuple, field: Field) -> list[tuple]:
+    """symmetric_poses(pose, field), the field's symmetry checked once per field object."""
+    cache = field.__dict__.setdefault("_half_turn_symmetric", [])
+    if not cache:
+        cache.append(bool(symmetric_poses((0.0, 0.0, 0.0), field)))
+    X, Y, h = pose
+    return [(-X, -Y, math.remainder(h + math.pi, 2 * math.pi))] if cache[0] else []
 
 
 def distinct(cands: list[RadialCandidate], field: Field, top: int) -> list[RadialCandidate]:
