@@ -57,6 +57,10 @@ FITS_TO_TRY = 2
 # a runner-up radial model is fitted too only when its search cost is this close to the best's
 RUNNER_UP_RATIO = 1.5
 MAX_POINTS = 1000
+# the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
+# 0.13 against >= 0.46): refine this many at least, and on up to MAX_REFINED
+# until one's refined cost is below GOOD_REFINED_COST
+MIN_REFINED, MAX_REFINED, GOOD_REFINED_COST = 3, 8, 0.2
 
 
 class CalibrationStepError(CalibrationError):
@@ -167,14 +171,20 @@ def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
 
 
 def _search(lines, centre, rim, fld, flip, prog):
-    """Steps 2 of the module docstring: coarse candidates, refined, best first."""
+    """Step 2 of the module docstring: coarse candidates refined in their
+    order, at least MIN_REFINED and on until one explains the lines
+    (refined cost below GOOD_REFINED_COST) or MAX_REFINED; best first."""
     prog("global search: radial mapping and pose", 0.3)
-    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=3)
+    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=MAX_REFINED)
     if not cands:
         raise CalibrationStepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
-    refined = sorted((radial_search.refine(c, lines, rim[2], fld, flip=flip) for c in cands), key=lambda c: c.cost)
-    return radial_search.distinct(refined, fld, len(refined))
+    refined = []
+    for c in cands:
+        refined.append(radial_search.refine(c, lines, rim[2], fld, flip=flip))
+        if len(refined) >= MIN_REFINED and min(r.cost for r in refined) < GOOD_REFINED_COST:
+            break
+    return radial_search.distinct(sorted(refined, key=lambda c: c.cost), fld, len(refined))
 
 
 def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
