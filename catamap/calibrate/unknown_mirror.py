@@ -188,19 +188,23 @@ def _search(lines, centre, rim, fld, flip, prog):
 
 
 def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
-    """Step 3: a conic start and a field fit per candidate; the lowest robust
-    cost kept.  A candidate no conic reproduces is skipped unless it is the
-    last one left.  Returns (FitResult, LinePixels, robust costs)."""
+    """Step 3: a conic start and a field fit per candidate, the lowest robust
+    cost kept: the best candidate, the runner-up when its search cost is
+    within RUNNER_UP_RATIO, and the next ones while every fit so far failed
+    (no conic reproduces the model, or the fit diverged); the last failure
+    is raised when all do.  Returns (FitResult, LinePixels, robust costs)."""
     best, tried, err = None, [], None
     for i, cand in enumerate(cands):
-        prog(f"field-line fit {i + 1}/{len(cands)}", 0.55 + 0.1 * i)
+        if best is not None and (len(tried) >= FITS_TO_TRY or cand.cost > RUNNER_UP_RATIO * cands[0].cost):
+            break
+        prog(f"field-line fit {i + 1}", 0.55 + 0.05 * i)
         try:
             start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg)
+            res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
+                           FIT_PARAMS + CONIC_PARAMS, "field-line fit")
         except CalibrationStepError as exc:
             err = exc
             continue
-        res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
-                       FIT_PARAMS + CONIC_PARAMS, "field-line fit")
         tried.append(res.cost_px["robust"])
         if best is None or res.cost_px["robust"] < best[0].cost_px["robust"]:
             best = (res, ln)
@@ -256,8 +260,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     centre = lens_c if lens is not None else rim[:2]
     cands = _search(lines, centre, rim, field_model, flip, prog)
     t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
-    todo = [c for c in cands[:FITS_TO_TRY] if c.cost <= RUNNER_UP_RATIO * cands[0].cost]
-    res, ln, tried = _conic_fits(img, todo, rim, base, mask, field_model, lens, flip, spin_deg, prog)
+    res, ln, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog)
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
     fits = {"conic": res}
