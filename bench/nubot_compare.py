@@ -135,8 +135,11 @@ def compare(res: UnknownMirrorResult, whites_uv: np.ndarray, pose_team, near_mm:
     dt = field.distance_to_lines(*field_from_robot(tp, tx[ok], ty[ok]))
     op = fit_pose(ox[ok], oy[ok], field, res.pose)
     do = field.distance_to_lines(*field_from_robot(op, ox[ok], oy[ok]))
+    # a map shrunk onto a few lines scores well on the distance alone: the scale shows it
+    scale = float(np.median(np.hypot(ox[ok], oy[ok])) / np.median(np.hypot(tx[ok], ty[ok])))
     return {"points": int(ok.sum()), "team_median_mm": float(np.median(dt)),
-            "catamap_median_mm": float(np.median(do)), "frame_angle_deg": frame_angle_deg(res.calib)}
+            "catamap_median_mm": float(np.median(do)), "scale_vs_team": scale,
+            "frame_angle_deg": frame_angle_deg(res.calib), "median_px": res.fit.cost_px["median_px"]}
 
 
 def nubot_rows(tags: tuple = ("a", "b")) -> list[dict]:
@@ -229,8 +232,8 @@ def main() -> None:
     """Print both tables (the frames present)."""
     if (REAL / "nubot-robot1-field-a.png").exists():
         print("NuBot robot 1, team's pixels near the certain lines: median distance (mm) to the lines")
-        _print(nubot_rows(), ["frame", "points", "team_median_mm", "catamap_median_mm", "frame_angle_deg",
-                              "profile", "search_cost", "runner_up", "s"])
+        _print(nubot_rows(), ["frame", "points", "team_median_mm", "catamap_median_mm", "scale_vs_team",
+                              "frame_angle_deg", "median_px", "profile", "search_cost", "runner_up", "s"])
     print("\nMap error against the truth (median mm; resolution mm/px), spin and centre offset from the truth")
     rows = truth_rows(int(os.environ.get("CATAMAP_BENCH_RENDERS", "4")))
     _print(rows, ["frame", "e1m", "res1m", "e2m", "res2m", "e3m", "res3m", "profile", "median_px", "search_cost",

@@ -61,6 +61,10 @@ MAX_POINTS = 1000
 # 0.13 against >= 0.46): refine this many at least, and on up to MAX_REFINED
 # until one's refined cost is below GOOD_REFINED_COST
 MIN_REFINED, MAX_REFINED, GOOD_REFINED_COST = 3, 8, 0.2
+# the fitted map's ranges may differ from the search's radial model by at most this factor
+MAX_SCALE_CHANGE = 1.3
+# the fit's robust cost: 90 to 170 on the independent frames, 1e8 and more once it ran away (NuBot)
+MAX_ROBUST_COST = 1e4
 
 
 class CalibrationStepError(CalibrationError):
@@ -159,6 +163,31 @@ def _fit(image, start, mask, fld, rim, lens, pose, params, step):
         raise diverged(step, exc) from exc
 
 
+def scale_against(calib: calib_mod.Calibration, cand: radial_search.RadialCandidate) -> float:
+    """Median ratio of ``calib``'s ground ranges to the radial model's, along
+    eight image radii at 0.2 to 0.7 of the rim radius (1 when the fit kept
+    the search's scale; NaN when nothing maps)."""
+    A, R = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.linspace(0.2, 0.7, 6) * cand.rim_px)
+    x, y, st = trace.ground_from_pixel(calib, cand.cu + R * np.cos(A), cand.cv + R * np.sin(A))
+    ok = st == 0
+    return float(np.median(np.hypot(x[ok], y[ok]) / cand.range_mm(R[ok]))) if ok.any() else math.nan
+
+
+def _check_scale(res: FitResult, cand: radial_search.RadialCandidate, step: str) -> None:
+    """Raise CalibrationStepError when the fit's cost blew up (MAX_ROBUST_COST)
+    or the fit shrank or stretched the map away from the search's radial
+    model (the bounded cost in pixels of the start's resolution rewards a
+    shrinking map once the lines are lost)."""
+    cost = res.cost_px["robust"]
+    if not cost < MAX_ROBUST_COST:
+        raise CalibrationStepError(f"{step} diverged", f"its cost went to {cost:.3g} (the rim, lens and line "
+                                   "residuals are not met)")
+    k = scale_against(res.calib, cand)
+    if not (1 / MAX_SCALE_CHANGE < k < MAX_SCALE_CHANGE):
+        raise CalibrationStepError(f"{step} diverged", f"the map's scale went to {k:.2f} times the global "
+                                   "search's (the lines were lost)")
+
+
 def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
     """The conic set-up as an even asphere with a4 = a6 = 0 (the same surface)."""
     d = calib.to_dict()
@@ -192,7 +221,8 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
     cost kept: the best candidate, the runner-up when its search cost is
     within RUNNER_UP_RATIO, and the next ones while every fit so far failed
     (no conic reproduces the model, or the fit diverged); the last failure
-    is raised when all do.  Returns (FitResult, LinePixels, robust costs)."""
+    is raised when all do.  Returns (FitResult, LinePixels, the candidate,
+    robust costs)."""
     best, tried, err = None, [], None
     for i, cand in enumerate(cands):
         if best is not None and (len(tried) >= FITS_TO_TRY or cand.cost > RUNNER_UP_RATIO * cands[0].cost):
@@ -202,15 +232,16 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
             start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg)
             res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
                            FIT_PARAMS + CONIC_PARAMS, "field-line fit")
+            _check_scale(res, cand, "field-line fit")
         except CalibrationStepError as exc:
             err = exc
             continue
         tried.append(res.cost_px["robust"])
         if best is None or res.cost_px["robust"] < best[0].cost_px["robust"]:
-            best = (res, ln)
+            best = (res, ln, cand)
     if best is None:
         raise err
-    return best[0], best[1], tried
+    return best[0], best[1], best[2], tried
 
 
 def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Features | None = None,
@@ -260,7 +291,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     centre = lens_c if lens is not None else rim[:2]
     cands = _search(lines, centre, rim, field_model, flip, prog)
     t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
-    res, ln, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog)
+    res, ln, cand, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog)
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
     fits = {"conic": res}
@@ -269,6 +300,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
         try:
             res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
                                FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
+            _check_scale(res_a, cand, "field-line fit (asphere)")
         except CalibrationStepError as exc:
             if asphere == "always":
                 raise
@@ -281,6 +313,6 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     search = {"best_cost": cands[0].cost, "runner_up_cost": cands[1].cost if len(cands) > 1 else math.nan,
               "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost) for c in cands],
-              "fit_robust_costs": tried}
+              "fit_robust_costs": tried, "scale_vs_search": scale_against(res.calib, cand)}
     prog("done", 1.0)
     return UnknownMirrorResult(res.calib, res, res.poses[0], profile, flip, search, np.c_[ln.u_px, ln.v_px], t, fits)
