@@ -42,8 +42,8 @@ def conic_frame():
 
 def test_a_conic_mirror_with_no_base_maps_within_half_the_resolution(conic_frame):
     """No base, no prior calibration: the global search finds the radial
-    mapping and the pose, the conic fit the rest.  Measured 1.8 and 4.4 mm
-    at 1 and 2 m (resolution 11 and 29 mm/px) on this frame at supersample 4."""
+    mapping and the pose, the conic fit the rest.  Measured 1.6 and 3.2 mm
+    at 1 and 2 m (resolution 11 and 29 mm/px) on this frame, 2.2 s of CPU."""
     img, truth, field = conic_frame
     res = um.calibrate_unknown_mirror(img, field, asphere="never")
     assert res.profile == "conic" and res.calib.mirror.profile == "conic"
