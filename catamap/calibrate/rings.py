@@ -123,14 +123,17 @@ def ring_radii_px(image: np.ndarray, centre_px: tuple, mask: np.ndarray | None, 
 
 def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho_px: ArrayLike, ranges_mm: ArrayLike,
                 flip: bool = False, source: str = "<conic start>",
-                base: calib_mod.Calibration | None = None) -> calib_mod.Calibration:
+                base: calib_mod.Calibration | None = None, pull: tuple | None = None) -> calib_mod.Calibration:
     """A conic set-up whose trace puts the pixels at image radii ``rho_px``
     (K,) about ``axis_px`` (the lens axis's image), along eight directions,
     at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
 
     The rim radius and the pixel pitch stay at ``base``'s (default the
     reference robot's: they fix the one arbitrary scale); the focal length,
-    the conic's apex radius and constant, mtf and hmf are fitted."""
+    the conic's apex radius and constant, mtf and hmf are fitted.  ``pull``
+    = (focal, mtf, hmf) spreads (mm) adds weak priors towards ``base``'s
+    values: many set-ups draw the same radial curve, and without them the
+    fit may end at a bound (a focal length of 0.5 mm)."""
     W, H = size
     doc = (base or calib_mod.reference()).to_dict()
     for k in ("field_fit", "autocal"):
@@ -151,20 +154,23 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
     A, Rh = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), np.asarray(rho_px, float))
     u, v = axis_px[0] + Rh * np.cos(A), axis_px[1] + Rh * np.sin(A)
     want = np.repeat(np.asarray(ranges_mm, float)[:, None], A.shape[1], axis=1)
+    x_base = np.array([start.get(k) for k in keys])
+    sig = np.array([pull[0], np.inf, np.inf, pull[1], pull[2]]) if pull else None
 
     def fun(x):
+        prior = (x - x_base)[np.isfinite(sig)] / sig[np.isfinite(sig)] if pull else np.empty(0)
         try:
             g = Geometry(start.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
             X, Y, st = trace.ground_from_pixel(g, u, v)
             rr = analysis.rim_in_image(g)["radius_px"]
         except (calib_mod.CalibrationError, ValueError):   # a conic that ends before the rim
-            return np.full(u.size + 1, 1e3)
+            return np.full(u.size + 1 + prior.size, 1e3)
         e = np.where(st == 0, (np.hypot(X, Y) - want) / (0.02 * want), 50.0)
-        return np.r_[e.ravel(), (rr - rim_radius_px) / 0.5]
+        return np.r_[e.ravel(), (rr - rim_radius_px) / 0.5, prior]
 
     # bounds keep the conic a mirror (a runaway start once went to k = -8650)
     lo, hi = [0.5, 1.0, -40.0, 10.0, 50.0], [50.0, 2000.0, 5.0, 2000.0, 20000.0]
-    x0 = np.clip([start.get(k) for k in keys], lo, hi)
+    x0 = np.clip(x_base, lo, hi)
     x = least_squares(fun, x0, x_scale=[0.3, 5.0, 0.5, 10.0, 50.0], bounds=(lo, hi),
                       diff_step=1e-4, max_nfev=300).x
     return start.with_values(dict(zip(keys, x)))

@@ -57,6 +57,8 @@ FITS_TO_TRY = 2
 # a runner-up radial model is fitted too only when its search cost is this close to the best's
 RUNNER_UP_RATIO = 1.5
 MAX_POINTS = 1000
+# the conic start's weak priors towards the generic base (focal, mtf, hmf spreads, mm)
+START_PULL = (0.5, 20.0, 150.0)
 # the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
 # 0.13 against >= 0.46): refine this many at least, and on up to MAX_REFINED
 # until one's refined cost is below GOOD_REFINED_COST
@@ -121,7 +123,8 @@ def start_from_radial(size: tuple[int, int], cand: radial_search.RadialCandidate
     rho = np.linspace(0.1, 0.85, 16) * rim[2]
     ranges = cand.range_mm(rho)
     try:
-        c = conic_start(size, (cand.cu, cand.cv), rim[2], rho, ranges, flip, "<unknown-mirror start>", base=base)
+        c = conic_start(size, (cand.cu, cand.cv), rim[2], rho, ranges, flip, "<unknown-mirror start>", base=base,
+                        pull=START_PULL)
         c = c.with_values({"camera.ccd_rotation_deg[0]": float(spin_deg)})
     except CalibrationError as exc:
         raise diverged("mirror start", exc) from exc
