@@ -97,7 +97,9 @@ class UnknownMirrorResult:
     heading_rad) on the field; profile : "conic" or "asphere"; search : the
     global search's evidence (best_cost, runner_up_cost: mean bounded cost
     per pixel, 0..1, of the best and the runner-up refined radial models,
-    and robust costs of the fits tried); flip_horizontal : the image
+    their ratio margin (NaN when no runner-up; below ~1.2 the frame is
+    ambiguous), the refined models, the robust costs of the fits tried and
+    scale_vs_search); flip_horizontal : the image
     delivered mirror-flipped; lines_uv : (N, 2) the line pixels found.
     """
 
@@ -314,7 +316,8 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             if asphere == "always" or res_a.cost_px["robust"] < (1 - ASPHERE_GAIN) * res.cost_px["robust"]:
                 res, ln, profile = res_a, ln_a, "asphere"
     t["total_ms"] = (time.perf_counter() - t0) * 1000
-    search = {"best_cost": cands[0].cost, "runner_up_cost": cands[1].cost if len(cands) > 1 else math.nan,
+    runner = cands[1].cost if len(cands) > 1 else math.nan
+    search = {"best_cost": cands[0].cost, "runner_up_cost": runner, "margin": runner / max(cands[0].cost, 1e-9),
               "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost) for c in cands],
               "fit_robust_costs": tried, "scale_vs_search": scale_against(res.calib, cand)}
     prog("done", 1.0)
