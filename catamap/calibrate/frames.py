@@ -3,6 +3,7 @@ ridge offsets and the starting pose; and the fit over the best few starts."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -20,6 +21,7 @@ from catamap.synth.field import Field
 # its line, shows this share of the lines in view, and needs no impossible knock
 CONVERGED_MEDIAN_PX = 0.6
 CONVERGED_RECALL = 0.85
+JITTER_MM = 150.0
 
 
 def _on_the_ground(lines: LinePixels, calib: Calibration) -> tuple[LinePixels, np.ndarray]:
@@ -93,8 +95,8 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
     Several frames (different poses) are fitted jointly; the first frame's
     best ``candidates_to_try`` poses are tried, until one converges (its
     median residual below CONVERGED_MEDIAN_PX, its line recall at least
-    CONVERGED_RECALL, no impossible knock), and the fit with the lowest :func:`candidate_score`
-    kept.  ``rims``, ``lenses``, ``pose_hints``: per frame, as
+    CONVERGED_RECALL, no impossible knock), then starts JITTER_MM about the
+    best two; the fit with the lowest :func:`candidate_score` is kept.  ``rims``, ``lenses``, ``pose_hints``: per frame, as
     :func:`prepare_frame` takes them.  Returns (FitResult, per-frame
     LinePixels)."""
     frames, all_lines = [], []
@@ -107,29 +109,43 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
                                pose_hint=(pose_hints[i] if pose_hints else None))
         frames.append(fr)
         all_lines.append(ln)
-    best = None
     # try the best few pose candidates of the first frame (the others keep
     # their best): the basin of the joint fit is the pose's; a fit that had
     # to push a parameter far beyond its prior sits in a wrong basin
-    tried = frames[0].candidates[:candidates_to_try] if frames[0].candidates else [(frames[0].pose0, 0)]
-    failure = None
-    for cand, _ in tried:
-        frames[0].pose0 = np.array(cand)
+    tried = [c for c, _ in frames[0].candidates[:candidates_to_try]] if frames[0].candidates else [frames[0].pose0]
+    best, failure = _try_starts(base, frames, field, params, progress, tried, all_lines[0], masks[0])
+    if not best[2]:
+        # the fit's basin is narrower than the search's grid: near starts
+        # about the best two candidates
+        jitter = [(c[0] + dx, c[1] + dy, c[2]) for c in tried[:2] for dx in (-JITTER_MM, JITTER_MM)
+                  for dy in (-JITTER_MM, JITTER_MM)]
+        more, failure = _try_starts(base, frames, field, params, progress, jitter, all_lines[0], masks[0])
+        best = min((b for b in (best, more) if b[1] is not None), key=lambda b: b[0], default=best)
+    if best[1] is None:
+        raise StepError("field-line fit", f"diverged from every start: {failure.key} "
+                        f"{str(failure).split(': ', 2)[-1]}; is {field.name} the field in view?")
+    return best[1], all_lines
+
+
+def _try_starts(base, frames, field, params, progress, starts, lines, mask):
+    """Fit from each start for the first frame until one converges; returns
+    ((score, FitResult or None, converged), the last CalibrationError)."""
+    best, failure = (math.inf, None, False), None
+    for start in starts:
+        frames[0].pose0 = np.array(start)
         try:
             res = fit_field(base, frames, field, params=params, progress=progress)
         except CalibrationError as exc:     # this start's fit left the valid range: try the next
             failure = exc
             continue
-        recall = line_recall(res.calib, res.poses[0], field, all_lines[0], masks[0])["recall"]
+        recall = line_recall(res.calib, res.poses[0], field, lines, mask)["recall"]
         score = candidate_score(res, recall)
-        if best is None or score < best[0]:
-            best = (score, res)
-        if res.cost_px["median_px"] < CONVERGED_MEDIAN_PX and (recall or 0.0) >= CONVERGED_RECALL and score < 1.0:
+        done = res.cost_px["median_px"] < CONVERGED_MEDIAN_PX and (recall or 0.0) >= CONVERGED_RECALL and score < 1
+        if score < best[0]:
+            best = (score, res, done)
+        if done:
             break
-    if best is None:
-        raise StepError("field-line fit", f"diverged from every start: {failure.key} "
-                        f"{str(failure).split(': ', 2)[-1]}; is {field.name} the field in view?")
-    return best[1], all_lines
+    return best, failure
 
 
 def candidate_score(res: FitResult, recall: float | None = None) -> float:
