@@ -36,9 +36,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.calibrate.pose_search import _pose_scores, field_table
-from catamap.calibrate.unknown_mirror import CalibrationStepError, UnknownMirrorResult, calibrate_unknown_mirror
+from catamap.calibrate.unknown_mirror import UnknownMirrorResult, calibrate_unknown_mirror
 from catamap.detect.features import find_features
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
@@ -153,7 +154,7 @@ def nubot_rows(tags: tuple = ("a", "b")) -> list[dict]:
         t0 = time.perf_counter()
         try:
             res = calibrate_unknown_mirror(img, certain_lab_lines(), features=find_features(img, None, body=False))
-        except CalibrationStepError as exc:
+        except StepError as exc:
             rows.append({"frame": f"nubot-{tag}", "error": str(exc), "s": time.perf_counter() - t0})
             continue
         row = {"frame": f"nubot-{tag}", "s": time.perf_counter() - t0, "profile": res.profile,
@@ -192,7 +193,7 @@ def truth_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: Fi
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         res = calibrate_unknown_mirror(img, field, spin_deg=true.camera.ccd_rotation_deg[0])
-    except CalibrationStepError as exc:
+    except StepError as exc:
         return {"frame": name, "error": str(exc), "s": time.perf_counter() - t0}
     dt = time.perf_counter() - t0
     cpu = time.process_time() - c0

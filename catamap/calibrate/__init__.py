@@ -12,6 +12,7 @@ function), so that the name stays the module's.
 """
 
 from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.calibrate.field_fit import FIT_PARAMS, LENS_KEYS, FitResult, Frame, fit_field
 from catamap.calibrate.floor_points import check_points, fit_points, read_points
@@ -23,9 +24,9 @@ from catamap.calibrate.radial_baseline import RadialModel, fit_radial_model
 from catamap.calibrate.rim_lens import solve_rim_lens, thin_lens
 from catamap.calibrate.rings import calibrate_ring_mat, fit_rings, leave_one_ring_out, rings_field
 from catamap.calibrate.start import base_for_frame
-from catamap.calibrate.unknown_mirror import CalibrationStepError, UnknownMirrorResult, calibrate_unknown_mirror
+from catamap.calibrate.unknown_mirror import UnknownMirrorResult, calibrate_unknown_mirror
 
-__all__ = ["FIT_PARAMS", "LENS_KEYS", "TOP_BELOW_PINHOLE_MM", "CalibrationResult", "CalibrationStepError",
+__all__ = ["FIT_PARAMS", "LENS_KEYS", "TOP_BELOW_PINHOLE_MM", "CalibrationResult", "StepError",
            "FitResult", "Frame", "UnknownMirrorResult", "base_for_frame", "calibrate_ring_mat",
            "ParameterSet", "RadialModel", "Refinement", "alpha_from_body", "body_on_plane", "calibrate",
            "calibrate_from_frames", "calibrate_lens", "calibrate_unknown_mirror", "check_points",

@@ -96,9 +96,9 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
     best ``candidates_to_try`` poses are tried, until one converges (its
     median residual below CONVERGED_MEDIAN_PX, its line recall at least
     CONVERGED_RECALL, no impossible knock), then starts JITTER_MM about the
-    best two; the fit with the lowest :func:`candidate_score` is kept.  ``rims``, ``lenses``, ``pose_hints``: per frame, as
-    :func:`prepare_frame` takes them.  Returns (FitResult, per-frame
-    LinePixels)."""
+    best two; the fit with the lowest :func:`candidate_score` is kept.
+    ``rims``, ``lenses``, ``pose_hints``: per frame, as :func:`prepare_frame`
+    takes them.  Returns (FitResult, per-frame LinePixels)."""
     frames, all_lines = [], []
     n = len(images)
     for i, img in enumerate(images):

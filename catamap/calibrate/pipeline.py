@@ -30,9 +30,11 @@ from catamap.calibrate.from_features import (
     parameters_from_features,
 )
 from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
+from catamap.calibrate.start import base_for_frame
+from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror
 from catamap.calibrate.verdict import Verdict, judge, line_recall, spin_evidence
 from catamap.detect.features import Features, find_features
-from catamap.detect.lines import detect_line_pixels
+from catamap.detect.lines import LinePixels, detect_line_pixels
 from catamap.detect.mask import mask_from_features
 from catamap.maps.distance_map import DistanceMap
 from catamap.maps.distance_map import compute_map as compute_distance_map
@@ -155,6 +157,8 @@ class Options:
     motion_image : a second frame after the robot drove straight forward
     extra_images : more frames from other poses, fitted jointly
     hold_lens : the base's lens comes from a lens calibration
+    mirror_unknown : the mirror's shape is unknown: no base, the profile is
+        fitted from the frame (catamap.calibrate.unknown_mirror)
     """
 
     fields: tuple = ()
@@ -164,6 +168,7 @@ class Options:
     motion_image: np.ndarray | None = None
     extra_images: tuple = ()
     hold_lens: bool = False
+    mirror_unknown: bool = False
 
     def spin_source(self, features: Features) -> str:
         """Where the sensor spin comes from: the user's front, the heading,
@@ -184,24 +189,55 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
     extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
 
     def fit_one(f):
-        r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
-                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
+        if opts.mirror_unknown:
+            r = _refine_unknown(image, feats, f, opts, prog, spin_from_body)
+        else:
+            r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
+                       top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
         return r, r.fit
 
     if len(opts.fields) == 1:
         r, _ = fit_one(opts.fields[0])
         return r, opts.fields[0], None
-    mask = ground_mask(feats, calib)
-    lines = detect_line_pixels(image, mask)
+    screen = None
+    if not opts.mirror_unknown:     # the pose search needs a mapping; an unknown mirror has none yet
+        lines = detect_line_pixels(image, ground_mask(feats, calib))
 
-    def screen(fields):
-        return screen_fields(calib, lines, fields)
+        def screen(fields):
+            return screen_fields(calib, lines, fields)
 
     try:
         f, r, record = choose_field(opts.fields, fit_one, screen)
     except ValueError as exc:
         raise StepError("field choice", str(exc)) from None
     return r, f, record
+
+
+def _refine_unknown(image, feats, field: Field, opts: Options, prog, spin_from_body: bool) -> Refinement:
+    """The unknown-mirror fit on one field, as a Refinement: the profile and
+    everything else from the frame, then the spin and the centre from the
+    body (or kept for the user's), and a joint fit with the motion frame
+    when there is one."""
+    um = calibrate_unknown_mirror(image, field, features=feats, progress=prog)
+    calib, fit = um.calib, um.fit
+    W, H = calib.image_size
+    mask = mask_from_features((W, H), features_dict(feats))
+    extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
+    if extra:
+        r = refine(image, calib, feats, field, prog, pose_hint=um.pose, extra_images=extra,
+                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
+        return r
+    calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=spin_from_body)
+    calib = _with_fit_record(calib, fit, field)
+    calib = dataclasses.replace(calib, extra={**calib.extra, "unknown_mirror": {
+        "profile": um.profile, "search_margin": round(float(um.search["margin"]), 4),
+        "scale_vs_search": round(float(um.search["scale_vs_search"]), 4)}})
+    n = len(um.lines_uv)
+    lines = LinePixels(um.lines_uv[:, 0], um.lines_uv[:, 1], np.ones(n), np.ones(n), np.zeros((n, 2)), np.ones(n))
+    recall = line_recall(calib, fit.poses[0], field, lines, mask)
+    start = base_for_frame((W, H), feats)
+    return Refinement(calib, ("Field-line fit (unknown mirror)", report_section(fit, image, start, field)), fit,
+                      recall)
 
 
 def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[Calibration, float | None]:
@@ -263,12 +299,17 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     t = {}
     t0 = time.perf_counter()
     prog("features", 0.0)
-    feats = find_features(image, base)
+    if opts.mirror_unknown and not opts.fields:
+        raise StepError("unknown mirror", "the mirror's shape comes from the field's lines: give a field")
+    feats = find_features(image, None if opts.mirror_unknown else base)
     t["features"] = (time.perf_counter() - t0) * 1000
     prog("parameters", 0.35)
     t1 = time.perf_counter()
     source = opts.spin_source(feats)
-    ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm)
+    if opts.mirror_unknown:
+        ps, calib = ParameterSet(), base_for_frame((image.shape[1], image.shape[0]), feats)
+    else:
+        ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm)
     t["parameters"] = (time.perf_counter() - t1) * 1000
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from catamap.calibrate import radial_search
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, fit_field
 from catamap.calibrate.frames import prepare_frame
 from catamap.calibrate.rings import CONIC_PARAMS, conic_start
@@ -69,24 +70,12 @@ MAX_SCALE_CHANGE = 1.3
 MAX_ROBUST_COST = 1e4
 
 
-class CalibrationStepError(CalibrationError):
-    """A step of the calibration failed (not an input file): the message
-    names the step, e.g. ``field-line fit diverged: ground.mirror_height_mm
-    went to -16.4``."""
-
-    def __init__(self, step: str, message: str, key: str = ""):
-        self.step = step
-        ValueError.__init__(self, f"{step}: {message}")
-        self.source = step
-        self.key = key
-
-
-def diverged(step: str, exc: CalibrationError) -> CalibrationStepError:
+def diverged(step: str, exc: CalibrationError) -> StepError:
     """The step-named error for a calibration that came out of ``step``
     invalid (``exc`` from validation, which names the key)."""
     m = re.search(r"got (\S+)", str(exc))
     what = f" went to {m.group(1).rstrip(',.')}" if m else ": " + str(exc).split(": ")[-1]
-    return CalibrationStepError(f"{step} diverged", f"{exc.key}{what}", exc.key)
+    return StepError(f"{step} diverged", f"{exc.key}{what}")
 
 
 @dataclass
@@ -120,7 +109,7 @@ def start_from_radial(size: tuple[int, int], cand: radial_search.RadialCandidate
     """A conic set-up that reproduces the radial model ``cand`` (image radii
     0.1 to 0.85 of the rim radius about its centre, which becomes the lens
     axis's image) and the rim circle ``rim`` = (u, v, radius) px, with the
-    sensor spin ``spin_deg``.  Raises CalibrationStepError when no valid
+    sensor spin ``spin_deg``.  Raises StepError when no valid
     conic does."""
     rho = np.linspace(0.1, 0.85, 16) * rim[2]
     ranges = cand.range_mm(rho)
@@ -179,17 +168,17 @@ def scale_against(calib: calib_mod.Calibration, cand: radial_search.RadialCandid
 
 
 def _check_scale(res: FitResult, cand: radial_search.RadialCandidate, step: str) -> None:
-    """Raise CalibrationStepError when the fit's cost blew up (MAX_ROBUST_COST)
+    """Raise StepError when the fit's cost blew up (MAX_ROBUST_COST)
     or the fit shrank or stretched the map away from the search's radial
     model (the bounded cost in pixels of the start's resolution rewards a
     shrinking map once the lines are lost)."""
     cost = res.cost_px["robust"]
     if not cost < MAX_ROBUST_COST:
-        raise CalibrationStepError(f"{step} diverged", f"its cost went to {cost:.3g} (the rim, lens and line "
+        raise StepError(f"{step} diverged", f"its cost went to {cost:.3g} (the rim, lens and line "
                                    "residuals are not met)")
     k = scale_against(res.calib, cand)
     if not (1 / MAX_SCALE_CHANGE < k < MAX_SCALE_CHANGE):
-        raise CalibrationStepError(f"{step} diverged", f"the map's scale went to {k:.2f} times the global "
+        raise StepError(f"{step} diverged", f"the map's scale went to {k:.2f} times the global "
                                    "search's (the lines were lost)")
 
 
@@ -211,7 +200,7 @@ def _search(lines, centre, rim, fld, flip, prog):
     prog("global search: radial mapping and pose", 0.3)
     cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=MAX_REFINED)
     if not cands:
-        raise CalibrationStepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
+        raise StepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
     refined = []
     for c in cands:
@@ -238,7 +227,7 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
             res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
                            FIT_PARAMS + CONIC_PARAMS, "field-line fit")
             _check_scale(res, cand, "field-line fit")
-        except CalibrationStepError as exc:
+        except StepError as exc:
             err = exc
             continue
         tried.append(res.cost_px["robust"])
@@ -273,7 +262,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
 
     Raises
     ------
-    CalibrationStepError
+    StepError
         Too few line pixels, no conic reproducing the search's model, or a
         fit that diverged; the message names the step.
     """
@@ -290,7 +279,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     prog("line pixels", 0.2)
     lines = detect_line_pixels(img, mask)
     if len(lines) < MIN_LINE_PIXELS:
-        raise CalibrationStepError("line pixels", f"only {len(lines)} field-line pixels found: is there a field "
+        raise StepError("line pixels", f"only {len(lines)} field-line pixels found: is there a field "
                                    "in view?")
     t = {"features_ms": (time.perf_counter() - t0) * 1000}
     centre = lens_c if lens is not None else rim[:2]
@@ -306,7 +295,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
                                FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
             _check_scale(res_a, cand, "field-line fit (asphere)")
-        except CalibrationStepError as exc:
+        except StepError as exc:
             if asphere == "always":
                 raise
             # the asphere is an option on top of a valid conic: keep the conic, say why

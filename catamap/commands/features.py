@@ -15,6 +15,7 @@ import numpy as np
 from catamap.calibrate import body_plane, from_features, pipeline
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import builtin_fields
+from catamap.calibrate.start import base_for_frame
 from catamap.commands.errors import CommandError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
@@ -57,6 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "fit holds them")
     p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s)")
+    p.add_argument("--mirror", choices=("known", "unknown"), default="known",
+                   help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "
+                        "asphere) and everything else from the frame and the field's lines (needs --field)")
     p.add_argument("--front-deg", type=float, help="the robot's front in the image (image degrees, as the "
                                                    "features' heading): the sensor spin puts it ahead")
     p.add_argument("--heading-deg", type=float,
@@ -146,6 +150,12 @@ def _check_calibrate_args(args: argparse.Namespace) -> None:
         raise CommandError("give the robot's front one way: --" + " or --".join(g.replace("_", "-") for g in given))
     if (args.heading_deg is not None or args.front_from_motion) and not args.field:
         raise CommandError("--heading-deg and --front-from-motion need the field-line fit: give --field")
+    if args.mirror == "unknown":
+        if not args.field:
+            raise CommandError("--mirror unknown: the mirror's shape comes from the field's lines: give --field")
+        if args.base or args.lens_calibrated:
+            raise CommandError("--mirror unknown takes no base: everything comes from the frame "
+                               "(--base is for a robot whose mirror is known)")
     for name in ("front_deg", "heading_deg"):
         val = getattr(args, name)
         if val is not None and not np.isfinite(val):
@@ -177,15 +187,32 @@ def _write_outputs(args, result, img, base, yaml_text) -> list:
     return written
 
 
+def base_and_frame(image_path: str, base_path: str | None, mirror_unknown: bool = False):
+    """The base calibration and the frame: the base file's (the frame must
+    have its size), or, with no base, the reference robot for a frame of
+    its size and a start made from the frame itself for any other size
+    (catamap.calibrate.start.base_for_frame; always for an unknown mirror)."""
+    if base_path is not None:
+        base = calib_mod.load(base_path)
+        return base, read_image(image_path, expected_size=base.image_size)
+    img = read_image(image_path)
+    size = (img.shape[1], img.shape[0])
+    ref = calib_mod.reference()
+    if size == tuple(ref.image_size) and not mirror_unknown:
+        return ref, img
+    return base_for_frame(size, _find(image_path, img, None)), img
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_calibrate_args(args)
-    base = calib_mod.load_or_reference(args.base)
-    img = read_image(args.image, expected_size=base.image_size)
-    more = [read_image(p, expected_size=base.image_size) for p in args.more_images]
-    motion = read_image(args.front_from_motion, expected_size=base.image_size) if args.front_from_motion else None
+    unknown = args.mirror == "unknown"
+    base, img = base_and_frame(args.image, args.base, unknown)
+    size = tuple(base.image_size)
+    more = [read_image(p, expected_size=size) for p in args.more_images]
+    motion = read_image(args.front_from_motion, expected_size=size) if args.front_from_motion else None
     opts = pipeline.Options(fields=_fields_of(args.field), top_below_pinhole_mm=args.top_below_pinhole_mm,
                             front_deg=args.front_deg, heading_deg=args.heading_deg, motion_image=motion,
-                            extra_images=tuple(more), hold_lens=args.lens_calibrated)
+                            extra_images=tuple(more), hold_lens=args.lens_calibrated, mirror_unknown=unknown)
     progress = _Progress()
     try:
         result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),

@@ -9,6 +9,7 @@ import pytest
 from conftest import SHARED_DATA
 
 from catamap.calibrate import unknown_mirror as um
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.calibrate.start import base_for_frame
 from catamap.detect.features import find_features
@@ -65,7 +66,7 @@ def test_too_few_line_pixels_name_the_step(conic_frame):
     feats = find_features(img, None)
     blank = np.empty_like(img)
     blank[:] = np.median(img.reshape(-1, 3), axis=0).astype(np.uint8)
-    with pytest.raises(um.CalibrationStepError, match=r"^line pixels: only \d+ field-line pixels") as exc:
+    with pytest.raises(StepError, match=r"^line pixels: only \d+ field-line pixels") as exc:
         um.calibrate_unknown_mirror(blank, field, features=feats)
     assert isinstance(exc.value, CalibrationError) and exc.value.step == "line pixels"
 
