@@ -7,10 +7,12 @@ ridge centre's sub-pixel offset ``t = -(n . grad) / (n^T H n)`` along it; a
 pixel is a line centre where |t n| <= 0.5 px in both axes.  Lines in a mirror
 image are 1 px wide far away and 10 px wide near the robot, so each pixel
 keeps the scale with the strongest scale-normalised response
-(``-sigma^2 lambda``).  A ridge counts as a field line only if it is bright
-and unsaturated in colour, and the carpet on both sides, sampled across the
-ridge, is green: this rejects walls, people, the lens body and the goals'
-nets, which are bright but not bordered by green on both sides.
+(``-sigma^2 lambda``).  A ridge counts as a field line only if it is
+brighter than both sides (and unsaturated, in colour), and both sides,
+sampled across the ridge, look like the frame's carpet: the carpet's colour
+is learned from the frame (:mod:`catamap.detect.carpet`), green, blue-green
+or grey alike.  This rejects walls, people, the lens body and the goals'
+nets, which are bright but not bordered by carpet on both sides.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from catamap.detect.carpet import CarpetModel, carpet_model, is_grey, luminance
 from catamap.model import trace
 from catamap.model.geometry import CalibrationLike
 
@@ -82,15 +85,13 @@ def _crop_to_mask(img, mask):
 
 
 def _colour_planes(img):
-    """Luminance (BT.601), greenness G - max(R, B) and chroma max - min, each
-    (H, W) float32; greenness and chroma None for a grey image."""
-    if img.ndim != 3:
-        return img.astype(np.float32), None, None
+    """Luminance (BT.601) and chroma max - min, each (H, W) float32; chroma
+    None for a grey image."""
+    L = luminance(img)
+    if is_grey(img):
+        return L, None
     rgb = img.astype(np.float32)
-    L = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
-    green = rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
-    chroma = rgb.max(axis=2) - rgb.min(axis=2)
-    return L, green, chroma
+    return L, rgb.max(axis=2) - rgb.min(axis=2)
 
 
 def _ridge_at_scale(L, s):
@@ -115,15 +116,20 @@ def _ridge_at_scale(L, s):
     return resp, tu, tv, nx, ny, lam
 
 
-def _best_ridges(L, scales, min_strength):
+def _best_ridges(L, scales, min_strength, ok_mask, noise_k):
     """Per pixel, the strongest scale-normalised ridge response over the
-    scales (0 where none) and that scale's offset, normal and sigma."""
+    scales (0 where none) and that scale's offset, normal and sigma.  At
+    each scale the response must also beat ``noise_k`` times the robust
+    spread of the response over the mask (the sensor noise's ridges)."""
     H, W = L.shape
     best = np.zeros((H, W), np.float32)
     out = {k: np.zeros((H, W), np.float32) for k in ("tu", "tv", "nx", "ny", "sigma")}
     for s in scales:
         resp, tu, tv, nx, ny, lam = _ridge_at_scale(L, s)
-        ridge = (lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best) & (resp > min_strength)
+        inside = resp[ok_mask][::3]
+        floor = noise_k * 1.4826 * float(np.median(np.abs(inside))) if inside.size else 0.0
+        ridge = ((lam < 0) & (np.abs(tu) <= 0.5) & (np.abs(tv) <= 0.5) & (resp > best)
+                 & (resp > max(min_strength, floor)))
         best[ridge] = resp[ridge]
         out["tu"][ridge] = tu[ridge]
         out["tv"][ridge] = tv[ridge]
@@ -133,70 +139,116 @@ def _best_ridges(L, scales, min_strength):
     return best, out
 
 
-def _bordered_by_green(L, green, chroma, ok_mask, pts, min_green_margin):
-    """The colour test: the carpet on both sides, beyond the line's
-    half-width (about sqrt(3) sigma for a bar the scale matched), must be
-    green, the line itself bright and unsaturated.  Returns the keep flags
-    and the contrast factor of the confidence."""
+# side samples at these multiples of the line's half-width estimate: the
+# nearest that looks like carpet counts (wide lines near the robot, a
+# neighbouring line beyond the carpet between two lines)
+SIDE_STEPS = (1.0, 1.35, 1.7, 2.2)
+
+
+def _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, pts, max_carpet_distance):
+    """The colour test: on both sides, beyond the line's half-width (about
+    sqrt(3) sigma for a bar the scale matched), one of the samples at
+    :data:`SIDE_STEPS` must look like the frame's carpet (``carpet.distance``
+    of the smoothed image ``sm``) and be darker than the line; the line must
+    be unsaturated, in colour.  Returns the keep flags and the contrast
+    factor of the confidence."""
     H, W = L.shape
     vv, uu, uc, vc, nx, ny, sig = pts
     off = 2.2 * sig + 1.5
-    sides = []
-    for sgn in (-1.0, 1.0):
-        su = np.clip(np.rint(uc + sgn * off * nx), 0, W - 1).astype(int)
-        sv = np.clip(np.rint(vc + sgn * off * ny), 0, H - 1).astype(int)
-        sides.append((green[sv, su], L[sv, su], ok_mask[sv, su]))
     lc = L[vv, uu]
-    keep = ((sides[0][0] > min_green_margin) & (sides[1][0] > min_green_margin)
-            & sides[0][2] & sides[1][2]
-            & (lc > sides[0][1] + 8) & (lc > sides[1][1] + 8)
-            & (chroma[vv, uu] < 0.6 * lc + 20))
-    contrast = np.minimum(lc - sides[0][1], lc - sides[1][1])
+    keep = np.ones(uu.size, bool)
+    contrast = np.full(uu.size, np.inf, np.float32)
+    for sgn in (-1.0, 1.0):
+        best_d = np.full(uu.size, np.inf, np.float32)
+        best_l = np.zeros(uu.size, np.float32)
+        for k, step in enumerate(SIDE_STEPS):
+            su = np.clip(np.rint(uc + sgn * step * off * nx), 0, W - 1).astype(int)
+            sv = np.clip(np.rint(vc + sgn * step * off * ny), 0, H - 1).astype(int)
+            d = np.where(ok_mask[sv, su], carpet.distance(sm[sv, su]), np.inf)
+            if k == 0:
+                keep &= ok_mask[sv, su]
+            better = d < best_d
+            best_d[better] = d[better]
+            best_l[better] = L[sv, su][better]
+        keep &= (best_d < max_carpet_distance) & (lc > best_l + 8)
+        contrast = np.minimum(contrast, lc - best_l)
+    if chroma is not None:
+        keep &= chroma[vv, uu] < 0.6 * lc + 20
     return keep, np.clip(contrast / 60.0, 0, 1)
+
+
+def _long_runs(uu, vv, keep, shape, min_run):
+    """Keep only the kept pixels whose 8-connected chain of kept pixels has
+    at least ``min_run`` pixels: a line is a long chain, the sensor noise's
+    and the surroundings' ridges are short bits."""
+    if min_run <= 1 or not keep.any():
+        return keep
+    img = np.zeros(shape, np.uint8)
+    img[vv[keep], uu[keep]] = 1
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= min_run
+    big[0] = False
+    return keep & big[lab[vv, uu]]
+
+
+def smoothed(img: np.ndarray, sigma: float = 1.0) -> np.ndarray:
+    """The image blurred by a Gaussian of ``sigma`` px, float32, same shape
+    (the side samples are single pixels: this takes the sensor noise off)."""
+    return cv2.GaussianBlur(np.asarray(img).astype(np.float32), (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
 
 
 def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
                        scales: tuple[float, ...] = SCALES_PX, min_strength: float = 6.0,
-                       min_green_margin: float = 6.0) -> LinePixels:
+                       max_carpet_distance: float = 4.0, carpet: CarpetModel | None = None,
+                       noise_k: float = 4.0, min_run: int = 1) -> LinePixels:
     """Find field-line centre pixels.
 
     Parameters
     ----------
-    image : (H, W, 3) uint8 RGB camera frame (or (H, W) grey: the colour
-        test is then skipped).
+    image : (H, W, 3) uint8 RGB camera frame, or (H, W) grey (three equal
+        channels count as grey: the carpet is then judged by luminance).
     mask : (H, W), optional
         Non-zero where real-time analysis may look
         (:func:`catamap.detect.mask.mask_from_features`); points within 2 px
         of its edge are dropped.
     scales : Gaussian scales in pixels.
     min_strength : minimum ``-sigma^2 lambda`` (luminance levels).
-    min_green_margin : how much greener (G - max(R, B)) the carpet on both
-        sides must be.
+    max_carpet_distance : how unlike the carpet (robust standard deviations
+        of :meth:`CarpetModel.distance`) each side of a line may be.
+    carpet : the carpet model; default learned from the frame inside the
+        mask (:func:`catamap.detect.carpet.carpet_model`).
+    noise_k : a ridge must be this many robust standard deviations of the
+        ridge response over the mask strong (noisy frames raise the bar
+        above ``min_strength``).
+    min_run : the fewest 8-connected line pixels a chain must have.
 
     Returns
     -------
     LinePixels
     """
     img, mask, u0, v0 = _crop_to_mask(np.asarray(image), mask)
+    if img.ndim == 3 and img.shape[-1] == 1:
+        img = img[..., 0]
     H, W = img.shape[:2]
-    L, green, chroma = _colour_planes(img)
+    L, chroma = _colour_planes(img)
     if mask is None:
         ok_mask = np.ones((H, W), bool)
     else:
         ok_mask = cv2.erode((np.asarray(mask) > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-    best, out = _best_ridges(L, scales, min_strength)
+    sm = smoothed(img if chroma is not None else L)
+    if carpet is None:
+        carpet = carpet_model(sm, mask)
+    best, out = _best_ridges(L, scales, min_strength, ok_mask, noise_k)
     vv, uu = np.nonzero((best > 0) & ok_mask)
     nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
     uc = uu + out["tu"][vv, uu]
     vc = vv + out["tv"][vv, uu]
     strength = best[vv, uu]
     conf = np.clip(strength / (4 * min_strength), 0, 1)
-    keep = np.ones(uu.size, bool)
-    if green is not None:
-        keep, contrast = _bordered_by_green(L, green, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
-                                            min_green_margin)
-        conf = conf * contrast
-    idx = np.nonzero(keep)[0]
+    keep, contrast = _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
+                                         max_carpet_distance)
+    conf = conf * contrast
+    idx = np.nonzero(_long_runs(uu, vv, keep, (H, W), min_run))[0]
     return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])
 
