@@ -228,8 +228,9 @@ def main(argv: list[str]) -> int:
     print(f"{'frame':22s} {'detector':8s} {'recall':>7s} {'in-mask':>7s} {'off-line':>8s} {'count':>6s} {'ms':>7s}")
     for group in groups:
         for r in group(overlay):
-            print(f"{r['frame']:22s} {r['detector']:8s} {r['recall']:7.3f} {r.get('recall_in_mask', float('nan')):7.3f} "
-                  f"{r['off_line']:8.3f} {r['count']:6d} {r['ms']:7.1f}", flush=True)
+            seen = r.get("recall_in_mask", float("nan"))
+            print(f"{r['frame']:22s} {r['detector']:8s} {r['recall']:7.3f} {seen:7.3f} {r['off_line']:8.3f}"
+                  f" {r['count']:6d} {r['ms']:7.1f}", flush=True)
     return 0
 
 

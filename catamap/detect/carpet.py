@@ -29,9 +29,9 @@ import numpy as np
 MIN_LUMINANCE = 12.0
 # a channel at or above this is clipped: its chroma is not the surface's
 SATURATED = 250
-# the largest share of a neutral colour mixed into a carpet pixel that still
+# the largest share of the lines' white mixed into a carpet pixel that still
 # counts as carpet
-MAX_NEUTRAL_MIX = 0.7
+MAX_WHITE_MIX = 0.7
 # chi-square(2) 95 % radius: the core kept while refining the Gaussian
 _CORE_Z = 2.45
 # variance shrink of a 2-D Gaussian truncated at _CORE_Z (P(chi2_4 < c^2) / P(chi2_2 < c^2))
@@ -101,6 +101,9 @@ class CarpetModel:
     dark_allowance : float
         How many times less a darker-than-carpet luminance counts than a
         brighter one.
+    white_chroma : (2,) float or None
+        The chroma of the lines' white (under the frame's white balance);
+        None: neutral (0, 0).  Carpet mixed with it still counts as carpet.
     """
 
     grey: bool
@@ -110,6 +113,7 @@ class CarpetModel:
     log_l_sigma: float
     fraction: float = 1.0
     dark_allowance: float = 1.5
+    white_chroma: np.ndarray | None = None
 
     def distance(self, samples: np.ndarray) -> np.ndarray:
         """How unlike the carpet each sample is, in robust standard deviations.
@@ -135,13 +139,14 @@ class CarpetModel:
         if not colour:
             return np.abs(dl).astype(np.float32)
         d = chroma(x) - self.chroma_mean.astype(np.float32)
-        # a pixel that mixes carpet with something neutral (a line's blurred
-        # edge, a thin strip of carpet beside the floor) lies on the segment
-        # towards neutral: up to MAX_NEUTRAL_MIX of it is forgiven
-        reach = float(np.hypot(*self.chroma_mean))
+        # a pixel that mixes carpet with the lines' white (a line's blurred
+        # edge, a thin strip of carpet between a far line and the floor) lies
+        # on the segment towards white: up to MAX_WHITE_MIX of it is forgiven
+        white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
+        reach = float(np.hypot(*(white - self.chroma_mean)))
         if reach > 1e-6:
-            dirn = (-self.chroma_mean / reach).astype(np.float32)
-            t = np.clip((d[..., 0] * dirn[0] + d[..., 1] * dirn[1]) / reach, 0.0, MAX_NEUTRAL_MIX)
+            dirn = ((white - self.chroma_mean) / reach).astype(np.float32)
+            t = np.clip((d[..., 0] * dirn[0] + d[..., 1] * dirn[1]) / reach, 0.0, MAX_WHITE_MIX)
             d = d - (t * reach)[..., None] * dirn
         ic = self.chroma_icov.astype(np.float32)
         m2 = ic[0, 0] * d[..., 0] ** 2 + 2 * ic[0, 1] * d[..., 0] * d[..., 1] + ic[1, 1] * d[..., 1] ** 2

@@ -17,12 +17,14 @@ nets, which are bright but not bordered by carpet on both sides.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from catamap.detect.carpet import CarpetModel, carpet_model, is_grey, luminance
+from catamap.detect.carpet import chroma as chroma_of
 from catamap.model import trace
 from catamap.model.geometry import CalibrationLike
 
@@ -177,6 +179,14 @@ def _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, pts, max_carpet_distance
     return keep, np.clip(contrast / 60.0, 0, 1)
 
 
+def _white_chroma(sm, best, vv, uu):
+    """The lines' white under the frame's white balance: the median chroma
+    of the strongest fifth of the ridge candidates, (2,) float."""
+    strength = best[vv, uu]
+    top = strength >= np.percentile(strength, 80)
+    return np.median(chroma_of(sm[vv[top], uu[top]]), axis=0).astype(np.float64)
+
+
 def _long_runs(uu, vv, keep, shape, min_run):
     """Keep only the kept pixels whose 8-connected chain of kept pixels has
     at least ``min_run`` pixels: a line is a long chain, the sensor noise's
@@ -240,6 +250,8 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
         carpet = carpet_model(sm, mask)
     best, out = _best_ridges(L, scales, min_strength, ok_mask, noise_k)
     vv, uu = np.nonzero((best > 0) & ok_mask)
+    if carpet.white_chroma is None and chroma is not None and uu.size >= 20:
+        carpet = dataclasses.replace(carpet, white_chroma=_white_chroma(sm, best, vv, uu))
     nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
     uc = uu + out["tu"][vv, uu]
     vc = vv + out["tv"][vv, uu]
