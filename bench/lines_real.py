@@ -42,9 +42,9 @@ from catamap.detect.features import find_features
 from catamap.detect.lines import LinePixels, detect_line_pixels
 from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
-from catamap.model import project, trace
+from catamap.model import project
 from catamap.synth import render
-from catamap.synth.field import field_from_robot, load_field, robot_from_field
+from catamap.synth.field import load_field, robot_from_field
 from catamap.synth.scene import load_scene
 from catamap.util.fileio import read_image
 
@@ -123,21 +123,17 @@ def real_rows(overlay=None):
     return rows
 
 
-def truth_row(frame, detector, calib, pose, field, truth_px, lp, ms, scale=1.0):
-    """Recall against truth points (N, 2) px and the off-line share of ``lp``
-    traced with the true calibration at ``pose`` (x_mm, y_mm, heading_rad);
-    ``scale`` < 1: the frame was shrunk by it after rendering at ``calib``'s size."""
+def truth_row(frame, detector, truth_px, lp, ms):
+    """Recall against truth points (N, 2) px, 1 cm apart on the lines' centres
+    (share of their pixels within 1.5 px of a detection), and the off-line
+    share of ``lp`` (detections more than 3 px from every truth point: a far
+    line's pixel spans hundreds of mm, so the measure is in pixels)."""
     P = np.c_[lp.u_px, lp.v_px]
-    # one truth point per pixel: points 1 cm apart crowd far lines' pixels
-    truth_px = np.unique(np.rint(truth_px), axis=0)
-    recall = float((cKDTree(P).query(truth_px)[0] <= 1.5).mean()) if len(P) and len(truth_px) else 0.0
-    off = 0.0
-    if len(P):
-        # pixel centres scale about -0.5
-        x, y, st = trace.ground_from_pixel(calib, (lp.u_px + 0.5) / scale - 0.5, (lp.v_px + 0.5) / scale - 0.5)
-        X, Y = field_from_robot(pose, x, y)
-        d = np.where(st == 0, field.distance_to_lines(X, Y), np.inf)
-        off = float((d > 100.0).mean())
+    recall = off = 0.0
+    if len(P) and len(truth_px):
+        # one truth point per pixel: points 1 cm apart crowd far lines' pixels
+        recall = float((cKDTree(P).query(np.unique(np.rint(truth_px), axis=0))[0] <= 1.5).mean())
+        off = float((cKDTree(truth_px).query(P)[0] > 3.0).mean())
     return {"frame": frame, "detector": detector, "recall": round(recall, 3), "off_line": round(off, 3),
             "count": len(lp), "ms": round(ms, 1)}
 
@@ -168,7 +164,7 @@ def independent_rows(overlay=None):
         truth_px = _visible_truth(calib, pose, field, mask)
         for det, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
             lp, ms = _timed(fn, img, mask)
-            rows.append(truth_row(name, det, calib, pose, field, truth_px, lp, ms))
+            rows.append(truth_row(name, det, truth_px, lp, ms))
             if overlay and det == "new":
                 _overlay(Path(overlay) / f"{name}.png", img, mask, lp, truth_px)
     return rows
@@ -201,15 +197,14 @@ def rendered_rows(overlay=None):
     """catamap's renders against the renderer's truth."""
     rows = []
     for name, img, tr, scale in rendered_frames():
-        calib = calib_mod.loads(str(tr["calibration_yaml"]))
-        field = load_field(str(tr["field_name"]))
         mask = tr["mask"]
+        # truth in this frame's pixels (pixel centres scale about -0.5)
+        truth_px = (tr["line_points_px"] + 0.5) * scale - 0.5
         if scale != 1.0:
             mask = cv2.resize(mask, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
-        truth_px = (tr["line_points_px"] + 0.5) * scale - 0.5
         for det, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
             lp, ms = _timed(fn, img, mask)
-            rows.append(truth_row(name, det, calib, tuple(tr["pose"]), field, truth_px, lp, ms, scale))
+            rows.append(truth_row(name, det, truth_px, lp, ms))
             if overlay and det == "new":
                 _overlay(Path(overlay) / f"{name}.png", img, mask, lp, truth_px)
     return rows

@@ -21,6 +21,7 @@ both dimensionless, in [-1, 1] and [-2, 1].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,9 @@ SATURATED = 250
 # the largest share of the lines' white mixed into a carpet pixel that still
 # counts as carpet
 MAX_WHITE_MIX = 0.7
+# a chromatic carpet's hue at this share of its saturation or more counts as
+# carpet (the green test's generosity, for any hue)
+MIN_HUE_SHARE = 0.12
 # chi-square(2) 95 % radius: the core kept while refining the Gaussian
 _CORE_Z = 2.45
 # variance shrink of a 2-D Gaussian truncated at _CORE_Z (P(chi2_4 < c^2) / P(chi2_2 < c^2))
@@ -115,6 +119,23 @@ class CarpetModel:
     dark_allowance: float = 1.5
     white_chroma: np.ndarray | None = None
 
+    def _chroma_off_mix(self, x: np.ndarray):
+        """The chroma offset (..., 2) of RGB samples (..., 3) from the carpet
+        less the part explained by mixing in up to MAX_WHITE_MIX of the
+        lines' white (its luminance is not forgiven: a bright neutral wall is
+        not a carpet pixel mixed with a line)."""
+        d = chroma(x) - self.chroma_mean.astype(np.float32)
+        # a pixel that mixes carpet with the lines' white (a line's blurred
+        # edge, a thin strip of carpet between a far line and the floor) lies
+        # on the segment towards white: up to MAX_WHITE_MIX of it is forgiven
+        white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
+        reach = float(np.hypot(*(white - self.chroma_mean)))
+        if reach > 1e-6:
+            dirn = ((white - self.chroma_mean) / reach).astype(np.float32)
+            t = np.clip((d[..., 0] * dirn[0] + d[..., 1] * dirn[1]) / reach, 0.0, MAX_WHITE_MIX)
+            d = d - (t * reach)[..., None] * dirn
+        return d
+
     def distance(self, samples: np.ndarray) -> np.ndarray:
         """How unlike the carpet each sample is, in robust standard deviations.
 
@@ -132,27 +153,41 @@ class CarpetModel:
         (...) float32 distance (0 = the carpet's typical colour).
         """
         x = np.asarray(samples, np.float32)
-        colour = x.ndim >= 1 and x.shape[-1] == 3 and not self.grey
-        L = luminance(x[None])[0] if colour or (x.ndim >= 1 and x.shape[-1] == 3) else x
-        dl = (np.log(np.maximum(L, 1.0)) - self.log_l_median) / self.log_l_sigma
+        rgb = x.ndim >= 1 and x.shape[-1] == 3
+        colour = rgb and not self.grey
+        L = x @ np.array([0.299, 0.587, 0.114], np.float32) if rgb else x
+        dl = (np.log(np.maximum(L, 1.0)) - np.float32(self.log_l_median)) / self.log_l_sigma
         dl = np.where(dl < 0, dl / self.dark_allowance, dl)
         if not colour:
             return np.abs(dl).astype(np.float32)
-        d = chroma(x) - self.chroma_mean.astype(np.float32)
-        # a pixel that mixes carpet with the lines' white (a line's blurred
-        # edge, a thin strip of carpet between a far line and the floor) lies
-        # on the segment towards white: up to MAX_WHITE_MIX of it is forgiven
-        white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
-        reach = float(np.hypot(*(white - self.chroma_mean)))
-        if reach > 1e-6:
-            dirn = ((white - self.chroma_mean) / reach).astype(np.float32)
-            t = np.clip((d[..., 0] * dirn[0] + d[..., 1] * dirn[1]) / reach, 0.0, MAX_WHITE_MIX)
-            d = d - (t * reach)[..., None] * dirn
+        d = self._chroma_off_mix(x)
         ic = self.chroma_icov.astype(np.float32)
         m2 = ic[0, 0] * d[..., 0] ** 2 + 2 * ic[0, 1] * d[..., 0] * d[..., 1] + ic[1, 1] * d[..., 1] ** 2
         # a dark pixel's chroma is mostly noise: trust it less
         m2 = m2 * np.clip(L / (4 * MIN_LUMINANCE), 0.0, 1.0)
-        return np.sqrt(m2 + dl * dl).astype(np.float32)
+        out = np.sqrt(m2 + dl * dl)
+        hue = self._carpet_hue(x)
+        if hue is not None:
+            out = np.where(hue, np.minimum(out, np.abs(dl)), out)
+        return out.astype(np.float32)
+
+    def _carpet_hue(self, x: np.ndarray) -> np.ndarray | None:
+        """For a carpet well apart from the lines' white in chroma: whether
+        each RGB sample (..., 3) shows the carpet's hue at MIN_HUE_SHARE of
+        its saturation or more (seen from the white, and at least 3 standard
+        deviations of the carpet's chroma from it), whatever else is mixed
+        in (the far carpet blurred into the surroundings); None for a carpet
+        too near the white (under 4 standard deviations) to tell."""
+        white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
+        axis = np.asarray(self.chroma_mean, float) - white
+        reach2 = float(axis @ axis)
+        sep = math.sqrt(max(float(axis @ np.asarray(self.chroma_icov, float) @ axis), 0.0))
+        if reach2 <= 0 or sep < 4.0:
+            return None
+        c = chroma(x) - white.astype(np.float32)
+        p = (c[..., 0] * axis[0] + c[..., 1] * axis[1]) / reach2
+        q = np.abs(c[..., 0] * axis[1] - c[..., 1] * axis[0]) / reach2
+        return (p >= max(MIN_HUE_SHARE, 3.0 / sep)) & (q <= 0.5 * p)
 
 
 def _weights(mask: np.ndarray | None, shape: tuple[int, int], step: int):

@@ -151,7 +151,7 @@ def _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, pts, max_carpet_distance
     """The colour test: on both sides, beyond the line's half-width (about
     sqrt(3) sigma for a bar the scale matched), one of the samples at
     :data:`SIDE_STEPS` must look like the frame's carpet (``carpet.distance``
-    of the smoothed image ``sm``) and be darker than the line; the line must
+    of the smoothed image ``sm``) and be 8 levels darker than the line; the line must
     be unsaturated, in colour.  Returns the keep flags and the contrast
     factor of the confidence."""
     H, W = L.shape
@@ -161,27 +161,27 @@ def _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, pts, max_carpet_distance
     keep = np.ones(uu.size, bool)
     contrast = np.full(uu.size, np.inf, np.float32)
     for sgn in (-1.0, 1.0):
-        best_d = np.full(uu.size, np.inf, np.float32)
-        best_l = np.zeros(uu.size, np.float32)
+        found = np.zeros(uu.size, bool)
+        side_contrast = np.zeros(uu.size, np.float32)
         for k, step in enumerate(SIDE_STEPS):
             su = np.clip(np.rint(uc + sgn * step * off * nx), 0, W - 1).astype(int)
             sv = np.clip(np.rint(vc + sgn * step * off * ny), 0, H - 1).astype(int)
-            d = np.where(ok_mask[sv, su], carpet.distance(sm[sv, su]), np.inf)
             if k == 0:
                 keep &= ok_mask[sv, su]
-            better = d < best_d
-            best_d[better] = d[better]
-            best_l[better] = L[sv, su][better]
-        keep &= (best_d < max_carpet_distance) & (lc > best_l + 8)
-        contrast = np.minimum(contrast, lc - best_l)
+            c = lc - L[sv, su]
+            good = ok_mask[sv, su] & (c > 8) & (carpet.distance(sm[sv, su]) < max_carpet_distance)
+            found |= good
+            side_contrast = np.where(good, np.maximum(side_contrast, c), side_contrast)
+        keep &= found
+        contrast = np.minimum(contrast, side_contrast)
     if chroma is not None:
         keep &= chroma[vv, uu] < 0.6 * lc + 20
     return keep, np.clip(contrast / 60.0, 0, 1)
 
 
-def _white_chroma(sm, best, vv, uu):
+def _white_of_lines(sm, best, vv, uu):
     """The lines' white under the frame's white balance: the median chroma
-    of the strongest fifth of the ridge candidates, (2,) float."""
+    (2,) of the strongest fifth of the ridge candidates."""
     strength = best[vv, uu]
     top = strength >= np.percentile(strength, 80)
     return np.median(chroma_of(sm[vv[top], uu[top]]), axis=0).astype(np.float64)
@@ -251,7 +251,7 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     best, out = _best_ridges(L, scales, min_strength, ok_mask, noise_k)
     vv, uu = np.nonzero((best > 0) & ok_mask)
     if carpet.white_chroma is None and chroma is not None and uu.size >= 20:
-        carpet = dataclasses.replace(carpet, white_chroma=_white_chroma(sm, best, vv, uu))
+        carpet = dataclasses.replace(carpet, white_chroma=_white_of_lines(sm, best, vv, uu))
     nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
     uc = uu + out["tu"][vv, uu]
     vc = vv + out["tv"][vv, uu]
