@@ -171,6 +171,13 @@ class CarpetModel:
             out = np.where(hue, np.minimum(out, np.abs(dl)), out)
         return out.astype(np.float32)
 
+    def _separation(self) -> float:
+        """The carpet's chroma distance from the lines' white, in standard
+        deviations of the carpet's chroma."""
+        white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
+        axis = np.asarray(self.chroma_mean, float) - white
+        return math.sqrt(max(float(axis @ np.asarray(self.chroma_icov, float) @ axis), 0.0))
+
     def _carpet_hue(self, x: np.ndarray) -> np.ndarray | None:
         """For a carpet well apart from the lines' white in chroma: whether
         each RGB sample (..., 3) shows the carpet's hue at MIN_HUE_SHARE of
@@ -181,7 +188,7 @@ class CarpetModel:
         white = np.zeros(2) if self.white_chroma is None else np.asarray(self.white_chroma, float)
         axis = np.asarray(self.chroma_mean, float) - white
         reach2 = float(axis @ axis)
-        sep = math.sqrt(max(float(axis @ np.asarray(self.chroma_icov, float) @ axis), 0.0))
+        sep = self._separation()
         if reach2 <= 0 or sep < 4.0:
             return None
         c = chroma(x) - white.astype(np.float32)
