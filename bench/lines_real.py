@@ -13,6 +13,7 @@ and the time.
   detections more than 3 px from every white pixel (the whites are not
   exhaustive: look at the overlay, written with --overlay DIR).  Frame b is
   another view: its figures against frame a's whites are only indicative.
+  The grey ring-mat frame (cnc-carpet-rings.png): the count only.
 - The independent frames (../shared/data/independent): truth = msl2008's
   line centres projected through synthN.yaml at the pose of cases.json;
   recall = share of the pixels of the visible truth points (1 cm apart,
@@ -120,6 +121,15 @@ def real_rows(overlay=None):
                          "off_line": round(off, 3), "count": len(lp), "ms": round(ms, 1)})
             if overlay:
                 _overlay(Path(overlay) / f"nubot-{tag}-{name}.png", img, mask, lp, whites if tag == "a" else None)
+    # the grey ring-mat frame: no hand-picked truth, the count (and the overlay)
+    img = read_image(DATA / "real" / "cnc-carpet-rings.png")
+    mask = _mask_of(img)
+    for name, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
+        lp, ms = _timed(fn, img, mask)
+        rows.append({"frame": "cnc-rings-grey", "detector": name, "recall": float("nan"), "off_line": float("nan"),
+                     "count": len(lp), "ms": round(ms, 1)})
+        if overlay:
+            _overlay(Path(overlay) / f"cnc-rings-{name}.png", img, mask, lp)
     return rows
 
 
