@@ -10,9 +10,7 @@ a team's own calibration and against the truth.
    (whites.txt) near the certain lines, mapped by each, each with its own
    best pose, median distance (mm) to the nearest line; and the angle (deg)
    between the two robot frames (both: top of the image = front).  The
-   line detector wants a green carpet; this one is blue-green, so, as a
-   stand-in for the detector being rewritten, the frame's blue channel is
-   scaled by 0.9 (the library itself sees the frame as given elsewhere).
+   frame is used as given (the line detector learns the blue-green carpet).
 2. Frames with truth: catamap renders with non-reference mirrors (a conic
    and an even asphere, random knocks, random poses; supersample 1 to keep
    the bench short) and the six frames of ../shared/data/independent (a
@@ -149,8 +147,7 @@ def nubot_rows(tags: tuple = ("a", "b")) -> list[dict]:
     pose_team = search_pose(*team_ground_from_pixel(whites[:, 0], whites[:, 1]), certain_lab_lines())
     rows = []
     for tag in tags:
-        img = read_image(REAL / f"nubot-robot1-field-{tag}.png").copy()
-        img[..., 2] = (img[..., 2] * 0.9).astype(np.uint8)   # the detector's stand-in (module docstring)
+        img = read_image(REAL / f"nubot-robot1-field-{tag}.png")
         t0 = time.perf_counter()
         try:
             res = calibrate_unknown_mirror(img, certain_lab_lines(), features=find_features(img, None, body=False))
