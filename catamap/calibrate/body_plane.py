@@ -3,12 +3,14 @@ front feature and, from it, the sensor spin alpha.
 
 The body outline's pixels are traced to the mirror and their reflected rays
 cut with the plane of the robot's top (``top_below_pinhole_mm`` below the
-pinhole, :func:`plane_from_pixel`); a circle through those points, leaving
-out the front feature's sector, has its centre at the robot centre, whose
+pinhole, :func:`plane_from_pixel`); a circle through those points, its
+front modelled (:func:`catamap.detect.front.fit_front`), has its centre at
+the robot centre, whose
 robot-frame coordinates under the current calibration are the correction to
 the robot centre offset (:func:`body_on_plane`).  The sensor spin alpha
 that puts the front feature on the robot's +x axis is found by a secant
-search (:func:`alpha_from_body`).
+search (:func:`alpha_from_body`), only when the outline shows a front; the
+user's front (an image angle) gives it by :func:`alpha_from_image_heading`.
 """
 
 from __future__ import annotations
@@ -20,11 +22,11 @@ from numpy.typing import ArrayLike
 
 from catamap.calibrate.rim_lens import fast_geometry
 from catamap.detect.features import Features
-from catamap.detect.polar import half_crossings
+from catamap.detect.front import fit_front
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike
-from catamap.util.fit2d import fit_circle_robust, fit_line, image_angle_deg
+from catamap.util.fit2d import image_angle_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 
@@ -78,72 +80,22 @@ def pixel_from_plane(calib: CalibrationLike, x: ArrayLike, y: ArrayLike, guess_u
     return u, v
 
 
-def _circle_without_front(x, y, cx, cy, front_deg, half_width_deg):
-    """Robust circle (cx, cy, radius, rms) through the points outside the front's sector."""
-    phi = np.degrees(np.arctan2(y - cy, x - cx))
-    keep = np.abs((phi - front_deg + 180.0) % 360.0 - 180.0) > half_width_deg
-    if keep.sum() < 10:
-        keep[:] = True
-    cx, cy, rad, _, rms = fit_circle_robust(x[keep][::2], y[keep][::2], scale=3.0, iterations=2)
-    return cx, cy, rad, rms
-
-
-def _straight_edge_front(x, y, phi, rr, rad, front_deg, half_width_deg, peak_mm):
-    """The front as the normal of a robust line through the feature's flat
-    (or the notch's bottom), which needs no centre; ``front_deg`` when the
-    points do not make a straight edge square to it."""
-    cand = (np.abs((phi - front_deg + 180.0) % 360.0 - 180.0) < half_width_deg) & (np.abs(rr - rad) > 0.3 * peak_mm)
-    if cand.sum() < 8:
-        return front_deg
-    inl = cand
-    p0, dl = fit_line(x[inl], y[inl])
-    for _ in range(3):
-        off = (x - p0[0]) * dl[1] - (y - p0[1]) * dl[0]
-        inl = cand & (np.abs(off) < 1.5)
-        if inl.sum() < 8:
-            break
-        p0, dl = fit_line(x[inl], y[inl])
-    nrm = np.array([dl[1], -dl[0]])
-    if nrm @ np.array([math.cos(math.radians(front_deg)), math.sin(math.radians(front_deg))]) < 0:
-        nrm = -nrm
-    line_deg = float(math.degrees(math.atan2(nrm[1], nrm[0])) % 360.0)
-    if abs((line_deg - front_deg + 180.0) % 360.0 - 180.0) < 10.0:
-        return line_deg
-    return front_deg
-
-
-def _front_feature(x, y, phi, rr, rad):
-    """(front direction deg, departure from the circle on a 1-degree grid (360,) mm).
-
-    The 30-degree sector where the outline departs most from the circle;
-    then its two sides where the departure crosses half its peak (fine
-    grid, linear interpolation), the front midway (a symmetric flat or
-    notch then gives its axis without bias), and last the straight edge."""
-    dep = np.abs(rr - rad)
-    grid = np.arange(0.0, 360.0, 1.0)
-    order = np.argsort(phi % 360.0)
-    dg = np.interp(grid, (phi % 360.0)[order], dep[order], period=360.0)
-    win = 30
-    csum = np.convolve(np.r_[dg, dg[:win]], np.ones(win), "valid")[:360]
-    k = int(np.argmax(csum))
-    front = float(grid[(k + win // 2) % 360])
-    fine = front + np.arange(-90.0, 90.0, 0.05)
-    df = np.interp(fine % 360.0, (phi % 360.0)[order], dep[order], period=360.0)
-    base_d = float(np.median(dg))
-    pk = int(np.argmax(np.where(np.abs(fine - front) < 30, df, -np.inf)))
-    i_lo, i_hi = half_crossings(df, pk, base_d + 0.5 * (df[pk] - base_d))
-    if i_lo is not None and i_hi is not None:
-        f_lo, f_hi = fine[0] + 0.05 * i_lo, fine[0] + 0.05 * i_hi
-        front = float(((f_lo + f_hi) / 2) % 360.0)
-        # the half-crossings' midpoint is biased where the rays leave part of
-        # a notch's corners unseen: it only picks the edge's points
-        front = _straight_edge_front(x, y, phi, rr, rad, front, 0.5 * (f_hi - f_lo) + 5.0, float(df[pk]))
-    return front, dg
+def outline_exclusion(outline_px: ArrayLike, centre_px: ArrayLike, angles_deg: ArrayLike,
+                      half_width_deg: float = 3.0) -> np.ndarray:
+    """Which outline points (N,) lie within ``half_width_deg`` of the image
+    angles ``angles_deg`` about ``centre_px`` (the posts crossing the outline)."""
+    o = np.asarray(outline_px, float)
+    a = image_angle_deg(o[:, 0] - centre_px[0], o[:, 1] - centre_px[1])
+    out = np.zeros(len(o), bool)
+    for b in np.atleast_1d(np.asarray(angles_deg, float)):
+        out |= np.abs((a - b + 180.0) % 360.0 - 180.0) < half_width_deg
+    return out
 
 
 def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                  front_half_width_deg: float = 50.0) -> dict | None:
-    """The body outline on the robot-top plane (robot frame, mm).
+                  exclude: ArrayLike | None = None) -> dict | None:
+    """The body outline on the robot-top plane (robot frame, mm), its circle
+    and its front (:func:`catamap.detect.front.fit_front`, a circle base).
 
     Parameters
     ----------
@@ -152,49 +104,45 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         The body outline's pixels (u, v).
     top_below_pinhole_mm : float
         The robot top's plane below the pinhole, mm.
-    front_half_width_deg : float
-        The sector each side of the front left out of the circle, degrees.
+    exclude : (N,) bool array_like, optional
+        Outline points left out of the front's fit (posts crossing it,
+        :func:`outline_exclusion`).
 
     Returns
     -------
     dict or None
         ``cx``, ``cy``, ``radius_mm``, ``rms_mm``: the circle through the
-        outline without the front; ``front_deg`` (robot-frame degrees from +x
-        towards +y) and ``front_mm`` (its mean distance from the centre) of
-        the front feature; ``departure_mm``.  None with fewer than 20 points
-        on the plane.
+        outline, the front modelled; ``front_found``, ``front_kind``,
+        ``front_strength`` (z), ``heading_sd_deg``; ``front_deg`` (robot-frame
+        degrees from +x towards +y, [0, 360); 0 when no front is found) and
+        ``front_mm`` (the front's distance from the centre); ``departure_mm``
+        (the front's depth, inward positive).  None with fewer than 20
+        points on the plane.
     """
     pts = np.asarray(outline_px, float)
     x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
     ok = np.isfinite(x) & np.isfinite(y)
-    x, y = x[ok], y[ok]
-    if x.size < 20:
+    ex = np.zeros(len(pts), bool) if exclude is None else np.asarray(exclude, bool)
+    if ok.sum() < 20:
         return None
-    cx, cy = float(np.median(x)), float(np.median(y))
-    front = 0.0
-    for _ in range(3):
-        cx, cy, rad, rms = _circle_without_front(x, y, cx, cy, front, front_half_width_deg)
+    cx, cy = float(np.median(x[ok])), float(np.median(y[ok]))
+    for _ in range(4):
         phi = np.degrees(np.arctan2(y - cy, x - cx))
-        rr = np.hypot(x - cx, y - cy)
-        front, dg = _front_feature(x, y, phi, rr, rad)
-    near = np.abs((phi - front + 180.0) % 360.0 - 180.0) < 3.0
-    front_mm = float(np.median(rr[near])) if near.any() else rad
-    return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": rms, "front_deg": front, "front_mm": front_mm,
-            "departure_mm": float(dg.max() - np.median(dg))}
+        fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1)
+        # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b)
+        cx, cy = cx + fr["base"][1], cy + fr["base"][2]
+    found = fr["front_found"]
+    rad = fr["base"][0]
+    return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": fr["sigma"], "front_found": found,
+            "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
+            "heading_sd_deg": fr["heading_sd_deg"],
+            "front_deg": float(fr["heading_deg"]) if found else 0.0,
+            "front_mm": rad - fr["depth"] if found else rad, "departure_mm": fr["depth"] if found else 0.0}
 
 
-def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
-                    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[float, float] | None:
-    """The sensor spin alpha (degrees) that puts the body's front feature on
-    the robot's +x axis on the robot-top plane (secant search; the robot
-    frame's x is the camera's +Z, MODEL.md step 7).  Returns (alpha_deg,
-    residual_deg) or None."""
+def _secant_alpha(calib: Calibration, err, iterations: int) -> tuple[float, float] | None:
+    """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by secant steps."""
     rot = list(calib.camera.ccd_rotation_deg)
-
-    def err(a):
-        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
-        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm)
-        return None if b is None else (b["front_deg"] + 180.0) % 360.0 - 180.0
 
     a0 = rot[0]
     e0 = err(a0)
@@ -211,6 +159,51 @@ def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int =
     return a1, (e1 if e1 is not None else math.nan)
 
 
+def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
+                    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                    exclude: ArrayLike | None = None) -> tuple[float, float] | None:
+    """The sensor spin alpha (degrees) that puts the body's front feature on
+    the robot's +x axis on the robot-top plane (secant search; the robot
+    frame's x is the camera's +Z, MODEL.md step 7).  Returns (alpha_deg,
+    residual_deg), or None when the outline shows no front (the spin is then
+    not the body's to give)."""
+    rot = list(calib.camera.ccd_rotation_deg)
+
+    def err(a):
+        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
+        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm, exclude)
+        return None if b is None or not b["front_found"] else (b["front_deg"] + 180.0) % 360.0 - 180.0
+
+    return _secant_alpha(calib, err, iterations)
+
+
+def image_heading(calib: CalibrationLike, guess_uv: tuple, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                  centre_mm: tuple[float, float] = (0.0, 0.0), reach_mm: float = 150.0) -> float:
+    """Image angle (degrees) of the robot's +x axis under ``calib``: from the
+    pixel of ``centre_mm`` on the robot-top plane to that of a point
+    ``reach_mm`` ahead of it; ``guess_uv`` a pixel near the centre's image."""
+    gu, gv = guess_uv
+    u, v = pixel_from_plane(calib, [centre_mm[0], centre_mm[0] + reach_mm], [centre_mm[1], centre_mm[1]],
+                            ([gu, gu], [gv, gv - 5.0]), top_below_pinhole_mm)
+    return float(image_angle_deg(u[1] - u[0], v[1] - v[0]))
+
+
+def alpha_from_image_heading(calib: Calibration, heading_deg: float, guess_uv: tuple,
+                             top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                             iterations: int = 6) -> tuple[float, float] | None:
+    """The sensor spin alpha (degrees) that puts the robot's front at image
+    angle ``heading_deg`` (the user's front, README's image degrees), by
+    secant steps on :func:`image_heading`.  Returns (alpha_deg, residual_deg) or None."""
+    rot = list(calib.camera.ccd_rotation_deg)
+
+    def err(a):
+        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
+        h = image_heading(fast_geometry(c), guess_uv, top_below_pinhole_mm)
+        return None if not math.isfinite(h) else (h - heading_deg + 180.0) % 360.0 - 180.0
+
+    return _secant_alpha(calib, err, iterations)
+
+
 
 
 def robot_in_image(calib: CalibrationLike, body_plane: dict, guess_uv: tuple,
@@ -225,24 +218,41 @@ def robot_in_image(calib: CalibrationLike, body_plane: dict, guess_uv: tuple,
 
 
 
+def post_exclusion(features: Features) -> np.ndarray | None:
+    """The body outline's points that the posts cross (:func:`outline_exclusion`
+    about the lens centre), or None without a body or posts."""
+    body, posts = features.body, features.posts
+    if not body or not body.get("outline_px") or not posts or features.lens is None:
+        return None
+    return outline_exclusion(body["outline_px"], features.lens["center_px"],
+                             [p["angle_deg"] for p in posts if "angle_deg" in p])
+
+
 def spin_and_centre_from_body(calib: Calibration, features: Features,
-                              top_below_pinhole_mm: float | None = None) -> Calibration:
+                              top_below_pinhole_mm: float | None = None,
+                              front_deg: float | None = None) -> Calibration:
     """The sensor spin and the robot centre once more from the body outline,
     through ``calib`` (a field-line fit's): the automatic mode found them
     through its own calibration, whose focal length, hmf and ground tilt were
     the base's (a single frame cannot give them to the field fit: they are
     the pose's heading and position).  ``features``: catamap.detect.features.Features;
+    ``front_deg``: the user's front (image degrees), which the spin follows
+    instead of the body's.  Without a front found (and none given) the spin
+    is left as it is (held at 0 by :func:`parameters_from_features`);
     ``calib`` is returned unchanged without a body outline."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px"):
         return calib
-    al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top)
+    ex = post_exclusion(features)
+    if front_deg is not None:
+        al = alpha_from_image_heading(calib, float(front_deg), tuple(body["center_px"]), top)
+    else:
+        al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top, exclude=ex)
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         calib = calib.with_values({"camera.ccd_rotation_deg[0]": float(al[0])})
-    bp = body_on_plane(calib, body["outline_px"], top)
+    bp = body_on_plane(calib, body["outline_px"], top, ex)
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox, oy = calib.robot.center_offset_mm
         calib = calib.with_values({"robot.center_offset_mm": [ox + bp["cx"], oy + bp["cy"]]})
     return calib
-

@@ -25,7 +25,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane, robot_in_image
+from catamap.calibrate.body_plane import (
+    TOP_BELOW_PINHOLE_MM,
+    alpha_from_body,
+    alpha_from_image_heading,
+    body_on_plane,
+    post_exclusion,
+    robot_in_image,
+)
 from catamap.calibrate.rim_lens import (
     SOLVED_KEYS,
     TILT_KEYS,
@@ -88,19 +95,57 @@ class ParameterSet:
                 "constraints": self.constraints, "derived": self.derived}
 
 
-def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm):
-    """Alpha from the body's front, and the rim + lens solve again under it."""
+def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=None):
+    """Alpha from the user's front, else the body's front, else held at 0
+    (MODEL.md: the top of the image is the front), and the rim + lens solve
+    again under it."""
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
-    al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm)
+    ex = post_exclusion(feats)
+    al, source, formula, sd = None, "", "", None
+    if front_deg is not None:
+        guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
+        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm)
+        source, formula = "user's front", f"alpha putting the robot's +x axis at image angle {float(front_deg):g} deg"
+    elif body is not None and body.get("outline_px") and body.get("front_found", True):
+        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex)
+        source = "body front"
+        formula = "alpha putting the body's front feature on the robot's +x axis (robot-top plane)"
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
-        rot = list(c.camera.ccd_rotation_deg)
-        c = c.with_values({"camera.ccd_rotation_deg": [al[0], rot[1], rot[2]]})
-        c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
-        ps.set("camera.ccd_rotation_deg[0]", al[0], "body front",
-               "alpha putting the body's front feature on the robot's +x axis (robot-top plane)",
-               base.camera.ccd_rotation_deg[0])
+        value = al[0]
         ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
+        if source == "body front":
+            bp = body_on_plane(c.with_values({"camera.ccd_rotation_deg[0]": float(value)}), body["outline_px"],
+                               top_below_pinhole_mm, ex)
+            sd = None if bp is None else bp["heading_sd_deg"]
+    else:
+        value, sd = 0.0, None
+        source = "no front found" if front_deg is None else "user's front not reachable"
+        formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
+    rot = list(c.camera.ccd_rotation_deg)
+    c = c.with_values({"camera.ccd_rotation_deg": [float(value), rot[1], rot[2]]})
+    c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+    ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])
+    ps.derived["front"] = {"source": source, "front_found": bool(body and body.get("front_found", False)),
+                           "front_kind": (body or {}).get("front_kind", "none"),
+                           "front_strength": (body or {}).get("front_strength"), "spin_sd_deg": sd}
     return c
+
+
+def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed):
+    """What the robot top's height does: the body's radius it implies, and
+    how far the centre (mm) and the front (deg) move per 100 mm of it."""
+    ex = post_exclusion(feats)
+    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
+    bps = [body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm + d, ex) for d in (-50.0, 0.0, 50.0)]
+    if any(b is None for b in bps):
+        return out
+    lo, mid, hi = bps
+    out["implied_radius_mm"] = float(mid["radius_mm"])
+    out["radius_mm_per_100mm"] = float(hi["radius_mm"] - lo["radius_mm"])
+    out["centre_mm_per_100mm"] = float(math.hypot(hi["cx"] - lo["cx"], hi["cy"] - lo["cy"]))
+    if mid["front_found"] and hi["front_found"] and lo["front_found"]:
+        out["front_deg_per_100mm"] = float((hi["front_deg"] - lo["front_deg"] + 180.0) % 360.0 - 180.0)
+    return out
 
 
 def _record_solved(base, c, feats, ps, vp) -> None:
@@ -123,20 +168,21 @@ def _record_solved(base, c, feats, ps, vp) -> None:
 
 def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
     """The robot centre offset from the circle through the body outline."""
-    bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm)
+    bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox0, oy0 = c.robot.center_offset_mm
         ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]
         c = c.with_values({"robot.center_offset_mm": [ox, oy]})
         for i, val in enumerate((ox, oy)):
             ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
-                   "centre of the circle through the outline on the robot-top plane (front left out)",
+                   "centre of the circle through the outline on the robot-top plane (front modelled)",
                    base.robot.center_offset_mm[i])
     return c
 
 
 def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
-                             top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[ParameterSet, Calibration]:
+                             top_below_pinhole_mm: float | None = None,
+                             front_deg: float | None = None) -> tuple[ParameterSet, Calibration]:
     """The ParameterSet and the calibration the features give.
 
     Parameters
@@ -146,9 +192,17 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     feats : Features
         The frame's rim, lens, body and posts.
     solve_alpha : bool
-        Find the sensor spin from the body's front.
-    top_below_pinhole_mm : float
-        The robot top's plane below the pinhole, mm.
+        Find the sensor spin: from ``front_deg`` if given, else from the
+        body's front when one is found, else held at 0 (the top of the image
+        is the front, MODEL.md); False keeps the base's spin.
+    top_below_pinhole_mm : float, optional
+        The robot top's plane below the pinhole, mm; None assumes
+        TOP_BELOW_PINHOLE_MM (250).  ``ps.derived["robot_top"]`` says which,
+        the body radius it implies and the centre's and the front's shift
+        per 100 mm of it.
+    front_deg : float, optional
+        The robot's front as an image angle (README's image degrees), given
+        by the user: it overrides the body's front.
 
     Returns
     -------
@@ -157,20 +211,23 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         implies (:func:`derive_image_positions`).
     """
     ps = ParameterSet()
+    assumed = top_below_pinhole_mm is None
+    top = TOP_BELOW_PINHOLE_MM if assumed else float(top_below_pinhole_mm)
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
     c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
     jac: dict = {}
     c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
-    has_front = body is not None and body.get("outline_px")
-    if solve_alpha and has_front:
-        c = _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm)
+    has_body = bool(body is not None and body.get("outline_px"))
+    if solve_alpha:
+        c = _spin_from_front(base, c, feats, ps, jac, top, front_deg)
     vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
     _record_solved(base, c, feats, ps, vp)
-    if has_front:
-        c = _centre_from_body(base, c, feats, ps, top_below_pinhole_mm)
-    derive_image_positions(c, feats, ps, top_below_pinhole_mm)
+    if has_body:
+        c = _centre_from_body(base, c, feats, ps, top)
+        ps.derived["robot_top"] = _top_sensitivity(c, feats, top, assumed)
+    derive_image_positions(c, feats, ps, top)
     return ps, c
 
 
@@ -183,7 +240,7 @@ def derive_image_positions(calib: Calibration, feats: Features, ps: ParameterSet
     field-line fit."""
     body, posts = feats.body, feats.posts
     if body is not None and body.get("outline_px"):
-        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm)
+        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
         if bp is not None:
             ps.derived["body_on_top_plane"] = bp
             try:

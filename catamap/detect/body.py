@@ -1,5 +1,5 @@
 """The robot body around the lens: its outline, its centre, and the heading
-from its front feature (a notch or a flat)."""
+from its front feature (a flat, a notch or a bump) when it has one."""
 
 from __future__ import annotations
 
@@ -9,13 +9,12 @@ import cv2
 import numpy as np
 
 from catamap.detect.errors import NoMirrorError
+from catamap.detect.front import fit_front
 from catamap.detect.planes import as_planes, smooth
 from catamap.detect.polar import (
-    N_RAYS,
     circular_median,
     edge_strength,
     radial_derivative,
-    ray_angles,
     ray_edges,
     subpixel_peak,
 )
@@ -68,29 +67,49 @@ def _polygon_centroid(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(((x + x1) * cross).sum() / (6 * A)), float(((y + y1) * cross).sum() / (6 * A))
 
 
-def _front(ou, ov, cx, cy):
-    """Heading (degrees) and strength (px) of the front feature: the
-    30-degree sector where the outline radius departs most from its circular
-    median over 90 degrees; the heading is that departure's centroid angle."""
-    rb = np.hypot(ou - cx, ov - cy)
-    ab = image_angle_deg(ou - cx, ov - cy)
-    order = np.argsort(ab)
-    grid = ray_angles(N_RAYS)
-    rg = np.interp(grid, ab[order], rb[order], period=360.0)
-    mag = np.abs(rg - circular_median(rg, N_RAYS // 8))
-    win = N_RAYS // 12
-    csum = np.convolve(np.r_[mag, mag[:win]], np.ones(win), "valid")[:N_RAYS]
-    k = int(np.argmax(csum))
-    sel = (np.arange(k, k + win) % N_RAYS)
-    wgt = mag[sel]
-    t = np.radians(grid[sel])
-    heading = float(math.degrees(math.atan2((wgt * np.sin(t)).sum(), (wgt * np.cos(t)).sum())) % 360.0)
-    return heading, float(mag[sel].max()), rb
+def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
+                     mask_deg: list | tuple = (), mask_half_width_deg: float = 3.0) -> dict:
+    """The front feature of an image outline, by :func:`catamap.detect.front.fit_front`.
+
+    Parameters
+    ----------
+    outline_px : (N, 2) array_like
+        The outline's pixels (u, v).
+    centre : (u, v)
+        A centre near the body's, px; the fit's circle recentres it twice.
+    mask_deg : sequence of float
+        Image angles left out (the posts crossing the outline), degrees.
+    mask_half_width_deg : float
+
+    Returns
+    -------
+    dict
+        ``center_px`` (the fitted circle's centre, the front modelled),
+        ``front_found``, ``heading_deg`` (image degrees; 90, the top of the
+        image, when no front is found, MODEL.md's convention at zero spin),
+        ``front_kind``, ``front_strength`` (z), ``heading_sd_deg`` (None when
+        not found), ``front_depth_px`` and ``radius_px`` (the fitted circle's).
+    """
+    o = np.asarray(outline_px, float)
+    cu, cv = float(centre[0]), float(centre[1])
+    for _ in range(3):
+        phi = image_angle_deg(o[:, 0] - cu, o[:, 1] - cv)
+        fr = fit_front(phi, np.hypot(o[:, 0] - cu, o[:, 1] - cv), mask_deg, mask_half_width_deg, n_harmonics=2)
+        # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b), v up
+        cu, cv = cu + fr["base"][1], cv - fr["base"][2]
+    found = fr["front_found"]
+    return {"center_px": [cu, cv], "front_found": found,
+            "heading_deg": fr["heading_deg"] if found else 90.0,
+            "heading_source": "front" if found else "none found: the top of the image (MODEL.md)",
+            "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
+            "front_runner_up_strength": fr["runner_up_strength"],
+            "heading_sd_deg": fr["heading_sd_deg"], "front_depth_px": fr["depth"] if found else 0.0,
+            "radius_px": fr["base"][0]}
 
 
 def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: float = 0.6,
               n_rays: int = 1440, radius_range_px: tuple[float, float] | None = None,
-              first_fraction: float = 0.4) -> dict:
+              first_fraction: float = 0.4, mask_deg: list | tuple = ()) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -100,9 +119,9 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     outline; a circular median removes isolated misses.  A second pass runs
     from the centre of the circle through that outline (the front feature
     rejected as outliers), so the rays meet both sides of a notch alike.
-    The body centre is the centroid of the outline polygon's area.  The
-    front feature is where the outline departs most from its own smooth
-    shape; the heading is the centroid angle of that departure.
+    The front is a flat, notch or bump template fitted with a smooth base
+    (:func:`catamap.detect.front.fit_front`), taken only when significant
+    against the base alone; the body centre is the base circle's centre.
 
     Parameters
     ----------
@@ -118,13 +137,15 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     radius_range_px : (r0, r1) in pixels, optional
         Replaces the search's radius window.
     first_fraction : float
+    mask_deg : sequence of float
+        Image angles of posts crossing the outline, left out of the front's fit.
 
     Returns
     -------
     dict
-        ``center_px``, ``heading_deg``, ``outline_px`` (n_rays lists [u, v]),
-        ``radius_px`` (median outline radius) and ``front_strength`` (the
-        departure in px; near 0 means no front feature).
+        :func:`front_of_outline`'s keys (``center_px``, ``front_found``,
+        ``heading_deg``, ``front_kind``, ``front_strength``,
+        ``heading_sd_deg``, ...) and ``outline_px`` (n_rays lists [u, v]).
 
     Raises
     ------
@@ -144,8 +165,6 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
             break
         centre = (cu_, cv_)
-    cx, cy = _polygon_centroid(ou, ov)
-    heading, strength, rb = _front(ou, ov, cx, cy)
-    return {"center_px": [cx, cy], "heading_deg": heading,
-            "outline_px": [[float(p), float(q)] for p, q in zip(ou, ov)],
-            "radius_px": float(np.median(rb)), "front_strength": strength}
+    fr = front_of_outline(np.c_[ou, ov], _polygon_centroid(ou, ov), mask_deg)
+    fr["outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
+    return fr

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from catamap.detect.body import find_body
+from catamap.detect.body import find_body, front_of_outline
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.lens_centre import find_lens, lens_is_bright
 from catamap.detect.planes import planes, smooth
@@ -146,5 +146,11 @@ def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bo
     if body:
         bd, lens = _body_and_lens(pe, rim, lens, notes)
     pts = _posts(pl, pe, rim, lens, bd) if posts else []
+    if bd is not None and pts:
+        # the posts cross the outline (one may stand in front of the front): their angles are left out
+        bd.update(front_of_outline(bd["outline_px"], bd["center_px"],
+                                   [p["angle_deg"] for p in pts if "angle_deg" in p]))
+    if bd is not None and not bd["front_found"]:
+        notes.append("no front found on the body's outline: the heading is the top of the image (MODEL.md)")
     return Features((W, H), rim, lens, bd, pts, notes)
 

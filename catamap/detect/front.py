@@ -1,0 +1,221 @@
+"""The robot's front on a closed outline, by model selection.
+
+The outline's radius about a centre, r(phi), is fitted by a smooth base
+(a circle: mean radius and first harmonics, the centre's offset; the image
+adds second harmonics, the mirror's non-circular image of a circle) alone,
+and by the base plus one front template at angle phi0:
+
+- ``flat``: a chord at the fraction cos(theta) of the radius,
+  g = cos(theta) / cos(phi - phi0) - 1 inside |phi - phi0| < theta;
+- ``notch`` / ``bump``: a box of half-width w, g = 1 inside |phi - phi0| < w,
+  the amplitude's sign telling a notch (inward) from a bump (outward).
+
+Every template's amplitude is linear, so for each template the scan over
+phi0 is a few circular correlations (FFT).  The front is taken only when
+the best template's reduction of the weighted residual sum of squares is
+significant against the plain base: z = sqrt(dRSS) / sigma_eff above
+:data:`Z_FRONT`, sigma_eff the residuals' robust scale inflated by their
+correlation length.  Masked angles (the posts crossing the outline) get no
+weight; the rest are Huber-weighted, so a cable or an unmasked post is an
+outlier, not a front.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+N_GRID = 720                     # 0.5-degree resampling of the outline
+Z_FRONT = 10.0                   # significance of a front against a plain circle (see docs/decisions.md)
+MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the radius (a real part, not a ripple)
+CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
+BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
+HUBER_K = 2.5
+RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
+RUNNER_UP_RATIO = 0.6            # ... and this strong makes the front ambiguous
+
+
+def _circ_diff(a, b):
+    """Signed a - b in degrees, [-180, 180)."""
+    return (np.asarray(a) - b + 180.0) % 360.0 - 180.0
+
+
+def _templates() -> list[tuple[str, float, np.ndarray]]:
+    """(kind, size deg, g on the grid centred at angle 0 (N_GRID,)) for every template."""
+    d = _circ_diff(np.arange(N_GRID) * 360.0 / N_GRID, 0.0)
+    out = []
+    for th in CHORD_HALF_ANGLES_DEG:
+        inside = np.abs(d) < th
+        g = np.zeros(N_GRID)
+        g[inside] = math.cos(math.radians(th)) / np.cos(np.radians(d[inside])) - 1.0
+        out.append(("flat", th, g))
+    for w in BOX_HALF_WIDTHS_DEG:
+        out.append(("box", w, (np.abs(d) < w).astype(float)))
+    return out
+
+
+_TEMPLATES = _templates()
+_TEMPLATE_FFT = [np.conj(np.fft.rfft(g)) for _, _, g in _TEMPLATES]
+_TEMPLATE_SQ_FFT = [np.conj(np.fft.rfft(g * g)) for _, _, g in _TEMPLATES]
+
+
+def _corr(x_fft, t_fft):
+    """Circular correlation c[k] = sum_i x[i] t[i - k] (both (N_GRID,) via rfft)."""
+    return np.fft.irfft(x_fft * t_fft, N_GRID)
+
+
+def _base(n_harmonics: int) -> np.ndarray:
+    """Base columns on the grid (N_GRID, 1 + 2 n_harmonics): 1, cos k phi, sin k phi."""
+    t = np.radians(np.arange(N_GRID) * 360.0 / N_GRID)
+    cols = [np.ones(N_GRID)]
+    for k in range(1, n_harmonics + 1):
+        cols += [np.cos(k * t), np.sin(k * t)]
+    return np.stack(cols, axis=1)
+
+
+def _scan(y, w, B):
+    """Per template and phi0 (grid index): amplitude and dRSS of base + template
+    over the base alone, weights ``w``.  Returns (amp, drss), each (n_templates, N_GRID)."""
+    Bw = B * w[:, None]
+    M = B.T @ Bw
+    Minv = np.linalg.pinv(M)
+    by = Bw.T @ y
+    wy_f = np.fft.rfft(w * y)
+    wb_f = [np.fft.rfft(Bw[:, j]) for j in range(B.shape[1])]
+    w_f = np.fft.rfft(w)
+    amps, drss = [], []
+    for (_, _, g), tf, tsq in zip(_TEMPLATES, _TEMPLATE_FFT, _TEMPLATE_SQ_FFT):
+        sgy = _corr(wy_f, tf)
+        sgb = np.stack([_corr(f, tf) for f in wb_f], axis=1)       # (N_GRID, n_base)
+        sgg = _corr(w_f, tsq)
+        num = sgy - sgb @ (Minv @ by)
+        den = sgg - np.einsum("ij,jk,ik->i", sgb, Minv, sgb)
+        # a template mostly on masked or down-weighted angles fits an outlier, not a front
+        ok = (den > 1e-9 * max(1.0, float(sgg.max()))) & (sgg > 0.6 * float(g @ g))
+        a = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+        amps.append(a)
+        drss.append(np.where(ok, num * a, 0.0))
+    return np.array(amps), np.array(drss)
+
+
+def _fit_at(y, w, B, g):
+    """Weighted least squares of y on [B, g]: (coefficients, residuals)."""
+    A = np.column_stack([B, g]) if g is not None else B
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+    return coef, y - A @ coef
+
+
+def _sigma_eff(res, w):
+    """Robust residual scale inflated by the correlation length (grid samples
+    of a median-filtered, blurred outline are not independent)."""
+    r = res[w > 0]
+    s = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    rc = np.clip(res - np.median(r), -3 * s, 3 * s) * (w > 0)
+    f = np.fft.rfft(rc)
+    ac = np.fft.irfft(f * np.conj(f), N_GRID)
+    ac = ac / max(ac[0], 1e-12)
+    L = 1.0
+    for k in range(1, 40):
+        if ac[k] < 0.05:
+            break
+        L += 2.0 * ac[k]
+    return s * math.sqrt(L), s, L
+
+
+def _uncertainty_deg(drss_row, k, sig2):
+    """Heading standard deviation from the curvature of dRSS about its peak
+    (grid index k): var = 2 sigma^2 / curvature of RSS."""
+    step = 360.0 / N_GRID
+    y0, ym, yp = drss_row[k], drss_row[k - 1], drss_row[(k + 1) % N_GRID]
+    curv = (2 * y0 - ym - yp) / step ** 2
+    off = 0.5 * (ym - yp) / (ym - 2 * y0 + yp) if (ym - 2 * y0 + yp) < 0 else 0.0
+    sd = math.sqrt(2.0 * sig2 / curv) if curv > 0 else 180.0
+    return float(np.clip(off, -0.5, 0.5)) * step, sd
+
+
+def _weights(phi_grid, mask_deg, mask_half_width_deg):
+    w = np.ones(N_GRID)
+    for a in mask_deg:
+        w[np.abs(_circ_diff(phi_grid, a)) < mask_half_width_deg] = 0.0
+    return w
+
+
+def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_half_width_deg: float = 3.0,
+              n_harmonics: int = 1, z_threshold: float = Z_FRONT) -> dict:
+    """The front feature of an outline given in polar form about a centre.
+
+    Parameters
+    ----------
+    phi_deg, r : array_like (N,)
+        The outline's angles (degrees, any convention counter-clockwise) and
+        radii (px or mm) about a centre near the body's.
+    mask_deg : array_like
+        Angles to leave out (the posts crossing the outline), degrees.
+    mask_half_width_deg : float
+        Half-width of each masked sector, degrees.
+    n_harmonics : int
+        Harmonics of the smooth base (1: a circle; 2 adds an ellipse).
+    z_threshold : float
+        Significance required of the front against the base alone.
+
+    Returns
+    -------
+    dict
+        ``front_found``; ``heading_deg`` (the template's axis, the convention
+        of ``phi_deg``; None when not found); ``front_kind`` ("flat", "notch",
+        "bump" or "none"); ``front_strength`` (z, the significance);
+        ``runner_up_strength`` (the best candidate more than 45 degrees
+        away: a front is taken only when it is unique);
+        ``heading_sd_deg`` (1-sigma, None when not found); ``depth`` (the
+        front's departure at its axis, units of r, inward positive);
+        ``size_deg`` (chord half-angle or box half-width); ``base``: the base
+        coefficients (mean radius, then a1, b1 (the centre's offset), ...);
+        ``sigma`` (robust residual scale, units of r), ``correlation_length``.
+    """
+    phi = np.asarray(phi_deg, float) % 360.0
+    rr = np.asarray(r, float)
+    ok = np.isfinite(phi) & np.isfinite(rr)
+    order = np.argsort(phi[ok])
+    grid = np.arange(N_GRID) * 360.0 / N_GRID
+    y = np.interp(grid, phi[ok][order], rr[ok][order], period=360.0)
+    B = _base(n_harmonics)
+    w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg)
+    w = w0.copy()
+    for _ in range(3):                       # IRLS: Huber weights from the best model's residuals
+        amp, drss = _scan(y, w, B)
+        ti, k = np.unravel_index(int(np.argmax(drss)), drss.shape)
+        g = np.roll(_TEMPLATES[ti][2], k)
+        coef, res = _fit_at(y, w, B, g)
+        s = 1.4826 * float(np.median(np.abs(res[w0 > 0]))) + 1e-9
+        a = np.abs(res) / (HUBER_K * s)
+        w = w0 * np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
+    sig_eff, sig, L = _sigma_eff(res, w0)
+    z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
+    # the runner-up: a second front on the outline with the first one taken away
+    _, drss2 = _scan(y - coef[-1] * g, w, B)
+    far = np.abs(_circ_diff(grid, grid[k])) > RUNNER_UP_GAP_DEG
+    z2 = math.sqrt(max(float(drss2[:, far].max()), 0.0)) / sig_eff
+    kind, size, _ = _TEMPLATES[ti]
+    a_t = float(amp[ti, k])
+    depth = -a_t * float(_TEMPLATES[ti][2][0]) if kind == "flat" else -a_t
+    if kind == "box":
+        kind = "notch" if a_t < 0 else "bump"
+    elif a_t < 0:
+        kind = "bump"                        # an inverted chord: a rounded bulge
+        depth = -abs(depth)
+    frac_ok = abs(depth) >= MIN_DEPTH_FRACTION * float(coef[0])
+    # a front must be unique: a square or a hexagon has no heading
+    found = bool(z >= z_threshold and frac_ok and z2 < RUNNER_UP_RATIO * z)
+    off, sd = _uncertainty_deg(drss[ti], k, sig_eff ** 2)
+    if not found:
+        coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
+    base = coef[:B.shape[1]].copy()
+    return {"front_found": found, "heading_deg": float((grid[k] + off) % 360.0) if found else None,
+            "front_kind": kind if found else "none", "front_strength": float(z),
+            "runner_up_strength": float(z2),
+            "heading_sd_deg": float(sd) if found else None, "depth": float(depth), "size_deg": float(size),
+            "candidate_deg": float((grid[k] + off) % 360.0), "candidate_kind": kind,
+            "base": [float(b) for b in base], "sigma": float(sig), "correlation_length": float(L)}
