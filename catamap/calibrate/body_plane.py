@@ -26,7 +26,7 @@ from catamap.detect.front import fit_front
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike
-from catamap.util.fit2d import image_angle_deg
+from catamap.util.fit2d import fit_circle_robust, image_angle_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 
@@ -125,8 +125,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
     ex = np.zeros(len(pts), bool) if exclude is None else np.asarray(exclude, bool)
     if ok.sum() < 20:
         return None
-    cx, cy = float(np.median(x[ok])), float(np.median(y[ok]))
-    for _ in range(4):
+    # start from a robust circle (the front its outliers): the joint fit then only refines the centre
+    cx, cy, _, _, _ = fit_circle_robust(x[ok][::2], y[ok][::2], scale=3.0, iterations=2)
+    for _ in range(3):
         phi = np.degrees(np.arctan2(y - cy, x - cx))
         fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1)
         # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b)

@@ -94,7 +94,7 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
     cu, cv = float(centre[0]), float(centre[1])
     for _ in range(3):
         phi = image_angle_deg(o[:, 0] - cu, o[:, 1] - cv)
-        fr = fit_front(phi, np.hypot(o[:, 0] - cu, o[:, 1] - cv), mask_deg, mask_half_width_deg, n_harmonics=2)
+        fr = fit_front(phi, np.hypot(o[:, 0] - cu, o[:, 1] - cv), mask_deg, mask_half_width_deg, n_harmonics=1)
         # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b), v up
         cu, cv = cu + fr["base"][1], cv - fr["base"][2]
     found = fr["front_found"]
@@ -165,6 +165,6 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
             break
         centre = (cu_, cv_)
-    fr = front_of_outline(np.c_[ou, ov], _polygon_centroid(ou, ov), mask_deg)
+    fr = front_of_outline(np.c_[ou, ov], (cu_, cv_), mask_deg)
     fr["outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
     return fr

@@ -33,8 +33,9 @@ MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the
 CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
 BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
 HUBER_K = 2.5
+HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
 RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
-RUNNER_UP_RATIO = 0.6            # ... and this strong makes the front ambiguous
+RUNNER_UP_RATIO = 0.5            # ... significant and this deep (of the best's depth) makes the front ambiguous
 
 
 def _circ_diff(a, b):
@@ -75,9 +76,10 @@ def _base(n_harmonics: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def _scan(y, w, B):
+def _scan(y, w, B, w_mask=None):
     """Per template and phi0 (grid index): amplitude and dRSS of base + template
-    over the base alone, weights ``w``.  Returns (amp, drss), each (n_templates, N_GRID)."""
+    over the base alone, weights ``w``; a template needs most of its support
+    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID)."""
     Bw = B * w[:, None]
     M = B.T @ Bw
     Minv = np.linalg.pinv(M)
@@ -85,6 +87,7 @@ def _scan(y, w, B):
     wy_f = np.fft.rfft(w * y)
     wb_f = [np.fft.rfft(Bw[:, j]) for j in range(B.shape[1])]
     w_f = np.fft.rfft(w)
+    m_f = w_f if w_mask is None else np.fft.rfft((w_mask > 0).astype(float))
     amps, drss = [], []
     for (_, _, g), tf, tsq in zip(_TEMPLATES, _TEMPLATE_FFT, _TEMPLATE_SQ_FFT):
         sgy = _corr(wy_f, tf)
@@ -93,7 +96,7 @@ def _scan(y, w, B):
         num = sgy - sgb @ (Minv @ by)
         den = sgg - np.einsum("ij,jk,ik->i", sgb, Minv, sgb)
         # a template mostly on masked or down-weighted angles fits an outlier, not a front
-        ok = (den > 1e-9 * max(1.0, float(sgg.max()))) & (sgg > 0.6 * float(g @ g))
+        ok = (den > 1e-9 * max(1.0, float(sgg.max()))) & (_corr(m_f, tsq) > 0.6 * float(g @ g))
         a = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
         amps.append(a)
         drss.append(np.where(ok, num * a, 0.0))
@@ -108,11 +111,12 @@ def _fit_at(y, w, B, g):
     return coef, y - A @ coef
 
 
-def _sigma_eff(res, w):
+def _sigma_eff(res, w, y_scale):
     """Robust residual scale inflated by the correlation length (grid samples
     of a median-filtered, blurred outline are not independent)."""
     r = res[w > 0]
     s = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    s = max(s, 1e-4 * float(np.median(np.abs(y_scale))))   # a noise-free outline still has its sampling
     rc = np.clip(res - np.median(r), -3 * s, 3 * s) * (w > 0)
     f = np.fft.rfft(rc)
     ac = np.fft.irfft(f * np.conj(f), N_GRID)
@@ -184,20 +188,27 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     B = _base(n_harmonics)
     w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg)
     w = w0.copy()
+    ti = None
     for _ in range(3):                       # IRLS: Huber weights from the best model's residuals
-        amp, drss = _scan(y, w, B)
-        ti, k = np.unravel_index(int(np.argmax(drss)), drss.shape)
+        amp, drss = _scan(y, w, B, w0)
+        if ti is None:                       # the template and angle are chosen unweighted (the front dominates) ...
+            ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
+        near = np.abs(_circ_diff(grid, grid[k0])) <= 2.0      # ... the weights only refine the angle
+        k = int(np.argmax(np.where(near, drss[ti], -np.inf)))
         g = np.roll(_TEMPLATES[ti][2], k)
         coef, res = _fit_at(y, w, B, g)
-        s = 1.4826 * float(np.median(np.abs(res[w0 > 0]))) + 1e-9
+        # the scale has a floor: on a clean outline the MAD collapses and would weight the front away
+        s = max(1.4826 * float(np.median(np.abs(res[w0 > 0]))), HUBER_FLOOR * float(coef[0]))
         a = np.abs(res) / (HUBER_K * s)
         w = w0 * np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
-    sig_eff, sig, L = _sigma_eff(res, w0)
+    sig_eff, sig, L = _sigma_eff(res, w0, y)
     z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
     # the runner-up: a second front on the outline with the first one taken away
-    _, drss2 = _scan(y - coef[-1] * g, w, B)
-    far = np.abs(_circ_diff(grid, grid[k])) > RUNNER_UP_GAP_DEG
-    z2 = math.sqrt(max(float(drss2[:, far].max()), 0.0)) / sig_eff
+    amp2, drss2 = _scan(y - coef[-1] * g, w, B, w0)
+    drss2[:, np.abs(_circ_diff(grid, grid[k])) <= RUNNER_UP_GAP_DEG] = -np.inf
+    t2, k2 = np.unravel_index(int(np.argmax(drss2)), drss2.shape)
+    z2 = math.sqrt(max(float(drss2[t2, k2]), 0.0)) / sig_eff
+    depth2 = abs(float(amp2[t2, k2]) * float(np.abs(_TEMPLATES[t2][2]).max()))
     kind, size, _ = _TEMPLATES[ti]
     a_t = float(amp[ti, k])
     depth = -a_t * float(_TEMPLATES[ti][2][0]) if kind == "flat" else -a_t
@@ -208,7 +219,8 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         depth = -abs(depth)
     frac_ok = abs(depth) >= MIN_DEPTH_FRACTION * float(coef[0])
     # a front must be unique: a square or a hexagon has no heading
-    found = bool(z >= z_threshold and frac_ok and z2 < RUNNER_UP_RATIO * z)
+    unique = z2 < z_threshold or depth2 < RUNNER_UP_RATIO * abs(depth)
+    found = bool(z >= z_threshold and frac_ok and unique)
     off, sd = _uncertainty_deg(drss[ti], k, sig_eff ** 2)
     if not found:
         coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone

@@ -30,6 +30,11 @@ naming the file and key)::
                    ceiling_rgb: [225, 225, 220]}
     mount_rgb: [14, 14, 16]      # the dark ring beyond the mirror rim
 
+Robot front: ``flat`` (a chord ``front_size_mm`` long), ``notch`` (a
+slot ``front_size_mm`` wide and ``notch_depth_mm`` deep), ``bump`` (a block
+``front_size_mm`` wide standing ``notch_depth_mm`` out of the circle) or
+``none`` (a round top).
+
 Posts: angles in the robot frame (degrees counter-clockwise from the front,
 about +z), ``distance_mm`` from the mirror axis, vertical along the camera's
 +Y from ``bottom_mm`` above the pinhole up to the mirror surface.
@@ -168,8 +173,8 @@ def _check(source, key, v, kind):
             raise SceneError(source, key, f"expected a string, got {v!r}")
         return v
     if kind == "front":
-        if v not in ("flat", "notch"):
-            raise SceneError(source, key, f"expected 'flat' or 'notch', got {v!r}")
+        if v not in ("flat", "notch", "none", "bump"):
+            raise SceneError(source, key, f"expected 'flat', 'notch', 'none' or 'bump', got {v!r}")
         return v
     if kind == "supersample":
         if isinstance(v, bool) or not isinstance(v, int) or v < 1 or math.isqrt(v) ** 2 != v:

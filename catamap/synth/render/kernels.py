@@ -114,19 +114,22 @@ def _lens_body_entry(hx, hy, hz, dx, dy, dz, rl, ltop):
 
 
 @jit(inline="always")
-def _plate_entry(rx, ry, rz, ex, ey, ez, top_h, Rb, half, cut, flat):
+def _plate_entry(rx, ry, rz, ex, ey, ez, top_h, Rb, half, cut, kind):
     """(t, xp, yp): where a robot-frame ray meets the plane of the robot's top
     (xp, yp; NaN if it runs upwards) and its distance t if that point lies
-    inside the outline (a circle of radius Rb, flat front or notch), else inf."""
+    inside the outline (a circle of radius Rb; front ``kind`` 0 notch, 1 flat,
+    2 none, 3 bump, world.FRONT_CODES), else inf."""
     if ez >= 0.0:
         return np.inf, np.nan, np.nan
     t = (top_h - rz) / ez
     xp, yp = rx + t * ex, ry + t * ey
     inside = xp * xp + yp * yp <= Rb * Rb
-    if flat > 0.5:
+    if kind == 1.0:
         inside = inside and xp <= cut
-    else:
+    elif kind == 0.0:
         inside = inside and not (xp > cut and abs(yp) < half)
+    elif kind == 3.0:
+        inside = inside or (0.0 < xp <= cut and abs(yp) < half)
     return (t if t > 0.0 and inside else np.inf), xp, yp
 
 

@@ -4,15 +4,13 @@ in the world (lens body, robot top, goals, carpet and lines, room)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from catamap.model import trace
 from catamap.synth.render.colour import linear_rgb
 from catamap.synth.render.kernels import _camera_side_kernel, _intersect_kernel
 from catamap.synth.render.labels import BODY, GOAL, GROUND, LENS, MOUNT, POST, SURROUNDINGS
-from catamap.synth.render.world import World
+from catamap.synth.render.world import World, front_geometry
 
 MIRROR_REFLECTANCE = 0.9
 
@@ -71,11 +69,9 @@ def _intersect(world: World, H, D):
     sc = world.scene
     n = H.shape[0]
     r = sc.robot
-    half = 0.5 * r["front_size_mm"]
-    R = r["radius_mm"]
-    cut = math.sqrt(R * R - half * half) if r["front"] == "flat" else R - r["notch_depth_mm"]
-    params = np.array([sc.lens["radius_mm"], sc.lens["top_mm"], world.top_h, R, half, cut,
-                       1.0 if r["front"] == "flat" else 0.0, *world.pose, *world.wall_half, world.wall_h])
+    code, half, cut = front_geometry(r)
+    params = np.array([sc.lens["radius_mm"], sc.lens["top_mm"], world.top_h, r["radius_mm"], half, cut,
+                       float(code), *world.pose, *world.wall_half, world.wall_h])
     k = np.empty(n, np.int64)
     t_sel = np.empty(n)
     P = np.empty((n, 3))

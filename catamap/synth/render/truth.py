@@ -9,7 +9,6 @@ write and read it as ``.npz``.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from catamap.synth.field import Field, robot_from_field
 from catamap.synth.render.calibrations import plate_calibration
 from catamap.synth.render.labels import GROUND, MASKED_LABELS
 from catamap.synth.render.shading import shade
-from catamap.synth.render.world import World
+from catamap.synth.render.world import World, front_geometry
 from catamap.synth.scene import Scene
 from catamap.util.fileio import InputError, write_with
 from catamap.util.fit2d import ellipse_params, image_angle_deg
@@ -82,9 +81,7 @@ def frame_truth(calib: calib_mod.Calibration, scene: Scene, field: Field, world:
 def _robot_truth(calib, scene, world) -> dict:
     """The robot's centre, heading and outline, traced onto the plane of its top."""
     plate = plate_calibration(calib, world.top_h)
-    r = scene.robot
-    front_x = r["radius_mm"] - (r["notch_depth_mm"] if r["front"] == "notch" else
-                                r["radius_mm"] - math.sqrt(r["radius_mm"] ** 2 - (0.5 * r["front_size_mm"]) ** 2))
+    front_x = front_geometry(scene.robot)[2]
     outline = world.outline_points()
     pu, pv, pst = project.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
     return {"robot_center_px": np.array([pu[0], pv[0]]),

@@ -22,6 +22,22 @@ from catamap.synth.scene import Scene, SceneError
 TOP_BELOW_PINHOLE_MM = 250.0  # default robot top: this far below the camera's pinhole
 
 
+FRONT_CODES = {"notch": 0, "flat": 1, "none": 2, "bump": 3}
+
+
+def front_geometry(robot: dict) -> tuple[int, float, float]:
+    """(kind code, half-width mm, cut mm) of the robot top's front: the
+    flat's chord at x = cut, the notch's bottom at x = cut (the radius less
+    ``notch_depth_mm``), the bump's face at x = cut (the radius plus
+    ``notch_depth_mm``); no front ("none") has cut = the radius."""
+    R = robot["radius_mm"]
+    half = 0.5 * robot["front_size_mm"]
+    kind = robot["front"]
+    cut = {"flat": math.sqrt(max(R * R - half * half, 0.0)), "notch": R - robot["notch_depth_mm"],
+           "bump": R + robot["notch_depth_mm"], "none": R}[kind]
+    return FRONT_CODES[kind], half, cut
+
+
 class World:
     """A scene placed for one calibration: every object in its own frame.
 
@@ -131,11 +147,13 @@ class World:
         r = self.scene.robot
         R = r["radius_mm"]
         inside = x * x + y * y <= R * R
-        half = 0.5 * r["front_size_mm"]
-        if r["front"] == "flat":
-            inside &= x <= math.sqrt(R * R - half * half)
-        else:
-            inside &= ~((x > R - r["notch_depth_mm"]) & (np.abs(y) < half))
+        code, half, cut = front_geometry(r)
+        if code == FRONT_CODES["flat"]:
+            inside &= x <= cut
+        elif code == FRONT_CODES["notch"]:
+            inside &= ~((x > cut) & (np.abs(y) < half))
+        elif code == FRONT_CODES["bump"]:
+            inside |= (x > 0) & (x <= cut) & (np.abs(y) < half)
         return inside
 
     def outline_points(self, n: int = 720) -> np.ndarray:
@@ -154,13 +172,16 @@ class World:
         R = self.scene.robot["radius_mm"]
         rr = np.full(n, R)
         x, y = rr * np.cos(a), rr * np.sin(a)
-        r = self.scene.robot
-        half = 0.5 * r["front_size_mm"]
-        if r["front"] == "flat":
-            xf = math.sqrt(R * R - half * half)
-            cut = x > xf
-            x[cut] = xf
-        else:
-            cut = (x > R - r["notch_depth_mm"]) & (np.abs(y) < half)
-            x[cut] = R - r["notch_depth_mm"]
+        code, half, cut = front_geometry(self.scene.robot)
+        if code == FRONT_CODES["flat"]:
+            x[x > cut] = cut
+        elif code == FRONT_CODES["notch"]:
+            inn = (x > cut) & (np.abs(y) < half)
+            x[inn] = cut
+        elif code == FRONT_CODES["bump"]:
+            # the rectangle's radius where it reaches beyond the circle
+            with np.errstate(divide="ignore"):
+                rb = np.where(np.cos(a) > 0, np.minimum(cut / np.cos(a), half / np.abs(np.sin(a))), 0.0)
+            rr = np.maximum(rr, rb)
+            x, y = rr * np.cos(a), rr * np.sin(a)
         return np.c_[x, y]
