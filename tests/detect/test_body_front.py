@@ -1,0 +1,123 @@
+"""The robot's front by model selection: no front on a round top (spin held
+at 0), a flat chord with a post standing in front of it, a notch, a bump,
+the independent renderer's frames and the NuBot robot's round hole."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from catamap.calibrate.from_features import parameters_from_features
+from catamap.detect.features import find_features
+from catamap.detect.front import fit_front
+from catamap.model import calibration as calib_mod
+from catamap.model import presets as knock
+from catamap.synth import render
+from catamap.synth.scene import load_scene
+
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+INDEPENDENT_SPIN_BOUND_DEG = 0.5   # measured at most 0.04 deg off on synth0..5 (docs/decisions.md)
+
+
+def _frame(front, posts=None, seed=3):
+    base = load_scene("reference")
+    ch = {"robot": dict(base.robot, front=front)}
+    if posts is not None:
+        ch["posts"] = dict(base.posts, angles_deg=posts)
+    true = knock.random_knock(calib_mod.reference(), seed)
+    img, _ = render.render(true, base.replace(**ch), supersample=1)
+    return true, img
+
+
+def _spin(img):
+    ref = calib_mod.reference()
+    f = find_features(img, ref)
+    ps, c = parameters_from_features(ref, f)
+    return f, ps, c
+
+
+def test_noise_alone_is_no_front():
+    """Circles with white or correlated noise: no scan over angles and
+    widths reaches the threshold (the null the threshold is set against)."""
+    rng = np.random.default_rng(5)
+    phi = np.arange(0.0, 360.0, 0.25)
+    for i in range(20):
+        noise = rng.normal(0.0, 0.3, phi.size)
+        if i % 2:
+            noise = np.convolve(np.r_[noise, noise[:15]], np.ones(15) / np.sqrt(15), "valid")[:phi.size]
+        fr = fit_front(phi, 120.0 + 2.0 * np.cos(np.radians(phi)) + noise)
+        assert not fr["front_found"] and fr["front_strength"] < 6.0
+
+
+def test_flat_chord_with_a_post_masked():
+    """A chord at 0.8 R with a spike where a post crosses it: found flat, on its axis."""
+    phi = np.arange(0.0, 360.0, 0.25)
+    d = (phi - 130.0 + 180.0) % 360.0 - 180.0
+    th = np.degrees(np.arccos(0.8))
+    r = np.where(np.abs(d) < th, 100.0 * 0.8 / np.cos(np.radians(d)), 100.0)
+    r = r + np.random.default_rng(1).normal(0, 0.2, phi.size)
+    r[np.abs(d - 2.0) < 1.0] += 15.0                       # the post, off the axis
+    fr = fit_front(phi, r, mask_deg=[132.0])
+    assert fr["front_found"] and fr["front_kind"] == "flat"
+    assert abs(fr["heading_deg"] - 130.0) < 0.3
+    assert abs(fr["depth"] - 20.0) < 3.0
+
+
+def test_no_front_render_holds_the_spin_at_zero():
+    true, img = _frame("none")
+    f, ps, c = _spin(img)
+    assert f.body["front_found"] is False
+    assert f.to_dict()["body"]["front_found"] is False
+    assert c.camera.ccd_rotation_deg[0] == 0.0
+    assert ps.values["camera.ccd_rotation_deg[0]"].source == "no front found"
+
+
+def test_flat_chord_with_a_post_in_front():
+    true, img = _frame("flat", posts=[0.0, 120.0, 240.0])
+    f, ps, c = _spin(img)
+    assert f.body["front_found"] and f.body["front_kind"] == "flat"
+    assert abs(c.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < 1.0
+
+
+@pytest.mark.parametrize("front", ["notch", "bump"])
+def test_notch_and_bump_still_give_the_spin(front):
+    true, img = _frame(front)
+    f, ps, c = _spin(img)
+    assert f.body["front_found"]
+    assert abs(c.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < 1.0
+
+
+def test_user_front_overrides_the_body():
+    """front_deg: the spin that puts the robot's +x axis at that image angle."""
+    true, img = _frame("none")
+    ref = calib_mod.reference()
+    f = find_features(img, ref)
+    ps, c = parameters_from_features(ref, f, front_deg=80.0)
+    assert ps.values["camera.ccd_rotation_deg[0]"].source == "user's front"
+    # the rim + lens solve after the spin and the body centre move it a little
+    assert abs(ps.derived["heading_deg"] - 80.0) < 0.5
+
+
+def _read(path):
+    return cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+
+
+@pytest.mark.skipif(not (DATA / "independent").is_dir(), reason="../shared/data/independent is absent")
+@pytest.mark.parametrize("i", [0, 3, 5])
+def test_independent_frames_spin(i):
+    """The other renderer's flat chord with a post in front gives the true spin."""
+    true = calib_mod.load(DATA / "independent" / f"synth{i}.yaml")
+    f, ps, c = _spin(_read(DATA / "independent" / f"synth{i}.png"))
+    assert f.body["front_found"] and f.body["front_kind"] == "flat"
+    assert abs(c.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < INDEPENDENT_SPIN_BOUND_DEG
+
+
+@pytest.mark.skipif(not (DATA / "real").is_dir(), reason="../shared/data/real is absent")
+@pytest.mark.parametrize("name", ["nubot-robot1-field-a.png", "nubot-robot1-field-b.png"])
+def test_nubot_round_hole_has_no_front(name):
+    f = find_features(_read(DATA / "real" / name))
+    assert f.body is not None and f.body["front_found"] is False
+    assert f.body["heading_deg"] == 90.0
