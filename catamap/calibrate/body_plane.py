@@ -141,6 +141,31 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
             "front_mm": rad - fr["depth"] if found else rad, "departure_mm": fr["depth"] if found else 0.0}
 
 
+def top_from_body_radius(calib: CalibrationLike, outline_px: ArrayLike, radius_mm: float,
+                         exclude: ArrayLike | None = None, start_mm: float = TOP_BELOW_PINHOLE_MM,
+                         iterations: int = 8) -> float | None:
+    """The robot top's height below the pinhole (mm) at which the body
+    outline's circle on the plane has radius ``radius_mm`` (the robot's
+    measured radius): secant steps, the radius growing with the depth of
+    the plane.  None when the outline does not reach the plane."""
+
+    def err(t):
+        b = body_on_plane(calib, outline_px, t, exclude)
+        return None if b is None else b["radius_mm"] - radius_mm
+
+    t0, t1 = float(start_mm), float(start_mm) * 0.8
+    e0, e1 = err(t0), err(t1)
+    for _ in range(iterations):
+        if e0 is None or e1 is None or e1 == e0:
+            return None
+        if abs(e1) < 0.01:
+            break
+        t2 = float(np.clip(t1 - e1 * (t1 - t0) / (e1 - e0), 5.0, 2000.0))
+        t0, e0 = t1, e1
+        t1, e1 = t2, err(t2)
+    return t1
+
+
 def _secant_alpha(calib: Calibration, err, iterations: int) -> tuple[float, float] | None:
     """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by secant steps."""
     rot = list(calib.camera.ccd_rotation_deg)

@@ -88,7 +88,8 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
         ``front_found``, ``heading_deg`` (image degrees; 90, the top of the
         image, when no front is found, MODEL.md's convention at zero spin),
         ``front_kind``, ``front_strength`` (z), ``heading_sd_deg`` (None when
-        not found), ``front_depth_px`` and ``radius_px`` (the fitted circle's).
+        not found), ``front_depth_px`` and ``circle_radius_px`` (the fitted
+        circle's).
     """
     o = np.asarray(outline_px, float)
     cu, cv = float(centre[0]), float(centre[1])
@@ -104,7 +105,7 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
             "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
             "front_runner_up_strength": fr["runner_up_strength"],
             "heading_sd_deg": fr["heading_sd_deg"], "front_depth_px": fr["depth"] if found else 0.0,
-            "radius_px": fr["base"][0]}
+            "circle_radius_px": fr["base"][0]}
 
 
 def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: float = 0.6,
@@ -145,7 +146,8 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     dict
         :func:`front_of_outline`'s keys (``center_px``, ``front_found``,
         ``heading_deg``, ``front_kind``, ``front_strength``,
-        ``heading_sd_deg``, ...) and ``outline_px`` (n_rays lists [u, v]).
+        ``heading_sd_deg``, ...), ``outline_px`` (n_rays lists [u, v]) and
+        ``radius_px`` (the outline's median radius about its area's centroid).
 
     Raises
     ------
@@ -167,4 +169,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         centre = (cu_, cv_)
     fr = front_of_outline(np.c_[ou, ov], (cu_, cv_), mask_deg)
     fr["outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
+    # the posts' search starts beyond this radius (about the area's centroid, as it was measured with)
+    pcx, pcy = _polygon_centroid(ou, ov)
+    fr["radius_px"] = float(np.median(np.hypot(ou - pcx, ov - pcy)))
     return fr

@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.optimize import least_squares
 
 N_GRID = 720                     # 0.5-degree resampling of the outline
 Z_FRONT = 10.0                   # significance of a front against a plain circle (see docs/decisions.md)
@@ -33,6 +34,7 @@ MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the
 CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
 BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
 HUBER_K = 2.5
+WIDTH_SEEDS = (1.15, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5)   # a notch's or bump's half-width, times the template's
 HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
 RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
 RUNNER_UP_RATIO = 0.5            # ... significant and this deep (of the best's depth) makes the front ambiguous
@@ -140,15 +142,86 @@ def _uncertainty_deg(drss_row, k, sig2):
     return float(np.clip(off, -0.5, 0.5)) * step, sd
 
 
+def _shape_radius(p, kind, cphi, sphi):
+    """Radius (N,) along rays from the origin at angles (cos, sin) of the
+    outline of shape ``kind``: parameters p = (cx, cy, R, phi0 rad, a, b) with
+    a = the chord's distance (flat), the notch's depth or the bump's height,
+    b = the notch's or bump's half-width."""
+    cx, cy, R, ph, a, b = p
+    cn_, sn_ = math.cos(ph), math.sin(ph)
+    uc = cphi * cx + sphi * cy
+    rc = uc + np.sqrt(np.maximum(R * R - (cx * cx + cy * cy - uc * uc), 0.0))
+    un = cphi * cn_ + sphi * sn_
+    ut = -cphi * sn_ + sphi * cn_
+    cn = cx * cn_ + cy * sn_
+    ct = -cx * sn_ + cy * cn_
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if kind == "flat":
+            rl = np.where(un > 1e-9, (a + cn) / un, np.inf)
+            return np.minimum(rc, rl)
+        t1, t2 = (ct - b) / ut, (ct + b) / ut
+        t_lo = np.where(np.abs(ut) > 1e-12, np.minimum(t1, t2), np.where(np.abs(ct) < b, -np.inf, np.inf))
+        t_hi = np.where(np.abs(ut) > 1e-12, np.maximum(t1, t2), np.where(np.abs(ct) < b, np.inf, -np.inf))
+        if kind == "notch":
+            r_in = np.maximum(np.where(un > 1e-9, (R - a + cn) / un, np.inf), t_lo)
+            hit = (r_in < t_hi) & (r_in > 0) & (r_in < rc)
+            return np.where(hit, r_in, rc)
+        n_out = np.where(un > 1e-9, (R + a + cn) / un, np.where(un < -1e-9, (-0.5 * R + cn) / un, np.inf))
+        r_out = np.minimum(n_out, t_hi)
+        return np.where((t_lo < 0) & (r_out > 0), np.maximum(rc, r_out), rc)
+
+
+def _refine_shape(phi, r, kind, p0, scale):
+    """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
+    the polar points: (parameters, robust cost, Jacobian at the solution)."""
+    cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
+    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="soft_l1", f_scale=scale,
+                        x_scale="jac", max_nfev=60, diff_step=1e-6)
+    return res.x, float(res.cost), res.jac
+
+
+def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
+    """The exact front shape refined from the scan's seed: (kind, heading deg,
+    depth, heading sd deg, [R, cx, cy]) or None when the refinement wanders off."""
+    R, cx, cy = base[0], base[1], base[2]
+    ph = math.radians(k_deg)
+    # the template's edge at size_deg: a notch's walls stand where its bottom line reaches that angle
+    tan_w = math.tan(math.radians(min(size_deg, 60.0)))
+    if kind == "bump":
+        seeds = [("bump", [cx, cy, R, ph, abs(depth), f * R * tan_w / (1 + tan_w)]) for f in WIDTH_SEEDS]
+    else:
+        seeds = [("flat", [cx, cy, R, ph, R - abs(depth), 0.0])]
+        seeds += [("notch", [cx, cy, R, ph, abs(depth), f * (R - abs(depth)) * tan_w]) for f in WIDTH_SEEDS]
+    scale = max(2.0 * sig, HUBER_FLOOR * R)
+    fits: dict = {}
+    # the walls are steps in r(phi): their width has no gradient, so it comes from the seeds
+    for kd, p0 in seeds:                       # the best of each kind's seeds
+        fit = _refine_shape(phi[keep], r[keep], kd, np.array(p0, float), scale)
+        if kd not in fits or fit[1] < fits[kd][1]:
+            fits[kd] = fit
+    best = min(fits, key=lambda kd: fits[kd][1])
+    if "flat" in fits and best == "notch" and fits["notch"][1] > 0.9 * fits["flat"][1]:
+        best = "flat"                         # a notch as wide as the chord is the flat
+    p, _, J = fits[best]
+    if abs(_circ_diff(math.degrees(p[3]), k_deg)) > 5.0:
+        return None
+    dep = R - p[4] if best == "flat" else (p[4] if best == "notch" else -p[4])
+    # the points are correlated over L grid steps, i.e. L * (points per grid step) points
+    cov = np.linalg.pinv(J.T @ J) * sig * sig * L * (keep.sum() / N_GRID)
+    sd = math.degrees(math.sqrt(max(cov[3, 3], 0.0)))
+    return best, float(math.degrees(p[3]) % 360.0), float(dep), sd, [float(p[2]), float(p[0]), float(p[1])]
+
+
 def _weights(phi_grid, mask_deg, mask_half_width_deg):
-    w = np.ones(N_GRID)
+    """1 at the angles ``phi_grid`` (N,), 0 within the masked sectors."""
+    w = np.ones(len(phi_grid))
     for a in mask_deg:
         w[np.abs(_circ_diff(phi_grid, a)) < mask_half_width_deg] = 0.0
     return w
 
 
 def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_half_width_deg: float = 3.0,
-              n_harmonics: int = 1, z_threshold: float = Z_FRONT) -> dict:
+              n_harmonics: int = 1, z_threshold: float = Z_FRONT, refine: bool = True) -> dict:
     """The front feature of an outline given in polar form about a centre.
 
     Parameters
@@ -164,6 +237,10 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         Harmonics of the smooth base (1: a circle; 2 adds an ellipse).
     z_threshold : float
         Significance required of the front against the base alone.
+    refine : bool
+        Refine a found front as the exact shape (a circle cut by a chord, a
+        notch or a bump: centre, radius, angle and size by robust least
+        squares on the points), which removes the templates' grid bias.
 
     Returns
     -------
@@ -222,12 +299,18 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     unique = z2 < z_threshold or depth2 < RUNNER_UP_RATIO * abs(depth)
     found = bool(z >= z_threshold and frac_ok and unique)
     off, sd = _uncertainty_deg(drss[ti], k, sig_eff ** 2)
+    heading = float((grid[k] + off) % 360.0)
     if not found:
         coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
-    base = coef[:B.shape[1]].copy()
-    return {"front_found": found, "heading_deg": float((grid[k] + off) % 360.0) if found else None,
+    base = [float(b) for b in coef[:B.shape[1]]]
+    if found and refine:
+        keep = _weights(phi[ok], np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) > 0
+        ref = _refined(phi[ok], rr[ok], keep, kind, size, depth, heading, base, sig, L)
+        if ref is not None:                # the exact shape: no template's grid bias
+            kind, heading, depth, sd, base[:3] = ref
+    return {"front_found": found, "heading_deg": heading if found else None,
             "front_kind": kind if found else "none", "front_strength": float(z),
             "runner_up_strength": float(z2),
             "heading_sd_deg": float(sd) if found else None, "depth": float(depth), "size_deg": float(size),
-            "candidate_deg": float((grid[k] + off) % 360.0), "candidate_kind": kind,
-            "base": [float(b) for b in base], "sigma": float(sig), "correlation_length": float(L)}
+            "candidate_deg": heading, "candidate_kind": kind,
+            "base": base, "sigma": float(sig), "correlation_length": float(L)}
