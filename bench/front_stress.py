@@ -33,9 +33,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from catamap.calibrate.body_plane import body_on_plane, post_exclusion, top_from_body_radius
 from catamap.calibrate.from_features import parameters_from_features
 from catamap.detect.features import find_features
+from catamap.detect.front import Z_FRONT, fit_front
 from catamap.model import calibration as calib_mod
+from catamap.model import trace
 from catamap.model.presets import random_knock
 from catamap.synth import render
 from catamap.synth.scene import load_scene
@@ -70,6 +73,50 @@ def _row(name, feats, ps, c, true, dt):
     return abs(spin), float(np.hypot(*dc)), bool(b.get("front_found"))
 
 
+def _null(n=200):
+    """The front statistic z on outlines with no front: circles (radius 120
+    px, 1440 rays) with white noise of 0.3 px, or the same smoothed over 15
+    rays (a correlated ripple), each with or without a 1 px ellipse (a
+    second harmonic the circle base does not model)."""
+    rng = np.random.default_rng(11)
+    phi = np.arange(0.0, 360.0, 0.25)
+    for label, corr, ell_px in (("white", False, 0.0), ("correlated", True, 0.0),
+                                ("white + ellipse", False, 1.0), ("correlated + ellipse", True, 1.0)):
+        zs, found = [], 0
+        for _ in range(n):
+            noise = rng.normal(0.0, 0.3, phi.size)
+            if corr:
+                noise = np.convolve(np.r_[noise, noise[:15]], np.ones(15) / np.sqrt(15), "valid")[:phi.size]
+            ell = ell_px * np.cos(2 * np.radians(phi - rng.uniform(0, 180)))
+            fr = fit_front(phi, 120.0 + 2.0 * np.cos(np.radians(phi)) + noise + ell, refine=False)
+            zs.append(fr["front_strength"])
+            found += fr["front_found"]
+        q = np.quantile(zs, [0.5, 0.99])
+        print(f"-- null, {label:21s} ({n} outlines): z median {q[0]:4.1f}, 99 % {q[1]:4.1f}, max {max(zs):4.1f}; "
+              f"front found on {found} (Z_FRONT = {Z_FRONT})")
+
+
+def _disc_centre(d):
+    """Where the other renderer's disc lies: its centre on the true plane
+    through the true calibration, in the robot frame (mm), beside the
+    midpoint of the mirror axis's foot (-ox, -oy) and the axis's point at
+    the top's height."""
+    print("-- independent frames: the disc's centre through the true calibration (robot frame, mm)")
+    for i in range(6):
+        true = calib_mod.load(d / f"synth{i}.yaml")
+        f = find_features(_read(d / f"synth{i}.png"), true)
+        top = 190.0 - true.mirror.apex_height_mm
+        bp = body_on_plane(true, f.body["outline_px"], top, post_exclusion(f))
+        R, O = trace.robot_from_camera(true)
+        mcx, mcz = true.mirror.axis_offset_mm
+        ax = R @ (np.array([mcx, true.mirror.apex_height_mm - 190.0, mcz]) - O)
+        mid = 0.5 * (ax[:2] - np.asarray(true.robot.center_offset_mm))
+        print(f"synth{i}: disc centre ({bp['cx']:6.1f}, {bp['cy']:6.1f}), robot centre (0, 0), "
+              f"midpoint of axis foot and axis at the top ({mid[0]:6.1f}, {mid[1]:6.1f}); "
+              f"top from the disc's radius 240 mm: {top_from_body_radius(true, f.body['outline_px'], 240.0):.1f} "
+              f"(true {top:.1f})")
+
+
 def _independent():
     d = DATA / "independent"
     if not d.is_dir():
@@ -86,6 +133,16 @@ def _independent():
             centres.append(e)
         print(f"   median |spin err| {np.median(spins):.2f} deg (max {max(spins):.2f}), "
               f"median centre err {np.median(centres):.1f} mm (max {max(centres):.1f})")
+    print("-- independent frames, top from the disc's radius (240 mm) through the features' calibration")
+    for i in range(6):
+        true = calib_mod.load(d / f"synth{i}.yaml")
+        feats = find_features(_read(d / f"synth{i}.png"), REF)
+        ps, c = parameters_from_features(REF, feats, body_radius_mm=240.0)
+        rt = ps.derived["robot_top"]
+        dc = np.subtract(c.robot.center_offset_mm, true.robot.center_offset_mm)
+        print(f"synth{i}: top {rt['top_below_pinhole_mm']:.1f} mm (true {190.0 - true.mirror.apex_height_mm:.1f}), "
+              f"centre err {float(np.hypot(*dc)):.1f} mm")
+    _disc_centre(d)
 
 
 def _renders():
@@ -123,6 +180,7 @@ def _nubot():
 
 
 def main() -> int:
+    _null()
     _independent()
     _nubot()
     _renders()

@@ -127,9 +127,10 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         return None
     # start from a robust circle (the front its outliers): the joint fit then only refines the centre
     cx, cy, _, _, _ = fit_circle_robust(x[ok][::2], y[ok][::2], scale=3.0, iterations=2)
-    for _ in range(3):
+    for it in range(3):
         phi = np.degrees(np.arctan2(y - cy, x - cx))
-        fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1)
+        # the exact shape once, last: it fits the centre itself
+        fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1, refine=it == 2)
         # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b)
         cx, cy = cx + fr["base"][1], cy + fr["base"][2]
     found = fr["front_found"]

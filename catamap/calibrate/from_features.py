@@ -3,9 +3,11 @@ application, which reads the calibration's starting point from the image.
 
 Order (:func:`parameters_from_features`): the thin lens (reported, and the
 start of mtf), the exact rim + lens (+ posts' vanishing point) solve
-(catamap.calibrate.rim_lens), the sensor spin alpha from the body's front on
-the robot-top plane (catamap.calibrate.body_plane), the solve again (alpha
-moves the offsets' image), the robot centre from the body.
+(catamap.calibrate.rim_lens), the sensor spin alpha from the user's front,
+else from the body's front on the robot-top plane when one is found
+(catamap.calibrate.body_plane), else held at 0 (MODEL.md: the top of the
+image is the front), the solve again (alpha moves the offsets' image), the
+robot centre from the body.
 
 Heading -> alpha: the image angle of the robot's front predicted by the
 calibration is matched to the measured front; body -> robot centre: the
@@ -32,6 +34,7 @@ from catamap.calibrate.body_plane import (
     body_on_plane,
     post_exclusion,
     robot_in_image,
+    top_from_body_radius,
 )
 from catamap.calibrate.rim_lens import (
     SOLVED_KEYS,
@@ -182,7 +185,8 @@ def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
 
 def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
                              top_below_pinhole_mm: float | None = None,
-                             front_deg: float | None = None) -> tuple[ParameterSet, Calibration]:
+                             front_deg: float | None = None,
+                             body_radius_mm: float | None = None) -> tuple[ParameterSet, Calibration]:
     """The ParameterSet and the calibration the features give.
 
     Parameters
@@ -203,6 +207,11 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     front_deg : float, optional
         The robot's front as an image angle (README's image degrees), given
         by the user: it overrides the body's front.
+    body_radius_mm : float, optional
+        The robot top's measured radius (its round part), mm: without
+        ``top_below_pinhole_mm``, the top's height is then estimated as the
+        plane on which the outline's circle has that radius
+        (:func:`catamap.calibrate.body_plane.top_from_body_radius`).
 
     Returns
     -------
@@ -224,9 +233,14 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         c = _spin_from_front(base, c, feats, ps, jac, top, front_deg)
     vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
     _record_solved(base, c, feats, ps, vp)
+    top_source = "assumed (catamap's default)" if assumed else "given"
+    if has_body and assumed and body_radius_mm is not None:
+        est = top_from_body_radius(c, body["outline_px"], float(body_radius_mm), post_exclusion(feats))
+        if est is not None:
+            top, assumed, top_source = est, False, f"from the body radius {float(body_radius_mm):g} mm"
     if has_body:
         c = _centre_from_body(base, c, feats, ps, top)
-        ps.derived["robot_top"] = _top_sensitivity(c, feats, top, assumed)
+        ps.derived["robot_top"] = dict(_top_sensitivity(c, feats, top, assumed), source=top_source)
     derive_image_positions(c, feats, ps, top)
     return ps, c
 
@@ -260,8 +274,10 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
     (the measured reflection centre kept as ``lens.reflection_center_px``),
     ``body.center_px`` and ``body.heading_deg`` are the robot centre's image
     and heading on the robot-top plane (the outline-only values kept as
-    ``body.outline_center_px`` and ``body.outline_heading_deg``) and the
-    posts' angles are about that lens centre."""
+    ``body.outline_center_px`` and ``body.outline_heading_deg``),
+    ``body.spin_source`` says where the spin came from, and the posts'
+    angles are about that lens centre.  ``body.front_found`` is always there
+    (False: no front, the heading is the top of the image)."""
     d = feats.to_dict()
     if ps is None:
         d["derived_through_calibration"] = False
@@ -275,6 +291,8 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
         d["body"]["outline_heading_deg"] = d["body"]["heading_deg"]
         d["body"]["center_px"] = [round(float(x), 4) for x in dv["robot_center_px"]]
         d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
+    if d.get("body") and "front" in dv:
+        d["body"]["spin_source"] = dv["front"]["source"]     # body front, user's front or held at 0
     if dv.get("posts"):
         d["posts"] = jsonable(dv["posts"])
     d["derived_through_calibration"] = True

@@ -15,9 +15,10 @@ phi0 is a few circular correlations (FFT).  The front is taken only when
 the best template's reduction of the weighted residual sum of squares is
 significant against the plain base: z = sqrt(dRSS) / sigma_eff above
 :data:`Z_FRONT`, sigma_eff the residuals' robust scale inflated by their
-correlation length.  Masked angles (the posts crossing the outline) get no
-weight; the rest are Huber-weighted, so a cable or an unmasked post is an
-outlier, not a front.
+correlation length.  Masked angles (the posts crossing the outline) and
+narrow spikes (a cable, a line or an unmasked post: narrower than half of
+:data:`SPIKE_WINDOW_DEG`) get no weight; the rest are Huber-weighted.  A
+found front is then refined as the exact shape.
 """
 
 from __future__ import annotations
@@ -28,12 +29,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
+from catamap.detect.polar import circular_median
+
 N_GRID = 720                     # 0.5-degree resampling of the outline
-Z_FRONT = 10.0                   # significance of a front against a plain circle (see docs/decisions.md)
+Z_FRONT = 20.0                   # significance of a front against a plain circle (see docs/decisions.md)
 MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the radius (a real part, not a ripple)
 CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
 BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
 HUBER_K = 2.5
+SPIKE_WINDOW_DEG = 12.0         # departures narrower than half this are crossings, not fronts
 WIDTH_SEEDS = (1.15, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5)   # a notch's or bump's half-width, times the template's
 HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
 RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
@@ -175,7 +179,7 @@ def _refine_shape(phi, r, kind, p0, scale):
     """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
     the polar points: (parameters, robust cost, Jacobian at the solution)."""
     cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
-    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="soft_l1", f_scale=scale,
+    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="cauchy", f_scale=scale,
                         x_scale="jac", max_nfev=60, diff_step=1e-6)
     return res.x, float(res.cost), res.jac
 
@@ -212,12 +216,57 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     return best, float(math.degrees(p[3]) % 360.0), float(dep), sd, [float(p[2]), float(p[0]), float(p[1])]
 
 
+def _not_spikes(y):
+    """0 on the grid (N_GRID,) where the outline spikes: departs from its
+    running median over SPIKE_WINDOW_DEG by more than 5 robust sigmas and 2 %
+    of the radius (a post, a cable or a line crossing it, narrower than any
+    front: the median keeps a front's steps and plateaus), widened by 1 degree; else 1."""
+    half = int(round(SPIKE_WINDOW_DEG / 2 * N_GRID / 360.0))
+    d = y - circular_median(y, half)
+    sig = 1.4826 * float(np.median(np.abs(d - np.median(d)))) + 1e-9
+    spike = np.abs(d) > max(5.0 * sig, MIN_DEPTH_FRACTION * float(np.median(y)))
+    grow = int(round(N_GRID / 360.0))
+    spike = np.convolve(np.r_[spike[-grow:], spike, spike[:grow]].astype(float), np.ones(2 * grow + 1), "valid") > 0
+    return (~spike).astype(float)
+
+
 def _weights(phi_grid, mask_deg, mask_half_width_deg):
     """1 at the angles ``phi_grid`` (N,), 0 within the masked sectors."""
     w = np.ones(len(phi_grid))
     for a in mask_deg:
         w[np.abs(_circ_diff(phi_grid, a)) < mask_half_width_deg] = 0.0
     return w
+
+
+def _select(y, B, w0, grid):
+    """The best template and angle: chosen unweighted (the front dominates),
+    the angle then refined under Huber weights from the model's residuals.
+    Returns (template index, grid index, amp, drss, coefficients, residuals, g, weights)."""
+    w = w0.copy()
+    ti = k0 = None
+    for _ in range(3):
+        amp, drss = _scan(y, w, B, w0)
+        if ti is None:
+            ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
+        near = np.abs(_circ_diff(grid, grid[k0])) <= 2.0
+        k = int(np.argmax(np.where(near, drss[ti], -np.inf)))
+        g = np.roll(_TEMPLATES[ti][2], k)
+        coef, res = _fit_at(y, w, B, g)
+        # the scale has a floor: on a clean outline the MAD collapses and would weight the front away
+        s = max(1.4826 * float(np.median(np.abs(res[w0 > 0]))), HUBER_FLOOR * float(coef[0]))
+        a = np.abs(res) / (HUBER_K * s)
+        w = w0 * np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
+    return ti, k, amp, drss, coef, res, g, w
+
+
+def _runner_up(y_without, w, B, w0, grid, k, sig_eff):
+    """(z, depth) of the best second front more than RUNNER_UP_GAP_DEG from
+    the first, on the outline with the first one taken away."""
+    amp2, drss2 = _scan(y_without, w, B, w0)
+    drss2[:, np.abs(_circ_diff(grid, grid[k])) <= RUNNER_UP_GAP_DEG] = -np.inf
+    t2, k2 = np.unravel_index(int(np.argmax(drss2)), drss2.shape)
+    z2 = math.sqrt(max(float(drss2[t2, k2]), 0.0)) / sig_eff
+    return z2, abs(float(amp2[t2, k2]) * float(np.abs(_TEMPLATES[t2][2]).max()))
 
 
 def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_half_width_deg: float = 3.0,
@@ -263,29 +312,11 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     grid = np.arange(N_GRID) * 360.0 / N_GRID
     y = np.interp(grid, phi[ok][order], rr[ok][order], period=360.0)
     B = _base(n_harmonics)
-    w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg)
-    w = w0.copy()
-    ti = None
-    for _ in range(3):                       # IRLS: Huber weights from the best model's residuals
-        amp, drss = _scan(y, w, B, w0)
-        if ti is None:                       # the template and angle are chosen unweighted (the front dominates) ...
-            ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
-        near = np.abs(_circ_diff(grid, grid[k0])) <= 2.0      # ... the weights only refine the angle
-        k = int(np.argmax(np.where(near, drss[ti], -np.inf)))
-        g = np.roll(_TEMPLATES[ti][2], k)
-        coef, res = _fit_at(y, w, B, g)
-        # the scale has a floor: on a clean outline the MAD collapses and would weight the front away
-        s = max(1.4826 * float(np.median(np.abs(res[w0 > 0]))), HUBER_FLOOR * float(coef[0]))
-        a = np.abs(res) / (HUBER_K * s)
-        w = w0 * np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
+    w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) * _not_spikes(y)
+    ti, k, amp, drss, coef, res, g, w = _select(y, B, w0, grid)
     sig_eff, sig, L = _sigma_eff(res, w0, y)
     z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
-    # the runner-up: a second front on the outline with the first one taken away
-    amp2, drss2 = _scan(y - coef[-1] * g, w, B, w0)
-    drss2[:, np.abs(_circ_diff(grid, grid[k])) <= RUNNER_UP_GAP_DEG] = -np.inf
-    t2, k2 = np.unravel_index(int(np.argmax(drss2)), drss2.shape)
-    z2 = math.sqrt(max(float(drss2[t2, k2]), 0.0)) / sig_eff
-    depth2 = abs(float(amp2[t2, k2]) * float(np.abs(_TEMPLATES[t2][2]).max()))
+    z2, depth2 = _runner_up(y - coef[-1] * g, w, B, w0, grid, k, sig_eff)
     kind, size, _ = _TEMPLATES[ti]
     a_t = float(amp[ti, k])
     depth = -a_t * float(_TEMPLATES[ti][2][0]) if kind == "flat" else -a_t
@@ -305,6 +336,7 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     base = [float(b) for b in coef[:B.shape[1]]]
     if found and refine:
         keep = _weights(phi[ok], np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) > 0
+        keep &= w0[np.round(phi[ok] * N_GRID / 360.0).astype(int) % N_GRID] > 0
         ref = _refined(phi[ok], rr[ok], keep, kind, size, depth, heading, base, sig, L)
         if ref is not None:                # the exact shape: no template's grid bias
             kind, heading, depth, sd, base[:3] = ref
