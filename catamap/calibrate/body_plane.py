@@ -93,7 +93,7 @@ def outline_exclusion(outline_px: ArrayLike, centre_px: ArrayLike, angles_deg: A
 
 
 def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                  exclude: ArrayLike | None = None) -> dict | None:
+                  exclude: ArrayLike | None = None, refine: bool = True) -> dict | None:
     """The body outline on the robot-top plane (robot frame, mm), its circle
     and its front (:func:`catamap.detect.front.fit_front`, a circle base).
 
@@ -107,6 +107,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
     exclude : (N,) bool array_like, optional
         Outline points left out of the front's fit (posts crossing it,
         :func:`outline_exclusion`).
+    refine : bool
+        Refine the front as its exact shape (False: the templates' fit, for
+        figures that need no sub-degree front).
 
     Returns
     -------
@@ -127,10 +130,11 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         return None
     # start from a robust circle (the front its outliers): the joint fit then only refines the centre
     cx, cy, _, _, _ = fit_circle_robust(x[ok][::2], y[ok][::2], scale=3.0, iterations=2)
-    for it in range(3):
+    for it in range(2):
         phi = np.degrees(np.arctan2(y - cy, x - cx))
         # the exact shape once, last: it fits the centre itself
-        fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1, refine=it == 2)
+        fr = fit_front(phi[ok], np.hypot(x - cx, y - cy)[ok], phi[ok & ex], 0.6, n_harmonics=1,
+                       refine=refine and it == 1)
         # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b)
         cx, cy = cx + fr["base"][1], cy + fr["base"][2]
     found = fr["front_found"]
@@ -167,18 +171,20 @@ def top_from_body_radius(calib: CalibrationLike, outline_px: ArrayLike, radius_m
     return t1
 
 
-def _secant_alpha(calib: Calibration, err, iterations: int) -> tuple[float, float] | None:
-    """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by secant steps."""
+def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None = None) -> tuple[float, float] | None:
+    """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by
+    secant steps; ``slope``, d err / d alpha if known, makes the first step Newton's."""
     rot = list(calib.camera.ccd_rotation_deg)
 
     a0 = rot[0]
     e0 = err(a0)
     if e0 is None:
         return None
-    a1 = float(np.clip(a0 + 1.0, -29, 29))
+    step = 1.0 if slope is None or abs(e0) < 1e-3 else -e0 / slope
+    a1 = float(np.clip(a0 + step, -29, 29))
     e1 = err(a1)
     for _ in range(iterations):
-        if e1 is None or abs(e1) < 1e-3 or e1 == e0:
+        if e1 is None or abs(e1) < 2e-3 or e1 == e0:
             break
         a2 = float(np.clip(a1 - e1 * (a1 - a0) / (e1 - e0), -29.0, 29.0))
         a0, e0 = a1, e1
@@ -196,12 +202,23 @@ def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int =
     not the body's to give)."""
     rot = list(calib.camera.ccd_rotation_deg)
 
-    def err(a):
+    def err(a, refine=False):
         c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
-        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm, exclude)
+        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm, exclude, refine=refine)
         return None if b is None or not b["front_found"] else (b["front_deg"] + 180.0) % 360.0 - 180.0
 
-    return _secant_alpha(calib, err, iterations)
+    # the front on the plane turns with the sensor about one for one; the templates' fit
+    # (fast) brings alpha close, the exact shape's (slow) finishes it by Newton steps
+    al = _secant_alpha(calib, err, iterations, slope=1.0)
+    if al is None:
+        return None
+    a, e = al[0], err(al[0], True)
+    for _ in range(2):
+        if e is None or abs(e) < 2e-3:
+            break
+        a = float(np.clip(a - e, -29.0, 29.0))
+        e = err(a, True)
+    return a, (e if e is not None else math.nan)
 
 
 def image_heading(calib: CalibrationLike, guess_uv: tuple, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,

@@ -104,7 +104,7 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     again under it."""
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     ex = post_exclusion(feats)
-    al, source, formula, sd = None, "", "", None
+    al, source, formula = None, "", ""
     if front_deg is not None:
         guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
         al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm)
@@ -116,12 +116,8 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         value = al[0]
         ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
-        if source == "body front":
-            bp = body_on_plane(c.with_values({"camera.ccd_rotation_deg[0]": float(value)}), body["outline_px"],
-                               top_below_pinhole_mm, ex)
-            sd = None if bp is None else bp["heading_sd_deg"]
     else:
-        value, sd = 0.0, None
+        value = 0.0
         source = "no front found" if front_deg is None else "user's front not reachable"
         formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
     rot = list(c.camera.ccd_rotation_deg)
@@ -130,19 +126,20 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])
     ps.derived["front"] = {"source": source, "front_found": bool(body and body.get("front_found", False)),
                            "front_kind": (body or {}).get("front_kind", "none"),
-                           "front_strength": (body or {}).get("front_strength"), "spin_sd_deg": sd}
+                           "front_strength": (body or {}).get("front_strength"), "spin_sd_deg": None}
     return c
 
 
-def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed):
-    """What the robot top's height does: the body's radius it implies, and
-    how far the centre (mm) and the front (deg) move per 100 mm of it."""
+def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
+    """What the robot top's height does: the body's radius it implies (``mid``,
+    the body on the plane at that height), and how far the centre (mm) and
+    the front (deg) move per 100 mm of it."""
     ex = post_exclusion(feats)
     out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
-    bps = [body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm + d, ex) for d in (-50.0, 0.0, 50.0)]
-    if any(b is None for b in bps):
+    lo, hi = (body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm + d, ex, refine=False)
+              for d in (-50.0, 50.0))
+    if lo is None or hi is None or mid is None:
         return out
-    lo, mid, hi = bps
     out["implied_radius_mm"] = float(mid["radius_mm"])
     out["radius_mm_per_100mm"] = float(hi["radius_mm"] - lo["radius_mm"])
     out["centre_mm_per_100mm"] = float(math.hypot(hi["cx"] - lo["cx"], hi["cy"] - lo["cy"]))
@@ -170,8 +167,11 @@ def _record_solved(base, c, feats, ps, vp) -> None:
 
 
 def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
-    """The robot centre offset from the circle through the body outline."""
+    """The robot centre offset from the circle through the body outline;
+    returns (calibration, the body on the plane or None)."""
     bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
+    if bp is not None and "front" in ps.derived and ps.derived["front"]["source"] == "body front":
+        ps.derived["front"]["spin_sd_deg"] = bp["heading_sd_deg"]
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox0, oy0 = c.robot.center_offset_mm
         ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]
@@ -180,7 +180,7 @@ def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
             ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
                    "centre of the circle through the outline on the robot-top plane (front modelled)",
                    base.robot.center_offset_mm[i])
-    return c
+    return c, bp
 
 
 def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
@@ -239,8 +239,8 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         if est is not None:
             top, assumed, top_source = est, False, f"from the body radius {float(body_radius_mm):g} mm"
     if has_body:
-        c = _centre_from_body(base, c, feats, ps, top)
-        ps.derived["robot_top"] = dict(_top_sensitivity(c, feats, top, assumed), source=top_source)
+        c, bp = _centre_from_body(base, c, feats, ps, top)
+        ps.derived["robot_top"] = dict(_top_sensitivity(c, feats, top, assumed, bp), source=top_source)
     derive_image_positions(c, feats, ps, top)
     return ps, c
 

@@ -93,11 +93,11 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
     """
     o = np.asarray(outline_px, float)
     cu, cv = float(centre[0]), float(centre[1])
-    for it in range(3):
+    for it in range(2):
         phi = image_angle_deg(o[:, 0] - cu, o[:, 1] - cv)
         # the exact shape once, last: it fits the centre itself
         fr = fit_front(phi, np.hypot(o[:, 0] - cu, o[:, 1] - cv), mask_deg, mask_half_width_deg, n_harmonics=1,
-                       refine=it == 2)
+                       refine=it == 1)
         # r(phi) = R + a cos(phi) + b sin(phi): the centre is off by (a, b), v up
         cu, cv = cu + fr["base"][1], cv - fr["base"][2]
     found = fr["front_found"]

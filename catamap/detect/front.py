@@ -37,7 +37,8 @@ MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the
 CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
 BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
 HUBER_K = 2.5
-SPIKE_WINDOW_DEG = 12.0         # departures narrower than half this are crossings, not fronts
+SPIKE_WINDOW_DEG = 12.0         # the running median's window that exposes crossings ...
+SPIKE_MAX_WIDTH_DEG = 5.0       # ... departures at most this wide: a post, a cable, a line, not a front
 WIDTH_SEEDS = (1.15, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5)   # a notch's or bump's half-width, times the template's
 HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
 RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
@@ -179,8 +180,8 @@ def _refine_shape(phi, r, kind, p0, scale):
     """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
     the polar points: (parameters, robust cost, Jacobian at the solution)."""
     cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
-    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="cauchy", f_scale=scale,
-                        x_scale="jac", max_nfev=60, diff_step=1e-6)
+    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="soft_l1", f_scale=scale,
+                        x_scale="jac", max_nfev=40, diff_step=1e-6)
     return res.x, float(res.cost), res.jac
 
 
@@ -198,11 +199,21 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
         seeds += [("notch", [cx, cy, R, ph, abs(depth), f * (R - abs(depth)) * tan_w]) for f in WIDTH_SEEDS]
     scale = max(2.0 * sig, HUBER_FLOOR * R)
     fits: dict = {}
-    # the walls are steps in r(phi): their width has no gradient, so it comes from the seeds
-    for kd, p0 in seeds:                       # the best of each kind's seeds
-        fit = _refine_shape(phi[keep], r[keep], kd, np.array(p0, float), scale)
-        if kd not in fits or fit[1] < fits[kd][1]:
-            fits[kd] = fit
+    ph_k, r_k = phi[keep][::2], r[keep][::2]         # every other point: the shape has few parameters
+    c_k, s_k = np.cos(np.radians(ph_k)), np.sin(np.radians(ph_k))
+
+    def cost0(kd, p0):
+        e = (_shape_radius(np.array(p0, float), kd, c_k, s_k) - r_k) / scale
+        return float(np.sum(np.log1p(e * e)))
+
+    # the walls are steps in r(phi): their width has no gradient, so it comes from the seeds;
+    # only each kind's best two seeds (by their starting cost) are refined
+    for kd in dict.fromkeys(kd for kd, _ in seeds):
+        ranked = sorted((p0 for k2, p0 in seeds if k2 == kd), key=lambda p0: cost0(kd, p0))[:2]
+        for p0 in ranked:
+            fit = _refine_shape(ph_k, r_k, kd, np.array(p0, float), scale)
+            if kd not in fits or fit[1] < fits[kd][1]:
+                fits[kd] = fit
     best = min(fits, key=lambda kd: fits[kd][1])
     if "flat" in fits and best == "notch" and fits["notch"][1] > 0.9 * fits["flat"][1]:
         best = "flat"                         # a notch as wide as the chord is the flat
@@ -211,7 +222,7 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
         return None
     dep = R - p[4] if best == "flat" else (p[4] if best == "notch" else -p[4])
     # the points are correlated over L grid steps, i.e. L * (points per grid step) points
-    cov = np.linalg.pinv(J.T @ J) * sig * sig * L * (keep.sum() / N_GRID)
+    cov = np.linalg.pinv(J.T @ J) * sig * sig * L * (len(ph_k) / N_GRID)
     sd = math.degrees(math.sqrt(max(cov[3, 3], 0.0)))
     return best, float(math.degrees(p[3]) % 360.0), float(dep), sd, [float(p[2]), float(p[0]), float(p[1])]
 
@@ -219,12 +230,21 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
 def _not_spikes(y):
     """0 on the grid (N_GRID,) where the outline spikes: departs from its
     running median over SPIKE_WINDOW_DEG by more than 5 robust sigmas and 2 %
-    of the radius (a post, a cable or a line crossing it, narrower than any
-    front: the median keeps a front's steps and plateaus), widened by 1 degree; else 1."""
+    of the radius over at most SPIKE_MAX_WIDTH_DEG (a post, a cable or a line
+    crossing it, narrower than any front), widened by 1 degree; else 1."""
     half = int(round(SPIKE_WINDOW_DEG / 2 * N_GRID / 360.0))
     d = y - circular_median(y, half)
     sig = 1.4826 * float(np.median(np.abs(d - np.median(d)))) + 1e-9
     spike = np.abs(d) > max(5.0 * sig, MIN_DEPTH_FRACTION * float(np.median(y)))
+    # only narrow runs: at a wide front's corners the median lags, and those are the front's
+    if spike.any() and not spike.all():
+        start = int(np.argmin(spike))
+        sp = np.roll(spike, -start)
+        edges = np.flatnonzero(np.diff(np.r_[0, sp.astype(int), 0])).reshape(-1, 2)
+        for i0, i1 in edges:
+            if (i1 - i0) * 360.0 / N_GRID > SPIKE_MAX_WIDTH_DEG:
+                sp[i0:i1] = False
+        spike = np.roll(sp, start)
     grow = int(round(N_GRID / 360.0))
     spike = np.convolve(np.r_[spike[-grow:], spike, spike[:grow]].astype(float), np.ones(2 * grow + 1), "valid") > 0
     return (~spike).astype(float)
@@ -244,7 +264,7 @@ def _select(y, B, w0, grid):
     Returns (template index, grid index, amp, drss, coefficients, residuals, g, weights)."""
     w = w0.copy()
     ti = k0 = None
-    for _ in range(3):
+    for _ in range(2):
         amp, drss = _scan(y, w, B, w0)
         if ti is None:
             ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
