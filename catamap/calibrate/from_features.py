@@ -3,9 +3,11 @@ application, which reads the calibration's starting point from the image.
 
 Order (:func:`parameters_from_features`): the thin lens (reported, and the
 start of mtf), the exact rim + lens (+ posts' vanishing point) solve
-(catamap.calibrate.rim_lens), the sensor spin alpha from the body's front on
-the robot-top plane (catamap.calibrate.body_plane), the solve again (alpha
-moves the offsets' image), the robot centre from the body.
+(catamap.calibrate.rim_lens), the sensor spin alpha from the user's front,
+else from the body's front on the robot-top plane when one is found
+(catamap.calibrate.body_plane), else held at 0 (MODEL.md: the top of the
+image is the front), the solve again (alpha moves the offsets' image), the
+robot centre from the body.
 
 Heading -> alpha: the image angle of the robot's front predicted by the
 calibration is matched to the measured front; body -> robot centre: the
@@ -25,7 +27,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane, robot_in_image
+from catamap.calibrate.body_plane import (
+    TOP_BELOW_PINHOLE_MM,
+    alpha_from_body,
+    alpha_from_image_heading,
+    body_on_plane,
+    post_exclusion,
+    robot_in_image,
+    top_from_body_radius,
+)
 from catamap.calibrate.rim_lens import (
     SOLVED_KEYS,
     TILT_KEYS,
@@ -88,19 +98,54 @@ class ParameterSet:
                 "constraints": self.constraints, "derived": self.derived}
 
 
-def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm):
-    """Alpha from the body's front, and the rim + lens solve again under it."""
+def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=None):
+    """Alpha from the user's front, else the body's front, else held at 0
+    (MODEL.md: the top of the image is the front), and the rim + lens solve
+    again under it."""
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
-    al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm)
+    ex = post_exclusion(feats)
+    al, source, formula = None, "", ""
+    if front_deg is not None:
+        guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
+        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm)
+        source, formula = "user's front", f"alpha putting the robot's +x axis at image angle {float(front_deg):g} deg"
+    elif body is not None and body.get("outline_px") and body.get("front_found", True):
+        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex)
+        source = "body front"
+        formula = "alpha putting the body's front feature on the robot's +x axis (robot-top plane)"
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
-        rot = list(c.camera.ccd_rotation_deg)
-        c = c.with_values({"camera.ccd_rotation_deg": [al[0], rot[1], rot[2]]})
-        c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
-        ps.set("camera.ccd_rotation_deg[0]", al[0], "body front",
-               "alpha putting the body's front feature on the robot's +x axis (robot-top plane)",
-               base.camera.ccd_rotation_deg[0])
+        value = al[0]
         ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
+    else:
+        value = 0.0
+        source = "no front found" if front_deg is None else "user's front not reachable"
+        formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
+    rot = list(c.camera.ccd_rotation_deg)
+    c = c.with_values({"camera.ccd_rotation_deg": [float(value), rot[1], rot[2]]})
+    c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+    ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])
+    ps.derived["front"] = {"source": source, "front_found": bool(body and body.get("front_found", False)),
+                           "front_kind": (body or {}).get("front_kind", "none"),
+                           "front_strength": (body or {}).get("front_strength"), "spin_sd_deg": None}
     return c
+
+
+def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
+    """What the robot top's height does: the body's radius it implies (``mid``,
+    the body on the plane at that height), and how far the centre (mm) and
+    the front (deg) move per 100 mm of it."""
+    ex = post_exclusion(feats)
+    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
+    lo, hi = (body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm + d, ex, refine=False)
+              for d in (-50.0, 50.0))
+    if lo is None or hi is None or mid is None:
+        return out
+    out["implied_radius_mm"] = float(mid["radius_mm"])
+    out["radius_mm_per_100mm"] = float(hi["radius_mm"] - lo["radius_mm"])
+    out["centre_mm_per_100mm"] = float(math.hypot(hi["cx"] - lo["cx"], hi["cy"] - lo["cy"]))
+    if mid["front_found"] and hi["front_found"] and lo["front_found"]:
+        out["front_deg_per_100mm"] = float((hi["front_deg"] - lo["front_deg"] + 180.0) % 360.0 - 180.0)
+    return out
 
 
 def _record_solved(base, c, feats, ps, vp) -> None:
@@ -122,21 +167,26 @@ def _record_solved(base, c, feats, ps, vp) -> None:
 
 
 def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
-    """The robot centre offset from the circle through the body outline."""
-    bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm)
+    """The robot centre offset from the circle through the body outline;
+    returns (calibration, the body on the plane or None)."""
+    bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
+    if bp is not None and "front" in ps.derived and ps.derived["front"]["source"] == "body front":
+        ps.derived["front"]["spin_sd_deg"] = bp["heading_sd_deg"]
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox0, oy0 = c.robot.center_offset_mm
         ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]
         c = c.with_values({"robot.center_offset_mm": [ox, oy]})
         for i, val in enumerate((ox, oy)):
             ps.set(f"robot.center_offset_mm[{i}]", val, "body outline",
-                   "centre of the circle through the outline on the robot-top plane (front left out)",
+                   "centre of the circle through the outline on the robot-top plane (front modelled)",
                    base.robot.center_offset_mm[i])
-    return c
+    return c, bp
 
 
 def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
-                             top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[ParameterSet, Calibration]:
+                             top_below_pinhole_mm: float | None = None,
+                             front_deg: float | None = None,
+                             body_radius_mm: float | None = None) -> tuple[ParameterSet, Calibration]:
     """The ParameterSet and the calibration the features give.
 
     Parameters
@@ -146,9 +196,22 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     feats : Features
         The frame's rim, lens, body and posts.
     solve_alpha : bool
-        Find the sensor spin from the body's front.
-    top_below_pinhole_mm : float
-        The robot top's plane below the pinhole, mm.
+        Find the sensor spin: from ``front_deg`` if given, else from the
+        body's front when one is found, else held at 0 (the top of the image
+        is the front, MODEL.md); False keeps the base's spin.
+    top_below_pinhole_mm : float, optional
+        The robot top's plane below the pinhole, mm; None assumes
+        TOP_BELOW_PINHOLE_MM (250).  ``ps.derived["robot_top"]`` says which,
+        the body radius it implies and the centre's and the front's shift
+        per 100 mm of it.
+    front_deg : float, optional
+        The robot's front as an image angle (README's image degrees), given
+        by the user: it overrides the body's front.
+    body_radius_mm : float, optional
+        The robot top's measured radius (its round part), mm: without
+        ``top_below_pinhole_mm``, the top's height is then estimated as the
+        plane on which the outline's circle has that radius
+        (:func:`catamap.calibrate.body_plane.top_from_body_radius`).
 
     Returns
     -------
@@ -157,20 +220,28 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         implies (:func:`derive_image_positions`).
     """
     ps = ParameterSet()
+    assumed = top_below_pinhole_mm is None
+    top = TOP_BELOW_PINHOLE_MM if assumed else float(top_below_pinhole_mm)
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
     c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
     jac: dict = {}
     c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
-    has_front = body is not None and body.get("outline_px")
-    if solve_alpha and has_front:
-        c = _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm)
+    has_body = bool(body is not None and body.get("outline_px"))
+    if solve_alpha:
+        c = _spin_from_front(base, c, feats, ps, jac, top, front_deg)
     vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
     _record_solved(base, c, feats, ps, vp)
-    if has_front:
-        c = _centre_from_body(base, c, feats, ps, top_below_pinhole_mm)
-    derive_image_positions(c, feats, ps, top_below_pinhole_mm)
+    top_source = "assumed (catamap's default)" if assumed else "given"
+    if has_body and assumed and body_radius_mm is not None:
+        est = top_from_body_radius(c, body["outline_px"], float(body_radius_mm), post_exclusion(feats))
+        if est is not None:
+            top, assumed, top_source = est, False, f"from the body radius {float(body_radius_mm):g} mm"
+    if has_body:
+        c, bp = _centre_from_body(base, c, feats, ps, top)
+        ps.derived["robot_top"] = dict(_top_sensitivity(c, feats, top, assumed, bp), source=top_source)
+    derive_image_positions(c, feats, ps, top)
     return ps, c
 
 
@@ -183,7 +254,7 @@ def derive_image_positions(calib: Calibration, feats: Features, ps: ParameterSet
     field-line fit."""
     body, posts = feats.body, feats.posts
     if body is not None and body.get("outline_px"):
-        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm)
+        bp = body_on_plane(calib, body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
         if bp is not None:
             ps.derived["body_on_top_plane"] = bp
             try:
@@ -203,8 +274,10 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
     (the measured reflection centre kept as ``lens.reflection_center_px``),
     ``body.center_px`` and ``body.heading_deg`` are the robot centre's image
     and heading on the robot-top plane (the outline-only values kept as
-    ``body.outline_center_px`` and ``body.outline_heading_deg``) and the
-    posts' angles are about that lens centre."""
+    ``body.outline_center_px`` and ``body.outline_heading_deg``),
+    ``body.spin_source`` says where the spin came from, and the posts'
+    angles are about that lens centre.  ``body.front_found`` is always there
+    (False: no front, the heading is the top of the image)."""
     d = feats.to_dict()
     if ps is None:
         d["derived_through_calibration"] = False
@@ -218,6 +291,8 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
         d["body"]["outline_heading_deg"] = d["body"]["heading_deg"]
         d["body"]["center_px"] = [round(float(x), 4) for x in dv["robot_center_px"]]
         d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
+    if d.get("body") and "front" in dv:
+        d["body"]["spin_source"] = dv["front"]["source"]     # body front, user's front or held at 0
     if dv.get("posts"):
         d["posts"] = jsonable(dv["posts"])
     d["derived_through_calibration"] = True

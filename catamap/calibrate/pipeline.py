@@ -104,7 +104,8 @@ def _with_fit_record(calib: Calibration, res: FitResult, field_model: Field) -> 
 def refine(image: np.ndarray, calib: Calibration, features: Features, field: Field,
            progress: Callable[[str, float], None] | None = None,
            pose_hint: tuple | None = None, extra_images: tuple | list = (), hold_lens: bool = False,
-           top_below_pinhole_mm: float | None = None, spin_from_body: bool = True) -> Refinement:
+           top_below_pinhole_mm: float | None = None, spin_from_body: bool = True,
+           front_deg: float | None = None) -> Refinement:
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -123,6 +124,8 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
         body_plane.TOP_BELOW_PINHOLE_MM), as the automatic mode used it
     spin_from_body : take the sensor spin from the body's front again after
         the fit (False: the spin came from elsewhere and is kept)
+    front_deg : the user's front in the image (image degrees), which the
+        spin follows instead of the body's
 
     Returns
     -------
@@ -139,7 +142,8 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
                                        params=fit_params(hold_lens), progress=progress, pose_hints=hints)
-    out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, spin=spin_from_body)
+    out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
+                                    spin=spin_from_body)
     out = _with_fit_record(out, res, field)
     recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
     return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res, recall)
@@ -151,7 +155,8 @@ class Options:
 
     fields : field models for the field-line fit: none (features only), one,
         or several to choose from (``--field auto``)
-    top_below_pinhole_mm : the robot top's plane below the pinhole, mm
+    top_below_pinhole_mm : the robot top's plane below the pinhole, mm (None:
+        assumed, body_plane.TOP_BELOW_PINHOLE_MM; the report says how much it matters)
     front_deg : the robot's front in the image (image degrees), given
     heading_deg : the robot's heading on the field (degrees), given
     motion_image : a second frame after the robot drove straight forward
@@ -162,7 +167,7 @@ class Options:
     """
 
     fields: tuple = ()
-    top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM
+    top_below_pinhole_mm: float | None = None
     front_deg: float | None = None
     heading_deg: float | None = None
     motion_image: np.ndarray | None = None
@@ -180,7 +185,7 @@ class Options:
         if self.motion_image is not None:
             return "motion"
         body = features.body or {}
-        return "front" if body.get("front_found", bool(body.get("outline_px"))) else "image-top"
+        return "front" if body.get("front_found", False) else "image-top"
 
 
 def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
@@ -193,7 +198,8 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
             r = _refine_unknown(image, feats, f, opts, prog, spin_from_body)
         else:
             r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
-                       top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
+                       top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
+                       front_deg=opts.front_deg)
         return r, r.fit
 
     if len(opts.fields) == 1:
@@ -225,9 +231,11 @@ def _refine_unknown(image, feats, field: Field, opts: Options, prog, spin_from_b
     extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
     if extra:
         r = refine(image, calib, feats, field, prog, pose_hint=um.pose, extra_images=extra,
-                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body)
+                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
+                   front_deg=opts.front_deg)
         return r
-    calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=spin_from_body)
+    calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, front_deg=opts.front_deg,
+                                      spin=spin_from_body)
     calib = _with_fit_record(calib, fit, field)
     calib = dataclasses.replace(calib, extra={**calib.extra, "unknown_mirror": {
         "profile": um.profile, "search_margin": round(float(um.search["margin"]), 4),
@@ -267,9 +275,9 @@ def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | N
     return float(np.median(dmap.resolution_mm_per_px[ring])) if ring.any() else None
 
 
-def _spin_sigma_from_body(features: Features) -> float | None:
-    body = features.body or {}
-    s = body.get("heading_sigma_deg")
+def _spin_sigma(ps: ParameterSet) -> float | None:
+    """The spin's uncertainty (deg) from the body's front, as the parameters found it."""
+    s = ps.derived.get("front", {}).get("spin_sd_deg")
     return None if s is None else float(s)
 
 
@@ -309,14 +317,18 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     if opts.mirror_unknown:
         ps, calib = ParameterSet(), base_for_frame((image.shape[1], image.shape[0]), feats)
     else:
-        ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm)
+        ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm,
+                                             front_deg=opts.front_deg)
+    # the top's height used from here on: the user's, or the one assumed
+    top = ps.derived.get("robot_top", {}).get("top_below_pinhole_mm", opts.top_below_pinhole_mm)
+    opts = dataclasses.replace(opts, top_below_pinhole_mm=TOP_BELOW_PINHOLE_MM if top is None else float(top))
     t["parameters"] = (time.perf_counter() - t1) * 1000
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
     fit = recall = None
     choice = None
     field_used = None
-    spin_sigma = _spin_sigma_from_body(feats) if source == "front" else None
+    spin_sigma = _spin_sigma(ps) if source == "front" else None
     if opts.fields:
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()

@@ -35,9 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="FEATURES.json to write")
     p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
-                   help="height of the robot's top below the pinhole, mm (default %(default)s); "
-                        "used with --calib")
+    p.add_argument("--top-below-pinhole-mm", type=float,
+                   help="height of the robot's top below the pinhole, mm (default: assumed "
+                        f"{body_plane.TOP_BELOW_PINHOLE_MM:g}); used with --calib")
     p.set_defaults(func=cmd_features)
 
     p = sub.add_parser("calibrate", help="full automatic mode: features, parameters, map and report from one frame")
@@ -56,8 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
-                   help="height of the robot's top below the pinhole, mm (default %(default)s)")
+    p.add_argument("--top-below-pinhole-mm", type=float,
+                   help="height of the robot's top below the pinhole, mm (default: assumed "
+                        f"{body_plane.TOP_BELOW_PINHOLE_MM:g}; the report says how much it moves the centre)")
     p.add_argument("--mirror", choices=("known", "unknown"), default="known",
                    help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "
                         "asphere) and everything else from the frame and the field's lines (needs --field)")
@@ -73,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check_top(value):
-    if not (value > 0 and np.isfinite(value)):
+    if value is not None and not (value > 0 and np.isfinite(value)):
         raise CommandError(f"--top-below-pinhole-mm: expected a positive number of mm, got {value}")
 
 

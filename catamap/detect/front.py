@@ -1,0 +1,368 @@
+"""The robot's front on a closed outline, by model selection.
+
+The outline's radius about a centre, r(phi), is fitted by a smooth base
+(a circle: mean radius and first harmonics, the centre's offset; the image
+adds second harmonics, the mirror's non-circular image of a circle) alone,
+and by the base plus one front template at angle phi0:
+
+- ``flat``: a chord at the fraction cos(theta) of the radius,
+  g = cos(theta) / cos(phi - phi0) - 1 inside |phi - phi0| < theta;
+- ``notch`` / ``bump``: a box of half-width w, g = 1 inside |phi - phi0| < w,
+  the amplitude's sign telling a notch (inward) from a bump (outward).
+
+Every template's amplitude is linear, so for each template the scan over
+phi0 is a few circular correlations (FFT).  The front is taken only when
+the best template's reduction of the weighted residual sum of squares is
+significant against the plain base: z = sqrt(dRSS) / sigma_eff above
+:data:`Z_FRONT`, sigma_eff the residuals' robust scale inflated by their
+correlation length.  Masked angles (the posts crossing the outline) and
+narrow spikes (a cable, a line or an unmasked post: narrower than half of
+:data:`SPIKE_WINDOW_DEG`) get no weight; the rest are Huber-weighted.  A
+found front is then refined as the exact shape.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import least_squares
+
+from catamap.detect.polar import circular_median
+
+N_GRID = 720                     # 0.5-degree resampling of the outline
+Z_FRONT = 20.0                   # significance of a front against a plain circle (see docs/decisions.md)
+MIN_DEPTH_FRACTION = 0.02        # a front departs at least this fraction of the radius (a real part, not a ripple)
+CHORD_HALF_ANGLES_DEG = (12.0, 16.0, 20.0, 25.0, 30.0, 35.0, 40.0, 46.0, 53.0, 60.0)
+BOX_HALF_WIDTHS_DEG = (4.0, 6.0, 8.0, 11.0, 14.0, 18.0, 23.0, 29.0, 36.0, 45.0)
+HUBER_K = 2.5
+SPIKE_WINDOW_DEG = 12.0         # the running median's window that exposes crossings ...
+SPIKE_MAX_WIDTH_DEG = 5.0       # ... departures at most this wide: a post, a cable, a line, not a front
+WIDTH_SEEDS = (1.15, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5)   # a notch's or bump's half-width, times the template's
+HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
+RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
+RUNNER_UP_RATIO = 0.5            # ... significant and this deep (of the best's depth) makes the front ambiguous
+
+
+def _circ_diff(a, b):
+    """Signed a - b in degrees, [-180, 180)."""
+    return (np.asarray(a) - b + 180.0) % 360.0 - 180.0
+
+
+def _templates() -> list[tuple[str, float, np.ndarray]]:
+    """(kind, size deg, g on the grid centred at angle 0 (N_GRID,)) for every template."""
+    d = _circ_diff(np.arange(N_GRID) * 360.0 / N_GRID, 0.0)
+    out = []
+    for th in CHORD_HALF_ANGLES_DEG:
+        inside = np.abs(d) < th
+        g = np.zeros(N_GRID)
+        g[inside] = math.cos(math.radians(th)) / np.cos(np.radians(d[inside])) - 1.0
+        out.append(("flat", th, g))
+    for w in BOX_HALF_WIDTHS_DEG:
+        out.append(("box", w, (np.abs(d) < w).astype(float)))
+    return out
+
+
+_TEMPLATES = _templates()
+_TEMPLATE_FFT = [np.conj(np.fft.rfft(g)) for _, _, g in _TEMPLATES]
+_TEMPLATE_SQ_FFT = [np.conj(np.fft.rfft(g * g)) for _, _, g in _TEMPLATES]
+
+
+def _corr(x_fft, t_fft):
+    """Circular correlation c[k] = sum_i x[i] t[i - k] (both (N_GRID,) via rfft)."""
+    return np.fft.irfft(x_fft * t_fft, N_GRID)
+
+
+def _base(n_harmonics: int) -> np.ndarray:
+    """Base columns on the grid (N_GRID, 1 + 2 n_harmonics): 1, cos k phi, sin k phi."""
+    t = np.radians(np.arange(N_GRID) * 360.0 / N_GRID)
+    cols = [np.ones(N_GRID)]
+    for k in range(1, n_harmonics + 1):
+        cols += [np.cos(k * t), np.sin(k * t)]
+    return np.stack(cols, axis=1)
+
+
+def _scan(y, w, B, w_mask=None):
+    """Per template and phi0 (grid index): amplitude and dRSS of base + template
+    over the base alone, weights ``w``; a template needs most of its support
+    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID)."""
+    Bw = B * w[:, None]
+    M = B.T @ Bw
+    Minv = np.linalg.pinv(M)
+    by = Bw.T @ y
+    wy_f = np.fft.rfft(w * y)
+    wb_f = [np.fft.rfft(Bw[:, j]) for j in range(B.shape[1])]
+    w_f = np.fft.rfft(w)
+    m_f = w_f if w_mask is None else np.fft.rfft((w_mask > 0).astype(float))
+    amps, drss = [], []
+    for (_, _, g), tf, tsq in zip(_TEMPLATES, _TEMPLATE_FFT, _TEMPLATE_SQ_FFT):
+        sgy = _corr(wy_f, tf)
+        sgb = np.stack([_corr(f, tf) for f in wb_f], axis=1)       # (N_GRID, n_base)
+        sgg = _corr(w_f, tsq)
+        num = sgy - sgb @ (Minv @ by)
+        den = sgg - np.einsum("ij,jk,ik->i", sgb, Minv, sgb)
+        # a template mostly on masked or down-weighted angles fits an outlier, not a front
+        ok = (den > 1e-9 * max(1.0, float(sgg.max()))) & (_corr(m_f, tsq) > 0.6 * float(g @ g))
+        a = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+        amps.append(a)
+        drss.append(np.where(ok, num * a, 0.0))
+    return np.array(amps), np.array(drss)
+
+
+def _fit_at(y, w, B, g):
+    """Weighted least squares of y on [B, g]: (coefficients, residuals)."""
+    A = np.column_stack([B, g]) if g is not None else B
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+    return coef, y - A @ coef
+
+
+def _sigma_eff(res, w, y_scale):
+    """Robust residual scale inflated by the correlation length (grid samples
+    of a median-filtered, blurred outline are not independent)."""
+    r = res[w > 0]
+    s = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    s = max(s, 1e-4 * float(np.median(np.abs(y_scale))))   # a noise-free outline still has its sampling
+    rc = np.clip(res - np.median(r), -3 * s, 3 * s) * (w > 0)
+    f = np.fft.rfft(rc)
+    ac = np.fft.irfft(f * np.conj(f), N_GRID)
+    ac = ac / max(ac[0], 1e-12)
+    L = 1.0
+    for k in range(1, 40):
+        if ac[k] < 0.05:
+            break
+        L += 2.0 * ac[k]
+    return s * math.sqrt(L), s, L
+
+
+def _uncertainty_deg(drss_row, k, sig2):
+    """Heading standard deviation from the curvature of dRSS about its peak
+    (grid index k): var = 2 sigma^2 / curvature of RSS."""
+    step = 360.0 / N_GRID
+    y0, ym, yp = drss_row[k], drss_row[k - 1], drss_row[(k + 1) % N_GRID]
+    curv = (2 * y0 - ym - yp) / step ** 2
+    off = 0.5 * (ym - yp) / (ym - 2 * y0 + yp) if (ym - 2 * y0 + yp) < 0 else 0.0
+    sd = math.sqrt(2.0 * sig2 / curv) if curv > 0 else 180.0
+    return float(np.clip(off, -0.5, 0.5)) * step, sd
+
+
+def _shape_radius(p, kind, cphi, sphi):
+    """Radius (N,) along rays from the origin at angles (cos, sin) of the
+    outline of shape ``kind``: parameters p = (cx, cy, R, phi0 rad, a, b) with
+    a = the chord's distance (flat), the notch's depth or the bump's height,
+    b = the notch's or bump's half-width."""
+    cx, cy, R, ph, a, b = p
+    cn_, sn_ = math.cos(ph), math.sin(ph)
+    uc = cphi * cx + sphi * cy
+    rc = uc + np.sqrt(np.maximum(R * R - (cx * cx + cy * cy - uc * uc), 0.0))
+    un = cphi * cn_ + sphi * sn_
+    ut = -cphi * sn_ + sphi * cn_
+    cn = cx * cn_ + cy * sn_
+    ct = -cx * sn_ + cy * cn_
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if kind == "flat":
+            rl = np.where(un > 1e-9, (a + cn) / un, np.inf)
+            return np.minimum(rc, rl)
+        t1, t2 = (ct - b) / ut, (ct + b) / ut
+        t_lo = np.where(np.abs(ut) > 1e-12, np.minimum(t1, t2), np.where(np.abs(ct) < b, -np.inf, np.inf))
+        t_hi = np.where(np.abs(ut) > 1e-12, np.maximum(t1, t2), np.where(np.abs(ct) < b, np.inf, -np.inf))
+        if kind == "notch":
+            r_in = np.maximum(np.where(un > 1e-9, (R - a + cn) / un, np.inf), t_lo)
+            hit = (r_in < t_hi) & (r_in > 0) & (r_in < rc)
+            return np.where(hit, r_in, rc)
+        n_out = np.where(un > 1e-9, (R + a + cn) / un, np.where(un < -1e-9, (-0.5 * R + cn) / un, np.inf))
+        r_out = np.minimum(n_out, t_hi)
+        return np.where((t_lo < 0) & (r_out > 0), np.maximum(rc, r_out), rc)
+
+
+def _refine_shape(phi, r, kind, p0, scale):
+    """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
+    the polar points: (parameters, robust cost, Jacobian at the solution)."""
+    cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
+    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="soft_l1", f_scale=scale,
+                        x_scale="jac", max_nfev=40, diff_step=1e-6)
+    return res.x, float(res.cost), res.jac
+
+
+def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
+    """The exact front shape refined from the scan's seed: (kind, heading deg,
+    depth, heading sd deg, [R, cx, cy]) or None when the refinement wanders off."""
+    R, cx, cy = base[0], base[1], base[2]
+    ph = math.radians(k_deg)
+    # the template's edge at size_deg: a notch's walls stand where its bottom line reaches that angle
+    tan_w = math.tan(math.radians(min(size_deg, 60.0)))
+    if kind == "bump":
+        seeds = [("bump", [cx, cy, R, ph, abs(depth), f * R * tan_w / (1 + tan_w)]) for f in WIDTH_SEEDS]
+    else:
+        seeds = [("flat", [cx, cy, R, ph, R - abs(depth), 0.0])]
+        seeds += [("notch", [cx, cy, R, ph, abs(depth), f * (R - abs(depth)) * tan_w]) for f in WIDTH_SEEDS]
+    scale = max(2.0 * sig, HUBER_FLOOR * R)
+    fits: dict = {}
+    ph_k, r_k = phi[keep][::2], r[keep][::2]         # every other point: the shape has few parameters
+    c_k, s_k = np.cos(np.radians(ph_k)), np.sin(np.radians(ph_k))
+
+    def cost0(kd, p0):
+        e = (_shape_radius(np.array(p0, float), kd, c_k, s_k) - r_k) / scale
+        return float(np.sum(np.log1p(e * e)))
+
+    # the walls are steps in r(phi): their width has no gradient, so it comes from the seeds;
+    # only each kind's best two seeds (by their starting cost) are refined
+    for kd in dict.fromkeys(kd for kd, _ in seeds):
+        ranked = sorted((p0 for k2, p0 in seeds if k2 == kd), key=lambda p0: cost0(kd, p0))[:2]
+        for p0 in ranked:
+            fit = _refine_shape(ph_k, r_k, kd, np.array(p0, float), scale)
+            if kd not in fits or fit[1] < fits[kd][1]:
+                fits[kd] = fit
+    best = min(fits, key=lambda kd: fits[kd][1])
+    if "flat" in fits and best == "notch" and fits["notch"][1] > 0.9 * fits["flat"][1]:
+        best = "flat"                         # a notch as wide as the chord is the flat
+    p, _, J = fits[best]
+    if abs(_circ_diff(math.degrees(p[3]), k_deg)) > 5.0:
+        return None
+    dep = R - p[4] if best == "flat" else (p[4] if best == "notch" else -p[4])
+    # the points are correlated over L grid steps, i.e. L * (points per grid step) points
+    cov = np.linalg.pinv(J.T @ J) * sig * sig * L * (len(ph_k) / N_GRID)
+    sd = math.degrees(math.sqrt(max(cov[3, 3], 0.0)))
+    return best, float(math.degrees(p[3]) % 360.0), float(dep), sd, [float(p[2]), float(p[0]), float(p[1])]
+
+
+def _not_spikes(y):
+    """0 on the grid (N_GRID,) where the outline spikes: departs from its
+    running median over SPIKE_WINDOW_DEG by more than 5 robust sigmas and 2 %
+    of the radius over at most SPIKE_MAX_WIDTH_DEG (a post, a cable or a line
+    crossing it, narrower than any front), widened by 1 degree; else 1."""
+    half = int(round(SPIKE_WINDOW_DEG / 2 * N_GRID / 360.0))
+    d = y - circular_median(y, half)
+    sig = 1.4826 * float(np.median(np.abs(d - np.median(d)))) + 1e-9
+    spike = np.abs(d) > max(5.0 * sig, MIN_DEPTH_FRACTION * float(np.median(y)))
+    # only narrow runs: at a wide front's corners the median lags, and those are the front's
+    if spike.any() and not spike.all():
+        start = int(np.argmin(spike))
+        sp = np.roll(spike, -start)
+        edges = np.flatnonzero(np.diff(np.r_[0, sp.astype(int), 0])).reshape(-1, 2)
+        for i0, i1 in edges:
+            if (i1 - i0) * 360.0 / N_GRID > SPIKE_MAX_WIDTH_DEG:
+                sp[i0:i1] = False
+        spike = np.roll(sp, start)
+    grow = int(round(N_GRID / 360.0))
+    spike = np.convolve(np.r_[spike[-grow:], spike, spike[:grow]].astype(float), np.ones(2 * grow + 1), "valid") > 0
+    return (~spike).astype(float)
+
+
+def _weights(phi_grid, mask_deg, mask_half_width_deg):
+    """1 at the angles ``phi_grid`` (N,), 0 within the masked sectors."""
+    w = np.ones(len(phi_grid))
+    for a in mask_deg:
+        w[np.abs(_circ_diff(phi_grid, a)) < mask_half_width_deg] = 0.0
+    return w
+
+
+def _select(y, B, w0, grid):
+    """The best template and angle: chosen unweighted (the front dominates),
+    the angle then refined under Huber weights from the model's residuals.
+    Returns (template index, grid index, amp, drss, coefficients, residuals, g, weights)."""
+    w = w0.copy()
+    ti = k0 = None
+    for _ in range(2):
+        amp, drss = _scan(y, w, B, w0)
+        if ti is None:
+            ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
+        near = np.abs(_circ_diff(grid, grid[k0])) <= 2.0
+        k = int(np.argmax(np.where(near, drss[ti], -np.inf)))
+        g = np.roll(_TEMPLATES[ti][2], k)
+        coef, res = _fit_at(y, w, B, g)
+        # the scale has a floor: on a clean outline the MAD collapses and would weight the front away
+        s = max(1.4826 * float(np.median(np.abs(res[w0 > 0]))), HUBER_FLOOR * float(coef[0]))
+        a = np.abs(res) / (HUBER_K * s)
+        w = w0 * np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
+    return ti, k, amp, drss, coef, res, g, w
+
+
+def _runner_up(y_without, w, B, w0, grid, k, sig_eff):
+    """(z, depth) of the best second front more than RUNNER_UP_GAP_DEG from
+    the first, on the outline with the first one taken away."""
+    amp2, drss2 = _scan(y_without, w, B, w0)
+    drss2[:, np.abs(_circ_diff(grid, grid[k])) <= RUNNER_UP_GAP_DEG] = -np.inf
+    t2, k2 = np.unravel_index(int(np.argmax(drss2)), drss2.shape)
+    z2 = math.sqrt(max(float(drss2[t2, k2]), 0.0)) / sig_eff
+    return z2, abs(float(amp2[t2, k2]) * float(np.abs(_TEMPLATES[t2][2]).max()))
+
+
+def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_half_width_deg: float = 3.0,
+              n_harmonics: int = 1, z_threshold: float = Z_FRONT, refine: bool = True) -> dict:
+    """The front feature of an outline given in polar form about a centre.
+
+    Parameters
+    ----------
+    phi_deg, r : array_like (N,)
+        The outline's angles (degrees, any convention counter-clockwise) and
+        radii (px or mm) about a centre near the body's.
+    mask_deg : array_like
+        Angles to leave out (the posts crossing the outline), degrees.
+    mask_half_width_deg : float
+        Half-width of each masked sector, degrees.
+    n_harmonics : int
+        Harmonics of the smooth base (1: a circle; 2 adds an ellipse).
+    z_threshold : float
+        Significance required of the front against the base alone.
+    refine : bool
+        Refine a found front as the exact shape (a circle cut by a chord, a
+        notch or a bump: centre, radius, angle and size by robust least
+        squares on the points), which removes the templates' grid bias.
+
+    Returns
+    -------
+    dict
+        ``front_found``; ``heading_deg`` (the template's axis, the convention
+        of ``phi_deg``; None when not found); ``front_kind`` ("flat", "notch",
+        "bump" or "none"); ``front_strength`` (z, the significance);
+        ``runner_up_strength`` (the best candidate more than 45 degrees
+        away: a front is taken only when it is unique);
+        ``heading_sd_deg`` (1-sigma, None when not found); ``depth`` (the
+        front's departure at its axis, units of r, inward positive);
+        ``size_deg`` (chord half-angle or box half-width); ``base``: the base
+        coefficients (mean radius, then a1, b1 (the centre's offset), ...);
+        ``sigma`` (robust residual scale, units of r), ``correlation_length``.
+    """
+    phi = np.asarray(phi_deg, float) % 360.0
+    rr = np.asarray(r, float)
+    ok = np.isfinite(phi) & np.isfinite(rr)
+    order = np.argsort(phi[ok])
+    grid = np.arange(N_GRID) * 360.0 / N_GRID
+    y = np.interp(grid, phi[ok][order], rr[ok][order], period=360.0)
+    B = _base(n_harmonics)
+    w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) * _not_spikes(y)
+    ti, k, amp, drss, coef, res, g, w = _select(y, B, w0, grid)
+    sig_eff, sig, L = _sigma_eff(res, w0, y)
+    z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
+    z2, depth2 = _runner_up(y - coef[-1] * g, w, B, w0, grid, k, sig_eff)
+    kind, size, _ = _TEMPLATES[ti]
+    a_t = float(amp[ti, k])
+    depth = -a_t * float(_TEMPLATES[ti][2][0]) if kind == "flat" else -a_t
+    if kind == "box":
+        kind = "notch" if a_t < 0 else "bump"
+    elif a_t < 0:
+        kind = "bump"                        # an inverted chord: a rounded bulge
+        depth = -abs(depth)
+    frac_ok = abs(depth) >= MIN_DEPTH_FRACTION * float(coef[0])
+    # a front must be unique: a square or a hexagon has no heading
+    unique = z2 < z_threshold or depth2 < RUNNER_UP_RATIO * abs(depth)
+    found = bool(z >= z_threshold and frac_ok and unique)
+    off, sd = _uncertainty_deg(drss[ti], k, sig_eff ** 2)
+    heading = float((grid[k] + off) % 360.0)
+    if not found:
+        coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
+    base = [float(b) for b in coef[:B.shape[1]]]
+    if found and refine:
+        keep = _weights(phi[ok], np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) > 0
+        keep &= w0[np.round(phi[ok] * N_GRID / 360.0).astype(int) % N_GRID] > 0
+        ref = _refined(phi[ok], rr[ok], keep, kind, size, depth, heading, base, sig, L)
+        if ref is not None:                # the exact shape: no template's grid bias
+            kind, heading, depth, sd, base[:3] = ref
+    return {"front_found": found, "heading_deg": heading if found else None,
+            "front_kind": kind if found else "none", "front_strength": float(z),
+            "runner_up_strength": float(z2),
+            "heading_sd_deg": float(sd) if found else None, "depth": float(depth), "size_deg": float(size),
+            "candidate_deg": heading, "candidate_kind": kind,
+            "base": base, "sigma": float(sig), "correlation_length": float(L)}
