@@ -171,7 +171,10 @@ def test_calibrate_bad_input_writes_nothing(tmp_path):
     write_png(tmp_path / "blank.png", np.full((480, 640, 3), 90, np.uint8))
     write_png(tmp_path / "small.png", np.full((464, 482, 3), 90, np.uint8))
     (tmp_path / "cut.png").write_bytes((tmp_path / "blank.png").read_bytes()[:300])
-    for name, msg in (("blank.png", "no mirror"), ("small.png", "expects 640 x 480"), ("cut.png", "truncated")):
-        r = _cli("calibrate", name, "-o", "out.yaml", "--map", "map.npz", "--report", "r.html", cwd=tmp_path)
+    calib_mod.reference().save(tmp_path / "ref.yaml")
+    # with no base a frame of any size is taken (its start comes from the frame); with a base it must match
+    for name, base, msg in (("blank.png", (), "no mirror"), ("small.png", (), "no mirror"),
+                            ("small.png", ("--base", "ref.yaml"), "expects 640 x 480"), ("cut.png", (), "truncated")):
+        r = _cli("calibrate", name, *base, "-o", "out.yaml", "--map", "map.npz", "--report", "r.html", cwd=tmp_path)
         assert r.returncode == 2 and msg in r.stderr, (name, r.stderr)
         assert not any((tmp_path / f).exists() for f in ("out.yaml", "map.npz", "r.html"))

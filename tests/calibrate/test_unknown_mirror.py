@@ -61,21 +61,21 @@ def test_a_conic_mirror_with_no_base_maps_within_half_the_resolution(conic_frame
 
 def test_too_few_line_pixels_name_the_step(conic_frame):
     """A frame whose ground shows no lines: one line naming the step, a
-    CalibrationError (no traceback, no innocent file blamed)."""
+    StepError (no traceback, no innocent file blamed)."""
     img, _, field = conic_frame
     feats = find_features(img, None)
     blank = np.empty_like(img)
     blank[:] = np.median(img.reshape(-1, 3), axis=0).astype(np.uint8)
     with pytest.raises(StepError, match=r"^line pixels: only \d+ field-line pixels") as exc:
         um.calibrate_unknown_mirror(blank, field, features=feats)
-    assert isinstance(exc.value, CalibrationError) and exc.value.step == "line pixels"
+    assert not isinstance(exc.value, CalibrationError) and exc.value.step == "line pixels"
 
 
 def test_a_diverged_fit_names_the_step_not_the_file():
     err = CalibrationError("base.yaml", "ground.mirror_height_mm", "expected a value > 0.0, got -16.4")
     out = um.diverged("field-line fit", err)
     assert str(out) == "field-line fit diverged: ground.mirror_height_mm went to -16.4"
-    assert "base.yaml" not in str(out) and out.key == "ground.mirror_height_mm"
+    assert "base.yaml" not in str(out) and out.step == "field-line fit diverged"
 
 
 def test_a_frame_of_another_size_gets_a_base_from_the_frame():
