@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from catamap import __version__
@@ -41,6 +42,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("catamap: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `catamap info m.npz | head`: the reader left, not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
+    except (MemoryError, RecursionError) as exc:  # last resort: the limits should refuse such input first
+        print(f"catamap: error: out of {'memory' if isinstance(exc, MemoryError) else 'stack'} "
+              f"({type(exc).__name__}); the input is past catamap's limits (README, Limits)", file=sys.stderr)
+        return 2
     return 0 if rc is None else int(rc)
 
 

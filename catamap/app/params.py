@@ -11,8 +11,11 @@ get +-25 % (+-50 % for the shape) about the current value.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from catamap.model import mirror as mirror_mod
+from catamap.util.limits import MAX_APP_VIEW_SIDE_PX, MAX_CIRCLES, MAX_GRID_LINES
+from catamap.util.validate import Spec, check_value
 
 # key (with component index) -> (low, high, step) for the reference robot.
 # Why these: twice MODEL.md's knock ranges, centred on the nominal values.
@@ -134,3 +137,72 @@ def parameter_specs(doc: dict) -> list[dict]:
                 label = f"{name} {SYMBOLS[base]}" if base in SYMBOLS else name
                 specs.append(dict(entry, key=base, label=label, kind=kind, value=value, min=lo, max=hi, step=step))
     return specs
+
+
+# The view options of /api/update: name -> (what it must be, default).
+# Why these: the bird's-eye side is bounded by MAX_APP_VIEW_SIDE_PX, the
+# grid by MAX_GRID_LINES lines and MAX_CIRCLES circles; a curve step below
+# 5 mm only costs time.
+OPTION_SPECS = {
+    "mm_per_px": (Spec("float", None, 0.5, 1000.0, True, True), 10.0),
+    "extent_mm": (Spec("float", None, 100.0, 100000.0, True, True), 6000.0),
+    "grid_spacing_mm": (Spec("float", None, 0.0, 100000.0, True, True), 500.0),
+    "grid_step_mm": (Spec("float", None, 5.0, 1000.0, True, True), 20.0),
+    "pose_x_mm": (Spec("float", None, -100000.0, 100000.0, True, True), 0.0),
+    "pose_y_mm": (Spec("float", None, -100000.0, 100000.0, True, True), 0.0),
+    "pose_heading_deg": (Spec("float", None, -3600.0, 3600.0, True, True), 0.0),
+    "draft": (Spec("bool"), False),
+}
+CIRCLE_SPEC = Spec("float", None, 0.0, 50000.0, False, True)
+
+
+class OptionError(ValueError):
+    """An invalid view option (the server answers 400 with the message)."""
+
+    def __init__(self, source: str, key: str, message: str):
+        super().__init__(f"options.{key}: {message}")
+
+
+def check_options(opts: object, field_name: Callable[[object], str]) -> dict:
+    """The view options of /api/update, validated and bounded.
+
+    Parameters
+    ----------
+    opts : dict
+        As sent by the page (see ``Engine.update``).
+    field_name : callable
+        Checks the ``field`` option (a built-in name or a file of the
+        working folder) and returns what the engine should load.
+
+    Returns
+    -------
+    dict with every key of :data:`OPTION_SPECS`, ``grid_circles_mm`` (tuple)
+    and ``field`` (str or None).
+
+    Raises
+    ------
+    OptionError
+        Naming the option; also for a view or grid past the limits.
+    """
+    if not isinstance(opts, dict):
+        raise OptionError("", "<options>", f"expected a mapping, got {type(opts).__name__}")
+    unknown = sorted(set(opts) - set(OPTION_SPECS) - {"grid_circles_mm", "field"})
+    if unknown:
+        raise OptionError("", unknown[0], "unknown option")
+    out = {k: (check_value("", k, opts[k], spec, OptionError) if k in opts else default)
+           for k, (spec, default) in OPTION_SPECS.items()}
+    side = out["extent_mm"] / out["mm_per_px"]
+    if side > MAX_APP_VIEW_SIDE_PX:
+        raise OptionError("", "mm_per_px", f"extent_mm / mm_per_px = {side:.0f} px; expected at most "
+                                            f"{MAX_APP_VIEW_SIDE_PX} px a side")
+    sp = out["grid_spacing_mm"]
+    if sp and out["extent_mm"] / sp > MAX_GRID_LINES:
+        raise OptionError("", "grid_spacing_mm", f"{sp:g} mm gives over {MAX_GRID_LINES} lines across "
+                                                 f"{out['extent_mm']:g} mm")
+    circles = opts.get("grid_circles_mm", (1000.0, 2000.0))
+    if not isinstance(circles, (list, tuple)) or len(circles) > MAX_CIRCLES:
+        raise OptionError("", "grid_circles_mm", f"expected a list of at most {MAX_CIRCLES} radii")
+    out["grid_circles_mm"] = tuple(check_value("", f"grid_circles_mm[{i}]", c, CIRCLE_SPEC, OptionError)
+                                   for i, c in enumerate(circles))
+    out["field"] = field_name(opts["field"]) if opts.get("field") else None
+    return out

@@ -44,7 +44,10 @@ import base64
 import json
 import mimetypes
 import os
+import secrets
+import socket
 import struct
+import sys
 import tempfile
 import threading
 import traceback
@@ -55,6 +58,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from catamap.app import guard
 from catamap.app import params as params_mod
 from catamap.app.engine import MAX_UPLOAD_BYTES, Engine, decode_image
 from catamap.maps.distance_map import compute_map
@@ -62,6 +66,7 @@ from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
 from catamap.synth.field import BUILTIN_FIELDS
 from catamap.util.fileio import InputError, write_bytes_atomic, write_text_atomic
+from catamap.util.imagehead import image_size
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MAX_JSON_BYTES = 4 * 1024 * 1024
@@ -129,6 +134,8 @@ class App:
         self.calib = calib
         self.engine = Engine(calib, image, image_name)
         self.save_lock = threading.Lock()
+        # the per-session token the page sends with every POST (X-Catamap-Token)
+        self.token = secrets.token_urlsafe(24)
 
     def state(self) -> dict:
         """The answer of GET /api/state (see the module docstring)."""
@@ -139,7 +146,7 @@ class App:
                 "image": self.engine.image_info(self.engine.start_image_id), "modules": mods,
                 "fields": fields, "scene_pose": self.engine.scene_pose, "notes": self.engine.notes,
                 "workdir": str(self.workdir), "files": workdir_files(self.workdir),
-                "max_upload_bytes": MAX_UPLOAD_BYTES}
+                "max_upload_bytes": MAX_UPLOAD_BYTES, "token": self.token}
 
     def save(self, name: str, doc: dict) -> dict:
         """Validate and write a calibration into the working folder: atomic
@@ -178,7 +185,7 @@ class App:
         mask = None
         if req.get("mask") and req.get("image"):
             feats = self.engine.features(req["image"], req["calib"])
-            mask = _mask_from_png(feats["mask_png_base64"])
+            mask = _mask_from_png(feats["mask_png_base64"], calib.image_size)
         with self.engine.compute_lock:
             dmap = compute_map(calib, mask=mask)
         with tempfile.TemporaryDirectory(prefix="catamap-export-") as d:
@@ -198,9 +205,14 @@ class App:
         return data, ctype, f"catamap-map.{fmt}"
 
 
-def _mask_from_png(b64: str):
-    """The usable mask (1 usable) back from the page's red mask PNG."""
-    img = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_UNCHANGED)
+def _mask_from_png(b64: str, size: tuple[int, int]):
+    """The usable mask (1 usable) back from the page's red mask PNG of ``size`` (W, H)."""
+    data = base64.b64decode(b64)
+    if image_size(data) != tuple(size):
+        raise RequestError(400, f"mask: expected a {size[0]} x {size[1]} PNG")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None or img.ndim != 3 or img.shape[2] != 4:
+        raise RequestError(400, "mask: expected an RGBA PNG")
     return (img[..., 3] == 0).astype(np.uint8)
 
 
@@ -261,10 +273,19 @@ class AppServer(ThreadingHTTPServer):
     """A threading HTTP server that serves one :class:`App` (``self.app``)."""
 
     daemon_threads = True
+    # Why: 50 parallel requests were reset with the default backlog of 5
+    request_queue_size = 128
 
     def __init__(self, address: tuple[str, int], app: App):
         self.app = app
         super().__init__(address, Handler)
+        self.allowed_hosts = guard.allowed_hosts(address[0], self.server_address[1], socket.gethostname())
+
+    def handle_error(self, request, client_address) -> None:
+        """A client that went away is not an error worth a traceback."""
+        if isinstance(sys.exc_info()[1], (ConnectionError, TimeoutError)):
+            return
+        super().handle_error(request, client_address)
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -273,7 +294,7 @@ class Handler(BaseHTTPRequestHandler):
 
     server_version = "catamap-app"
     protocol_version = "HTTP/1.1"
-    timeout = 120  # seconds: an idle keep-alive connection does not hold a thread for ever
+    timeout = 20  # seconds: an idle or stalled connection does not hold a thread for long
     server: AppServer
 
     @property
@@ -318,25 +339,29 @@ class Handler(BaseHTTPRequestHandler):
         self._json({"error": message}, status)
 
     def _body(self, limit: int) -> bytes:
-        n = int(self.headers.get("Content-Length") or 0)
-        if n > limit:
-            # read and drop the body so the browser sees the answer, not a reset
-            left = n
-            while left > 0:
-                chunk = self.rfile.read(min(left, 1 << 20))
-                if not chunk:
-                    break
-                left -= len(chunk)
-            raise RequestError(413, f"upload of {n} bytes is over the limit of {limit} bytes "
-                                    f"({limit // (1024 * 1024)} MB)")
-        return self.rfile.read(n) if n > 0 else b""
+        try:
+            n = guard.content_length(self.headers.get("Content-Length"), limit)
+        except guard.Refused as exc:
+            self.close_connection = True  # the body is not read: the connection cannot be reused
+            raise RequestError(exc.status, str(exc)) from None
+        data = self.rfile.read(n) if n > 0 else b""
+        if len(data) != n:
+            self.close_connection = True
+            raise RequestError(400, f"request body: {len(data)} of the {n} bytes announced arrived")
+        return data
 
     def _json_body(self) -> dict:
+        ctype = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
+        if ctype != "application/json":
+            self.close_connection = True
+            raise RequestError(415, f"request body: expected Content-Type application/json, got {ctype or 'none'}")
         data = self._body(MAX_JSON_BYTES)
         try:
             obj = json.loads(data.decode("utf-8") or "{}")
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise RequestError(400, f"request body: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise RequestError(400, "request body: JSON nested too deeply") from None
         if not isinstance(obj, dict):
             raise RequestError(400, "request body: expected a JSON object")
         return obj
@@ -346,13 +371,19 @@ class Handler(BaseHTTPRequestHandler):
         self.query = dict(urllib.parse.parse_qsl(url.query))
         path = urllib.parse.unquote(url.path)
         try:
+            guard.check_request(self.headers, method, self.server.allowed_hosts, self.app.token)
             found = route(method, path)
             if found is None:
                 raise RequestError(404, f"{path}: no such page")
             name, arg = found
             getattr(self, name)(arg)
+        except guard.Refused as exc:
+            self.close_connection = True
+            self._error(exc.status, str(exc))
         except RequestError as exc:
             self._error(exc.status, str(exc))
+        except (MemoryError, RecursionError) as exc:
+            self._error(400, f"request refused: past the app's limits ({type(exc).__name__})")
         except (calib_mod.CalibrationError, InputError, ValueError, KeyError, TypeError) as exc:
             self._error(400, str(exc) if not isinstance(exc, KeyError) else f"missing {exc}")
         except (BrokenPipeError, ConnectionResetError):
@@ -400,7 +431,8 @@ class Handler(BaseHTTPRequestHandler):
 
     def post_update(self, _: str) -> None:
         req = self._json_body()
-        header, blocks = self.app.engine.update(req.get("calib"), req.get("image", ""), req.get("options") or {})
+        opts = params_mod.check_options(req.get("options") or {}, self._field_name)
+        header, blocks = self.app.engine.update(req.get("calib"), req.get("image", ""), opts)
         self._send(200, pack_update(header, blocks), "application/octet-stream")
 
     def post_map(self, _: str) -> None:
@@ -428,9 +460,19 @@ class Handler(BaseHTTPRequestHandler):
 
     def post_job(self, _: str) -> None:
         req = self._json_body()
-        job = self.app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""),
-                                        req.get("field"))
+        field = self._field_name(req["field"]) if req.get("field") else None
+        guard.prune_jobs(self.app.engine.jobs)
+        job = self.app.engine.start_job(req.get("kind", ""), req.get("calib"), req.get("image", ""), field)
         self._json(job.to_dict())
+
+    def _field_name(self, name: object) -> str:
+        """A built-in field name, or a field file inside the working folder (its real path)."""
+        if name in BUILTIN_FIELDS:
+            return str(name)
+        if not isinstance(name, str) or not name.lower().endswith(CALIB_SUFFIXES):
+            raise RequestError(403, f"field: expected a built-in field ({', '.join(BUILTIN_FIELDS)}) "
+                                    "or a .yaml file inside the working folder")
+        return str(safe_path(self.app.workdir, name))
 
     def get_job(self, _: str) -> None:
         job = self.app.engine.jobs.get(self.query.get("id", ""))

@@ -10,6 +10,7 @@ from catamap.app.server import App, address, make_server
 from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.util.fileio import read_image
+from catamap.util.options import option
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "address it prints in a browser.")
     p.add_argument("--calib", help="calibration file to start from (default: the built-in reference robot)")
     p.add_argument("--image", help="camera image to start with (default: a rendered image of the reference robot)")
-    p.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
+    p.add_argument("--port", type=option("--port"), default=8765,
+                   help="TCP port (default 8765; 0 picks a free one)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1: this computer only; 0.0.0.0 opens it to the network)")
     p.add_argument("--workdir", default=".",

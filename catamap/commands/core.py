@@ -14,14 +14,19 @@ from catamap import calibrate
 from catamap.commands.errors import CommandError
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
-from catamap.maps.export import write_lut
+from catamap.maps.export import is_lut, load_lut_map, lut_bytes, write_lut
 from catamap.model import calibration as calib_mod
 from catamap.model import project, trace
 from catamap.report import calibration as calibration_report
 from catamap.synth import render
 from catamap.synth.field import load_field
 from catamap.synth.scene import load_scene
-from catamap.util.fileio import write_png, write_text_atomic
+from catamap.util.fileio import png_bytes, write_png, write_text_atomic
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
+
+# pixel and ground coordinates beyond this are typos (mm or px)
+COORD_LIMIT = 1e7
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,13 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("calib", help="calibration YAML")
     p.add_argument("-o", "--output", required=True, help="MAP.npz to write")
     p.add_argument("--mask", help="mask PNG (0 = ignore: status 3)")
-    p.add_argument("--max-range-mm", type=float, help="status 4 beyond this ground distance")
+    p.add_argument("--max-range-mm", type=option("--max-range-mm"), help="status 4 beyond this ground distance")
     p.add_argument("--lut", help="also write the binary map for robot code (c/catamap_map.h)")
     p.add_argument("--preview", help="also write a colour preview PNG")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("info", help="summarise a distance map file")
-    p.add_argument("map", help="MAP.npz")
+    p.add_argument("map", help="MAP.npz, or the binary MAP.bin of --lut")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("trace", help="ground points (robot frame) of pixels")
@@ -61,8 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _pairs(values, what):
     if len(values) % 2:
-
         raise CommandError(f"expected {what} in pairs, got {len(values)} numbers")
+    bad = [v for v in values if not (math.isfinite(v) and abs(v) <= COORD_LIMIT)]
+    if bad:
+        raise CommandError(f"{what}: expected finite numbers within +-{COORD_LIMIT:g}, got {bad[0]!r}")
     a = np.asarray(values, dtype=float).reshape(-1, 2)
     return a[:, 0], a[:, 1]
 
@@ -72,19 +79,21 @@ def _num(x):
 
 
 def cmd_map(args: argparse.Namespace) -> int | None:
+    outs = Outputs([args.calib, args.mask])
+    outs.add("-o", args.output)
+    outs.add("--lut", args.lut)
+    outs.add("--preview", args.preview)
     calib = calib_mod.load(args.calib)
     mask = read_mask(args.mask, calib.image_size) if args.mask else None
     t0 = time.perf_counter()
     dmap = compute_map(calib, mask=mask, max_range_mm=args.max_range_mm)
     dt = (time.perf_counter() - t0) * 1000
-    dmap.save(args.output)
-    written = [args.output]
+    outs.put(args.output, dmap.save)
     if args.lut:
-        write_lut(args.lut, dmap)
-        written.append(args.lut)
+        outs.put(args.lut, lut_bytes(dmap))
     if args.preview:
-        write_png(args.preview, preview_rgb(dmap))
-        written.append(args.preview)
+        outs.put(args.preview, png_bytes(preview_rgb(dmap)))
+    written = outs.commit()
     print(f"map {dmap.shape[1]} x {dmap.shape[0]} in {dt:.1f} ms, {100 * dmap.valid.mean():.1f} % valid; "
           f"wrote {', '.join(written)}")
 
@@ -110,7 +119,7 @@ def info_text(dmap) -> str:
 
 
 def cmd_info(args: argparse.Namespace) -> int | None:
-    print(info_text(load_map(args.map)))
+    print(info_text(load_lut_map(args.map) if is_lut(args.map) else load_map(args.map)))
 
 
 def cmd_trace(args: argparse.Namespace) -> int | None:
@@ -121,8 +130,8 @@ def cmd_trace(args: argparse.Namespace) -> int | None:
         r = math.hypot(x[i], y[i])
         phi = math.atan2(y[i], x[i])
         if args.json:
-            print(json.dumps({"u": u[i], "v": v[i], "x_mm": _num(x[i]), "y_mm": _num(y[i]),
-                              "r_mm": _num(r), "phi_rad": _num(phi), "status": int(st[i])}))
+            print(json.dumps({"u": _num(u[i]), "v": _num(v[i]), "x_mm": _num(x[i]), "y_mm": _num(y[i]),
+                              "r_mm": _num(r), "phi_rad": _num(phi), "status": int(st[i])}, allow_nan=False))
         else:
             print(f"u {u[i]:.3f} v {v[i]:.3f}: x_mm {x[i]:.2f} y_mm {y[i]:.2f} r_mm {r:.2f} "
                   f"phi_rad {phi:.5f} status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")
@@ -134,7 +143,8 @@ def cmd_project(args: argparse.Namespace) -> int | None:
     u, v, st = project.pixel_from_ground(calib, x, y)
     for i in range(x.size):
         if args.json:
-            print(json.dumps({"x_mm": x[i], "y_mm": y[i], "u": _num(u[i]), "v": _num(v[i]), "status": int(st[i])}))
+            print(json.dumps({"x_mm": _num(x[i]), "y_mm": _num(y[i]), "u": _num(u[i]), "v": _num(v[i]),
+                              "status": int(st[i])}, allow_nan=False))
         else:
             print(f"x_mm {x[i]:.2f} y_mm {y[i]:.2f}: u {u[i]:.4f} v {v[i]:.4f} "
                   f"status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")
@@ -149,7 +159,7 @@ def cmd_demo(args: argparse.Namespace) -> int | None:
     """The main job on the built-in default: the reference robot's map, then
     a knocked robot's rendered frame calibrated from that frame alone, with
     the errors against the truth."""
-    out = Path(args.output)
+    out = Outputs().add_folder("-o", args.output)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     # 1. the reference robot of MODEL.md

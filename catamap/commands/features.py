@@ -21,7 +21,9 @@ from catamap.model import calibration as calib_mod
 from catamap.report import calibration as calibration_report
 from catamap.report.overlay import overlay
 from catamap.synth.field import load_field
-from catamap.util.fileio import read_image, write_png, write_text_atomic
+from catamap.util.fileio import png_bytes, read_image
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="FEATURES.json to write")
     p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
+    p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
+                   default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s); "
                         "used with --calib")
     p.set_defaults(func=cmd_features)
@@ -52,7 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
-    p.add_argument("--top-below-pinhole-mm", type=float, default=body_plane.TOP_BELOW_PINHOLE_MM,
+    p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
+                   default=body_plane.TOP_BELOW_PINHOLE_MM,
                    help="height of the robot's top below the pinhole, mm (default %(default)s)")
     p.set_defaults(func=cmd_calibrate)
 
@@ -71,6 +75,9 @@ def _find(path, img, calib):
 
 def cmd_features(args: argparse.Namespace) -> int | None:
     _check_top(args.top_below_pinhole_mm)
+    outs = Outputs([args.image, args.calib])
+    for opt, path in (("-o", args.output), ("--overlay", args.overlay), ("--mask", args.mask)):
+        outs.add(opt, path)
     calib = calib_mod.load(args.calib) if args.calib else None
     img = read_image(args.image, expected_size=calib.image_size if calib else None)
     t0 = time.perf_counter()
@@ -84,17 +91,23 @@ def cmd_features(args: argparse.Namespace) -> int | None:
     # everything computed before anything is written
     text = json.dumps(doc, indent=1) + "\n"
     ov = overlay(img, feats, mask) if args.overlay else None
-    write_text_atomic(args.output, text)
-    written = [args.output]
+    outs.put(args.output, text)
     if ov is not None:
-        write_png(args.overlay, ov)
-        written.append(args.overlay)
+        outs.put(args.overlay, png_bytes(ov))
     if args.mask:
-        write_png(args.mask, (mask * 255).astype(np.uint8))
-        written.append(args.mask)
+        outs.put(args.mask, png_bytes((mask * 255).astype(np.uint8)))
+    written = outs.commit()
     rim = doc["rim"]
     print(f"rim centre ({rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}) px radius {rim['radius_px']:.2f} px, "
           f"{len(doc['posts'])} posts, in {dt:.0f} ms; wrote {', '.join(written)}")
+
+
+def calibrate_outputs(args: argparse.Namespace) -> Outputs:
+    """The outputs of ``calibrate``, checked before anything is computed."""
+    outs = Outputs([args.image, *args.more_images, args.base, args.field])
+    for opt in ("output", "map", "report", "features", "mask"):
+        outs.add("-o" if opt == "output" else f"--{opt}", getattr(args, opt))
+    return outs
 
 
 class _Progress:
@@ -118,6 +131,7 @@ class _Progress:
 
 def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_top(args.top_below_pinhole_mm)
+    outs = calibrate_outputs(args)
     base = calib_mod.load_or_reference(args.base)
     img = read_image(args.image, expected_size=base.image_size)
     if args.more_images and not args.field:
@@ -145,21 +159,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
         report_text = calibration_report.build_report(result, img, Path(args.image).name, base.source).to_html()
     feats_text = json.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
         if args.features else None
-    write_text_atomic(args.output, yaml_text)
-    written = [args.output]
+    outs.put(args.output, yaml_text)
     if args.map:
         result.dmap.calibration_yaml = yaml_text
-        result.dmap.save(args.map)
-        written.append(args.map)
+        outs.put(args.map, result.dmap.save)
     if report_text is not None:
-        write_text_atomic(args.report, report_text)
-        written.append(args.report)
+        outs.put(args.report, report_text)
     if feats_text is not None:
-        write_text_atomic(args.features, feats_text)
-        written.append(args.features)
+        outs.put(args.features, feats_text)
     if args.mask:
-        write_png(args.mask, (result.mask * 255).astype(np.uint8))
-        written.append(args.mask)
+        outs.put(args.mask, png_bytes((result.mask * 255).astype(np.uint8)))
+    written = outs.commit()
     c = result.calib
     print(f"mtf {c.mirror.apex_height_mm:.2f} mm, CCD offset ({c.camera.ccd_offset_mm[0]:.4f}, "
           f"{c.camera.ccd_offset_mm[1]:.4f}) mm, mirror axis offset ({c.mirror.axis_offset_mm[0]:.3f}, "

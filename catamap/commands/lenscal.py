@@ -13,7 +13,9 @@ from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.report import lens as lens_report
 from catamap.synth import chessboard
-from catamap.util.fileio import write_text_atomic
+from catamap.util.fileio import png_bytes
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,22 +24,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("calib", metavar="CALIB.yaml",
                    help="calibration file, or 'reference' (the reference robot) or '6mm' (its 6 mm lens variant)")
     p.add_argument("--board", default="8x5", help="inner corners COLSxROWS, as OpenCV counts them (default 8x5)")
-    p.add_argument("--square-mm", type=float, default=2.5, help="side of one square, mm (default 2.5)")
-    p.add_argument("--count", type=int, default=15, help="number of board images (default 15)")
+    p.add_argument("--square-mm", type=option("--square-mm"), default=2.5, help="side of one square, mm (default 2.5)")
+    p.add_argument("--count", type=option("--count"), default=15, help="number of board images (default 15)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for board_NN.png and truth.json")
-    p.add_argument("--seed", type=int, default=0, help="random seed of poses and noise (default 0)")
-    p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA",
+    p.add_argument("--seed", type=option("--seed"), default=0, help="random seed of poses and noise (default 0)")
+    p.add_argument("--noise", type=option("--noise"), default=2.0, metavar="SIGMA",
                    help="sensor noise sigma in 8-bit grey levels (default 2)")
-    p.add_argument("--supersample", type=int, default=8, metavar="N",
+    p.add_argument("--supersample", type=option("--board-supersample"), default=8, metavar="N",
                    help="N x N jittered sub-pixel rays per pixel where an edge may pass (default 8)")
-    p.add_argument("--blur", type=float, default=0.7, metavar="SIGMA_PX",
+    p.add_argument("--blur", type=option("--blur"), default=0.7, metavar="SIGMA_PX",
                    help="Gaussian lens blur sigma in pixels (default 0.7; 0 for none)")
     p.set_defaults(func=cmd_render_chessboard)
 
     p = sub.add_parser("lens", help="calibrate the lens (htf, principal point, C(theta)) from chessboard images")
     p.add_argument("images", nargs="*", metavar="IMAGES_OR_DIR", help="image files and/or folders of images")
     p.add_argument("--board", required=True, help="inner corners COLSxROWS, as OpenCV counts them")
-    p.add_argument("--square-mm", type=float, required=True, help="side of one square, mm")
+    p.add_argument("--square-mm", type=option("--square-mm"), required=True, help="side of one square, mm")
     p.add_argument("--calib", metavar="CALIB.yaml",
                    help="calibration giving pixel pitch, image size and the rest of the robot "
                         "(default: the reference robot; 'reference' and '6mm' name the built-in ones)")
@@ -47,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", metavar="REPORT.html", help="self-contained HTML report to write")
     p.add_argument("--radial-terms", default="2,3", metavar="I,J",
                    help="indices of the C(theta) coefficients to fit, the others fixed at 0 (default 2,3)")
-    p.add_argument("--max-edge-px", type=float, default=lenscal.MAX_EDGE_WIDTH_PX,
+    p.add_argument("--max-edge-px", type=option("--max-edge-px"), default=lenscal.MAX_EDGE_WIDTH_PX,
                    help=f"reject boards whose edge width (OpenCV's sharpness) exceeds this "
                         f"(default {lenscal.MAX_EDGE_WIDTH_PX:g} px)")
     p.add_argument("--truth", metavar="TRUTH.json",
@@ -79,6 +81,8 @@ def cmd_render_chessboard(args: argparse.Namespace) -> int | None:
         raise _error(f"--supersample: expected 1 to 16 sub-pixels per axis, got {args.supersample}")
     if args.blur < 0:
         raise _error(f"--blur: expected a sigma >= 0 px, got {args.blur}")
+    outs = Outputs([args.calib])
+    folder = outs.add_folder("-o", args.output)
     calib = chessboard.builtin_or_load(args.calib)
     t0 = time.perf_counter()
     try:
@@ -86,7 +90,10 @@ def cmd_render_chessboard(args: argparse.Namespace) -> int | None:
                                               args.supersample, args.blur)
     except chessboard.BoardError as exc:
         raise _error(str(exc)) from None
-    written = chessboard.write_set(args.output, images, truth)
+    for img, b in zip(images, truth["boards"]):
+        outs.put(folder / b["file"], png_bytes(img))
+    outs.put(folder / "truth.json", json.dumps(truth, indent=1) + "\n")
+    written = outs.commit()
     dt = time.perf_counter() - t0
     print(f"rendered {args.count} {spec.cols}x{spec.rows} boards ({spec.square_mm:g} mm squares) through the lens "
           f"of {calib.source} in {dt:.1f} s; wrote {len(written) - 1} images and truth.json to {args.output}")
@@ -109,9 +116,13 @@ def cmd_lens(args: argparse.Namespace) -> int | None:
         raise _error("expected -o LENS.yaml, or --update with --calib CALIB.yaml")
     if args.update and (not args.calib or args.calib in ("reference", "6mm")):
         raise _error("--update: expected --calib CALIB.yaml, the file to rewrite in place")
+    paths = lenscal.image_paths(args.images)
+    outs = Outputs([*paths, args.calib, args.truth])
+    outs.add("-o", args.output)
+    outs.add("--update", args.calib if args.update else None, in_place=True)
+    outs.add("--report", args.report)
     base = chessboard.builtin_or_load(args.calib) if args.calib else calib_mod.reference()
     truth = chessboard.load_truth(args.truth) if args.truth else None
-    paths = lenscal.image_paths(args.images)
     dets = lenscal.detect_images(paths, spec, base.image_size, args.max_edge_px)
     if not any(d.ok for d in dets):
         reasons = sorted({d.reason for d in dets})
@@ -127,16 +138,14 @@ def cmd_lens(args: argparse.Namespace) -> int | None:
     yaml_text = _header(fit, args) + fit.calib.to_yaml()
     html = lens_report.report_html(fit, cmp, truth_k) if args.report else None
 
-    written = []
     if args.output:
-        write_text_atomic(args.output, yaml_text)
-        written.append(args.output)
+        outs.put(args.output, yaml_text)
     if args.update:
-        write_text_atomic(args.calib, yaml_text, backup=True)
-        written.append(f"{args.calib} (backup {args.calib}~)")
+        outs.put(args.calib, yaml_text)
     if html is not None:
-        write_text_atomic(args.report, html)
-        written.append(args.report)
+        outs.put(args.report, html)
+    written = [w + (f" (backup {w}~)" if args.update and w == str(args.calib) else "")
+               for w in outs.commit(backup=[args.calib] if args.update else [])]
     print(lens_report.summary_text(fit, cmp))
     print(f"\nwrote {', '.join(written)}")
     if cmp is not None:

@@ -10,7 +10,9 @@ from catamap.commands.errors import CommandError
 from catamap.synth import render as render_mod
 from catamap.synth.field import load_field
 from catamap.synth.scene import PRESETS, load_scene
-from catamap.util.fileio import write_png
+from catamap.util.fileio import png_bytes
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,10 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pose", metavar="X_MM,Y_MM,HEADING_DEG",
                    help="robot pose in the field frame; overrides the scene's")
     p.add_argument("--truth", metavar="TRUTH.npz", help="also write the ground truth")
-    p.add_argument("--seed", type=int, help="random seed (textures, surroundings, noise); overrides the scene's")
-    p.add_argument("--supersample", type=int, metavar="N",
+    p.add_argument("--seed", type=option("--seed"),
+                   help="random seed (textures, surroundings, noise); overrides the scene's")
+    p.add_argument("--supersample", type=option("--render-supersample"), metavar="N",
                    help="samples per pixel, a square number (1, 4, 9, 16; default: the scene's, 4)")
-    p.add_argument("--noise-scale", type=float, default=1.0, metavar="K",
+    p.add_argument("--noise-scale", type=option("--noise-scale"), default=1.0, metavar="K",
                    help="multiply the scene's sensor noise by K (default 1; 0 for none)")
     p.set_defaults(func=cmd_render)
 
@@ -49,10 +52,9 @@ def _parse_pose(text: str):
 
 
 def cmd_render(args: argparse.Namespace) -> int | None:
-    if not str(args.output).lower().endswith(".png"):
-        raise CommandError(f"-o {args.output}: expected a .png file name")
-    if args.truth and not str(args.truth).lower().endswith(".npz"):
-        raise CommandError(f"--truth {args.truth}: expected a .npz file name")
+    outs = Outputs([args.calib, args.scene, args.field])
+    outs.add("-o", args.output, (".png",))
+    outs.add("--truth", args.truth, (".npz",))
     scene = load_scene(args.scene)
     changes = {}
     if args.field is not None:
@@ -76,11 +78,10 @@ def cmd_render(args: argparse.Namespace) -> int | None:
     t0 = time.perf_counter()
     image, truth = render_mod.render(calib, scene, noise_scale=args.noise_scale)
     dt = time.perf_counter() - t0
-    write_png(args.output, image)
-    written = [args.output]
+    outs.put(args.output, png_bytes(image))
     if args.truth:
-        render_mod.save_truth(args.truth, truth)
-        written.append(args.truth)
+        outs.put(args.truth, lambda tmp: render_mod.save_truth(tmp, truth))
+    written = outs.commit()
     H, W = image.shape[:2]
     print(f"rendered {W} x {H} px ({scene.supersample if args.supersample is None else args.supersample} "
           f"samples/px) of scene {scene.name} on {truth['field_name']} in {dt:.2f} s; "

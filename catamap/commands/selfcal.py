@@ -16,7 +16,13 @@ from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
 from catamap.synth.field import load_field
-from catamap.util.fileio import read_image, write_text_atomic
+from catamap.util.fileio import read_image
+from catamap.util.limits import MAX_POINTS
+from catamap.util.options import option, option_list
+from catamap.util.outputs import Outputs
+
+# floor points farther than this (mm) are typos: no field is that large
+MAX_GROUND_MM = 100000.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,11 +41,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rings", help="calibrate from an image of a mat of concentric rings around the robot")
     p.add_argument("image")
     p.add_argument("calib", nargs="?", help="the starting calibration (not with --unknown-mirror)")
-    p.add_argument("--radii-mm", default="1000,1500,2000,2500,3000,4000,5000",
+    p.add_argument("--radii-mm", type=option_list("--radii-mm", allow_empty=False),
+                   default="1000,1500,2000,2500,3000,4000,5000",
                    help="ring centre-line radii, comma-separated (default %(default)s)")
     p.add_argument("--unknown-mirror", action="store_true",
                    help="the mirror is not known: fit a conic set-up, started from the rings' image radii")
-    p.add_argument("--line-width-mm", type=float, default=125.0, help="the rings' painted width (default %(default)s)")
+    p.add_argument("--line-width-mm", type=option("--line-width-mm"), default=125.0,
+                   help="the rings' painted width (default %(default)s)")
     p.add_argument("--validate", action="store_true",
                    help="leave each ring out in turn and report its error (with --unknown-mirror)")
     p.add_argument("-o", "--output", required=True, help="OUT.yaml")
@@ -53,9 +61,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_drift)
 
 
+def read_points_checked(path: str, calib: calib_mod.Calibration) -> np.ndarray:
+    """The floor points of ``path`` ((N, 4): u, v, x_mm, y_mm), each within
+    reach of the image and the field (CommandError naming the file otherwise)."""
+    pts = floor_points.read_points(path)
+    if len(pts) > MAX_POINTS:
+        raise CommandError(f"{path}: {len(pts)} points; expected at most {MAX_POINTS}")
+    W, H = calib.image_size
+    span = 10.0 * max(W, H)
+    for i, (u, v, x, y) in enumerate(pts):
+        if max(abs(u), abs(v)) > span or max(abs(x), abs(y)) > MAX_GROUND_MM:
+            raise CommandError(f"{path}: point {i + 1}: expected |u|, |v| <= {span:g} px and |x_mm|, |y_mm| <= "
+                               f"{MAX_GROUND_MM:g} mm, got {u:g}, {v:g}, {x:g}, {y:g}")
+    return pts
+
+
 def cmd_check(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
-    pts = floor_points.read_points(args.points)
+    pts = read_points_checked(args.points, calib)
     out = floor_points.check_points(calib, pts)
     if args.json:
         for row in out["table"]:
@@ -78,10 +101,11 @@ def _param_table(rows):
 
 
 def cmd_fit_points(args: argparse.Namespace) -> int | None:
+    outs = Outputs([args.calib, args.points])
+    outs.add("-o", args.output)
     calib = calib_mod.load(args.calib)
-    pts = floor_points.read_points(args.points)
+    pts = read_points_checked(args.points, calib)
     if len(pts) < 6:
-
         raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
     before = floor_points.check_points(calib, pts)
     out = floor_points.fit_points(calib, pts)
@@ -89,17 +113,18 @@ def cmd_fit_points(args: argparse.Namespace) -> int | None:
     print(f"median error {np.median(before['error_mm']):.1f} mm -> {np.median(after['error_mm']):.1f} mm "
           f"over {len(pts)} points")
     _param_table(out["params"])
-    write_text_atomic(args.output, out["calib"].to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, out["calib"].to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
 def cmd_rings(args: argparse.Namespace) -> int | None:
-    try:
-        radii = [float(r) for r in args.radii_mm.split(",")]
-    except ValueError:
-        raise CommandError(f"--radii-mm: expected comma-separated numbers, got {args.radii_mm!r}") from None
+    radii = args.radii_mm
+    if len(set(radii)) != len(radii):
+        raise CommandError(f"--radii-mm: expected distinct radii, got {', '.join(f'{r:g}' for r in radii)}")
+    outs = Outputs([args.image, args.calib])
+    outs.add("-o", args.output)
     if args.unknown_mirror:
-        return _rings_unknown_mirror(args, radii)
+        return _rings_unknown_mirror(args, radii, outs)
     if args.calib is None:
         raise CommandError("rings: give the starting calibration, or --unknown-mirror")
     calib = calib_mod.load(args.calib)
@@ -120,11 +145,11 @@ def cmd_rings(args: argparse.Namespace) -> int | None:
     print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
           f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
     _param_table(res.params)
-    write_text_atomic(args.output, res.calib.to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, res.calib.to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
-def _rings_unknown_mirror(args, radii):
+def _rings_unknown_mirror(args, radii, outs):
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
     img = read_image(args.image)
@@ -145,8 +170,8 @@ def _rings_unknown_mirror(args, radii):
         for r in rings.leave_one_ring_out(res):
             print(f"{r['ring_mm']:>8.0f} {r['pixels']:>6} {r['full_median_mm']:>14.1f} {r['full_p90_mm']:>7.1f} "
                   f"{r['radial_median_mm']:>18.1f} {r['radial_p90_mm']:>7.1f} {r['resolution_mm_per_px']:>9.1f}")
-    write_text_atomic(args.output, res.calib.to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, res.calib.to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
 def _features(path, img, calib):

@@ -17,7 +17,10 @@ from catamap import views
 from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.synth.field import load_field
-from catamap.util.fileio import InputError, read_image, write_png, write_with
+from catamap.util.fileio import InputError, png_bytes, read_image, write_png, write_with
+from catamap.util.limits import MAX_GRID_LINES
+from catamap.util.options import option, option_list
+from catamap.util.outputs import Outputs
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_CODECS = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
@@ -33,14 +36,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("calib", metavar="CALIB.yaml", help="calibration file, or 'reference' for the reference robot")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="OUT.png for an image, a video file (.mp4, .avi, ...) for a video, a folder for a folder")
-    p.add_argument("--mm-per-px", type=float, default=10.0, help="ground size of an output pixel (default 10)")
-    p.add_argument("--extent-mm", type=float, default=6000.0,
+    p.add_argument("--mm-per-px", type=option("--mm-per-px"), default=10.0,
+                   help="ground size of an output pixel (default 10)")
+    p.add_argument("--extent-mm", type=option("--extent-mm"), default=6000.0,
                    help="side of the square ground area shown, robot at the centre (default 6000)")
     p.add_argument("--method", choices=("inverse", "splat"), default="inverse",
                    help="inverse: sample the image at each output pixel's projection (default); "
                         "splat: the chapter's method, camera pixels land on the ground and gaps are filled")
     p.add_argument("--mask", metavar="MASK.png", help="camera-image mask, 0 = ignore (robot body, posts)")
-    p.add_argument("--robot-radius-mm", type=float, default=250.0,
+    p.add_argument("--robot-radius-mm", type=option("--robot-radius-mm"), default=250.0,
                    help="radius of the robot outline drawn at the centre (default 250)")
     p.add_argument("--no-annotations", action="store_true", help="do not draw the scale bar and robot outline")
     p.set_defaults(func=cmd_birdseye)
@@ -52,16 +56,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("image", metavar="IMAGE", help="camera image")
     p.add_argument("calib", metavar="CALIB.yaml", help="calibration file, or 'reference' for the reference robot")
     p.add_argument("-o", "--output", required=True, metavar="OUT.png", help="PNG to write")
-    p.add_argument("--spacing-mm", type=float, default=500.0, help="grid line spacing (default 500; 0: no lines)")
-    p.add_argument("--circles-mm", default="1000,2000",
+    p.add_argument("--spacing-mm", type=option("--spacing-mm"), default=500.0,
+                   help="grid line spacing (default 500; 0: no lines)")
+    p.add_argument("--circles-mm", type=option_list("--circles-mm"), default="1000,2000",
                    help="comma-separated circle radii (default 1000,2000; '' none)")
-    p.add_argument("--extent-mm", type=float, default=6000.0, help="side of the square the lines span (default 6000)")
+    p.add_argument("--extent-mm", type=option("--extent-mm"), default=6000.0,
+                   help="side of the square the lines span (default 6000)")
     p.add_argument("--field",
                    help="field model: a built-in name (msl2023, msl2008, lab6x4, cambada-lab) or a YAML file")
     p.add_argument("--pose", metavar="X,Y,HEADING",
                    help="the robot on the field: x_mm, y_mm and heading in degrees "
                         "(counter-clockwise from the field's +x)")
-    p.add_argument("--thickness", type=int, default=1, help="line thickness in pixels (default 1)")
+    p.add_argument("--thickness", type=option("--thickness"), default=1, help="line thickness in pixels (default 1)")
     p.add_argument("--no-labels", action="store_true", help="do not write the distances")
     p.set_defaults(func=cmd_grid)
 
@@ -111,7 +117,19 @@ class _Renderer:
         return out
 
 
+def _birdseye_outputs(args) -> Outputs:
+    """The output of ``birdseye``, checked before any frame is computed."""
+    src = Path(args.input)
+    outs = Outputs([args.input, args.calib, args.mask])
+    if src.is_dir():
+        outs.add_folder("-o", args.output)
+    else:
+        outs.add("-o", args.output)
+    return outs
+
+
 def cmd_birdseye(args: argparse.Namespace) -> int | None:
+    outs = _birdseye_outputs(args)
     calib = load_calibration(args.calib)
     src = Path(args.input)
     out = Path(args.output)
@@ -132,7 +150,8 @@ def cmd_birdseye(args: argparse.Namespace) -> int | None:
         frame = read_image(src, expected_size=calib.image_size)
         if out.suffix.lower() != ".png":
             raise _error(f"{out}: expected a .png output for an image input")
-        write_png(out, render(frame))
+        outs.put(out, png_bytes(render(frame)))
+        outs.commit()
         what = "1 image"
     dt = time.perf_counter() - t0
     n_out = views.output_size(render.mm, render.ext)
@@ -220,16 +239,16 @@ def _floats(text, option, n=None):
 
 
 def cmd_grid(args: argparse.Namespace) -> int | None:
+    outs = Outputs([args.image, args.calib, args.field])
+    outs.add("-o", args.output, (".png",))
     calib = load_calibration(args.calib)
     image = read_image(args.image, expected_size=calib.image_size)
     if not (math.isfinite(args.spacing_mm) and args.spacing_mm >= 0):
         raise _error(f"--spacing-mm: expected a number >= 0, got {args.spacing_mm}")
     ext = _positive(args.extent_mm, "--extent-mm")
-    if args.spacing_mm and ext / args.spacing_mm > 400:
-        raise _error(f"--spacing-mm: {args.spacing_mm:g} mm gives over 400 lines across {ext:g} mm")
-    circles = _floats(args.circles_mm, "--circles-mm")
-    if any(r <= 0 for r in circles):
-        raise _error(f"--circles-mm: expected positive radii, got {args.circles_mm!r}")
+    if args.spacing_mm and ext / args.spacing_mm > MAX_GRID_LINES:
+        raise _error(f"--spacing-mm: {args.spacing_mm:g} mm gives over {MAX_GRID_LINES} lines across {ext:g} mm")
+    circles = args.circles_mm
     if args.thickness < 1 or args.thickness > 20:
         raise _error(f"--thickness: expected 1 to 20 px, got {args.thickness}")
     field = pose = None
@@ -244,7 +263,8 @@ def cmd_grid(args: argparse.Namespace) -> int | None:
         raise _error(f"{args.output}: expected a .png output")
     out = views.grid_overlay(image, calib, spacing_mm=args.spacing_mm, circles_mm=circles, extent_mm=ext,
                              field=field, pose=pose, thickness=args.thickness, labels=not args.no_labels)
-    write_png(args.output, out)
+    outs.put(args.output, png_bytes(out))
+    outs.commit()
     print(f"grid: {args.spacing_mm:g} mm lines, circles {', '.join(f'{r:g}' for r in circles) or 'none'} mm"
           f"{', field ' + args.field if field is not None else ''}; wrote {args.output}")
 

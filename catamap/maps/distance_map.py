@@ -22,6 +22,8 @@ from catamap.model.geometry import geometry
 from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one
 from catamap.util.fileio import InputError, read_image, write_with
 from catamap.util.jit import jit, pjit
+from catamap.util.limits import MAX_IMAGE_PIXELS
+from catamap.util.npzfile import read_npz
 
 MAP_KEYS = ("x_mm", "y_mm", "r_mm", "phi_rad", "status", "resolution_mm_per_px")
 
@@ -75,25 +77,43 @@ class DistanceMap:
 
 
 def load_map(path: str | Path) -> DistanceMap:
-    """Read a map written by :meth:`DistanceMap.save`, checking every key."""
+    """Read a map written by :meth:`DistanceMap.save`, checking every key.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.npz`` file.
+
+    Returns
+    -------
+    DistanceMap, float32 arrays and a uint8 status (H, W)
+
+    Raises
+    ------
+    InputError
+        One line naming the file: corrupt, a key missing or of another
+        kind or shape, an empty map, a status outside MODEL.md's codes.
+    """
     path = Path(path)
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except Exception as exc:  # zipfile/pickle errors for corrupt files
-        raise InputError(f"{path}: not a catamap distance map (.npz): {exc}") from None
-    with npz:
-        missing = [k for k in MAP_KEYS + ("calibration_yaml",) if k not in npz.files]
-        if missing:
-            raise InputError(f"{path}: missing key {missing[0]!r}; expected {', '.join(MAP_KEYS)}, calibration_yaml")
-        arrays = {k: npz[k] for k in MAP_KEYS}
-        text = str(npz["calibration_yaml"])
+    kinds = {k: ("iu" if k == "status" else "f") for k in MAP_KEYS}
+    arrays = read_npz(path, dict(kinds, calibration_yaml="U"), "a catamap distance map")
+    text = arrays.pop("calibration_yaml")
+    if text.ndim != 0:
+        raise InputError(f"{path}: key 'calibration_yaml': expected one text, got an array of shape {text.shape}")
     shape = arrays["status"].shape
     for k, a in arrays.items():
         if a.shape != shape or a.ndim != 2:
-            raise InputError(f"{path}: key {k!r} has shape {a.shape}, expected {shape}")
-    return DistanceMap(**arrays, calibration_yaml=text)
+            raise InputError(f"{path}: key {k!r} has shape {a.shape}, expected {shape} (two dimensions)")
+    if 0 in shape:
+        raise InputError(f"{path}: an empty map ({shape[1]} x {shape[0]} px)")
+    if shape[0] * shape[1] > MAX_IMAGE_PIXELS:
+        raise InputError(f"{path}: {shape[1]} x {shape[0]} px is over the limit of {MAX_IMAGE_PIXELS} pixels")
+    st = arrays["status"]
+    if st.min() < 0 or st.max() > RANGE:
+        raise InputError(f"{path}: key 'status': expected codes 0 to {RANGE}, got {st.min()} to {st.max()}")
+    out = {k: (a.astype(np.uint8) if k == "status" else a.astype(np.float32, copy=False))
+           for k, a in arrays.items()}
+    return DistanceMap(**out, calibration_yaml=str(text))
 
 
 @jit(inline="always")

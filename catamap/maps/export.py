@@ -30,6 +30,7 @@ import numpy as np
 
 from catamap.maps.distance_map import DistanceMap
 from catamap.util.fileio import InputError, write_bytes_atomic
+from catamap.util.limits import MAX_IMAGE_PIXELS, MAX_MAP_FILE_BYTES
 
 MAGIC = b"CATAMAP\x00"
 VERSION = 1
@@ -75,12 +76,31 @@ def write_lut(path: str | Path, dmap: DistanceMap) -> None:
 
 
 def read_lut(path: str | Path) -> dict:
-    """Read a binary map back: ``{"width", "height", "calibration_yaml", name: array}``."""
+    """Read a binary map back, checking every length and offset.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        ``{"width", "height", "calibration_yaml", name: (H, W) array}``.
+
+    Raises
+    ------
+    InputError
+        One line naming the file for anything that is not a well-formed map.
+    """
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_MAP_FILE_BYTES:
+            raise InputError(f"{path}: {path.stat().st_size} bytes is over the limit of {MAX_MAP_FILE_BYTES}")
         data = path.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     if len(data) < _HEADER.size:
         raise InputError(f"{path}: too short for a catamap binary map")
     magic, version, n, W, H, L = _HEADER.unpack_from(data, 0)
@@ -88,11 +108,16 @@ def read_lut(path: str | Path) -> dict:
         raise InputError(f"{path}: bad magic {magic!r}, expected {MAGIC!r}")
     if version != VERSION:
         raise InputError(f"{path}: format version {version}, expected {VERSION}")
+    if not 0 < W * H <= MAX_IMAGE_PIXELS or n > 4 * len(FIELDS):
+        raise InputError(f"{path}: {W} x {H} px with {n} fields is not a map catamap writes "
+                         f"(at most {MAX_IMAGE_PIXELS} px)")
     out = {"width": W, "height": H}
     off = _HEADER.size
+    if off + _ENTRY.size * n + L > len(data):
+        raise InputError(f"{path}: truncated (field table or calibration text)")
     for _ in range(n):
         name, typ, _res, pos = _ENTRY.unpack_from(data, off)
-        name = name.rstrip(b"\0").decode()
+        name = name.rstrip(b"\0").decode("ascii", "replace")
         off += _ENTRY.size
         dt = _DTYPES.get(typ)
         if dt is None:
@@ -101,5 +126,37 @@ def read_lut(path: str | Path) -> dict:
         if pos + size > len(data):
             raise InputError(f"{path}: truncated (field {name!r})")
         out[name] = np.frombuffer(data, dt, W * H, pos).reshape(H, W)
-    out["calibration_yaml"] = data[off:off + L].decode("utf-8")
+    try:
+        out["calibration_yaml"] = data[off:off + L].decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: the calibration text is not UTF-8") from None
     return out
+
+
+def load_lut_map(path: str | Path) -> DistanceMap:
+    """A binary map as a :class:`DistanceMap` (for ``catamap info``), every field checked.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    DistanceMap, (H, W) arrays
+    """
+    d = read_lut(path)
+    missing = [name for name, _ in FIELDS if name not in d]
+    if missing:
+        raise InputError(f"{path}: missing field {missing[0]!r}")
+    if d["status"].max() > 4:
+        raise InputError(f"{path}: field 'status': expected codes 0 to 4, got up to {d['status'].max()}")
+    return DistanceMap(**{name: np.array(d[name]) for name, _ in FIELDS}, calibration_yaml=d["calibration_yaml"])
+
+
+def is_lut(path: str | Path) -> bool:
+    """Whether the file starts with the binary map's magic (False if unreadable)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False

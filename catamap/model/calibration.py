@@ -28,7 +28,6 @@ radians in code)::
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -39,6 +38,8 @@ import yaml
 from catamap.model import mirror as mirror_mod
 from catamap.model.errors import CalibrationError
 from catamap.util.fileio import write_text_atomic
+from catamap.util.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX
+from catamap.util.safeyaml import load_bounded
 from catamap.util.validate import Spec, check_value
 
 __all__ = ["FORMAT_VERSION", "CalibrationError", "Camera", "Lens", "Mirror", "Ground", "Robot", "Calibration",
@@ -254,7 +255,7 @@ def _split_key(key: str) -> tuple[str, str, int | None]:
 # section -> key -> what its value must be
 _SPEC: dict[str, dict[str, Spec]] = {
     "camera": {
-        "image_size_px": Spec("int", 2, 1, 100000, True, True),
+        "image_size_px": Spec("int", 2, 1, MAX_IMAGE_SIDE_PX, True, True),
         "pixel_pitch_mm": Spec("float", 2, 0.0, 1.0, False, True),
         "focal_mm": Spec("float", None, 0.0, 1000.0, False, True),
         "flip_horizontal": Spec("bool", None, None, None, True, True),
@@ -284,6 +285,13 @@ _SPEC: dict[str, dict[str, Spec]] = {
 # value typed in the wrong unit (radians, or degrees where mm were meant).
 
 
+def _check_image_area(source: str, size: tuple[int, int]) -> None:
+    """Refuse a frame the maps and views could not hold (catamap.util.limits)."""
+    if size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise CalibrationError(source, "camera.image_size_px",
+                               f"expected at most {MAX_IMAGE_PIXELS} pixels (W x H), got {size[0]} x {size[1]}")
+
+
 def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
     """Validate a parsed document and build a :class:`Calibration`."""
     if not isinstance(doc, dict):
@@ -305,6 +313,8 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
                 raise CalibrationError(source, f"{section}.{key}", "missing key")
             out[key] = check_value(source, f"{section}.{key}", sec[key], spec, CalibrationError)
         values[section] = out
+        if section == "camera":
+            _check_image_area(source, out["image_size_px"])
         if section == "mirror":
             prof = out["profile"]
             if prof not in mirror_mod.PROFILES:
@@ -349,7 +359,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
 def loads(text: str, source: str = "<string>") -> Calibration:
     """Parse and validate a calibration from YAML ``text``; ``source`` names it in errors."""
     try:
-        doc = yaml.safe_load(io.StringIO(text))
+        doc = load_bounded(text)
     except yaml.YAMLError as exc:
         raise CalibrationError(source, "<document>", f"not valid YAML ({exc})") from None
     return from_dict(doc, source)

@@ -6,6 +6,8 @@ from collections.abc import Callable
 
 import yaml
 
+from catamap.util.safeyaml import load_bounded
+
 
 def parse_yaml(text: str, source: str, error: Callable[[str, str, str], Exception]) -> object:
     """The parsed YAML document of ``text``.
@@ -23,6 +25,6 @@ def parse_yaml(text: str, source: str, error: Callable[[str, str, str], Exceptio
     The document (any YAML value; the caller checks it is a mapping).
     """
     try:
-        return yaml.safe_load(text)
+        return load_bounded(text)
     except yaml.YAMLError as exc:
         raise error(source, "<document>", f"not valid YAML ({exc})") from None

@@ -48,6 +48,7 @@ import yaml
 
 from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
+from catamap.util.limits import MAX_SUPERSAMPLE
 from catamap.util.validate import Spec, check_value
 
 FORMAT_VERSION = 1
@@ -172,9 +173,10 @@ def _check(source, key, v, kind):
             raise SceneError(source, key, f"expected 'flat' or 'notch', got {v!r}")
         return v
     if kind == "supersample":
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1 or math.isqrt(v) ** 2 != v:
-            raise SceneError(source, key,
-                             f"expected samples per pixel as a square number (1, 4, 9, 16, ...), got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SUPERSAMPLE \
+                or math.isqrt(v) ** 2 != v:
+            raise SceneError(source, key, f"expected samples per pixel as a square number from 1 to "
+                                          f"{MAX_SUPERSAMPLE} (1, 4, 9, 16, ...), got {v!r}")
         return int(v)
     if kind == "opt-quality":
         if v is None:

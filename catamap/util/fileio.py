@@ -12,6 +12,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from catamap.util.imagehead import image_size
+from catamap.util.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX
+
 
 class InputError(ValueError):
     """Bad input file; the message names the file and what was expected."""
@@ -136,6 +139,18 @@ def read_builtin_or_path(name_or_path, builtins, folder: str, error, kind: str) 
         raise error(s, "<file>", f"cannot read as UTF-8 YAML ({exc})") from None
 
 
+def _check_header(path: Path, data: bytes) -> None:
+    """Refuse, before decoding, a file whose header is not an accepted image
+    or declares more pixels than catamap.util.limits allows (a decompression bomb)."""
+    size = image_size(data)
+    if size is None:
+        raise InputError(f"{path}: not a readable image (expected PNG, JPEG, BMP, TIFF or PNM; truncated or corrupt?)")
+    w, h = size
+    if w < 1 or h < 1 or max(w, h) > MAX_IMAGE_SIDE_PX or w * h > MAX_IMAGE_PIXELS:
+        raise InputError(f"{path}: the image declares {w} x {h} px; expected 1 to {MAX_IMAGE_SIDE_PX} px a side "
+                         f"and at most {MAX_IMAGE_PIXELS} pixels")
+
+
 def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,
                grey: bool = False) -> np.ndarray:
     """Read an image file as uint8 RGB (H, W, 3), or grey (H, W).
@@ -151,6 +166,7 @@ def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     if not data:
         raise InputError(f"{path}: empty file, expected an image (PNG, JPEG, BMP)")
+    _check_header(path, data)
     arr = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(arr, cv2.IMREAD_COLOR)
     if img is None:

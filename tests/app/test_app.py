@@ -61,6 +61,8 @@ def request(server, method, path, body=None, headers=None):
     """Raw HTTP (paths are sent exactly as given, no client-side normalising)."""
     host, port = server.server_address[:2]
     conn = http.client.HTTPConnection(host, port, timeout=60)
+    if method == "POST":  # the page's per-session token (catamap.app.guard)
+        headers = {"X-Catamap-Token": server.app.token, **(headers or {})}
     if isinstance(body, (dict, list)):
         body = json.dumps(body).encode()
         headers = {"Content-Type": "application/json", **(headers or {})}
@@ -298,10 +300,17 @@ def test_upload_of_a_non_image_is_refused(server, body, what):
 def test_oversized_upload_is_refused(server):
     from catamap.app.engine import MAX_UPLOAD_BYTES
 
-    body = b"\x89PNG\r\n\x1a\n" + b"\0" * (MAX_UPLOAD_BYTES + 10)
-    status, ctype, data = request(server, "POST", "/api/upload?name=big.png", body,
-                                  {"Content-Type": "application/octet-stream"})
-    assert status == 413 and "over the limit" in json.loads(data)["error"]
+    # refused on the header alone: the answer comes before any of the body is sent
+    host, port = server.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=10)
+    conn.putrequest("POST", "/api/upload?name=big.png")
+    for k, v in (("Content-Type", "application/octet-stream"), ("Content-Length", str(MAX_UPLOAD_BYTES + 10)),
+                 ("X-Catamap-Token", server.app.token)):
+        conn.putheader(k, v)
+    conn.endheaders()
+    res = conn.getresponse()
+    assert res.status == 413 and "over the limit" in json.loads(res.read())["error"]
+    conn.close()
 
 
 # -- saving -----------------------------------------------------------------

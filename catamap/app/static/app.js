@@ -53,7 +53,8 @@ async function apiOnce(path, body, opts, signal) {
     signal,
     method: "POST",
     body: body instanceof Blob || body instanceof ArrayBuffer ? body : JSON.stringify(body),
-    headers: body instanceof Blob ? {"Content-Type": "application/octet-stream"} : {"Content-Type": "application/json"},
+    headers: {"Content-Type": body instanceof Blob ? "application/octet-stream" : "application/json",
+              "X-Catamap-Token": S.token || ""},
   };
   const res = await fetch(path, init);
   if (!res.ok) {
@@ -819,6 +820,7 @@ async function start() {
   S.doc = st.calib;
   S.specs = st.params;
   S.maxUpload = st.max_upload_bytes;
+  S.token = st.token;  // sent with every POST: a page of another site cannot read it
   buildParams();
   fillFolder(st.files);
   const fsel = $("field-name");
