@@ -108,7 +108,9 @@ static inline int catamap_map_load(const char *path, catamap_map *m) {
         fd->name[24] = '\0';
         fd->type = catamap_rd32_(b + off + 24);
         item = fd->type == CATAMAP_TYPE_F32 ? 4u : fd->type == CATAMAP_TYPE_U8 ? 1u : 0u;
-        if (item == 0 || pos + item * m->width * m->height > (uint64_t)size) {
+        /* each bound alone, so that no product or sum can wrap around */
+        if (item == 0 || pos % item != 0 || pos > (uint64_t)size || m->width == 0 ||
+            m->height > ((uint64_t)size - pos) / item / m->width) {
             catamap_map_free(m);
             return CATAMAP_ERR_FORMAT;
         }

@@ -18,6 +18,11 @@ int main(int argc, char **argv) {
     }
     r = catamap_map_f32(&m, "r_mm");
     res = catamap_map_f32(&m, "resolution_mm_per_px");
+    if (!r || !res) {
+        printf("error fields\n");
+        catamap_map_free(&m);
+        return 1;
+    }
     printf("size %u %u fields %u yaml %d\n", m.width, m.height, m.field_count,
            strstr(m.calibration_yaml, "catamap: 1") != NULL);
     for (i = 2; i + 1 < argc; i += 2) {

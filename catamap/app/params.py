@@ -154,6 +154,9 @@ OPTION_SPECS = {
     "draft": (Spec("bool"), False),
 }
 CIRCLE_SPEC = Spec("float", None, 0.0, 50000.0, False, True)
+# Why: projecting a curve point costs about 5 us (measured, docs/decisions.md):
+# 250 000 points is about 1.3 s, the page's largest default view 30 000
+MAX_CURVE_SAMPLES = 250_000
 
 
 class OptionError(ValueError):
@@ -204,5 +207,15 @@ def check_options(opts: object, field_name: Callable[[object], str]) -> dict:
         raise OptionError("", "grid_circles_mm", f"expected a list of at most {MAX_CIRCLES} radii")
     out["grid_circles_mm"] = tuple(check_value("", f"grid_circles_mm[{i}]", c, CIRCLE_SPEC, OptionError)
                                    for i, c in enumerate(circles))
+    samples = _curve_samples(out["extent_mm"], sp, out["grid_circles_mm"], out["grid_step_mm"])
+    if samples > MAX_CURVE_SAMPLES:
+        raise OptionError("", "grid_step_mm", f"the grid would have {samples:.0f} curve points; expected at most "
+                                              f"{MAX_CURVE_SAMPLES} (a larger spacing or step)")
     out["field"] = field_name(opts["field"]) if opts.get("field") else None
     return out
+
+
+def _curve_samples(extent_mm: float, spacing_mm: float, circles_mm: tuple, step_mm: float) -> float:
+    """Points the grid's curves are sampled at: x and y lines across the extent, and the circles."""
+    lines = 2 * (extent_mm / spacing_mm + 1) if spacing_mm else 0
+    return (lines * extent_mm + sum(2 * math.pi * r for r in circles_mm)) / step_mm

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from catamap.report import calibration as calibration_report
 from catamap.synth import render
 from catamap.synth.field import load_field
 from catamap.synth.scene import load_scene
+from catamap.util import jsonout
 from catamap.util.fileio import png_bytes, write_png, write_text_atomic
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
@@ -130,8 +130,8 @@ def cmd_trace(args: argparse.Namespace) -> int | None:
         r = math.hypot(x[i], y[i])
         phi = math.atan2(y[i], x[i])
         if args.json:
-            print(json.dumps({"u": _num(u[i]), "v": _num(v[i]), "x_mm": _num(x[i]), "y_mm": _num(y[i]),
-                              "r_mm": _num(r), "phi_rad": _num(phi), "status": int(st[i])}, allow_nan=False))
+            print(jsonout.dumps({"u": _num(u[i]), "v": _num(v[i]), "x_mm": _num(x[i]), "y_mm": _num(y[i]),
+                              "r_mm": _num(r), "phi_rad": _num(phi), "status": int(st[i])}))
         else:
             print(f"u {u[i]:.3f} v {v[i]:.3f}: x_mm {x[i]:.2f} y_mm {y[i]:.2f} r_mm {r:.2f} "
                   f"phi_rad {phi:.5f} status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")
@@ -143,8 +143,8 @@ def cmd_project(args: argparse.Namespace) -> int | None:
     u, v, st = project.pixel_from_ground(calib, x, y)
     for i in range(x.size):
         if args.json:
-            print(json.dumps({"x_mm": _num(x[i]), "y_mm": _num(y[i]), "u": _num(u[i]), "v": _num(v[i]),
-                              "status": int(st[i])}, allow_nan=False))
+            print(jsonout.dumps({"x_mm": _num(x[i]), "y_mm": _num(y[i]), "u": _num(u[i]), "v": _num(v[i]),
+                              "status": int(st[i])}))
         else:
             print(f"x_mm {x[i]:.2f} y_mm {y[i]:.2f}: u {u[i]:.4f} v {v[i]:.4f} "
                   f"status {st[i]} ({trace.STATUS_NAMES[int(st[i])]})")

@@ -5,7 +5,6 @@ map and report)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from catamap.model import calibration as calib_mod
 from catamap.report import calibration as calibration_report
 from catamap.report.overlay import overlay
 from catamap.synth.field import load_field
+from catamap.util import jsonout
 from catamap.util.fileio import png_bytes, read_image
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
@@ -89,7 +89,7 @@ def cmd_features(args: argparse.Namespace) -> int | None:
     dt = (time.perf_counter() - t0) * 1000
     mask = mask_from_features(doc["image_size_px"], doc)
     # everything computed before anything is written
-    text = json.dumps(doc, indent=1) + "\n"
+    text = jsonout.dumps(doc, indent=1) + "\n"
     ov = overlay(img, feats, mask) if args.overlay else None
     outs.put(args.output, text)
     if ov is not None:
@@ -157,7 +157,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     report_text = None
     if args.report:
         report_text = calibration_report.build_report(result, img, Path(args.image).name, base.source).to_html()
-    feats_text = json.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
+    feats_text = jsonout.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
         if args.features else None
     outs.put(args.output, yaml_text)
     if args.map:

@@ -5,7 +5,6 @@ from chessboard images)."""
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 from catamap.calibrate import lens as lenscal
@@ -13,6 +12,7 @@ from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.report import lens as lens_report
 from catamap.synth import chessboard
+from catamap.util import jsonout
 from catamap.util.fileio import png_bytes
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
@@ -92,7 +92,7 @@ def cmd_render_chessboard(args: argparse.Namespace) -> int | None:
         raise _error(str(exc)) from None
     for img, b in zip(images, truth["boards"]):
         outs.put(folder / b["file"], png_bytes(img))
-    outs.put(folder / "truth.json", json.dumps(truth, indent=1) + "\n")
+    outs.put(folder / "truth.json", jsonout.dumps(truth, indent=1) + "\n")
     written = outs.commit()
     dt = time.perf_counter() - t0
     print(f"rendered {args.count} {spec.cols}x{spec.rows} boards ({spec.square_mm:g} mm squares) through the lens "
@@ -149,7 +149,7 @@ def cmd_lens(args: argparse.Namespace) -> int | None:
     print(lens_report.summary_text(fit, cmp))
     print(f"\nwrote {', '.join(written)}")
     if cmp is not None:
-        print("truth: " + json.dumps({k: cmp[k] for k in ("focal_error_pct", "C_max_abs_error_rad", "rms_px")}))
+        print("truth: " + jsonout.dumps({k: cmp[k] for k in ("focal_error_pct", "C_max_abs_error_rad", "rms_px")}))
 
 
 def _header(fit, args) -> str:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
+import cv2
 import numpy as np
 
 from catamap.calibrate import drift, floor_points, rings
@@ -15,7 +15,9 @@ from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
-from catamap.synth.field import load_field
+from catamap.model import project
+from catamap.synth.field import load_field, robot_from_field
+from catamap.util import jsonout
 from catamap.util.fileio import read_image
 from catamap.util.limits import MAX_POINTS
 from catamap.util.options import option, option_list
@@ -23,6 +25,9 @@ from catamap.util.outputs import Outputs
 
 # floor points farther than this (mm) are typos: no field is that large
 MAX_GROUND_MM = 100000.0
+# a ring counts as seen when it is brighter than the floor beside it along
+# this fraction of its visible length (measured in docs/decisions.md)
+MIN_RING_COVERAGE = 0.5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,7 +87,7 @@ def cmd_check(args: argparse.Namespace) -> int | None:
     out = floor_points.check_points(calib, pts)
     if args.json:
         for row in out["table"]:
-            print(json.dumps(row))
+            print(jsonout.dumps(row))
         return
     print(f"{len(pts)} points, calibration {args.calib}")
     print(f"{'range':>10} {'points':>6} {'median mm':>10} {'max mm':>8} {'res mm/px':>10} {'< 2 res':>8}  chapter")
@@ -142,11 +147,61 @@ def cmd_rings(args: argparse.Namespace) -> int | None:
     except ValueError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.poses[0]
+    seen = rings_in_view(img, res.calib, p, radii, mask)
+    if sum(c >= MIN_RING_COVERAGE for c in seen) < min(2, len(radii)):
+        raise CommandError(f"{args.image}: no ring mat in view: the fitted rings are brighter than the floor "
+                           f"beside them on only {', '.join(f'{100 * c:.0f}' for c in seen)} % of their length "
+                           f"(expected {100 * MIN_RING_COVERAGE:.0f} % on two rings); nothing written")
     print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
           f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
     _param_table(res.params)
     outs.put(args.output, res.calib.to_yaml())
     print(f"wrote {', '.join(outs.commit())}")
+
+
+def rings_in_view(img: np.ndarray, calib: calib_mod.Calibration, pose: tuple, radii: list[float],
+                  mask: np.ndarray | None, half_width_mm: float = 62.5) -> list[float]:
+    """For each ring of a fitted mat: the fraction of its visible length (by
+    azimuth about the mat's centre) where the image is brighter on the ring
+    than on the floor beside it, inside and outside.
+
+    Parameters
+    ----------
+    img : (H, W, 3) or (H, W) uint8
+    calib : Calibration
+        The fitted calibration.
+    pose : (x_mm, y_mm, heading_rad)
+        The robot on the mat (the fit's pose), mat centre at the origin.
+    radii : list of float
+        Ring centre-line radii, mm.
+    mask : (H, W) or None
+        0 where pixels are ignored (robot body, posts).
+    half_width_mm : float
+        Half the painted width: the floor is sampled 3 half widths off the line.
+
+    Returns
+    -------
+    list of float in [0, 1], one per ring (0 for a ring not in view)
+    """
+    grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    H, W = grey.shape
+    a = np.linspace(0.0, 2 * np.pi, 360, endpoint=False)
+    out = []
+    for r in radii:
+        vals, ok = [], None
+        for rr in (r, r - 3 * half_width_mm, r + 3 * half_width_mm):
+            x, y = robot_from_field(pose, rr * np.cos(a), rr * np.sin(a))
+            u, v, st = project.pixel_from_ground(calib, x, y)
+            inside = (st == 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+            iu, iv = np.clip(np.nan_to_num(u), 0, W - 1).astype(int), np.clip(np.nan_to_num(v), 0, H - 1).astype(int)
+            if mask is not None:
+                inside &= np.asarray(mask)[iv, iu] > 0
+            vals.append(grey[iv, iu].astype(float))
+            ok = inside if ok is None else ok & inside
+        # Why 15 grey levels: ring_radii_px's peak prominence for the same rings
+        bright = (vals[0] > vals[1] + 15) & (vals[0] > vals[2] + 15)
+        out.append(float(bright[ok].mean()) if ok.sum() >= 36 else 0.0)
+    return out
 
 
 def _rings_unknown_mirror(args, radii, outs):
@@ -196,7 +251,7 @@ def cmd_drift(args: argparse.Namespace) -> int | None:
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print(json.dumps({"moved": out["moved"], "residual_before_px": out["residual_before_px"],
+        print(jsonout.dumps({"moved": out["moved"], "residual_before_px": out["residual_before_px"],
                           "residual_after_px": out["residual_after_px"],
                           "map_shift_mm": {str(k): v for k, v in out["map_shift_mm"].items()},
                           "changed": [p["key"] for p in out["changed_params"]]}))
