@@ -3,6 +3,7 @@ image reading with clear errors."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -139,6 +140,24 @@ def read_builtin_or_path(name_or_path, builtins, folder: str, error, kind: str) 
         raise error(s, "<file>", f"cannot read as UTF-8 YAML ({exc})") from None
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence the C libraries' own messages (``libpng error: ...``) while
+    decoding: the caller reports a bad file in one line of its own."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _check_header(path: Path, data: bytes) -> None:
     """Refuse, before decoding, a file whose header is not an accepted image
     or declares more pixels than catamap.util.limits allows (a decompression bomb)."""
@@ -168,7 +187,8 @@ def read_image(path: str | Path, expected_size: tuple[int, int] | None = None,
         raise InputError(f"{path}: empty file, expected an image (PNG, JPEG, BMP)")
     _check_header(path, data)
     arr = np.frombuffer(data, dtype=np.uint8)
-    img = cv2.imdecode(arr, cv2.IMREAD_COLOR)
+    with _quiet_stderr():
+        img = cv2.imdecode(arr, cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"{path}: not a readable image (expected PNG, JPEG or BMP; truncated or corrupt?)")
     if path.suffix.lower() == ".png" and not data.rstrip(b"\x00").endswith(b"IEND\xaeB`\x82"):

@@ -35,7 +35,7 @@ def _open_archive(path: Path, what: str) -> zipfile.ZipFile:
     try:
         zf = zipfile.ZipFile(path)
         total = sum(i.file_size for i in zf.infolist())
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError) as exc:
         raise InputError(f"{path}: not {what} (.npz): corrupt zip archive ({exc})") from None
     if total > 4 * MAX_MAP_FILE_BYTES:
         zf.close()
@@ -77,7 +77,7 @@ def read_npz(path: str | Path, kinds: dict[str, str], what: str) -> dict[str, np
     except ValueError as exc:
         word = "object arrays (refused: they would need pickle)" if "allow_pickle" in str(exc) else str(exc)
         raise InputError(f"{path}: not {what}: {word}") from None
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as exc:
+    except Exception as exc:  # zipfile and zlib raise many kinds (encrypted, bad method, bad data)
         raise InputError(f"{path}: not {what} (.npz): corrupt archive ({exc})") from None
     for k, allowed in kinds.items():
         if out[k].dtype.kind not in allowed:

@@ -24,7 +24,8 @@ MAX_TEXT_CHARS = 8 * 1024 * 1024
 
 
 class YAMLLimitError(yaml.YAMLError):
-    """A YAML text past one of this module's limits (aliases, depth, size)."""
+    """A YAML text past one of this module's limits (aliases, depth, size),
+    or invalid YAML, with a one-line message."""
 
 
 class _BoundedLoader(yaml.SafeLoader):
@@ -72,5 +73,20 @@ def load_bounded(text: str) -> object:
         return loader.get_single_data()
     except RecursionError:  # a scanner or constructor path deeper than the composer's bound
         raise YAMLLimitError(f"nested deeper than {MAX_DEPTH} levels") from None
+    except YAMLLimitError:
+        raise
+    except yaml.YAMLError as exc:
+        raise YAMLLimitError(one_line(exc)) from None
     finally:
         loader.dispose()
+
+
+def one_line(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line, without the quoted snippet of the text
+    (which would echo the file's content into messages)."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        mark = exc.problem_mark or exc.context_mark
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        words = ", ".join(w for w in (exc.context, exc.problem) if w)
+        return " ".join(f"{words}{where}".split())
+    return " ".join(str(exc).split())

@@ -7,6 +7,7 @@ import http.client
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -175,3 +176,11 @@ def test_app_json_endpoints_answer_200_or_4xx(app, path, body):
     if res.status != 200:
         assert "error" in json.loads(data)
 
+
+
+def test_a_short_fuzz_run_is_clean(capsys):
+    sys.path.insert(0, str(REPO / "bench"))
+    import fuzz_inputs  # deferred: a bench script, on the path only here
+
+    assert fuzz_inputs.main(["--seconds", "3", "--seed", "7"]) == 0
+    assert "all clean" in capsys.readouterr().out
