@@ -144,6 +144,7 @@ class Outputs:
         """
         keep = {_key(Path(b)) for b in backup}
         saved: list[tuple[Path, str | None]] = []  # target, hard link to its old version
+        done = 0  # targets replaced so far
         try:
             for target, _tmp in self._staged:
                 old = None
@@ -155,11 +156,15 @@ class Outputs:
                 saved.append((target, old))
             for target, tmp in self._staged:
                 os.replace(tmp, target)
+                done += 1
         except BaseException as exc:
-            for target, old in saved:  # put every old version back
-                if old is not None:
+            for i, (target, old) in enumerate(saved):  # put every old version back
+                if i >= done:  # not replaced: the link is a second name of the same file
+                    if old is not None:
+                        os.unlink(old)
+                elif old is not None:
                     os.replace(old, target)
-                elif target.exists():  # it did not exist before: it is ours
+                else:  # it did not exist before: it is ours
                     target.unlink()
             self.discard()
             if isinstance(exc, OSError):
