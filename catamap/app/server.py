@@ -339,6 +339,9 @@ class Handler(BaseHTTPRequestHandler):
         self._json({"error": message}, status)
 
     def _body(self, limit: int) -> bytes:
+        if self.headers.get("Transfer-Encoding"):  # chunked bodies are not read: say so, and do not reuse the stream
+            self.close_connection = True
+            raise RequestError(411, "request body: send it with a Content-Length, not chunked")
         try:
             n = guard.content_length(self.headers.get("Content-Length"), limit)
         except guard.Refused as exc:

@@ -48,6 +48,7 @@ from numpy.typing import ArrayLike
 from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
 from catamap.util.jit import pjit
+from catamap.util.limits import MAX_FIELD_ITEMS, MAX_FIELD_SIDE_MM
 from catamap.util.validate import Spec, check_value
 
 FORMAT_VERSION = 1
@@ -434,6 +435,9 @@ def field_from_dict(doc: dict, source: str = "<memory>") -> Field:
     border = _num(source, "border_mm", doc.get("border_mm", 1000.0))
     if border < 0:
         raise FieldError(source, "border_mm", f"expected a value >= 0, got {border!r}")
+    for k, v in (("length_mm", L), ("width_mm", Wd), ("line_width_mm", lw), ("border_mm", border)):
+        if v > MAX_FIELD_SIDE_MM:
+            raise FieldError(source, k, f"expected a value <= {MAX_FIELD_SIDE_MM}, got {doc[k]!r}")
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise FieldError(source, "name", f"expected a string, got {name!r}")
@@ -442,6 +446,8 @@ def field_from_dict(doc: dict, source: str = "<memory>") -> Field:
         lst = doc.get(group, []) or []
         if not isinstance(lst, list):
             raise FieldError(source, group, f"expected a list of mappings, got {lst!r}")
+        if len(lst) > MAX_FIELD_ITEMS:
+            raise FieldError(source, group, f"expected at most {MAX_FIELD_ITEMS} items, got {len(lst)}")
         parsed = []
         for n, it in enumerate(lst):
             key = f"{group}[{n}]"

@@ -48,7 +48,7 @@ import yaml
 
 from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
-from catamap.util.limits import MAX_SUPERSAMPLE
+from catamap.util.limits import MAX_SCENE_OBJECTS, MAX_SUPERSAMPLE
 from catamap.util.validate import Spec, check_value
 
 FORMAT_VERSION = 1
@@ -77,7 +77,7 @@ _SPEC: dict = {
     "posts": {"angles_deg": ("angles3", [60.0, 180.0, 300.0]), "distance_mm": ("pos", 15.0),
               "width_mm": ("pos", 1.2), "bottom_mm": ("nonneg", 6.0), "rgb": ("rgb", [22, 22, 24])},
     "surroundings": {"wall_gap_mm": ("pos", 1200.0), "wall_height_mm": ("pos", 2600.0),
-                     "people": ("count", 14), "furniture": ("count", 24),
+                     "people": ("objects", 14), "furniture": ("objects", 24),
                      "floor_rgb": ("rgb", [120, 118, 112]), "wall_rgb": ("rgb", [215, 205, 200]),
                      "ceiling_rgb": ("rgb", [225, 225, 220])},
 }
@@ -143,7 +143,8 @@ class Scene:
 # the plain number kinds of _SPEC and _TOP, as shared validator specs
 _NUMBERS = {"num": Spec("finite"), "pos": Spec("finite", lo=0, lo_inclusive=False),
             "opt-pos": Spec("finite", lo=0, lo_inclusive=False), "nonneg": Spec("finite", lo=0),
-            "unit": Spec("finite", lo=0, hi=1), "count": Spec("whole", lo=0)}
+            "unit": Spec("finite", lo=0, hi=1), "count": Spec("whole", lo=0),
+            "objects": Spec("whole", lo=0, hi=MAX_SCENE_OBJECTS)}
 
 
 def _check(source, key, v, kind):

@@ -29,3 +29,9 @@ MAX_APP_VIEW_SIDE_PX = 2048
 MAX_POINTS = 100_000
 # a map file (npz or bin) read by `info` and the readers
 MAX_MAP_FILE_BYTES = 1 << 30
+# a field file: items per group (rectangles, segments, arcs, circles, ...)
+# and its sizes (length, width, line width, border), mm
+MAX_FIELD_ITEMS = 500
+MAX_FIELD_SIDE_MM = 200_000.0
+# people and furniture of a scene's surroundings
+MAX_SCENE_OBJECTS = 200

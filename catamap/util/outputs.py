@@ -27,6 +27,11 @@ def _key(path: Path) -> str:
     return os.path.normcase(os.path.realpath(path))
 
 
+def _inode(path: Path) -> tuple[int, int]:
+    st = path.stat()
+    return st.st_dev, st.st_ino
+
+
 def _writable_folder(option: str, path: Path) -> Path:
     """The folder ``path`` goes into, checked: every existing component is a
     folder and the deepest existing one is writable.  Returns the folder."""
@@ -55,6 +60,8 @@ class Outputs:
 
     def __init__(self, inputs: Iterable[str | os.PathLike | None] = ()):
         self._inputs = {_key(Path(p)): str(p) for p in inputs if p is not None and Path(p).exists()}
+        # a hard link to an input is the input under another name
+        self._input_files = {_inode(Path(p)) for p in inputs if p is not None and Path(p).is_file()}
         self._targets: dict[str, tuple[str, Path]] = {}
         self._staged: list[tuple[Path, str]] = []
 
@@ -80,7 +87,7 @@ class Outputs:
         if suffixes and p.suffix.lower() not in suffixes:
             raise OutputError(f"{option} {path}: expected a {' or '.join(suffixes)} file name")
         k = _key(p)
-        if k in self._inputs and not in_place:
+        if (k in self._inputs or (p.is_file() and _inode(p) in self._input_files)) and not in_place:
             raise OutputError(f"{option} {path}: is also an input of this command; refusing to overwrite it "
                               f"(write the result to another file)")
         if k in self._targets:

@@ -89,8 +89,10 @@ def check_value(source: str, key: str, value: Any, spec: Spec, error: ErrorFacto
     if spec.kind == "finite":
         return _check_finite(source, key, value, spec, error)
     if spec.kind == "whole":
-        if isinstance(value, bool) or not isinstance(value, int) or (spec.lo is not None and value < spec.lo):
-            raise error(source, key, f"expected a whole number >= {spec.lo}, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or (spec.lo is not None and value < spec.lo) \
+                or (spec.hi is not None and value > spec.hi):
+            bound = f"from {spec.lo} to {spec.hi}" if spec.hi is not None else f">= {spec.lo}"
+            raise error(source, key, f"expected a whole number {bound}, got {value!r}")
         return int(value)
     return _check_number(source, key, value, spec, error)
 
