@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from catamap import __version__
@@ -30,7 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # an option refused (exit 2) or --help: a status, for callers of main() too
+        return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
@@ -42,6 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("catamap: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `catamap info m.npz | head`: the reader left, not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
+    except (MemoryError, RecursionError) as exc:  # last resort: the limits should refuse such input first
+        print(f"catamap: error: out of {'memory' if isinstance(exc, MemoryError) else 'stack'} "
+              f"({type(exc).__name__}); the input is past catamap's limits (README, Limits)", file=sys.stderr)
+        return 2
     return 0 if rc is None else int(rc)
 
 

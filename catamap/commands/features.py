@@ -5,7 +5,6 @@ map and report)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,7 +23,10 @@ from catamap.model import calibration as calib_mod
 from catamap.report import calibration as calibration_report
 from catamap.report.overlay import overlay
 from catamap.synth.field import load_field
-from catamap.util.fileio import read_image, write_png, write_text_atomic
+from catamap.util import jsonout
+from catamap.util.fileio import png_bytes, read_image
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="FEATURES.json to write")
     p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
-    p.add_argument("--top-below-pinhole-mm", type=float,
+    p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
                    help="height of the robot's top below the pinhole, mm (default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}); used with --calib")
     p.set_defaults(func=cmd_features)
@@ -56,15 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
-    p.add_argument("--top-below-pinhole-mm", type=float,
+    p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
                    help="height of the robot's top below the pinhole, mm (default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}; the report says how much it moves the centre)")
     p.add_argument("--mirror", choices=("known", "unknown"), default="known",
                    help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "
                         "asphere) and everything else from the frame and the field's lines (needs --field)")
-    p.add_argument("--front-deg", type=float, help="the robot's front in the image (image degrees, as the "
+    p.add_argument("--front-deg", type=option("--front-deg"), help="the robot's front in the image (image degrees, as the "
                                                    "features' heading): the sensor spin puts it ahead")
-    p.add_argument("--heading-deg", type=float,
+    p.add_argument("--heading-deg", type=option("--heading-deg"),
                    help="the robot's heading on the field in this frame (degrees; 0 faces the +x goal): the "
                         "field's lines give the spin (needs --field)")
     p.add_argument("--front-from-motion", metavar="FRAME2",
@@ -87,6 +89,9 @@ def _find(path, img, calib):
 
 def cmd_features(args: argparse.Namespace) -> int | None:
     _check_top(args.top_below_pinhole_mm)
+    outs = Outputs([args.image, args.calib])
+    for opt, path in (("-o", args.output), ("--overlay", args.overlay), ("--mask", args.mask)):
+        outs.add(opt, path)
     calib = calib_mod.load(args.calib) if args.calib else None
     img = read_image(args.image, expected_size=calib.image_size if calib else None)
     t0 = time.perf_counter()
@@ -98,19 +103,25 @@ def cmd_features(args: argparse.Namespace) -> int | None:
     dt = (time.perf_counter() - t0) * 1000
     mask = mask_from_features(doc["image_size_px"], doc)
     # everything computed before anything is written
-    text = json.dumps(doc, indent=1) + "\n"
+    text = jsonout.dumps(doc, indent=1) + "\n"
     ov = overlay(img, feats, mask) if args.overlay else None
-    write_text_atomic(args.output, text)
-    written = [args.output]
+    outs.put(args.output, text)
     if ov is not None:
-        write_png(args.overlay, ov)
-        written.append(args.overlay)
+        outs.put(args.overlay, png_bytes(ov))
     if args.mask:
-        write_png(args.mask, (mask * 255).astype(np.uint8))
-        written.append(args.mask)
+        outs.put(args.mask, png_bytes((mask * 255).astype(np.uint8)))
+    written = outs.commit()
     rim = doc["rim"]
     print(f"rim centre ({rim['center_px'][0]:.2f}, {rim['center_px'][1]:.2f}) px radius {rim['radius_px']:.2f} px, "
           f"{len(doc['posts'])} posts, in {dt:.0f} ms; wrote {', '.join(written)}")
+
+
+def calibrate_outputs(args: argparse.Namespace) -> Outputs:
+    """The outputs of ``calibrate``, checked before anything is computed."""
+    outs = Outputs([args.image, *args.more_images, args.base, args.field, args.front_from_motion])
+    for opt in ("output", "map", "report", "features", "mask"):
+        outs.add("-o" if opt == "output" else f"--{opt}", getattr(args, opt))
+    return outs
 
 
 class _Progress:
@@ -157,35 +168,26 @@ def _check_calibrate_args(args: argparse.Namespace) -> None:
         if args.base or args.lens_calibrated:
             raise CommandError("--mirror unknown takes no base: everything comes from the frame "
                                "(--base is for a robot whose mirror is known)")
-    for name in ("front_deg", "heading_deg"):
-        val = getattr(args, name)
-        if val is not None and not np.isfinite(val):
-            raise CommandError(f"--{name.replace('_', '-')}: expected a finite angle in degrees, got {val}")
 
 
-def _write_outputs(args, result, img, base, yaml_text) -> list:
-    """Every output of ``calibrate``, computed first, then written."""
+def _write_outputs(outs: Outputs, args, result, img, base, yaml_text) -> list:
+    """Every output of ``calibrate``, computed first, then written all or none."""
     report_text = None
     if args.report:
         report_text = calibration_report.build_report(result, img, Path(args.image).name, base.source).to_html()
-    feats_text = json.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
+    feats_text = jsonout.dumps(from_features.features_dict(result.features, result.parameters), indent=1) + "\n" \
         if args.features else None
-    write_text_atomic(args.output, yaml_text)
-    written = [args.output]
+    outs.put(args.output, yaml_text)
     if args.map:
         result.dmap.calibration_yaml = yaml_text
-        result.dmap.save(args.map)
-        written.append(args.map)
+        outs.put(args.map, result.dmap.save)
     if report_text is not None:
-        write_text_atomic(args.report, report_text)
-        written.append(args.report)
+        outs.put(args.report, report_text)
     if feats_text is not None:
-        write_text_atomic(args.features, feats_text)
-        written.append(args.features)
+        outs.put(args.features, feats_text)
     if args.mask:
-        write_png(args.mask, (result.mask * 255).astype(np.uint8))
-        written.append(args.mask)
-    return written
+        outs.put(args.mask, png_bytes((result.mask * 255).astype(np.uint8)))
+    return outs.commit()
 
 
 def base_and_frame(image_path: str, base_path: str | None, mirror_unknown: bool = False):
@@ -206,6 +208,7 @@ def base_and_frame(image_path: str, base_path: str | None, mirror_unknown: bool 
 
 def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_calibrate_args(args)
+    outs = calibrate_outputs(args)
     unknown = args.mirror == "unknown"
     base, img = base_and_frame(args.image, args.base, unknown)
     size = tuple(base.image_size)
@@ -224,7 +227,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
         raise CommandError(f"{args.image}: {exc}") from None
     out_calib = pipeline.with_provenance(result, str(args.image), base.source)
     # everything computed before anything is written
-    written = _write_outputs(args, result, img, base, out_calib.to_yaml())
+    written = _write_outputs(outs, args, result, img, base, out_calib.to_yaml())
     c = result.calib
     print(f"mtf {c.mirror.apex_height_mm:.2f} mm, CCD offset ({c.camera.ccd_offset_mm[0]:.4f}, "
           f"{c.camera.ccd_offset_mm[1]:.4f}) mm, mirror axis offset ({c.mirror.axis_offset_mm[0]:.3f}, "

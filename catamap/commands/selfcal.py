@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
+import cv2
 import numpy as np
 
 from catamap.calibrate import drift, floor_points, rings
@@ -15,8 +15,19 @@ from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.model import calibration as calib_mod
-from catamap.synth.field import load_field
-from catamap.util.fileio import read_image, write_text_atomic
+from catamap.model import project
+from catamap.synth.field import load_field, robot_from_field
+from catamap.util import jsonout
+from catamap.util.fileio import read_image
+from catamap.util.limits import MAX_POINTS
+from catamap.util.options import option, option_list
+from catamap.util.outputs import Outputs
+
+# floor points farther than this (mm) are typos: no field is that large
+MAX_GROUND_MM = 100000.0
+# a ring counts as seen when it is brighter than the floor beside it along
+# this fraction of its visible length (measured in docs/decisions.md)
+MIN_RING_COVERAGE = 0.5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,11 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rings", help="calibrate from an image of a mat of concentric rings around the robot")
     p.add_argument("image")
     p.add_argument("calib", nargs="?", help="the starting calibration (not with --unknown-mirror)")
-    p.add_argument("--radii-mm", default="1000,1500,2000,2500,3000,4000,5000",
+    p.add_argument("--radii-mm", type=option_list("--radii-mm", allow_empty=False),
+                   default="1000,1500,2000,2500,3000,4000,5000",
                    help="ring centre-line radii, comma-separated (default %(default)s)")
     p.add_argument("--unknown-mirror", action="store_true",
                    help="the mirror is not known: fit a conic set-up, started from the rings' image radii")
-    p.add_argument("--line-width-mm", type=float, default=125.0, help="the rings' painted width (default %(default)s)")
+    p.add_argument("--line-width-mm", type=option("--line-width-mm"), default=125.0,
+                   help="the rings' painted width (default %(default)s)")
     p.add_argument("--validate", action="store_true",
                    help="leave each ring out in turn and report its error (with --unknown-mirror)")
     p.add_argument("-o", "--output", required=True, help="OUT.yaml")
@@ -53,13 +66,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_drift)
 
 
+def read_points_checked(path: str, calib: calib_mod.Calibration) -> np.ndarray:
+    """The floor points of ``path`` ((N, 4): u, v, x_mm, y_mm), each within
+    reach of the image and the field (CommandError naming the file otherwise)."""
+    pts = floor_points.read_points(path)
+    if len(pts) > MAX_POINTS:
+        raise CommandError(f"{path}: {len(pts)} points; expected at most {MAX_POINTS}")
+    W, H = calib.image_size
+    span = 10.0 * max(W, H)
+    for i, (u, v, x, y) in enumerate(pts):
+        if max(abs(u), abs(v)) > span or max(abs(x), abs(y)) > MAX_GROUND_MM:
+            raise CommandError(f"{path}: point {i + 1}: expected |u|, |v| <= {span:g} px and |x_mm|, |y_mm| <= "
+                               f"{MAX_GROUND_MM:g} mm, got {u:g}, {v:g}, {x:g}, {y:g}")
+    return pts
+
+
 def cmd_check(args: argparse.Namespace) -> int | None:
     calib = calib_mod.load(args.calib)
-    pts = floor_points.read_points(args.points)
+    pts = read_points_checked(args.points, calib)
     out = floor_points.check_points(calib, pts)
     if args.json:
         for row in out["table"]:
-            print(json.dumps(row))
+            print(jsonout.dumps(row))
         return
     print(f"{len(pts)} points, calibration {args.calib}")
     print(f"{'range':>10} {'points':>6} {'median mm':>10} {'max mm':>8} {'res mm/px':>10} {'< 2 res':>8}  chapter")
@@ -78,10 +106,11 @@ def _param_table(rows):
 
 
 def cmd_fit_points(args: argparse.Namespace) -> int | None:
+    outs = Outputs([args.calib, args.points])
+    outs.add("-o", args.output)
     calib = calib_mod.load(args.calib)
-    pts = floor_points.read_points(args.points)
+    pts = read_points_checked(args.points, calib)
     if len(pts) < 6:
-
         raise CommandError(f"{args.points}: {len(pts)} points; at least 6 are needed to fit")
     before = floor_points.check_points(calib, pts)
     out = floor_points.fit_points(calib, pts)
@@ -89,17 +118,18 @@ def cmd_fit_points(args: argparse.Namespace) -> int | None:
     print(f"median error {np.median(before['error_mm']):.1f} mm -> {np.median(after['error_mm']):.1f} mm "
           f"over {len(pts)} points")
     _param_table(out["params"])
-    write_text_atomic(args.output, out["calib"].to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, out["calib"].to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
 def cmd_rings(args: argparse.Namespace) -> int | None:
-    try:
-        radii = [float(r) for r in args.radii_mm.split(",")]
-    except ValueError:
-        raise CommandError(f"--radii-mm: expected comma-separated numbers, got {args.radii_mm!r}") from None
+    radii = args.radii_mm
+    if len(set(radii)) != len(radii):
+        raise CommandError(f"--radii-mm: expected distinct radii, got {', '.join(f'{r:g}' for r in radii)}")
+    outs = Outputs([args.image, args.calib])
+    outs.add("-o", args.output)
     if args.unknown_mirror:
-        return _rings_unknown_mirror(args, radii)
+        return _rings_unknown_mirror(args, radii, outs)
     if args.calib is None:
         raise CommandError("rings: give the starting calibration, or --unknown-mirror")
     calib = calib_mod.load(args.calib)
@@ -117,14 +147,64 @@ def cmd_rings(args: argparse.Namespace) -> int | None:
     except ValueError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     p = res.poses[0]
+    seen = rings_in_view(img, res.calib, p, radii, mask)
+    if sum(c >= MIN_RING_COVERAGE for c in seen) < min(2, len(radii)):
+        raise CommandError(f"{args.image}: no ring mat in view: the fitted rings are brighter than the floor "
+                           f"beside them on only {', '.join(f'{100 * c:.0f}' for c in seen)} % of their length "
+                           f"(expected {100 * MIN_RING_COVERAGE:.0f} % on two rings); nothing written")
     print(f"the robot stands {math.hypot(p[0], p[1]):.0f} mm from the rings' centre; median residual "
           f"{res.cost_px['median_px']:.2f} px over {res.n_points[0]} ring pixels")
     _param_table(res.params)
-    write_text_atomic(args.output, res.calib.to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, res.calib.to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
-def _rings_unknown_mirror(args, radii):
+def rings_in_view(img: np.ndarray, calib: calib_mod.Calibration, pose: tuple, radii: list[float],
+                  mask: np.ndarray | None, half_width_mm: float = 62.5) -> list[float]:
+    """For each ring of a fitted mat: the fraction of its visible length (by
+    azimuth about the mat's centre) where the image is brighter on the ring
+    than on the floor beside it, inside and outside.
+
+    Parameters
+    ----------
+    img : (H, W, 3) or (H, W) uint8
+    calib : Calibration
+        The fitted calibration.
+    pose : (x_mm, y_mm, heading_rad)
+        The robot on the mat (the fit's pose), mat centre at the origin.
+    radii : list of float
+        Ring centre-line radii, mm.
+    mask : (H, W) or None
+        0 where pixels are ignored (robot body, posts).
+    half_width_mm : float
+        Half the painted width: the floor is sampled 3 half widths off the line.
+
+    Returns
+    -------
+    list of float in [0, 1], one per ring (0 for a ring not in view)
+    """
+    grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    H, W = grey.shape
+    a = np.linspace(0.0, 2 * np.pi, 360, endpoint=False)
+    out = []
+    for r in radii:
+        vals, ok = [], None
+        for rr in (r, r - 3 * half_width_mm, r + 3 * half_width_mm):
+            x, y = robot_from_field(pose, rr * np.cos(a), rr * np.sin(a))
+            u, v, st = project.pixel_from_ground(calib, x, y)
+            inside = (st == 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+            iu, iv = np.clip(np.nan_to_num(u), 0, W - 1).astype(int), np.clip(np.nan_to_num(v), 0, H - 1).astype(int)
+            if mask is not None:
+                inside &= np.asarray(mask)[iv, iu] > 0
+            vals.append(grey[iv, iu].astype(float))
+            ok = inside if ok is None else ok & inside
+        # Why 15 grey levels: ring_radii_px's peak prominence for the same rings
+        bright = (vals[0] > vals[1] + 15) & (vals[0] > vals[2] + 15)
+        out.append(float(bright[ok].mean()) if ok.sum() >= 36 else 0.0)
+    return out
+
+
+def _rings_unknown_mirror(args, radii, outs):
     if args.calib is not None:
         raise CommandError("rings: --unknown-mirror starts from the image; leave out the calibration")
     img = read_image(args.image)
@@ -145,8 +225,8 @@ def _rings_unknown_mirror(args, radii):
         for r in rings.leave_one_ring_out(res):
             print(f"{r['ring_mm']:>8.0f} {r['pixels']:>6} {r['full_median_mm']:>14.1f} {r['full_p90_mm']:>7.1f} "
                   f"{r['radial_median_mm']:>18.1f} {r['radial_p90_mm']:>7.1f} {r['resolution_mm_per_px']:>9.1f}")
-    write_text_atomic(args.output, res.calib.to_yaml())
-    print(f"wrote {args.output}")
+    outs.put(args.output, res.calib.to_yaml())
+    print(f"wrote {', '.join(outs.commit())}")
 
 
 def _features(path, img, calib):
@@ -171,7 +251,7 @@ def cmd_drift(args: argparse.Namespace) -> int | None:
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print(json.dumps({"moved": out["moved"], "residual_before_px": out["residual_before_px"],
+        print(jsonout.dumps({"moved": out["moved"], "residual_before_px": out["residual_before_px"],
                           "residual_after_px": out["residual_after_px"],
                           "map_shift_mm": {str(k): v for k, v in out["map_shift_mm"].items()},
                           "changed": [p["key"] for p in out["changed_params"]]}))
