@@ -64,8 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mirror", choices=("known", "unknown"), default="known",
                    help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "
                         "asphere) and everything else from the frame and the field's lines (needs --field)")
-    p.add_argument("--front-deg", type=option("--front-deg"), help="the robot's front in the image (image degrees, as the "
-                                                   "features' heading): the sensor spin puts it ahead")
+    p.add_argument("--front-deg", type=option("--front-deg"),
+                   help="the robot's front in the image (image degrees, as the features' heading): the sensor "
+                        "spin puts it ahead")
     p.add_argument("--heading-deg", type=option("--heading-deg"),
                    help="the robot's heading on the field in this frame (degrees; 0 faces the +x goal): the "
                         "field's lines give the spin (needs --field)")
