@@ -1,38 +1,94 @@
 """The ``catamap`` command.  Each group of subcommands lives in its own
-module under ``catamap.commands`` with a ``register(subparsers)`` function."""
+module under ``catamap.commands`` with a ``register(subparsers)`` function.
+
+Start-up: only the module of the command being run is imported (numba,
+OpenCV and scipy load with it); ``--version``, ``--help`` and the command
+list come from :data:`COMMANDS`, a table that a test keeps equal to what
+the modules register.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+from collections.abc import Iterable
 
 from catamap import __version__
-from catamap.commands.errors import CommandError
-from catamap.model.calibration import CalibrationError
-from catamap.util.fileio import InputError
 
 # In the order they are listed by ``catamap --help``.
 COMMAND_MODULES = ("core", "render", "features", "lenscal", "views", "selfcal", "app")
 
+# command -> (its module, its one-line help), in listing order
+COMMANDS: dict[str, tuple[str, str]] = {
+    "map": ("core", "compute the per-pixel distance map of a calibration"),
+    "info": ("core", "summarise a distance map file"),
+    "trace": ("core", "ground points (robot frame) of pixels"),
+    "project": ("core", "pixels of robot-frame ground points"),
+    "analyse": ("core", "resolution, rim, horizon and sensitivity of a calibration"),
+    "demo": ("core", "the whole chain on the built-in reference robot"),
+    "render": ("render", "render a synthetic camera image of a scene, with ground truth"),
+    "features": ("features", "mirror rim, lens centre, robot body and heading, posts and mask of a frame"),
+    "calibrate": ("features", "full automatic mode: features, parameters, map and report from one frame"),
+    "render-chessboard": ("lenscal", "render chessboards seen through the bare lens (mirror removed), "
+                                     "with their truth"),
+    "lens": ("lenscal", "calibrate the lens (htf, principal point, C(theta)) from chessboard images"),
+    "birdseye": ("views", "the camera image re-projected onto the ground, seen from above"),
+    "grid": ("views", "a ground grid (and field lines) drawn over the camera image"),
+    "check": ("selfcal", "errors of a calibration at measured floor points (POINTS.csv: u, v, x_mm, y_mm)"),
+    "fit-points": ("selfcal", "fit the calibration to measured floor points"),
+    "rings": ("selfcal", "calibrate from an image of a mat of concentric rings around the robot"),
+    "drift": ("selfcal", "has the calibration moved? (from ordinary match frames)"),
+    "app": ("app", "interactive calibration tool in the browser (local web server)"),
+}
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser(modules: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser.
+
+    Parameters
+    ----------
+    modules : iterable of str, optional
+        The command modules to import and register for real; the other
+        commands are listed from :data:`COMMANDS` without importing anything.
+        None (the default): all of them.
+    """
+    real = set(COMMAND_MODULES if modules is None else modules)
     parser = argparse.ArgumentParser(
         prog="catamap",
         description="Distance maps for catadioptric robot cameras by back-propagation ray tracing.")
     parser.add_argument("--version", action="version", version=f"catamap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        importlib.import_module(f"catamap.commands.{name}").register(sub)
+        if name in real:
+            importlib.import_module(f"catamap.commands.{name}").register(sub)
+            continue
+        for command, (module, help_text) in COMMANDS.items():
+            if module == name:
+                sub.add_parser(command, help=help_text)
     return parser
 
 
+def _command_module(argv: list[str]) -> list[str]:
+    """The module of the command named in ``argv`` (the first word that is
+    not an option: the top level has no options with values), or none."""
+    for word in argv:
+        if not word.startswith("-"):
+            return [COMMANDS[word][0]] if word in COMMANDS else []
+    return []
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    parser = build_parser(_command_module(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    # the command's module has loaded these already
+    from catamap.commands.errors import CommandError  # deferred: start-up time
+    from catamap.model.errors import CalibrationError  # deferred: start-up time
+    from catamap.util.fileio import InputError  # deferred: start-up time
     try:
         rc = args.func(args)
     except (CalibrationError, InputError, CommandError) as exc:

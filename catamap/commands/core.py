@@ -10,17 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from catamap import calibrate
 from catamap.commands.errors import CommandError
-from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
-from catamap.maps.export import write_lut
 from catamap.model import calibration as calib_mod
 from catamap.model import project, trace
-from catamap.report import calibration as calibration_report
-from catamap.synth import render
-from catamap.synth.field import load_field
-from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png, write_text_atomic
 
 
@@ -72,6 +65,8 @@ def _num(x):
 
 
 def cmd_map(args: argparse.Namespace) -> int | None:
+    from catamap.maps.export import write_lut  # deferred: start-up time
+
     calib = calib_mod.load(args.calib)
     mask = read_mask(args.mask, calib.image_size) if args.mask else None
     t0 = time.perf_counter()
@@ -141,6 +136,8 @@ def cmd_project(args: argparse.Namespace) -> int | None:
 
 
 def cmd_analyse(args: argparse.Namespace) -> int | None:
+    from catamap.maps import analysis  # deferred: start-up time
+
     calib = calib_mod.load_or_reference(args.calib)
     print(analysis.report(calib))
 
@@ -149,6 +146,8 @@ def cmd_demo(args: argparse.Namespace) -> int | None:
     """The main job on the built-in default: the reference robot's map, then
     a knocked robot's rendered frame calibrated from that frame alone, with
     the errors against the truth."""
+    from catamap.maps import analysis  # deferred: start-up time
+
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -177,6 +176,13 @@ DEMO_KEYS = ("camera.focal_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm
 
 
 def _demo_knocked(out: Path) -> list[str]:
+    from catamap import calibrate  # deferred: start-up time
+    from catamap.maps.export import write_lut  # deferred: start-up time
+    from catamap.report import calibration as calibration_report  # deferred: start-up time
+    from catamap.synth import render  # deferred: start-up time
+    from catamap.synth.field import load_field  # deferred: start-up time
+    from catamap.synth.scene import load_scene  # deferred: start-up time
+
     scene = load_scene("knocked")
     true = render.resolve_calibration(scene.calibration or "knocked")
     image, truth = render.render(true, scene)

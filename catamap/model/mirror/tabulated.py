@@ -15,7 +15,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from catamap.model.errors import CalibrationError
 from catamap.model.mirror.base import Profile
@@ -46,6 +45,8 @@ class Tabulated(Profile):
         if r[-1] < rim:
             raise CalibrationError(source, key, f"the table ends at r = {r[-1]} mm, before the rim radius {rim} mm")
         self.table_mm = t
+        from scipy.interpolate import CubicSpline  # deferred: start-up time, only tabulated mirrors need it
+
         sp = CubicSpline(r, s, bc_type=((1, 0.0), "not-a-knot"))
         return np.concatenate([[len(r)], r, sp.c.ravel()]).astype(np.float64)
 

@@ -1,0 +1,47 @@
+"""Start-up: ``--version`` and ``--help`` list the commands from cli.COMMANDS
+without importing numba, OpenCV or scipy, and that table says what the
+command modules register."""
+
+import subprocess
+import sys
+
+from catamap import cli
+
+HEAVY = ("numba", "cv2", "scipy")
+
+
+def _registered():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    return [(a.dest, cli.COMMANDS.get(a.dest, ("?",))[0], a.help) for a in sub._choices_actions]
+
+
+def test_the_table_is_what_the_modules_register():
+    table = [(name, module, help_text) for name, (module, help_text) in cli.COMMANDS.items()]
+    assert _registered() == table
+
+
+def test_stub_parser_lists_the_same_commands():
+    light = cli.build_parser(modules=[])
+    full = cli.build_parser()
+    assert light.format_help() == full.format_help()
+
+
+def _modules_after(args):
+    code = ("import sys\nfrom catamap.cli import main\n"
+            f"try:\n    main({args!r})\nexcept SystemExit:\n    pass\n"
+            "print(' '.join(sorted(sys.modules)), file=sys.stderr)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return set(r.stderr.split())
+
+
+def test_version_and_help_import_nothing_heavy():
+    for args in (["--version"], ["--help"], []):
+        loaded = _modules_after(args)
+        assert not [m for m in HEAVY if m in loaded], args
+
+
+def test_a_command_loads_only_what_it_needs():
+    loaded = _modules_after(["trace", "--help"])
+    assert "catamap.commands.core" in loaded
+    assert "catamap.commands.views" not in loaded and "catamap.synth.render" not in loaded
