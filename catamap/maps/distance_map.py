@@ -19,7 +19,8 @@ import numpy as np
 
 from catamap.model import calibration as calib_mod
 from catamap.model.geometry import geometry
-from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one
+from catamap.model.mirror import conic
+from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, ground_flat
 from catamap.util.fileio import InputError, read_image, write_with
 from catamap.util.jit import jit, pjit
 
@@ -105,12 +106,20 @@ def _sv_max(j11, j12, j21, j22):
 
 @pjit
 def _map_kernel(W, H, P, kind, coef, xs, ys, st):
+    if kind != conic.KIND:
+        for j in nb.prange(H):
+            for i in range(W):
+                st[j, i], xs[j, i], ys[j, i] = _ground_one(float(i), float(j), P, kind, coef)
+        return
+    # conic mirrors: each row branch-free (vectorised), then the few pixels it could not do
     for j in nb.prange(H):
+        exact = np.empty(W, dtype=np.bool_)
+        sj, xj, yj = st[j], xs[j], ys[j]
         for i in range(W):
-            s, x, y = _ground_one(float(i), float(j), P, kind, coef)
-            st[j, i] = s
-            xs[j, i] = x
-            ys[j, i] = y
+            sj[i], xj[i], yj[i], exact[i] = ground_flat(float(i), float(j), P, coef)
+        for i in range(W):
+            if not exact[i]:
+                sj[i], xj[i], yj[i] = _ground_one(float(i), float(j), P, kind, coef)
 
 
 @jit(inline="always")
@@ -137,25 +146,72 @@ def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
     return np.nan, np.nan
 
 
-@pjit
-def _finish_kernel(W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32):
-    for j in nb.prange(H):
-        for i in range(W):
-            if st[j, i] != 0:
-                x32[j, i] = np.nan
-                y32[j, i] = np.nan
-                r32[j, i] = np.nan
-                phi32[j, i] = np.nan
-                res32[j, i] = np.nan
-                continue
-            x, y = xs[j, i], ys[j, i]
-            x32[j, i] = x
-            y32[j, i] = y
-            r32[j, i] = math.sqrt(x * x + y * y)
-            phi32[j, i] = math.atan2(y, x)
+# atan(t) = sum (-1)^k t^(2k+1) / (2k+1): 21 terms reach 1e-17 for |t| <= tan(pi/8)
+_ATAN_TERMS = tuple((-1.0) ** k / (2 * k + 1) for k in range(21))
+_TAN_PI_8 = 0.41421356237309503
+
+
+@jit(inline="always")
+def atan2_flat(y, x):
+    """atan2(y, x) (rad) without branches or calls, so that loops vectorise
+    (libm's atan2 does not): within 3 ulp of it, the same float32."""
+    ax, ay = abs(x), abs(y)
+    mx, mn = max(ax, ay), min(ax, ay)
+    t = mn / mx if mx > 0.0 else 0.0
+    big = t > _TAN_PI_8
+    t = (t - 1.0) / (t + 1.0) if big else t
+    z = t * t
+    p = _ATAN_TERMS[20]
+    for k in range(19, -1, -1):
+        p = p * z + _ATAN_TERMS[k]
+    a = t * p
+    a = a + 0.7853981633974483 if big else a
+    a = 1.5707963267948966 - a if ay > ax else a
+    a = 3.141592653589793 - a if x < 0.0 else a
+    return math.copysign(a, y)
+
+
+@jit(inline="always")
+def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32, need):
+    """One row of the map's float32 arrays: values and the interior
+    five-point stencil branch-free (vectorised), then the pixels whose
+    stencil leaves the mirror or the frame by :func:`_diff`."""
+    s0, x0, y0 = st[j], xs[j], ys[j]
+    for i in range(W):
+        ok = s0[i] == 0
+        x, y = x0[i], y0[i]
+        x32[j, i] = x if ok else np.nan
+        y32[j, i] = y if ok else np.nan
+        r32[j, i] = math.sqrt(x * x + y * y) if ok else np.nan
+        phi32[j, i] = atan2_flat(y, x) if ok else np.nan
+        res32[j, i] = np.nan
+        need[i] = ok
+    if 2 <= j < H - 2:
+        sm2, sm1, sp1, sp2 = st[j - 2], st[j - 1], st[j + 1], st[j + 2]
+        xm2, xm1, xp1, xp2 = xs[j - 2], xs[j - 1], xs[j + 1], xs[j + 2]
+        ym2, ym1, yp1, yp2 = ys[j - 2], ys[j - 1], ys[j + 1], ys[j + 2]
+        for i in range(2, W - 2):
+            a = (8.0 * (x0[i + 1] - x0[i - 1]) - (x0[i + 2] - x0[i - 2])) / 12.0
+            c = (8.0 * (y0[i + 1] - y0[i - 1]) - (y0[i + 2] - y0[i - 2])) / 12.0
+            b = (8.0 * (xp1[i] - xm1[i]) - (xp2[i] - xm2[i])) / 12.0
+            d = (8.0 * (yp1[i] - ym1[i]) - (yp2[i] - ym2[i])) / 12.0
+            inner = (s0[i] | s0[i - 1] | s0[i + 1] | s0[i - 2] | s0[i + 2]
+                     | sm2[i] | sm1[i] | sp1[i] | sp2[i]) == 0
+            res = _sv_max(a, b, c, d)
+            res32[j, i] = res if inner else np.nan
+            need[i] = need[i] and not inner
+    for i in range(W):
+        if need[i]:
             a, c = _diff(P, kind, coef, xs, ys, st, j, i, 1, 0, W, H)
             b, d = _diff(P, kind, coef, xs, ys, st, j, i, 0, 1, W, H)
             res32[j, i] = _sv_max(a, b, c, d)
+
+
+@pjit
+def _finish_kernel(W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32):
+    for j in nb.prange(H):
+        need = np.empty(W, dtype=np.bool_)
+        _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32, need)
 
 
 _WORK = threading.local()

@@ -61,3 +61,18 @@ def ground_point(hx, hy, hz, rx, ry, rz, P):
     x = qx * P[L.EX] + qy * P[L.EX + 1] + qz * P[L.EX + 2]
     y = qx * P[L.EY] + qy * P[L.EY + 1] + qz * P[L.EY + 2]
     return True, x, y
+
+
+@jit(inline="always")
+def ground_point_flat(hx, hy, hz, rx, ry, rz, P):
+    """:func:`ground_point` without branches, for loops the compiler
+    vectorises: (hit, x_mm, y_mm), x and y meaningless where hit is False."""
+    nx, ny, nz = P[L.GN], P[L.GN + 1], P[L.GN + 2]
+    den = rx * nx + ry * ny + rz * nz
+    s = ((P[L.G0] - hx) * nx + (P[L.G0 + 1] - hy) * ny + (P[L.G0 + 2] - hz) * nz) / den
+    qx = hx + s * rx - P[L.O]
+    qy = hy + s * ry - P[L.O + 1]
+    qz = hz + s * rz - P[L.O + 2]
+    x = qx * P[L.EX] + qy * P[L.EX + 1] + qz * P[L.EX + 2]
+    y = qx * P[L.EY] + qy * P[L.EY + 1] + qz * P[L.EY + 2]
+    return den < 0.0, x, y

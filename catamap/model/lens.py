@@ -163,3 +163,24 @@ def lens_ray(u, v, P):
             f = sc * inv
             return px * f, cs, pz * f
     return bend(px * inv, py * inv, pz * inv, P[L.K], P[L.K + 1], P[L.K + 2], P[L.K + 3])
+
+
+@jit(inline="always")
+def lens_ray_flat(u, v, P):
+    """:func:`lens_ray` by the polynomial alone, without branches, for loops
+    the compiler vectorises: (dx, dy, dz, exact).  Where ``exact`` is False
+    (no polynomial, or outside its range) the caller must use
+    :func:`lens_ray` instead.  The same arithmetic as its polynomial path."""
+    px, py, pz = sensor_point(u, v, P)
+    r2 = px * px + py * py + pz * pz
+    inv = -1.0 / math.sqrt(r2)
+    w = math.sqrt((px * px + pz * pz) / r2)
+    x = w / P[L.LP + 1]
+    n = L.LP_N
+    sc = P[L.LP + 2 + n]
+    cs = P[L.LP + 2 + 2 * n]
+    for i in range(n - 2, -1, -1):
+        sc = sc * x + P[L.LP + 3 + i]
+        cs = cs * x + P[L.LP + 3 + n + i]
+    f = sc * inv
+    return px * f, cs, pz * f, P[L.LP] != 0.0 and w <= P[L.LP + 1]

@@ -31,8 +31,9 @@ from numpy.typing import ArrayLike
 from catamap.model import layout as L
 from catamap.model import mirror as mirror_mod
 from catamap.model.geometry import CalibrationLike, geometry
-from catamap.model.ground import ground_point
-from catamap.model.lens import lens_ray
+from catamap.model.ground import ground_point, ground_point_flat
+from catamap.model.lens import lens_ray, lens_ray_flat
+from catamap.model.mirror import conic
 from catamap.util.jit import jit, pjit, threads_for
 
 VALID, MISS, HORIZON, MASKED, RANGE, OUTSIDE = 0, 1, 2, 3, 4, 5
@@ -71,6 +72,24 @@ def _ground_one(u, v, P, kind, coef):
     return VALID, x, y
 
 
+@jit(inline="always")
+def ground_flat(u, v, P, coef):
+    """:func:`_ground_one` for a conic mirror without branches, so that loops
+    over pixels vectorise: (status, x_mm, y_mm, exact).  Where ``exact`` is
+    False the caller must trace the pixel with :func:`_ground_one` (outside
+    the lens polynomial, a ray along a paraboloid's axis)."""
+    dx, dy, dz, exact = lens_ray_flat(u, v, P)
+    mcx, mtf, mcz = P[L.MCX], P[L.MTF], P[L.MCZ]
+    t, on_mirror, exact_t = conic.intersect_flat(coef, P[L.RIM], -mcx, -mtf, -mcz, dx, dy, dz)
+    hx, hy, hz = t * dx - mcx, t * dy - mtf, t * dz - mcz
+    nx, ny, nz = conic.normal(coef, hx, hy, hz)
+    f = 2.0 * (dx * nx + dy * ny + dz * nz) / (nx * nx + ny * ny + nz * nz)
+    down, x, y = ground_point_flat(hx + mcx, hy + mtf, hz + mcz, dx - f * nx, dy - f * ny, dz - f * nz, P)
+    ok = on_mirror and down
+    st = VALID if ok else (HORIZON if on_mirror else MISS)
+    return st, x if ok else np.nan, y if ok else np.nan, exact and exact_t
+
+
 @jit
 def _ground_call(u, v, P, kind, coef):
     """:func:`_ground_one` as a real call, for kernels that trace one point
@@ -83,13 +102,25 @@ def _ground_call(u, v, P, kind, coef):
 # Array kernels (parallel over points)
 # ---------------------------------------------------------------------------
 
+BLOCK = 512   # points per block of the vectorised conic loop
+
+
 @pjit
 def _ground_kernel(u, v, P, kind, coef, x, y, status):
-    for i in nb.prange(u.size):
-        st, a, b = _ground_one(u[i], v[i], P, kind, coef)
-        status[i] = st
-        x[i] = a
-        y[i] = b
+    if kind != conic.KIND:
+        for i in nb.prange(u.size):
+            status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
+        return
+    # conic mirrors: a branch-free block (vectorised), then the few points it could not do
+    for blk in nb.prange((u.size + BLOCK - 1) // BLOCK):
+        lo = blk * BLOCK
+        hi = min(lo + BLOCK, u.size)
+        exact = np.empty(BLOCK, dtype=np.bool_)
+        for i in range(lo, hi):
+            status[i], x[i], y[i], exact[i - lo] = ground_flat(u[i], v[i], P, coef)
+        for i in range(lo, hi):
+            if not exact[i - lo]:
+                status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
 
 
 @pjit

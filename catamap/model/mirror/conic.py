@@ -125,3 +125,32 @@ def normal(coef, x, y, z):
     R = coef[0]
     e = 1.0 + coef[1]
     return x, e * y - R, z
+
+
+@jit(inline="always")
+def intersect_flat(coef, rim, ox, oy, oz, dx, dy, dz):
+    """:func:`intersect` without branches, for loops the compiler vectorises:
+    (t, hit, exact).  ``hit`` says whether t is a hit; where ``exact`` is
+    False (a ray parallel to a paraboloid's axis) the caller must use
+    :func:`intersect` instead.  The same arithmetic as :func:`intersect`."""
+    R = coef[0]
+    e = 1.0 + coef[1]
+    a = dx * dx + dz * dz + e * dy * dy
+    b = ox * dx + oz * dz + e * oy * dy - R * dy
+    c = ox * ox + oz * oz + e * oy * oy - 2.0 * R * oy
+    disc = b * b - a * c
+    sq = math.sqrt(max(disc, 0.0))
+    q = -(b + sq) if b >= 0.0 else sq - b
+    aq = a * q
+    inv = 1.0 / aq
+    t1 = c * a * inv
+    t2 = q * q * inv
+    lo = min(t1, t2)
+    hi = max(t1, t2)
+    ok_lo = lo >= 0.0 and e * (oy + lo * dy) <= R
+    ok_hi = hi >= 0.0 and e * (oy + hi * dy) <= R
+    t = lo if ok_lo else hi
+    x = ox + t * dx
+    z = oz + t * dz
+    hit = disc >= 0.0 and (ok_lo or ok_hi) and x * x + z * z <= rim * rim
+    return t, hit, aq != 0.0
