@@ -20,7 +20,14 @@ from numpy.typing import ArrayLike
 from catamap.model import layout as L
 from catamap.model import lens as lens_mod
 from catamap.model.geometry import CalibrationLike, Geometry, geometry
-from catamap.model.trace import MISS, OUTSIDE, VALID, _ground_call, flat_broadcast, ground_from_pixel
+from catamap.model.trace import (
+    MISS,
+    OUTSIDE,
+    VALID,
+    _ground_kernel,
+    flat_broadcast,
+    ground_from_pixel,
+)
 from catamap.util.cache import LRUCache
 from catamap.util.jit import jit, pjit, threads_for
 
@@ -93,14 +100,11 @@ def _one_side(s, x, y, gx, gy):
 
 
 @jit(inline="always")
-def _jacobian(uu, vv, gx, gy, P, kind, coef):
-    """(ok, j11, j21, j12, j22): d(x, y)/d(u, v) by central differences,
-    one-sided at the rim; ok is False where neither side is on the mirror."""
+def _jacobian_of(s1, ax, ay, s2, bx, by, s3, cx, cy, s4, dx, dy, gx, gy):
+    """(ok, j11, j21, j12, j22) from the traces at u + h, u - h, v + h, v - h:
+    central differences, one-sided at the rim; ok is False where neither
+    side is on the mirror."""
     h = _H
-    s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
-    s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
-    s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
-    s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
     if s1 != VALID or s2 != VALID or s3 != VALID or s4 != VALID:
         ax, ay, hu1 = _one_side(s1, ax, ay, gx, gy)
         bx, by, hu2 = _one_side(s2, bx, by, gx, gy)
@@ -114,79 +118,167 @@ def _jacobian(uu, vv, gx, gy, P, kind, coef):
 
 
 @jit(inline="always")
-def _line_search(uu, vv, du, dv, step, err0, tx, ty, P, kind, coef):
-    """(ok, lam, status, x, y): halve the step until it lands on the mirror
-    closer to the target (or the step is below 1e-7 px)."""
-    lam = 1.0
-    for _ in range(30):
-        sn, nx_, ny_ = _ground_call(uu + lam * du, vv + lam * dv, P, kind, coef)
-        if sn == VALID:
-            en = (nx_ - tx) ** 2 + (ny_ - ty) ** 2
-            if en < err0 or lam * step < 1e-7:
-                return True, lam, sn, nx_, ny_
-        lam *= 0.5
-    return False, lam, sn, nx_, ny_
+def _damped_step(j11, j21, j12, j22, ex, ey):
+    """(ok, du, dv, step): the Newton step for the error (ex, ey), at most
+    64 px long; ok is False for a singular Jacobian."""
+    det = j11 * j22 - j12 * j21
+    if det == 0.0:
+        return False, 0.0, 0.0, 0.0
+    du = -(j22 * ex - j12 * ey) / det
+    dv = -(-j21 * ex + j11 * ey) / det
+    # damp: never jump more than 64 px, and backtrack off the mirror
+    step = math.sqrt(du * du + dv * dv)
+    if step > 64.0:
+        du *= 64.0 / step
+        dv *= 64.0 / step
+        step = 64.0
+    return True, du, dv, step
 
 
-@jit(inline="always")
-def _newton(uu, vv, tx, ty, P, kind, coef):
-    """(status, u, v): damped Newton on ground_from_pixel(u, v) = (tx, ty) from (uu, vv)."""
-    st = MISS
-    s0, gx, gy = _ground_call(uu, vv, P, kind, coef)
-    for _ in range(40):
-        if s0 != VALID:
-            break
-        ex, ey = gx - tx, gy - ty
-        ok, j11, j21, j12, j22 = _jacobian(uu, vv, gx, gy, P, kind, coef)
-        if not ok:
-            break
-        det = j11 * j22 - j12 * j21
-        if det == 0.0:
-            break
-        du = -(j22 * ex - j12 * ey) / det
-        dv = -(-j21 * ex + j11 * ey) / det
-        # damp: never jump more than 64 px, and backtrack off the mirror
-        step = math.sqrt(du * du + dv * dv)
-        if step > 64.0:
-            du *= 64.0 / step
-            dv *= 64.0 / step
-            step = 64.0
-        ok, lam, sn, nx_, ny_ = _line_search(uu, vv, du, dv, step, ex * ex + ey * ey, tx, ty, P, kind, coef)
-        if not ok:
-            break
-        uu += lam * du
-        vv += lam * dv
-        s0, gx, gy = sn, nx_, ny_
-        if lam * step < 1e-10:
-            st = VALID
-            break
-    if s0 == VALID and st != VALID:
-        # converged to the ground point within 1e-6 of the local scale?
-        if (gx - tx) ** 2 + (gy - ty) ** 2 < 1e-12 * (1.0 + tx * tx + ty * ty):
-            st = VALID
-    return st, uu, vv
+# Newton in lockstep: every step gathers the active points' trace positions
+# into one contiguous array and traces them in one parallel loop, which the
+# compiler vectorises for conic mirrors (trace._ground_kernel).
 
 
 @pjit
-def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
-    """Forward projection of each (x, y) by :func:`_newton` from (u0, v0)."""
-    for i in nb.prange(x.size):
-        uu, vv = u0[i], v0[i]
-        if not (math.isfinite(uu) and math.isfinite(vv)):
-            status[i] = MISS
-            u[i] = np.nan
-            v[i] = np.nan
-            continue
-        st, uu, vv = _newton(uu, vv, x[i], y[i], P, kind, coef)
-        status[i] = st
-        if st == VALID:
-            u[i] = uu
-            v[i] = vv
-            if uu < -0.5 or vv < -0.5 or uu > P[L.W] - 0.5 or vv > P[L.H] - 0.5:
-                status[i] = OUTSIDE
+def _positions(act, na, uu, vv, du, dv, lam, jac, tu, tv):
+    """Where to trace: for each active point k = act[m], its four Jacobian
+    neighbours u +- h, v +- h at 4m .. 4m+3 (``jac``), or its trial step u + lam du at m."""
+    h = _H
+    for m in nb.prange(na):
+        k = act[m]
+        if jac:
+            tu[4 * m], tv[4 * m] = uu[k] + h, vv[k]
+            tu[4 * m + 1], tv[4 * m + 1] = uu[k] - h, vv[k]
+            tu[4 * m + 2], tv[4 * m + 2] = uu[k], vv[k] + h
+            tu[4 * m + 3], tv[4 * m + 3] = uu[k], vv[k] - h
         else:
-            u[i] = np.nan
-            v[i] = np.nan
+            tu[m], tv[m] = uu[k] + lam[k] * du[k], vv[k] + lam[k] * dv[k]
+
+
+@jit
+def _trace_positions(act, na, uu, vv, du, dv, lam, jac, P, kind, coef, w):
+    """Trace the positions of :func:`_positions` into w's ts, tx, ty."""
+    tu, tv, ts, tx, ty = w
+    nt = 4 * na if jac else na
+    _positions(act, na, uu, vv, du, dv, lam, jac, tu, tv)
+    _ground_kernel(tu, tv, nt, P, kind, coef, tx, ty, ts)
+
+
+@pjit
+def _steps(act, na, gx, gy, x, y, ts, tx, ty, du, dv, step, lam, ok):
+    """Each active point's damped Newton step from its four traces."""
+    for m in nb.prange(na):
+        k = act[m]
+        i = 4 * m
+        good, j11, j21, j12, j22 = _jacobian_of(ts[i], tx[i], ty[i], ts[i + 1], tx[i + 1], ty[i + 1],
+                                                ts[i + 2], tx[i + 2], ty[i + 2], ts[i + 3], tx[i + 3], ty[i + 3],
+                                                gx[k], gy[k])
+        if good:
+            good, du[k], dv[k], step[k] = _damped_step(j11, j21, j12, j22, gx[k] - x[k], gy[k] - y[k])
+        lam[k] = 1.0
+        ok[m] = good
+
+
+@pjit
+def _accept(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state):
+    """Line search: a step that lands on the mirror closer to the target (or
+    is below 1e-7 px) moves the point (state 1, or 2 when it has converged);
+    otherwise the step halves (state 0)."""
+    for m in nb.prange(na):
+        k = act[m]
+        state[m] = 0
+        if ts[m] == VALID:
+            en = (tx[m] - x[k]) ** 2 + (ty[m] - y[k]) ** 2
+            if en < (gx[k] - x[k]) ** 2 + (gy[k] - y[k]) ** 2 or lam[k] * step[k] < 1e-7:
+                uu[k] += lam[k] * du[k]
+                vv[k] += lam[k] * dv[k]
+                s0[k], gx[k], gy[k] = VALID, tx[m], ty[m]
+                state[m] = 2 if lam[k] * step[k] < 1e-10 else 1
+                continue
+        lam[k] *= 0.5
+
+
+@jit
+def _keep(act, na, flags, want):
+    """Compact act[:na] to the entries whose flag is ``want``; return their count."""
+    n = 0
+    for m in range(na):
+        if flags[m] == want:
+            act[n] = act[m]
+            n += 1
+    return n
+
+
+@jit
+def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, w, status):
+    """At most 30 halvings for every active point; returns how many moved
+    without converging (compacted into act), marking the converged VALID."""
+    _, _, ts, tx, ty = w
+    pend = act[:na].copy()
+    state = np.empty(na, dtype=np.uint8)
+    moved = np.zeros(x.size, dtype=np.uint8)
+    n_p = na
+    for _ in range(30):
+        if n_p == 0:
+            break
+        _trace_positions(pend, n_p, uu, vv, du, dv, lam, False, P, kind, coef, w)
+        _accept(pend, n_p, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state)
+        for m in range(n_p):
+            moved[pend[m]] = state[m]
+            if state[m] == 2:
+                status[pend[m]] = VALID
+        n_p = _keep(pend, n_p, state, 0)
+    for m in range(na):
+        state[m] = moved[act[m]]
+    return _keep(act, na, state, 1)
+
+
+@jit
+def _newton_all(x, y, u0, v0, P, kind, coef, u, v, status):
+    """Damped Newton on ground_from_pixel(u, v) = (x, y) from (u0, v0), all
+    points in lockstep; each point takes the steps of a scalar Newton
+    (central-difference Jacobian, at most 64 px, backtracking)."""
+    n = x.size
+    w = (np.empty(4 * n), np.empty(4 * n), np.empty(4 * n, dtype=np.uint8), np.empty(4 * n), np.empty(4 * n))
+    uu, vv, gx, gy = u0.copy(), v0.copy(), np.empty(n), np.empty(n)
+    du, dv, step, lam = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    s0 = np.empty(n, dtype=np.uint8)
+    _ground_kernel(uu, vv, n, P, kind, coef, gx, gy, s0)
+    act = np.empty(n, dtype=np.int64)
+    na = 0
+    for k in range(n):
+        status[k] = MISS
+        if not (math.isfinite(uu[k]) and math.isfinite(vv[k])):
+            s0[k] = MISS
+        if s0[k] == VALID:
+            act[na] = k
+            na += 1
+    for _ in range(40):
+        if na == 0:
+            break
+        _trace_positions(act, na, uu, vv, du, dv, lam, True, P, kind, coef, w)
+        ok = np.empty(na, dtype=np.bool_)
+        _steps(act, na, gx, gy, x, y, w[2], w[3], w[4], du, dv, step, lam, ok)
+        na = _keep(act, na, ok, True)
+        na = _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, w, status)
+    _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status)
+
+
+@pjit
+def _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status):
+    """The pixels and statuses: points that stopped on the mirror count as
+    solved when within 1e-6 of the local scale of their target."""
+    for k in nb.prange(x.size):
+        if s0[k] == VALID and status[k] != VALID:
+            if (gx[k] - x[k]) ** 2 + (gy[k] - y[k]) ** 2 < 1e-12 * (1.0 + x[k] * x[k] + y[k] * y[k]):
+                status[k] = VALID
+        if status[k] == VALID:
+            u[k], v[k] = uu[k], vv[k]
+            if uu[k] < -0.5 or vv[k] < -0.5 or uu[k] > P[L.W] - 0.5 or vv[k] > P[L.H] - 0.5:
+                status[k] = OUTSIDE
+        else:
+            u[k], v[k] = np.nan, np.nan
 
 
 # ---------------------------------------------------------------------------
@@ -337,5 +429,5 @@ def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,
     st = np.empty(xf.size, dtype=np.uint8)
     # each point costs about 20 traces: weigh the work, not the points
     with threads_for(20 * xf.size):
-        _project_kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+        _newton_all(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)

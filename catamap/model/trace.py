@@ -102,25 +102,37 @@ def _ground_call(u, v, P, kind, coef):
 # Array kernels (parallel over points)
 # ---------------------------------------------------------------------------
 
-BLOCK = 512   # points per block of the vectorised conic loop
+@pjit
+def _ground_scalar_kernel(u, v, n, P, kind, coef, x, y, status):
+    for i in nb.prange(n):
+        status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
 
 
 @pjit
-def _ground_kernel(u, v, P, kind, coef, x, y, status):
-    if kind != conic.KIND:
-        for i in nb.prange(u.size):
+def _ground_flat_kernel(u, v, n, P, coef, x, y, status, exact):
+    for i in nb.prange(n):
+        status[i], x[i], y[i], exact[i] = ground_flat(u[i], v[i], P, coef)
+
+
+@pjit
+def _ground_fix_kernel(u, v, n, P, kind, coef, x, y, status, exact):
+    for i in nb.prange(n):
+        if not exact[i]:
             status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
+
+
+@jit
+def _ground_kernel(u, v, n, P, kind, coef, x, y, status):
+    """Trace the first n points (u, v) into (x, y, status): conic mirrors by
+    the vectorised path, then the points it hands back by the scalar chain
+    (two loops: fused into one, the compiler would not vectorise it; whole
+    arrays and a count, since slices would compile to a slower layout)."""
+    if kind != conic.KIND:
+        _ground_scalar_kernel(u, v, n, P, kind, coef, x, y, status)
         return
-    # conic mirrors: a branch-free block (vectorised), then the few points it could not do
-    for blk in nb.prange((u.size + BLOCK - 1) // BLOCK):
-        lo = blk * BLOCK
-        hi = min(lo + BLOCK, u.size)
-        exact = np.empty(BLOCK, dtype=np.bool_)
-        for i in range(lo, hi):
-            status[i], x[i], y[i], exact[i - lo] = ground_flat(u[i], v[i], P, coef)
-        for i in range(lo, hi):
-            if not exact[i - lo]:
-                status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
+    exact = np.empty(n, dtype=np.bool_)
+    _ground_flat_kernel(u, v, n, P, coef, x, y, status, exact)
+    _ground_fix_kernel(u, v, n, P, kind, coef, x, y, status, exact)
 
 
 @pjit
@@ -172,7 +184,7 @@ def ground_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike) -> tup
     y = np.empty(uf.size)
     st = np.empty(uf.size, dtype=np.uint8)
     with threads_for(uf.size):
-        _ground_kernel(uf, vf, g.P, g.kind, g.coef, x, y, st)
+        _ground_kernel(uf, vf, uf.size, g.P, g.kind, g.coef, x, y, st)
     return x.reshape(shape), y.reshape(shape), st.reshape(shape)
 
 
