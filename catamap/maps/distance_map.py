@@ -18,6 +18,7 @@ import numba as nb
 import numpy as np
 
 from catamap.model import calibration as calib_mod
+from catamap.model import layout as L
 from catamap.model.geometry import geometry
 from catamap.model.mirror import conic
 from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, ground_flat
@@ -106,7 +107,7 @@ def _sv_max(j11, j12, j21, j22):
 
 @pjit
 def _map_kernel(W, H, P, kind, coef, xs, ys, st):
-    if kind != conic.KIND:
+    if kind != conic.KIND or P[L.LP] == 0.0:  # no lens polynomial: every pixel by the scalar chain
         for j in nb.prange(H):
             for i in range(W):
                 st[j, i], xs[j, i], ys[j, i] = _ground_one(float(i), float(j), P, kind, coef)

@@ -24,6 +24,7 @@ from catamap.model.trace import (
     MISS,
     OUTSIDE,
     VALID,
+    _ground_call,
     _ground_kernel,
     flat_broadcast,
     ground_from_pixel,
@@ -135,6 +136,96 @@ def _damped_step(j11, j21, j12, j22, ex, ey):
     return True, du, dv, step
 
 
+# Below this many active points a lockstep step (six parallel launches, each
+# milliseconds on two busy cores) costs more than scalar Newton on each point.
+SMALL = 4096
+LOCKSTEP_MIN = 8 * SMALL   # smaller sets: scalar Newton from the start (one launch)
+
+
+@jit(inline="always")
+def _line_search(uu, vv, du, dv, step, err0, tx, ty, lam, tries, P, kind, coef):
+    """(ok, lam, status, x, y): halve the step (from lam, ``tries`` times at
+    most) until it lands on the mirror closer to the target (or the step is
+    below 1e-7 px)."""
+    sn, nx_, ny_ = MISS, np.nan, np.nan
+    for _ in range(tries):
+        sn, nx_, ny_ = _ground_call(uu + lam * du, vv + lam * dv, P, kind, coef)
+        if sn == VALID:
+            en = (nx_ - tx) ** 2 + (ny_ - ty) ** 2
+            if en < err0 or lam * step < 1e-7:
+                return True, lam, sn, nx_, ny_
+        lam *= 0.5
+    return False, lam, sn, nx_, ny_
+
+
+@jit(inline="always")
+def _newton(uu, vv, s0, gx, gy, tx, ty, iters, P, kind, coef):
+    """(status, u, v, s0, gx, gy): at most ``iters`` damped Newton steps on
+    ground_from_pixel(u, v) = (tx, ty) from (uu, vv), whose trace is (s0, gx, gy)."""
+    h = _H
+    for _ in range(iters):
+        if s0 != VALID:
+            break
+        s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
+        s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
+        s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
+        s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
+        ok, j11, j21, j12, j22 = _jacobian_of(s1, ax, ay, s2, bx, by, s3, cx, cy, s4, dx, dy, gx, gy)
+        if not ok:
+            break
+        ok, du, dv, step = _damped_step(j11, j21, j12, j22, gx - tx, gy - ty)
+        if not ok:
+            break
+        err0 = (gx - tx) ** 2 + (gy - ty) ** 2
+        ok, lam, sn, nx_, ny_ = _line_search(uu, vv, du, dv, step, err0, tx, ty, 1.0, 30, P, kind, coef)
+        if not ok:
+            break
+        uu += lam * du
+        vv += lam * dv
+        s0, gx, gy = sn, nx_, ny_
+        if lam * step < 1e-10:
+            return VALID, uu, vv, s0, gx, gy
+    return MISS, uu, vv, s0, gx, gy
+
+
+@pjit
+def _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, iters, P, kind, coef, status):
+    """The remaining steps of the active points act[:na], each on its own (scalar Newton)."""
+    for m in nb.prange(na):
+        k = act[m]
+        status[k], uu[k], vv[k], s0[k], gx[k], gy[k] = _newton(uu[k], vv[k], s0[k], gx[k], gy[k], x[k], y[k],
+                                                               iters, P, kind, coef)
+
+
+@pjit
+def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
+    """Forward projection of each (x, y) on its own, by scalar Newton from (u0, v0)."""
+    for i in nb.prange(x.size):
+        uu, vv = u0[i], v0[i]
+        s0, gx, gy = MISS, np.nan, np.nan
+        if math.isfinite(uu) and math.isfinite(vv):
+            s0, gx, gy = _ground_call(uu, vv, P, kind, coef)
+        st, uu, vv, s0, gx, gy = _newton(uu, vv, s0, gx, gy, x[i], y[i], 40, P, kind, coef)
+        status[i] = st
+        _finish_one(i, x, y, uu, vv, gx, gy, s0, P, u, v, status)
+
+
+@pjit
+def _halvings_rest(pend, n_p, tries, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, state):
+    """The remaining halvings of the pending points pend[:n_p], each on its own; state as in :func:`_accept`."""
+    for m in nb.prange(n_p):
+        k = pend[m]
+        err0 = (gx[k] - x[k]) ** 2 + (gy[k] - y[k]) ** 2
+        ok, lam[k], sn, nx_, ny_ = _line_search(uu[k], vv[k], du[k], dv[k], step[k], err0, x[k], y[k], lam[k],
+                                                tries, P, kind, coef)
+        state[m] = 0
+        if ok:
+            uu[k] += lam[k] * du[k]
+            vv[k] += lam[k] * dv[k]
+            s0[k], gx[k], gy[k] = sn, nx_, ny_
+            state[m] = 2 if lam[k] * step[k] < 1e-10 else 1
+
+
 # Newton in lockstep: every step gathers the active points' trace positions
 # into one contiguous array and traces them in one parallel loop, which the
 # compiler vectorises for conic mirrors (trace._ground_kernel).
@@ -219,16 +310,19 @@ def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, ki
     state = np.empty(na, dtype=np.uint8)
     moved = np.zeros(x.size, dtype=np.uint8)
     n_p = na
-    for _ in range(30):
+    for r in range(30):
         if n_p == 0:
             break
-        _trace_positions(pend, n_p, uu, vv, du, dv, lam, False, P, kind, coef, w)
-        _accept(pend, n_p, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state)
+        if n_p < SMALL:
+            _halvings_rest(pend, n_p, 30 - r, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, state)
+        else:
+            _trace_positions(pend, n_p, uu, vv, du, dv, lam, False, P, kind, coef, w)
+            _accept(pend, n_p, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state)
         for m in range(n_p):
             moved[pend[m]] = state[m]
             if state[m] == 2:
                 status[pend[m]] = VALID
-        n_p = _keep(pend, n_p, state, 0)
+        n_p = 0 if n_p < SMALL else _keep(pend, n_p, state, 0)
     for m in range(na):
         state[m] = moved[act[m]]
     return _keep(act, na, state, 1)
@@ -254,8 +348,9 @@ def _newton_all(x, y, u0, v0, P, kind, coef, u, v, status):
         if s0[k] == VALID:
             act[na] = k
             na += 1
-    for _ in range(40):
-        if na == 0:
+    for it in range(40):
+        if na < SMALL:
+            _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, 40 - it, P, kind, coef, status)
             break
         _trace_positions(act, na, uu, vv, du, dv, lam, True, P, kind, coef, w)
         ok = np.empty(na, dtype=np.bool_)
@@ -265,20 +360,26 @@ def _newton_all(x, y, u0, v0, P, kind, coef, u, v, status):
     _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status)
 
 
+@jit(inline="always")
+def _finish_one(k, x, y, uu, vv, gx, gy, s0, P, u, v, status):
+    """Point k's pixel and status: a point that stopped on the mirror counts
+    as solved when within 1e-6 of the local scale of its target."""
+    if s0 == VALID and status[k] != VALID:
+        if (gx - x[k]) ** 2 + (gy - y[k]) ** 2 < 1e-12 * (1.0 + x[k] * x[k] + y[k] * y[k]):
+            status[k] = VALID
+    if status[k] == VALID:
+        u[k], v[k] = uu, vv
+        if uu < -0.5 or vv < -0.5 or uu > P[L.W] - 0.5 or vv > P[L.H] - 0.5:
+            status[k] = OUTSIDE
+    else:
+        u[k], v[k] = np.nan, np.nan
+
+
 @pjit
 def _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status):
-    """The pixels and statuses: points that stopped on the mirror count as
-    solved when within 1e-6 of the local scale of their target."""
+    """:func:`_finish_one` for every point of the lockstep."""
     for k in nb.prange(x.size):
-        if s0[k] == VALID and status[k] != VALID:
-            if (gx[k] - x[k]) ** 2 + (gy[k] - y[k]) ** 2 < 1e-12 * (1.0 + x[k] * x[k] + y[k] * y[k]):
-                status[k] = VALID
-        if status[k] == VALID:
-            u[k], v[k] = uu[k], vv[k]
-            if uu[k] < -0.5 or vv[k] < -0.5 or uu[k] > P[L.W] - 0.5 or vv[k] > P[L.H] - 0.5:
-                status[k] = OUTSIDE
-        else:
-            u[k], v[k] = np.nan, np.nan
+        _finish_one(k, x, y, uu[k], vv[k], gx[k], gy[k], s0[k], P, u, v, status)
 
 
 # ---------------------------------------------------------------------------
@@ -429,5 +530,6 @@ def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,
     st = np.empty(xf.size, dtype=np.uint8)
     # each point costs about 20 traces: weigh the work, not the points
     with threads_for(20 * xf.size):
-        _newton_all(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+        kernel = _newton_all if xf.size >= LOCKSTEP_MIN else _project_kernel
+        kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)

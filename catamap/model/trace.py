@@ -127,7 +127,7 @@ def _ground_kernel(u, v, n, P, kind, coef, x, y, status):
     the vectorised path, then the points it hands back by the scalar chain
     (two loops: fused into one, the compiler would not vectorise it; whole
     arrays and a count, since slices would compile to a slower layout)."""
-    if kind != conic.KIND:
+    if kind != conic.KIND or P[L.LP] == 0.0:  # no lens polynomial (the fits' exact lens): all scalar
         _ground_scalar_kernel(u, v, n, P, kind, coef, x, y, status)
         return
     exact = np.empty(n, dtype=np.bool_)

@@ -11,7 +11,7 @@ import pytest
 from conftest import knocked
 
 from catamap.model import calibration as calib_mod
-from catamap.model import trace
+from catamap.model import project, trace
 from catamap.model.geometry import geometry
 from catamap.util.jit import pjit
 
@@ -81,3 +81,21 @@ def test_a_ray_along_a_paraboloids_axis():
     np.testing.assert_array_equal(s1, s0)
     assert s1[0] == trace.VALID and math.hypot(x1[0], y1[0]) < 1.0
     np.testing.assert_allclose(x1, x0, rtol=1e-12, atol=1e-9)
+
+
+def test_lockstep_newton_solves_what_scalar_newton_solves():
+    rng = np.random.default_rng(7)
+    calib = knocked(rng)
+    n = project.LOCKSTEP_MIN
+    r, a = rng.uniform(150, 9000, n), rng.uniform(-np.pi, np.pi, n)
+    x, y = r * np.cos(a), r * np.sin(a)
+    u0, v0 = project.inverse_table(calib).guess(x, y)
+    g = geometry(calib)
+    out = [(np.empty(n), np.empty(n), np.empty(n, np.uint8)) for _ in range(2)]
+    for kernel, (u, v, st) in zip((project._newton_all, project._project_kernel), out):
+        kernel(x, y, u0, v0, g.P, g.kind, g.coef, u, v, st)
+    (u1, v1, s1), (u2, v2, s2) = out
+    np.testing.assert_array_equal(s1, s2)
+    ok = s1 == trace.VALID
+    assert ok.sum() > n // 2
+    assert np.abs(u1[ok] - u2[ok]).max() < 1e-6 and np.abs(v1[ok] - v2[ok]).max() < 1e-6
