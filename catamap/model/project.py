@@ -528,8 +528,13 @@ def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,
     u = np.empty(xf.size)
     v = np.empty(xf.size)
     st = np.empty(xf.size, dtype=np.uint8)
-    # each point costs about 20 traces: weigh the work, not the points
-    with threads_for(20 * xf.size):
-        kernel = _newton_all if xf.size >= LOCKSTEP_MIN else _project_kernel
-        kernel(xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+    args = (xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
+    if xf.size >= LOCKSTEP_MIN:
+        # one thread: between a step's six launches two threads spin waiting for each other
+        with threads_for(0):
+            _newton_all(*args)
+    else:
+        # each point costs about 20 traces: weigh the work, not the points
+        with threads_for(20 * xf.size):
+            _project_kernel(*args)
     return u.reshape(shape), v.reshape(shape), st.reshape(shape)
