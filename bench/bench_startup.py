@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tempfile
 
 
 def _run(*args: str):
     def go():
-        subprocess.run([sys.executable, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        # from a neutral directory: ``-m`` puts the working directory first on sys.path, before PYTHONPATH
+        subprocess.run([sys.executable, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       cwd=tempfile.gettempdir())
     return go
 
 
