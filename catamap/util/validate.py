@@ -97,6 +97,14 @@ def check_value(source: str, key: str, value: Any, spec: Spec, error: ErrorFacto
     return _check_number(source, key, value, spec, error)
 
 
+def _as_float(value: int | float) -> float:
+    """``float(value)``, infinite for an int too large for a float (YAML reads 1e400 digits as an int)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def _check_number(source: str, key: str, value: Any, spec: Spec, error: ErrorFactory) -> int | float:
     """The calibration's numbers: type, finiteness, then the bounds on the normalised value."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -106,7 +114,7 @@ def _check_number(source: str, key: str, value: Any, spec: Spec, error: ErrorFac
             raise error(source, key, f"expected a whole number, got {value!r}")
         value = int(value)
     else:
-        value = float(value)
+        value = _as_float(value)
         if not math.isfinite(value):
             raise error(source, key, f"expected a finite number, got {value!r}")
     _check_bounds(source, key, value, value, spec, error)
@@ -115,8 +123,8 @@ def _check_number(source: str, key: str, value: Any, spec: Spec, error: ErrorFac
 
 def _check_finite(source: str, key: str, value: Any, spec: Spec, error: ErrorFactory) -> float:
     """Scene and field numbers: messages quote the value as written."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise error(source, key, f"expected a finite number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(_as_float(value)):
+        raise error(source, key, f"expected a finite number, got {str(value)[:40]}")
     x = float(value)
     if spec.lo is not None and spec.hi is not None:
         if not spec.lo <= x <= spec.hi:
