@@ -124,7 +124,8 @@ def _check_number(source: str, key: str, value: Any, spec: Spec, error: ErrorFac
 def _check_finite(source: str, key: str, value: Any, spec: Spec, error: ErrorFactory) -> float:
     """Scene and field numbers: messages quote the value as written."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(_as_float(value)):
-        raise error(source, key, f"expected a finite number, got {str(value)[:40]}")
+        shown = repr(value)
+        raise error(source, key, f"expected a finite number, got {shown if len(shown) <= 40 else shown[:37] + '...'}")
     x = float(value)
     if spec.lo is not None and spec.hi is not None:
         if not spec.lo <= x <= spec.hi:
