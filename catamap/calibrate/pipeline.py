@@ -334,7 +334,12 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t2 = time.perf_counter()
         (calib, section, fit, recall), field_used, choice = _fit_fields(image, calib, feats, opts, prog,
                                                                          source == "front")
+        alpha_features = fit.calib.camera.ccd_rotation_deg[0]     # held through the fit
         calib, user_sigma = _spin_from_user(calib, fit, opts)
+        if source == "front" and not opts.mirror_unknown:
+            # the front seen through two calibrations (the features' and the fit's):
+            # their disagreement is the spin's error that the front's own spread misses
+            spin_sigma = math.hypot(spin_sigma or 0.0, calib.camera.ccd_rotation_deg[0] - alpha_features)
         if source in ("heading", "motion"):
             spin_sigma = user_sigma
             calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
