@@ -37,7 +37,12 @@ def field_table(field: Field, cell_mm: float) -> DistanceTable:
 
 
 @pjit
-def _pose_scores(x, y, w, Xs, Ys, hs, x0, y0, cell, table, c2, out):
+def chamfer_scores(x, y, w, c2, Xs, Ys, hs, x0, y0, cell, table, out):
+    """Bounded chamfer cost of robot-frame points (x, y) (mm, (N,)) at every
+    pose of the grid Xs x Ys x hs (mm, mm, rad), into ``out`` (flat, heading
+    fastest): per point ``w d^2 / (c2 + d^2)`` with ``d`` the distance-table
+    value (bilinear), ``w`` the point's weight off the table; ``c2`` (N,)
+    each point's squared cost width (mm^2)."""
     ny, nx = table.shape
     nh = hs.size
     for k in nb.prange(Xs.size * Ys.size * nh):
@@ -62,7 +67,7 @@ def _pose_scores(x, y, w, Xs, Ys, hs, x0, y0, cell, table, c2, out):
             a = table[j0, i0] + (table[j0, i0 + 1] - table[j0, i0]) * tx
             b = table[j0 + 1, i0] + (table[j0 + 1, i0 + 1] - table[j0 + 1, i0]) * tx
             d = a + (b - a) * ty
-            s += w[i] * d * d / (c2 + d * d)
+            s += w[i] * d * d / (c2[i] + d * d)
         out[k] = s
 
 
@@ -121,7 +126,8 @@ def search_pose(calib: Calibration, lines: LinePixels, field: Field, *, step_mm:
     Xs = np.arange(-hx, hx + 1e-9, step_mm)
     Ys = np.arange(-hy, hy + 1e-9, step_mm)
     out = np.empty(Xs.size * Ys.size * hs.size)
-    _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, C_MM ** 2, out)
+    c2 = np.full(x.size, C_MM ** 2)
+    chamfer_scores(x, y, w, c2, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, out)
     order = np.argsort(out)
     grid = []
     for k in order[:SCANNED]:
@@ -136,7 +142,7 @@ def search_pose(calib: Calibration, lines: LinePixels, field: Field, *, step_mm:
             break
     # the grid is coarser than the cost's width: the true pose's cell can
     # score worse than a wrong one's, so the best cells are refined first
-    refined = sorted((_refine_locally(x, y, w, table, p, step_mm) for p in grid), key=lambda pc: pc[1])
+    refined = sorted((_refine_locally(x, y, w, c2, table, p, step_mm) for p in grid), key=lambda pc: pc[1])
     cands, seen = [], []
     for p, cost in refined:
         # distinct from every candidate so far and from its symmetric twin
@@ -149,7 +155,7 @@ def search_pose(calib: Calibration, lines: LinePixels, field: Field, *, step_mm:
     return cands
 
 
-def _refine_locally(x, y, w, table, pose, step_mm: float, rounds: int = 3) -> tuple[tuple, float]:
+def _refine_locally(x, y, w, c2, table, pose, step_mm: float, rounds: int = 3) -> tuple[tuple, float]:
     """A pose refined on local 5 x 5 x 5 grids about ``pose``, each round at
     half the last one's steps (from half the search's step and 1.25
     degrees); returns (pose, score)."""
@@ -159,7 +165,7 @@ def _refine_locally(x, y, w, table, pose, step_mm: float, rounds: int = 3) -> tu
     out = np.empty(125)
     for _ in range(rounds):
         Xs, Ys, hs = best[0] + dx * offs, best[1] + dx * offs, best[2] + dh * offs
-        _pose_scores(x, y, w, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, C_MM ** 2, out)
+        chamfer_scores(x, y, w, c2, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, out)
         k = int(np.argmin(out))
         if out[k] < cost:
             cost = float(out[k])

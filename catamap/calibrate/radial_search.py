@@ -24,14 +24,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.optimize import least_squares
 
-from catamap.calibrate.pose_search import field_table, symmetric_poses
+from catamap.calibrate.pose_search import chamfer_scores, field_table, symmetric_poses
 from catamap.detect.lines import LinePixels
 from catamap.synth.field import Field, field_from_robot
-from catamap.util.jit import pjit
 
 # the coarse grid: shape s = b * rho_rim and the range (mm) at half the rim radius
 SHAPES = np.linspace(1.0, 1.5, 5)
@@ -103,35 +101,6 @@ def _heading90(ang: np.ndarray) -> float:
     return float((-(a4 / 4.0)) % (np.pi / 2))
 
 
-@pjit
-def _scaled_scores(x, y, c2, Xs, Ys, hs, x0, y0, cell, table, out):
-    # pose_search's chamfer score with a bounded-cost scale per point
-    ny, nx = table.shape
-    nh = hs.size
-    for k in nb.prange(Xs.size * Ys.size * nh):
-        ih = k % nh
-        ij = k // nh
-        iy = ij % Ys.size
-        ix = ij // Ys.size
-        ch, sh = math.cos(hs[ih]), math.sin(hs[ih])
-        s = 0.0
-        for i in range(x.size):
-            fx = (Xs[ix] + ch * x[i] - sh * y[i] - x0) / cell
-            fy = (Ys[iy] + sh * x[i] + ch * y[i] - y0) / cell
-            if fx < 0.0 or fy < 0.0 or fx > nx - 1.001 or fy > ny - 1.001:
-                s += 1.0
-                continue
-            i0 = int(fx)
-            j0 = int(fy)
-            tx = fx - i0
-            ty = fy - j0
-            a = table[j0, i0] + (table[j0, i0 + 1] - table[j0, i0]) * tx
-            b = table[j0 + 1, i0] + (table[j0 + 1, i0 + 1] - table[j0 + 1, i0]) * tx
-            d = a + (b - a) * ty
-            s += d * d / (c2[i] + d * d)
-        out[k] = s
-
-
 def cost_scale_mm(x: np.ndarray, y: np.ndarray, fraction: float) -> np.ndarray:
     """(N,) the bounded cost's scale (mm) of points at robot-frame (x, y) mm."""
     return np.maximum(fraction * np.hypot(x, y), _FLOOR_MM)
@@ -148,7 +117,7 @@ def _score_model(u, v, tu, tv, cu, cv, a, b, flip, field, table, Xs, Ys):
     hs = np.array([h90 + k * np.pi / 2 + d for k in range(4) for d in _HEADING_OFFSETS])
     out = np.empty(Xs.size * Ys.size * hs.size)
     c2 = cost_scale_mm(x, y, _COARSE_FRACTION) ** 2
-    _scaled_scores(x, y, c2, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, out)
+    chamfer_scores(x, y, np.ones_like(x), c2, Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table, out)
     return out, hs
 
 
