@@ -36,7 +36,7 @@ from scipy.optimize import least_squares
 
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.evaluate import map_error_by_distance
-from catamap.calibrate.pose_search import _pose_scores, field_table
+from catamap.calibrate.pose_search import chamfer_scores, field_table
 from catamap.calibrate.unknown_mirror import UnknownMirrorResult, calibrate_unknown_mirror
 from catamap.detect.features import find_features
 from catamap.maps.distance_map import compute_map
@@ -98,8 +98,8 @@ def search_pose(x, y, field: Field, n_points: int = 300) -> np.ndarray:
     Ys = np.arange(-0.5 * field.width_mm, 0.5 * field.width_mm + 1e-9, 200.0)
     hs = np.radians(np.arange(0.0, 360.0, 3.0))
     out = np.empty(Xs.size * Ys.size * hs.size)
-    _pose_scores(xs, ys, np.ones_like(xs), Xs, Ys, hs, table.x0, table.y0, table.cell_mm, table.table,
-                 150.0 ** 2, out)
+    chamfer_scores(xs, ys, np.ones_like(xs), np.full(xs.size, 150.0 ** 2), Xs, Ys, hs, table.x0, table.y0,
+                   table.cell_mm, table.table, out)
     k = int(np.argmin(out))
     ij = k // hs.size
     return fit_pose(x, y, field, (Xs[ij // Ys.size], Ys[ij % Ys.size], hs[k % hs.size]))
