@@ -160,6 +160,18 @@ def _visible_truth(calib, pose, field, mask, step_mm=10.0):
     return np.c_[u[seen], v[seen]]
 
 
+def _both_detectors(name, img, mask, truth_px, overlay=None) -> list:
+    """The legacy and the new detector on one frame against its truth pixels
+    (rows of :func:`truth_row`), the new one's overlay if asked."""
+    rows = []
+    for det, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
+        lp, ms = _timed(fn, img, mask)
+        rows.append(truth_row(name, det, truth_px, lp, ms))
+        if overlay and det == "new":
+            _overlay(Path(overlay) / f"{name}.png", img, mask, lp, truth_px)
+    return rows
+
+
 def independent_rows(overlay=None):
     """The six frames of the independent renderer against projected truth."""
     cases = json.loads((DATA / "independent" / "cases.json").read_text())
@@ -172,11 +184,7 @@ def independent_rows(overlay=None):
         pose = (x, y, np.radians(h))
         mask = _mask_of(img)
         truth_px = _visible_truth(calib, pose, field, mask)
-        for det, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
-            lp, ms = _timed(fn, img, mask)
-            rows.append(truth_row(name, det, truth_px, lp, ms))
-            if overlay and det == "new":
-                _overlay(Path(overlay) / f"{name}.png", img, mask, lp, truth_px)
+        rows += _both_detectors(name, img, mask, truth_px, overlay)
     return rows
 
 
@@ -212,11 +220,7 @@ def rendered_rows(overlay=None):
         truth_px = (tr["line_points_px"] + 0.5) * scale - 0.5
         if scale != 1.0:
             mask = cv2.resize(mask, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
-        for det, fn in (("legacy", legacy_detect), ("new", detect_line_pixels)):
-            lp, ms = _timed(fn, img, mask)
-            rows.append(truth_row(name, det, truth_px, lp, ms))
-            if overlay and det == "new":
-                _overlay(Path(overlay) / f"{name}.png", img, mask, lp, truth_px)
+        rows += _both_detectors(name, img, mask, truth_px, overlay)
     return rows
 
 

@@ -195,7 +195,7 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
 
     def fit_one(f):
         if opts.mirror_unknown:
-            r = _refine_unknown(image, feats, f, opts, prog, spin_from_body)
+            r = _refine_unknown(image, calib, feats, f, opts, prog, spin_from_body)
         else:
             r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
                        top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
@@ -219,8 +219,10 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
     return r, f, record
 
 
-def _refine_unknown(image, feats, field: Field, opts: Options, prog, spin_from_body: bool) -> Refinement:
-    """The unknown-mirror fit on one field, as a Refinement: the profile and
+def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Options, prog,
+                    spin_from_body: bool) -> Refinement:
+    """The unknown-mirror fit on one field, as a Refinement (``start``: the
+    generic start made from the frame, for the report): the profile and
     everything else from the frame, then the spin and the centre from the
     body (or kept for the user's), and a joint fit with the motion frame
     when there is one."""
@@ -243,7 +245,6 @@ def _refine_unknown(image, feats, field: Field, opts: Options, prog, spin_from_b
     n = len(um.lines_uv)
     lines = LinePixels(um.lines_uv[:, 0], um.lines_uv[:, 1], np.ones(n), np.ones(n), np.zeros((n, 2)), np.ones(n))
     recall = line_recall(calib, fit.poses[0], field, lines, mask)
-    start = base_for_frame((W, H), feats)
     return Refinement(calib, ("Field-line fit (unknown mirror)", report_section(fit, image, start, field)), fit,
                       recall)
 
