@@ -37,26 +37,32 @@ from catamap.util.jit import jit, pjit, threads_for
 # ---------------------------------------------------------------------------
 
 
-@pjit
-def _camera_point_kernel(p, P, u, v):
-    """Bare camera projection: camera-frame points -> pixels."""
+@jit(inline="always")
+def pixel_of_camera_point(x, y, z, P):
+    """(u, v) of one camera-frame point seen directly through the lens."""
     R = P[L.RCCD:L.RCCD + 9]
     # sensor normal N = R_ccd (0, 1, 0), sensor centre S0 = (0, -htf, 0)
     Nx, Ny, Nz = R[1], R[4], R[7]
     htf = P[L.HTF]
+    inv = 1.0 / math.sqrt(x * x + y * y + z * z)
+    ex, ey, ez = lens_mod.unbend(x * inv, y * inv, z * inv, P[L.K], P[L.K + 1], P[L.K + 2], P[L.K + 3])
+    # Pp = -s e on the plane (Pp - S0).N = 0
+    den = ex * Nx + ey * Ny + ez * Nz
+    s = htf * Ny / den
+    qx, qy, qz = -s * ex, -s * ey + htf, -s * ez
+    # q = R^T (Pp - S0)
+    ax = R[0] * qx + R[3] * qy + R[6] * qz
+    az = R[2] * qx + R[5] * qy + R[8] * qz
+    u = (ax - P[L.DX]) / (P[L.SIGN] * P[L.SU]) + 0.5 * (P[L.W] - 1.0)
+    v = (az - P[L.DZ]) / P[L.SV] + 0.5 * (P[L.H] - 1.0)
+    return u, v
+
+
+@pjit
+def _camera_point_kernel(p, P, u, v):
+    """Bare camera projection: camera-frame points -> pixels."""
     for i in nb.prange(p.shape[0]):
-        x, y, z = p[i, 0], p[i, 1], p[i, 2]
-        inv = 1.0 / math.sqrt(x * x + y * y + z * z)
-        ex, ey, ez = lens_mod.unbend(x * inv, y * inv, z * inv, P[L.K], P[L.K + 1], P[L.K + 2], P[L.K + 3])
-        # Pp = -s e on the plane (Pp - S0).N = 0
-        den = ex * Nx + ey * Ny + ez * Nz
-        s = htf * Ny / den
-        qx, qy, qz = -s * ex, -s * ey + htf, -s * ez
-        # q = R^T (Pp - S0)
-        ax = R[0] * qx + R[3] * qy + R[6] * qz
-        az = R[2] * qx + R[5] * qy + R[8] * qz
-        u[i] = (ax - P[L.DX]) / (P[L.SIGN] * P[L.SU]) + 0.5 * (P[L.W] - 1.0)
-        v[i] = (az - P[L.DZ]) / P[L.SV] + 0.5 * (P[L.H] - 1.0)
+        u[i], v[i] = pixel_of_camera_point(p[i, 0], p[i, 1], p[i, 2], P)
 
 
 def pixel_from_camera_point(calib: CalibrationLike, points_mm: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
