@@ -80,14 +80,18 @@ def _start(ox, oy, oz, xx, xy, xz, rmax, kind, coef):
 
 
 @jit
-def mirror_point_of_scene_point(x, y, z, P, kind, coef):
+def mirror_point_of_scene_point(x, y, z, P, kind, coef, ga0, gb0):
     """(ok, M) for one camera-frame point: the mirror point (camera frame,
-    mm) whose reflection the pinhole sees X in."""
+    mm) whose reflection the pinhole sees X in.  (ga0, gb0): a guess of
+    M's offset from the mirror axis (mm), or NaN to search for one."""
     mcx, mtf, mcz, rim = P[L.MCX], P[L.MTF], P[L.MCZ], P[L.RIM]
     ox, oy, oz = -mcx, -mtf, -mcz
     xx, xy, xz = x - mcx, y - mtf, z - mcz
     rmax = 1.5 * rim
-    a, b = _start(ox, oy, oz, xx, xy, xz, rmax, kind, coef)
+    if ga0 == ga0 and math.hypot(ga0, gb0) < rmax:
+        a, b = ga0, gb0
+    else:
+        a, b = _start(ox, oy, oz, xx, xy, xz, rmax, kind, coef)
     f, ga, gb = _path(a, b, ox, oy, oz, xx, xy, xz, kind, coef)
     done = False
     for _ in range(_ITERS):
@@ -128,10 +132,11 @@ def mirror_point_of_scene_point(x, y, z, P, kind, coef):
 
 
 @pjit
-def _scene_kernel(p, P, kind, coef, u, v, status, m):
+def _scene_kernel(p, P, kind, coef, guess, u, v, status, m):
     W, H = P[L.W], P[L.H]
     for i in nb.prange(p.shape[0]):
-        ok, mx, my, mz = mirror_point_of_scene_point(p[i, 0], p[i, 1], p[i, 2], P, kind, coef)
+        ga, gb = guess[i, 0] - P[L.MCX], guess[i, 2] - P[L.MCZ]
+        ok, mx, my, mz = mirror_point_of_scene_point(p[i, 0], p[i, 1], p[i, 2], P, kind, coef, ga, gb)
         m[i, 0], m[i, 1], m[i, 2] = mx, my, mz
         if not ok:
             u[i], v[i], status[i] = np.nan, np.nan, MISS
@@ -143,7 +148,7 @@ def _scene_kernel(p, P, kind, coef, u, v, status, m):
 
 
 def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
-                           return_mirror: bool = False):
+                           return_mirror: bool = False, guess_mirror_mm: ArrayLike | None = None):
     """Pixels at which camera-frame points are seen in the mirror.
 
     Parameters
@@ -156,6 +161,9 @@ def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
         Camera-frame points (mm) in front of the mirror.
     return_mirror : bool
         Also return the mirror points.
+    guess_mirror_mm : (..., 3) array_like, optional
+        Mirror points of a nearby geometry (a fit's last evaluation): the
+        Newton search starts there instead of searching; NaN rows search.
 
     Returns
     -------
@@ -176,7 +184,11 @@ def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
     n = pf.shape[0]
     u, v, m = np.empty(n), np.empty(n), np.empty((n, 3))
     status = np.empty(n, dtype=np.uint8)
+    if guess_mirror_mm is None:
+        guess = np.full((n, 3), np.nan)
+    else:
+        guess = np.ascontiguousarray(np.asarray(guess_mirror_mm, dtype=np.float64).reshape(n, 3))
     with threads_for(n):
-        _scene_kernel(pf, g.P, g.kind, g.coef, u, v, status, m)
+        _scene_kernel(pf, g.P, g.kind, g.coef, guess, u, v, status, m)
     out = (u.reshape(shape), v.reshape(shape), status.reshape(shape))
     return out + (m.reshape(shape + (3,)),) if return_mirror else out

@@ -1,0 +1,423 @@
+"""The joint fit of the physical model with each board's pose, from
+checkerboard corners seen in the mirror.
+
+Each corner's residual is its reprojection through the non-central model
+(:func:`catamap.model.project_scene.pixel_from_scene_point`) minus where it
+was detected, in pixels, under a soft-L1 loss.  What the boards cannot see
+is held: the sensor spin alpha (a turn of every board about the mirror axis
+gives the same image), the lens terms k0 and k1 (k1 trades against the
+focal length), the ground and the robot frame (a field frame gives them:
+``catamap calibrate --hold-optics``).  The misalignments carry weak priors
+(about twice MODEL.md's knock ranges) so that near-degenerate pairs (the
+CCD offset against the mirror-axis offset) stay defined; a parameter whose
+posterior spread is not well below its prior's is reported as held by the
+prior.  A mirror of unknown shape frees the conic's vertex radius and
+constant; its scale, which a near-central mirror leaves almost free, is
+held by the rim: the rim's radius in mm must image on the rim circle found
+in the frames (else the apex height is held, and the report says so).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from catamap.calibrate.boards import start
+from catamap.calibrate.boards.packing import Packer
+from catamap.calibrate.errors import StepError
+from catamap.model import calibration as calib_mod
+from catamap.model import layout as L
+from catamap.model import project, project_scene
+from catamap.model.errors import CalibrationError
+
+# The optics the boards give, in order: key, unit, prior sigma (None: free).
+OPTICS = [
+    ("camera.focal_mm", "mm", None),
+    ("camera.ccd_offset_mm[0]", "mm", 0.3),
+    ("camera.ccd_offset_mm[1]", "mm", 0.3),
+    ("camera.ccd_rotation_deg[1]", "deg", 4.0),
+    ("camera.ccd_rotation_deg[2]", "deg", 4.0),
+    ("lens.radial_correction[2]", "", 0.004),
+    ("lens.radial_correction[3]", "", 0.012),
+    ("mirror.apex_height_mm", "mm", None),
+    ("mirror.axis_offset_mm[0]", "mm", 4.0),
+    ("mirror.axis_offset_mm[1]", "mm", 4.0),
+]
+# ... and, for a mirror of unknown shape, its conic
+PROFILE = [
+    ("mirror.radius_mm", "mm", None),
+    ("mirror.conic_constant", "", None),
+]
+# ... and, for an even asphere, its first two terms
+ASPHERE = [
+    ("mirror.coefficients[0]", "mm^-3", None),
+    ("mirror.coefficients[1]", "mm^-5", None),
+]
+# the pixels' aspect, free when the camera is not known
+ASPECT = ("camera.pixel_pitch_mm[1]", "mm", None)
+MISS_PX = 30.0        # residual of a corner that the model sees no reflection of
+F_SCALE_PX = 1.0      # soft-L1 knee
+RIM_SIGMA_PX = 1.0    # the rim circle's accuracy, for the scale gauge
+RIM_POINTS = 24
+_AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
+_COS, _SIN = np.cos(_AZ), np.sin(_AZ)
+CLOSE_START = 2.0     # a runner-up start within this factor of the best screening cost is fitted too
+HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
+VERBOSE = 0
+FTOL = 1e-6
+
+
+@dataclass
+class Board:
+    """One board's corners and its fitted pose."""
+
+    file: str
+    corners_px: np.ndarray     # (N, 2)
+    board_mm: np.ndarray       # (N, 2), the labelling that fits
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+    t_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    residuals_px: np.ndarray | None = None   # (N, 2) reprojected - detected
+
+
+@dataclass
+class BoardFit:
+    """The result of :func:`fit_boards`."""
+
+    calib: calib_mod.Calibration
+    boards: list[Board]
+    parameters: list[dict]     # name, value, sigma, unit, held, prior_sigma
+    mean_error_px: float
+    rms_px: float
+    median_error_px: float
+    gauge: str                 # what fixes the scale
+    notes: list[str]
+    time_s: float
+
+
+def _rotation(rv: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(rv, dtype=np.float64))[0]
+
+
+class _Problem:
+    """The residual vector over (optics..., then rvec, t for each board)."""
+
+    def __init__(self, base, boards, names, priors, rim_circle, hold_scale):
+        self.base, self.boards, self.names = base, boards, names
+        self.units = units_of(names, base)
+        self.priors = priors                      # (index, centre, sigma)
+        self.rim_circle = rim_circle
+        self.n_opt = len(names)
+        self.sizes = [len(b.corners_px) for b in boards]
+        self.obs = np.concatenate([b.corners_px for b in boards])
+        self.B = [start.board_points(b.board_mm) for b in boards]
+        self.hold_scale = hold_scale
+        self.guess = None    # mirror points of the first evaluation: Newton's starts
+        self.packer = Packer(base, names)
+        self.last = (None, None)
+
+    def calib(self, x: np.ndarray) -> calib_mod.Calibration:
+        values = x[:self.n_opt] * self.units
+        return self.base.with_values(dict(zip(self.names, map(float, values))), validate=False)
+
+    def poses(self, x: np.ndarray):
+        for i in range(len(self.boards)):
+            p = x[self.n_opt + 6 * i: self.n_opt + 6 * i + 6]
+            yield _rotation(p[:3]), p[3:]
+
+    def corner_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
+        g = g or self.packer.geometry(x[:self.n_opt] * self.units)
+        X = np.concatenate([B @ R.T + t for B, (R, t) in zip(self.B, self.poses(x))])
+        u, v, status, m = project_scene.pixel_from_scene_point(g, X, return_mirror=True,
+                                                               guess_mirror_mm=self.guess)
+        if self.guess is None:
+            self.guess = np.where((status == 1)[:, None], np.nan, m)
+        r = np.column_stack([u, v]) - self.obs
+        r[status == 1] = MISS_PX
+        return r
+
+    def rim_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
+        if self.rim_circle is None:
+            return np.zeros(0)
+        g = g or self.packer.geometry(x[:self.n_opt] * self.units)
+        P = g.P
+        rim = P[L.RIM]
+        sag = float(g.profile.sag(np.array([rim]))[0])
+        pts = np.column_stack([P[L.MCX] + rim * _COS, np.full(RIM_POINTS, P[L.MTF] + sag), P[L.MCZ] + rim * _SIN])
+        u, v = project.pixel_from_camera_point(g, pts)
+        cu, cv_, cr = self.rim_circle
+        return (np.hypot(u - cu, v - cv_) - cr) / RIM_SIGMA_PX
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.last[0] is not None and np.array_equal(self.last[0], x):
+            return self.last[1]
+        f = self._evaluate(x)
+        self.last = (x.copy(), f)
+        return f
+
+    def _evaluate(self, x: np.ndarray) -> np.ndarray:
+        prior = [(x[i] - c) / s for i, c, s in self.priors]
+        try:
+            g = self.packer.geometry(x[:self.n_opt] * self.units)
+            corners, rim = self.corner_residuals(x, g).ravel(), self.rim_residuals(x, g)
+        except CalibrationError:    # a step out of the model's domain (a mirror no longer convex)
+            corners = np.full(2 * sum(self.sizes), MISS_PX)
+            rim = np.full(0 if self.rim_circle is None else RIM_POINTS, MISS_PX)
+        return np.concatenate([corners, rim, prior])
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """Forward differences, dense: one evaluation per optics value and
+        six for all the poses (each board's residuals depend on its pose
+        only, so every board's k-th pose value moves at once)."""
+        f0 = self(x)
+        n_b = len(self.boards)
+        J = np.zeros((f0.size, x.size))
+        h = 1e-6 * np.maximum(1.0, np.abs(x))
+        for j in range(self.n_opt):
+            xp = x.copy()
+            xp[j] += h[j]
+            J[:, j] = (self._evaluate(xp) - f0) / h[j]
+        rows = np.repeat(np.arange(n_b), 2 * np.array(self.sizes))
+        n_c = rows.size
+        for k in range(6 if n_b else 0):
+            cols = self.n_opt + 6 * np.arange(n_b) + k
+            xp = x.copy()
+            xp[cols] += h[cols]
+            d = self._evaluate(xp)[:n_c] - f0[:n_c]
+            J[np.arange(n_c), cols[rows]] = d / h[cols][rows]
+        return J
+
+    def sparsity(self) -> lil_matrix:
+        n_c = 2 * sum(self.sizes)
+        n_rim = 0 if self.rim_circle is None else RIM_POINTS
+        S = lil_matrix((n_c + n_rim + len(self.priors), self.n_opt + 6 * len(self.boards)), dtype=int)
+        S[:n_c + n_rim, :self.n_opt] = 1
+        row = 0
+        for i, n in enumerate(self.sizes):
+            S[row:row + 2 * n, self.n_opt + 6 * i: self.n_opt + 6 * i + 6] = 1
+            row += 2 * n
+        for k, (i, _, _) in enumerate(self.priors):
+            S[n_c + n_rim + k, i] = 1
+        return S
+
+
+def units_of(names: list[str], calib: calib_mod.Calibration) -> np.ndarray:
+    """The unit each fitted value is counted in: 1, except an asphere's
+    coefficient a_2k, counted as its sag at the rim (mm) so that every
+    variable moves on a comparable scale."""
+    rim = calib.mirror.rim_radius_mm
+    out = np.ones(len(names))
+    for i, n in enumerate(names):
+        if n.startswith("mirror.coefficients["):
+            out[i] = rim ** -(4 + 2 * int(n[len("mirror.coefficients["):-1]))
+    return out
+
+
+def _x0(base, names, boards) -> np.ndarray:
+    opt = [float(base.get(n)) for n in names] / units_of(names, base)
+    poses = [np.concatenate([cv2.Rodrigues(b.R)[0].ravel(), b.t_mm]) for b in boards]
+    return np.concatenate([opt] + poses)
+
+
+def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int):
+    return least_squares(prob, x0, jac=prob.jacobian, method="trf", tr_solver="exact", loss="soft_l1",
+                         f_scale=F_SCALE_PX, x_scale="jac", ftol=FTOL, xtol=1e-10, max_nfev=max_nfev,
+                         verbose=VERBOSE)
+
+
+def _posed(calib, detections) -> list[Board]:
+    boards = []
+    for d in detections:
+        p = start.initial_pose(calib, d.corners_px, d.board_mm)
+        if p is not None:
+            boards.append(Board(d.file, np.asarray(d.corners_px, float), p.board_mm, p.R, p.t_mm))
+    return boards
+
+
+def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibration, list[Board]]]:
+    """Each start with its boards posed and the focal length refined with
+    the poses: (cost, calibration, boards), best first."""
+    out = []
+    for k, c in enumerate(starts):
+        boards = _posed(c, detections)
+        if len(boards) < max(3, len(detections) // 2):
+            continue
+        prob = _Problem(c, boards, ["camera.focal_mm"], [], None, True)
+        res = _solve(prob, _x0(c, prob.names, boards), max_nfev=8)
+        for b, (R, t) in zip(boards, prob.poses(res.x)):
+            b.R, b.t_mm = R, t.copy()
+        out.append((float(res.cost) / max(1, len(boards)), prob.calib(res.x), boards))
+        if progress:
+            progress(f"start {k + 1}/{len(starts)}: cost {out[-1][0]:.1f}")
+    if not out:
+        raise StepError("board fit", "no start of the model explains the corners of enough boards")
+    out.sort(key=lambda o: o[0])
+    return out
+
+
+def _table(prob: _Problem, res, rows) -> list[dict]:
+    J = res.jac.toarray() if hasattr(res.jac, "toarray") else np.asarray(res.jac)
+    r = prob.corner_residuals(res.x).ravel()
+    dof = max(1, r.size - res.x.size)
+    s2 = float(np.sum(np.minimum(r * r, 9.0)) / dof)
+    try:
+        cov = s2 * np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((res.x.size, res.x.size), np.nan)
+    out = []
+    for i, (name, unit, prior) in enumerate(rows):
+        sd = float(math.sqrt(max(cov[i, i], 0.0))) * prob.units[i]
+        held = prior is not None and sd > HELD_RATIO * prior
+        out.append({"name": name, "value": float(res.x[i] * prob.units[i]), "sigma": sd, "unit": unit,
+                    "held": bool(held), "prior_sigma": prior})
+    return out
+
+
+@dataclass
+class Setup:
+    """What a fit frees, holds and weighs: built once by :func:`fit_boards`
+    and reused by its refits (leave-one-out)."""
+
+    base: calib_mod.Calibration
+    rows: list            # (key, unit, prior sigma) of the free optics, in order
+    rim_circle: tuple | None
+    gauge: str
+    hold: set
+
+    @property
+    def names(self) -> list[str]:
+        return [r[0] for r in self.rows]
+
+    def problem(self, start_calib, boards) -> _Problem:
+        u = units_of(self.names, self.base)
+        priors = [(i, float(self.base.get(n)) / u[i], s / u[i])
+                  for i, (n, _, s) in enumerate(self.rows) if s is not None]
+        return _Problem(start_calib, boards, self.names, priors, self.rim_circle, True)
+
+
+def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle=None,
+               hold: tuple[str, ...] = (), free: tuple = ()) -> Setup:
+    """The parameters a fit frees and what fixes its scale.
+
+    Parameters
+    ----------
+    base : Calibration
+        The priors' centres; its mirror is converted for ``mirror``.
+    mirror : "known", "conic" or "asphere"
+        Hold the base's mirror, or free a conic, or a conic with two even
+        asphere terms.
+    rim_circle : (u, v, r) px, optional
+        The rim seen in the frames (the scale of an unknown mirror).
+    hold : keys of :data:`OPTICS` to hold at the base's values.
+    free : extra (key, unit, prior sigma) rows to free.
+    """
+    hold_set = set(hold)
+    rows = list(OPTICS) + list(free)
+    gauge = "the mirror's profile, known from the base calibration"
+    if mirror != "known":
+        base = start.as_asphere(start.as_conic(base)) if mirror == "asphere" else start.as_conic(base)
+        rows += PROFILE + (ASPHERE if mirror == "asphere" else [])
+        if rim_circle is None:
+            hold_set.add("mirror.radius_mm")
+            gauge = "the mirror's vertex radius, held at its start's value (no rim found in the frames)"
+        else:
+            gauge = (f"the rim radius {base.mirror.rim_radius_mm:g} mm, imaged on the rim circle found "
+                     f"({rim_circle[2]:.1f} px)")
+    rows = [r for r in rows if r[0] not in hold_set]
+    return Setup(base, rows, rim_circle if mirror != "known" else None, gauge, hold_set)
+
+
+def _as_setup_mirror(setup: Setup, c: calib_mod.Calibration) -> calib_mod.Calibration:
+    """A start with its mirror in the setup's form."""
+    prof = setup.base.mirror.profile
+    if prof == "asphere":
+        return start.as_asphere(start.as_conic(c))
+    return start.as_conic(c) if prof == "conic" and c.mirror.profile != "conic" else c
+
+
+def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibration] | None = None,
+               progress: Callable[[str], None] | None = None) -> BoardFit:
+    """Fit the optics and each board's pose to the corners.
+
+    Parameters
+    ----------
+    setup : Setup
+        From :func:`make_setup`.
+    detections : list
+        Objects with ``file``, ``corners_px`` ((N, 2) px, or None: skipped)
+        and ``board_mm`` ((N, 2) mm).
+    starts : list of Calibration, optional
+        Starts to screen (e.g. :func:`start.single_viewpoint_family`);
+        default: the setup's base.
+    progress : callable(str), optional
+
+    Returns
+    -------
+    BoardFit
+    """
+    t0 = time.perf_counter()
+    found = [d for d in detections if d.corners_px is not None]
+    if len(found) < 3:
+        raise StepError("board fit", f"{len(found)} boards found; at least 3 are needed")
+    starts = [_as_setup_mirror(setup, c) for c in (starts or [setup.base])]
+    ranked = _screen(starts, found, progress)
+    best = None
+    # the runner-up start is fitted too when its screening cost is close
+    close = [r for r in ranked[:2] if r[0] <= CLOSE_START * ranked[0][0]]
+    for cost0, c, boards in close:
+        prob = setup.problem(c, boards)
+        res = _solve(prob, _x0(c, setup.names, boards), max_nfev=200)
+        if progress:
+            progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
+        if best is None or res.cost < best[1].cost:
+            best = (prob, res)
+    return _result(setup, *best, t0)
+
+
+def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60) -> BoardFit:
+    """``fit`` refitted on the boards ``keep`` (indices into ``fit.boards``),
+    started from its own values."""
+    t0 = time.perf_counter()
+    boards = [fit.boards[i] for i in keep]
+    prob = setup.problem(fit.calib, boards)
+    res = _solve(prob, _x0(fit.calib, setup.names, boards), max_nfev=max_nfev)
+    return _result(setup, prob, res, t0)
+
+
+def _result(setup: Setup, prob: _Problem, res, t0: float) -> BoardFit:
+    calib = prob.calib(res.x).with_values({}, validate=True)
+    r = prob.corner_residuals(res.x)
+    boards = []
+    row = 0
+    for b, (R, t), n in zip(prob.boards, prob.poses(res.x), prob.sizes):
+        boards.append(Board(b.file, b.corners_px, b.board_mm, R, t.copy(), r[row:row + n]))
+        row += n
+    e = np.hypot(r[:, 0], r[:, 1])
+    table = _table(prob, res, setup.rows)
+    notes = []
+    held = [p["name"] for p in table if p["held"]]
+    if held:
+        notes.append("held by their priors (the boards do not pin them down): " + ", ".join(held))
+    if setup.hold:
+        notes.append("held at the base's values: " + ", ".join(sorted(setup.hold)))
+    return BoardFit(calib, boards, table, float(e.mean()), float(np.sqrt(np.mean(r * r) * 2)),
+                    float(np.median(e)), setup.gauge, notes, time.perf_counter() - t0)
+
+
+def fit_pose(calib: calib_mod.Calibration, corners_px: np.ndarray, board_mm: np.ndarray) -> Board | None:
+    """One board's pose with the model held (the leave-one-out check): the
+    labelling and start from :func:`start.initial_pose`, then least squares."""
+    p = start.initial_pose(calib, corners_px, board_mm)
+    if p is None:
+        return None
+    b = Board("<board>", np.asarray(corners_px, float), p.board_mm, p.R, p.t_mm)
+    prob = _Problem(calib, [b], [], [], None, True)
+    res = _solve(prob, _x0(calib, [], [b]), max_nfev=100)
+    R, t = next(prob.poses(res.x))
+    return Board(b.file, b.corners_px, b.board_mm, R, t.copy(), prob.corner_residuals(res.x))

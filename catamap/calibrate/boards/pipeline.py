@@ -1,0 +1,171 @@
+"""From board corners to a calibration: the base and the scale, the starts,
+the fit, the mirror model's choice and the leave-one-out validation.
+
+With a known mirror (``--base``) the fit starts from the base and frees its
+optics.  With an unknown one the camera is unknown too: the base is the
+reference robot at the frames' size with no lens correction, the pixels'
+aspect is freed, the rim found in the frames fixes the scale, and the fit
+screens a family of single-viewpoint mirrors for its start.  The conic and
+the even asphere are both fitted; the asphere is kept only where its
+leave-one-out error is lower, so the extra terms must predict boards they
+did not see.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from catamap.calibrate.boards import fit as fit_mod
+from catamap.calibrate.boards import start
+from catamap.calibrate.errors import StepError
+from catamap.detect.errors import NoMirrorError
+from catamap.detect.rim import find_rim
+from catamap.model import calibration as calib_mod
+
+MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
+MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
+GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
+
+
+@dataclass
+class BoardsResult:
+    """What :func:`calibrate_from_boards` gives."""
+
+    fit: fit_mod.BoardFit
+    setup: fit_mod.Setup
+    validation: dict                     # mean_error_px, per_image_mean_px
+    rim: dict | None                     # the rim found, or None
+    models: list[dict]                   # each mirror model tried: name, mean_error_px, loo_mean_px
+    doubts: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.doubts
+
+
+def find_rim_circle(images: list[np.ndarray]) -> dict | None:
+    """The rim in the first frame that shows one: {center_px, radius_px,
+    file index}, or None."""
+    for k, img in enumerate(images):
+        try:
+            r = find_rim(img)
+        except NoMirrorError:
+            continue
+        return {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]), "image": k}
+    return None
+
+
+def unknown_base(image_size: tuple[int, int], rim: dict | None,
+                 rim_radius_mm: float | None = None) -> calib_mod.Calibration:
+    """The base of an unknown camera and mirror: the reference robot at this
+    image size, no lens correction, the image centre at the rim's centre."""
+    W, H = image_size
+    base = calib_mod.reference()
+    su = base.camera.pixel_pitch_mm[0]
+    values = {"camera.image_size_px": [int(W), int(H)], "lens.radial_correction": [0.0, 0.0, 0.0, 0.0]}
+    if rim is not None:
+        cu, cv = rim["center_px"]
+        values["camera.ccd_offset_mm[0]"] = (cu - (W - 1) / 2) * su
+        values["camera.ccd_offset_mm[1]"] = -(cv - (H - 1) / 2) * su
+    if rim_radius_mm is not None:
+        values["mirror.rim_radius_mm"] = float(rim_radius_mm)
+    return base.with_values(values)
+
+
+def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = 40) -> dict:
+    """Each board in turn left out: the model fitted on the others, then
+    only the left-out board's pose.  Returns mean_error_px (over all its
+    corners) and per_image_mean_px (None for a board whose pose failed)."""
+    per, errs = [], []
+    for i in range(len(fit.boards)):
+        keep = [k for k in range(len(fit.boards)) if k != i]
+        sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev)
+        b = fit.boards[i]
+        posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm)
+        if posed is None:
+            per.append(None)
+            continue
+        e = np.hypot(*posed.residuals_px.T)
+        per.append(float(e.mean()))
+        errs.append(e)
+    mean = float(np.concatenate(errs).mean()) if errs else float("nan")
+    return {"mean_error_px": mean, "per_image_mean_px": per}
+
+
+def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress):
+    setup = fit_mod.make_setup(base, mirror=mirror, rim_circle=rim_circle, hold=hold, free=free)
+    f = fit_mod.fit_boards(setup, dets, starts=starts, progress=progress)
+    return setup, f
+
+
+def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
+                          base: calib_mod.Calibration | None = None, mirror_unknown: bool = False,
+                          rim_radius_mm: float | None = None,
+                          progress: Callable[[str], None] | None = None) -> BoardsResult:
+    """Calibrate the optics from board corners.
+
+    Parameters
+    ----------
+    detections : list
+        Objects with ``file``, ``corners_px`` ((N, 2) or None), ``board_mm``
+        and ``image_size`` ((W, H) px).
+    images : list of ndarray, optional
+        The frames (for the rim); None when only corners are given.
+    base : Calibration, optional
+        A known robot: its optics start the fit and its mirror is held
+        unless ``mirror_unknown``.  None: camera and mirror unknown.
+    rim_radius_mm : float, optional
+        The mirror's rim radius, which fixes an unknown mirror's scale.
+    progress : callable(str), optional
+    """
+    found = [d for d in detections if d.corners_px is not None]
+    if len(found) < 3:
+        raise StepError("boards", f"a board was found in {len(found)} of {len(detections)} images; "
+                                  "at least 3 are needed")
+    sizes = {tuple(d.image_size) for d in found}
+    if len(sizes) != 1:
+        raise StepError("boards", f"the images are not all of one size: {sorted(sizes)}")
+    size = sizes.pop()
+    unknown = mirror_unknown or base is None
+    rim = find_rim_circle(images) if (unknown and images) else None
+    rim_circle = (*rim["center_px"], rim["radius_px"]) if rim else None
+    free: tuple = ()
+    if base is None:
+        base = unknown_base(size, rim, rim_radius_mm)
+        free = (fit_mod.ASPECT,)
+    elif tuple(base.image_size) != size:
+        raise StepError("boards", f"the base calibration is for {base.image_size[0]} x {base.image_size[1]} px "
+                                  f"images, the boards' images are {size[0]} x {size[1]} px")
+    elif rim_radius_mm is not None:
+        base = base.with_values({"mirror.rim_radius_mm": float(rim_radius_mm)})
+    if not unknown:
+        setup, f = _fit_model("known", base, found, None, None, (), free, progress)
+        return _finish(setup, f, rim, [], progress)
+    rim_px = rim["radius_px"] if rim else GUESS_RIM_FRACTION * min(size)
+    starts = start.single_viewpoint_family(start.as_conic(base), rim_px)
+    models, best = [], None
+    for mirror in ("conic", "asphere"):
+        setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress)
+        loo = leave_one_out(setup, f)
+        models.append({"mirror": mirror, "mean_error_px": f.mean_error_px, "loo_mean_px": loo["mean_error_px"]})
+        if progress:
+            progress(f"{mirror} mirror: mean error {f.mean_error_px:.3f} px, left out {loo['mean_error_px']:.3f} px")
+        if best is None or loo["mean_error_px"] < best[2]["mean_error_px"]:
+            best = (setup, f, loo)
+        starts = [f.calib]    # the asphere starts from the conic's solution
+    return _finish(*best[:2], rim, models, progress, loo=best[2])
+
+
+def _finish(setup, f, rim, models, progress, loo=None) -> BoardsResult:
+    if loo is None:
+        loo = leave_one_out(setup, f)
+    doubts = []
+    if not f.mean_error_px <= MAX_MEAN_PX:
+        doubts.append(f"mean reprojection error {f.mean_error_px:.2f} px is above {MAX_MEAN_PX:g} px")
+    if not loo["mean_error_px"] <= MAX_LOO_RATIO * f.mean_error_px:
+        doubts.append(f"left-out boards reproject with {loo['mean_error_px']:.3f} px, more than "
+                      f"{MAX_LOO_RATIO:g} x the fitted {f.mean_error_px:.3f} px: the model fits noise")
+    return BoardsResult(f, setup, loo, rim, models, doubts)
