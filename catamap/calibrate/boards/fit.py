@@ -26,10 +26,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from catamap.calibrate.boards import start
+from catamap.calibrate.boards import solver, start
 from catamap.calibrate.boards.packing import Packer
 from catamap.calibrate.errors import StepError
 from catamap.model import calibration as calib_mod
@@ -46,6 +45,7 @@ OPTICS = [
     ("camera.ccd_rotation_deg[2]", "deg", 4.0),
     ("lens.radial_correction[2]", "", 0.004),
     ("lens.radial_correction[3]", "", 0.012),
+    ("lens.radial_correction[1]", "", 0.05),
     ("mirror.apex_height_mm", "mm", None),
     ("mirror.axis_offset_mm[0]", "mm", 4.0),
     ("mirror.axis_offset_mm[1]", "mm", 4.0),
@@ -60,18 +60,18 @@ ASPHERE = [
     ("mirror.coefficients[0]", "mm^-3", None),
     ("mirror.coefficients[1]", "mm^-5", None),
 ]
-# the pixels' aspect, free when the camera is not known
-ASPECT = ("camera.pixel_pitch_mm[1]", "mm", None)
+# ... and, for a camera not known, the pixels' aspect
+UNKNOWN_CAMERA = (("camera.pixel_pitch_mm[1]", "mm", None),)
 MISS_PX = 30.0        # residual of a corner that the model sees no reflection of
 F_SCALE_PX = 1.0      # soft-L1 knee
-RIM_SIGMA_PX = 1.0    # the rim circle's accuracy, for the scale gauge
+RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
 RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
 CLOSE_START = 2.0     # a runner-up start within this factor of the best screening cost is fitted too
 HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
 VERBOSE = 0
-FTOL = 1e-6
+RTOL = 1e-7     # the fit stops when a step lowers the cost by less than this fraction
 
 
 @dataclass
@@ -152,7 +152,8 @@ class _Problem:
         pts = np.column_stack([P[L.MCX] + rim * _COS, np.full(RIM_POINTS, P[L.MTF] + sag), P[L.MCZ] + rim * _SIN])
         u, v = project.pixel_from_camera_point(g, pts)
         cu, cv_, cr = self.rim_circle
-        return (np.hypot(u - cu, v - cv_) - cr) / RIM_SIGMA_PX
+        # the rim's size only: a gauge for the scale, not a constraint on the centre
+        return np.array([(np.hypot(u - cu, v - cv_).mean() - cr) / RIM_SIGMA_PX])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.last[0] is not None and np.array_equal(self.last[0], x):
@@ -168,7 +169,7 @@ class _Problem:
             corners, rim = self.corner_residuals(x, g).ravel(), self.rim_residuals(x, g)
         except CalibrationError:    # a step out of the model's domain (a mirror no longer convex)
             corners = np.full(2 * sum(self.sizes), MISS_PX)
-            rim = np.full(0 if self.rim_circle is None else RIM_POINTS, MISS_PX)
+            rim = np.full(0 if self.rim_circle is None else 1, MISS_PX)
         return np.concatenate([corners, rim, prior])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -193,9 +194,14 @@ class _Problem:
             J[np.arange(n_c), cols[rows]] = d / h[cols][rows]
         return J
 
+    def robust_rows(self) -> np.ndarray:
+        """The corner and rim rows (under the robust loss), not the priors."""
+        n = 2 * sum(self.sizes) + (0 if self.rim_circle is None else 1)
+        return np.arange(n + len(self.priors)) < n
+
     def sparsity(self) -> lil_matrix:
         n_c = 2 * sum(self.sizes)
-        n_rim = 0 if self.rim_circle is None else RIM_POINTS
+        n_rim = 0 if self.rim_circle is None else 1
         S = lil_matrix((n_c + n_rim + len(self.priors), self.n_opt + 6 * len(self.boards)), dtype=int)
         S[:n_c + n_rim, :self.n_opt] = 1
         row = 0
@@ -225,10 +231,13 @@ def _x0(base, names, boards) -> np.ndarray:
     return np.concatenate([opt] + poses)
 
 
-def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int):
-    return least_squares(prob, x0, jac=prob.jacobian, method="trf", tr_solver="exact", loss="soft_l1",
-                         f_scale=F_SCALE_PX, x_scale="jac", ftol=FTOL, xtol=1e-10, max_nfev=max_nfev,
-                         verbose=VERBOSE)
+def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int) -> solver.Solution:
+    t = time.perf_counter()
+    res = solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), F_SCALE_PX,
+                                     max_iter=max_nfev, rtol=RTOL)
+    if VERBOSE:
+        print(f"solve: {len(x0)} unknowns, njev {res.njev}, {time.perf_counter() - t:.2f} s")
+    return res
 
 
 def _posed(calib, detections) -> list[Board]:
@@ -262,12 +271,12 @@ def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibra
 
 
 def _table(prob: _Problem, res, rows) -> list[dict]:
-    J = res.jac.toarray() if hasattr(res.jac, "toarray") else np.asarray(res.jac)
+    J = res.jac
     r = prob.corner_residuals(res.x).ravel()
     dof = max(1, r.size - res.x.size)
     s2 = float(np.sum(np.minimum(r * r, 9.0)) / dof)
     try:
-        cov = s2 * np.linalg.pinv(J.T @ J)
+        cov = s2 * np.linalg.pinv(J.T @ (res.weights[:, None] * J))
     except np.linalg.LinAlgError:
         cov = np.full((res.x.size, res.x.size), np.nan)
     out = []
@@ -318,7 +327,8 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
     free : extra (key, unit, prior sigma) rows to free.
     """
     hold_set = set(hold)
-    rows = list(OPTICS) + list(free)
+    replaced = {r[0] for r in free}
+    rows = [r for r in OPTICS if r[0] not in replaced] + list(free)
     gauge = "the mirror's profile, known from the base calibration"
     if mirror != "known":
         base = start.as_asphere(start.as_conic(base)) if mirror == "asphere" else start.as_conic(base)

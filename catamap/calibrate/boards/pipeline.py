@@ -135,7 +135,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     free: tuple = ()
     if base is None:
         base = unknown_base(size, rim, rim_radius_mm)
-        free = (fit_mod.ASPECT,)
+        free = fit_mod.UNKNOWN_CAMERA
     elif tuple(base.image_size) != size:
         raise StepError("boards", f"the base calibration is for {base.image_size[0]} x {base.image_size[1]} px "
                                   f"images, the boards' images are {size[0]} x {size[1]} px")
