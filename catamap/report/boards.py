@@ -151,11 +151,11 @@ def corner_errors(report: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(idx), np.concatenate(rad), np.concatenate(err)
 
 
-def _loo_per_image(report: dict) -> list:
-    """Leave-one-out mean error per entry of ``images`` (None where absent):
-    the list follows ``images``, or only the images with a board."""
+def _along_images(report: dict, vals: list | None) -> list:
+    """Per-image values set against ``images`` (None where absent): ``vals``
+    follows ``images``, or only the images with a board."""
     images = report.get("images", [])
-    vals = list((report.get("validation") or {}).get("per_image_mean_px") or [])
+    vals = list(vals or [])
     if len(vals) == len(images):
         return vals
     with_board = [i for i, e in enumerate(images) if _points(e.get("corners_px")) is not None]
@@ -166,24 +166,34 @@ def _loo_per_image(report: dict) -> list:
     return out
 
 
+def _loo_per_image(report: dict) -> list:
+    """Leave-one-out mean error per entry of ``images`` (None where absent)."""
+    return _along_images(report, (report.get("validation") or {}).get("per_image_mean_px"))
+
+
 def _bar(x: float, value, half: float, col: tuple, label: str) -> tuple:
     """A bar of plot_png's bands: (x, y_lo, y_hi, colour, label)."""
     return (np.array([x - half, x + half]), np.zeros(2), np.full(2, float(value)), col, label)
 
 
 def errors_per_image_png(report: dict) -> np.ndarray:
-    """Bar chart of the mean error per image (fit, leave-one-out), image
-    numbers 1..n; the overall mean as a line; RGB uint8 (420, 720, 3)."""
+    """Bar chart of the mean error per image (fit, leave-one-out and OpenCV
+    omnidir's when REPORT.json has them), image numbers 1..n; the overall
+    mean as a line; RGB uint8 (420, 720, 3)."""
     images = report.get("images", [])
-    loo = _loo_per_image(report)
-    bands, labels, top = [], set(), 0.0
-    for i, e in enumerate(images):
-        for v, dx, col, lab in ((e.get("mean_error_px"), -0.2, FIT_RGB, "fit"),
-                                (loo[i], 0.2, LOO_RGB, "leave-one-out")):
+    columns = [([e.get("mean_error_px") for e in images], FIT_RGB, "fit"),
+               (_loo_per_image(report), LOO_RGB, "leave-one-out")]
+    cv = _along_images(report, (report.get("opencv_omnidir") or {}).get("per_image_mean_px"))
+    if any(v is not None for v in cv):
+        columns.append((cv, CV_RGB, "OpenCV omnidir"))
+    half = 0.4 / len(columns)
+    bands, top = [], 0.0
+    for c, (vals, col, lab) in enumerate(columns):
+        dx = (2 * c + 1 - len(columns)) * half
+        for i, v in enumerate(vals):
             if v is None or not math.isfinite(float(v)):
                 continue
-            bands.append(_bar(i + 1 + dx, v, 0.18, col, "" if lab in labels else lab))
-            labels.add(lab)
+            bands.append(_bar(i + 1 + dx, v, 0.9 * half, col, "" if any(b[4] == lab for b in bands) else lab))
             top = max(top, float(v))
     n = len(images)
     series = []

@@ -17,6 +17,7 @@ from catamap.report.boards import (
     DETECTED_RGB,
     boards_report_html,
     corner_errors,
+    errors_per_image_png,
     image_picture,
     write_boards_report,
 )
@@ -150,3 +151,14 @@ def test_the_enlarged_board_marks_each_detected_corner():
     assert n - 1 == 12  # one circle per corner (label 0 is the background)
     assert DETECTED_RGB[1] > DETECTED_RGB[0] + 60 and DETECTED_RGB[1] > DETECTED_RGB[2] + 60
     assert image_picture(_report()["images"][-1], _frames()["empty.png"]).shape == (300, 400, 3)
+
+
+def test_opencv_per_image_errors_join_the_bars_when_given():
+    rep = _report()
+
+    def grey_bar_pixels(img):  # CV_RGB blended at 35 % over white: (208, 208, 208)
+        return int(np.all(np.abs(img.astype(int) - 208) <= 2, axis=2).sum())
+
+    without = grey_bar_pixels(errors_per_image_png(rep))
+    rep["opencv_omnidir"]["per_image_mean_px"] = [0.3, 0.3, 0.3]  # the three images with a board
+    assert grey_bar_pixels(errors_per_image_png(rep)) > without + 1000

@@ -137,3 +137,25 @@ def omnidir_calibrate(corners_px: list[np.ndarray], board_mm: list[np.ndarray], 
             "K": np.asarray(K, float).tolist(), "xi": xi, "D": [float(d) for d in D],
             "residuals_px": residuals, "rvecs": [p[0] for p in poses], "tvecs_mm": [p[1] for p in poses],
             "flags": int(flags), "criteria": [int(max_iter), float(eps)], "time_s": elapsed}
+
+
+def omnidir_report_entry(corners_px: list[np.ndarray], board_mm: list[np.ndarray],
+                         image_size: tuple[int, int]) -> dict:
+    """REPORT.json's ``opencv_omnidir``: :func:`omnidir_calibrate`'s figures
+    as plain JSON values, or ``{"error": one line}`` when OpenCV cannot
+    calibrate (the comparison must not stop the boards fit).
+
+    Returns
+    -------
+    dict
+        ``rms_px``, ``rms_opencv_px``, ``mean_error_px``, ``per_image_mean_px``
+        (None where dropped), ``per_image_used``, ``K``, ``xi``, ``D``, ``flags``,
+        ``criteria``, ``time_s``; or ``error``.
+    """
+    try:
+        r = omnidir_calibrate(corners_px, board_mm, image_size)
+    except OmnidirError as exc:
+        return {"error": str(exc)}
+    keys = ("rms_px", "rms_opencv_px", "mean_error_px", "per_image_mean_px", "per_image_used", "n_used",
+            "K", "xi", "D", "flags", "criteria", "time_s")
+    return {k: r[k] for k in keys}

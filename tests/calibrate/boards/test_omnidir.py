@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from catamap.calibrate.boards.omnidir import OmnidirError, omnidir_calibrate
+from catamap.calibrate.boards.omnidir import OmnidirError, omnidir_calibrate, omnidir_report_entry
 from catamap.calibrate.errors import StepError
 
 OCAM = Path(__file__).resolve().parents[4] / "shared" / "data" / "ocamcalib"
@@ -121,3 +121,13 @@ def test_unusable_corners_give_one_line_errors(corners, boards, size, words):
     assert isinstance(exc.value, StepError)  # the CLI prints StepError as one line, exit 2
     assert words in str(exc.value) and "\n" not in str(exc.value)
     assert str(exc.value).startswith("OpenCV omnidir: ")
+
+
+def test_the_report_entry_is_plain_json_or_the_error():
+    corners, boards = _mei_boards(0.1, np.random.default_rng(6))
+    entry = omnidir_report_entry(corners, boards, (1024, 768))
+    back = json.loads(json.dumps(entry))
+    assert back["rms_px"] == pytest.approx(entry["rms_px"]) and back["per_image_used"] == [True] * 12
+    assert "residuals_px" not in entry
+    bad = omnidir_report_entry([np.full((42, 2), 100.0)] * 3, [_grid()] * 3, (640, 480))
+    assert list(bad) == ["error"] and bad["error"].startswith("OpenCV omnidir: ")
