@@ -307,7 +307,8 @@ def boards_report_html(report: dict, images: dict[str, np.ndarray] | None = None
     rep.table(["model", "mean error (px)", "RMS (px)", "median (px)", "note"], _summary_rows(report))
     rep.section("Per image")
     rep.table(["#", "file", "corners", "mean error (px)", "leave-one-out (px)", "verdict"], _image_rows(report))
-    rep.image(errors_per_image_png(report), "mean error per image: the fit and leave-one-out")
+    rep.image(errors_per_image_png(report), "mean error per image: the fit, leave-one-out, and OpenCV omnidir "
+              "where REPORT.json gives its per-image figures")
     rep.image(errors_by_radius_png(report), "every corner's error against its distance from centre_px")
     rep.section("Parameters")
     header, rows = _parameter_rows(report)
