@@ -18,7 +18,7 @@ from collections.abc import Iterable
 from catamap import __version__
 
 # In the order they are listed by ``catamap --help``.
-COMMAND_MODULES = ("core", "demo", "render", "features", "lenscal", "views", "selfcal", "app")
+COMMAND_MODULES = ("core", "demo", "render", "features", "lenscal", "boards", "views", "selfcal", "app")
 
 # command -> (its module, its one-line help), in listing order
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render-chessboard": ("lenscal", "render chessboards seen through the bare lens (mirror removed), "
                                      "with their truth"),
     "lens": ("lenscal", "calibrate the lens (htf, principal point, C(theta)) from chessboard images"),
+    "boards": ("boards", "calibrate the optics from checkerboards seen through the mirror"),
     "birdseye": ("views", "the camera image re-projected onto the ground, seen from above"),
     "grid": ("views", "a ground grid (and field lines) drawn over the camera image"),
     "check": ("selfcal", "errors of a calibration at measured floor points (POINTS.csv: u, v, x_mm, y_mm)"),

@@ -30,6 +30,7 @@ OPTIONS: dict[str, Spec] = {
     "--noise": Spec("float", None, 0.0, 255.0, True, True),
     "--blur": Spec("float", None, 0.0, 50.0, True, True),
     "--square-mm": Spec("float", None, 0.01, 1000.0, True, True),
+    "--rim-radius-mm": Spec("float", None, 0.1, 1000.0, True, True),
     "--count": Spec("int", None, 1, 200, True, True),
     "--max-edge-px": Spec("float", None, 0.0, 100.0, False, True),
     "--top-below-pinhole-mm": Spec("float", None, 0.0, 10000.0, False, True),

@@ -63,12 +63,14 @@ ASPHERE = [
 # ... and, for a camera not known, the pixels' aspect
 UNKNOWN_CAMERA = (("camera.pixel_pitch_mm[1]", "mm", None),)
 MISS_PX = 30.0        # residual of a corner that the model sees no reflection of
-F_SCALE_PX = 1.0      # soft-L1 knee
+F_SCALE_PX = 1.0      # soft-L1 knee of the first fit (px); then the residuals' own robust spread
+MIN_F_SCALE_PX = 0.05
 RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
 RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
-CLOSE_START = 2.0     # a runner-up start within this factor of the best screening cost is fitted too
+SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
+CLOSE_START = 1.5     # a runner-up start within this factor of the best screening cost is fitted too
 HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
 VERBOSE = 0
 RTOL = 1e-7     # the fit stops when a step lowers the cost by less than this fraction
@@ -84,6 +86,7 @@ class Board:
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
     t_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     residuals_px: np.ndarray | None = None   # (N, 2) reprojected - detected
+    error_px: float = float("nan")           # mean reprojection error at the start's pose
 
 
 @dataclass
@@ -231,9 +234,9 @@ def _x0(base, names, boards) -> np.ndarray:
     return np.concatenate([opt] + poses)
 
 
-def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int) -> solver.Solution:
+def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCALE_PX) -> solver.Solution:
     t = time.perf_counter()
-    res = solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), F_SCALE_PX,
+    res = solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
                                      max_iter=max_nfev, rtol=RTOL)
     if VERBOSE:
         print(f"solve: {len(x0)} unknowns, njev {res.njev}, {time.perf_counter() - t:.2f} s")
@@ -245,25 +248,30 @@ def _posed(calib, detections) -> list[Board]:
     for d in detections:
         p = start.initial_pose(calib, d.corners_px, d.board_mm)
         if p is not None:
-            boards.append(Board(d.file, np.asarray(d.corners_px, float), p.board_mm, p.R, p.t_mm))
+            boards.append(Board(d.file, np.asarray(d.corners_px, float), p.board_mm, p.R, p.t_mm,
+                                error_px=p.error_px))
     return boards
 
 
 def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibration, list[Board]]]:
     """Each start with its boards posed and the focal length refined with
     the poses: (cost, calibration, boards), best first."""
-    out = []
-    for k, c in enumerate(starts):
+    posed = []
+    for c in starts:
         boards = _posed(c, detections)
-        if len(boards) < max(3, len(detections) // 2):
-            continue
+        if len(boards) >= max(3, len(detections) // 2):
+            posed.append((float(np.median([p.error_px for p in boards])), c, boards))
+    # the focal length is refined with the poses for the few starts whose poses reproject best
+    posed.sort(key=lambda o: o[0])
+    out = []
+    for k, (_, c, boards) in enumerate(posed[:SCREENED]):
         prob = _Problem(c, boards, ["camera.focal_mm"], [], None, True)
         res = _solve(prob, _x0(c, prob.names, boards), max_nfev=8)
         for b, (R, t) in zip(boards, prob.poses(res.x)):
             b.R, b.t_mm = R, t.copy()
         out.append((float(res.cost) / max(1, len(boards)), prob.calib(res.x), boards))
         if progress:
-            progress(f"start {k + 1}/{len(starts)}: cost {out[-1][0]:.1f}")
+            progress(f"start {k + 1} of the {len(starts)} screened: cost {out[-1][0]:.1f}")
     if not out:
         raise StepError("board fit", "no start of the model explains the corners of enough boards")
     out.sort(key=lambda o: o[0])
@@ -298,6 +306,7 @@ class Setup:
     rim_circle: tuple | None
     gauge: str
     hold: set
+    f_scale_px: float = F_SCALE_PX   # the loss's knee: set from the first fit's residuals
 
     @property
     def names(self) -> list[str]:
@@ -387,7 +396,12 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
             progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
         if best is None or res.cost < best[1].cost:
             best = (prob, res)
-    return _result(setup, *best, t0)
+    prob, res = best
+    # the loss's knee at the corners' own robust spread (MAD), and the fit again from there
+    r = prob.corner_residuals(res.x).ravel()
+    setup.f_scale_px = float(max(MIN_F_SCALE_PX, 1.4826 * np.median(np.abs(r - np.median(r)))))
+    res = _solve(prob, res.x, max_nfev=100, f_scale=setup.f_scale_px)
+    return _result(setup, prob, res, t0)
 
 
 def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60) -> BoardFit:
@@ -396,7 +410,7 @@ def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60) -> B
     t0 = time.perf_counter()
     boards = [fit.boards[i] for i in keep]
     prob = setup.problem(fit.calib, boards)
-    res = _solve(prob, _x0(fit.calib, setup.names, boards), max_nfev=max_nfev)
+    res = _solve(prob, _x0(fit.calib, setup.names, boards), max_nfev=max_nfev, f_scale=setup.f_scale_px)
     return _result(setup, prob, res, t0)
 
 
@@ -420,7 +434,8 @@ def _result(setup: Setup, prob: _Problem, res, t0: float) -> BoardFit:
                     float(np.median(e)), setup.gauge, notes, time.perf_counter() - t0)
 
 
-def fit_pose(calib: calib_mod.Calibration, corners_px: np.ndarray, board_mm: np.ndarray) -> Board | None:
+def fit_pose(calib: calib_mod.Calibration, corners_px: np.ndarray, board_mm: np.ndarray,
+             f_scale_px: float = F_SCALE_PX) -> Board | None:
     """One board's pose with the model held (the leave-one-out check): the
     labelling and start from :func:`start.initial_pose`, then least squares."""
     p = start.initial_pose(calib, corners_px, board_mm)
@@ -428,6 +443,6 @@ def fit_pose(calib: calib_mod.Calibration, corners_px: np.ndarray, board_mm: np.
         return None
     b = Board("<board>", np.asarray(corners_px, float), p.board_mm, p.R, p.t_mm)
     prob = _Problem(calib, [b], [], [], None, True)
-    res = _solve(prob, _x0(calib, [], [b]), max_nfev=100)
+    res = _solve(prob, _x0(calib, [], [b]), max_nfev=100, f_scale=f_scale_px)
     R, t = next(prob.poses(res.x))
     return Board(b.file, b.corners_px, b.board_mm, R, t.copy(), prob.corner_residuals(res.x))

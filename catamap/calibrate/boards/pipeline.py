@@ -28,6 +28,7 @@ from catamap.model import calibration as calib_mod
 MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
+LOO_ITERATIONS = 15      # Jacobians of each leave-one-out refit, started from the full fit
 
 
 @dataclass
@@ -75,7 +76,7 @@ def unknown_base(image_size: tuple[int, int], rim: dict | None,
     return base.with_values(values)
 
 
-def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = 40) -> dict:
+def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = LOO_ITERATIONS) -> dict:
     """Each board in turn left out: the model fitted on the others, then
     only the left-out board's pose.  Returns mean_error_px (over all its
     corners) and per_image_mean_px (None for a board whose pose failed)."""
@@ -84,7 +85,7 @@ def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = 4
         keep = [k for k in range(len(fit.boards)) if k != i]
         sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev)
         b = fit.boards[i]
-        posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm)
+        posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm, setup.f_scale_px)
         if posed is None:
             per.append(None)
             continue

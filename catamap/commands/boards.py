@@ -1,0 +1,196 @@
+"""Command ``boards``: calibrate the optics from checkerboards seen through
+the mirror (corners found in the images, or given in a corners.json), with
+the leave-one-out check and OpenCV omnidir's central model side by side."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from catamap.calibrate.boards import omnidir, pipeline, record
+from catamap.calibrate.boards.corners import board_points_mm, detect_board_images, load_corners_json
+from catamap.calibrate.lens.detect import image_paths
+from catamap.commands.errors import CommandError
+from catamap.model import calibration as calib_mod
+from catamap.report import boards as boards_report
+from catamap.synth.chessboard import BoardError, parse_board
+from catamap.util import jsonout
+from catamap.util.fileio import InputError, read_image
+from catamap.util.options import option
+from catamap.util.outputs import Outputs
+
+EXIT_DOUBTFUL = 3
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("boards", help="calibrate the optics from checkerboards seen through the mirror",
+                       description="Find the board's corners in each image (or read them from --corners), "
+                                   "fit the physical model's optics jointly with every board's pose, check "
+                                   "it by leaving each image out, and run OpenCV's omnidir on the same "
+                                   "corners for comparison.")
+    p.add_argument("images", nargs="*", metavar="IMAGES_OR_DIR", help="board images and/or folders of them")
+    p.add_argument("--board", metavar="COLSxROWS", help="inner corners, e.g. 6x7 (required without --corners)")
+    p.add_argument("--square-mm", type=option("--square-mm"), help="side of one square, mm "
+                                                                  "(required without --corners)")
+    p.add_argument("--corners", metavar="CORNERS.json",
+                   help="corners found by another tool, in the format of the OCamCalib sets' corners.json "
+                        "(the images, when present beside it, are used for the rim and the report)")
+    p.add_argument("--base", metavar="CALIB.yaml",
+                   help="a known robot: its optics start the fit and its mirror is held (default: camera "
+                        "and mirror unknown)")
+    p.add_argument("--mirror", choices=("known", "unknown"),
+                   help="hold the base's mirror (known, the default with --base) or fit its profile")
+    p.add_argument("--rim-radius-mm", type=option("--rim-radius-mm"),
+                   help="the mirror rim's radius, mm: fixes an unknown mirror's scale (default: the base's, "
+                        "else 35 mm)")
+    p.add_argument("-o", "--output", required=True, metavar="CALIB_OUT.yaml", help="calibration to write")
+    p.add_argument("--json", metavar="REPORT.json", help="the record of the fit (errors, corners, poses)")
+    p.add_argument("--report", metavar="REPORT.html", help="self-contained HTML report")
+    p.add_argument("--truth", metavar="TRUTH.json",
+                   help="truth.json of render-boards: also compare with the true calibration")
+    p.set_defaults(func=cmd_boards)
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _board(args) -> tuple[int, int, float] | None:
+    if args.board is None and args.square_mm is None:
+        return None
+    if args.board is None or args.square_mm is None:
+        raise CommandError("--board and --square-mm: give both (or neither, with --corners)")
+    try:
+        cols, rows = parse_board(args.board)
+    except BoardError as exc:
+        raise CommandError(str(exc)) from None
+    return cols, rows, float(args.square_mm)
+
+
+def _detections(args, board):
+    """(cols, rows, square_mm), the detections, and the image files read."""
+    if args.corners:
+        if args.images:
+            raise CommandError("--corners: give either image files or --corners, not both")
+        (cols, rows), square, dets = load_corners_json(Path(args.corners))
+        if board is not None and (board[0], board[1]) not in ((cols, rows), (rows, cols)):
+            raise CommandError(f"--board {args.board}: {args.corners} holds a {cols}x{rows} board")
+        return (cols, rows, square), dets
+    if board is None:
+        raise CommandError("expected --board COLSxROWS and --square-mm S (or --corners CORNERS.json)")
+    paths = image_paths(args.images)
+    cols, rows, square = board
+
+    def progress(i, n, res):
+        _say(f"  image {i + 1}/{n} {Path(res.file).name}: "
+             + (f"{len(res.corners_px)} corners" if res.corners_px is not None else res.reason))
+
+    _say(f"finding {cols}x{rows} boards in {len(paths)} images")
+    return board, detect_board_images(paths, cols, rows, square, progress=progress)
+
+
+def _images(dets) -> dict:
+    out = {}
+    for d in dets:
+        if Path(d.file).is_file():
+            out[d.file] = read_image(d.file, grey=True)
+    return out
+
+
+def _truth(path: str | None):
+    if path is None:
+        return None
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not a readable truth.json ({exc})") from None
+    try:
+        return calib_mod.from_dict(doc["calibration"], f"{path}: calibration")
+    except (KeyError, TypeError):
+        raise CommandError(f"{path}: calibration: expected render-boards' truth.json with its calibration") from None
+
+
+def _no_board_error(dets, board) -> CommandError:
+    reasons = sorted({d.reason for d in dets if d.corners_px is None})
+    found = sum(d.corners_px is not None for d in dets)
+    return CommandError(f"a {board[0]}x{board[1]} board was found in {found} of {len(dets)} images; at least 3 "
+                        f"are needed ({'; '.join(reasons)})")
+
+
+def cmd_boards(args: argparse.Namespace) -> int | None:
+    t0 = time.perf_counter()
+    board = _board(args)
+    inputs = [args.base, args.corners, args.truth, *args.images]
+    outs = Outputs(inputs)
+    outs.add("-o", args.output)
+    outs.add("--json", args.json)
+    outs.add("--report", args.report)
+    base = calib_mod.load(args.base) if args.base else None
+    truth = _truth(args.truth)
+    board, dets = _detections(args, board)
+    if sum(d.corners_px is not None for d in dets) < 3:
+        raise _no_board_error(dets, board)
+    images = _images(dets)
+    unknown = base is None or args.mirror == "unknown"
+    _say(f"fitting {'camera and mirror' if base is None else 'the optics'} to "
+         f"{sum(d.corners_px is not None for d in dets)} boards" + (" (mirror profile free)" if unknown else ""))
+    result = pipeline.calibrate_from_boards(dets, [images[d.file] for d in dets if d.file in images],
+                                            base=base, mirror_unknown=unknown,
+                                            rim_radius_mm=args.rim_radius_mm, progress=lambda s: _say("  " + s))
+    used = result.fit.boards
+    omni = omnidir.omnidir_report_entry([b.corners_px for b in used], [b.board_mm for b in used],
+                                        tuple(result.fit.calib.image_size))
+    doc = record.report_dict(result, dets, {"cols": board[0], "rows": board[1], "square_mm": board[2],
+                                            "board_mm": board_points_mm(*board).tolist()},
+                             omni, truth=truth)
+    doc["time_s"] = time.perf_counter() - t0
+    outs.put(args.output, _header(doc) + result.fit.calib.to_yaml())
+    if args.json:
+        outs.put(args.json, jsonout.dumps(doc, indent=1) + "\n")
+    if args.report:
+        outs.put(args.report, boards_report.boards_report_html(doc, images))
+    written = outs.commit()
+    print(_summary(doc))
+    print(f"wrote {', '.join(written)}")
+    if not result.ok:
+        _say("doubtful: " + "; ".join(result.doubts))
+        return EXIT_DOUBTFUL
+    return None
+
+
+def _header(doc: dict) -> str:
+    o = doc["opencv_omnidir"]
+    lines = [f"# Optics calibrated by `catamap boards` from {doc['boards_used']} boards: mean reprojection "
+             f"error {doc['mean_error_px']:.4f} px, RMS {doc['rms_px']:.4f} px, left out "
+             f"{doc['validation']['mean_error_px']:.4f} px",
+             "# OpenCV omnidir on the same corners: " + (o["error"] if "error" in o else
+                                                        f"RMS {o['rms_px']:.4f} px, mean {o['mean_error_px']:.4f} px"),
+             f"# scale held by {doc['scale_held_by']}",
+             "# the ground and the robot frame are not seen by boards: they are the base's (fit them from a "
+             "field frame: catamap calibrate FRAME --field F --base THIS.yaml --hold-optics)"]
+    return "\n".join(lines) + "\n"
+
+
+def _summary(doc: dict) -> str:
+    o = doc["opencv_omnidir"]
+    rows = [f"boards: {doc['boards_used']} of {doc['images_given']} images; time {doc['time_s']:.1f} s",
+            f"  mean reprojection error {doc['mean_error_px']:.4f} px, RMS {doc['rms_px']:.4f} px, "
+            f"median {doc['median_error_px']:.4f} px",
+            f"  leave-one-out: mean {doc['validation']['mean_error_px']:.4f} px",
+            "  OpenCV omnidir (Mei's central model) on the same corners: "
+            + (o["error"] if "error" in o else f"mean {o['mean_error_px']:.4f} px, RMS {o['rms_px']:.4f} px"),
+            f"  scale held by {doc['scale_held_by']}"]
+    for m in doc["mirror_models"]:
+        rows.append(f"  mirror model {m['mirror']}: mean {m['mean_error_px']:.4f} px, left out "
+                    f"{m['loo_mean_px']:.4f} px")
+    rows += [f"  note: {n}" for n in doc["notes"]]
+    if "truth" in doc:
+        for r in doc["truth"]["map"]:
+            rows.append(f"  truth: map error at {r['r_mm'] / 1000:g} m median {r['median_mm']:.1f} mm "
+                        f"({r['error_over_resolution']:.2f} of the resolution)")
+    return "\n".join(rows)
