@@ -3,18 +3,18 @@ checkerboard corners seen in the mirror.
 
 Each corner's residual is its reprojection through the non-central model
 (:func:`catamap.model.project_scene.pixel_from_scene_point`) minus where it
-was detected, in pixels, under a soft-L1 loss.  What the boards cannot see
-is held: the sensor spin alpha (a turn of every board about the mirror axis
-gives the same image), the lens terms k0 and k1 (k1 trades against the
-focal length), the ground and the robot frame (a field frame gives them:
-``catamap calibrate --hold-optics``).  The misalignments carry weak priors
-(about twice MODEL.md's knock ranges) so that near-degenerate pairs (the
-CCD offset against the mirror-axis offset) stay defined; a parameter whose
-posterior spread is not well below its prior's is reported as held by the
-prior.  A mirror of unknown shape frees the conic's vertex radius and
-constant; its scale, which a near-central mirror leaves almost free, is
-held by the rim: the rim's radius in mm must image on the rim circle found
-in the frames (else the apex height is held, and the report says so).
+was detected, in pixels, under a soft-L1 loss whose knee follows the
+corners' own robust spread.  What the boards cannot see is held: the sensor
+spin alpha (a turn of every board about the mirror axis gives nearly the
+same image), the lens term k0, the ground and the robot frame (a field
+frame gives them: ``catamap calibrate --hold-optics``).  The misalignments
+carry only very wide priors, which keep the normal equations defined; a
+parameter whose posterior spread is not well below its prior's is reported
+as held by the prior.  A mirror of unknown shape frees the conic's vertex
+radius and constant (and an even asphere's first terms); its scale, which a
+near-central mirror leaves almost free, is held by the rim: the rim's
+radius in mm must image at the radius of the rim circle found in the
+frames (else the vertex radius is held, and the report says so).
 """
 
 from __future__ import annotations
@@ -36,19 +36,21 @@ from catamap.model import layout as L
 from catamap.model import project, project_scene
 from catamap.model.errors import CalibrationError
 
-# The optics the boards give, in order: key, unit, prior sigma (None: free).
+# The optics the boards give, in order: key, unit, prior sigma (None: none).  The
+# priors are about a hundred times MODEL.md's knock ranges: they only keep the
+# normal equations defined; tighter ones biased the fit (docs/decisions.md).
 OPTICS = [
     ("camera.focal_mm", "mm", None),
-    ("camera.ccd_offset_mm[0]", "mm", 0.3),
-    ("camera.ccd_offset_mm[1]", "mm", 0.3),
-    ("camera.ccd_rotation_deg[1]", "deg", 4.0),
-    ("camera.ccd_rotation_deg[2]", "deg", 4.0),
-    ("lens.radial_correction[2]", "", 0.004),
-    ("lens.radial_correction[3]", "", 0.012),
+    ("camera.ccd_offset_mm[0]", "mm", 30.0),
+    ("camera.ccd_offset_mm[1]", "mm", 30.0),
+    ("camera.ccd_rotation_deg[1]", "deg", 400.0),
+    ("camera.ccd_rotation_deg[2]", "deg", 400.0),
+    ("lens.radial_correction[2]", "", 0.4),
+    ("lens.radial_correction[3]", "", 1.2),
     ("lens.radial_correction[1]", "", 0.05),
     ("mirror.apex_height_mm", "mm", None),
-    ("mirror.axis_offset_mm[0]", "mm", 4.0),
-    ("mirror.axis_offset_mm[1]", "mm", 4.0),
+    ("mirror.axis_offset_mm[0]", "mm", 400.0),
+    ("mirror.axis_offset_mm[1]", "mm", 400.0),
 ]
 # ... and, for a mirror of unknown shape, its conic
 PROFILE = [
@@ -60,8 +62,8 @@ ASPHERE = [
     ("mirror.coefficients[0]", "mm^-3", None),
     ("mirror.coefficients[1]", "mm^-5", None),
 ]
-# ... and, for a camera not known, the pixels' aspect
-UNKNOWN_CAMERA = (("camera.pixel_pitch_mm[1]", "mm", None),)
+# ... and, for a camera not known, the pixels' aspect, and C's linear term as free as the rest
+UNKNOWN_CAMERA = (("camera.pixel_pitch_mm[1]", "mm", None), ("lens.radial_correction[1]", "", 5.0))
 MISS_PX = 30.0        # residual of a corner that the model sees no reflection of
 F_SCALE_PX = 1.0      # soft-L1 knee of the first fit (px); then the residuals' own robust spread
 MIN_F_SCALE_PX = 0.05

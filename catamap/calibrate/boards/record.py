@@ -11,15 +11,20 @@ are taken from the truth, so the map error is the optics' own.
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from catamap.calibrate.boards.pipeline import BoardsResult
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.model import project
+from catamap.model import project, trace
+from catamap.model.mounting import turned_about_axis
 
-# what the boards do not see, taken from the truth for the map comparison
-UNSEEN = ("ground.mirror_height_mm", "ground.tilt_deg", "robot.center_offset_mm", "camera.ccd_rotation_deg[0]")
+# what the boards do not see, taken from the truth for the map comparison; the
+# turn of the camera and mirror about the axis, which the boards leave to their
+# poses, is fitted to the true map as a field frame would give it
+UNSEEN = ("ground.mirror_height_mm", "ground.tilt_deg", "robot.center_offset_mm")
+TURN_RANGE_DEG = 10.0
 
 
 def _rounded(a, digits: int = 4):
@@ -55,13 +60,34 @@ def image_entries(result: BoardsResult, detections: list) -> list[dict]:
     return out
 
 
+def _turn_aligned(calib: calib_mod.Calibration, truth_map) -> calib_mod.Calibration:
+    """``calib`` turned about the mirror axis (:func:`turned_about_axis`) to
+    best match the true map at 1 to 3 m (median ground error over a sample
+    of pixels)."""
+    r = np.hypot(truth_map.x_mm, truth_map.y_mm)
+    vv, uu = np.nonzero((truth_map.status == 0) & (r > 800) & (r < 3500))
+    pick = np.linspace(0, len(uu) - 1, min(3000, len(uu))).astype(int)
+    u, v = uu[pick].astype(float), vv[pick].astype(float)
+    tx, ty = truth_map.x_mm[vv[pick], uu[pick]], truth_map.y_mm[vv[pick], uu[pick]]
+    def err(phi):
+        x, y, st = trace.ground_from_pixel(turned_about_axis(calib, phi), u, v)
+        e = np.hypot(x - tx, y - ty)[st == 0]
+        return float(np.median(e)) if e.size else np.inf
+
+    best = minimize_scalar(err, bounds=(-TURN_RANGE_DEG, TURN_RANGE_DEG), method="bounded",
+                           options={"xatol": 1e-3})
+    return turned_about_axis(calib, float(best.x))
+
+
 def compare_with_truth(calib: calib_mod.Calibration, truth: calib_mod.Calibration,
                        radii_mm: tuple = (1000, 2000, 3000, 5000)) -> dict:
-    """The fitted optics against the true calibration: each fitted value's
-    error, and the distance map's error at ``radii_mm`` with the ground and
-    robot frame taken from the truth."""
+    """The fitted optics against the true calibration: the distance map's
+    error at ``radii_mm`` with the ground and robot frame taken from the
+    truth and the assembly's turn about the axis matched to the true map
+    (what a field frame gives), each radius also as a fraction of the resolution there."""
     seen = calib.with_values({k: truth.get(k) for k in UNSEEN})
     tm = compute_map(truth)
+    seen = _turn_aligned(seen, tm)
     rows = map_error_by_distance(seen, tm.x_mm, tm.y_mm, tm.status, radii_mm)
     for r in rows:
         res = r["resolution_mm_per_px"]
