@@ -1,0 +1,139 @@
+"""The board fit: the optics and the boards' poses recovered from corners
+that a known model projects, the labelling found whatever the detector's,
+the leave-one-out check, and clear errors."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from catamap.calibrate.boards import fit, pipeline, record, start
+from catamap.calibrate.errors import StepError
+from catamap.model import calibration as calib_mod
+from catamap.model import presets, project_scene
+from catamap.model.mounting import turned_about_axis
+from catamap.model.sensor import rot_y
+
+COLS, ROWS, SQUARE = 6, 7, 30.0
+GRID = np.array([[i * SQUARE, j * SQUARE] for j in range(ROWS) for i in range(COLS)])
+
+
+def _poses(calib, n, rng):
+    """Boards held around the robot, below and about the mirror, facing it."""
+    out = []
+    while len(out) < n:
+        az, dist, h = rng.uniform(0, 2 * np.pi), rng.uniform(250, 550), rng.uniform(-250, 40)
+        c = np.array([dist * np.cos(az), h, dist * np.sin(az)])
+        nrm = np.array([0.0, 110.0, 0.0]) - c
+        nrm = nrm / np.linalg.norm(nrm) + rng.normal(0, 0.25, 3)
+        nrm /= np.linalg.norm(nrm)
+        a = np.cross(nrm, [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(nrm, a)
+        ang = rng.uniform(0, 2 * np.pi)
+        e1 = np.cos(ang) * a + np.sin(ang) * b
+        R = np.column_stack([e1, np.cross(nrm, e1), nrm])
+        t = c - R @ np.array([GRID[:, 0].mean(), GRID[:, 1].mean(), 0.0])
+        u, v, st = project_scene.pixel_from_scene_point(calib, start.board_points(GRID) @ R.T + t)
+        if (st == 0).all():
+            out.append((R, t, np.column_stack([u, v])))
+    return out
+
+
+def _detections(calib, n, noise_px, seed):
+    rng = np.random.default_rng(seed)
+    dets = []
+    for k, (_, _, uv) in enumerate(_poses(calib, n, rng)):
+        dets.append(SimpleNamespace(file=f"board_{k}", corners_px=uv + rng.normal(0, noise_px, uv.shape),
+                                    board_mm=GRID.copy(), image_size=(640, 480), reason="found"))
+    return dets
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return presets.random_knock(calib_mod.reference(), np.random.default_rng(11))
+
+
+def test_exact_corners_give_back_the_optics(truth):
+    # the gauge (the turn about the axis) is the truth's: its sensor spin
+    base = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})
+    dets = _detections(truth, 10, 0.0, seed=1)
+    res = fit.fit_boards(fit.make_setup(base), dets)
+    assert res.mean_error_px < 1e-3
+    got = {p["name"]: p["value"] for p in res.parameters}
+    # the focal length and the mirror's height share a shallow valley; the rest is exact
+    tol = {"camera.focal_mm": 0.01, "camera.ccd_offset_mm[0]": 1e-4, "camera.ccd_offset_mm[1]": 1e-4,
+           "camera.ccd_rotation_deg[1]": 0.01, "camera.ccd_rotation_deg[2]": 0.01,
+           "mirror.apex_height_mm": 0.3, "mirror.axis_offset_mm[0]": 2e-3, "mirror.axis_offset_mm[1]": 2e-3}
+    for k, t in tol.items():
+        assert abs(got[k] - float(truth.get(k))) < t, k
+    # what matters: the distance map, the ground taken from the truth
+    for row in record.compare_with_truth(res.calib, truth)["map"]:
+        assert row["error_over_resolution"] < 0.05, row
+    # each board's pose too: p = R [X, Y, 0] + t
+    for b in res.boards:
+        u, v, _ = project_scene.pixel_from_scene_point(res.calib, start.board_points(b.board_mm) @ b.R.T + b.t_mm)
+        assert np.hypot(u - b.corners_px[:, 0], v - b.corners_px[:, 1]).max() < 5e-3
+
+
+def test_the_labelling_is_found_whatever_the_detector_gave(truth):
+    dets = _detections(truth, 6, 0.0, seed=2)
+    for k, d in enumerate(dets):   # flip some boards' labelling (a mirror image of the grid)
+        if k % 2:
+            d.board_mm = start.labellings(GRID)[1]
+    res = fit.fit_boards(fit.make_setup(calib_mod.reference().with_values(
+        {"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})), dets)
+    assert res.mean_error_px < 1e-3
+    for b in res.boards:   # a proper rotation, whichever labelling was kept
+        assert np.linalg.det(b.R) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_noisy_corners_fit_to_the_noise_and_pass_leave_one_out(truth):
+    sigma = 0.15
+    dets = _detections(truth, 8, sigma, seed=3)
+    setup = fit.make_setup(calib_mod.reference())
+    res = fit.fit_boards(setup, dets)
+    # the mean distance of 2-d Gaussian noise is sigma sqrt(pi / 2)
+    assert res.mean_error_px == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.2)
+    loo = pipeline.leave_one_out(setup, res)
+    assert res.mean_error_px < loo["mean_error_px"] < pipeline.MAX_LOO_RATIO * res.mean_error_px
+    assert all(p is not None for p in loo["per_image_mean_px"])
+    assert all(np.isfinite(p["sigma"]) for p in res.parameters)
+
+
+def test_the_gauge_is_a_turn_of_the_assembly(truth):
+    """Boards turned about the axis with the camera and mirror give the same corners."""
+    dets = _detections(truth, 1, 0.0, seed=4)
+    turned = turned_about_axis(truth, 5.0)
+    R, t, uv = _poses(truth, 1, np.random.default_rng(4))[0]
+    Ry = rot_y(np.radians(5.0))
+    u, v, _ = project_scene.pixel_from_scene_point(turned, start.board_points(GRID) @ (Ry @ R).T + Ry @ t)
+    assert np.hypot(u - uv[:, 0], v - uv[:, 1]).max() < 1e-6
+    assert dets
+
+
+def test_an_unknown_mirror_is_found_from_the_single_viewpoint_family(truth):
+    dets = _detections(truth, 8, 0.05, seed=5)
+    base = pipeline.unknown_base((640, 480), None)
+    res = pipeline.calibrate_from_boards(dets, None, base=base, mirror_unknown=True)
+    assert res.fit.mean_error_px < 0.08
+    assert res.validation["mean_error_px"] < pipeline.MAX_LOO_RATIO * res.fit.mean_error_px
+    assert res.fit.calib.mirror.profile in ("conic", "asphere")
+    assert "vertex radius" in res.fit.gauge       # no rim given: the scale is held and said so
+    assert [m["mirror"] for m in res.models] == ["conic", "asphere"]
+    assert res.ok
+
+
+def test_too_few_boards_is_a_step_error():
+    dets = [SimpleNamespace(file="a", corners_px=None, board_mm=GRID, image_size=(640, 480), reason="no board")] * 5
+    with pytest.raises(StepError, match="at least 3"):
+        pipeline.calibrate_from_boards(dets, None)
+
+
+def test_images_of_other_sizes_are_refused(truth):
+    dets = _detections(truth, 3, 0.0, seed=6)
+    dets[1].image_size = (800, 600)
+    with pytest.raises(StepError, match="not all of one size"):
+        pipeline.calibrate_from_boards(dets, None, base=truth)
