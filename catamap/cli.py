@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyse": ("core", "resolution, rim, horizon and sensitivity of a calibration"),
     "demo": ("demo", "the whole chain on the built-in reference robot"),
     "render": ("render", "render a synthetic camera image of a scene, with ground truth"),
+    "render-boards": ("render", "render checkerboards seen through the mirror, with their true poses"),
     "features": ("features", "mirror rim, lens centre, robot body and heading, posts and mask of a frame"),
     "calibrate": ("features", "full automatic mode: features, parameters, map and report from one frame"),
     "render-chessboard": ("lenscal", "render chessboards seen through the bare lens (mirror removed), "

@@ -279,10 +279,17 @@ def _pose_problem(view: MirrorView, spec: BoardSpec, R: np.ndarray, t: np.ndarra
         return "below the ground"
     if np.hypot(P[:, 0] - mcx, P[:, 2] - mcz).min() < MIN_AXIS_CLEARANCE_MM:
         return "too near the mirror axis"
-    for pts in (P[_outer_index(spec)], P):  # the squares' corners first: most poses fail there, cheaply
-        why = _seen_problem(view, R, pts)
-        if why:
-            return why
+    outer = P[_outer_index(spec)]
+    why = _seen_problem(view, R, outer)  # the squares' corners first: most poses fail there, cheaply
+    if why:
+        return why
+    u, v, _ = pixel_from_scene_points(view, outer[:4])
+    side = np.hypot(np.diff(u[[0, 1, 3, 2, 0]]), np.diff(v[[0, 1, 3, 2, 0]]))
+    if min(side[0] / (spec.cols + 1), side[1] / (spec.rows + 1)) < 0.5 * MIN_SPACING_PX:
+        return "too small in the image"
+    why = _seen_problem(view, R, P)
+    if why:
+        return why
     c = corners_px(view, spec, R, t)
     grid = c.reshape(spec.rows, spec.cols, 2)
     gaps = np.r_[np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel(), np.linalg.norm(np.diff(grid, axis=1),
