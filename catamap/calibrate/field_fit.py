@@ -79,8 +79,28 @@ RIM_SIGMA_PX = 0.3
 LENS_SIGMA_PX = 0.5
 
 
-def fit_params(hold_lens: bool = False) -> tuple:
-    """FIT_PARAMS, without the lens's keys (LENS_KEYS) when the lens is calibrated."""
+# what a knock or a new mounting moves (with the spin and the robot centre,
+# which the body gives, and the pose): all ``hold_optics`` leaves free
+MOUNTING_KEYS = ("ground.mirror_height_mm", "ground.tilt_deg[0]", "ground.tilt_deg[1]")
+
+
+def fit_params(hold_lens: bool = False, hold_optics: bool = False) -> tuple:
+    """The fitted keys of FIT_PARAMS.
+
+    Parameters
+    ----------
+    hold_lens : bool
+        The lens is calibrated: without the lens's keys (LENS_KEYS).
+    hold_optics : bool
+        The optics are calibrated (boards seen through the mirror): only the
+        ground's height and tilt (MOUNTING_KEYS).
+
+    Returns
+    -------
+    tuple of (key, prior sigma, unit)
+    """
+    if hold_optics:
+        return tuple(p for p in FIT_PARAMS if p[0] in MOUNTING_KEYS)
     return tuple(p for p in FIT_PARAMS if not (hold_lens and p[0] in LENS_KEYS))
 
 
@@ -350,7 +370,7 @@ def _fit_field(base, frames, field, params, progress):
     rows = _parameter_rows(prob, params, theta, sol)
     errs = prob.line_errors_mm(z)
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
-    held += [{"key": k, "value": base.get(k)} for k in LENS_KEYS if k not in prob.keys]
+    held += [{"key": k, "value": base.get(k)} for k, _, _ in FIT_PARAMS if k not in prob.keys]
     amb = [symmetric_poses(p, field) for p in poses]
     cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)]))),
             # what the last stage minimised (lines, rim, lens, priors)

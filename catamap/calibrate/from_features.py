@@ -98,10 +98,10 @@ class ParameterSet:
                 "constraints": self.constraints, "derived": self.derived}
 
 
-def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=None):
+def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=None, hold_optics=False):
     """Alpha from the user's front, else the body's front, else held at 0
     (MODEL.md: the top of the image is the front), and the rim + lens solve
-    again under it."""
+    again under it (not with ``hold_optics``: the optics stay the base's)."""
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     ex = post_exclusion(feats)
     al, source, formula = None, "", ""
@@ -122,7 +122,8 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
         formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
     rot = list(c.camera.ccd_rotation_deg)
     c = c.with_values({"camera.ccd_rotation_deg": [float(value), rot[1], rot[2]]})
-    c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+    if not hold_optics:
+        c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
     ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])
     ps.derived["front"] = {"source": source, "front_found": bool(body and body.get("front_found", False)),
                            "front_kind": (body or {}).get("front_kind", "none"),
@@ -186,7 +187,8 @@ def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
 def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bool = True,
                              top_below_pinhole_mm: float | None = None,
                              front_deg: float | None = None,
-                             body_radius_mm: float | None = None) -> tuple[ParameterSet, Calibration]:
+                             body_radius_mm: float | None = None,
+                             hold_optics: bool = False) -> tuple[ParameterSet, Calibration]:
     """The ParameterSet and the calibration the features give.
 
     Parameters
@@ -212,6 +214,10 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         ``top_below_pinhole_mm``, the top's height is then estimated as the
         plane on which the outline's circle has that radius
         (:func:`catamap.calibrate.body_plane.top_from_body_radius`).
+    hold_optics : bool
+        The base's optics come from a calibration (boards seen through the
+        mirror): no thin lens, no rim + lens solve; only the spin and the
+        robot centre from the image.
 
     Returns
     -------
@@ -225,14 +231,17 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
-    c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
+    c = base
     jac: dict = {}
-    c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
+    if not hold_optics:
+        c = base.with_values({"mirror.apex_height_mm": float(np.clip(tl["mtf_mm"], 20.0, 1000.0))})
+        c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
     has_body = bool(body is not None and body.get("outline_px"))
     if solve_alpha:
-        c = _spin_from_front(base, c, feats, ps, jac, top, front_deg)
-    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
-    _record_solved(base, c, feats, ps, vp)
+        c = _spin_from_front(base, c, feats, ps, jac, top, front_deg, hold_optics)
+    if not hold_optics:
+        vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+        _record_solved(base, c, feats, ps, vp)
     top_source = "assumed (catamap's default)" if assumed else "given"
     if has_body and assumed and body_radius_mm is not None:
         est = top_from_body_radius(c, body["outline_px"], float(body_radius_mm), post_exclusion(feats))

@@ -105,7 +105,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
            progress: Callable[[str, float], None] | None = None,
            pose_hint: tuple | None = None, extra_images: tuple | list = (), hold_lens: bool = False,
            top_below_pinhole_mm: float | None = None, spin_from_body: bool = True,
-           front_deg: float | None = None) -> Refinement:
+           front_deg: float | None = None, hold_optics: bool = False) -> Refinement:
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -126,6 +126,10 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
         the fit (False: the spin came from elsewhere and is kept)
     front_deg : the user's front in the image (image degrees), which the
         spin follows instead of the body's
+    hold_optics : the optics in ``calib`` come from a calibration (boards
+        seen through the mirror): fit only the ground (field_fit.MOUNTING_KEYS)
+        and the poses; the rim and the lens centre, which the optics alone
+        fix, are left out
 
     Returns
     -------
@@ -140,8 +144,11 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     """
     images, masks, rims, lenses = _frames_of(image, calib, features, extra_images)
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
+    if hold_optics:
+        rims = lenses = None
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
-                                       params=fit_params(hold_lens), progress=progress, pose_hints=hints)
+                                       params=fit_params(hold_lens, hold_optics), progress=progress,
+                                       pose_hints=hints)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
                                     spin=spin_from_body)
     out = _with_fit_record(out, res, field)
@@ -162,6 +169,9 @@ class Options:
     motion_image : a second frame after the robot drove straight forward
     extra_images : more frames from other poses, fitted jointly
     hold_lens : the base's lens comes from a lens calibration
+    hold_optics : the base's optics (htf, CCD offset, sensor tilts, C(theta),
+        mtf, mirror-axis offset, profile) come from boards seen through the
+        mirror: only the ground, the spin, the robot centre and the pose are found
     mirror_unknown : the mirror's shape is unknown: no base, the profile is
         fitted from the frame (catamap.calibrate.unknown_mirror)
     """
@@ -173,6 +183,7 @@ class Options:
     motion_image: np.ndarray | None = None
     extra_images: tuple = ()
     hold_lens: bool = False
+    hold_optics: bool = False
     mirror_unknown: bool = False
 
     def spin_source(self, features: Features) -> str:
@@ -199,7 +210,7 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
         else:
             r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
                        top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
-                       front_deg=opts.front_deg)
+                       front_deg=opts.front_deg, hold_optics=opts.hold_optics)
         return r, r.fit
 
     if len(opts.fields) == 1:
@@ -319,7 +330,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         ps, calib = ParameterSet(), base_for_frame((image.shape[1], image.shape[0]), feats)
     else:
         ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm,
-                                             front_deg=opts.front_deg)
+                                             front_deg=opts.front_deg, hold_optics=opts.hold_optics)
     # the top's height used from here on: the user's, or the one assumed
     top = ps.derived.get("robot_top", {}).get("top_below_pinhole_mm", opts.top_below_pinhole_mm)
     opts = dataclasses.replace(opts, top_below_pinhole_mm=TOP_BELOW_PINHOLE_MM if top is None else float(top))

@@ -58,6 +58,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lens-calibrated", action="store_true",
                    help="the base's focal length and radial correction come from `catamap lens`: the field-line "
                         "fit holds them")
+    p.add_argument("--hold-optics", action="store_true",
+                   help="the base's optics (focal length, CCD offset, sensor tilts, radial correction, mtf, "
+                        "mirror-axis offset and profile) come from `catamap boards`: find only what a knock or a "
+                        "new mounting moves (ground height and tilt, robot centre, spin, pose)")
     p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
                    help="height of the robot's top below the pinhole, mm (default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}; the report says how much it moves the centre)")
@@ -166,9 +170,12 @@ def _check_calibrate_args(args: argparse.Namespace) -> None:
     if args.mirror == "unknown":
         if not args.field:
             raise CommandError("--mirror unknown: the mirror's shape comes from the field's lines: give --field")
-        if args.base or args.lens_calibrated:
+        if args.base or args.lens_calibrated or args.hold_optics:
             raise CommandError("--mirror unknown takes no base: everything comes from the frame "
                                "(--base is for a robot whose mirror is known)")
+    if args.hold_optics and not (args.field and args.base):
+        raise CommandError("--hold-optics: the field-line fit holds the optics of the base calibration: "
+                           "give --field and --base (the output of `catamap boards`)")
 
 
 def _write_outputs(outs: Outputs, args, result, img, base, yaml_text) -> list:
@@ -217,7 +224,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     motion = read_image(args.front_from_motion, expected_size=size) if args.front_from_motion else None
     opts = pipeline.Options(fields=_fields_of(args.field), top_below_pinhole_mm=args.top_below_pinhole_mm,
                             front_deg=args.front_deg, heading_deg=args.heading_deg, motion_image=motion,
-                            extra_images=tuple(more), hold_lens=args.lens_calibrated, mirror_unknown=unknown)
+                            extra_images=tuple(more), hold_lens=args.lens_calibrated,
+                            hold_optics=args.hold_optics, mirror_unknown=unknown)
     progress = _Progress()
     try:
         result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
