@@ -16,8 +16,9 @@ calibration by :func:`catamap.synth.render.shading.shade`.  Pixels next to
 a board edge are supersampled (jittered N x N); then vignetting, a
 Gaussian blur, gamma encoding and sensor noise.
 
-The true corner pixels are the exact inverse of the trace (Newton's method
-on the reflected ray through the corner, :func:`pixel_from_scene_points`).
+The true corner pixels are the exact inverse of the trace
+(:func:`catamap.model.project_scene.pixel_from_scene_point`, Fermat's path
+on the mirror).
 
 Board frame (mm) as :class:`catamap.synth.chessboard.BoardSpec`: inner
 corner (i, j) at (i s, j s, 0), listed row by row; a board point maps to
@@ -38,6 +39,7 @@ import numpy as np
 
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
+from catamap.model.project_scene import pixel_from_scene_point
 from catamap.synth.chessboard import BoardError, BoardSpec
 from catamap.synth.field import load_field
 from catamap.synth.render.colour import GAMMA
@@ -57,7 +59,6 @@ MIN_SPACING_PX = 4.0  # adjacent corners nearer than this: the board is too smal
 BORDER_PX = 3.0
 OCCLUDER_MARGIN_PX = 2  # squares this near a post, the lens or the robot's edge are refused
 MAX_ATTEMPTS = 400  # random poses tried per kept board
-COARSE_STEP_PX = 6  # the inverse starts from the nearest of these rays
 
 MIRROR_REFLECTANCE = 0.9  # as the scene renderer's mirror
 BOARD_LIGHT = (0.55, 0.85)  # linear irradiance on the board, drawn per board
@@ -77,7 +78,6 @@ class MirrorView:
     background : (H, W) float64, linear grey radiance of the scene (mirror reflectance included)
     hidden_beyond : (H, W) float64, distance along the reflected ray (mm) past which a board is hidden
         (0: posts, lens, mount; the robot top's distance; inf: nothing hides it)
-    coarse_uv, coarse_hit, coarse_dir : rays of every COARSE_STEP_PX-th pixel on the mirror, the inverse's start
     """
 
     calib: calib_mod.Calibration
@@ -86,9 +86,6 @@ class MirrorView:
     direction: np.ndarray
     background: np.ndarray
     hidden_beyond: np.ndarray
-    coarse_uv: np.ndarray
-    coarse_hit: np.ndarray
-    coarse_dir: np.ndarray
 
 
 def _grey(rgb: np.ndarray) -> np.ndarray:
@@ -147,40 +144,13 @@ def mirror_view(calib: calib_mod.Calibration, scene: str = "reference") -> Mirro
     # a hidden pixel hides its neighbours' squares too (the samples are not one point)
     k = 2 * OCCLUDER_MARGIN_PX + 1
     hidden = -cv2.dilate(-np.minimum(hidden, 1e9).astype(np.float32), np.ones((k, k), np.uint8)).astype(np.float64)
-    cs = (slice(None, None, COARSE_STEP_PX), slice(None, None, COARSE_STEP_PX))
-    ok = st[cs] == 0
-    uv = np.c_[U[cs][ok], V[cs][ok]]
-    return MirrorView(calib, st, hit, d, bg, hidden, uv, hit[cs][ok], d[cs][ok])
+    return MirrorView(calib, st, hit, d, bg, hidden)
 
 
-def _residual(calib, X, a, b, u, v):
-    """Angle between each pixel's reflected ray and the way to its point,
-    along the axes (a, b): (n, 2); also the trace's status and the ray length."""
-    st, H, D = trace.mirror_rays_from_pixel(calib, u, v)
-    w = X - H
-    s = np.linalg.norm(w, axis=1)
-    e = w / s[:, None] - D
-    return np.c_[np.einsum("ij,ij->i", e, a), np.einsum("ij,ij->i", e, b)], st, s * np.sign(np.einsum("ij,ij->i", w, D))
+def pixel_from_scene_points(view: MirrorView, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels that see camera-frame points in the mirror, and how far along the reflected ray.
 
-
-def _start(view: MirrorView, X: np.ndarray) -> np.ndarray:
-    """The coarse pixel whose reflected ray passes at the smallest angle from each point: (n, 2)."""
-    best = np.empty((X.shape[0], 2))
-    for k in range(0, X.shape[0], 32):
-        w = X[k:k + 32, None, :] - view.coarse_hit[None]
-        ww = np.einsum("ijk,ijk->ij", w, w)
-        wd = np.einsum("ijk,jk->ij", w, view.coarse_dir)
-        sin2 = np.where(wd > 0, 1.0 - wd * wd / ww, np.inf)
-        best[k:k + 32] = view.coarse_uv[np.argmin(sin2, axis=1)]
-    return best
-
-
-def pixel_from_scene_points(view: MirrorView, X: np.ndarray, iterations: int = 12,
-                            tol_rad: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels that see camera-frame points in the mirror: the exact inverse of the trace.
-
-    Newton's method on (u, v): the pixel's reflected ray (``mirror_rays_from_pixel``)
-    must point at X from its mirror hit; the Jacobian by central differences.
+    The exact inverse of the trace (:func:`catamap.model.project_scene.pixel_from_scene_point`).
 
     Parameters
     ----------
@@ -189,42 +159,14 @@ def pixel_from_scene_points(view: MirrorView, X: np.ndarray, iterations: int = 1
 
     Returns
     -------
-    u, v : (n,) float64, px (NaN where not seen)
-    dist : (n,) float64, mm from the mirror hit to the point along the ray (NaN where not seen)
+    u, v : (n,) float64, px (NaN where not seen in the mirror or outside the frame)
+    dist : (n,) float64, mm from the mirror point to X (NaN where not seen)
     """
-    calib = view.calib
     X = np.asarray(X, np.float64).reshape(-1, 3)
-    p = _start(view, X)
-    w0 = X - trace.mirror_rays_from_pixel(calib, p[:, 0], p[:, 1])[1]
-    w0 /= np.linalg.norm(w0, axis=1)[:, None]
-    a = np.cross(w0, np.where(np.abs(w0[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]]))
-    a /= np.linalg.norm(a, axis=1)[:, None]
-    b = np.cross(w0, a)
-    h = 1e-4
-    r, st, s = _residual(calib, X, a, b, p[:, 0], p[:, 1])
-    for _ in range(iterations):
-        if np.all(np.abs(r[st == 0]) < tol_rad):
-            break
-        ru = (_residual(calib, X, a, b, p[:, 0] + h, p[:, 1])[0] - _residual(calib, X, a, b, p[:, 0] - h, p[:, 1])[0])
-        rv = (_residual(calib, X, a, b, p[:, 0], p[:, 1] + h)[0] - _residual(calib, X, a, b, p[:, 0], p[:, 1] - h)[0])
-        J = np.stack([ru, rv], axis=2) / (2 * h)
-        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-        with np.errstate(invalid="ignore", divide="ignore"):  # singular where off the mirror: no step
-            step = -np.c_[J[:, 1, 1] * r[:, 0] - J[:, 0, 1] * r[:, 1],
-                          J[:, 0, 0] * r[:, 1] - J[:, 1, 0] * r[:, 0]] / det[:, None]
-        step = np.nan_to_num(step, nan=0.0, posinf=0.0, neginf=0.0)
-        step = np.clip(step, -20.0, 20.0)
-        for _half in range(6):  # off the mirror the ray is gone: shorten the step there
-            r1, st1, s1 = _residual(calib, X, a, b, p[:, 0] + step[:, 0], p[:, 1] + step[:, 1])
-            bad = st1 != 0
-            if not bad.any():
-                break
-            step[bad] *= 0.5
-        p = p + step
-        r, st, s = r1, st1, s1
-    ok = (st == 0) & np.all(np.abs(r) < 1e-9, axis=1) & (s > 0)
+    u, v, st, M = pixel_from_scene_point(view.calib, X, return_mirror=True)
+    ok = st == 0
     nan = np.full(X.shape[0], np.nan)
-    return np.where(ok, p[:, 0], nan), np.where(ok, p[:, 1], nan), np.where(ok, s, nan)
+    return np.where(ok, u, nan), np.where(ok, v, nan), np.where(ok, np.linalg.norm(X - M, axis=1), nan)
 
 
 def _rotation(axis, angle) -> np.ndarray:
