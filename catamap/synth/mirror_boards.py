@@ -185,9 +185,12 @@ def _square_grid(spec: BoardSpec) -> np.ndarray:
     return np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
 
 
-def _draw_pose(calib: calib_mod.Calibration, spec: BoardSpec, rng: np.random.Generator):
+def _draw_pose(calib: calib_mod.Calibration, spec: BoardSpec, rng: np.random.Generator,
+               level: tuple[float, float] = (0.0, 1.0)):
     """One random pose as people hold a board: centre around the robot below
-    the mirror, facing the mirror within a tilt, any spin about its normal."""
+    the mirror, facing the mirror within a tilt, any spin about its normal;
+    its height within the ``level`` fraction of the range from the ground to
+    the mirror's apex (strata cover the mirror from its centre to its rim)."""
     m = calib.mirror
     mcx, mcz = m.axis_offset_mm
     apex = m.apex_height_mm
@@ -195,7 +198,8 @@ def _draw_pose(calib: calib_mod.Calibration, spec: BoardSpec, rng: np.random.Gen
     rho = rng.uniform(*AXIS_DISTANCE_MM)
     phi = rng.uniform(0.0, 2 * math.pi)
     half = 0.5 * math.hypot((spec.cols + 1) * spec.square_mm, (spec.rows + 1) * spec.square_mm)
-    y = rng.uniform(ground_y + 0.5 * half, apex)
+    lo, hi = ground_y + 0.5 * half, apex - 0.25 * half  # higher, its top half is above the mirror's horizon
+    y = lo + (hi - lo) * rng.uniform(*level)
     C = np.array([mcx + rho * math.cos(phi), y, mcz + rho * math.sin(phi)])
     z = np.array([mcx, apex + 0.5 * m.rim_radius_mm, mcz]) - C  # towards the mirror
     z /= np.linalg.norm(z)
@@ -290,10 +294,13 @@ def random_poses(view: MirrorView, spec: BoardSpec, count: int, rng: np.random.G
         No usable pose in MAX_ATTEMPTS tries (the board too big or too small for this camera).
     """
     poses = []
+    strata = rng.permutation(count)
     for k in range(count):
         reasons: dict[str, int] = {}
-        for _attempt in range(MAX_ATTEMPTS):
-            R, t = _draw_pose(view.calib, spec, rng)
+        for attempt in range(MAX_ATTEMPTS):
+            # one height stratum per board; the whole range once half the tries failed there
+            level = (strata[k] / count, (strata[k] + 1) / count) if attempt < MAX_ATTEMPTS // 2 else (0.0, 1.0)
+            R, t = _draw_pose(view.calib, spec, rng, level)
             why = _pose_problem(view, spec, R, t)
             if why is None:
                 poses.append((R, t))
