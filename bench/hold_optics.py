@@ -9,7 +9,8 @@ with --hold-optics and once without; the bench prints the distance-map error
 against the true map (median / 95th percentile, mm, at 1, 2, 3, 5 m) beside
 half the resolution there, and the independent renderer's frames
 (../shared/data/independent, their synthN.yaml as the optics' truth) the same
-way when the data is there.
+way when the data is there, also with their true heading given (--heading-deg),
+which takes the spin off the body's front.
 
 Environment: CATAMAP_BENCH_KNOCKS (random knocks, default 4).
 """
@@ -43,14 +44,16 @@ def optics_base(true: calib_mod.Calibration) -> calib_mod.Calibration:
     return true.with_values({**MOUNTING, "camera.ccd_rotation_deg": [0.0, rot[1], rot[2]]})
 
 
-def run_case(img: np.ndarray, truth_xy: tuple, true: calib_mod.Calibration, field) -> dict:
+def run_case(img: np.ndarray, truth_xy: tuple, true: calib_mod.Calibration, field,
+             heading_deg: float | None = None) -> dict:
     """Both runs on one frame: {"held" | "free": {"rows": map errors, "ms": time}}."""
     base = optics_base(true)
     out = {}
     for name, hold in (("held", True), ("free", False)):
         t0 = time.perf_counter()
         res = pipeline.calibrate(img, base, compute_map=False,
-                                 options=pipeline.Options(fields=(field,), hold_optics=hold))
+                                 options=pipeline.Options(fields=(field,), hold_optics=hold,
+                                                          heading_deg=heading_deg))
         ms = (time.perf_counter() - t0) * 1000
         rows = evaluate.map_error_by_distance(res.calib, *truth_xy)
         out[name] = {"rows": rows, "ms": ms, "verdict_ok": res.verdict.ok,
@@ -65,13 +68,16 @@ def rendered_cases():
     field = load_field(SCENE.field)
     for name, true in trues:
         img, t = render.render(true, SCENE)
-        yield name, img, (t["x_mm"], t["y_mm"], t["status"]), true, field
+        yield name, img, (t["x_mm"], t["y_mm"], t["status"]), true, field, None
 
 
 def independent_cases():
-    """The independent renderer's frames: their true calibration's map is the truth."""
+    """The independent renderer's frames: their true calibration's map is the truth; each
+    once with the spin from the body, once with the true heading given (cases.json)."""
     if not (INDEPENDENT / "cases.json").exists():
+        print(f"no {INDEPENDENT}: the independent frames are skipped")
         return
+    cases = json.loads((INDEPENDENT / "cases.json").read_text())
     field = load_field("msl2008")
     for png in sorted(INDEPENDENT.glob("*.png")):
         yml = INDEPENDENT / (png.stem + ".yaml")
@@ -80,7 +86,9 @@ def independent_cases():
         true = calib_mod.load(yml)
         m = compute_map(true)
         img = cv2.cvtColor(cv2.imread(str(png), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        yield f"independent/{png.stem}", img, (m.x_mm, m.y_mm, m.status), true, field
+        yield f"independent/{png.stem}", img, (m.x_mm, m.y_mm, m.status), true, field, None
+        yield f"independent/{png.stem}+heading", img, (m.x_mm, m.y_mm, m.status), true, field, \
+            cases[png.stem]["pose"][2]
 
 
 def _line(name, res):
@@ -95,8 +103,8 @@ def main():
     out = {}
     print("median/p95 mm at 1, 2, 3, 5 m; --hold-optics (held) and without (free), the same base")
     for gen in (rendered_cases(), independent_cases()):
-        for name, img, truth, true, field in gen:
-            res = run_case(img, truth, true, field)
+        for name, img, truth, true, field, heading in gen:
+            res = run_case(img, truth, true, field, heading)
             out[name] = res
             print(_line(name, res), flush=True)
     meets = {k: {key: all(r["median_mm"] < 0.5 * r["resolution_mm_per_px"] for r in v[key]["rows"][:3])
