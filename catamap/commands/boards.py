@@ -5,7 +5,6 @@ the leave-one-out check and OpenCV omnidir's central model side by side."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -16,9 +15,10 @@ from catamap.calibrate.lens.detect import image_paths
 from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
 from catamap.report import boards as boards_report
+from catamap.synth import mirror_boards
 from catamap.synth.chessboard import BoardError, parse_board
 from catamap.util import jsonout
-from catamap.util.fileio import InputError, read_image
+from catamap.util.fileio import read_image
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
 
@@ -100,15 +100,10 @@ def _images(dets) -> dict:
     return out
 
 
-def _truth(path: str | None):
+def _truth(path: str | None) -> calib_mod.Calibration | None:
     if path is None:
         return None
-    try:
-        doc = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable truth.json ({exc})") from None
+    doc = mirror_boards.load_truth(path)
     try:
         return calib_mod.from_dict(doc["calibration"], f"{path}: calibration")
     except (KeyError, TypeError):

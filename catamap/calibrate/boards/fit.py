@@ -71,6 +71,9 @@ RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
 RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
+TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axis_offset_mm[0]",
+               "mirror.axis_offset_mm[1]")
 SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
 CLOSE_START = 1.5     # a runner-up start within this factor of the best screening cost is fitted too
 HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
@@ -398,12 +401,38 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
             progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
         if best is None or res.cost < best[1].cost:
             best = (prob, res)
-    prob, res = best
+    prob, res = _tilt_flips(setup, *best, progress)
     # the loss's knee at the corners' own robust spread (MAD), and the fit again from there
     r = prob.corner_residuals(res.x).ravel()
     setup.f_scale_px = float(max(MIN_F_SCALE_PX, 1.4826 * np.median(np.abs(r - np.median(r)))))
     res = _solve(prob, res.x, max_nfev=100, f_scale=setup.f_scale_px)
     return _result(setup, prob, res, t0)
+
+
+def _tilt_flips(setup: Setup, prob: _Problem, res, progress):
+    """The fit again from the sensor tilt's sign flips: a tilt and the
+    opposite tilt with the mirror-axis and CCD offsets moved can reproject
+    boards almost alike (two basins; seen on renders), so the lowest of
+    the four is kept."""
+    idx = [setup.names.index(k) for k in TILT_KEYS if k in setup.names]
+    if not idx:
+        return prob, res
+    best = (prob, res)
+    # the offsets that went with the first tilt start again from the base's
+    reset = [setup.names.index(k) for k in OFFSET_KEYS if k in setup.names]
+    for signs in ((-1, 1), (1, -1), (-1, -1))[:3 if len(idx) == 2 else 1]:
+        x0 = res.x.copy()
+        for i, sgn in zip(idx, signs):
+            x0[i] *= sgn
+        for i in reset:
+            x0[i] = float(setup.base.get(setup.names[i])) / prob.units[i]
+        r2 = _solve(prob, x0, max_nfev=200)
+        if progress:
+            progress(f"sensor tilt flipped {signs}: cost {r2.cost:.3f} (against {best[1].cost:.3f}), "
+                     f"tilt {[round(float(r2.x[i]), 2) for i in idx]}")
+        if r2.cost < best[1].cost:
+            best = (prob, r2)
+    return best
 
 
 def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60) -> BoardFit:
