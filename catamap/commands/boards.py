@@ -86,7 +86,8 @@ def _detections(args, board):
 
     def progress(i, n, res):
         _say(f"  image {i + 1}/{n} {Path(res.file).name}: "
-             + (f"{len(res.corners_px)} corners" if res.corners_px is not None else res.reason))
+             + (f"{len(res.corners_px)} corners" if res.corners_px is not None else res.reason)
+             + (f" ({res.note})" if getattr(res, "note", "") else ""))
 
     _say(f"finding {cols}x{rows} boards in {len(paths)} images")
     return board, detect_board_images(paths, cols, rows, square, progress=progress)

@@ -97,9 +97,9 @@ def test_a_folder_without_boards_is_a_clear_error(tmp_path, capsys):
 
 
 def test_a_wrong_board_size_says_what_was_seen(renders, tmp_path, capsys):
-    rc = run("boards", renders / "set", "--board", "6x9", "--square-mm", 30, "-o", tmp_path / "o.yaml")
+    rc = run("boards", renders / "set", "--board", "8x12", "--square-mm", 30, "-o", tmp_path / "o.yaml")
     err = capsys.readouterr().err
-    assert rc == 2 and "6x9" in err and "7x11" in err
+    assert rc == 2 and "8x12" in err and "7x11" in err
     assert not (tmp_path / "o.yaml").exists()
 
 

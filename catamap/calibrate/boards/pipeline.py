@@ -27,6 +27,7 @@ from catamap.model import calibration as calib_mod
 
 MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
+LOO_FLOOR_PX = 0.02      # ... (below this, left-out errors are the corners' rounding)
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
 LOO_ITERATIONS = 15      # Jacobians of each leave-one-out refit, started from the full fit
 
@@ -166,7 +167,7 @@ def _finish(setup, f, rim, models, progress, loo=None) -> BoardsResult:
     doubts = []
     if not f.mean_error_px <= MAX_MEAN_PX:
         doubts.append(f"mean reprojection error {f.mean_error_px:.2f} px is above {MAX_MEAN_PX:g} px")
-    if not loo["mean_error_px"] <= MAX_LOO_RATIO * f.mean_error_px:
+    if not loo["mean_error_px"] <= max(MAX_LOO_RATIO * f.mean_error_px, LOO_FLOOR_PX):
         doubts.append(f"left-out boards reproject with {loo['mean_error_px']:.3f} px, more than "
                       f"{MAX_LOO_RATIO:g} x the fitted {f.mean_error_px:.3f} px: the model fits noise")
     return BoardsResult(f, setup, loo, rim, models, doubts)

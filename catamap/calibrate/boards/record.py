@@ -56,6 +56,7 @@ def image_entries(result: BoardsResult, detections: list) -> list[dict]:
         out.append({"file": d.file, "corners_px": _rounded(b.corners_px), "board_mm": _rounded(b.board_mm),
                     "R": _rounded(b.R, 9), "t_mm": _rounded(b.t_mm, 5), "mean_error_px": float(e.mean()),
                     "reprojected_px": _rounded(b.corners_px + b.residuals_px), "reason": "found",
+                    "note": getattr(d, "note", ""),
                     "left_out_mean_error_px": loo.get(d.file)})
     return out
 
