@@ -72,6 +72,7 @@ RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+FLIP_ABOVE_DEG = 0.3   # a smaller tilt's flip starts where the fit already is
 OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axis_offset_mm[0]",
                "mirror.axis_offset_mm[1]")
 SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
@@ -312,6 +313,7 @@ class Setup:
     gauge: str
     hold: set
     f_scale_px: float = F_SCALE_PX   # the loss's knee: set from the first fit's residuals
+    flip_tilts: bool = True          # try the tilt's sign flips (not when starting from a fit)
 
     @property
     def names(self) -> list[str]:
@@ -415,7 +417,7 @@ def _tilt_flips(setup: Setup, prob: _Problem, res, progress):
     boards almost alike (two basins; seen on renders), so the lowest of
     the four is kept."""
     idx = [setup.names.index(k) for k in TILT_KEYS if k in setup.names]
-    if not idx:
+    if not idx or not setup.flip_tilts or max(abs(res.x[i]) for i in idx) < FLIP_ABOVE_DEG:
         return prob, res
     best = (prob, res)
     # the offsets that went with the first tilt start again from the base's

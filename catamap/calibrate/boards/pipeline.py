@@ -97,8 +97,9 @@ def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = L
     return {"mean_error_px": mean, "per_image_mean_px": per}
 
 
-def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress):
+def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress, flip_tilts=True):
     setup = fit_mod.make_setup(base, mirror=mirror, rim_circle=rim_circle, hold=hold, free=free)
+    setup.flip_tilts = flip_tilts
     f = fit_mod.fit_boards(setup, dets, starts=starts, progress=progress)
     return setup, f
 
@@ -150,7 +151,8 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     starts = start.single_viewpoint_family(start.as_conic(base), rim_px)
     models, best = [], None
     for mirror in ("conic", "asphere"):
-        setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress)
+        setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress,
+                              flip_tilts=mirror == "conic")
         loo = leave_one_out(setup, f)
         models.append({"mirror": mirror, "mean_error_px": f.mean_error_px, "loo_mean_px": loo["mean_error_px"]})
         if progress:
