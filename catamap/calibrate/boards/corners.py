@@ -24,6 +24,7 @@ from catamap.util.imagehead import image_size as header_size
 MAX_SUBPIX_HALF_PX = 5      # half window cap: the curved board's edges bend inside larger windows
 MIN_SUBPIX_HALF_PX = 2
 SUBPIX_FRACTION = 0.4       # half window as a fraction of the nearest grid neighbour's distance
+MAX_BEND = 1.0             # an OpenCV grid bending more than this (see _bend) is not a board
 EDGE_MARGIN_PX = 3.0        # a corner this close to the image border cannot be refined
 _SUBPIX_CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.005)
 _CV_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
@@ -115,20 +116,30 @@ def _opencv_grid(grey_u8: np.ndarray, cols: int, rows: int) -> np.ndarray | None
         ok, pts = cv2.findChessboardCornersSB(grey_u8, (cols, rows), cv2.CALIB_CB_EXHAUSTIVE)
     if not ok or pts is None:
         return None
-    return pts.reshape(rows, cols, 2).astype(np.float64)
+    g = pts.reshape(rows, cols, 2).astype(np.float64)
+    return g if _bend(g) < MAX_BEND else None
+
+
+def _bend(g: np.ndarray) -> float:
+    """Largest second difference along either grid axis over the mean spacing:
+    ~0.2-0.5 on a curved board in a mirror image, several for a scrambled grid."""
+    out = 0.0
+    for ax in (0, 1):
+        if g.shape[ax] >= 3:
+            step = np.linalg.norm(np.diff(g, axis=ax), axis=2).mean()
+            out = max(out, float(np.linalg.norm(np.diff(g, 2, axis=ax), axis=2).max() / max(step, 1e-9)))
+    return out
 
 
 def _verdict_short(shape: tuple[int, int], cut: bool, cols: int, rows: int) -> str:
-    """The reason for a grid that is not COLS x ROWS."""
-    a, b = sorted(shape)
-    lo, hi = sorted((cols, rows))
-    seen = f"found {shape[1]}x{shape[0]} corners, expected {cols}x{rows}"
-    if a >= lo and b >= hi:
-        return (f"{seen}: the board shows more squares than the grid given "
-                f"(give --board {shape[1]}x{shape[0]} or cover the extra squares)")
+    """The reason for a (rows, cols)-shaped grid that is not COLS x ROWS (named in the given's orientation)."""
+    r, c = shape
+    if abs(r - c) and (r > c) != (rows > cols):
+        r, c = c, r
+    seen = f"found {c}x{r} corners, expected {cols}x{rows}"
     if cut:
         return f"{seen}: the board runs past the image edge"
-    return f"{seen}: part of the board hidden, blurred or too small"
+    return f"{seen}: a wrong --board, or part of the board hidden, blurred or too small"
 
 
 def find_board_corners(gray: np.ndarray, cols: int, rows: int, square_mm: float, *,
@@ -158,7 +169,8 @@ def find_board_corners(gray: np.ndarray, cols: int, rows: int, square_mm: float,
         g = _orient(grid, cols, rows)
         if g is not None:
             return _finish(u8, xy[g], board, path)
-        reason = _verdict_short(grid.shape, cut, cols, rows)
+        if grid.size > 9:      # a lone 3 x 3 seed is a checker-like patch, not a board
+            reason = _verdict_short(grid.shape, cut, cols, rows)
         sub = _trim_to(grid, score, cols, rows)
         if sub is not None:
             out = _finish(u8, xy[sub], board, path)

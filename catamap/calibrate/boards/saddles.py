@@ -115,6 +115,8 @@ def detect_saddles(image: np.ndarray) -> Saddles:
         return Saddles(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0))
     resp, which = _response(grey)
     pk = _peaks(resp)
+    if len(pk) == 0:
+        return Saddles(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0))
     xy = pk.astype(np.float64)
     sig = which[pk[:, 1], pk[:, 0]].astype(np.float64)
     blur = cv2.GaussianBlur(grey, (0, 0), 1.0)
