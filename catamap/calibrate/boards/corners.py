@@ -111,9 +111,12 @@ def _orient(grid: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
 
 def _opencv_grid(grey_u8: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
     """OpenCV's finders (classic, then the sector-based one): (rows, cols, 2) px or None."""
-    ok, pts = cv2.findChessboardCorners(grey_u8, (cols, rows), _CV_FLAGS)
-    if not ok:
-        ok, pts = cv2.findChessboardCornersSB(grey_u8, (cols, rows), cv2.CALIB_CB_EXHAUSTIVE)
+    try:
+        ok, pts = cv2.findChessboardCorners(grey_u8, (cols, rows), _CV_FLAGS)
+        if not ok:
+            ok, pts = cv2.findChessboardCornersSB(grey_u8, (cols, rows), cv2.CALIB_CB_EXHAUSTIVE)
+    except cv2.error:       # OpenCV's own limits (tiny images): no board from it
+        return None
     if not ok or pts is None:
         return None
     g = pts.reshape(rows, cols, 2).astype(np.float64)
@@ -161,6 +164,8 @@ def find_board_corners(gray: np.ndarray, cols: int, rows: int, square_mm: float,
     board = board_points_mm(cols, rows, square_mm)
     if cols < 2 or rows < 2:
         return BoardCorners(path, None, board, f"board {cols}x{rows}: need at least 2x2 inner corners", (w, h))
+    if min(h, w) < 16:
+        return BoardCorners(path, None, board, "no chessboard pattern", (w, h))
     u8 = _to_u8(img)
     grids = _saddle_grids(u8, cols * rows)
     reason = "no chessboard pattern"
