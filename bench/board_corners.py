@@ -28,7 +28,9 @@ import numpy as np
 from catamap.calibrate.boards.corners import BoardCorners, find_board_corners, load_corners_json, match_to_reference
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ocamcalib"
-BROKEN_MEDIAN_PX = 0.5   # an image whose median distance exceeds this: the toolbox's grid is off its junctions
+# toolbox grids off the image's junctions, checked by eye (docs/decisions.md): 7 corners of mei 004 in
+# mid-square, all of mei 007 1 px left, a third of mei 008 in mid-square
+OFF_JUNCTION = {"imgMei_004.jpg", "imgMei_007.jpg", "imgMei_008.jpg"}
 
 
 def _stats(d: np.ndarray) -> str:
@@ -75,11 +77,12 @@ def run_set(name: str, stress: int, opencv: bool, rng: np.random.Generator) -> N
         res = find_board_corners(grey, cols, rows, square, path=ref.file)
         times.append(time.perf_counter() - t)
         d = match_to_reference(res, ref)
+        ok = Path(ref.file).name not in OFF_JUNCTION
         found += res.corners_px is not None
         all_d.append(d)
-        if np.nanmedian(d) <= BROKEN_MEDIAN_PX:
+        if ok:
             good_d.append(d)
-        extra = f"  [{res.note}]" if res.note else ""
+        extra = ("" if ok else "  (toolbox off its junctions)") + (f"  [{res.note}]" if res.note else "")
         cvs = f"  {_opencv_try(grey, cols, rows)}" if opencv else ""
         print(f"{Path(ref.file).name:16s} {res.reason:10s} median {np.nanmedian(d):6.3f}  "
               f"p95 {np.nanpercentile(d, 95):6.3f}  {times[-1]:.2f}s{extra}{cvs}")
@@ -87,13 +90,13 @@ def run_set(name: str, stress: int, opencv: bool, rng: np.random.Generator) -> N
             img, pts = _variant(grey, ref.corners_px, rng)
             r2 = find_board_corners(img, cols, rows, square)
             n_stress += r2.corners_px is not None
-            if np.nanmedian(d) <= BROKEN_MEDIAN_PX:
+            if ok:
                 stress_d.append(match_to_reference(r2, BoardCorners("", pts, ref.board_mm, "found", r2.image_size)))
     print(f"found {found}/{len(refs)}; time per image median {np.median(times):.2f}s max {max(times):.2f}s")
     print(f"all images:          {_stats(np.concatenate(all_d))}")
-    print(f"toolbox on junctions ({len(good_d)} images): {_stats(np.concatenate(good_d))}")
+    print(f"images whose toolbox corners sit on the junctions ({len(good_d)}): {_stats(np.concatenate(good_d))}")
     if stress:
-        print(f"stress: found {n_stress}/{stress * len(refs)}; on the images above: "
+        print(f"stress: found {n_stress}/{stress * len(refs)}; on those images: "
               f"{_stats(np.concatenate(stress_d)) if stress_d else 'none'}")
 
 

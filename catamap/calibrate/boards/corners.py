@@ -216,7 +216,14 @@ def _saddle_grids(u8: np.ndarray, limit: int) -> list[tuple[np.ndarray, np.ndarr
                           _SUBPIX_CRIT).reshape(-1, 2).astype(np.float64)
     xy = np.where(np.linalg.norm(xy - s.xy, axis=1)[:, None] > 2.0, s.xy, xy)
     blur = cv2.GaussianBlur(u8.astype(np.float32) / 255.0, (0, 0), 1.0)
-    return [(xy, s.score, g, cut) for g, cut in grow_grids(xy, s.edges, s.contrast, s.score, blur, 4 * limit)]
+
+    def refine(pts: np.ndarray) -> np.ndarray:
+        return cv2.cornerSubPix(u8, pts.reshape(-1, 1, 2).astype(np.float32), (3, 3), (-1, -1),
+                                _SUBPIX_CRIT).reshape(-1, 2).astype(np.float64)
+
+    xy2, grids = grow_grids(xy, s.edges, s.contrast, s.score, blur, 4 * limit, refine)
+    score = np.r_[s.score, np.zeros(len(xy2) - len(xy))]
+    return [(xy2, score, g, cut) for g, cut in grids]
 
 
 def _finish(u8: np.ndarray, grid_xy: np.ndarray, board: np.ndarray, path: str) -> BoardCorners:

@@ -9,9 +9,12 @@ neighbours'.  The grid stops where the checker pattern stops."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.spatial import cKDTree
 
+MAX_GAPS = 1           # corners of a new grid line that may come from refining the prediction alone
 STEP_TOL = 0.35        # a predicted corner matches a saddle within this fraction of the local spacing
 MAX_SEEDS = 60         # seeds tried, strongest first
 _K_NEAR = 12           # saddles looked at around a seed
@@ -22,10 +25,18 @@ _MIN_COLOUR_STEP = 0.3  # a square's colour step to its neighbour, as a fraction
 class _Ctx:
     """The saddles, their k-d tree and the grey image a grid is grown over."""
 
-    def __init__(self, xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, blur: np.ndarray):
-        self.xy, self.edges, self.contrast, self.blur = xy, edges, contrast, blur
+    def __init__(self, xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, blur: np.ndarray,
+                 refine: Callable[[np.ndarray], np.ndarray] | None = None):
+        self.xy, self.edges, self.contrast, self.blur, self.refine = xy, edges, contrast, blur, refine
         self.tree = cKDTree(xy)
         self.h, self.w = blur.shape
+
+    def add(self, pts: np.ndarray) -> np.ndarray:
+        """Append corners found by refining a prediction (no saddle there); their new indices."""
+        n = len(self.xy)
+        self.xy = np.vstack([self.xy, pts])
+        self.contrast = np.r_[self.contrast, np.full(len(pts), np.median(self.contrast))]
+        return np.arange(n, n + len(pts))
 
     def sample(self, pts: np.ndarray) -> np.ndarray:
         """Bilinear grey values at (n, 2) u, v (NaN outside the image)."""
@@ -127,14 +138,25 @@ def _try_extend(ctx: _Ctx, grid: np.ndarray) -> tuple[np.ndarray | None, float, 
     (fraction of spacing) and whether the predicted row left the image."""
     pred, spacing = _predict(ctx.xy[grid[-3:]] if len(grid) >= 3 else ctx.xy[grid])
     outside = bool(((pred < 0) | (pred > [ctx.w - 1, ctx.h - 1])).any())
-    j = ctx.nearest(pred, STEP_TOL * spacing)
-    if (j < 0).any() or len(set(j)) != len(j) or np.isin(j, grid).any():
+    tol = STEP_TOL * spacing
+    j = ctx.nearest(pred, tol)
+    miss = j < 0
+    if miss.sum() > MAX_GAPS or miss[0] or miss[-1] or len(set(j[~miss])) != (~miss).sum() \
+            or np.isin(j[~miss], grid).any() or (miss.any() and (ctx.refine is None or len(j) < 3)):
         return None, np.inf, outside
+    err = np.zeros(len(j))
+    if miss.any():
+        # a junction the saddle test missed (an over-exposed board pinches them): refine the prediction
+        q = ctx.refine(pred[miss])
+        if (np.linalg.norm(q - pred[miss], axis=1) > tol[miss]).any():
+            return None, np.inf, outside
+        j[miss] = ctx.add(q)
+        err[miss] = STEP_TOL
     new = np.vstack([grid, j[None]])
     if not _colours_alternate(ctx, new[-3:] if len(new) >= 3 else new):
         return None, np.inf, outside
-    err = float(np.mean(np.linalg.norm(ctx.xy[j] - pred, axis=1) / spacing))
-    return new, err, outside
+    err[~miss] = np.linalg.norm(ctx.xy[j[~miss]] - pred[~miss], axis=1) / spacing[~miss]
+    return new, float(np.mean(err)), outside
 
 
 _SIDES = (  # (to the bottom frame, back)
@@ -163,23 +185,27 @@ def _grow(ctx: _Ctx, grid: np.ndarray, limit: int) -> tuple[np.ndarray, bool]:
 
 
 def grow_grids(xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, score: np.ndarray,
-               blur: np.ndarray, limit: int = 4000) -> list[tuple[np.ndarray, bool]]:
+               blur: np.ndarray, limit: int = 4000, refine: Callable[[np.ndarray], np.ndarray] | None = None
+               ) -> tuple[np.ndarray, list[tuple[np.ndarray, bool]]]:
     """Checker grids grown from the strongest saddles.
 
     Parameters
     ----------
     xy : (n, 2) saddle positions px (sub-pixel); edges : (n, 2, 2) unit edge
     directions; contrast : (n,); score : (n,) seed order (higher first);
-    blur : (H, W) float grey image the square colours are read from.
+    blur : (H, W) float grey image the square colours are read from;
+    limit : most corners a grid may grow to; refine : (m, 2) -> (m, 2) px,
+    a junction near each predicted point (None: every corner must be a saddle).
 
     Returns
     -------
-    [(grid, cut)] largest first: grid is (rows, cols) int indices into xy;
-    cut is True when growth stopped at the image border.
+    (xy2, [(grid, cut)] largest first): xy2 (n2, 2) is xy followed by the
+    corners refined from predictions; grid is (rows, cols) int indices into
+    xy2; cut is True when growth stopped at the image border.
     """
     if len(xy) < 9:
-        return []
-    ctx = _Ctx(xy, edges, contrast, blur)
+        return xy, []
+    ctx = _Ctx(xy, edges, contrast, blur, refine)
     used = np.zeros(len(xy), bool)
     out = []
     for i in np.argsort(-score)[:MAX_SEEDS]:
@@ -189,7 +215,7 @@ def grow_grids(xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, score: n
         if g is None:
             continue
         g, cut = _grow(ctx, g, limit)
-        used[g.ravel()] = True
+        used[g.ravel()[g.ravel() < len(used)]] = True
         out.append((g, cut))
     out.sort(key=lambda gc: -gc[0].size)
-    return out
+    return ctx.xy, out

@@ -15,6 +15,7 @@ SIGMAS_PX = (1.0, 1.5, 2.5)     # a couple of scales: squares from ~8 px upwards
 MIN_RESPONSE = 0.003            # scale-normalised det(H) floor on a [0, 1] image (JPEG noise is ~1e-4)
 MAX_PEAKS = 4000                # strongest peaks tested (a cluttered frame has tens of thousands)
 MIN_CONTRAST = 0.04             # bright-minus-dark sector mean on the circle, [0, 1] grey
+CIRCLE_RADII_PX = (3.0, 5.0)  # test circles, smallest first (8 px let margin junctions in: docs/decisions.md)
 _N_CIRCLE = 32                  # samples on the test circle
 _MIN_ARC = 2                    # samples a sector needs (~22 deg: foreshortened corners are narrow)
 
@@ -120,6 +121,11 @@ def detect_saddles(image: np.ndarray) -> Saddles:
     xy = pk.astype(np.float64)
     sig = which[pk[:, 1], pk[:, 0]].astype(np.float64)
     blur = cv2.GaussianBlur(grey, (0, 0), 1.0)
-    keep, edges, contrast = _circle_test(blur, xy, np.clip(2.0 * sig + 1.0, 3.0, 6.0))
+    keep = np.zeros(len(xy), bool)
+    edges, contrast = np.zeros((len(xy), 2, 2)), np.zeros(len(xy))
+    for r in CIRCLE_RADII_PX:   # small first: tiny squares; larger: junctions pinched by over-exposure
+        todo = np.nonzero(~keep)[0]
+        k, e, c = _circle_test(blur, xy[todo], np.full(len(todo), r))
+        keep[todo[k]], edges[todo[k]], contrast[todo[k]] = True, e[k], c[k]
     return Saddles(xy[keep], resp[pk[keep, 1], pk[keep, 0]].astype(np.float64), sig[keep], edges[keep],
                    contrast[keep])
