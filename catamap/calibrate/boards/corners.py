@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from catamap.calibrate.boards.grid import grow_grids
-from catamap.calibrate.boards.saddles import detect_saddles, to_unit_grey
+from catamap.calibrate.boards.saddles import detect_saddles, fit_saddles, to_unit_grey
 from catamap.util.fileio import InputError, read_image
 from catamap.util.imagehead import image_size as header_size
 
@@ -235,13 +235,21 @@ def _finish(u8: np.ndarray, grid_xy: np.ndarray, board: np.ndarray, path: str) -
                                                                           h - 1 - EDGE_MARGIN_PX]).any():
         return BoardCorners(path, None, board, "board too close to the image edge", size)
     ref = refine_corners(u8, grid_xy).reshape(-1, 2)
+    # the saddle of the smoothed image, from cornerSubPix's point (docs/decisions.md: closer to the truth)
+    ref, _ = fit_saddles(u8, ref)
     return BoardCorners(path, ref, board, "found", size)
 
 
 def _grid_shape(n: int, board_mm: np.ndarray) -> tuple[int, int]:
-    """(rows, cols) of a row-major grid from its board positions (the first index changes slowest)."""
-    first = board_mm[:, 0]
-    cols = int(np.sum(np.isclose(first, first[0])))
+    """(rows, cols) of a row-major grid from its board positions: cols = the run of
+    leading points on the line through the first two (either board axis first)."""
+    b = np.asarray(board_mm, float)
+    if n < 2:
+        return 1, n
+    step = b[1] - b[0]
+    k = np.arange(n)[:, None]
+    on = np.all(np.abs(b - (b[0] + k * step)) <= 1e-6 * (1 + np.abs(b).max()), axis=1)
+    cols = int(np.argmin(on)) if not on.all() else n
     if cols < 1 or n % cols:
         return 1, n
     return n // cols, cols

@@ -129,3 +129,43 @@ def detect_saddles(image: np.ndarray) -> Saddles:
         keep[todo[k]], edges[todo[k]], contrast[todo[k]] = True, e[k], c[k]
     return Saddles(xy[keep], resp[pk[keep, 1], pk[keep, 0]].astype(np.float64), sig[keep], edges[keep],
                    contrast[keep])
+
+
+SADDLE_FIT_HALF_PX = 2      # 5 x 5 samples: the quadratic must fit inside the smallest squares (~5 px)
+SADDLE_FIT_SIGMA_PX = 1.0   # smoothing before the fit (JPEG blocks, sensor noise)
+_FIT_ITERS = 4
+
+
+def fit_saddles(image: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel saddle points: a quadratic fitted to the smoothed image around
+    each point, its stationary point taken and the fit repeated there.
+
+    Parameters
+    ----------
+    image : (H, W) grey or colour; xy : (n, 2) px starting points (within ~1 px).
+
+    Returns
+    -------
+    (xy_fit (n, 2) px, ok (n,) bool): ok is False where the surface is not a
+    saddle or the stationary point leaves the fit's window (xy kept there).
+    """
+    grey = cv2.GaussianBlur(to_unit_grey(image), (0, 0), SADDLE_FIT_SIGMA_PX)
+    h = SADDLE_FIT_HALF_PX
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    x, y = xx.ravel().astype(np.float64), yy.ravel().astype(np.float64)
+    pinv = np.linalg.pinv(np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1))
+    p = np.asarray(xy, np.float64).copy()
+    ok = np.ones(len(p), bool)
+    for _ in range(_FIT_ITERS):
+        mx = (p[:, :1] + x[None]).astype(np.float32)
+        my = (p[:, 1:] + y[None]).astype(np.float32)
+        v = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        _, bx, cy, d, e, f = pinv @ v.T
+        det = 4 * d * f - e * e
+        saddle = det < -1e-12
+        safe = np.where(saddle, det, -1.0)
+        step = np.stack([(-2 * f * bx + e * cy) / safe, (e * bx - 2 * d * cy) / safe], axis=1)
+        ok &= saddle & (np.abs(step).max(axis=1) <= h)
+        p = np.where(ok[:, None], p + step, p)
+    ok &= np.linalg.norm(p - xy, axis=1) <= h
+    return np.where(ok[:, None], p, xy), ok

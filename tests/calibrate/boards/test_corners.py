@@ -71,7 +71,7 @@ def test_toolbox_corner_offset_is_caught():
     f = find_board_corners(cv2.imread(ref.file), cols, rows, square, path=ref.file)
     shift = np.median(f.corners_px - ref.corners_px[np.argmin(
         np.linalg.norm(f.corners_px[:, None] - ref.corners_px[None], axis=2), axis=1)], axis=0)
-    assert abs(shift[0] - 1.0) < 0.1 and abs(shift[1]) < 0.1
+    assert abs(shift[0] - 1.0) < 0.25 and abs(shift[1]) < 0.25   # our saddles sit ~0.1 px from cornerSubPix
 
 
 @needs_ocam
@@ -107,29 +107,54 @@ def test_blank_images_have_no_board(img):
     assert r.corners_px is None and r.reason == "no chessboard pattern"
 
 
-def _synthetic_board(cols, rows, sq=14, bend=0.002):
-    """A checkerboard bent by a radial distortion (u, v px and its inner corners)."""
+def _synthetic_board(cols, rows, sq=14.0, bend=0.002, blur=0.8, ss=4, seed=0):
+    """A checkerboard bent by a radial distortion, area-sampled (ss x ss per
+    pixel), blurred and noisy: (uint8 image, (rows * cols, 2) true corners px)."""
     h, w = 300, 360
-    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
     cx, cy = w / 2, h / 2
-    r2 = (u - cx) ** 2 + (v - cy) ** 2
-    k = 1 + bend * r2 / 100
-    x, y = (u - cx) * k / sq, (v - cy) * k / sq     # board coordinates in squares at each pixel
     x0, y0 = -(cols + 1) / 2, -(rows + 1) / 2
+
+    def board(u, v):     # board coordinates (squares) seen at pixel position u, v
+        k = 1 + bend * ((u - cx) ** 2 + (v - cy) ** 2) / 100
+        return (u - cx) * k / sq, (v - cy) * k / sq
+
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    v, u = np.mgrid[0:h * ss, 0:w * ss] / ss + o[0]
+    x, y = board(u, v)
     inside = (x > x0) & (x < -x0) & (y > y0) & (y < -y0)
-    img = np.where(inside & ((np.floor(x - x0) + np.floor(y - y0)) % 2 == 0), 30, 220).astype(np.uint8)
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    return img
+    fine = np.where(inside & ((np.floor(x - x0) + np.floor(y - y0)) % 2 == 0), 30.0, 220.0)
+    img = fine.reshape(h, ss, w, ss).mean(axis=(1, 3))
+    img = cv2.GaussianBlur(img, (0, 0), blur) + np.random.default_rng(seed).normal(0, 2, (h, w))
+    # true corners: invert the distortion per corner by Newton on the radius
+    i, j = np.divmod(np.arange(rows * cols), cols)
+    bx, by = (x0 + 1 + j) * sq, (y0 + 1 + i) * sq        # undistorted offsets from the centre, px
+    rb = np.hypot(bx, by)
+    r = rb.copy()
+    for _ in range(30):
+        r -= (r * (1 + bend * r * r / 100) - rb) / (1 + 3 * bend * r * r / 100)
+    scale = np.where(rb > 0, r / np.maximum(rb, 1e-12), 1.0)
+    truth = np.stack([cx + bx * scale, cy + by * scale], axis=1)   # the samples put pixel centres at integers
+    return np.clip(img, 0, 255).astype(np.uint8), truth
 
 
 def test_synthetic_bent_board_corners_are_junctions():
-    img = _synthetic_board(6, 5)
+    img, _ = _synthetic_board(6, 5)
     r = find_board_corners(img, 6, 5, 20.0)
     assert r.reason == "found"
     # each corner sits on a junction: the four quadrants around it alternate dark / bright
     for u, v in r.corners_px:
         q = [img[int(round(v + dv)), int(round(u + du))] for du, dv in ((3, 3), (-3, 3), (-3, -3), (3, -3))]
         assert (q[0] > 125) == (q[2] > 125) != (q[1] > 125) == (q[3] > 125)
+
+
+@pytest.mark.parametrize("sq, blur", [(14.0, 0.8), (8.0, 1.2)])
+def test_synthetic_corners_against_their_truth(sq, blur):
+    """Area-sampled, blurred, noisy bent boards: the corners land on the true junctions."""
+    img, truth = _synthetic_board(7, 5, sq=sq, blur=blur, bend=0.001)
+    r = find_board_corners(img, 7, 5, 20.0)
+    assert r.reason == "found"
+    d = match_to_reference(r, BoardCorners("t", truth, board_points_mm(7, 5, 20.0), "found", (360, 300)))
+    assert np.median(d) < 0.1 and d.max() < 0.3
 
 
 def test_board_points_are_row_major():
