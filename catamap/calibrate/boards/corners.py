@@ -212,14 +212,12 @@ def _saddle_grids(u8: np.ndarray, limit: int) -> list[tuple[np.ndarray, np.ndarr
     s = detect_saddles(u8)
     if len(s.xy) < 9:
         return []
-    xy = cv2.cornerSubPix(u8, s.xy.reshape(-1, 1, 2).astype(np.float32), (3, 3), (-1, -1),
-                          _SUBPIX_CRIT).reshape(-1, 2).astype(np.float64)
-    xy = np.where(np.linalg.norm(xy - s.xy, axis=1)[:, None] > 2.0, s.xy, xy)
+    xy, _ = fit_saddles(u8, s.xy)    # the 5 x 5 fit: cornerSubPix's window would span the smallest squares
     blur = cv2.GaussianBlur(u8.astype(np.float32) / 255.0, (0, 0), 1.0)
 
     def refine(pts: np.ndarray) -> np.ndarray:
-        return cv2.cornerSubPix(u8, pts.reshape(-1, 1, 2).astype(np.float32), (3, 3), (-1, -1),
-                                _SUBPIX_CRIT).reshape(-1, 2).astype(np.float64)
+        q, ok = fit_saddles(u8, pts)
+        return np.where(ok[:, None], q, np.nan)      # no saddle there: the gap stays open
 
     xy2, grids = grow_grids(xy, s.edges, s.contrast, s.score, blur, 4 * limit, refine)
     score = np.r_[s.score, np.zeros(len(xy2) - len(xy))]

@@ -148,7 +148,7 @@ def _try_extend(ctx: _Ctx, grid: np.ndarray) -> tuple[np.ndarray | None, float, 
     if miss.any():
         # a junction the saddle test missed (an over-exposed board pinches them): refine the prediction
         q = ctx.refine(pred[miss])
-        if (np.linalg.norm(q - pred[miss], axis=1) > tol[miss]).any():
+        if not (np.linalg.norm(q - pred[miss], axis=1) <= tol[miss]).all():   # NaN: no junction found
             return None, np.inf, outside
         j[miss] = ctx.add(q)
         err[miss] = STEP_TOL
@@ -195,7 +195,7 @@ def grow_grids(xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, score: n
     directions; contrast : (n,); score : (n,) seed order (higher first);
     blur : (H, W) float grey image the square colours are read from;
     limit : most corners a grid may grow to; refine : (m, 2) -> (m, 2) px,
-    a junction near each predicted point (None: every corner must be a saddle).
+    a junction near each predicted point, NaN where none (None: every corner must be a saddle).
 
     Returns
     -------
