@@ -85,6 +85,14 @@ def test_wrong_board_size_says_what_was_seen():
 
 
 @needs_ocam
+def test_board_cut_by_the_image_edge_says_so():
+    g = cv2.imread(str(OCAM / "vmr" / "VMRImage0.jpg"), cv2.IMREAD_GRAYSCALE)
+    r = find_board_corners(g[:, :760], 6, 7, 30.0)
+    assert r.corners_px is None and r.reason.endswith("the board runs past the image edge")
+    assert r.image_size == (760, 768)
+
+
+@needs_ocam
 def test_smaller_grid_given_takes_a_sub_grid_and_says_so():
     g = cv2.imread(str(OCAM / "vmr" / "VMRImage3.jpg"), cv2.IMREAD_GRAYSCALE)
     r = find_board_corners(g, 5, 7, 30.0)
