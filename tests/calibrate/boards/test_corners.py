@@ -17,6 +17,9 @@ from catamap.calibrate.boards.corners import (
     load_corners_json,
     match_to_reference,
 )
+from catamap.model import calibration as calib_mod
+from catamap.synth.chessboard import BoardSpec
+from catamap.synth.mirror_boards import render_set
 from catamap.util.fileio import InputError
 
 OCAM = SHARED_DATA / "ocamcalib"
@@ -226,3 +229,23 @@ def test_progress_is_called_per_image(tmp_path):
     calls = []
     out = detect_board_images([p, p], 6, 7, 30.0, progress=lambda i, n, r: calls.append((i, n, r.reason)))
     assert calls == [(0, 2, "no chessboard pattern"), (1, 2, "no chessboard pattern")] and len(out) == 2
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """Three 7x11 boards seen through the reference robot's mirror by render-boards, with true corners."""
+    spec = BoardSpec(7, 11, 30.0)
+    images, truth = render_set(calib_mod.reference(), spec, count=3, seed=3, supersample=4, progress=None)
+    return spec, images, truth
+
+
+def test_corners_on_catamap_renders_against_the_truth(rendered):
+    spec, images, truth = rendered
+    d = []
+    for img, e in zip(images, truth["images"]):
+        r = find_board_corners(img, spec.cols, spec.rows, spec.square_mm, path=e["file"])
+        assert r.reason == "found", (e["file"], r.reason)
+        ref = BoardCorners(e["file"], np.array(e["corners_px"]), np.array(e["board_mm"]), "found", r.image_size)
+        d.append(match_to_reference(r, ref))
+    d = np.concatenate(d)
+    assert np.median(d) < 0.05 and np.percentile(d, 95) < 0.15 and d.max() < 0.5
