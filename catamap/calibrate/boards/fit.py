@@ -72,6 +72,7 @@ RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+FLIP_ITERATIONS = 30   # each flip's Jacobians before the costs are compared (the winner is finished)
 FLIP_ABOVE_DEG = 0.3   # a smaller tilt's flip starts where the fit already is
 OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axis_offset_mm[0]",
                "mirror.axis_offset_mm[1]")
@@ -428,12 +429,14 @@ def _tilt_flips(setup: Setup, prob: _Problem, res, progress):
             x0[i] *= sgn
         for i in reset:
             x0[i] = float(setup.base.get(setup.names[i])) / prob.units[i]
-        r2 = _solve(prob, x0, max_nfev=200)
+        r2 = _solve(prob, x0, max_nfev=FLIP_ITERATIONS)
         if progress:
             progress(f"sensor tilt flipped {signs}: cost {r2.cost:.3f} (against {best[1].cost:.3f}), "
                      f"tilt {[round(float(r2.x[i]), 2) for i in idx]}")
         if r2.cost < best[1].cost:
             best = (prob, r2)
+    if best[1] is not res:      # a flip won: finish it
+        best = (prob, _solve(prob, best[1].x, max_nfev=200))
     return best
 
 

@@ -29,7 +29,7 @@ MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
 LOO_FLOOR_PX = 0.02      # ... (below this, left-out errors are the corners' rounding)
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
-LOO_ITERATIONS = 15      # Jacobians of each leave-one-out refit, started from the full fit
+LOO_ITERATIONS = 15     # Jacobians of each leave-one-out refit, started from the full fit
 
 
 @dataclass
