@@ -440,14 +440,63 @@ def _tilt_flips(setup: Setup, prob: _Problem, res, progress):
     return best
 
 
-def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60) -> BoardFit:
+def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60,
+          x0: np.ndarray | None = None) -> BoardFit:
     """``fit`` refitted on the boards ``keep`` (indices into ``fit.boards``),
-    started from its own values."""
+    started from its own values (or from ``x0``, in the refit's layout)."""
     t0 = time.perf_counter()
     boards = [fit.boards[i] for i in keep]
     prob = setup.problem(fit.calib, boards)
-    res = _solve(prob, _x0(fit.calib, setup.names, boards), max_nfev=max_nfev, f_scale=setup.f_scale_px)
+    start_x = _x0(fit.calib, setup.names, boards)
+    if x0 is not None and _valid(prob, x0) and _cost(prob, x0, setup) < _cost(prob, start_x, setup):
+        start_x = x0
+    res = _solve(prob, start_x, max_nfev=max_nfev, f_scale=setup.f_scale_px)
     return _result(setup, prob, res, t0)
+
+
+def _valid(prob: _Problem, x: np.ndarray) -> bool:
+    try:
+        prob.calib(x).with_values({}, validate=True)
+    except CalibrationError:
+        return False
+    return True
+
+
+def _cost(prob: _Problem, x: np.ndarray, setup: Setup) -> float:
+    f = prob(x)
+    rob = prob.robust_rows()
+    return float(solver.soft_l1(f[rob], setup.f_scale_px)[0].sum() + np.sum(f[~rob] ** 2))
+
+
+def removal_steps(setup: Setup, fit: BoardFit) -> list[np.ndarray]:
+    """For each board, the Gauss-Newton start of the fit without it: the
+    full fit's solution with that board's rows and pose removed, moved by
+    one step of the reduced normal equations (the full gradient is zero, so
+    the reduced one is minus the board's own).  Each is in :func:`refit`'s
+    layout for the other boards."""
+    prob = setup.problem(fit.calib, fit.boards)
+    x = _x0(fit.calib, setup.names, fit.boards)
+    f = prob(x)
+    J = prob.jacobian(x)
+    w = np.ones_like(f)
+    rob = prob.robust_rows()
+    w[rob] = solver.soft_l1(f[rob], setup.f_scale_px)[1]
+    n_opt, out, row = prob.n_opt, [], 0
+    for i, n in enumerate(prob.sizes):
+        rows = np.zeros(f.size, bool)
+        rows[row:row + 2 * n] = True
+        row += 2 * n
+        cols = np.ones(x.size, bool)
+        cols[n_opt + 6 * i: n_opt + 6 * i + 6] = False
+        Jk, Ji = J[~rows][:, cols], J[rows][:, cols]
+        A = Jk.T @ (w[~rows][:, None] * Jk)
+        g = Ji.T @ (w[rows] * f[rows])
+        try:
+            step = np.linalg.solve(A + 1e-3 * np.diag(np.diag(A)), g)
+        except np.linalg.LinAlgError:
+            step = np.zeros(cols.sum())
+        out.append(x[cols] + step)
+    return out
 
 
 def _result(setup: Setup, prob: _Problem, res, t0: float) -> BoardFit:

@@ -29,7 +29,7 @@ MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
 LOO_FLOOR_PX = 0.02      # ... (below this, left-out errors are the corners' rounding)
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
-LOO_ITERATIONS = 15     # Jacobians of each leave-one-out refit, started from the full fit
+LOO_ITERATIONS = 15     # Jacobians at most of each leave-one-out refit (from its Gauss-Newton start)
 
 
 @dataclass
@@ -82,9 +82,10 @@ def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = L
     only the left-out board's pose.  Returns mean_error_px (over all its
     corners) and per_image_mean_px (None for a board whose pose failed)."""
     per, errs = [], []
+    starts = fit_mod.removal_steps(setup, fit)
     for i in range(len(fit.boards)):
         keep = [k for k in range(len(fit.boards)) if k != i]
-        sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev)
+        sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev, x0=starts[i])
         b = fit.boards[i]
         posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm, setup.f_scale_px)
         if posed is None:
