@@ -186,6 +186,9 @@ def _summary(doc: dict) -> str:
                     f"{m['loo_mean_px']:.4f} px")
     rows += [f"  note: {n}" for n in doc["notes"]]
     if "truth" in doc:
+        for p in doc["parameters"]:
+            if p.get("truth") is not None:
+                rows.append(f"  truth: {p['name']} {p['value']:.6g} +- {p['sigma']:.2g} (true {p['truth']:.6g})")
         for r in doc["truth"]["map"]:
             rows.append(f"  truth: map error at {r['r_mm'] / 1000:g} m median {r['median_mm']:.1f} mm "
                         f"({r['error_over_resolution']:.2f} of the resolution)")
