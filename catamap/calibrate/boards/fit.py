@@ -68,6 +68,7 @@ MISS_PX = 30.0        # residual of a corner that the model sees no reflection o
 F_SCALE_PX = 1.0      # soft-L1 knee of the first fit (px); then the residuals' own robust spread
 MIN_F_SCALE_PX = 0.05
 RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
+RIM_CIRCLE_SIGMA_PX = 10.0  # each rim point's, for a known mirror: a weak hold on what boards leave free
 RIM_POINTS = 24
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
@@ -118,16 +119,17 @@ def _rotation(rv: np.ndarray) -> np.ndarray:
 class _Problem:
     """The residual vector over (optics..., then rvec, t for each board)."""
 
-    def __init__(self, base, boards, names, priors, rim_circle, hold_scale):
+    def __init__(self, base, boards, names, priors, rim_circle, rim_whole=False):
         self.base, self.boards, self.names = base, boards, names
         self.units = units_of(names, base)
         self.priors = priors                      # (index, centre, sigma)
         self.rim_circle = rim_circle
+        self.rim_whole = rim_whole
+        self.n_rim = 0 if rim_circle is None else (RIM_POINTS if rim_whole else 1)
         self.n_opt = len(names)
         self.sizes = [len(b.corners_px) for b in boards]
         self.obs = np.concatenate([b.corners_px for b in boards])
         self.B = [start.board_points(b.board_mm) for b in boards]
-        self.hold_scale = hold_scale
         self.guess = None    # mirror points of the first evaluation: Newton's starts
         self.packer = Packer(base, names)
         self.last = (None, None)
@@ -162,8 +164,11 @@ class _Problem:
         pts = np.column_stack([P[L.MCX] + rim * _COS, np.full(RIM_POINTS, P[L.MTF] + sag), P[L.MCZ] + rim * _SIN])
         u, v = project.pixel_from_camera_point(g, pts)
         cu, cv_, cr = self.rim_circle
+        d = np.hypot(u - cu, v - cv_) - cr
+        if self.rim_whole:      # a known mirror: where its rim images, centre and size
+            return d / RIM_CIRCLE_SIGMA_PX
         # the rim's size only: a gauge for the scale, not a constraint on the centre
-        return np.array([(np.hypot(u - cu, v - cv_).mean() - cr) / RIM_SIGMA_PX])
+        return np.array([d.mean() / RIM_SIGMA_PX])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.last[0] is not None and np.array_equal(self.last[0], x):
@@ -179,7 +184,7 @@ class _Problem:
             corners, rim = self.corner_residuals(x, g).ravel(), self.rim_residuals(x, g)
         except CalibrationError:    # a step out of the model's domain (a mirror no longer convex)
             corners = np.full(2 * sum(self.sizes), MISS_PX)
-            rim = np.full(0 if self.rim_circle is None else 1, MISS_PX)
+            rim = np.full(self.n_rim, MISS_PX)
         return np.concatenate([corners, rim, prior])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -206,12 +211,12 @@ class _Problem:
 
     def robust_rows(self) -> np.ndarray:
         """The corner and rim rows (under the robust loss), not the priors."""
-        n = 2 * sum(self.sizes) + (0 if self.rim_circle is None else 1)
+        n = 2 * sum(self.sizes) + self.n_rim
         return np.arange(n + len(self.priors)) < n
 
     def sparsity(self) -> lil_matrix:
         n_c = 2 * sum(self.sizes)
-        n_rim = 0 if self.rim_circle is None else 1
+        n_rim = self.n_rim
         S = lil_matrix((n_c + n_rim + len(self.priors), self.n_opt + 6 * len(self.boards)), dtype=int)
         S[:n_c + n_rim, :self.n_opt] = 1
         row = 0
@@ -315,6 +320,7 @@ class Setup:
     hold: set
     f_scale_px: float = F_SCALE_PX   # the loss's knee: set from the first fit's residuals
     flip_tilts: bool = True          # try the tilt's sign flips (not when starting from a fit)
+    rim_whole: bool = False          # the rim seen constrains a known mirror's centre and size
 
     @property
     def names(self) -> list[str]:
@@ -324,7 +330,7 @@ class Setup:
         u = units_of(self.names, self.base)
         priors = [(i, float(self.base.get(n)) / u[i], s / u[i])
                   for i, (n, _, s) in enumerate(self.rows) if s is not None]
-        return _Problem(start_calib, boards, self.names, priors, self.rim_circle, True)
+        return _Problem(start_calib, boards, self.names, priors, self.rim_circle, self.rim_whole)
 
 
 def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle=None,
@@ -347,6 +353,8 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
     replaced = {r[0] for r in free}
     rows = [r for r in OPTICS if r[0] not in replaced] + list(free)
     gauge = "the mirror's profile, known from the base calibration"
+    if mirror == "known" and rim_circle is not None:
+        gauge += f"; the rim seen ({rim_circle[2]:.1f} px) weakly holds where the mirror sits"
     if mirror != "known":
         base = start.as_asphere(start.as_conic(base)) if mirror == "asphere" else start.as_conic(base)
         rows += PROFILE + (ASPHERE if mirror == "asphere" else [])
@@ -357,7 +365,9 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
             gauge = (f"the rim radius {base.mirror.rim_radius_mm:g} mm, imaged on the rim circle found "
                      f"({rim_circle[2]:.1f} px)")
     rows = [r for r in rows if r[0] not in hold_set]
-    return Setup(base, rows, rim_circle if mirror != "known" else None, gauge, hold_set)
+    setup = Setup(base, rows, rim_circle, gauge, hold_set)
+    setup.rim_whole = mirror == "known" and rim_circle is not None
+    return setup
 
 
 def _as_setup_mirror(setup: Setup, c: calib_mod.Calibration) -> calib_mod.Calibration:

@@ -134,7 +134,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         raise StepError("boards", f"the images are not all of one size: {sorted(sizes)}")
     size = sizes.pop()
     unknown = mirror_unknown or base is None
-    rim = find_rim_circle(images) if (unknown and images) else None
+    rim = find_rim_circle(images) if images else None
     rim_circle = (*rim["center_px"], rim["radius_px"]) if rim else None
     free: tuple = ()
     if base is None:
@@ -146,7 +146,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     elif rim_radius_mm is not None:
         base = base.with_values({"mirror.rim_radius_mm": float(rim_radius_mm)})
     if not unknown:
-        setup, f = _fit_model("known", base, found, None, None, (), free, progress)
+        setup, f = _fit_model("known", base, found, rim_circle, None, (), free, progress)
         return _finish(setup, f, rim, [], progress)
     rim_px = rim["radius_px"] if rim else GUESS_RIM_FRACTION * min(size)
     starts = start.single_viewpoint_family(start.as_conic(base), rim_px)
