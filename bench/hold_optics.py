@@ -26,6 +26,7 @@ import numpy as np
 from catamap.calibrate import evaluate, pipeline
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
+from catamap.model.mounting import turned_about_axis
 from catamap.model.presets import knocked_preset, random_knock
 from catamap.synth import render
 from catamap.synth.field import load_field
@@ -39,9 +40,10 @@ MOUNTING = {"ground.mirror_height_mm": 680.0, "ground.tilt_deg": [0.0, 0.0], "ro
 
 
 def optics_base(true: calib_mod.Calibration) -> calib_mod.Calibration:
-    """The true calibration with the mounting (ground, robot centre, spin) reset to nominal."""
-    rot = list(true.camera.ccd_rotation_deg)
-    return true.with_values({**MOUNTING, "camera.ccd_rotation_deg": [0.0, rot[1], rot[2]]})
+    """The true calibration with the mounting (ground, robot centre) reset to nominal and the camera and
+    mirror turned about the axis by minus the true spin: optics from boards know the spin only up to such
+    a turn (catamap.model.mounting)."""
+    return turned_about_axis(true.with_values(MOUNTING), -true.camera.ccd_rotation_deg[0])
 
 
 def run_case(img: np.ndarray, truth_xy: tuple, true: calib_mod.Calibration, field,

@@ -11,20 +11,54 @@ for users.  ``drift`` is the module (catamap.calibrate.drift.drift the
 function), so that the name stays the module's.
 """
 
-from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, alpha_from_body, body_on_plane
-from catamap.calibrate.errors import StepError
-from catamap.calibrate.evaluate import map_error_by_distance
-from catamap.calibrate.field_fit import FIT_PARAMS, LENS_KEYS, FitResult, Frame, fit_field
-from catamap.calibrate.floor_points import check_points, fit_points, read_points
-from catamap.calibrate.frames import calibrate_from_frames, prepare_frame
-from catamap.calibrate.from_features import ParameterSet, features_dict, parameters_from_features
-from catamap.calibrate.lens import calibrate_lens
-from catamap.calibrate.pipeline import CalibrationResult, Refinement, calibrate, refine, with_provenance
-from catamap.calibrate.radial_baseline import RadialModel, fit_radial_model
-from catamap.calibrate.rim_lens import solve_rim_lens, thin_lens
-from catamap.calibrate.rings import calibrate_ring_mat, fit_rings, leave_one_ring_out, rings_field
-from catamap.calibrate.start import base_for_frame
-from catamap.calibrate.unknown_mirror import UnknownMirrorResult, calibrate_unknown_mirror
+import importlib
+
+# name -> the module that defines it: imported on first use, so that a command
+# that needs one step (the errors, the evaluation) does not load them all
+_WHERE = {
+    "TOP_BELOW_PINHOLE_MM": "body_plane",
+    "alpha_from_body": "body_plane",
+    "body_on_plane": "body_plane",
+    "StepError": "errors",
+    "map_error_by_distance": "evaluate",
+    "FIT_PARAMS": "field_fit",
+    "LENS_KEYS": "field_fit",
+    "FitResult": "field_fit",
+    "Frame": "field_fit",
+    "fit_field": "field_fit",
+    "check_points": "floor_points",
+    "fit_points": "floor_points",
+    "read_points": "floor_points",
+    "calibrate_from_frames": "frames",
+    "prepare_frame": "frames",
+    "ParameterSet": "from_features",
+    "features_dict": "from_features",
+    "parameters_from_features": "from_features",
+    "calibrate_lens": "lens",
+    "CalibrationResult": "pipeline",
+    "Refinement": "pipeline",
+    "calibrate": "pipeline",
+    "refine": "pipeline",
+    "with_provenance": "pipeline",
+    "RadialModel": "radial_baseline",
+    "fit_radial_model": "radial_baseline",
+    "solve_rim_lens": "rim_lens",
+    "thin_lens": "rim_lens",
+    "calibrate_ring_mat": "rings",
+    "fit_rings": "rings",
+    "leave_one_ring_out": "rings",
+    "rings_field": "rings",
+    "base_for_frame": "start",
+    "UnknownMirrorResult": "unknown_mirror",
+    "calibrate_unknown_mirror": "unknown_mirror",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"catamap.calibrate.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'catamap.calibrate' has no attribute {name!r}")
+
 
 __all__ = ["FIT_PARAMS", "LENS_KEYS", "TOP_BELOW_PINHOLE_MM", "CalibrationResult", "StepError",
            "FitResult", "Frame", "UnknownMirrorResult", "base_for_frame", "calibrate_ring_mat",

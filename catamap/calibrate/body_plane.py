@@ -26,6 +26,7 @@ from catamap.detect.front import fit_front
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike
+from catamap.model.mounting import turned_about_axis
 from catamap.util.fit2d import fit_circle_robust, image_angle_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
@@ -171,6 +172,18 @@ def top_from_body_radius(calib: CalibrationLike, outline_px: ArrayLike, radius_m
     return t1
 
 
+def with_spin(calib: Calibration, alpha_deg: float, turn: bool = False, validate: bool = False) -> Calibration:
+    """``calib`` with the sensor spin ``alpha_deg``; with ``turn`` the camera
+    and mirror are turned together about the axis instead, by the difference
+    (:func:`catamap.model.mounting.turned_about_axis`): optics calibrated
+    apart (boards) know their spin only up to such a turn."""
+    a0 = calib.camera.ccd_rotation_deg[0]
+    if turn:
+        return turned_about_axis(calib, float(alpha_deg) - a0)
+    rot = list(calib.camera.ccd_rotation_deg)
+    return calib.with_values({"camera.ccd_rotation_deg": [float(alpha_deg), rot[1], rot[2]]}, validate=validate)
+
+
 def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None = None) -> tuple[float, float] | None:
     """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by
     secant steps; ``slope``, d err / d alpha if known, makes the first step Newton's."""
@@ -194,16 +207,15 @@ def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None 
 
 def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
                     top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                    exclude: ArrayLike | None = None) -> tuple[float, float] | None:
+                    exclude: ArrayLike | None = None, turn: bool = False) -> tuple[float, float] | None:
     """The sensor spin alpha (degrees) that puts the body's front feature on
     the robot's +x axis on the robot-top plane (secant search; the robot
     frame's x is the camera's +Z, MODEL.md step 7).  Returns (alpha_deg,
     residual_deg), or None when the outline shows no front (the spin is then
-    not the body's to give)."""
-    rot = list(calib.camera.ccd_rotation_deg)
+    not the body's to give).  ``turn``: see :func:`with_spin`."""
 
     def err(a, refine=False):
-        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
+        c = with_spin(calib, a, turn)
         b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm, exclude, refine=refine)
         return None if b is None or not b["front_found"] else (b["front_deg"] + 180.0) % 360.0 - 180.0
 
@@ -234,14 +246,14 @@ def image_heading(calib: CalibrationLike, guess_uv: tuple, top_below_pinhole_mm:
 
 def alpha_from_image_heading(calib: Calibration, heading_deg: float, guess_uv: tuple,
                              top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                             iterations: int = 6) -> tuple[float, float] | None:
+                             iterations: int = 6, turn: bool = False) -> tuple[float, float] | None:
     """The sensor spin alpha (degrees) that puts the robot's front at image
     angle ``heading_deg`` (the user's front, README's image degrees), by
-    secant steps on :func:`image_heading`.  Returns (alpha_deg, residual_deg) or None."""
-    rot = list(calib.camera.ccd_rotation_deg)
+    secant steps on :func:`image_heading`.  Returns (alpha_deg, residual_deg) or None.
+    ``turn``: see :func:`with_spin`."""
 
     def err(a):
-        c = calib.with_values({"camera.ccd_rotation_deg": [float(a), rot[1], rot[2]]}, validate=False)
+        c = with_spin(calib, a, turn)
         h = image_heading(fast_geometry(c), guess_uv, top_below_pinhole_mm)
         return None if not math.isfinite(h) else (h - heading_deg + 180.0) % 360.0 - 180.0
 
@@ -274,7 +286,8 @@ def post_exclusion(features: Features) -> np.ndarray | None:
 
 def spin_and_centre_from_body(calib: Calibration, features: Features,
                               top_below_pinhole_mm: float | None = None,
-                              front_deg: float | None = None, spin: bool = True) -> Calibration:
+                              front_deg: float | None = None, spin: bool = True,
+                              turn: bool = False) -> Calibration:
     """The sensor spin and the robot centre once more from the body outline,
     through ``calib`` (a field-line fit's): the automatic mode found them
     through its own calibration, whose focal length, hmf and ground tilt were
@@ -284,8 +297,9 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     instead of the body's.  Without a front found (and none given) the spin
     is left as it is (held at 0 by :func:`parameters_from_features`); with
     ``spin`` False it is kept too (it came from the user's heading or the
-    motion) and only the centre is found again.  ``calib`` is returned
-    unchanged without a body outline."""
+    motion) and only the centre is found again; with ``turn`` the spin turns
+    the camera and mirror together (:func:`with_spin`).  ``calib`` is
+    returned unchanged without a body outline."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px"):
@@ -294,11 +308,11 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     if not spin:
         al = None
     elif front_deg is not None:
-        al = alpha_from_image_heading(calib, float(front_deg), tuple(body["center_px"]), top)
+        al = alpha_from_image_heading(calib, float(front_deg), tuple(body["center_px"]), top, turn=turn)
     else:
-        al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top, exclude=ex)
+        al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top, exclude=ex, turn=turn)
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
-        calib = calib.with_values({"camera.ccd_rotation_deg[0]": float(al[0])})
+        calib = with_spin(calib, al[0], turn, validate=True)
     bp = body_on_plane(calib, body["outline_px"], top, ex)
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox, oy = calib.robot.center_offset_mm

@@ -35,6 +35,7 @@ from catamap.calibrate.body_plane import (
     post_exclusion,
     robot_in_image,
     top_from_body_radius,
+    with_spin,
 )
 from catamap.calibrate.rim_lens import (
     SOLVED_KEYS,
@@ -107,21 +108,26 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     al, source, formula = None, "", ""
     if front_deg is not None:
         guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
-        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm)
+        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=hold_optics)
         source, formula = "user's front", f"alpha putting the robot's +x axis at image angle {float(front_deg):g} deg"
     elif body is not None and body.get("outline_px") and body.get("front_found", True):
-        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex)
+        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex,
+                             turn=hold_optics)
         source = "body front"
         formula = "alpha putting the body's front feature on the robot's +x axis (robot-top plane)"
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         value = al[0]
         ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}
+    elif hold_optics:   # the calibrated optics' own spin stands
+        value = c.camera.ccd_rotation_deg[0]
+        source = "no front found" if front_deg is None else "user's front not reachable"
+        formula = "held at the base's: the optics were calibrated apart"
     else:
         value = 0.0
         source = "no front found" if front_deg is None else "user's front not reachable"
         formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
-    rot = list(c.camera.ccd_rotation_deg)
-    c = c.with_values({"camera.ccd_rotation_deg": [float(value), rot[1], rot[2]]})
+    # with calibrated optics the spin turns the camera and mirror together (body_plane.with_spin)
+    c = with_spin(c, value, turn=hold_optics, validate=True)
     if not hold_optics:
         c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
     ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])

@@ -150,7 +150,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
                                        params=fit_params(hold_lens, hold_optics), progress=progress,
                                        pose_hints=hints)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
-                                    spin=spin_from_body)
+                                    spin=spin_from_body, turn=hold_optics)
     out = _with_fit_record(out, res, field)
     recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
     return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res, recall)

@@ -9,7 +9,6 @@ import time
 import numpy as np
 
 from catamap.commands.errors import CommandError
-from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map, load_map, preview_rgb, read_mask
 from catamap.maps.export import is_lut, load_lut_map, lut_bytes
 from catamap.model import calibration as calib_mod
@@ -142,5 +141,6 @@ def cmd_project(args: argparse.Namespace) -> int | None:
 
 
 def cmd_analyse(args: argparse.Namespace) -> int | None:
+    from catamap.maps import analysis  # deferred: scipy's optimiser, which the other core commands do not need
     calib = calib_mod.load_or_reference(args.calib)
     print(analysis.report(calib))

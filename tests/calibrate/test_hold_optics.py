@@ -1,8 +1,11 @@
 """``calibrate --hold-optics``: with the optics from boards seen through the
 mirror, the frame gives only what a knock or a new mounting moves (ground
 height and tilt, robot centre, spin, pose); the optics stay the base's to the
-last bit, through the features chain and the field-line fit, and the map
+last bit up to a turn of the camera and mirror about the axis (what boards
+cannot see), through the features chain and the field-line fit, and the map
 meets half the resolution at 1, 2 and 3 m on catamap's own render."""
+
+import math
 
 import numpy as np
 import pytest
@@ -12,23 +15,36 @@ from catamap.calibrate.field_fit import FIT_PARAMS, MOUNTING_KEYS, fit_params
 from catamap.calibrate.from_features import parameters_from_features
 from catamap.cli import main as cli_main
 from catamap.detect.features import find_features
+from catamap.model.mounting import turned_about_axis
 from catamap.model.presets import knocked_preset
 from catamap.synth import render
 from catamap.synth.field import load_field
 from catamap.synth.scene import load_scene
 from catamap.util.fileio import write_png
 
-OPTICS = [k for k, _, _ in FIT_PARAMS if k not in MOUNTING_KEYS] + ["camera.ccd_rotation_deg[1]",
-                                                                    "camera.ccd_rotation_deg[2]", "mirror.A_mm2",
-                                                                    "mirror.B_mm2", "lens.radial_correction[0]",
-                                                                    "lens.radial_correction[1]"]
+# a turn about the axis moves the spin, the tilts and the mirror-axis offset together
+TURNED = ["camera.ccd_rotation_deg[0]", "camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]",
+          "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]"]
+OPTICS = [k for k, _, _ in FIT_PARAMS if k not in MOUNTING_KEYS and k not in TURNED] + [
+    "mirror.A_mm2", "mirror.B_mm2", "lens.radial_correction[0]", "lens.radial_correction[1]"]
 
 
 def optics_base(true):
-    """The true optics with what a knock or a mounting moves at nominal."""
-    rot = list(true.camera.ccd_rotation_deg)
-    return true.with_values({"ground.mirror_height_mm": 680.0, "ground.tilt_deg": [0.0, 0.0],
-                             "robot.center_offset_mm": [0.0, 0.0], "camera.ccd_rotation_deg": [0.0, rot[1], rot[2]]})
+    """The true optics with what a knock or a mounting moves at nominal, turned
+    about the axis by minus the true spin: what boards seen through the mirror give."""
+    return turned_about_axis(true.with_values({"ground.mirror_height_mm": 680.0, "ground.tilt_deg": [0.0, 0.0],
+                                               "robot.center_offset_mm": [0.0, 0.0]}),
+                             -true.camera.ccd_rotation_deg[0])
+
+
+def assert_same_optics_up_to_a_turn(calib, base):
+    for k in OPTICS:
+        assert calib.get(k) == base.get(k), k
+    (bx, bz), (cx, cz) = base.mirror.axis_offset_mm, calib.mirror.axis_offset_mm
+    phi = math.degrees(math.atan2(bz, bx) - math.atan2(cz, cx))   # Ry(phi) turns x towards -z
+    turned = turned_about_axis(base, phi)
+    for k in TURNED:
+        assert calib.get(k) == pytest.approx(turned.get(k), abs=1e-6), k
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +67,7 @@ def test_the_features_chain_moves_no_optics(knocked_frame):
     base = optics_base(true)
     feats = find_features(img, base)
     ps, calib = parameters_from_features(base, feats, hold_optics=True)
-    for k in OPTICS:
-        assert calib.get(k) == base.get(k), k
+    assert_same_optics_up_to_a_turn(calib, base)
     assert set(ps.values) == {"camera.ccd_rotation_deg[0]", "robot.center_offset_mm[0]", "robot.center_offset_mm[1]"}
     # the body gives the knock's spin (3 deg) and centre (10, -5) mm
     assert abs(calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < 0.5
@@ -68,8 +83,7 @@ def test_hold_optics_meets_half_the_resolution(knocked_frame):
     res = pipeline.calibrate(img, base, compute_map=False,
                              options=pipeline.Options(fields=(field,), hold_optics=True))
     c = res.calib
-    for k in OPTICS:
-        assert c.get(k) == base.get(k), k
+    assert_same_optics_up_to_a_turn(c, base)
     assert [p["key"] for p in res.field_fit.params] == list(MOUNTING_KEYS)
     assert abs(c.ground.mirror_height_mm - true.ground.mirror_height_mm) < 3.0
     assert np.max(np.abs(np.subtract(c.ground.tilt_deg, true.ground.tilt_deg))) < 0.1
