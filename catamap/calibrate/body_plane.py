@@ -172,6 +172,10 @@ def top_from_body_radius(calib: CalibrationLike, outline_px: ArrayLike, radius_m
     return t1
 
 
+# whether --hold-optics turns the camera and mirror together for the spin (see with_spin)
+HOLD_OPTICS_TURNS = False
+
+
 def with_spin(calib: Calibration, alpha_deg: float, turn: bool = False, validate: bool = False) -> Calibration:
     """``calib`` with the sensor spin ``alpha_deg``; with ``turn`` the camera
     and mirror are turned together about the axis instead, by the difference

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from catamap.calibrate.body_plane import (
+    HOLD_OPTICS_TURNS,
     TOP_BELOW_PINHOLE_MM,
     alpha_from_body,
     alpha_from_image_heading,
@@ -106,13 +107,14 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     ex = post_exclusion(feats)
     al, source, formula = None, "", ""
+    turn = HOLD_OPTICS_TURNS and hold_optics
     if front_deg is not None:
         guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
-        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=hold_optics)
+        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=turn)
         source, formula = "user's front", f"alpha putting the robot's +x axis at image angle {float(front_deg):g} deg"
     elif body is not None and body.get("outline_px") and body.get("front_found", True):
         al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex,
-                             turn=hold_optics)
+                             turn=turn)
         source = "body front"
         formula = "alpha putting the body's front feature on the robot's +x axis (robot-top plane)"
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
@@ -127,7 +129,7 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
         source = "no front found" if front_deg is None else "user's front not reachable"
         formula = "held at 0: the top of the image is the robot's front (MODEL.md)"
     # with calibrated optics the spin turns the camera and mirror together (body_plane.with_spin)
-    c = with_spin(c, value, turn=hold_optics, validate=True)
+    c = with_spin(c, value, turn=turn, validate=True)
     if not hold_optics:
         c, _, _ = solve_rim_lens(c, rim, lens, posts=posts, jacobian=jac)
     ps.set("camera.ccd_rotation_deg[0]", value, source, formula, base.camera.ccd_rotation_deg[0])

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from catamap.calibrate.body_plane import TOP_BELOW_PINHOLE_MM, spin_and_centre_from_body
+from catamap.calibrate.body_plane import HOLD_OPTICS_TURNS, TOP_BELOW_PINHOLE_MM, spin_and_centre_from_body
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import choose_field, screen_fields
 from catamap.calibrate.field_fit import FitResult, fit_params
@@ -150,7 +150,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
                                        params=fit_params(hold_lens, hold_optics), progress=progress,
                                        pose_hints=hints)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
-                                    spin=spin_from_body, turn=hold_optics)
+                                    spin=spin_from_body, turn=HOLD_OPTICS_TURNS and hold_optics)
     out = _with_fit_record(out, res, field)
     recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
     return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res, recall)

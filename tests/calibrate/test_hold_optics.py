@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from catamap.calibrate import evaluate, pipeline
+from catamap.calibrate.body_plane import HOLD_OPTICS_TURNS, with_spin
 from catamap.calibrate.field_fit import FIT_PARAMS, MOUNTING_KEYS, fit_params
 from catamap.calibrate.from_features import parameters_from_features
 from catamap.cli import main as cli_main
@@ -40,6 +41,10 @@ def optics_base(true):
 def assert_same_optics_up_to_a_turn(calib, base):
     for k in OPTICS:
         assert calib.get(k) == base.get(k), k
+    if not HOLD_OPTICS_TURNS:     # the spin alone moves
+        for k in TURNED[1:]:
+            assert calib.get(k) == base.get(k), k
+        return
     (bx, bz), (cx, cz) = base.mirror.axis_offset_mm, calib.mirror.axis_offset_mm
     phi = math.degrees(math.atan2(bz, bx) - math.atan2(cz, cx))   # Ry(phi) turns x towards -z
     turned = turned_about_axis(base, phi)
@@ -101,3 +106,14 @@ def test_command_refuses_hold_optics_without_base_and_field(knocked_frame, tmp_p
     assert cli_main(["calibrate", str(frame), "--hold-optics", "--mirror", "unknown", "--field", "msl2023",
                      "-o", str(tmp_path / "o.yaml")]) == 2
     assert "takes no base" in capsys.readouterr().err
+
+
+def test_the_spin_as_a_turn_of_camera_and_mirror():
+    """with_spin's turn: the spin reached, the tilts and the mirror offset turned with it."""
+    base = knocked_preset()
+    turned = with_spin(base, base.camera.ccd_rotation_deg[0] + 4.0, turn=True)
+    assert turned.camera.ccd_rotation_deg[0] == pytest.approx(base.camera.ccd_rotation_deg[0] + 4.0, abs=0.1)
+    assert np.hypot(*turned.mirror.axis_offset_mm) == pytest.approx(np.hypot(*base.mirror.axis_offset_mm))
+    assert turned.mirror.axis_offset_mm != base.mirror.axis_offset_mm
+    plain = with_spin(base, base.camera.ccd_rotation_deg[0] + 4.0)
+    assert plain.mirror.axis_offset_mm == base.mirror.axis_offset_mm
