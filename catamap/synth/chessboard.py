@@ -30,7 +30,7 @@ import numpy as np
 
 from catamap.model import calibration as calib_mod
 from catamap.model import project, trace
-from catamap.util.fileio import InputError, write_png, write_text_atomic
+from catamap.util.fileio import read_tagged_json, write_png, write_text_atomic
 
 # Reflectances (0..1) and the level that white paper reaches at the centre.
 PAPER_WHITE = 0.92
@@ -305,13 +305,4 @@ def write_set(folder: str | Path, images: list[np.ndarray], truth: dict) -> list
 
 def load_truth(path: str | Path) -> dict:
     """Read a truth.json written by :func:`write_set`."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable truth.json ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("catamap_chessboards") != 1:
-        raise InputError(f"{path}: catamap_chessboards: expected 1 (a truth.json from render-chessboard)")
-    return doc
+    return read_tagged_json(path, "catamap_chessboards", "render-chessboard")

@@ -47,7 +47,7 @@ from catamap.synth.render.labels import BODY, LENS, MOUNT, POST
 from catamap.synth.render.shading import shade
 from catamap.synth.render.world import World
 from catamap.synth.scene import SceneError, load_scene
-from catamap.util.fileio import InputError, write_png, write_text_atomic
+from catamap.util.fileio import read_tagged_json, write_png, write_text_atomic
 
 # How people hold the board: its centre this far from the mirror axis
 # (horizontal, mm), tilted this much away from facing the mirror (deg).
@@ -473,13 +473,4 @@ def write_set(folder: str | Path, images: list[np.ndarray], truth: dict) -> list
 
 def load_truth(path: str | Path) -> dict:
     """Read a truth.json written by :func:`write_set`."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable truth.json ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("catamap_mirror_boards") != 1:
-        raise InputError(f"{path}: catamap_mirror_boards: expected 1 (a truth.json from render-boards)")
-    return doc
+    return read_tagged_json(path, "catamap_mirror_boards", "render-boards")

@@ -4,6 +4,7 @@ image reading with clear errors."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
@@ -19,6 +20,26 @@ from catamap.util.limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX
 
 class InputError(ValueError):
     """Bad input file; the message names the file and what was expected."""
+
+
+def read_json(path: str | Path, what: str = "JSON file"):
+    """The parsed JSON document of ``path``; InputError naming the file when it
+    is missing or not readable as ``what``."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not a readable {what} ({exc})") from None
+
+
+def read_tagged_json(path: str | Path, tag: str, maker: str) -> dict:
+    """A truth.json that ``maker`` wrote: a mapping with ``tag: 1``."""
+    doc = read_json(path, "truth.json")
+    if not isinstance(doc, dict) or doc.get(tag) != 1:
+        raise InputError(f"{path}: {tag}: expected 1 (a truth.json from {maker})")
+    return doc
 
 
 def _umask() -> int:

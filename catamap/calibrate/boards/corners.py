@@ -8,7 +8,6 @@ the local square size.  Each image gets a one-line verdict."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 
 from catamap.calibrate.boards.grid import grow_grids
 from catamap.calibrate.boards.saddles import detect_saddles, fit_saddles, to_unit_grey
-from catamap.util.fileio import InputError, read_image
+from catamap.util.fileio import InputError, read_image, read_json
 from catamap.util.imagehead import image_size as header_size
 
 MAX_SUBPIX_HALF_PX = 5      # half window cap: the curved board's edges bend inside larger windows
@@ -350,12 +349,7 @@ def load_corners_json(path: Path) -> tuple[tuple[int, int], float, list[BoardCor
     InputError naming the file and the key for a missing or malformed entry or a missing image.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable JSON file ({exc})") from None
+    data = read_json(path)
     try:
         cols, rows = (int(v) for v in data["board"]["inner_corners"])
         square = float(data["board"]["square_mm"])
