@@ -407,9 +407,12 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
     best = None
     # the runner-up start is fitted too when its screening cost is close
     close = [r for r in ranked[:2] if r[0] <= CLOSE_START * ranked[0][0]]
-    for cost0, c, boards in close:
+    for k, (cost0, c, boards) in enumerate(close):
         prob = setup.problem(c, boards)
-        res = _solve(prob, _x0(c, setup.names, boards), max_nfev=200)
+        # the runner-up gets a short fit; it is finished only if it is ahead by then
+        res = _solve(prob, _x0(c, setup.names, boards), max_nfev=200 if k == 0 else FLIP_ITERATIONS)
+        if k and res.cost < best[1].cost:
+            res = _solve(prob, res.x, max_nfev=200)
         if progress:
             progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
         if best is None or res.cost < best[1].cost:

@@ -13,11 +13,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from catamap.calibrate.boards import start
 from catamap.calibrate.boards.pipeline import BoardsResult
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
 from catamap.model import project, trace
+from catamap.model.errors import CalibrationError
 from catamap.model.mounting import turned_about_axis
 
 # what the boards do not see, taken from the truth for the map comparison; the
@@ -96,16 +98,29 @@ def compare_with_truth(calib: calib_mod.Calibration, truth: calib_mod.Calibratio
     return {"map": rows}
 
 
+def _in_form_of(truth: calib_mod.Calibration, fitted: calib_mod.Calibration) -> calib_mod.Calibration:
+    """The truth with its mirror in the fitted profile's form, where one has it."""
+    try:
+        if fitted.mirror.profile == "conic":
+            return start.as_conic(truth)
+        if fitted.mirror.profile == "asphere":
+            return start.as_asphere(start.as_conic(truth), len(fitted.mirror.shape.get("coefficients", ())))
+    except ValueError:
+        pass
+    return truth
+
+
 def report_dict(result: BoardsResult, detections: list, board: dict, omnidir: dict,
                 anchors: list[dict] | None = None, truth: calib_mod.Calibration | None = None) -> dict:
     """The REPORT.json document (see the module docstring and docs/boards.md)."""
     f = result.fit
     params = [dict(p) for p in f.parameters]
     if truth is not None:
+        same_form = _in_form_of(truth, f.calib)
         for p in params:
             try:
-                p["truth"] = float(truth.get(p["name"]))
-            except (KeyError, ValueError, TypeError, IndexError):
+                p["truth"] = float(same_form.get(p["name"]))
+            except (KeyError, ValueError, TypeError, IndexError, AttributeError, CalibrationError):
                 p["truth"] = None
     doc = {
         "mean_error_px": f.mean_error_px, "rms_px": f.rms_px, "median_error_px": f.median_error_px,

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+ATOL = 1e-14   # cost (residual units squared) per residual below which a step's gain is rounding
+
 
 @dataclass
 class Solution:
@@ -55,7 +57,8 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[
     robust : (m,) bool, the rows under the robust loss.
     f_scale : the loss's knee, in the residuals' unit.
     max_iter : Jacobians at most.
-    rtol : stop when a step lowers the cost by less than this fraction.
+    rtol : stop when a step lowers the cost by less than this fraction
+        (or by less than ``ATOL`` per residual: exact data).
     """
     x = np.asarray(x0, dtype=np.float64).copy()
     f = fun(x)
@@ -89,7 +92,7 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[
         drop = cost - cost_new
         x, f, cost = x + step, f_new, cost_new
         lam = max(lam / 3.0, 1e-9)
-        if drop < rtol * max(cost, 1e-30):
+        if drop < rtol * cost + ATOL * f.size:
             break
     J = jac(x) if J is None or improved else J
     w = np.ones_like(f)

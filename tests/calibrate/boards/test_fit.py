@@ -137,3 +137,12 @@ def test_images_of_other_sizes_are_refused(truth):
     dets[1].image_size = (800, 600)
     with pytest.raises(StepError, match="not all of one size"):
         pipeline.calibrate_from_boards(dets, None, base=truth)
+
+
+def test_a_hyperbolic_truth_is_compared_in_the_fitted_conics_terms(truth):
+    fitted = start.as_conic(calib_mod.reference())
+    same = record._in_form_of(truth, fitted)
+    assert same.get("mirror.radius_mm") == pytest.approx(1000 / np.sqrt(1000))
+    assert same.get("mirror.conic_constant") == pytest.approx(-2.0)
+    asph = start.as_asphere(fitted)
+    assert record._in_form_of(truth, asph).get("mirror.coefficients[1]") == 0.0
