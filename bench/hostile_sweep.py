@@ -136,7 +136,7 @@ def run_case(d: Path, name: str, argv: list[str], want: int, timeout: float) -> 
     except subprocess.TimeoutExpired:
         return f"ran past {timeout:g} s"
     dt = time.perf_counter() - t0
-    if "Traceback" in r.stderr:
+    if "Traceback" in r.stderr or "internal error" in r.stderr:
         return "traceback: " + r.stderr.strip().splitlines()[-1]
     if r.returncode != want:
         return f"exit {r.returncode}, expected {want}: {r.stderr.strip()[-200:]}"

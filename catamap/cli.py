@@ -111,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"catamap: error: out of {'memory' if isinstance(exc, MemoryError) else 'stack'} "
               f"({type(exc).__name__}); the input is past catamap's limits (README, Limits)", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug of ours: one line, not a traceback (CATAMAP_TRACEBACK=1 shows it)
+        if os.environ.get("CATAMAP_TRACEBACK"):
+            raise
+        print(f"catamap: internal error: {type(exc).__name__}: {exc} (a bug: please report the command "
+              f"line; CATAMAP_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 2
     return 0 if rc is None else int(rc)
 
 

@@ -88,3 +88,18 @@ def test_analyse_prints_measured_and_claimed_figures(capsys):
 def test_console_entry_point_runs():
     r = subprocess.run([sys.executable, "-m", "catamap", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "trace" in r.stdout and "map" in r.stdout
+
+
+def test_a_bug_is_one_line_not_a_traceback(capsys, monkeypatch):
+    """A failure catamap did not foresee still ends in one line and exit 2
+    (CATAMAP_TRACEBACK=1 shows the traceback)."""
+    import catamap.commands.core as core  # deferred: the module whose command is broken on purpose
+
+    def broken(args):
+        raise AttributeError("no such thing")
+
+    monkeypatch.setattr(core, "cmd_info", broken)
+    monkeypatch.delenv("CATAMAP_TRACEBACK", raising=False)
+    rc = main(["info", "x.npz"])   # main builds its parser anew, with the broken command
+    err = capsys.readouterr().err
+    assert rc == 2 and "internal error: AttributeError: no such thing" in err and "Traceback" not in err

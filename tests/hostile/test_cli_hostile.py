@@ -26,7 +26,7 @@ def run(capsys, *args):
 
 def one_line_error(err):
     lines = [ln for ln in err.splitlines() if not ln.startswith(("usage:", " "))]
-    assert "Traceback" not in err and len(lines) == 1, err
+    assert "Traceback" not in err and "internal error" not in err and len(lines) == 1, err
     return lines[0]
 
 
