@@ -70,6 +70,8 @@ MIN_F_SCALE_PX = 0.05
 RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
 RIM_CIRCLE_SIGMA_PX = 10.0  # each rim point's, for a known mirror: a weak hold on what boards leave free
 RIM_POINTS = 24
+RIM_CENTRE_UNKNOWN = True   # the rim's centre also weakly holds an unknown mirror ...
+RIM_CENTRE_SIGMA_PX = 10.0  # ... at this spread a point (docs/decisions.md)
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
@@ -125,7 +127,7 @@ class _Problem:
         self.priors = priors                      # (index, centre, sigma)
         self.rim_circle = rim_circle
         self.rim_whole = rim_whole
-        self.n_rim = 0 if rim_circle is None else (RIM_POINTS if rim_whole else 1)
+        self.n_rim = 0 if rim_circle is None else (RIM_POINTS if rim_whole else 1 + RIM_POINTS * RIM_CENTRE_UNKNOWN)
         self.n_opt = len(names)
         self.sizes = [len(b.corners_px) for b in boards]
         self.obs = np.concatenate([b.corners_px for b in boards])
@@ -167,8 +169,11 @@ class _Problem:
         d = np.hypot(u - cu, v - cv_) - cr
         if self.rim_whole:      # a known mirror: where its rim images, centre and size
             return d / RIM_CIRCLE_SIGMA_PX
-        # the rim's size only: a gauge for the scale, not a constraint on the centre
-        return np.array([d.mean() / RIM_SIGMA_PX])
+        # an unknown mirror: the rim's size is the scale's gauge; its centre a weak hold
+        gauge = np.array([d.mean() / RIM_SIGMA_PX])
+        if not RIM_CENTRE_UNKNOWN:
+            return gauge
+        return np.concatenate([gauge, (d - d.mean()) / RIM_CENTRE_SIGMA_PX])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.last[0] is not None and np.array_equal(self.last[0], x):
