@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.sparse import lil_matrix
 
 from catamap.calibrate.boards import solver, start
 from catamap.calibrate.boards.packing import Packer
@@ -218,19 +217,6 @@ class _Problem:
         """The corner and rim rows (under the robust loss), not the priors."""
         n = 2 * sum(self.sizes) + self.n_rim
         return np.arange(n + len(self.priors)) < n
-
-    def sparsity(self) -> lil_matrix:
-        n_c = 2 * sum(self.sizes)
-        n_rim = self.n_rim
-        S = lil_matrix((n_c + n_rim + len(self.priors), self.n_opt + 6 * len(self.boards)), dtype=int)
-        S[:n_c + n_rim, :self.n_opt] = 1
-        row = 0
-        for i, n in enumerate(self.sizes):
-            S[row:row + 2 * n, self.n_opt + 6 * i: self.n_opt + 6 * i + 6] = 1
-            row += 2 * n
-        for k, (i, _, _) in enumerate(self.priors):
-            S[n_c + n_rim + k, i] = 1
-        return S
 
 
 def units_of(names: list[str], calib: calib_mod.Calibration) -> np.ndarray:
