@@ -14,9 +14,10 @@ map's error at 1, 2, 3 and 5 m against the truth, as a fraction of the
 resolution (ground from the truth, the assembly's turn matched); then the
 robot's field frame (the knocked scene) calibrated with --hold-optics on the
 boards' optics, its map error against the true map beside half the
-resolution.
+resolution; with --unknown also the fit with no base (camera and mirror
+unknown), its optics' map error against the truth.
 
-    python bench/boards_real.py [--runs 3] [--knocks 2] [--skip-real] [--skip-renders]
+    python bench/boards_real.py [--runs 3] [--knocks 2] [--skip-real] [--skip-renders] [--unknown]
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ def _field_chain(true, boards_calib):
     return evaluate.map_error_by_distance(res.calib, t["x_mm"], t["y_mm"], t["status"]), res.verdict.ok
 
 
-def renders(knocks: int) -> None:
+def renders(knocks: int, unknown: bool = False) -> None:
     rng = np.random.default_rng(14)
     robots = [("preset", knocked_preset())] + [(f"random{k}", random_knock(calib_mod.reference(), rng))
                                                for k in range(knocks)]
@@ -123,6 +124,11 @@ def renders(knocks: int) -> None:
               f"(omnidir {om.get('mean_error_px', float('nan')):.3f}), fit {dt:.1f} s + find {t_detect:.1f} s | "
               f"optics map/res {optics} | hold-optics chain {chain} mm (verdict {'good' if ok else 'doubtful'})",
               flush=True)
+        if unknown:
+            res_u, _, dt_u, cmp_u = _fit(dets, images, truth=true)
+            print(f"{'':<8} camera and mirror unknown: mean {res_u.fit.mean_error_px:.3f} px, fit {dt_u:.1f} s, "
+                  f"optics map/res " + " ".join(f"{r['error_over_resolution']:.2f}" for r in cmp_u["map"])
+                  + f" ({'good' if res_u.ok else 'doubtful'})", flush=True)
 
 
 def main() -> None:
@@ -131,11 +137,12 @@ def main() -> None:
     ap.add_argument("--knocks", type=int, default=2, help="random knocks beside the preset")
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--skip-renders", action="store_true")
+    ap.add_argument("--unknown", action="store_true", help="also fit the renders with camera and mirror unknown")
     a = ap.parse_args()
     if not a.skip_real:
         real_sets(a.runs)
     if not a.skip_renders:
-        renders(a.knocks)
+        renders(a.knocks, a.unknown)
 
 
 if __name__ == "__main__":

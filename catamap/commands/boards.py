@@ -126,6 +126,8 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
     outs.add("-o", args.output)
     outs.add("--json", args.json)
     outs.add("--report", args.report)
+    if args.mirror == "known" and not args.base:
+        raise CommandError("--mirror known: expected --base CALIB.yaml, the robot whose mirror is known")
     base = calib_mod.load(args.base) if args.base else None
     truth = _truth(args.truth)
     board, dets = _detections(args, board)

@@ -121,3 +121,10 @@ def test_the_vmr_set_beats_its_anchors(tmp_path):
     assert doc["mean_error_px"] < doc["opencv_omnidir"]["mean_error_px"]
     assert doc["validation"]["mean_error_px"] <= 1.5 * doc["mean_error_px"]
     assert math.isfinite(doc["rms_px"]) and doc["images_given"] == 10
+
+
+def test_a_known_mirror_needs_its_base(renders, tmp_path, capsys):
+    rc = run("boards", renders / "set", "--board", "7x11", "--square-mm", 30, "--mirror", "known",
+             "-o", tmp_path / "o.yaml")
+    assert rc == 2 and "--base" in capsys.readouterr().err
+    assert not (tmp_path / "o.yaml").exists()

@@ -14,7 +14,9 @@ as held by the prior.  A mirror of unknown shape frees the conic's vertex
 radius and constant (and an even asphere's first terms); its scale, which a
 near-central mirror leaves almost free, is held by the rim: the rim's
 radius in mm must image at the radius of the rim circle found in the
-frames (else the vertex radius is held, and the report says so).
+frames (else the vertex radius is held, and the report says so).  The rim
+seen also holds, weakly, where the mirror sits (known or not), which closes
+the valley of sensor tilt against mirror and CCD offsets that boards leave.
 """
 
 from __future__ import annotations
@@ -81,7 +83,6 @@ OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axi
 SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
 CLOSE_START = 1.5     # a runner-up start within this factor of the best screening cost is fitted too
 HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
-VERBOSE = 0
 RTOL = 1e-7     # the fit stops when a step lowers the cost by less than this fraction
 
 
@@ -238,12 +239,8 @@ def _x0(base, names, boards) -> np.ndarray:
 
 
 def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCALE_PX) -> solver.Solution:
-    t = time.perf_counter()
-    res = solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
-                                     max_iter=max_nfev, rtol=RTOL)
-    if VERBOSE:
-        print(f"solve: {len(x0)} unknowns, njev {res.njev}, {time.perf_counter() - t:.2f} s")
-    return res
+    return solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
+                                      max_iter=max_nfev, rtol=RTOL)
 
 
 def _posed(calib, detections) -> list[Board]:
