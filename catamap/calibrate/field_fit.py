@@ -374,7 +374,9 @@ def _fit_field(base, frames, field, params, progress):
     amb = [symmetric_poses(p, field) for p in poses]
     cost = {"median_px": float(np.median(np.concatenate([e[0] / f.res_mm_per_px for e, f in zip(errs, frames)]))),
             # what the last stage minimised (lines, rim, lens, priors)
-            "robust": float(sol.cost)}
+            "robust": float(sol.cost),
+            # the same less the priors, which are about the start: fits from different starts compare on this
+            "data": float(sol.cost - 0.5 * np.sum(z[:npar] ** 2))}
     return FitResult(calib=calib, poses=[tuple(map(float, p)) for p in poses], params=rows, held=held,
                      cost_px=cost, residuals_mm=[e[0] for e in errs],
                      residuals_px=[e[0] / f.res_mm_per_px for e, f in zip(errs, frames)],

@@ -16,7 +16,12 @@ met in practice (hyperbolic, conic, NuBot's).  Steps:
    score (catamap.calibrate.pose_search) with a bounded cost
    (:func:`coarse_search`);
 2. the best few (model, pose), twins under the field's symmetry left out,
-   refined by least squares on the tabled line distance (:func:`refine`).
+   refined by least squares on the tabled line distance (:func:`refine`);
+3. each refined model judged both ways (:func:`judge`): its cost (are the
+   pixels on lines?) and its recall (are the lines in view on pixels?).  The
+   cost alone rewards a map shrunk until every pixel lies near some line
+   (NuBot's lab frame with the surroundings' ridges in view); such a map
+   predicts lines where the image shows none.
 """
 
 from __future__ import annotations
@@ -26,10 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.spatial import cKDTree
 
 from catamap.calibrate.pose_search import chamfer_scores, field_table, symmetric_poses
 from catamap.detect.lines import LinePixels
-from catamap.synth.field import Field, field_from_robot
+from catamap.synth.field import Field, field_from_robot, robot_from_field
 
 # the coarse grid: shape s = b * rho_rim and the range (mm) at half the rim radius
 SHAPES = np.linspace(1.0, 1.5, 5)
@@ -40,6 +46,12 @@ _COARSE_FRACTION, _FLOOR_MM = 0.12, 60.0
 _STEP_MM = 500.0          # the position grid
 REFINE_FRACTIONS = (0.06, 0.03)
 _HEADING_OFFSETS = np.radians([0.0])
+# the recall: a line point counts as seen with a line pixel this near (px,
+# as catamap.calibrate.verdict's), over image radii this share of the rim's
+RECALL_PX = 2.0
+RECALL_RHO = (0.1, 0.85)
+# line pixels mapped for the coarse recall
+RECALL_POINTS = 1500
 
 
 @dataclass
@@ -57,10 +69,28 @@ class RadialCandidate:
     cost: float
     e: float = 0.0
     rim_px: float = 1.0
+    # share of the field's lines in view that have a line pixel near (NaN: not judged)
+    recall: float = math.nan
+
+    @property
+    def score(self) -> float:
+        """cost + (1 - recall): lower is better (the cost alone when not judged)."""
+        return self.cost + (0.0 if math.isnan(self.recall) else 1.0 - self.recall)
 
     def range_mm(self, rho_px: np.ndarray) -> np.ndarray:
         """Ground range (mm) at image radii ``rho_px``."""
         return radial_range(rho_px, self.a_mm, self.b_per_px, self.e, self.rim_px)
+
+    def pixel(self, x: np.ndarray, y: np.ndarray, flip: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Image (u, v) px of robot-frame points (x, y) mm, and whether each
+        lies within :data:`RECALL_RHO` of the rim radius (the inverse of
+        :meth:`ground`, by a table of the monotonic range)."""
+        rho_t = np.linspace(0.0, RECALL_RHO[1], 256) * self.rim_px
+        r_t = self.range_mm(rho_t)
+        r = np.hypot(x, y)
+        ok = (r > self.range_mm(RECALL_RHO[0] * self.rim_px)) & (r < r_t[-1]) & bool(np.all(np.diff(r_t) > 0))
+        s = np.where(r > 0, np.interp(r, r_t, rho_t) / np.maximum(r, 1e-9), 0.0)
+        return self.cu + (-y if flip else y) * s, self.cv - x * s, ok
 
     def ground(self, u: np.ndarray, v: np.ndarray, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Robot-frame (x, y) mm of pixels (image up = front, image right =
@@ -122,7 +152,8 @@ def _score_model(u, v, tu, tv, cu, cv, a, b, flip, field, table, Xs, Ys):
 
 
 def coarse_search(lines: LinePixels, centre_px: tuple, rim_radius_px: float, field: Field, flip: bool = False,
-                  n_points: int = 100, top: int = 4, seed: int = 0) -> list[RadialCandidate]:
+                  n_points: int = 100, top: int = 4, seed: int = 0,
+                  mask: np.ndarray | None = None) -> list[RadialCandidate]:
     """Grid search of the radial model and the pose (step 1 of the module
     docstring).
 
@@ -136,16 +167,18 @@ def coarse_search(lines: LinePixels, centre_px: tuple, rim_radius_px: float, fie
     field : the field model
     flip : the camera delivers the image mirror-flipped
     top : how many candidates to return
+    mask : (H, W) usable-pixel mask, optional: the lines in view for the recall
 
     Returns
     -------
-    list of RadialCandidate, best first: distinct models or poses, the
+    list of RadialCandidate, best score first (cost and coarse recall,
+    :func:`coarse_recall`): distinct models or poses, the
     field's symmetric twin of a pose already kept left out.  Empty with
     fewer than 20 usable pixels.
     """
     cu, cv = float(centre_px[0]), float(centre_px[1])
     rho = np.hypot(lines.u_px - cu, lines.v_px - cv)
-    ok = np.nonzero((rho < 0.85 * rim_radius_px) & (rho > 0.05 * rim_radius_px))[0]
+    ok = ok0 = np.nonzero((rho < 0.85 * rim_radius_px) & (rho > 0.05 * rim_radius_px))[0]
     if ok.size < 20:
         return []
     rng = np.random.default_rng(seed)
@@ -168,8 +201,31 @@ def coarse_search(lines: LinePixels, centre_px: tuple, rim_radius_px: float, fie
                 ih, ij = k % hs.size, k // hs.size
                 pose = (float(Xs[ij // Ys.size]), float(Ys[ij % Ys.size]), float(hs[ih]))
                 found.append(RadialCandidate(cu, cv, a, b, pose, float(out[k]) / u.size, 0.0, rim_radius_px))
-    found.sort(key=lambda c: c.cost)
+    rec = lines.subset(np.sort(rng.choice(ok0, min(ok0.size, RECALL_POINTS), replace=False)))
+    for c in found:
+        c.recall = coarse_recall(c, field, rec, mask, flip)
+    found.sort(key=lambda c: c.score)
     return distinct(found, field, top)
+
+
+def coarse_recall(cand: RadialCandidate, field: Field, lines: LinePixels, mask: np.ndarray | None,
+                  flip: bool = False, step_mm: float = 100.0) -> float:
+    """The recall at a coarse pose, on the ground: the share of the field's
+    line centres (every ``step_mm``) in view (:meth:`RadialCandidate.pixel`,
+    inside ``mask``) with a mapped line pixel within the coarse cost's scale
+    (:func:`cost_scale_mm`), which the coarse pose's error stays inside; 0
+    when none is in view."""
+    P = field.sample_centre_points(step_mm)
+    x, y = robot_from_field(cand.pose, P[:, 0], P[:, 1])
+    u, v, ok = cand.pixel(x, y, flip=flip)
+    if mask is not None:
+        m = np.asarray(mask) > 0
+        ok &= m[np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1), np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)]
+    if not ok.any() or len(lines) == 0:
+        return 0.0
+    lx, ly = cand.ground(lines.u_px, lines.v_px, flip)
+    d, _ = cKDTree(np.c_[lx, ly]).query(np.c_[x[ok], y[ok]])
+    return float(np.mean(d < cost_scale_mm(x[ok], y[ok], _COARSE_FRACTION)))
 
 
 def _same(p: RadialCandidate, q: RadialCandidate, field: Field) -> bool:
@@ -245,3 +301,32 @@ def refine(cand: RadialCandidate, lines: LinePixels, rim_radius_px: float, field
     cu, cv, a, b, pose, e = unpack(z)
     r = fun(z, REFINE_FRACTIONS[-1])[:-2]
     return RadialCandidate(cu, cv, a, b, pose, float(np.mean(r * r)), e, rim_radius_px)
+
+
+def line_recall(cand: RadialCandidate, field: Field, tree: cKDTree, mask: np.ndarray | None, flip: bool = False,
+                step_mm: float = 50.0) -> tuple[float, int]:
+    """The share of the field's line centres (every ``step_mm``) that the
+    candidate puts in view (:data:`RECALL_RHO`, inside ``mask``) with a line
+    pixel within :data:`RECALL_PX` (``tree``: a cKDTree of the line pixels'
+    (u, v)), and how many were in view; (0, 0) when none is."""
+    P = field.sample_centre_points(step_mm)
+    u, v, ok = cand.pixel(*robot_from_field(cand.pose, P[:, 0], P[:, 1]), flip=flip)
+    if mask is not None:
+        m = np.asarray(mask) > 0
+        ui = np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)
+        vi = np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1)
+        ok &= m[vi, ui]
+    if not ok.any():
+        return 0.0, 0
+    d, _ = tree.query(np.c_[u[ok], v[ok]], distance_upper_bound=RECALL_PX + 1.0)
+    return float(np.mean(d < RECALL_PX)), int(ok.sum())
+
+
+def judge(cands: list[RadialCandidate], lines: LinePixels, field: Field, mask: np.ndarray | None,
+          flip: bool = False) -> list[RadialCandidate]:
+    """The candidates with their :attr:`RadialCandidate.recall` set (step 3
+    of the module docstring), best :attr:`RadialCandidate.score` first."""
+    tree = cKDTree(np.c_[lines.u_px, lines.v_px])
+    for c in cands:
+        c.recall = line_recall(c, field, tree, mask, flip)[0]
+    return sorted(cands, key=lambda c: c.score)

@@ -123,12 +123,15 @@ def ring_radii_px(image: np.ndarray, centre_px: tuple, mask: np.ndarray | None, 
 
 def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho_px: ArrayLike, ranges_mm: ArrayLike,
                 flip: bool = False, source: str = "<conic start>",
-                base: calib_mod.Calibration | None = None, pull: tuple | None = None) -> calib_mod.Calibration:
+                base: calib_mod.Calibration | None = None, pull: tuple | None = None,
+                on_axis: bool = False) -> calib_mod.Calibration:
     """A conic set-up whose trace puts the pixels at image radii ``rho_px``
     (K,) about ``axis_px`` (the lens axis's image), along eight directions,
     at ground ranges ``ranges_mm`` (K,), and the rim at ``rim_radius_px``.
 
-    The rim radius and the pixel pitch stay at ``base``'s (default the
+    The mirror's axis offset is ``base``'s, or zero with ``on_axis`` (the
+    curve then is the same in every direction).  The rim radius and the
+    pixel pitch stay at ``base``'s (default the
     reference robot's: they fix the one arbitrary scale); the focal length,
     the conic's apex radius and constant, mtf and hmf are fitted.  ``pull``
     = (focal, mtf, hmf) spreads (mm) adds weak priors towards ``base``'s
@@ -147,7 +150,7 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
     m = doc["mirror"]
     doc["mirror"] = {"profile": "conic", "radius_mm": 31.62, "conic_constant": -2.0,
                      "rim_radius_mm": m["rim_radius_mm"], "apex_height_mm": m["apex_height_mm"],
-                     "axis_offset_mm": m["axis_offset_mm"]}
+                     "axis_offset_mm": [0.0, 0.0] if on_axis else m["axis_offset_mm"]}
     start = calib_mod.from_dict(doc, source)
     keys = ["camera.focal_mm", "mirror.radius_mm", "mirror.conic_constant", "mirror.apex_height_mm",
             "ground.mirror_height_mm"]
@@ -170,10 +173,74 @@ def conic_start(size: tuple[int, int], axis_px: tuple, rim_radius_px: float, rho
 
     # bounds keep the conic a mirror (a runaway start once went to k = -8650)
     lo, hi = [0.5, 1.0, -40.0, 10.0, 50.0], [50.0, 2000.0, 5.0, 2000.0, 20000.0]
-    x0 = np.clip(x_base, lo, hi)
-    x = least_squares(fun, x0, x_scale=[0.3, 5.0, 0.5, 10.0, 50.0], bounds=(lo, hi),
-                      diff_step=1e-4, max_nfev=300).x
+    def polish(x0):
+        sol = least_squares(fun, x0, x_scale=[0.3, 5.0, 0.5, 10.0, 50.0], bounds=(lo, hi), diff_step=1e-4,
+                            max_nfev=300)
+        return sol.x, float(np.sqrt(np.mean(sol.fun[:u.size] ** 2)))
+
+    x, rms = polish(np.clip(x_base, lo, hi))
+    if rms > SCREEN_ABOVE:
+        # the base's basin does not draw the curve: screen the shapes (kept
+        # second, as the screen's fit to a rough curve may leave the right basin)
+        x2, rms2 = polish(_screened_start(start, keys, fun, np.clip(x_base, lo, hi), rim_radius_px, u, v, want,
+                                          lo, hi))
+        if rms2 < rms:
+            x = x2
     return start.with_values(dict(zip(keys, x)))
+
+
+# the shapes are screened when the fit from the base leaves this RMS range
+# error (in units of the fit's 2 %: 2.5 is 5 %)
+SCREEN_ABOVE = 2.5
+# the screened shapes: vertex radius over rim radius, conic constant
+SCREEN_SHAPES = np.geomspace(0.25, 3.0, 7)
+SCREEN_CONICS = -np.geomspace(0.4, 12.0, 8)
+
+
+def _conic_sag(r: float, radius_mm: float, k: float) -> float:
+    """The conic's sag (mm) at radius ``r`` mm; NaN beyond the conic's end."""
+    q = 1.0 - (1.0 + k) * r * r / (radius_mm * radius_mm)
+    return r * r / (radius_mm * (1.0 + math.sqrt(q))) if q >= 0 else math.nan
+
+
+def _screened_start(start, keys, fun, x_base, rim_px, u, v, want, lo, hi) -> np.ndarray:
+    """The best of ``x_base`` and a grid of conic shapes (:data:`SCREEN_SHAPES`
+    x :data:`SCREEN_CONICS`) by ``fun``'s cost, each with the base's focal
+    length, mtf set so that the rim images near ``rim_px`` (pinhole, no
+    lens correction) and hmf solved by least squares (a pixel's ground
+    range is affine in hmf: two traces give it).  The least-squares polish
+    from the base alone stalls far from the wanted ranges on a mirror unlike
+    the base's (NuBot's), at 0.76 of them."""
+    best_x, best_c = x_base, float(np.sum(fun(x_base) ** 2))
+    focal, rim = x_base[0], start.mirror.rim_radius_mm
+    su = start.camera.pixel_pitch_mm[0]
+    h1 = x_base[4]
+    for s in SCREEN_SHAPES:
+        for k in SCREEN_CONICS:
+            sag = _conic_sag(rim, s * rim, k)
+            if not math.isfinite(sag):
+                continue
+            mtf = focal * rim / (rim_px * su) - sag
+            x = np.array([focal, s * rim, k, mtf, h1])
+            if np.any(x < lo) or np.any(x > hi):
+                continue
+            rr = []
+            for h in (h1, 2.0 * h1):
+                x[4] = h
+                g = Geometry(start.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+                X, Y, st = trace.ground_from_pixel(g, u, v)
+                rr.append(np.where(st == 0, np.hypot(X, Y), np.nan))
+            slope = (rr[1] - rr[0]) / h1
+            ok = np.isfinite(slope) & (slope > 0)
+            if ok.sum() < 0.5 * ok.size:
+                continue
+            # least squares of (r0 + slope (h - h1) - want) / want over h
+            a, b = (slope / want)[ok], ((want - rr[0]) / want)[ok]
+            x[4] = float(np.clip(h1 + (a @ b) / (a @ a), lo[4], hi[4]))
+            c = float(np.sum(fun(x) ** 2))
+            if c < best_c:
+                best_x, best_c = x.copy(), c
+    return best_x
 
 
 def start_for_unknown_mirror(size: tuple[int, int], rim: tuple, ring_px: ArrayLike, radii_mm: ArrayLike,

@@ -38,6 +38,7 @@ from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, fit_field
 from catamap.calibrate.frames import prepare_frame
 from catamap.calibrate.rings import CONIC_PARAMS, conic_start
 from catamap.calibrate.start import base_for_frame, frame_circles
+from catamap.calibrate.verdict import line_recall
 from catamap.detect.features import Features, find_features
 from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
@@ -46,7 +47,7 @@ from catamap.model import calibration as calib_mod
 from catamap.model import trace
 from catamap.model.errors import CalibrationError
 from catamap.model.geometry import Geometry
-from catamap.synth.field import Field
+from catamap.synth.field import Field, field_from_robot
 
 ASPHERE_PARAMS = (("mirror.coefficients[0]", 1e-7, ""), ("mirror.coefficients[1]", 1e-9, ""))
 # the asphere must lower the robust cost by this fraction to be kept
@@ -55,15 +56,16 @@ ASPHERE_GAIN = 0.10
 ASPHERE_TRIGGER_PX = 0.15
 MIN_LINE_PIXELS = 30
 FITS_TO_TRY = 2
-# a runner-up radial model is fitted too only when its search cost is this close to the best's
-RUNNER_UP_RATIO = 1.5
+# the two starts of the mirror's axis offset fitted from each candidate (start_from_radial's on_axis):
+# neither is the better on every frame, and one frame's line fit cannot tell them apart beforehand
+MIRROR_STARTS = (False, True)
 MAX_POINTS = 1000
 # the conic start's weak priors towards the generic base (focal, mtf, hmf spreads, mm)
 START_PULL = (0.5, 20.0, 150.0)
 # the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
 # 0.13 against >= 0.46): refine this many at least, and on up to MAX_REFINED
-# until one's refined cost is below GOOD_REFINED_COST
-MIN_REFINED, MAX_REFINED, GOOD_REFINED_COST = 3, 8, 0.2
+# until one's refined score (cost + share of the lines in view not seen) is below GOOD_REFINED_SCORE
+MIN_REFINED, MAX_REFINED, GOOD_REFINED_SCORE = 3, 8, 0.0
 # the fitted map's ranges may differ from the search's radial model by at most this factor
 MAX_SCALE_CHANGE = 1.3
 # the fit's robust cost: 90 to 170 on the independent frames, 1e8 and more once it ran away (NuBot)
@@ -105,27 +107,42 @@ class UnknownMirrorResult:
 
 
 def start_from_radial(size: tuple[int, int], cand: radial_search.RadialCandidate, rim: tuple, base:
-                      calib_mod.Calibration, flip: bool = False, spin_deg: float = 0.0) -> calib_mod.Calibration:
+                      calib_mod.Calibration, flip: bool = False, spin_deg: float = 0.0,
+                      on_axis: bool = False) -> calib_mod.Calibration:
     """A conic set-up that reproduces the radial model ``cand`` (image radii
     0.1 to 0.85 of the rim radius about its centre, which becomes the lens
     axis's image) and the rim circle ``rim`` = (u, v, radius) px, with the
-    sensor spin ``spin_deg``.  Raises StepError when no valid
-    conic does."""
+    sensor spin ``spin_deg``.  The mirror starts on the lens axis
+    (``on_axis``) or at ``base``'s axis offset (which puts the rim about the
+    lens centre found), then moves to meet the rim.  Raises StepError when
+    no valid conic does."""
     rho = np.linspace(0.1, 0.85, 16) * rim[2]
     ranges = cand.range_mm(rho)
     try:
         c = conic_start(size, (cand.cu, cand.cv), rim[2], rho, ranges, flip, "<unknown-mirror start>", base=base,
-                        pull=START_PULL)
+                        pull=START_PULL, on_axis=on_axis)
         c = c.with_values({"camera.ccd_rotation_deg[0]": float(spin_deg)})
     except CalibrationError as exc:
         raise diverged("mirror start", exc) from exc
-    keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm"]
+    keys = ["mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]", "mirror.apex_height_mm",
+            "ground.mirror_height_mm"]
+    # the rim circle (a precise measurement) and the radial model's ranges
+    # (a rough one, 2 %) together: moving the mirror off the lens axis to
+    # meet the rim alone bends the map away from the model
+    A, R = np.meshgrid(np.linspace(0, 2 * np.pi, 8, endpoint=False), rho[::3])
+    u, v = cand.cu + R * np.cos(A), cand.cv + R * np.sin(A)
+    want = cand.range_mm(R)
 
     def rim_fit(x):
-        ri = analysis.rim_in_image(Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True), n=96)
-        return np.array([ri["center_px"][0] - rim[0], ri["center_px"][1] - rim[1], ri["radius_px"] - rim[2]])
+        g = Geometry(c.with_values(dict(zip(keys, x)), validate=False), exact_lens=True)
+        ri = analysis.rim_in_image(g, n=96)
+        X, Y, st = trace.ground_from_pixel(g, u, v)
+        e = np.where(st == 0, (np.hypot(X, Y) - want) / (0.02 * want), 50.0)
+        return np.r_[(ri["center_px"][0] - rim[0]) / 0.5, (ri["center_px"][1] - rim[1]) / 0.5,
+                     (ri["radius_px"] - rim[2]) / 0.5, e.ravel()]
 
-    x = least_squares(rim_fit, np.array([c.get(k) for k in keys]), diff_step=1e-5, max_nfev=40).x
+    x = least_squares(rim_fit, np.array([c.get(k) for k in keys]), x_scale=[0.5, 0.5, 5.0, 20.0], diff_step=1e-5,
+                      max_nfev=60).x
     try:
         return c.with_values(dict(zip(keys, x)))
     except CalibrationError as exc:
@@ -193,46 +210,74 @@ def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
     return calib_mod.from_dict(d, "<unknown-mirror asphere start>")
 
 
-def _search(lines, centre, rim, fld, flip, prog):
+def line_cost(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field, n_points: int = 2000) -> float:
+    """The mean bounded line cost (0..1; the radial search's at its finest,
+    3 % of each pixel's range) of up to ``n_points`` of the frame's line
+    pixels under ``calib`` at ``pose``: the same pixels for every fit, which
+    the fits' own costs are not (each start selects its own)."""
+    idx = np.linspace(0, len(lines) - 1, min(n_points, len(lines))).astype(int)
+    x, y, st = trace.ground_from_pixel(calib, lines.u_px[idx], lines.v_px[idx])
+    ok = st == 0
+    if not ok.any():
+        return 1.0
+    d = fld.distance_to_lines(*field_from_robot(pose, x[ok], y[ok]))
+    c = radial_search.cost_scale_mm(x[ok], y[ok], radial_search.REFINE_FRACTIONS[-1])
+    b = np.where(np.isfinite(d), d * d / (c * c + d * d), 1.0)
+    return float((b.sum() + (~ok).sum()) / idx.size)
+
+
+def _search(lines, centre, rim, fld, flip, mask, prog):
     """Step 2 of the module docstring: coarse candidates refined in their
-    order, at least MIN_REFINED and on until one explains the lines
-    (refined cost below GOOD_REFINED_COST) or MAX_REFINED; best first."""
+    order, at least MIN_REFINED and on until one explains the lines and
+    sees the lines in view (refined score below GOOD_REFINED_SCORE) or
+    MAX_REFINED; best score first."""
     prog("global search: radial mapping and pose", 0.3)
-    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=MAX_REFINED)
+    cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=MAX_REFINED, mask=mask)
     if not cands:
         raise StepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
     refined = []
     for c in cands:
-        refined.append(radial_search.refine(c, lines, rim[2], fld, flip=flip))
-        if len(refined) >= MIN_REFINED and min(r.cost for r in refined) < GOOD_REFINED_COST:
+        refined += radial_search.judge([radial_search.refine(c, lines, rim[2], fld, flip=flip)], lines, fld, mask,
+                                       flip)
+        if len(refined) >= MIN_REFINED and min(r.score for r in refined) < GOOD_REFINED_SCORE:
             break
-    return radial_search.distinct(sorted(refined, key=lambda c: c.cost), fld, len(refined))
+    return radial_search.distinct(sorted(refined, key=lambda c: c.score), fld, len(refined))
 
 
-def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog):
-    """Step 3: a conic start and a field fit per candidate, the lowest robust
-    cost kept: the best candidate, the runner-up when its search cost is
-    within RUNNER_UP_RATIO, and the next ones while every fit so far failed
-    (no conic reproduces the model, or the fit diverged); the last failure
-    is raised when all do.  Returns (FitResult, LinePixels, the candidate,
-    robust costs)."""
+def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, lines):
+    """Step 3: conic starts and field fits for the best FITS_TO_TRY
+    candidates (and the next ones while every fit so far failed: no conic
+    reproduces the model, or the fit diverged), from both mirror starts
+    (MIRROR_STARTS); the fit kept is the lowest :func:`line_cost` plus the
+    share of the lines in view not seen (catamap.calibrate.verdict.line_recall),
+    on the same pixels for every fit.  The search's radial model is rough:
+    its runner-up, refitted, is sometimes the better map (render 2 of
+    bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The last failure is
+    raised when all fail.  Returns (FitResult, LinePixels, the candidate,
+    the scores of the fits kept per candidate)."""
     best, tried, err = None, [], None
     for i, cand in enumerate(cands):
-        if best is not None and (len(tried) >= FITS_TO_TRY or cand.cost > RUNNER_UP_RATIO * cands[0].cost):
+        if best is not None and len(tried) >= FITS_TO_TRY:
             break
         prog(f"field-line fit {i + 1}", 0.55 + 0.05 * i)
-        try:
-            start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg)
-            res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
-                           FIT_PARAMS + CONIC_PARAMS, "field-line fit")
-            _check_scale(res, cand, "field-line fit")
-        except StepError as exc:
-            err = exc
-            continue
-        tried.append(res.cost_px["robust"])
-        if best is None or res.cost_px["robust"] < best[0].cost_px["robust"]:
-            best = (res, ln, cand)
+        fitted = False
+        for on_axis in MIRROR_STARTS:
+            try:
+                start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg, on_axis)
+                res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
+                               FIT_PARAMS + CONIC_PARAMS, "field-line fit")
+                _check_scale(res, cand, "field-line fit")
+            except StepError as exc:
+                err = exc
+                continue
+            fitted = True
+            recall = line_recall(res.calib, res.poses[0], fld, lines, mask)["recall"]
+            score = line_cost(res.calib, res.poses[0], lines, fld) + 1.0 - (recall or 0.0)
+            if best is None or score < best[3]:
+                best = (res, ln, cand, score)
+        if fitted:
+            tried.append(best[3])
     if best is None:
         raise err
     return best[0], best[1], best[2], tried
@@ -283,9 +328,9 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
                                    "in view?")
     t = {"features_ms": (time.perf_counter() - t0) * 1000}
     centre = lens_c if lens is not None else rim[:2]
-    cands = _search(lines, centre, rim, field_model, flip, prog)
+    cands = _search(lines, centre, rim, field_model, flip, mask, prog)
     t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
-    res, ln, cand, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog)
+    res, ln, cand, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog, lines)
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
     fits = {"conic": res}
@@ -302,12 +347,12 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             fits["asphere_error"] = str(exc)
         else:
             fits["asphere"] = res_a
-            if asphere == "always" or res_a.cost_px["robust"] < (1 - ASPHERE_GAIN) * res.cost_px["robust"]:
+            if asphere == "always" or res_a.cost_px["data"] < (1 - ASPHERE_GAIN) * res.cost_px["data"]:
                 res, ln, profile = res_a, ln_a, "asphere"
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     runner = cands[1].cost if len(cands) > 1 else math.nan
     search = {"best_cost": cands[0].cost, "runner_up_cost": runner, "margin": runner / max(cands[0].cost, 1e-9),
-              "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost) for c in cands],
+              "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost, c.recall) for c in cands],
               "fit_robust_costs": tried, "scale_vs_search": scale_against(res.calib, cand)}
     prog("done", 1.0)
     return UnknownMirrorResult(res.calib, res, res.poses[0], profile, flip, search, np.c_[ln.u_px, ln.v_px], t, fits)

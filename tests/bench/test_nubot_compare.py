@@ -32,13 +32,11 @@ def test_the_teams_model_puts_its_own_pixels_on_the_certain_lines():
     assert np.median(d[near]) < 40.0
 
 
-@pytest.mark.xfail(reason="today's line detector finds mostly carpet texture on this blue-green carpet even with "
-                          "the blue channel scaled (issue 13 item 1, another helper's part): the global search then "
-                          "picks a shrunk radial model", strict=False)
 def test_unknown_mirror_beats_the_team_on_their_pixels():
     """Issue 13 item 7's target on frame a: catamap with no base beats the
     team's model on the team's pixels, at the team's scale (a map shrunk
-    onto a few lines would win on distance alone), robot frames within 1 deg."""
+    onto a few lines would win on distance alone), robot frames within 1 deg.
+    Measured 14.2 to 14.6 mm against the team's 35.3, scale 0.97."""
     import nubot_compare as nc
 
     row = nc.nubot_rows(("a",))[0]
