@@ -19,8 +19,14 @@ a team's own calibration and against the truth.
    frame (wall and process CPU seconds: the machine is shared).  The
    sensor spin and the robot-centre offset are the body's (or the user's)
    job, not the lines': both are given from the truth here.
+3. The same frames through the whole command as a user runs it
+   (``catamap calibrate FRAME --mirror unknown --field msl2008``, through
+   the library: spin and centre from the body): the map error at 1, 2 and
+   3 m, the verdict, and the verdict crossed with the true outcome (within
+   half the resolution at 1 to 3 m, within it, beyond it).  A good verdict
+   on a frame beyond the resolution is the failure that must not happen.
 
-Run: ``PYTHONPATH=. python bench/nubot_compare.py`` (about a minute).
+Run: ``PYTHONPATH=. python bench/nubot_compare.py [--no-verdicts]`` (about four minutes).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -216,6 +223,39 @@ def truth_rows(n_renders: int) -> list[dict]:
     return rows
 
 
+def verdict_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: Field) -> dict:
+    """Part 3 of the module docstring for one frame."""
+    from catamap.calibrate.pipeline import Options, calibrate
+
+    t0 = time.perf_counter()
+    try:
+        res = calibrate(img, None, compute_map=False, options=Options(fields=(field,), mirror_unknown=True))
+    except StepError as exc:
+        return {"frame": name, "verdict": "error", "why": str(exc), "s": time.perf_counter() - t0}
+    dt = time.perf_counter() - t0
+    tm = compute_map(true)
+    err = map_error_by_distance(res.calib, tm.x_mm, tm.y_mm, tm.status, radii_mm=RADII_MM)
+    ratio = max(r["median_mm"] / r["resolution_mm_per_px"] for r in err)
+    outcome = "half" if ratio <= 0.5 else ("res" if ratio <= 1.0 else "bad")
+    why = "" if res.verdict.ok else res.verdict.reasons[0][:70]
+    return {"frame": name, "s": dt, **{f"e{r['r_mm'] // 1000}m": r["median_mm"] for r in err},
+            "res1m": err[0]["resolution_mm_per_px"], "outcome": outcome,
+            "verdict": "good" if res.verdict.ok else "doubtful", "why": why}
+
+
+def verdict_rows(n_renders: int) -> list[dict]:
+    """Part 3 of the module docstring."""
+    rows = []
+    for name, true, scene in rendered_cases(n_renders):
+        img, _ = render.render(true, scene, supersample=1)
+        rows.append(verdict_row(name, img, true, load_field(scene.field)))
+    if INDEPENDENT.exists():
+        for k in range(6):
+            rows.append(verdict_row(f"independent{k}", read_image(INDEPENDENT / f"synth{k}.png"),
+                                    calib_mod.load(INDEPENDENT / f"synth{k}.yaml"), load_field("msl2008")))
+    return rows
+
+
 def _print(rows: list[dict], cols: list[str]) -> None:
     print(" | ".join(f"{c:>14}" for c in cols))
     for r in rows:
@@ -237,6 +277,15 @@ def main() -> None:
     _print(rows, ["frame", "e1m", "res1m", "e2m", "res2m", "e3m", "res3m", "profile", "median_px", "search_cost",
                   "runner_up", "s", "cpu_s"])
     print(json.dumps(rows, default=float))
+    if "--no-verdicts" in sys.argv:
+        return
+    print("\nThe whole command (spin and centre from the body): map error (median mm), verdict")
+    vrows = verdict_rows(int(os.environ.get("CATAMAP_BENCH_RENDERS", "4")))
+    _print(vrows, ["frame", "e1m", "res1m", "e2m", "e3m", "outcome", "verdict", "s", "why"])
+    print("\nverdict \\ outcome     half       res       bad")
+    for v in ("good", "doubtful", "error"):
+        print(f"{v:>17} " + " ".join(f"{sum(r['verdict'] == v and r.get('outcome') == o for r in vrows):>9}"
+                                     for o in ("half", "res", "bad")))
 
 
 if __name__ == "__main__":

@@ -322,3 +322,30 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
         ox, oy = calib.robot.center_offset_mm
         calib = calib.with_values({"robot.center_offset_mm": [ox + bp["cx"], oy + bp["cy"]]})
     return calib
+
+
+def front_spin_spread(calibs: list[Calibration], features: Features, top_below_pinhole_mm: float | None = None,
+                      ) -> float | None:
+    """The sensor spin's uncertainty (deg) from the body's front read
+    through several calibrations (an unknown mirror's generic start and its
+    fit, say): the front's own spread (:func:`body_on_plane`'s
+    ``heading_sd_deg`` through the last) combined with the largest
+    disagreement between the spins read through each.  On the independent
+    renderer's frames with the mirror unknown the spin read through the fit
+    was 0.5 to 1.2 degrees off where the two readings disagreed by 0.6 to
+    1.1; None without a front."""
+    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
+    body = getattr(features, "body", None)
+    if not body or not body.get("outline_px") or not body.get("front_found", True):
+        return None
+    ex = post_exclusion(features)
+    spins = []
+    for c in calibs:
+        al = alpha_from_body(c.with_values({"camera.ccd_rotation_deg[0]": 0.0}), body["outline_px"],
+                             top_below_pinhole_mm=top, exclude=ex)
+        if al is None or not math.isfinite(al[0]):
+            return None
+        spins.append(float(al[0]))
+    bp = body_on_plane(calibs[-1], body["outline_px"], top, ex)
+    sd = bp.get("heading_sd_deg") if bp is not None else None
+    return math.hypot(sd or 0.0, max(spins) - min(spins))

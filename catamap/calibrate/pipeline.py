@@ -18,7 +18,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from catamap.calibrate.body_plane import HOLD_OPTICS_TURNS, TOP_BELOW_PINHOLE_MM, spin_and_centre_from_body
+from catamap.calibrate.body_plane import (
+    HOLD_OPTICS_TURNS,
+    TOP_BELOW_PINHOLE_MM,
+    front_spin_spread,
+    spin_and_centre_from_body,
+)
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import choose_field, screen_fields
 from catamap.calibrate.field_fit import FitResult, fit_params
@@ -65,6 +70,7 @@ class Refinement(NamedTuple):
     section: tuple          # (title, html) for the automatic mode's report
     fit: FitResult          # the fit's poses, parameters and residuals
     recall: dict | None = None   # verdict.line_recall of the first frame at the fitted pose
+    determinacy: dict | None = None   # unknown_mirror.determinacy: fits the lines cannot tell apart
 
 
 def ground_mask(features: Features, calib: Calibration) -> np.ndarray:
@@ -257,7 +263,7 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
     lines = LinePixels(um.lines_uv[:, 0], um.lines_uv[:, 1], np.ones(n), np.ones(n), np.zeros((n, 2)), np.ones(n))
     recall = line_recall(calib, fit.poses[0], field, lines, mask)
     return Refinement(calib, ("Field-line fit (unknown mirror)", report_section(fit, image, start, field)), fit,
-                      recall)
+                      recall, um.search["determinacy"])
 
 
 def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[Calibration, float | None]:
@@ -277,6 +283,26 @@ def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[
     except SpinError as exc:
         raise StepError("sensor spin", str(exc)) from None
     return calib, None
+
+
+def _spin_after_fit(start: Calibration, calib: Calibration, fit: FitResult, feats, opts: Options, source: str,
+                    sigma: float | None) -> tuple[Calibration, float | None]:
+    """The spin after the field fit (``calib``, from ``start``) and its
+    uncertainty (deg; ``sigma``: the front's own spread, when known)."""
+    if source == "front" and opts.mirror_unknown:
+        # the front read through the generic start and through the fit: with the mirror
+        # unknown, the fit's optics are what the spin's error comes from
+        sigma = front_spin_spread([start, calib], feats, opts.top_below_pinhole_mm)
+    alpha_features = fit.calib.camera.ccd_rotation_deg[0]     # held through the fit
+    calib, user_sigma = _spin_from_user(calib, fit, opts)
+    if source == "front" and not opts.mirror_unknown:
+        # the front seen through two calibrations (the features' and the fit's):
+        # their disagreement is the spin's error that the front's own spread misses
+        sigma = math.hypot(sigma or 0.0, calib.camera.ccd_rotation_deg[0] - alpha_features)
+    if source in ("heading", "motion"):
+        sigma = user_sigma
+        calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
+    return calib, sigma
 
 
 def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | None:
@@ -337,24 +363,16 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     t["parameters"] = (time.perf_counter() - t1) * 1000
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
-    fit = recall = None
+    fit = recall = determinacy = None
     choice = None
     field_used = None
     spin_sigma = _spin_sigma(ps) if source == "front" else None
     if opts.fields:
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
-        (calib, section, fit, recall), field_used, choice = _fit_fields(image, calib, feats, opts, prog,
-                                                                         source == "front")
-        alpha_features = fit.calib.camera.ccd_rotation_deg[0]     # held through the fit
-        calib, user_sigma = _spin_from_user(calib, fit, opts)
-        if source == "front" and not opts.mirror_unknown:
-            # the front seen through two calibrations (the features' and the fit's):
-            # their disagreement is the spin's error that the front's own spread misses
-            spin_sigma = math.hypot(spin_sigma or 0.0, calib.camera.ccd_rotation_deg[0] - alpha_features)
-        if source in ("heading", "motion"):
-            spin_sigma = user_sigma
-            calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
+        ref, field_used, choice = _fit_fields(image, calib, feats, opts, prog, source == "front")
+        calib, spin_sigma = _spin_after_fit(calib, ref.calib, ref.fit, feats, opts, source, spin_sigma)
+        _, section, fit, recall, determinacy = ref
         sections.append(section)
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)
@@ -367,7 +385,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
     verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m), field_used.name if field_used else None, choice,
-                    recall)
+                    recall, determinacy)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)

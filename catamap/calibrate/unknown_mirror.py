@@ -43,6 +43,7 @@ from catamap.detect.features import Features, find_features
 from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
 from catamap.maps import analysis
+from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
 from catamap.model import trace
 from catamap.model.errors import CalibrationError
@@ -59,6 +60,9 @@ FITS_TO_TRY = 2
 # the two starts of the mirror's axis offset fitted from each candidate (start_from_radial's on_axis):
 # neither is the better on every frame, and one frame's line fit cannot tell them apart beforehand
 MIRROR_STARTS = (False, True)
+# two fits whose scores differ by less than this many paired standard errors of their line costs
+# are told apart by nothing in the frame
+INDISTINCT_SE = 2.0
 MAX_POINTS = 1000
 # the conic start's weak priors towards the generic base (focal, mtf, hmf spreads, mm)
 START_PULL = (0.5, 20.0, 150.0)
@@ -89,7 +93,7 @@ class UnknownMirrorResult:
     global search's evidence (best_cost, runner_up_cost: mean bounded cost
     per pixel, 0..1, of the best and the runner-up refined radial models,
     their ratio margin (NaN when no runner-up; below ~1.2 the frame is
-    ambiguous), the refined models, the robust costs of the fits tried and
+    ambiguous), the refined models, the scores of the fits tried (fit_scores) and
     scale_vs_search); flip_horizontal : the image
     delivered mirror-flipped; lines_uv : (N, 2) the line pixels found.
     """
@@ -102,7 +106,8 @@ class UnknownMirrorResult:
     search: dict
     lines_uv: np.ndarray
     timings_ms: dict = field(default_factory=dict)
-    # "conic" (and "asphere" when tried): FitResult; "asphere_error": why the asphere was dropped
+    # "conic" (and "asphere" when tried): FitResult; "asphere_error": why the asphere was dropped;
+    # "alternatives": [(score, FitResult)] of every conic fit that did not fail (the best is "conic")
     fits: dict = field(default_factory=dict)
 
 
@@ -210,20 +215,55 @@ def to_asphere(calib: calib_mod.Calibration) -> calib_mod.Calibration:
     return calib_mod.from_dict(d, "<unknown-mirror asphere start>")
 
 
-def line_cost(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field, n_points: int = 2000) -> float:
-    """The mean bounded line cost (0..1; the radial search's at its finest,
-    3 % of each pixel's range) of up to ``n_points`` of the frame's line
-    pixels under ``calib`` at ``pose``: the same pixels for every fit, which
-    the fits' own costs are not (each start selects its own)."""
+def line_costs(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field, n_points: int = 2000) -> np.ndarray:
+    """(N,) the bounded line cost (0..1; the radial search's at its finest,
+    3 % of each pixel's range; 1 where the trace misses) of up to
+    ``n_points`` of the frame's line pixels, always the same ones, under
+    ``calib`` at ``pose``."""
     idx = np.linspace(0, len(lines) - 1, min(n_points, len(lines))).astype(int)
     x, y, st = trace.ground_from_pixel(calib, lines.u_px[idx], lines.v_px[idx])
+    out = np.ones(idx.size)
     ok = st == 0
-    if not ok.any():
-        return 1.0
-    d = fld.distance_to_lines(*field_from_robot(pose, x[ok], y[ok]))
-    c = radial_search.cost_scale_mm(x[ok], y[ok], radial_search.REFINE_FRACTIONS[-1])
-    b = np.where(np.isfinite(d), d * d / (c * c + d * d), 1.0)
-    return float((b.sum() + (~ok).sum()) / idx.size)
+    if ok.any():
+        d = fld.distance_to_lines(*field_from_robot(pose, x[ok], y[ok]))
+        c = radial_search.cost_scale_mm(x[ok], y[ok], radial_search.REFINE_FRACTIONS[-1])
+        out[ok] = np.where(np.isfinite(d), d * d / (c * c + d * d), 1.0)
+    return out
+
+
+def line_cost(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field) -> float:
+    """The mean of :func:`line_costs`: the same pixels for every fit, which
+    the fits' own costs are not (each start selects its own)."""
+    return float(np.mean(line_costs(calib, pose, lines, fld)))
+
+
+def determinacy(fitted: list, best: FitResult, lines, fld: Field) -> dict:
+    """Whether the frame pins the map down: of the other fits (``fitted``:
+    [(score, FitResult)]), those the lines cannot tell from the best (score
+    within INDISTINCT_SE paired standard errors of the line cost), and the
+    largest median difference of their ground ranges from the best's at 0.9
+    to 1.1 m (mm), with the best map's resolution there."""
+    b0 = line_costs(best.calib, best.poses[0], lines, fld)
+    s0 = next(sc for sc, r in fitted if r is best)
+    m0 = compute_map(best.calib)
+    r0 = np.hypot(m0.x_mm, m0.y_mm)
+    ring = (m0.status == 0) & (r0 > 900) & (r0 < 1100) & np.isfinite(m0.resolution_mm_per_px)
+    out = {"indistinct": 0, "spread_1m_mm": 0.0,
+           "resolution_1m_mm": float(np.median(m0.resolution_mm_per_px[ring])) if ring.any() else None}
+    for sc, r in fitted:
+        if r is best:
+            continue
+        diff = line_costs(r.calib, r.poses[0], lines, fld) - b0
+        se = float(np.std(diff) / math.sqrt(max(diff.size, 1)))
+        if sc - s0 > INDISTINCT_SE * se:
+            continue
+        m = compute_map(r.calib)
+        both = ring & (m.status == 0)
+        if both.any():
+            out["indistinct"] += 1
+            out["spread_1m_mm"] = max(out["spread_1m_mm"],
+                                      float(np.median(np.abs(np.hypot(m.x_mm, m.y_mm)[both] - r0[both]))))
+    return out
 
 
 def _search(lines, centre, rim, fld, flip, mask, prog):
@@ -255,8 +295,8 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
     its runner-up, refitted, is sometimes the better map (render 2 of
     bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The last failure is
     raised when all fail.  Returns (FitResult, LinePixels, the candidate,
-    the scores of the fits kept per candidate)."""
-    best, tried, err = None, [], None
+    [(score, FitResult)] of every fit that did not fail)."""
+    best, tried, err, fitted_all = None, [], None, []
     for i, cand in enumerate(cands):
         if best is not None and len(tried) >= FITS_TO_TRY:
             break
@@ -274,13 +314,14 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
             fitted = True
             recall = line_recall(res.calib, res.poses[0], fld, lines, mask)["recall"]
             score = line_cost(res.calib, res.poses[0], lines, fld) + 1.0 - (recall or 0.0)
+            fitted_all.append((score, res))
             if best is None or score < best[3]:
                 best = (res, ln, cand, score)
         if fitted:
             tried.append(best[3])
     if best is None:
         raise err
-    return best[0], best[1], best[2], tried
+    return best[0], best[1], best[2], fitted_all
 
 
 def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Features | None = None,
@@ -330,10 +371,10 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     centre = lens_c if lens is not None else rim[:2]
     cands = _search(lines, centre, rim, field_model, flip, mask, prog)
     t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
-    res, ln, cand, tried = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog, lines)
+    res, ln, cand, fitted = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog, lines)
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
-    fits = {"conic": res}
+    fits = {"conic": res, "alternatives": fitted}
     if asphere == "always" or (asphere == "auto" and res.cost_px["median_px"] > ASPHERE_TRIGGER_PX):
         prog("asphere", 0.85)
         try:
@@ -349,10 +390,12 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             fits["asphere"] = res_a
             if asphere == "always" or res_a.cost_px["data"] < (1 - ASPHERE_GAIN) * res.cost_px["data"]:
                 res, ln, profile = res_a, ln_a, "asphere"
+    search_det = determinacy(fitted, fits["conic"], lines, field_model)
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     runner = cands[1].cost if len(cands) > 1 else math.nan
     search = {"best_cost": cands[0].cost, "runner_up_cost": runner, "margin": runner / max(cands[0].cost, 1e-9),
               "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost, c.recall) for c in cands],
-              "fit_robust_costs": tried, "scale_vs_search": scale_against(res.calib, cand)}
+              "fit_scores": [round(float(sc), 5) for sc, _ in fitted], "determinacy": search_det,
+              "scale_vs_search": scale_against(res.calib, cand)}
     prog("done", 1.0)
     return UnknownMirrorResult(res.calib, res, res.poses[0], profile, flip, search, np.c_[ln.u_px, ln.v_px], t, fits)

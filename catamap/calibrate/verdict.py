@@ -180,7 +180,8 @@ def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float 
 
 
 def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | None = None,
-          field_choice: dict | None = None, recall: dict | None = None) -> Verdict:
+          field_choice: dict | None = None, recall: dict | None = None,
+          determinacy: dict | None = None) -> Verdict:
     """The verdict on a calibration from its field fit's evidence.
 
     Parameters
@@ -191,6 +192,9 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     field_name : the field model fitted, for the messages
     field_choice : ``--field auto``'s record (fields tried, best, runner-up)
     recall : :func:`line_recall` at the fitted pose, optional
+    determinacy : catamap.calibrate.unknown_mirror.determinacy, optional:
+        other fits that explain the lines as well, and how far their maps
+        lie from the kept one at 1 m
 
     Returns
     -------
@@ -212,6 +216,13 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     if spin is not None:
         v.evidence["spin"] = spin
         _judge_spin(v, spin)
+    if determinacy is not None:
+        v.evidence["determinacy"] = determinacy
+        spread, res = determinacy.get("spread_1m_mm"), determinacy.get("resolution_1m_mm")
+        if spread is not None and res is not None and spread > res:
+            v.reasons.append(f"another fit explains the lines as well but its map lies {spread:.0f} mm from this "
+                             f"one at 1 m, more than the resolution there ({res:.0f} mm): one frame does not pin "
+                             "this mirror down (add a frame from another pose, boards or a ring mat)")
     if field_choice is not None:
         v.evidence["field_choice"] = field_choice
         if field_choice.get("ambiguous"):

@@ -113,3 +113,21 @@ def test_an_independent_renderers_frame_with_no_base():
     tm = compute_map(true)
     for row in map_error_by_distance(est, tm.x_mm, tm.y_mm, tm.status, radii_mm=(1000, 2000)):
         assert row["median_mm"] < row["resolution_mm_per_px"], row
+
+
+@pytest.mark.skipif(not (INDEPENDENT / "synth3.png").exists(), reason=f"independent frames not found in {INDEPENDENT}")
+def test_an_unknown_mirrors_spin_from_the_body_says_how_uncertain_it_is():
+    """Read through the generic start and through the unknown mirror's fit,
+    the front of independent frame 3 gives spins a degree apart (the fit's
+    is 0.94 degree off the truth): that spread is the spin's uncertainty,
+    and the command exits 3 with it instead of 0 with a map 19 mm off at
+    1 m (resolution 11.5 mm)."""
+    from catamap.calibrate.body_plane import front_spin_spread
+    from catamap.util.fileio import read_image
+
+    img = read_image(INDEPENDENT / "synth3.png")
+    feats = find_features(img, None)
+    start = base_for_frame(img.shape[1::-1], feats)
+    res = um.calibrate_unknown_mirror(img, load_field("msl2008"), features=feats)
+    assert front_spin_spread([start, start], feats) < 0.5
+    assert front_spin_spread([start, res.calib], feats) > 0.6

@@ -69,6 +69,18 @@ def test_an_uncertain_spin_is_doubtful_and_no_front_is_a_note():
     assert v.ok and any("top of the image" in n for n in v.notes)
 
 
+def test_two_fits_that_explain_the_lines_alike_but_map_apart_are_doubtful():
+    """An unknown mirror's evidence (catamap.calibrate.unknown_mirror.determinacy):
+    another fit as good as the kept one, its map 57 mm away at 1 m."""
+    good = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    far = {"indistinct": 1, "spread_1m_mm": 57.0, "resolution_1m_mm": 12.0}
+    v = verdict.judge(good, field_name="msl2008", determinacy=far)
+    assert not v.ok and any("does not pin" in r for r in v.reasons), v.reasons
+    assert v.evidence["determinacy"] == far
+    near = {"indistinct": 1, "spread_1m_mm": 5.0, "resolution_1m_mm": 12.0}
+    assert verdict.judge(good, field_name="msl2008", determinacy=near).ok
+
+
 def test_turning_the_robot_frame_turns_the_mapped_ground():
     c = knocked_preset()
     delta = math.radians(3.0)
