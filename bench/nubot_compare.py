@@ -209,18 +209,20 @@ def truth_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: Fi
             **{f"res{r['r_mm'] // 1000}m": r["resolution_mm_per_px"] for r in err}}
 
 
-def truth_rows(n_renders: int) -> list[dict]:
-    """Part 2 of the module docstring."""
-    rows = []
+def frames_with_truth(n_renders: int):
+    """(name, image, true calibration, field) of part 2's frames: the renders, then the independent ones."""
     for name, true, scene in rendered_cases(n_renders):
         img, _ = render.render(true, scene, supersample=1)
-        rows.append(truth_row(name, img, true, load_field(scene.field)))
+        yield name, img, true, load_field(scene.field)
     if INDEPENDENT.exists():
         for k in range(6):
-            img = read_image(INDEPENDENT / f"synth{k}.png")
-            rows.append(truth_row(f"independent{k}", img, calib_mod.load(INDEPENDENT / f"synth{k}.yaml"),
-                                  load_field("msl2008")))
-    return rows
+            yield (f"independent{k}", read_image(INDEPENDENT / f"synth{k}.png"),
+                   calib_mod.load(INDEPENDENT / f"synth{k}.yaml"), load_field("msl2008"))
+
+
+def truth_rows(n_renders: int) -> list[dict]:
+    """Part 2 of the module docstring."""
+    return [truth_row(*f) for f in frames_with_truth(n_renders)]
 
 
 def verdict_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: Field) -> dict:
@@ -245,15 +247,7 @@ def verdict_row(name: str, img: np.ndarray, true: calib_mod.Calibration, field: 
 
 def verdict_rows(n_renders: int) -> list[dict]:
     """Part 3 of the module docstring."""
-    rows = []
-    for name, true, scene in rendered_cases(n_renders):
-        img, _ = render.render(true, scene, supersample=1)
-        rows.append(verdict_row(name, img, true, load_field(scene.field)))
-    if INDEPENDENT.exists():
-        for k in range(6):
-            rows.append(verdict_row(f"independent{k}", read_image(INDEPENDENT / f"synth{k}.png"),
-                                    calib_mod.load(INDEPENDENT / f"synth{k}.yaml"), load_field("msl2008")))
-    return rows
+    return [verdict_row(*f) for f in frames_with_truth(n_renders)]
 
 
 def _print(rows: list[dict], cols: list[str]) -> None:
