@@ -65,13 +65,10 @@ def _templates() -> list[tuple[str, float, np.ndarray]]:
 
 
 _TEMPLATES = _templates()
-_TEMPLATE_FFT = [np.conj(np.fft.rfft(g)) for _, _, g in _TEMPLATES]
-_TEMPLATE_SQ_FFT = [np.conj(np.fft.rfft(g * g)) for _, _, g in _TEMPLATES]
-
-
-def _corr(x_fft, t_fft):
-    """Circular correlation c[k] = sum_i x[i] t[i - k] (both (N_GRID,) via rfft)."""
-    return np.fft.irfft(x_fft * t_fft, N_GRID)
+# the templates' and their squares' conjugate spectra (n_templates, n_freq): correlations by rfft
+_TEMPLATE_FFT_ALL = np.array([np.conj(np.fft.rfft(g)) for _, _, g in _TEMPLATES])
+_TEMPLATE_SQ_FFT_ALL = np.array([np.conj(np.fft.rfft(g * g)) for _, _, g in _TEMPLATES])
+_TEMPLATE_NORM2 = np.array([float(g @ g) for _, _, g in _TEMPLATES])
 
 
 def _base(n_harmonics: int) -> np.ndarray:
@@ -86,28 +83,26 @@ def _base(n_harmonics: int) -> np.ndarray:
 def _scan(y, w, B, w_mask=None):
     """Per template and phi0 (grid index): amplitude and dRSS of base + template
     over the base alone, weights ``w``; a template needs most of its support
-    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID)."""
+    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID).
+    Every template's correlations come from one inverse FFT per term."""
     Bw = B * w[:, None]
     M = B.T @ Bw
     Minv = np.linalg.pinv(M)
     by = Bw.T @ y
     wy_f = np.fft.rfft(w * y)
-    wb_f = [np.fft.rfft(Bw[:, j]) for j in range(B.shape[1])]
+    wb_f = np.fft.rfft(Bw, axis=0).T                                  # (n_base, n_freq)
     w_f = np.fft.rfft(w)
     m_f = w_f if w_mask is None else np.fft.rfft((w_mask > 0).astype(float))
-    amps, drss = [], []
-    for (_, _, g), tf, tsq in zip(_TEMPLATES, _TEMPLATE_FFT, _TEMPLATE_SQ_FFT):
-        sgy = _corr(wy_f, tf)
-        sgb = np.stack([_corr(f, tf) for f in wb_f], axis=1)       # (N_GRID, n_base)
-        sgg = _corr(w_f, tsq)
-        num = sgy - sgb @ (Minv @ by)
-        den = sgg - np.einsum("ij,jk,ik->i", sgb, Minv, sgb)
-        # a template mostly on masked or down-weighted angles fits an outlier, not a front
-        ok = (den > 1e-9 * max(1.0, float(sgg.max()))) & (_corr(m_f, tsq) > 0.6 * float(g @ g))
-        a = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
-        amps.append(a)
-        drss.append(np.where(ok, num * a, 0.0))
-    return np.array(amps), np.array(drss)
+    sgy = np.fft.irfft(wy_f * _TEMPLATE_FFT_ALL, N_GRID, axis=-1)        # (n_templates, N_GRID)
+    sgb = np.fft.irfft(wb_f[:, None, :] * _TEMPLATE_FFT_ALL[None], N_GRID, axis=-1)  # (n_base, n_t, N_GRID)
+    sgg = np.fft.irfft(w_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
+    smask = np.fft.irfft(m_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
+    num = sgy - np.einsum("btk,b->tk", sgb, Minv @ by)
+    den = sgg - np.einsum("itk,ij,jtk->tk", sgb, Minv, sgb)
+    # a template mostly on masked or down-weighted angles fits an outlier, not a front
+    ok = (den > 1e-9 * np.maximum(1.0, sgg.max(axis=1, keepdims=True))) & (smask > 0.6 * _TEMPLATE_NORM2[:, None])
+    amp = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+    return amp, np.where(ok, num * amp, 0.0)
 
 
 def _fit_at(y, w, B, g):
