@@ -1,5 +1,5 @@
 import sys
 
-from catamap.cli import main
+from catamap.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

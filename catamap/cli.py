@@ -13,6 +13,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Iterable
 
 from catamap import __version__
@@ -79,6 +80,31 @@ def _command_module(argv: list[str]) -> list[str]:
         if not word.startswith("-"):
             return [COMMANDS[word][0]] if word in COMMANDS else []
     return []
+
+
+# `catamap trace` on a handful of pixels runs its kernels as Python: loading
+# the compiled ones costs about 0.45 s (numba's first call), running them as
+# Python a few milliseconds (docs/decisions.md)
+INTERPRETED_BELOW = 64
+
+
+def _interpreted(argv: list[str]) -> bool:
+    """Whether ``argv`` is a trace of fewer than INTERPRETED_BELOW pixels."""
+    words = [w for w in argv if not w.startswith("--")]
+    return bool(words) and words[0] == "trace" and len(words) - 2 < 2 * INTERPRETED_BELOW
+
+
+def entry() -> int:
+    """The console entry point: :func:`main` on this process's arguments,
+    with the kernels run as Python for a small trace.  Only before numba is
+    imported, and only here: a process that goes on to other work (a test
+    session, a library user) must keep its compiled kernels."""
+    argv = sys.argv[1:]
+    if _interpreted(argv) and "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_DISABLE_JIT", "1")
+        # the compiled kernels divide by zero silently (error_model="numpy") and test the result
+        warnings.filterwarnings("ignore", category=RuntimeWarning)
+    return main(argv)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -103,3 +103,27 @@ def test_a_bug_is_one_line_not_a_traceback(capsys, monkeypatch):
     rc = main(["info", "x.npz"])   # main builds its parser anew, with the broken command
     err = capsys.readouterr().err
     assert rc == 2 and "internal error: AttributeError: no such thing" in err and "Traceback" not in err
+
+
+def test_a_small_trace_runs_its_kernels_as_python_and_agrees(calib_file):
+    """`python -m catamap trace` on a few pixels skips the compiler
+    (catamap.cli.entry): the same ground points within 1e-6 mm, status
+    for status, as the compiled library in this process; a larger trace,
+    another command and a process that has numba already keep it."""
+    from catamap import cli
+
+    assert cli._interpreted(["trace", "c.yaml", "1", "2"])
+    assert cli._interpreted(["--quiet", "trace", "c.yaml", "1", "2", "--json"])
+    assert not cli._interpreted(["trace", "c.yaml"] + ["1"] * (2 * cli.INTERPRETED_BELOW))
+    assert not cli._interpreted(["project", "c.yaml", "1", "2"])
+    coords = [100, 200, 320.5, 10.25, 0, 0, 630, 470, -50, 900, 319.5, 239.5]
+    r = subprocess.run([sys.executable, "-m", "catamap", "trace", str(calib_file), *map(str, coords), "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    rows = [json.loads(line) for line in r.stdout.splitlines()]
+    u, v = np.array(coords[0::2], float), np.array(coords[1::2], float)
+    x, y, st = trace.ground_from_pixel(calib_mod.load(calib_file), u, v)
+    assert [row["status"] for row in rows] == [int(s) for s in st]
+    for row, xi, yi in zip(rows, x, y):
+        if row["x_mm"] is not None:
+            assert abs(row["x_mm"] - xi) < 1e-6 and abs(row["y_mm"] - yi) < 1e-6
