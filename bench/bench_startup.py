@@ -5,21 +5,24 @@ floor of any numpy program) in the same run.
 ``startup_version``, ``startup_help``: ``python -m catamap --version`` /
 ``--help``, which import neither numba nor OpenCV nor scipy.
 ``startup_trace_one_pixel``: ``python -m catamap trace reference 320 100``
-with the compiled kernels' cache warm (the warm-up run fills it).
+(a few pixels: the kernels run as Python, catamap.cli.entry);
+``startup_trace_one_pixel_compiled``: the same with ``NUMBA_DISABLE_JIT=0``,
+the compiled kernels' cache warm (the warm-up run fills it).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
 
 
-def _run(*args: str):
+def _run(*args: str, env: dict | None = None):
     def go():
         # from a neutral directory: ``-m`` puts the working directory first on sys.path, before PYTHONPATH
         subprocess.run([sys.executable, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                       cwd=tempfile.gettempdir())
+                       cwd=tempfile.gettempdir(), env=None if env is None else {**os.environ, **env})
     return go
 
 
@@ -32,4 +35,7 @@ BENCHMARKS = [
      "baseline": _NUMPY, "baseline_name": "python -c 'import numpy'"},
     {"name": "startup_trace_one_pixel", "run": _run("-m", "catamap", "trace", "reference", "320", "100"),
      "target_ms": 500.0, "repeat": 7, "baseline": _NUMPY, "baseline_name": "python -c 'import numpy'"},
+    {"name": "startup_trace_one_pixel_compiled",
+     "run": _run("-m", "catamap", "trace", "reference", "320", "100", env={"NUMBA_DISABLE_JIT": "0"}),
+     "repeat": 7, "baseline": _NUMPY, "baseline_name": "python -c 'import numpy'"},
 ]

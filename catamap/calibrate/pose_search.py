@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from catamap.detect.lines import LinePixels
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.synth.field import DistanceTable, Field
-from catamap.util.jit import pjit
+from catamap.util.jit import pjit, prange
 
 C_MM = 150.0      # the bounded cost's width
 REFINED = 60      # the grid's best distinct cells refined before the candidates are picked
@@ -45,7 +44,7 @@ def chamfer_scores(x, y, w, c2, Xs, Ys, hs, x0, y0, cell, table, out):
     each point's squared cost width (mm^2)."""
     ny, nx = table.shape
     nh = hs.size
-    for k in nb.prange(Xs.size * Ys.size * nh):
+    for k in prange(Xs.size * Ys.size * nh):
         ih = k % nh
         ij = k // nh
         iy = ij % Ys.size

@@ -14,7 +14,6 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 
 from catamap.model import calibration as calib_mod
@@ -23,7 +22,7 @@ from catamap.model.geometry import geometry
 from catamap.model.mirror import conic
 from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, ground_flat
 from catamap.util.fileio import InputError, read_image, write_with
-from catamap.util.jit import jit, pjit
+from catamap.util.jit import jit, pjit, prange
 from catamap.util.limits import MAX_IMAGE_PIXELS
 from catamap.util.npzfile import read_npz
 
@@ -128,12 +127,12 @@ def _sv_max(j11, j12, j21, j22):
 @pjit
 def _map_kernel(W, H, P, kind, coef, xs, ys, st):
     if kind != conic.KIND or P[L.LP] == 0.0:  # no lens polynomial: every pixel by the scalar chain
-        for j in nb.prange(H):
+        for j in prange(H):
             for i in range(W):
                 st[j, i], xs[j, i], ys[j, i] = _ground_one(float(i), float(j), P, kind, coef)
         return
     # conic mirrors: each row branch-free (vectorised), then the few pixels it could not do
-    for j in nb.prange(H):
+    for j in prange(H):
         exact = np.empty(W, dtype=np.bool_)
         sj, xj, yj = st[j], xs[j], ys[j]
         for i in range(W):
@@ -230,7 +229,7 @@ def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32,
 
 @pjit
 def _finish_kernel(W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32):
-    for j in nb.prange(H):
+    for j in prange(H):
         need = np.empty(W, dtype=np.bool_)
         _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32, need)
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -30,7 +29,7 @@ from catamap.model.trace import (
     ground_from_pixel,
 )
 from catamap.util.cache import LRUCache
-from catamap.util.jit import jit, pjit, threads_for
+from catamap.util.jit import jit, pjit, prange, threads_for
 
 # ---------------------------------------------------------------------------
 # Bare camera
@@ -61,7 +60,7 @@ def pixel_of_camera_point(x, y, z, P):
 @pjit
 def _camera_point_kernel(p, P, u, v):
     """Bare camera projection: camera-frame points -> pixels."""
-    for i in nb.prange(p.shape[0]):
+    for i in prange(p.shape[0]):
         u[i], v[i] = pixel_of_camera_point(p[i, 0], p[i, 1], p[i, 2], P)
 
 
@@ -197,7 +196,7 @@ def _newton(uu, vv, s0, gx, gy, tx, ty, iters, P, kind, coef):
 @pjit
 def _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, iters, P, kind, coef, status):
     """The remaining steps of the active points act[:na], each on its own (scalar Newton)."""
-    for m in nb.prange(na):
+    for m in prange(na):
         k = act[m]
         status[k], uu[k], vv[k], s0[k], gx[k], gy[k] = _newton(uu[k], vv[k], s0[k], gx[k], gy[k], x[k], y[k],
                                                                iters, P, kind, coef)
@@ -206,7 +205,7 @@ def _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, iters, P, kind, coef, status
 @pjit
 def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
     """Forward projection of each (x, y) on its own, by scalar Newton from (u0, v0)."""
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         uu, vv = u0[i], v0[i]
         s0, gx, gy = MISS, np.nan, np.nan
         if math.isfinite(uu) and math.isfinite(vv):
@@ -219,7 +218,7 @@ def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
 @pjit
 def _halvings_rest(pend, n_p, tries, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, state):
     """The remaining halvings of the pending points pend[:n_p], each on its own; state as in :func:`_accept`."""
-    for m in nb.prange(n_p):
+    for m in prange(n_p):
         k = pend[m]
         err0 = (gx[k] - x[k]) ** 2 + (gy[k] - y[k]) ** 2
         ok, lam[k], sn, nx_, ny_ = _line_search(uu[k], vv[k], du[k], dv[k], step[k], err0, x[k], y[k], lam[k],
@@ -242,7 +241,7 @@ def _positions(act, na, uu, vv, du, dv, lam, jac, tu, tv):
     """Where to trace: for each active point k = act[m], its four Jacobian
     neighbours u +- h, v +- h at 4m .. 4m+3 (``jac``), or its trial step u + lam du at m."""
     h = _H
-    for m in nb.prange(na):
+    for m in prange(na):
         k = act[m]
         if jac:
             tu[4 * m], tv[4 * m] = uu[k] + h, vv[k]
@@ -265,7 +264,7 @@ def _trace_positions(act, na, uu, vv, du, dv, lam, jac, P, kind, coef, w):
 @pjit
 def _steps(act, na, gx, gy, x, y, ts, tx, ty, du, dv, step, lam, ok):
     """Each active point's damped Newton step from its four traces."""
-    for m in nb.prange(na):
+    for m in prange(na):
         k = act[m]
         i = 4 * m
         good, j11, j21, j12, j22 = _jacobian_of(ts[i], tx[i], ty[i], ts[i + 1], tx[i + 1], ty[i + 1],
@@ -282,7 +281,7 @@ def _accept(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, st
     """Line search: a step that lands on the mirror closer to the target (or
     is below 1e-7 px) moves the point (state 1, or 2 when it has converged);
     otherwise the step halves (state 0)."""
-    for m in nb.prange(na):
+    for m in prange(na):
         k = act[m]
         state[m] = 0
         if ts[m] == VALID:
@@ -384,7 +383,7 @@ def _finish_one(k, x, y, uu, vv, gx, gy, s0, P, u, v, status):
 @pjit
 def _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status):
     """:func:`_finish_one` for every point of the lockstep."""
-    for k in nb.prange(x.size):
+    for k in prange(x.size):
         _finish_one(k, x, y, uu[k], vv[k], gx[k], gy[k], s0[k], P, u, v, status)
 
 

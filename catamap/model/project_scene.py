@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -29,7 +28,7 @@ from catamap.model import mirror as mirror_mod
 from catamap.model.geometry import CalibrationLike, geometry
 from catamap.model.project import pixel_of_camera_point
 from catamap.model.trace import MISS, OUTSIDE, VALID
-from catamap.util.jit import jit, pjit, threads_for
+from catamap.util.jit import jit, pjit, prange, threads_for
 
 _STARTS = 24        # radii sampled along the axial plane for the start
 _ITERS = 40         # Newton iterations at most (quadratic: 4 to 6 are typical)
@@ -134,7 +133,7 @@ def mirror_point_of_scene_point(x, y, z, P, kind, coef, ga0, gb0):
 @pjit
 def _scene_kernel(p, P, kind, coef, guess, u, v, status, m):
     W, H = P[L.W], P[L.H]
-    for i in nb.prange(p.shape[0]):
+    for i in prange(p.shape[0]):
         ga, gb = guess[i, 0] - P[L.MCX], guess[i, 2] - P[L.MCZ]
         ok, mx, my, mz = mirror_point_of_scene_point(p[i, 0], p[i, 1], p[i, 2], P, kind, coef, ga, gb)
         m[i, 0], m[i, 1], m[i, 2] = mx, my, mz

@@ -24,7 +24,6 @@ mirror but outside the image frame.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -34,7 +33,7 @@ from catamap.model.geometry import CalibrationLike, geometry
 from catamap.model.ground import ground_point, ground_point_flat
 from catamap.model.lens import lens_ray, lens_ray_flat
 from catamap.model.mirror import conic
-from catamap.util.jit import jit, pjit, threads_for
+from catamap.util.jit import jit, pjit, prange, threads_for
 
 VALID, MISS, HORIZON, MASKED, RANGE, OUTSIDE = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = {VALID: "valid", MISS: "misses the mirror", HORIZON: "at or above the horizon",
@@ -104,19 +103,19 @@ def _ground_call(u, v, P, kind, coef):
 
 @pjit
 def _ground_scalar_kernel(u, v, n, P, kind, coef, x, y, status):
-    for i in nb.prange(n):
+    for i in prange(n):
         status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
 
 
 @pjit
 def _ground_flat_kernel(u, v, n, P, coef, x, y, status, exact):
-    for i in nb.prange(n):
+    for i in prange(n):
         status[i], x[i], y[i], exact[i] = ground_flat(u[i], v[i], P, coef)
 
 
 @pjit
 def _ground_fix_kernel(u, v, n, P, kind, coef, x, y, status, exact):
-    for i in nb.prange(n):
+    for i in prange(n):
         if not exact[i]:
             status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
 
@@ -137,7 +136,7 @@ def _ground_kernel(u, v, n, P, kind, coef, x, y, status):
 
 @pjit
 def _rays_kernel(u, v, P, kind, coef, status, hit, rdir):
-    for i in nb.prange(u.size):
+    for i in prange(u.size):
         st, hx, hy, hz, rx, ry, rz = _mirror_ray(u[i], v[i], P, kind, coef)
         status[i] = st
         hit[i, 0], hit[i, 1], hit[i, 2] = hx, hy, hz
@@ -146,7 +145,7 @@ def _rays_kernel(u, v, P, kind, coef, status, hit, rdir):
 
 @pjit
 def _lens_kernel(u, v, P, out):
-    for i in nb.prange(u.size):
+    for i in prange(u.size):
         a, b, c = lens_ray(u[i], v[i], P)
         out[i, 0], out[i, 1], out[i, 2] = a, b, c
 

@@ -41,13 +41,12 @@ from dataclasses import dataclass
 from dataclasses import field as dc_field
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike
 
 from catamap.synth.documents import parse_yaml
 from catamap.util.fileio import InputError, read_builtin_or_path
-from catamap.util.jit import pjit
+from catamap.util.jit import jit, pjit, prange
 from catamap.util.limits import MAX_FIELD_ITEMS, MAX_FIELD_SIDE_MM
 from catamap.util.validate import Spec, check_value
 
@@ -240,7 +239,7 @@ class DistanceTable:
         return d, ddx, ddy
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@jit(inline="always", fastmath=False)
 def _element_distance(px, py, seg, arcs, k):
     """Distance from (px, py) to line k: a segment for k < len(seg), else arc
     k - len(seg)."""
@@ -267,7 +266,7 @@ def _element_distance(px, py, seg, arcs, k):
 
 @pjit
 def _element_distances(x, y, seg, arcs, out):
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         for k in range(out.shape[0]):
             out[k, i] = _element_distance(x[i], y[i], seg, arcs, k)
 
@@ -276,7 +275,7 @@ def _element_distances(x, y, seg, arcs, out):
 def _distance_cand_kernel(x, y, seg, arcs, x0, y0, cell, cand, out):
     ny, nx, kmax = cand.shape
     n = seg.shape[0] + arcs.shape[0]
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         px, py = x[i], y[i]
         best = np.inf
         if not (math.isfinite(px) and math.isfinite(py)):
@@ -305,7 +304,7 @@ def _distance_cand_kernel(x, y, seg, arcs, x0, y0, cell, cand, out):
 def _distance_kernel(x, y, seg, arcs, out):
     """The plain search over every line (the candidate grid's reference)."""
     n = seg.shape[0] + arcs.shape[0]
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         best = np.inf
         for k in range(n):
             d = _element_distance(x[i], y[i], seg, arcs, k)
@@ -317,7 +316,7 @@ def _distance_kernel(x, y, seg, arcs, out):
 @pjit
 def _covered_kernel(x, y, seg, arcs, marks, hw, out):
     nseg = seg.shape[0]
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         px, py = x[i], y[i]
         hit = False
         for k in range(nseg):

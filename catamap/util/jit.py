@@ -6,13 +6,39 @@ fastmath is limited to flags that keep NaN and infinity semantics, since the
 kernels return NaN for pixels without a ground point."""
 
 import functools
-
-import numba as nb
+import os
 
 FASTMATH = {"contract", "arcp", "nsz", "afn"}
 
-jit = functools.partial(nb.njit, cache=True, error_model="numpy", fastmath=FASTMATH)
-pjit = functools.partial(nb.njit, cache=True, error_model="numpy", fastmath=FASTMATH, parallel=True)
+# NUMBA_DISABLE_JIT set (catamap.cli.entry's small trace): numba is not even
+# imported, and the kernels run as the Python they are written in, as numba
+# itself would run them with its JIT off
+INTERPRETED = os.environ.get("NUMBA_DISABLE_JIT", "0").strip() not in ("", "0")
+
+
+def _as_python(*args, **_options):
+    """A decorator that leaves the function as it is (``@jit`` and ``@jit(...)``)."""
+    if len(args) == 1 and callable(args[0]):
+        return args[0]
+    return lambda f: f
+
+
+if INTERPRETED:
+    jit = pjit = _as_python
+    prange = range
+
+    def get_num_threads() -> int:
+        return 1
+
+    def set_num_threads(n: int) -> None:
+        pass
+else:
+    import numba as nb
+
+    jit = functools.partial(nb.njit, cache=True, error_model="numpy", fastmath=FASTMATH)
+    pjit = functools.partial(nb.njit, cache=True, error_model="numpy", fastmath=FASTMATH, parallel=True)
+    prange = nb.prange
+    get_num_threads, set_num_threads = nb.get_num_threads, nb.set_num_threads
 
 
 from contextlib import contextmanager  # noqa: E402
@@ -28,12 +54,12 @@ def threads_for(n_items: int):
     """Run the compiled kernels inside on one thread when ``n_items`` is
     small (fitting loops call the trace thousands of times on a few
     thousand points), on all threads otherwise."""
-    old = nb.get_num_threads()
+    old = get_num_threads()
     want = 1 if n_items < SERIAL_BELOW else old
     if want != old:
-        nb.set_num_threads(want)
+        set_num_threads(want)
     try:
         yield
     finally:
         if want != old:
-            nb.set_num_threads(old)
+            set_num_threads(old)

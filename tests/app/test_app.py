@@ -153,12 +153,15 @@ def test_readout_map_equals_catamap_trace(server, tmp_path):
             assert y[v, u] == pytest.approx(ref["y_mm"], rel=1e-6, abs=1e-3)
         else:
             assert math.isnan(x[v, u])
-    # /api/trace gives the CLI's JSON objects exactly (float64)
+    # /api/trace gives the CLI's JSON objects (float64; the CLI runs a few pixels' kernels as
+    # Python, the server compiled: fused multiply-adds apart, within 1e-7 mm)
     status, res = post(server, "/api/trace", {"calib": doc, "points": pts})
     for got, ref in zip(res["points"], cli):
-        assert got["status"] == ref["status"]
+        assert got["status"] == ref["status"] and set(got) == set(ref)
         for k in ("x_mm", "y_mm", "r_mm", "phi_rad"):
-            assert got[k] == ref[k]
+            assert (got[k] is None) == (ref[k] is None)
+            if got[k] is not None:
+                assert abs(got[k] - ref[k]) < 1e-7
 
 
 def test_birdseye_view_shows_the_pixel_that_sees_each_ground_point(server):

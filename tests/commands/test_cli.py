@@ -1,6 +1,7 @@
 """The commands, as a user runs them."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -127,3 +128,14 @@ def test_a_small_trace_runs_its_kernels_as_python_and_agrees(calib_file):
     for row, xi, yi in zip(rows, x, y):
         if row["x_mm"] is not None:
             assert abs(row["x_mm"] - xi) < 1e-6 and abs(row["y_mm"] - yi) < 1e-6
+
+
+def test_a_small_trace_does_not_import_the_compiler():
+    """With the JIT off (catamap.cli.entry), catamap.util.jit does not import
+    numba at all: the one-pixel trace's start-up is numpy's and catamap's."""
+    code = ("import sys; from catamap.cli import main; rc = main(['trace', 'reference', '320', '100']); "
+            "print('numba' in sys.modules, rc)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == "False 0"

@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from catamap.synth.render.labels import MOUNT, POST
-from catamap.util.jit import jit, pjit
+from catamap.util.jit import jit, pjit, prange
 
 
 @pjit
@@ -29,7 +28,7 @@ def _camera_side_kernel(st, hit, lens_dir, post_c, post_r, bottom, post_top, lab
     where it passes through a vertical post (a cylinder along +Y from
     ``bottom`` up), MOUNT off the mirror, 255 to continue to the world side;
     dist: pinhole-to-mirror distance (NaN off the mirror)."""
-    for i in nb.prange(st.shape[0]):
+    for i in prange(st.shape[0]):
         if st[i] == 0:
             hx, hy, hz = hit[i, 0], hit[i, 1], hit[i, 2]
             tend = math.sqrt(hx * hx + hy * hy + hz * hz)
@@ -168,7 +167,7 @@ def _intersect_kernel(H, D, R, O, prm, boxes, nets, k, t_out, P, plate_xy, is_ne
     rl, ltop, top_h, Rb, half, cut, flat = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6]
     px0, py0, hd, wx, wy, wh = prm[7], prm[8], prm[9], prm[10], prm[11], prm[12]
     ch, sh = math.cos(hd), math.sin(hd)
-    for i in nb.prange(H.shape[0]):
+    for i in prange(H.shape[0]):
         hx, hy, hz = H[i, 0], H[i, 1], H[i, 2]
         dx, dy, dz = D[i, 0], D[i, 1], D[i, 2]
         best, kind = np.inf, 4

@@ -6,10 +6,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numba as nb
 import numpy as np
 
-from catamap.util.jit import jit, pjit
+from catamap.util.jit import jit, pjit, prange
 
 
 class ValueNoise:
@@ -96,7 +95,7 @@ def _noise_at(x, y, inv_cell, tab):
 
 @pjit
 def _octaves_kernel(x, y, inv_cells, weights, tabs, out):
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         acc = 0.0
         for k in range(inv_cells.size):
             acc += weights[k] * _noise_at(x[i], y[i], inv_cells[k], tabs[k])
@@ -104,7 +103,7 @@ def _octaves_kernel(x, y, inv_cells, weights, tabs, out):
 
 
 def _value_noise_loop(x, y, inv_cell, tab, out):
-    for i in nb.prange(x.size):
+    for i in prange(x.size):
         out[i] = _noise_at(x[i], y[i], inv_cell, tab)
 
 
