@@ -37,7 +37,8 @@ def _on_the_ground(lines: LinePixels, calib: Calibration) -> tuple[LinePixels, n
 
 def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None, field: Field,
                   rim: tuple | None = None, lens: tuple | None = None, max_points: int = 2000, seed: int = 0,
-                  pose_hint: tuple | None = None, ridge_offsets: bool = True) -> tuple[Frame, LinePixels]:
+                  pose_hint: tuple | None = None, ridge_offsets: bool = True,
+                  lines: LinePixels | None = None) -> tuple[Frame, LinePixels]:
     """Detect line pixels in one frame and find its starting pose.
 
     Parameters
@@ -57,12 +58,15 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
         Each pixel carries the ground offset from its mapped ridge to the
         painted line's centre (lines.ridge_offsets_mm, computed once with
         ``calib``); without it the lines' centres come out too near the robot.
+    lines : LinePixels, optional
+        The frame's line pixels, already found in ``image`` with ``mask``
+        (several fits of one frame detect them once).
 
     Returns
     -------
     (Frame, LinePixels) : the frame and all the line pixels found.
     """
-    lines = detect_line_pixels(image, mask)
+    lines = detect_line_pixels(image, mask) if lines is None else lines
     if len(lines) < 30:
         raise StepError("line pixels", f"only {len(lines)} field-line pixels found in the mirror image "
                                        "(at least 30 are needed): is there a field in view?")

@@ -170,9 +170,11 @@ def pose_in_calibration(cand: radial_search.RadialCandidate, calib: calib_mod.Ca
     return (cand.pose[0], cand.pose[1], cand.pose[2] - d)
 
 
-def _fit(image, start, mask, fld, rim, lens, pose, params, step):
-    """prepare_frame and fit_field, a validation failure named as the step's."""
-    fr, lines = prepare_frame(image, start, mask, fld, rim=rim, lens=lens, pose_hint=pose, max_points=MAX_POINTS)
+def _fit(image, start, mask, fld, rim, lens, pose, params, step, lines=None):
+    """prepare_frame and fit_field, a validation failure named as the step's
+    (``lines``: the frame's line pixels, when already found)."""
+    fr, lines = prepare_frame(image, start, mask, fld, rim=rim, lens=lens, pose_hint=pose, max_points=MAX_POINTS,
+                              lines=lines)
     try:
         return fit_field(start, [fr], fld, params=params), lines
     except CalibrationError as exc:
@@ -306,7 +308,7 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
             try:
                 start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg, on_axis)
                 res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
-                               FIT_PARAMS + CONIC_PARAMS, "field-line fit")
+                               FIT_PARAMS + CONIC_PARAMS, "field-line fit", lines)
                 _check_scale(res, cand, "field-line fit")
             except StepError as exc:
                 err = exc
@@ -379,7 +381,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
         prog("asphere", 0.85)
         try:
             res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
-                               FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)")
+                               FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)", lines)
             _check_scale(res_a, cand, "field-line fit (asphere)")
         except StepError as exc:
             if asphere == "always":
