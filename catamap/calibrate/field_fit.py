@@ -260,10 +260,12 @@ class FieldProblem:
 
 
 def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.ndarray | None = None,
-                 max_nfev: int = 60) -> tuple[np.ndarray, object]:
+                 max_nfev: int = 60, check: Callable | None = None) -> tuple[np.ndarray, object]:
     """Run ``least_squares`` once per stage (c_px, max_range_mm) over the
     entries of ``z`` in ``free_mask`` (all by default); the last stage at
-    c <= 1 px uses the exact line distance.  Returns (z, the last solution)."""
+    c <= 1 px uses the exact line distance; ``check(z)``, when given, runs
+    after every stage but the last (it raises to stop).  Returns (z, the
+    last solution)."""
     n = z.size
     free = np.ones(n, bool) if free_mask is None else free_mask
     for c_px, rng in stages:
@@ -286,11 +288,13 @@ def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.
                                       float(sol.cost))]
         prob.nfev = prob.nfev + sol.nfev
         prob.njev = prob.njev + (sol.njev or 0)
+        if check is not None and not last:
+            check(z)
     return z, sol
 
 
 def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tuple = FIT_PARAMS,
-              progress: Callable[[str, float], None] | None = None) -> FitResult:
+              progress: Callable[[str, float], None] | None = None, stop_invalid: bool = False) -> FitResult:
     """Fit calibration parameters and poses to line pixels of one or more frames.
 
     Parameters
@@ -304,13 +308,18 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
     params : tuple of (key, prior sigma, unit)
         The keys fitted (default FIT_PARAMS).
     progress : callable(step, fraction), optional
+    stop_invalid : bool
+        Raise CalibrationError as soon as a stage ends outside the model's
+        domain (a negative mirror height, say) instead of running the stages
+        left: for a search that tries many starts and drops the fits that
+        diverge.
 
     Returns
     -------
     FitResult
     """
     with threads_for(0):   # thousands of small evaluations: one thread
-        return _fit_field(base, frames, field, params, progress)
+        return _fit_field(base, frames, field, params, progress, stop_invalid)
 
 
 def _parameter_rows(prob: FieldProblem, params, theta, sol) -> list[dict]:
@@ -344,7 +353,7 @@ def _pose_sigmas(sol, nf: int) -> list:
             for f in range(nf)]
 
 
-def _fit_field(base, frames, field, params, progress):
+def _fit_field(base, frames, field, params, progress, stop_invalid=False):
     t0 = time.perf_counter()
     prob = FieldProblem(base, frames, field, params)
     npar = len(prob.keys)
@@ -360,7 +369,8 @@ def _fit_field(base, frames, field, params, progress):
     # 2. everything, coarse to fine
     if progress:
         progress("fitting the calibration", 0.6)
-    z, sol = solve_stages(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=60)
+    check = (lambda zz: base.with_values(dict(zip(prob.keys, prob.unpack(zz)[0])))) if stop_invalid else None
+    z, sol = solve_stages(prob, z, [(6.0, 5000.0), (2.5, 7000.0), (1.0, 7000.0)], None, max_nfev=60, check=check)
     timings["fit_ms"] = (time.perf_counter() - t0) * 1000 - timings["pose_ms"]
     timings["evaluations"] = prob.nfev
     timings["jacobians"] = prob.njev

@@ -176,7 +176,7 @@ def _fit(image, start, mask, fld, rim, lens, pose, params, step, lines=None):
     fr, lines = prepare_frame(image, start, mask, fld, rim=rim, lens=lens, pose_hint=pose, max_points=MAX_POINTS,
                               lines=lines)
     try:
-        return fit_field(start, [fr], fld, params=params), lines
+        return fit_field(start, [fr], fld, params=params, stop_invalid=True), lines
     except CalibrationError as exc:
         raise diverged(step, exc) from exc
 
