@@ -67,9 +67,8 @@ MAX_POINTS = 1000
 # the conic start's weak priors towards the generic base (focal, mtf, hmf spreads, mm)
 START_PULL = (0.5, 20.0, 150.0)
 # the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
-# 0.13 against >= 0.46): refine this many at least, and on up to MAX_REFINED
-# until one's refined score (cost + share of the lines in view not seen) is below GOOD_REFINED_SCORE
-MIN_REFINED, MAX_REFINED, GOOD_REFINED_SCORE = 3, 8, 0.0
+# 0.13 against >= 0.46; NuBot frame a's model 5th): all of this many are refined
+MAX_REFINED = 8
 # the fitted map's ranges may differ from the search's radial model by at most this factor
 MAX_SCALE_CHANGE = 1.3
 # the fit's robust cost: 90 to 170 on the independent frames, 1e8 and more once it ran away (NuBot)
@@ -269,22 +268,16 @@ def determinacy(fitted: list, best: FitResult, lines, fld: Field) -> dict:
 
 
 def _search(lines, centre, rim, fld, flip, mask, prog):
-    """Step 2 of the module docstring: coarse candidates refined in their
-    order, at least MIN_REFINED and on until one explains the lines and
-    sees the lines in view (refined score below GOOD_REFINED_SCORE) or
-    MAX_REFINED; best score first."""
+    """Step 2 of the module docstring: the best MAX_REFINED coarse
+    candidates refined and judged (cost and recall); best score first."""
     prog("global search: radial mapping and pose", 0.3)
     cands = radial_search.coarse_search(lines, centre, rim[2], fld, flip=flip, top=MAX_REFINED, mask=mask)
     if not cands:
         raise StepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
-    refined = []
-    for c in cands:
-        refined += radial_search.judge([radial_search.refine(c, lines, rim[2], fld, flip=flip)], lines, fld, mask,
-                                       flip)
-        if len(refined) >= MIN_REFINED and min(r.score for r in refined) < GOOD_REFINED_SCORE:
-            break
-    return radial_search.distinct(sorted(refined, key=lambda c: c.score), fld, len(refined))
+    refined = radial_search.judge([radial_search.refine(c, lines, rim[2], fld, flip=flip) for c in cands], lines, fld,
+                                  mask, flip)
+    return radial_search.distinct(refined, fld, len(refined))
 
 
 def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, lines):
