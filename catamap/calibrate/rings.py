@@ -208,9 +208,9 @@ def _screened_start(start, keys, fun, x_base, rim_px, u, v, want, lo, hi) -> np.
     x :data:`SCREEN_CONICS`) by ``fun``'s cost, each with the base's focal
     length, mtf set so that the rim images near ``rim_px`` (pinhole, no
     lens correction) and hmf solved by least squares (a pixel's ground
-    range is affine in hmf: two traces give it).  The least-squares polish
-    from the base alone stalls far from the wanted ranges on a mirror unlike
-    the base's (NuBot's), at 0.76 of them."""
+    range is affine in hmf: two traces give it).  From the base's mirror
+    offset the polish alone stalled at 0.76 of NuBot's ranges, differently
+    in each direction (docs/decisions.md)."""
     best_x, best_c = x_base, float(np.sum(fun(x_base) ** 2))
     focal, rim = x_base[0], start.mirror.rim_radius_mm
     su = start.camera.pixel_pitch_mm[0]
