@@ -34,6 +34,7 @@ from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
 from catamap.calibrate.pose_search import chamfer_scores, field_table, symmetric_poses
+from catamap.calibrate.verdict import RECALL_PX
 from catamap.detect.lines import LinePixels
 from catamap.synth.field import Field, field_from_robot, robot_from_field
 
@@ -46,12 +47,12 @@ _COARSE_FRACTION, _FLOOR_MM = 0.12, 60.0
 _STEP_MM = 500.0          # the position grid
 REFINE_FRACTIONS = (0.06, 0.03)
 _HEADING_OFFSETS = np.radians([0.0])
-# the recall: a line point counts as seen with a line pixel this near (px,
-# as catamap.calibrate.verdict's), over image radii this share of the rim's
-RECALL_PX = 2.0
+# the recall over image radii this share of the rim's (a line point counts
+# as seen with a line pixel within verdict.RECALL_PX)
 RECALL_RHO = (0.1, 0.85)
-# line pixels mapped for the coarse recall
+# line pixels mapped for the coarse recall, and the field's line centres' spacing there (mm)
 RECALL_POINTS = 1500
+COARSE_RECALL_STEP_MM = 100.0
 
 
 @dataclass
@@ -191,40 +192,50 @@ def coarse_search(lines: LinePixels, centre_px: tuple, rim_radius_px: float, fie
     hx, hy = 0.5 * field.length_mm, 0.5 * field.width_mm
     Xs = np.arange(-hx, hx + 1e-9, _STEP_MM)
     Ys = np.arange(-hy, hy + 1e-9, _STEP_MM)
+    rec = lines.subset(np.sort(rng.choice(ok0, min(ok0.size, RECALL_POINTS), replace=False)))
+    points = field.sample_centre_points(COARSE_RECALL_STEP_MM)
     found = []
     for s in SHAPES:
         b = s / rim_radius_px
         for rh in HALF_RANGES_MM:
             a = rh / math.tan(0.5 * s)
             out, hs = _score_model(u, v, tu, tv, cu, cv, a, b, flip, field, table, Xs, Ys)
+            tree = None     # the model's mapped line pixels, for its poses' recalls
             for k in np.argsort(out)[:3]:
                 ih, ij = k % hs.size, k // hs.size
                 pose = (float(Xs[ij // Ys.size]), float(Ys[ij % Ys.size]), float(hs[ih]))
-                found.append(RadialCandidate(cu, cv, a, b, pose, float(out[k]) / u.size, 0.0, rim_radius_px))
-    rec = lines.subset(np.sort(rng.choice(ok0, min(ok0.size, RECALL_POINTS), replace=False)))
-    for c in found:
-        c.recall = coarse_recall(c, field, rec, mask, flip)
+                c = RadialCandidate(cu, cv, a, b, pose, float(out[k]) / u.size, 0.0, rim_radius_px)
+                if tree is None:
+                    tree = cKDTree(np.column_stack(c.ground(rec.u_px, rec.v_px, flip)))
+                c.recall = coarse_recall(c, points, tree, mask, flip)
+                found.append(c)
     found.sort(key=lambda c: c.score)
     return distinct(found, field, top)
 
 
-def coarse_recall(cand: RadialCandidate, field: Field, lines: LinePixels, mask: np.ndarray | None,
-                  flip: bool = False, step_mm: float = 100.0) -> float:
+def _in_view(u: np.ndarray, v: np.ndarray, ok: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """``ok`` and, with a mask, the mask at the pixels (u, v) rounded."""
+    if mask is None:
+        return ok
+    m = np.asarray(mask) > 0
+    vi = np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1)
+    return ok & m[vi, np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)]
+
+
+def coarse_recall(cand: RadialCandidate, points_mm: np.ndarray, tree: cKDTree, mask: np.ndarray | None,
+                  flip: bool = False) -> float:
     """The recall at a coarse pose, on the ground: the share of the field's
-    line centres (every ``step_mm``) in view (:meth:`RadialCandidate.pixel`,
-    inside ``mask``) with a mapped line pixel within the coarse cost's scale
-    (:func:`cost_scale_mm`), which the coarse pose's error stays inside; 0
-    when none is in view."""
-    P = field.sample_centre_points(step_mm)
-    x, y = robot_from_field(cand.pose, P[:, 0], P[:, 1])
+    line centres ``points_mm`` (N, 2) in view (:meth:`RadialCandidate.pixel`,
+    inside ``mask``) with a mapped line pixel (``tree``: a cKDTree of the
+    line pixels' robot-frame (x, y) under the candidate's model) within the
+    coarse cost's scale (:func:`cost_scale_mm`), which the coarse pose's
+    error stays inside; 0 when none is in view."""
+    x, y = robot_from_field(cand.pose, points_mm[:, 0], points_mm[:, 1])
     u, v, ok = cand.pixel(x, y, flip=flip)
-    if mask is not None:
-        m = np.asarray(mask) > 0
-        ok &= m[np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1), np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)]
-    if not ok.any() or len(lines) == 0:
+    ok = _in_view(u, v, ok, mask)
+    if not ok.any() or tree.n == 0:
         return 0.0
-    lx, ly = cand.ground(lines.u_px, lines.v_px, flip)
-    d, _ = cKDTree(np.c_[lx, ly]).query(np.c_[x[ok], y[ok]])
+    d, _ = tree.query(np.c_[x[ok], y[ok]])
     return float(np.mean(d < cost_scale_mm(x[ok], y[ok], _COARSE_FRACTION)))
 
 
@@ -311,11 +322,7 @@ def line_recall(cand: RadialCandidate, field: Field, tree: cKDTree, mask: np.nda
     (u, v)), and how many were in view; (0, 0) when none is."""
     P = field.sample_centre_points(step_mm)
     u, v, ok = cand.pixel(*robot_from_field(cand.pose, P[:, 0], P[:, 1]), flip=flip)
-    if mask is not None:
-        m = np.asarray(mask) > 0
-        ui = np.clip(np.rint(u).astype(int), 0, m.shape[1] - 1)
-        vi = np.clip(np.rint(v).astype(int), 0, m.shape[0] - 1)
-        ok &= m[vi, ui]
+    ok = _in_view(u, v, ok, mask)
     if not ok.any():
         return 0.0, 0
     d, _ = tree.query(np.c_[u[ok], v[ok]], distance_upper_bound=RECALL_PX + 1.0)

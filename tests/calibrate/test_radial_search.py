@@ -30,6 +30,14 @@ def _lines_of(cand: rs.RadialCandidate, field, flip: bool = False) -> LinePixels
     return LinePixels(u[ok], v[ok], np.ones(n), np.ones(n), np.tile([1.0, 0.0], (n, 1)), np.ones(n))
 
 
+def _coarse(cand: rs.RadialCandidate, field, lines: LinePixels) -> float:
+    """coarse_recall with the field's points and the candidate model's mapped pixels, as coarse_search makes them."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.column_stack(cand.ground(lines.u_px, lines.v_px)))
+    return rs.coarse_recall(cand, field.sample_centre_points(rs.COARSE_RECALL_STEP_MM), tree, None)
+
+
 def test_the_radial_models_pixel_inverts_its_ground():
     for flip in (False, True):
         c = _cand()
@@ -57,12 +65,12 @@ def test_the_recall_tells_a_shrunk_map_from_the_right_one():
     wrong, n_wrong = rs.line_recall(shrunk, field, tree, None)
     assert right > 0.95 and n_right > 100
     assert wrong < 0.5
-    assert rs.coarse_recall(c, field, lines, None) > 0.95
+    assert _coarse(c, field, lines) > 0.95
     # the coarse recall, on the ground, forgives a coarse pose's error (250 mm here)
     near = rs.RadialCandidate(c.cu, c.cv, c.a_mm, c.b_per_px, (c.pose[0] + 180.0, c.pose[1] - 180.0, c.pose[2]),
                               0.0, 0.0, c.rim_px)
-    assert rs.coarse_recall(near, field, lines, None) > 0.6
-    assert rs.coarse_recall(shrunk, field, lines, None) < 0.5
+    assert _coarse(near, field, lines) > 0.6
+    assert _coarse(shrunk, field, lines) < 0.5
 
 
 def test_the_conic_start_draws_a_curve_unlike_the_reference_mirrors():
