@@ -106,7 +106,7 @@ class UnknownMirrorResult:
     lines_uv: np.ndarray
     timings_ms: dict = field(default_factory=dict)
     # "conic" (and "asphere" when tried): FitResult; "asphere_error": why the asphere was dropped;
-    # "alternatives": [(score, FitResult)] of every conic fit that did not fail (the best is "conic")
+    # "alternatives": [(score, FitResult, line_costs)] of every conic fit that did not fail (the best is "conic")
     fits: dict = field(default_factory=dict)
 
 
@@ -232,29 +232,22 @@ def line_costs(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field, n_p
     return out
 
 
-def line_cost(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field) -> float:
-    """The mean of :func:`line_costs`: the same pixels for every fit, which
-    the fits' own costs are not (each start selects its own)."""
-    return float(np.mean(line_costs(calib, pose, lines, fld)))
-
-
-def determinacy(fitted: list, best: FitResult, lines, fld: Field) -> dict:
+def determinacy(fitted: list, best: FitResult) -> dict:
     """Whether the frame pins the map down: of the other fits (``fitted``:
-    [(score, FitResult)]), those the lines cannot tell from the best (score
-    within INDISTINCT_SE paired standard errors of the line cost), and the
-    largest median difference of their ground ranges from the best's at 0.9
-    to 1.1 m (mm), with the best map's resolution there."""
-    b0 = line_costs(best.calib, best.poses[0], lines, fld)
-    s0 = next(sc for sc, r in fitted if r is best)
+    [(score, FitResult, line_costs)]), those the lines cannot tell from the
+    best (score within INDISTINCT_SE paired standard errors of the line
+    cost), and the largest median difference of their ground ranges from the
+    best's at 0.9 to 1.1 m (mm), with the best map's resolution there."""
+    s0, _, b0 = next(f for f in fitted if f[1] is best)
     m0 = compute_map(best.calib)
     r0 = np.hypot(m0.x_mm, m0.y_mm)
     ring = (m0.status == 0) & (r0 > 900) & (r0 < 1100) & np.isfinite(m0.resolution_mm_per_px)
     out = {"indistinct": 0, "spread_1m_mm": 0.0,
            "resolution_1m_mm": float(np.median(m0.resolution_mm_per_px[ring])) if ring.any() else None}
-    for sc, r in fitted:
+    for sc, r, costs in fitted:
         if r is best:
             continue
-        diff = line_costs(r.calib, r.poses[0], lines, fld) - b0
+        diff = costs - b0
         se = float(np.std(diff) / math.sqrt(max(diff.size, 1)))
         if sc - s0 > INDISTINCT_SE * se:
             continue
@@ -284,16 +277,16 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
     """Step 3: conic starts and field fits for the best FITS_TO_TRY
     candidates (and the next ones while every fit so far failed: no conic
     reproduces the model, or the fit diverged), from both mirror starts
-    (MIRROR_STARTS); the fit kept is the lowest :func:`line_cost` plus the
+    (MIRROR_STARTS); the fit kept is the lowest mean :func:`line_costs` plus the
     share of the lines in view not seen (catamap.calibrate.verdict.line_recall),
     on the same pixels for every fit.  The search's radial model is rough:
     its runner-up, refitted, is sometimes the better map (render 2 of
     bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The last failure is
     raised when all fail.  Returns (FitResult, LinePixels, the candidate,
-    [(score, FitResult)] of every fit that did not fail)."""
-    best, tried, err, fitted_all = None, [], None, []
+    [(score, FitResult, line_costs)] of every fit that did not fail)."""
+    best, n_fitted, err, fitted_all = None, 0, None, []
     for i, cand in enumerate(cands):
-        if best is not None and len(tried) >= FITS_TO_TRY:
+        if best is not None and n_fitted >= FITS_TO_TRY:
             break
         prog(f"field-line fit {i + 1}", 0.55 + 0.05 * i)
         fitted = False
@@ -308,12 +301,12 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
                 continue
             fitted = True
             recall = line_recall(res.calib, res.poses[0], fld, lines, mask)["recall"]
-            score = line_cost(res.calib, res.poses[0], lines, fld) + 1.0 - (recall or 0.0)
-            fitted_all.append((score, res))
+            costs = line_costs(res.calib, res.poses[0], lines, fld)
+            score = float(np.mean(costs)) + 1.0 - (recall or 0.0)
+            fitted_all.append((score, res, costs))
             if best is None or score < best[3]:
                 best = (res, ln, cand, score)
-        if fitted:
-            tried.append(best[3])
+        n_fitted += fitted
     if best is None:
         raise err
     return best[0], best[1], best[2], fitted_all
@@ -385,12 +378,12 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             fits["asphere"] = res_a
             if asphere == "always" or res_a.cost_px["data"] < (1 - ASPHERE_GAIN) * res.cost_px["data"]:
                 res, ln, profile = res_a, ln_a, "asphere"
-    search_det = determinacy(fitted, fits["conic"], lines, field_model)
+    search_det = determinacy(fitted, fits["conic"])
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     runner = cands[1].cost if len(cands) > 1 else math.nan
     search = {"best_cost": cands[0].cost, "runner_up_cost": runner, "margin": runner / max(cands[0].cost, 1e-9),
               "radial_models": [(c.a_mm, c.b_per_px, c.e, c.cu, c.cv, c.cost, c.recall) for c in cands],
-              "fit_scores": [round(float(sc), 5) for sc, _ in fitted], "determinacy": search_det,
+              "fit_scores": [round(float(f[0]), 5) for f in fitted], "determinacy": search_det,
               "scale_vs_search": scale_against(res.calib, cand)}
     prog("done", 1.0)
     return UnknownMirrorResult(res.calib, res, res.poses[0], profile, flip, search, np.c_[ln.u_px, ln.v_px], t, fits)
