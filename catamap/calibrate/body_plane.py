@@ -324,16 +324,14 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     return calib
 
 
-def front_spin_spread(calibs: list[Calibration], features: Features, top_below_pinhole_mm: float | None = None,
-                      ) -> float | None:
+def front_spin_spread(calibs: list[Calibration], features: Features,
+                      top_below_pinhole_mm: float | None = None) -> float | None:
     """The sensor spin's uncertainty (deg) from the body's front read
     through several calibrations (an unknown mirror's generic start and its
     fit, say): the front's own spread (:func:`body_on_plane`'s
     ``heading_sd_deg`` through the last) combined with the largest
-    disagreement between the spins read through each.  On the independent
-    renderer's frames with the mirror unknown the spin read through the fit
-    was 0.5 to 1.2 degrees off where the two readings disagreed by 0.6 to
-    1.1; None without a front."""
+    disagreement between the spins read through each (docs/decisions.md,
+    "An unknown mirror's verdict"); None without a front."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px") or not body.get("front_found", True):
