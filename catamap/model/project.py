@@ -141,8 +141,8 @@ def _damped_step(j11, j21, j12, j22, ex, ey):
     return True, du, dv, step
 
 
-# Below this many active points a lockstep step (six parallel launches, each
-# milliseconds on two busy cores) costs more than scalar Newton on each point.
+# Below this many active points a lockstep step (six parallel launches)
+# costs more than scalar Newton on each point.
 SMALL = 4096
 LOCKSTEP_MIN = 8 * SMALL   # smaller sets: scalar Newton from the start (one launch)
 
@@ -418,8 +418,7 @@ class _InverseTable:
         U, V, x, y = U[ok], V[ok], x[ok], y[ok]
         self.log_r0 = math.log(self.R_MIN)
         self.dlog = (math.log(self.R_MAX) - self.log_r0) / self.n_r
-        iphi, ir = self._bins(x, y)
-        idx = iphi * self.n_r + ir
+        idx = self._bins(x, y)
         # one traced sample per bin is enough: the Newton step mends a guess a bin wide
         table_u = np.full(self.n_phi * self.n_r, np.nan)
         table_v = np.full(self.n_phi * self.n_r, np.nan)
@@ -435,17 +434,33 @@ class _InverseTable:
         # ground points under the mirror axis: the centre of the image
         self.r_min_seen = float(np.min(np.hypot(x, y))) if x.size else 0.0
 
-    def _bins(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        phi = np.arctan2(y, x)
-        iphi = np.floor((phi + np.pi) / (2 * np.pi) * self.n_phi).astype(np.int64) % self.n_phi
-        lr = np.log(np.maximum(np.hypot(x, y), self.R_MIN))
-        ir = np.clip(((lr - self.log_r0) / self.dlog).astype(np.int64), 0, self.n_r - 1)
-        return iphi, ir
+    def _bins(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The flat (phi, r) bin of each ground point (x, y), mm."""
+        idx = np.empty(x.size, dtype=np.int64)
+        with threads_for(x.size):
+            _bins_kernel(np.ascontiguousarray(x, np.float64).ravel(), np.ascontiguousarray(y, np.float64).ravel(),
+                         self.n_phi, self.n_r, self.log_r0, self.dlog, self.R_MIN, idx)
+        return idx.reshape(np.shape(x))
 
     def guess(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Starting pixels (u, v) for robot-frame ground points (x, y), mm."""
-        iphi, ir = self._bins(x, y)
-        return self.tu[iphi, ir], self.tv[iphi, ir]
+        idx = self._bins(x, y)
+        return self.tu.ravel()[idx], self.tv.ravel()[idx]
+
+
+@pjit
+def _bins_kernel(x, y, n_phi, n_r, log_r0, dlog, r_min, idx):
+    """idx[i]: the log-polar bin of (x[i], y[i]), phi-major; bin 0 for a
+    point that is not finite (its Newton then fails, as it must)."""
+    for i in prange(x.size):
+        if not (math.isfinite(x[i]) and math.isfinite(y[i])):
+            idx[i] = 0
+            continue
+        phi = math.atan2(y[i], x[i])
+        iphi = int(math.floor((phi + math.pi) / (2.0 * math.pi) * n_phi)) % n_phi
+        lr = math.log(max(math.hypot(x[i], y[i]), r_min))
+        ir = min(max(int((lr - log_r0) / dlog), 0), n_r - 1)
+        idx[i] = iphi * n_r + ir
 
 
 @jit
@@ -535,9 +550,7 @@ def pixel_from_ground(calib: CalibrationLike, x_mm: ArrayLike, y_mm: ArrayLike,
     st = np.empty(xf.size, dtype=np.uint8)
     args = (xf, yf, np.ascontiguousarray(u0), np.ascontiguousarray(v0), g.P, g.kind, g.coef, u, v, st)
     if xf.size >= LOCKSTEP_MIN:
-        # one thread: between a step's six launches two threads spin waiting for each other
-        with threads_for(0):
-            _newton_all(*args)
+        _newton_all(*args)
     else:
         # each point costs about 20 traces: weigh the work, not the points
         with threads_for(20 * xf.size):
