@@ -53,6 +53,7 @@ from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
 from catamap.synth.field import Field, field_from_robot
+from catamap.util.cache import LRUCache
 from catamap.util.jit import threads_for
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
@@ -177,6 +178,12 @@ class FieldProblem:
         self.stages: list = []
         self.nfev = 0
         self.njev = 0
+        # a finite-difference Jacobian moves one entry of z at a time: a pose
+        # entry leaves the trace as it was, a ground or robot key the rim and
+        # the lens centre (the camera's view of its own mirror)
+        self._optics = np.array([not k.startswith(("ground.", "robot.")) for k in self.keys], bool)
+        self._traced = LRUCache(2 * len(self.keys) + 8)
+        self._own_view = LRUCache(2 * len(self.keys) + 8)
 
     def fix_far(self, z: np.ndarray) -> None:
         """Fix, for the coming stage, which pixels lie beyond its range (as
@@ -203,10 +210,10 @@ class FieldProblem:
         """The base calibration with the fitted keys at ``theta`` (not validated)."""
         return self.base.with_values(dict(zip(self.keys, theta)), validate=False)
 
-    def _line_residual(self, k, fr, g, pose):
-        """The bounded line cost of frame ``k``'s pixels."""
+    def _line_residual(self, k, fr, ground, pose):
+        """The bounded line cost of frame ``k``'s pixels, mapped to ``ground`` (x, y, status)."""
         c = self.c_px
-        x, y, st = fr.ground(g)
+        x, y, st = ground
         X, Y = field_from_robot(pose, x, y)
         if self.exact:
             d = self.field.distance_to_lines(X, Y)
@@ -224,27 +231,34 @@ class FieldProblem:
         r = np.where(far, c, r)
         return r / math.sqrt(max(fr.u_px.size, 1) / 1000.0)
 
+    def _trace(self, theta: np.ndarray) -> tuple[Geometry, list]:
+        """The geometry at ``theta`` and every frame's line centres on the ground."""
+        g = Geometry(self.calib_of(theta), exact_lens=True)
+        return g, [fr.ground(g) for fr in self.frames]
+
+    def _view_of_mirror(self, g: Geometry) -> tuple[dict | None, tuple | None]:
+        """The rim's image (when a frame has one) and the lens centre's pixel (when used)."""
+        rim = analysis.rim_in_image(g, n=48) if any(fr.rim is not None for fr in self.frames) else None
+        lens = None
+        if self.use_lens and any(fr.lens is not None for fr in self.frames):
+            lens, self._lens_start = analysis.lens_centre_in_image(g, start=self._lens_start, return_start=True)
+        return rim, lens
+
     def residuals(self, z: np.ndarray) -> np.ndarray:
         """All residuals at ``z``: lines, rims, lens centres and priors."""
         theta, poses = self.unpack(z)
-        calib = self.calib_of(theta)
-        g = Geometry(calib, exact_lens=True)
+        g, grounds = self._traced.get_or(theta.tobytes(), lambda: self._trace(theta))
+        rim, lens = self._own_view.get_or(theta[self._optics].tobytes(), lambda: self._view_of_mirror(g))
         out = []
         for k, (fr, pose) in enumerate(zip(self.frames, poses)):
-            out.append(self._line_residual(k, fr, g, pose))
+            out.append(self._line_residual(k, fr, grounds[k], pose))
             if fr.rim is not None:
-                out.append(self._rim_residual(g, calib, fr.rim))
+                d = [rim["center_px"][0] - fr.rim[0], rim["center_px"][1] - fr.rim[1], rim["radius_px"] - fr.rim[2]]
+                out.append(np.array(d) / RIM_SIGMA_PX)
             if fr.lens is not None and self.use_lens:
-                (lu, lv), self._lens_start = analysis.lens_centre_in_image(
-                    g, start=self._lens_start, return_start=True)
-                out.append(np.array([lu - fr.lens[0], lv - fr.lens[1]]) / LENS_SIGMA_PX)
+                out.append(np.array([lens[0] - fr.lens[0], lens[1] - fr.lens[1]]) / LENS_SIGMA_PX)
         out.append(z[:len(self.keys)])   # the priors
         return np.concatenate(out)
-
-    def _rim_residual(self, g, calib, rim):
-        r = analysis.rim_in_image(g, n=48)
-        d = [r["center_px"][0] - rim[0], r["center_px"][1] - rim[1], r["radius_px"] - rim[2]]
-        return np.array(d) / RIM_SIGMA_PX
 
     def line_errors_mm(self, z: np.ndarray) -> list:
         """Per frame: ((N,) distance to the nearest line centre mm, (N,)

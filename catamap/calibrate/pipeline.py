@@ -10,6 +10,7 @@ also usable on its own.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -58,7 +59,8 @@ class CalibrationResult:
     mask: np.ndarray
     dmap: DistanceMap | None
     timings_ms: dict
-    sections: list = field(default_factory=list)   # extra report sections (title, html)
+    # extra report sections (title, html); the html may be a callable that builds it, only when a report is written
+    sections: list = field(default_factory=list)
     field_fit: FitResult | None = None             # the field-line fit's numbers, when it ran
     verdict: Verdict | None = None                 # whether the evidence supports the calibration
 
@@ -67,7 +69,7 @@ class Refinement(NamedTuple):
     """The field-line refinement of one frame's calibration."""
 
     calib: Calibration
-    section: tuple          # (title, html) for the automatic mode's report
+    section: tuple          # (title, html) for the automatic mode's report; the html a callable (see CalibrationResult)
     fit: FitResult          # the fit's poses, parameters and residuals
     recall: dict | None = None   # verdict.line_recall of the first frame at the fitted pose
     determinacy: dict | None = None   # unknown_mirror.determinacy: fits the lines cannot tell apart
@@ -159,7 +161,8 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
                                     spin=spin_from_body, turn=HOLD_OPTICS_TURNS and hold_optics)
     out = _with_fit_record(out, res, field)
     recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
-    return Refinement(out, ("Field-line fit", report_section(res, image, calib, field)), res, recall)
+    return Refinement(out, ("Field-line fit", functools.partial(report_section, res, image, calib, field)), res,
+                      recall)
 
 
 @dataclass
@@ -262,8 +265,9 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
     n = len(um.lines_uv)
     lines = LinePixels(um.lines_uv[:, 0], um.lines_uv[:, 1], np.ones(n), np.ones(n), np.zeros((n, 2)), np.ones(n))
     recall = line_recall(calib, fit.poses[0], field, lines, mask)
-    return Refinement(calib, ("Field-line fit (unknown mirror)", report_section(fit, image, start, field)), fit,
-                      recall, um.search["determinacy"])
+    return Refinement(calib, ("Field-line fit (unknown mirror)", functools.partial(report_section, fit, image, start,
+                                                                                   field)),
+                      fit, recall, um.search["determinacy"])
 
 
 def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[Calibration, float | None]:

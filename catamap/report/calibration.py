@@ -139,7 +139,7 @@ def build_report(result: CalibrationResult, image: np.ndarray, image_name: str, 
     _parameters_section(rep, result)
     for title, html_text in result.sections:
         rep.section(title)
-        rep.html(html_text)
+        rep.html(html_text() if callable(html_text) else html_text)
     if result.dmap is not None:
         _map_section(rep, result.dmap)
     return rep
