@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from catamap.detect.polar import circular_median
+from catamap.util.jit import jit
 
 N_GRID = 720                     # 0.5-degree resampling of the outline
 Z_FRONT = 20.0                   # significance of a front against a plain circle (see docs/decisions.md)
@@ -142,41 +143,95 @@ def _uncertainty_deg(drss_row, k, sig2):
     return float(np.clip(off, -0.5, 0.5)) * step, sd
 
 
+_KIND_CODE = {"flat": 0, "notch": 1, "bump": 2}
+
+
+@jit(inline="always")
+def _radius_one(cx, cy, R, cn_, sn_, a, b, code, c, s):
+    """The radius along the ray at angle (cos, sin) = (c, s) from the origin
+    to the outline of :func:`_shape_radius`; ``code`` the kind (_KIND_CODE)."""
+    uc = c * cx + s * cy
+    rc = uc + math.sqrt(max(R * R - (cx * cx + cy * cy - uc * uc), 0.0))
+    un = c * cn_ + s * sn_
+    ut = -c * sn_ + s * cn_
+    cn = cx * cn_ + cy * sn_
+    ct = -cx * sn_ + cy * cn_
+    if code == 0:
+        return min(rc, (a + cn) / un) if un > 1e-9 else rc
+    if abs(ut) > 1e-12:
+        t1, t2 = (ct - b) / ut, (ct + b) / ut
+        t_lo, t_hi = min(t1, t2), max(t1, t2)
+    elif abs(ct) < b:
+        t_lo, t_hi = -math.inf, math.inf
+    else:
+        t_lo, t_hi = math.inf, -math.inf
+    if code == 1:
+        r_in = max((R - a + cn) / un if un > 1e-9 else math.inf, t_lo)
+        return r_in if (r_in < t_hi and r_in > 0.0 and r_in < rc) else rc
+    if un > 1e-9:
+        n_out = (R + a + cn) / un
+    elif un < -1e-9:
+        n_out = (-0.5 * R + cn) / un
+    else:
+        n_out = math.inf
+    r_out = min(n_out, t_hi)
+    return max(rc, r_out) if (t_lo < 0.0 and r_out > 0.0) else rc
+
+
+@jit
+def _radius_kernel(p, code, cphi, sphi, out):
+    """out[i]: :func:`_radius_one` at parameters p for every ray i."""
+    cn_, sn_ = math.cos(p[3]), math.sin(p[3])
+    for i in range(cphi.size):
+        out[i] = _radius_one(p[0], p[1], p[2], cn_, sn_, p[4], p[5], code, cphi[i], sphi[i])
+
+
+@jit
+def _radius_jacobian(p, code, cphi, sphi, rel_step, jac):
+    """Forward differences of :func:`_radius_kernel` (N, 6), the steps as
+    scipy's ``2-point`` takes them: rel_step * sign(p) * max(1, |p|), rounded
+    to what p + step represents."""
+    n = cphi.size
+    f0 = np.empty(n)
+    f1 = np.empty(n)
+    _radius_kernel(p, code, cphi, sphi, f0)
+    q = p.copy()
+    for j in range(6):
+        h = rel_step * (1.0 if p[j] >= 0.0 else -1.0) * max(1.0, abs(p[j]))
+        q[j] = p[j] + h
+        dx = q[j] - p[j]
+        _radius_kernel(q, code, cphi, sphi, f1)
+        for i in range(n):
+            jac[i, j] = (f1[i] - f0[i]) / dx
+        q[j] = p[j]
+
+
 def _shape_radius(p, kind, cphi, sphi):
     """Radius (N,) along rays from the origin at angles (cos, sin) of the
     outline of shape ``kind``: parameters p = (cx, cy, R, phi0 rad, a, b) with
     a = the chord's distance (flat), the notch's depth or the bump's height,
     b = the notch's or bump's half-width."""
-    cx, cy, R, ph, a, b = p
-    cn_, sn_ = math.cos(ph), math.sin(ph)
-    uc = cphi * cx + sphi * cy
-    rc = uc + np.sqrt(np.maximum(R * R - (cx * cx + cy * cy - uc * uc), 0.0))
-    un = cphi * cn_ + sphi * sn_
-    ut = -cphi * sn_ + sphi * cn_
-    cn = cx * cn_ + cy * sn_
-    ct = -cx * sn_ + cy * cn_
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if kind == "flat":
-            rl = np.where(un > 1e-9, (a + cn) / un, np.inf)
-            return np.minimum(rc, rl)
-        t1, t2 = (ct - b) / ut, (ct + b) / ut
-        t_lo = np.where(np.abs(ut) > 1e-12, np.minimum(t1, t2), np.where(np.abs(ct) < b, -np.inf, np.inf))
-        t_hi = np.where(np.abs(ut) > 1e-12, np.maximum(t1, t2), np.where(np.abs(ct) < b, np.inf, -np.inf))
-        if kind == "notch":
-            r_in = np.maximum(np.where(un > 1e-9, (R - a + cn) / un, np.inf), t_lo)
-            hit = (r_in < t_hi) & (r_in > 0) & (r_in < rc)
-            return np.where(hit, r_in, rc)
-        n_out = np.where(un > 1e-9, (R + a + cn) / un, np.where(un < -1e-9, (-0.5 * R + cn) / un, np.inf))
-        r_out = np.minimum(n_out, t_hi)
-        return np.where((t_lo < 0) & (r_out > 0), np.maximum(rc, r_out), rc)
+    out = np.empty(cphi.size)
+    _radius_kernel(np.asarray(p, np.float64), _KIND_CODE[kind], cphi, sphi, out)
+    return out
+
+
+DIFF_STEP = 1e-6   # the shape's finite-difference step, relative
 
 
 def _refine_shape(phi, r, kind, p0, scale):
     """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
     the polar points: (parameters, robust cost, Jacobian at the solution)."""
     cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
-    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, loss="soft_l1", f_scale=scale,
-                        x_scale="jac", max_nfev=40, diff_step=1e-6)
+    code = _KIND_CODE[kind]
+
+    def jac(p):
+        J = np.empty((cphi.size, 6))
+        _radius_jacobian(p, code, cphi, sphi, DIFF_STEP, J)
+        return J
+
+    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, jac=jac, loss="soft_l1",
+                        f_scale=scale, x_scale="jac", max_nfev=40)
     return res.x, float(res.cost), res.jac
 
 
