@@ -188,25 +188,69 @@ def with_spin(calib: Calibration, alpha_deg: float, turn: bool = False, validate
     return calib.with_values({"camera.ccd_rotation_deg": [float(alpha_deg), rot[1], rot[2]]}, validate=validate)
 
 
-def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None = None) -> tuple[float, float] | None:
+def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None = None,
+                  tol_deg: float = 2e-3) -> tuple[float, float] | None:
     """The spin alpha (degrees) zeroing ``err(alpha)`` (degrees or None), by
-    secant steps; ``slope``, d err / d alpha if known, makes the first step Newton's."""
+    secant steps until |err| < ``tol_deg``; ``slope``, d err / d alpha if
+    known, makes the first step Newton's."""
     rot = list(calib.camera.ccd_rotation_deg)
 
     a0 = rot[0]
     e0 = err(a0)
     if e0 is None:
         return None
-    step = 1.0 if slope is None or abs(e0) < 1e-3 else -e0 / slope
+    if abs(e0) < tol_deg:
+        return a0, e0
+    step = 1.0 if slope is None else -e0 / slope
     a1 = float(np.clip(a0 + step, -29, 29))
     e1 = err(a1)
     for _ in range(iterations):
-        if e1 is None or abs(e1) < 2e-3 or e1 == e0:
+        if e1 is None or abs(e1) < tol_deg or e1 == e0:
             break
         a2 = float(np.clip(a1 - e1 * (a1 - a0) / (e1 - e0), -29.0, 29.0))
         a0, e0 = a1, e1
         a1, e1 = a2, err(a2)
     return a1, (e1 if e1 is not None else math.nan)
+
+
+# the templates' fit reads the front's heading to about this (their 0.5-degree
+# grid, interpolated); the exact shape's fit finishes from there
+TEMPLATE_TOL_DEG = 0.05
+EXACT_TOL_DEG = 2e-3
+
+
+def _alpha_and_body(calib: Calibration, outline_px: ArrayLike, iterations: int, top_below_pinhole_mm: float,
+                    exclude: ArrayLike | None, turn: bool) -> tuple[tuple[float, float] | None, dict | None]:
+    """:func:`alpha_from_body`'s (alpha_deg, residual_deg) and the body on
+    the plane (:func:`body_on_plane`, the exact front) at that alpha."""
+
+    def body_at(a, refine):
+        return body_on_plane(fast_geometry(with_spin(calib, a, turn)), outline_px, top_below_pinhole_mm, exclude,
+                             refine=refine)
+
+    def err_of(b):
+        return None if b is None or not b["front_found"] else (b["front_deg"] + 180.0) % 360.0 - 180.0
+
+    # the front on the plane turns with the sensor about one for one; the templates' fit
+    # (fast) brings alpha close, the exact shape's (slow) finishes it by secant steps
+    al = _secant_alpha(calib, lambda a: err_of(body_at(a, False)), iterations, slope=1.0, tol_deg=TEMPLATE_TOL_DEG)
+    if al is None:
+        return None, None
+    a = al[0]
+    b = body_at(a, True)
+    e = err_of(b)
+    slope, last = 1.0, None
+    for _ in range(3):
+        if e is None or abs(e) < EXACT_TOL_DEG:
+            break
+        if last is not None and e != last[1] and a != last[0]:
+            # the exact front need not turn one for one (it refits the centre): the measured slope, bounded
+            slope = float(np.clip((e - last[1]) / (a - last[0]), 0.5, 2.0))
+        last = (a, e)
+        a = float(np.clip(a - e / slope, -29.0, 29.0))
+        b = body_at(a, True)
+        e = err_of(b)
+    return (a, (e if e is not None else math.nan)), b
 
 
 def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
@@ -217,24 +261,7 @@ def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int =
     frame's x is the camera's +Z, MODEL.md step 7).  Returns (alpha_deg,
     residual_deg), or None when the outline shows no front (the spin is then
     not the body's to give).  ``turn``: see :func:`with_spin`."""
-
-    def err(a, refine=False):
-        c = with_spin(calib, a, turn)
-        b = body_on_plane(fast_geometry(c), outline_px, top_below_pinhole_mm, exclude, refine=refine)
-        return None if b is None or not b["front_found"] else (b["front_deg"] + 180.0) % 360.0 - 180.0
-
-    # the front on the plane turns with the sensor about one for one; the templates' fit
-    # (fast) brings alpha close, the exact shape's (slow) finishes it by Newton steps
-    al = _secant_alpha(calib, err, iterations, slope=1.0)
-    if al is None:
-        return None
-    a, e = al[0], err(al[0], True)
-    for _ in range(2):
-        if e is None or abs(e) < 2e-3:
-            break
-        a = float(np.clip(a - e, -29.0, 29.0))
-        e = err(a, True)
-    return a, (e if e is not None else math.nan)
+    return _alpha_and_body(calib, outline_px, iterations, top_below_pinhole_mm, exclude, turn)[0]
 
 
 def image_heading(calib: CalibrationLike, guess_uv: tuple, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
@@ -309,15 +336,19 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     if not body or not body.get("outline_px"):
         return calib
     ex = post_exclusion(features)
+    bp = None
     if not spin:
         al = None
     elif front_deg is not None:
         al = alpha_from_image_heading(calib, float(front_deg), tuple(body["center_px"]), top, turn=turn)
     else:
-        al = alpha_from_body(calib, body["outline_px"], top_below_pinhole_mm=top, exclude=ex, turn=turn)
+        al, bp = _alpha_and_body(calib, body["outline_px"], 4, top, ex, turn)
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         calib = with_spin(calib, al[0], turn, validate=True)
-    bp = body_on_plane(calib, body["outline_px"], top, ex)
+    else:
+        bp = None       # the body was read at a spin not taken
+    if bp is None:
+        bp = body_on_plane(calib, body["outline_px"], top, ex)
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox, oy = calib.robot.center_offset_mm
         calib = calib.with_values({"robot.center_offset_mm": [ox + bp["cx"], oy + bp["cy"]]})
