@@ -77,6 +77,9 @@ HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
 # mtf and hmf, and a knock does not change them)
 LENS_KEYS = ("camera.focal_mm", "lens.radial_correction[2]", "lens.radial_correction[3]")
 RIM_SIGMA_PX = 0.3
+# least_squares' xtol and ftol: the stages before the last only bring the start
+STAGE_TOL = 1e-4
+FINAL_TOL = 1e-8
 LENS_SIGMA_PX = 0.5
 
 
@@ -293,7 +296,7 @@ def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.
             return prob.residuals(zz)
 
         last = (c_px, rng) == stages[-1]
-        tol = 1e-8 if last else 1e-4
+        tol = FINAL_TOL if last else STAGE_TOL
         sol = least_squares(fun, z[free], method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=max_nfev,
                             xtol=tol, ftol=tol)
         z = z.copy()
