@@ -222,7 +222,7 @@ class FieldProblem:
             d = self.field.distance_to_lines(X, Y)
         else:
             fin = np.isfinite(X) & np.isfinite(Y)   # the table cannot index NaN
-            d = np.where(fin, self.table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], np.inf)
+            d = np.where(fin, self.table.distance(np.where(fin, X, 0.0), np.where(fin, Y, 0.0)), np.inf)
         e = d / fr.res_mm_per_px
         # the stage's pixels are chosen once, at its start (fix_far), so that
         # no pixel jumps between the constant and its line distance

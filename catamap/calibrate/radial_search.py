@@ -297,7 +297,7 @@ def refine(cand: RadialCandidate, lines: LinePixels, rim_radius_px: float, field
         x, y = radial_ground(u, v, cu, cv, a, b, flip, e, rim_radius_px)
         X, Y = field_from_robot(pose, x, y)
         fin = np.isfinite(X) & np.isfinite(Y)
-        d = np.where(fin, table.lookup(np.where(fin, X, 0.0), np.where(fin, Y, 0.0))[0], 1e5)
+        d = np.where(fin, table.distance(np.where(fin, X, 0.0), np.where(fin, Y, 0.0)), 1e5)
         c = cost_scale_mm(x, y, frac)
         return np.r_[d / np.sqrt(c * c + d * d), z[:2] / 20.0]
 

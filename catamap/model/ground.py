@@ -9,11 +9,12 @@ camera's +Z projected onto the ground, its origin the axis foot moved by
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from catamap.model import layout as L
 from catamap.model.calibration import Calibration
-from catamap.model.sensor import rot_x, rot_z
 from catamap.util.jit import jit
 
 
@@ -33,17 +34,19 @@ def robot_frame(calib: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     """
     mir, gnd, rob = calib.mirror, calib.ground, calib.robot
     mcx, mcz = mir.axis_offset_mm
-    G0 = np.array([mcx, mir.apex_height_mm - gnd.mirror_height_mm, mcz])
-    tx, tz = np.radians(gnd.tilt_deg)
-    n = rot_z(tz) @ rot_x(tx) @ np.array([0.0, 1.0, 0.0])
-    Z = np.array([0.0, 0.0, 1.0])
-    ex = Z - (Z @ n) * n
-    ex /= np.linalg.norm(ex)
-    ey = np.cross(n, ex)
+    g0 = (float(mcx), float(mir.apex_height_mm - gnd.mirror_height_mm), float(mcz))
+    tx, tz = (math.radians(t) for t in gnd.tilt_deg)
+    # n = Rz(tz) Rx(tx) (0, 1, 0), written out: fitting loops build a frame per evaluation
+    n = (-math.sin(tz) * math.cos(tx), math.cos(tz) * math.cos(tx), math.sin(tx))
+    # ex: the camera's +Z projected onto the ground, ey = n x ex
+    ex = (-n[2] * n[0], -n[2] * n[1], 1.0 - n[2] * n[2])
+    norm = math.sqrt(ex[0] * ex[0] + ex[1] * ex[1] + ex[2] * ex[2])
+    ex = (ex[0] / norm, ex[1] / norm, ex[2] / norm)
+    ey = (n[1] * ex[2] - n[2] * ex[1], n[2] * ex[0] - n[0] * ex[2], n[0] * ex[1] - n[1] * ex[0])
     ox, oy = rob.center_offset_mm
-    O = G0 + ox * ex + oy * ey  # noqa: E741
-    R = np.stack([ex, ey, n])
-    return R, O, G0, n
+    O = np.array([g0[i] + ox * ex[i] + oy * ey[i] for i in range(3)])  # noqa: E741
+    R = np.array([ex, ey, n])
+    return R, O, np.array(g0), np.array(n)
 
 
 @jit(inline="always")

@@ -238,6 +238,32 @@ class DistanceTable:
         ddy = (b - a) / self.cell_mm
         return d, ddx, ddy
 
+    def distance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
+        """The bilinear distance of :meth:`lookup` alone, for finite (N,)
+        float64 points (a compiled loop: the fits look up thousands of points
+        per evaluation)."""
+        x = np.ascontiguousarray(x_mm, np.float64)
+        y = np.ascontiguousarray(y_mm, np.float64)
+        out = np.empty(x.shape)
+        _table_distance_kernel(x.ravel(), y.ravel(), self.table, self.x0, self.y0, self.cell_mm, out.ravel())
+        return out
+
+
+@jit
+def _table_distance_kernel(x, y, t, x0, y0, cell, out):
+    """out[k]: DistanceTable.lookup's bilinear distance at (x[k], y[k])."""
+    ny, nx = t.shape
+    for k in range(x.size):
+        fx = min(max((x[k] - x0) / cell, 0.0), nx - 1.0)
+        fy = min(max((y[k] - y0) / cell, 0.0), ny - 1.0)
+        i = min(int(fx), nx - 2)
+        j = min(int(fy), ny - 2)
+        tx, ty = fx - i, fy - j
+        d00, d10, d01, d11 = t[j, i], t[j, i + 1], t[j + 1, i], t[j + 1, i + 1]
+        a = d00 + (d10 - d00) * tx
+        b = d01 + (d11 - d01) * tx
+        out[k] = a + (b - a) * ty
+
 
 @jit(inline="always", fastmath=False)
 def _element_distance(px, py, seg, arcs, k):

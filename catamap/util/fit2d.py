@@ -56,7 +56,7 @@ def fit_circle(u: ArrayLike, v: ArrayLike) -> tuple[float, float, float]:
     """
     u = np.asarray(u, float)
     v = np.asarray(v, float)
-    A = np.c_[2 * u, 2 * v, np.ones_like(u)]
+    A = np.column_stack((2 * u, 2 * v, np.ones_like(u)))
     b = u * u + v * v
     (cu, cv, c), *_ = np.linalg.lstsq(A, b, rcond=None)
     return float(cu), float(cv), float(math.sqrt(c + cu * cu + cv * cv))

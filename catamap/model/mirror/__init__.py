@@ -53,6 +53,7 @@ from catamap.model.mirror.dispatch import (
 )
 from catamap.model.mirror.hyperbolic import Hyperbolic
 from catamap.model.mirror.tabulated import Tabulated
+from catamap.util.cache import LRUCache
 
 __all__ = ["PROFILES", "Profile", "Hyperbolic", "Conic", "Asphere", "Tabulated", "profile_from_keys",
            "check_key", "sag_scalar", "slope_scalar", "intersect_local", "normal_local",
@@ -80,5 +81,14 @@ def profile_from_keys(name: str, keys: dict[str, Any], source: str, rim_radius_m
         The calibration file, for error messages.
     rim_radius_mm : float
         Radius of the usable surface (mm).
+
+    Profiles are cached on all four (the keys by their exact repr): fitting
+    loops rebuild a calibration per evaluation with the mirror unchanged,
+    and the rim check alone costs more than a trace of a few thousand pixels.
+    A profile that fails its checks raises every time.
     """
-    return PROFILES[name](keys, source, rim_radius_mm)
+    key = (name, repr(sorted(keys.items())), source, float(rim_radius_mm))
+    return _PROFILE_CACHE.get_or(key, lambda: PROFILES[name](keys, source, rim_radius_mm))
+
+
+_PROFILE_CACHE = LRUCache(64)
