@@ -38,7 +38,8 @@ def rim_in_image(calib: CalibrationLike, n: int = 720) -> dict:
     R = calib.mirror.rim_radius_mm
     mcx, mcz = calib.mirror.axis_offset_mm
     a = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    pts = np.column_stack((mcx + R * np.cos(a), np.full(n, calib.mirror.apex_height_mm + prof.sag(R)), mcz + R * np.sin(a)))
+    y_rim = calib.mirror.apex_height_mm + float(prof.sag(R))
+    pts = np.column_stack((mcx + R * np.cos(a), np.full(n, y_rim), mcz + R * np.sin(a)))
     u, v = project.pixel_from_camera_point(g, pts)
     W, H = calib.image_size
     inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
