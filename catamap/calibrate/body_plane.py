@@ -120,8 +120,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         ``front_strength`` (z), ``heading_sd_deg``; ``front_deg`` (robot-frame
         degrees from +x towards +y, [0, 360); 0 when no front is found) and
         ``front_mm`` (the front's distance from the centre); ``departure_mm``
-        (the front's depth, inward positive).  None with fewer than 20
-        points on the plane.
+        (the front's depth, inward positive); ``model_gap_deg``: how far the
+        exact shape's heading lies from the templates' (None unless refined
+        and found).  None with fewer than 20 points on the plane.
     """
     pts = np.asarray(outline_px, float)
     x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
@@ -140,9 +141,12 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         cx, cy = cx + fr["base"][1], cy + fr["base"][2]
     found = fr["front_found"]
     rad = fr["base"][0]
+    gap = None
+    if found and refine and fr["template_heading_deg"] is not None:
+        gap = abs((fr["heading_deg"] - fr["template_heading_deg"] + 180.0) % 360.0 - 180.0)
     return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": fr["sigma"], "front_found": found,
             "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
-            "heading_sd_deg": fr["heading_sd_deg"],
+            "heading_sd_deg": fr["heading_sd_deg"], "model_gap_deg": gap,
             "front_deg": float(fr["heading_deg"]) if found else 0.0,
             "front_mm": rad - fr["depth"] if found else rad, "departure_mm": fr["depth"] if found else 0.0}
 
@@ -360,7 +364,7 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
     """The sensor spin's uncertainty (deg) from the body's front read
     through several calibrations (an unknown mirror's generic start and its
     fit, say): the front's own spread (:func:`body_on_plane`'s
-    ``heading_sd_deg`` through the last) combined with the largest
+    ``heading_sd_deg`` and ``model_gap_deg`` through the last) combined with the largest
     disagreement between the spins read through each (docs/decisions.md,
     "An unknown mirror's verdict"); None without a front."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
@@ -376,5 +380,5 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
             return None
         spins.append(float(al[0]))
     bp = body_on_plane(calibs[-1], body["outline_px"], top, ex)
-    sd = bp.get("heading_sd_deg") if bp is not None else None
-    return math.hypot(sd or 0.0, max(spins) - min(spins))
+    sd = math.hypot(bp.get("heading_sd_deg") or 0.0, bp.get("model_gap_deg") or 0.0) if bp is not None else 0.0
+    return math.hypot(sd, max(spins) - min(spins))

@@ -180,7 +180,9 @@ def _centre_from_body(base, c, feats, ps, top_below_pinhole_mm):
     returns (calibration, the body on the plane or None)."""
     bp = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm, post_exclusion(feats))
     if bp is not None and "front" in ps.derived and ps.derived["front"]["source"] == "body front":
-        ps.derived["front"]["spin_sd_deg"] = bp["heading_sd_deg"]
+        # two models of the same front that disagree: the outline is not the shape
+        # either assumes, and the heading is uncertain by about their gap
+        ps.derived["front"]["spin_sd_deg"] = math.hypot(bp["heading_sd_deg"] or 0.0, bp["model_gap_deg"] or 0.0)
     if bp is not None and abs(bp["cx"]) < 1000 and abs(bp["cy"]) < 1000:
         ox0, oy0 = c.robot.center_offset_mm
         ox, oy = ox0 + bp["cx"], oy0 + bp["cy"]

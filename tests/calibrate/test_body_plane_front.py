@@ -65,3 +65,29 @@ def test_top_from_the_radius_on_the_other_renderer(i):
     est = body_plane.top_from_body_radius(true, f.body["outline_px"], 240.0, body_plane.post_exclusion(f))
     assert abs(est - (190.0 - true.mirror.apex_height_mm)) < 1.0
     assert np.isfinite(est)
+
+
+def test_the_two_models_of_a_clean_front_agree():
+    """On the true outline of a flat front the templates' heading and the
+    exact shape's agree: their gap, which the spin's uncertainty counts, is small."""
+    c, truth, top, _ = _truth("flat")
+    bp = body_plane.body_on_plane(c, truth["body_outline_px"], top)
+    assert bp["model_gap_deg"] is not None and 0.0 <= bp["model_gap_deg"] < 0.3
+    quick = body_plane.body_on_plane(c, truth["body_outline_px"], top, refine=False)
+    assert quick["model_gap_deg"] is None
+
+
+def test_the_spin_uncertainty_counts_the_models_gap():
+    """parameters_from_features' spin uncertainty from the body's front is
+    the exact shape's spread and the two models' gap together."""
+    from catamap.calibrate.from_features import parameters_from_features
+
+    c = knock.random_knock(calib_mod.reference(), 21)
+    img, _ = render.render(c, load_scene("reference"), supersample=1)
+    ref = calib_mod.reference()
+    feats = find_features(img, ref)
+    ps, calib = parameters_from_features(ref, feats)
+    bp = body_plane.body_on_plane(calib, feats.body["outline_px"], body_plane.TOP_BELOW_PINHOLE_MM,
+                                  body_plane.post_exclusion(feats))
+    want = math.hypot(bp["heading_sd_deg"], bp["model_gap_deg"])
+    assert ps.derived["front"]["spin_sd_deg"] == pytest.approx(want, rel=1e-6)
