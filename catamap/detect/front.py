@@ -339,6 +339,19 @@ def _runner_up(y_without, w, B, w0, grid, k, sig_eff):
     return z2, abs(float(amp2[t2, k2]) * float(np.abs(_TEMPLATES[t2][2]).max()))
 
 
+def _kind_and_depth(ti: int, a_t: float) -> tuple[str, float, float]:
+    """(kind, size deg, depth) of template ``ti`` fitted with amplitude ``a_t``:
+    a box is a notch (inward) or a bump, an inverted chord a rounded bulge."""
+    kind, size, g = _TEMPLATES[ti]
+    depth = -a_t * float(g[0]) if kind == "flat" else -a_t
+    if kind == "box":
+        kind = "notch" if a_t < 0 else "bump"
+    elif a_t < 0:
+        kind = "bump"
+        depth = -abs(depth)
+    return kind, size, depth
+
+
 def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_half_width_deg: float = 3.0,
               n_harmonics: int = 1, z_threshold: float = Z_FRONT, refine: bool = True) -> dict:
     """The front feature of an outline given in polar form about a centre.
@@ -389,14 +402,7 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     sig_eff, sig, L = _sigma_eff(res, w0, y)
     z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
     z2, depth2 = _runner_up(y - coef[-1] * g, w, B, w0, grid, k, sig_eff)
-    kind, size, _ = _TEMPLATES[ti]
-    a_t = float(amp[ti, k])
-    depth = -a_t * float(_TEMPLATES[ti][2][0]) if kind == "flat" else -a_t
-    if kind == "box":
-        kind = "notch" if a_t < 0 else "bump"
-    elif a_t < 0:
-        kind = "bump"                        # an inverted chord: a rounded bulge
-        depth = -abs(depth)
+    kind, size, depth = _kind_and_depth(ti, float(amp[ti, k]))
     frac_ok = abs(depth) >= MIN_DEPTH_FRACTION * float(coef[0])
     # a front must be unique: a square or a hexagon has no heading
     unique = z2 < z_threshold or depth2 < RUNNER_UP_RATIO * abs(depth)
