@@ -121,8 +121,8 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         degrees from +x towards +y, [0, 360); 0 when no front is found) and
         ``front_mm`` (the front's distance from the centre); ``departure_mm``
         (the front's depth, inward positive); ``model_gap_deg``: how far the
-        exact shape's heading lies from the templates' (None unless refined
-        and found).  None with fewer than 20 points on the plane.
+        exact shape's heading lies from the templates' beyond what their own
+        spreads explain (None unless refined and found).  None with fewer than 20 points on the plane.
     """
     pts = np.asarray(outline_px, float)
     x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
@@ -143,7 +143,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
     rad = fr["base"][0]
     gap = None
     if found and refine and fr["template_heading_deg"] is not None:
-        gap = abs((fr["heading_deg"] - fr["template_heading_deg"] + 180.0) % 360.0 - 180.0)
+        # the two fits' headings apart by more than their own spreads explain
+        d = (fr["heading_deg"] - fr["template_heading_deg"] + 180.0) % 360.0 - 180.0
+        gap = math.sqrt(max(d * d - fr["template_heading_sd_deg"] ** 2 - fr["heading_sd_deg"] ** 2, 0.0))
     return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": fr["sigma"], "front_found": found,
             "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
             "heading_sd_deg": fr["heading_sd_deg"], "model_gap_deg": gap,

@@ -387,8 +387,8 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         ``size_deg`` (chord half-angle or box half-width); ``base``: the base
         coefficients (mean radius, then a1, b1 (the centre's offset), ...);
         ``sigma`` (robust residual scale, units of r), ``correlation_length``;
-        ``template_heading_deg``: the templates' heading before the exact
-        shape refined it (None when not found).
+        ``template_heading_deg``, ``template_heading_sd_deg``: the templates'
+        heading and its sd before the exact shape refined them (None when not found).
     """
     phi = np.asarray(phi_deg, float) % 360.0
     rr = np.asarray(r, float)
@@ -412,7 +412,7 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     if not found:
         coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
     base = [float(b) for b in coef[:B.shape[1]]]
-    template_heading = heading
+    template_heading, template_sd = heading, sd
     if found and refine:
         keep = _weights(phi[ok], np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) > 0
         keep &= w0[np.round(phi[ok] * N_GRID / 360.0).astype(int) % N_GRID] > 0
@@ -425,4 +425,5 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
             "heading_sd_deg": float(sd) if found else None, "depth": float(depth), "size_deg": float(size),
             "candidate_deg": heading, "candidate_kind": kind,
             "template_heading_deg": template_heading if found else None,
+            "template_heading_sd_deg": float(template_sd) if found else None,
             "base": base, "sigma": float(sig), "correlation_length": float(L)}
