@@ -122,7 +122,8 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         ``front_mm`` (the front's distance from the centre); ``departure_mm``
         (the front's depth, inward positive); ``model_gap_deg``: how far the
         exact shape's heading lies from the templates' beyond what their own
-        spreads explain (None unless refined and found).  None with fewer than 20 points on the plane.
+        spreads explain (None unless refined and found).  None with fewer
+        than 20 points on the plane.
     """
     pts = np.asarray(outline_px, float)
     x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)

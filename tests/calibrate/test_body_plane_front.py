@@ -77,17 +77,28 @@ def test_the_two_models_of_a_clean_front_agree():
     assert quick["model_gap_deg"] is None
 
 
-def test_the_spin_uncertainty_counts_the_models_gap():
+def test_the_spin_uncertainty_counts_the_models_gap(monkeypatch):
     """parameters_from_features' spin uncertainty from the body's front is
-    the exact shape's spread and the two models' gap together."""
-    from catamap.calibrate.from_features import parameters_from_features
+    the exact shape's spread and the two models' gap together (a gap of 1
+    degree put into the body's reading)."""
+    from catamap.calibrate import from_features
 
     c = knock.random_knock(calib_mod.reference(), 21)
     img, _ = render.render(c, load_scene("reference"), supersample=1)
     ref = calib_mod.reference()
     feats = find_features(img, ref)
-    ps, calib = parameters_from_features(ref, feats)
-    bp = body_plane.body_on_plane(calib, feats.body["outline_px"], body_plane.TOP_BELOW_PINHOLE_MM,
-                                  body_plane.post_exclusion(feats))
-    want = math.hypot(bp["heading_sd_deg"], bp["model_gap_deg"])
-    assert ps.derived["front"]["spin_sd_deg"] == pytest.approx(want, rel=1e-6)
+    seen = []
+
+    def with_gap(*args, **kwargs):
+        bp = body_plane.body_on_plane(*args, **kwargs)
+        if bp is not None:
+            bp = dict(bp, model_gap_deg=1.0)
+            seen.append(bp)
+        return bp
+
+    monkeypatch.setattr(from_features, "body_on_plane", with_gap)
+    ps, _ = from_features.parameters_from_features(ref, feats)
+    assert seen and ps.derived["front"]["source"] == "body front"
+    want = math.hypot(seen[-1]["heading_sd_deg"], 1.0)
+    assert ps.derived["front"]["spin_sd_deg"] == pytest.approx(want, rel=1e-9)
+    assert ps.derived["front"]["spin_sd_deg"] > 1.0
