@@ -14,7 +14,10 @@ Frames (at least 40 by default):
 Each frame is calibrated from the frame alone with its field
 (``catamap calibrate FRAME --field F``, through the library), and the map
 compared with the true map: per frame the median and 95th percentile of the
-error at 1, 2, 3 and 5 m, the resolution there, and the verdict.  The table
+error at 1, 2, 3 and 5 m, the resolution there, and the verdict; and the
+median at 1 m with the true robot-centre offset put into the result (the
+body is the image's only evidence of the centre: on the independent frames
+the top is not centred where their truth puts the robot).  The table
 at the end crosses the verdict with the true outcome:
 
 - ``half``: the median error within half the resolution at 1, 2 and 3 m
@@ -96,7 +99,7 @@ def _renderer(true, scene, noise_scale):
     """The frame and its true map, rendered when asked for."""
     def make():
         img, truth = render.render(true, scene, noise_scale=noise_scale)
-        return img, (truth["x_mm"], truth["y_mm"], truth["status"])
+        return img, (truth["x_mm"], truth["y_mm"], truth["status"]), true
     return make
 
 
@@ -114,8 +117,9 @@ def independent_cases():
 
 def _reader(png, yaml_path):
     def make():
-        tm = compute_map(calib_mod.load(yaml_path))
-        return read_image(png), (tm.x_mm, tm.y_mm, tm.status)
+        true = calib_mod.load(yaml_path)
+        tm = compute_map(true)
+        return read_image(png), (tm.x_mm, tm.y_mm, tm.status), true
     return make
 
 
@@ -130,7 +134,7 @@ def outcome(rows: list) -> str:
 
 
 def run_case(name, make, field, desc) -> dict:
-    img, truth = make()
+    img, truth, true = make()
     t0 = time.perf_counter()
     try:
         res = pipeline.calibrate(img, REF, compute_map=False, field_model=field)
@@ -138,11 +142,15 @@ def run_case(name, make, field, desc) -> dict:
         return {"frame": name, "desc": desc, "verdict": "error", "outcome": "error", "error": str(exc),
                 "seconds": round(time.perf_counter() - t0, 2)}
     rows = evaluate.map_error_by_distance(res.calib, *truth, radii_mm=RANGES_MM)
+    # the robot centre cannot be checked in the image beyond its body: the 1 m error with the true one put in
+    centred = res.calib.with_values({"robot.center_offset_mm": list(true.robot.center_offset_mm)})
+    c1 = evaluate.map_error_by_distance(centred, *truth, radii_mm=RANGES_MM[:1])[0]["median_mm"]
     return {"frame": name, "desc": desc, "verdict": res.verdict.status, "outcome": outcome(rows),
             "reasons": res.verdict.reasons, "seconds": round(time.perf_counter() - t0, 2),
             "errors": [{"r_m": r["r_mm"] / 1000, "median_mm": round(r["median_mm"], 1),
                         "p95_mm": round(r["p95_mm"], 1), "res_mm": round(r["resolution_mm_per_px"], 1)}
-                       for r in rows]}
+                       for r in rows],
+            "true_centre_1m_median_mm": round(c1, 1)}
 
 
 def _print_row(r: dict) -> None:
@@ -150,7 +158,8 @@ def _print_row(r: dict) -> None:
         print(f"{r['frame']:9s} {'error':9s} {'':5s} {r['seconds']:5.1f}s  {r['desc']}: {r['error']}")
         return
     errs = "  ".join(f"{e['median_mm']:6.1f}/{e['p95_mm']:6.1f} ({e['res_mm']:4.1f})" for e in r["errors"])
-    print(f"{r['frame']:9s} {r['verdict']:9s} {r['outcome']:5s} {r['seconds']:5.1f}s  {errs}  {r['desc']}")
+    print(f"{r['frame']:9s} {r['verdict']:9s} {r['outcome']:5s} {r['seconds']:5.1f}s  {errs}  "
+          f"{r['true_centre_1m_median_mm']:6.1f}  {r['desc']}")
     if r["verdict"] != "good":
         print(f"{'':9s}   why: {'; '.join(r['reasons'])[:200]}")
 
@@ -179,7 +188,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the results as JSON")
     ap.add_argument("--only", help="comma-separated frame names to run (the others are skipped)")
     args = ap.parse_args(argv)
-    print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m")
+    print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m"
+          "                                   1 m, true centre")
     results = []
     only = set(args.only.split(",")) if args.only else None
     for case in list(independent_cases()) + list(rendered_cases(args.frames, args.seed)):

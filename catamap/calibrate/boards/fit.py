@@ -132,9 +132,10 @@ class _Problem:
         self.sizes = [len(b.corners_px) for b in boards]
         self.obs = np.concatenate([b.corners_px for b in boards])
         self.B = [start.board_points(b.board_mm) for b in boards]
-        self.guess = None    # mirror points of the first evaluation: Newton's starts
+        self.guess = None    # mirror points of the last Jacobian's point: Newton's starts
+        self.mirror_mm = None  # mirror points of the last evaluation
         self.packer = Packer(base, names)
-        self.last = (None, None)
+        self.last = (None, None, None)
 
     def calib(self, x: np.ndarray) -> calib_mod.Calibration:
         values = x[:self.n_opt] * self.units
@@ -150,8 +151,9 @@ class _Problem:
         X = np.concatenate([B @ R.T + t for B, (R, t) in zip(self.B, self.poses(x))])
         u, v, status, m = project_scene.pixel_from_scene_point(g, X, return_mirror=True,
                                                                guess_mirror_mm=self.guess)
+        self.mirror_mm = np.where((status == 1)[:, None], np.nan, m)
         if self.guess is None:
-            self.guess = np.where((status == 1)[:, None], np.nan, m)
+            self.guess = self.mirror_mm
         r = np.column_stack([u, v]) - self.obs
         r[status == 1] = MISS_PX
         return r
@@ -178,8 +180,9 @@ class _Problem:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.last[0] is not None and np.array_equal(self.last[0], x):
             return self.last[1]
+        self.mirror_mm = None
         f = self._evaluate(x)
-        self.last = (x.copy(), f)
+        self.last = (x.copy(), f, self.mirror_mm)
         return f
 
     def _evaluate(self, x: np.ndarray) -> np.ndarray:
@@ -197,6 +200,9 @@ class _Problem:
         six for all the poses (each board's residuals depend on its pose
         only, so every board's k-th pose value moves at once)."""
         f0 = self(x)
+        if self.last[2] is not None:
+            # the columns' Newton searches start from this point's mirror points, one step away
+            self.guess = self.last[2]
         n_b = len(self.boards)
         J = np.zeros((f0.size, x.size))
         h = 1e-6 * np.maximum(1.0, np.abs(x))
