@@ -121,8 +121,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         degrees from +x towards +y, [0, 360); 0 when no front is found) and
         ``front_mm`` (the front's distance from the centre); ``departure_mm``
         (the front's depth, inward positive); ``model_gap_deg``: how far the
-        exact shape's heading lies from the templates' beyond what their own
-        spreads explain (None unless refined and found).  None with fewer
+        heading (the normal of the front's straight part) lies from the exact
+        shape's beyond what their own spreads explain (None unless refined
+        and found).  None with fewer
         than 20 points on the plane.
     """
     pts = np.asarray(outline_px, float)

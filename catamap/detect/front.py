@@ -42,6 +42,9 @@ SPIKE_WINDOW_DEG = 12.0         # the running median's window that exposes cross
 SPIKE_MAX_WIDTH_DEG = 5.0       # ... departures at most this wide: a post, a cable, a line, not a front
 WIDTH_SEEDS = (1.15, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5)   # a notch's or bump's half-width, times the template's
 HUBER_FLOOR = 0.003               # the Huber scale's floor, a fraction of the radius
+BOTTOM_TOL_FRACTION = 0.015      # the heading's line: points this near the front's straight part (of R) ...
+BOTTOM_SPAN = 0.8                # ... within this share of its half-width of its middle
+BOTTOM_MIN_POINTS = 20
 RUNNER_UP_GAP_DEG = 45.0         # a second candidate this far from the best ...
 RUNNER_UP_RATIO = 0.5            # ... significant and this deep (of the best's depth) makes the front ambiguous
 
@@ -235,6 +238,34 @@ def _refine_shape(phi, r, kind, p0, scale):
     return res.x, float(res.cost), res.jac
 
 
+def _bottom_heading(phi, r, kind, p, sig, L):
+    """(heading deg, sd deg) from the front's straight part alone: the
+    normal of a line fitted to the points on the flat's chord, the notch's
+    bottom or the bump's face (the shape's p of :func:`_shape_radius`,
+    polar points about its origin), away from its corners.  None with too few
+    points.  The walls, which rays from the centre graze, do not enter."""
+    cx, cy, R, ph, a, b = (float(v) for v in p)
+    dist = {"flat": a, "notch": R - a, "bump": R + a}[kind]
+    half = math.sqrt(max(R * R - a * a, 0.0)) if kind == "flat" else b
+    t = np.radians(phi)
+    x, y = r * np.cos(t) - cx, r * np.sin(t) - cy
+    xr = x * math.cos(ph) + y * math.sin(ph)
+    yr = -x * math.sin(ph) + y * math.cos(ph)
+    tol = max(5.0 * sig, BOTTOM_TOL_FRACTION * R)
+    on = (np.abs(xr - dist) < tol) & (np.abs(yr) < BOTTOM_SPAN * half)
+    if on.sum() < BOTTOM_MIN_POINTS:
+        return None
+    ys, xs = yr[on], xr[on]
+    A = np.column_stack([np.ones(ys.size), ys - ys.mean()])
+    coef, *_ = np.linalg.lstsq(A, xs, rcond=None)
+    res = xs - A @ coef
+    # the points are correlated over L grid steps, as in the shape's own sd
+    spread = float(np.sum((ys - ys.mean()) ** 2))
+    var = float(np.mean(res * res)) * L * (ys.size / N_GRID) / max(spread, 1e-12)
+    turn = -math.atan(float(coef[1]))     # the line x = c0 + c1 y has the normal (1, -c1)
+    return float(math.degrees(ph + turn) % 360.0), math.degrees(math.sqrt(var))
+
+
 def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     """The exact front shape refined from the scan's seed: (kind, heading deg,
     depth, heading sd deg, [R, cx, cy]) or None when the refinement wanders off."""
@@ -274,7 +305,10 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     # the points are correlated over L grid steps, i.e. L * (points per grid step) points
     cov = np.linalg.pinv(J.T @ J) * sig * sig * L * (len(ph_k) / N_GRID)
     sd = math.degrees(math.sqrt(max(cov[3, 3], 0.0)))
-    return best, float(math.degrees(p[3]) % 360.0), float(dep), sd, [float(p[2]), float(p[0]), float(p[1])]
+    shape = (float(math.degrees(p[3]) % 360.0), sd)
+    line = _bottom_heading(phi[keep], r[keep], best, p, sig, L)
+    heading, sd = line if line is not None else shape
+    return best, heading, float(dep), sd, [float(p[2]), float(p[0]), float(p[1])], shape
 
 
 def _not_spikes(y):
@@ -387,8 +421,11 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         ``size_deg`` (chord half-angle or box half-width); ``base``: the base
         coefficients (mean radius, then a1, b1 (the centre's offset), ...);
         ``sigma`` (robust residual scale, units of r), ``correlation_length``;
-        ``template_heading_deg``, ``template_heading_sd_deg``: the templates'
-        heading and its sd before the exact shape refined them (None when not found).
+        ``template_heading_deg``, ``template_heading_sd_deg``: a second
+        opinion on the heading and its sd, the exact shape's when refined
+        (the refined heading itself is the normal of the front's straight
+        part alone, :func:`_bottom_heading`), else the templates' (None when
+        not found).
     """
     phi = np.asarray(phi_deg, float) % 360.0
     rr = np.asarray(r, float)
@@ -418,7 +455,7 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         keep &= w0[np.round(phi[ok] * N_GRID / 360.0).astype(int) % N_GRID] > 0
         ref = _refined(phi[ok], rr[ok], keep, kind, size, depth, heading, base, sig, L)
         if ref is not None:                # the exact shape: no template's grid bias
-            kind, heading, depth, sd, base[:3] = ref
+            kind, heading, depth, sd, base[:3], (template_heading, template_sd) = ref
     return {"front_found": found, "heading_deg": heading if found else None,
             "front_kind": kind if found else "none", "front_strength": float(z),
             "runner_up_strength": float(z2),

@@ -261,7 +261,9 @@ def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
     """The lens calibrated first (its focal length and radial correction in
     the base, here off by the lens calibration's worst measured errors): the
     field fit holds them, and the map meets half the resolution in median
-    and 95th percentile."""
+    and 95th percentile.  The front is given (its true image angle), so that
+    the test measures the lens hold, not the front detector's spread of a few
+    tenths of a degree (bench/selfcal_stress.py measures that)."""
 
     img, truth, true = knocked_frame
     field = load_field(str(truth["field_name"]))
@@ -269,7 +271,9 @@ def test_field_fit_with_a_calibrated_lens(tmp_path, knocked_frame):
     k[3] += 6.5e-5 / 0.5 ** 3
     base = calib_mod.reference().with_values({"camera.focal_mm": true.camera.focal_mm * 1.0012,
                                               "lens.radial_correction": k})
-    res = pipeline.calibrate(img, base, compute_map=False, field_model=field, hold_lens=True)
+    res = pipeline.calibrate(img, base, compute_map=False,
+                             options=pipeline.Options(fields=(field,), hold_lens=True,
+                                                      front_deg=float(truth["heading_deg"])))
     assert res.calib.camera.focal_mm == base.camera.focal_mm
     assert list(res.calib.lens.radial_correction) == k
     held = {h["key"] for h in res.field_fit.held}
