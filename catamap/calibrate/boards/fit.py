@@ -36,6 +36,7 @@ from catamap.model import calibration as calib_mod
 from catamap.model import layout as L
 from catamap.model import project, project_scene
 from catamap.model.errors import CalibrationError
+from catamap.util.jit import threads_for
 
 # The optics the boards give, in order: key, unit, prior sigma (None: none).  The
 # priors are about a hundred times MODEL.md's knock ranges: they only keep the
@@ -136,6 +137,9 @@ class _Problem:
         self.mirror_mm = None  # mirror points of the last evaluation
         self.packer = Packer(base, names)
         self.last = (None, None, None)
+        # one-entry memos: a Jacobian's optics columns keep the poses, its pose columns the optics
+        self._geometry_memo = (None, None)
+        self._points_memo = (None, None)
 
     def calib(self, x: np.ndarray) -> calib_mod.Calibration:
         values = x[:self.n_opt] * self.units
@@ -146,9 +150,23 @@ class _Problem:
             p = x[self.n_opt + 6 * i: self.n_opt + 6 * i + 6]
             yield _rotation(p[:3]), p[3:]
 
-    def corner_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
-        g = g or self.packer.geometry(x[:self.n_opt] * self.units)
-        X = np.concatenate([B @ R.T + t for B, (R, t) in zip(self.B, self.poses(x))])
+    def geometry(self, x: np.ndarray):
+        key = x[:self.n_opt].tobytes()
+        if self._geometry_memo[0] != key:
+            self._geometry_memo = (key, self.packer.geometry(x[:self.n_opt] * self.units))
+        return self._geometry_memo[1]
+
+    def scene_points(self, x: np.ndarray) -> np.ndarray:
+        """The boards' corners in the camera frame (N, 3), mm."""
+        key = x[self.n_opt:].tobytes()
+        if self._points_memo[0] != key:
+            X = np.concatenate([B @ R.T + t for B, (R, t) in zip(self.B, self.poses(x))])
+            self._points_memo = (key, X)
+        return self._points_memo[1]
+
+    def corner_residuals(self, x: np.ndarray, g=None, X=None) -> np.ndarray:
+        g = g or self.geometry(x)
+        X = self.scene_points(x) if X is None else X
         u, v, status, m = project_scene.pixel_from_scene_point(g, X, return_mirror=True,
                                                                guess_mirror_mm=self.guess)
         self.mirror_mm = np.where((status == 1)[:, None], np.nan, m)
@@ -161,7 +179,7 @@ class _Problem:
     def rim_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
         if self.rim_circle is None:
             return np.zeros(0)
-        g = g or self.packer.geometry(x[:self.n_opt] * self.units)
+        g = g or self.geometry(x)
         P = g.P
         rim = P[L.RIM]
         sag = float(g.profile.sag(np.array([rim]))[0])
@@ -185,40 +203,67 @@ class _Problem:
         self.last = (x.copy(), f, self.mirror_mm)
         return f
 
-    def _evaluate(self, x: np.ndarray) -> np.ndarray:
+    def _evaluate(self, x: np.ndarray, corners_only: bool = False) -> np.ndarray:
         prior = [(x[i] - c) / s for i, c, s in self.priors]
         try:
-            g = self.packer.geometry(x[:self.n_opt] * self.units)
-            corners, rim = self.corner_residuals(x, g).ravel(), self.rim_residuals(x, g)
+            g = self.geometry(x)
+            corners = self.corner_residuals(x, g).ravel()
+            if corners_only:
+                return corners
+            rim = self.rim_residuals(x, g)
         except CalibrationError:    # a step out of the model's domain (a mirror no longer convex)
             corners = np.full(2 * sum(self.sizes), MISS_PX)
+            if corners_only:
+                return corners
             rim = np.full(self.n_rim, MISS_PX)
         return np.concatenate([corners, rim, prior])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """Forward differences, dense: one evaluation per optics value and
-        six for all the poses (each board's residuals depend on its pose
-        only, so every board's k-th pose value moves at once)."""
+        """Forward differences, dense: one evaluation per optics value; the
+        poses' columns by the chain rule, three evaluations for the pixels'
+        derivatives along the corners' x, y and z, then each board's
+        dX/dpose (Rodrigues' Jacobian; dX/dt = I)."""
         f0 = self(x)
         if self.last[2] is not None:
             # the columns' Newton searches start from this point's mirror points, one step away
             self.guess = self.last[2]
-        n_b = len(self.boards)
         J = np.zeros((f0.size, x.size))
         h = 1e-6 * np.maximum(1.0, np.abs(x))
         for j in range(self.n_opt):
             xp = x.copy()
             xp[j] += h[j]
             J[:, j] = (self._evaluate(xp) - f0) / h[j]
-        rows = np.repeat(np.arange(n_b), 2 * np.array(self.sizes))
-        n_c = rows.size
-        for k in range(6 if n_b else 0):
-            cols = self.n_opt + 6 * np.arange(n_b) + k
-            xp = x.copy()
-            xp[cols] += h[cols]
-            d = self._evaluate(xp)[:n_c] - f0[:n_c]
-            J[np.arange(n_c), cols[rows]] = d / h[cols][rows]
+        if self.boards:
+            self._pose_columns(x, f0, J)
         return J
+
+    def _pose_columns(self, x: np.ndarray, f0: np.ndarray, J: np.ndarray) -> None:
+        n_c = 2 * sum(self.sizes)
+        r0 = f0[:n_c].reshape(-1, 2)
+        X0 = self.scene_points(x)
+        try:
+            g = self.geometry(x)
+        except CalibrationError:
+            return
+        hx = 1e-6 * np.maximum(1.0, np.abs(X0))
+        G = np.empty((len(X0), 2, 3))          # d(u, v)/d(X, Y, Z) per corner
+        for k in range(3):
+            Xp = X0.copy()
+            Xp[:, k] += hx[:, k]
+            G[:, :, k] = (self.corner_residuals(x, g, Xp) - r0) / hx[:, k:k + 1]
+        start_row = 0
+        for i, B in enumerate(self.B):
+            p = x[self.n_opt + 6 * i: self.n_opt + 6 * i + 3]
+            _, dR = cv2.Rodrigues(np.asarray(p, dtype=np.float64))   # (3, 9): d(R, row-major)/d(rvec)
+            dX = np.empty((len(B), 3, 6))
+            for j in range(3):
+                dX[:, :, j] = B @ dR[j].reshape(3, 3).T
+            dX[:, :, 3:] = np.eye(3)
+            n = len(B)
+            blk = np.einsum("nak,nkj->naj", G[start_row:start_row + n], dX)   # (n, 2, 6)
+            c0 = self.n_opt + 6 * i
+            J[2 * start_row:2 * (start_row + n), c0:c0 + 6] = blk.reshape(2 * n, 6)
+            start_row += n
 
     def robust_rows(self) -> np.ndarray:
         """The corner and rim rows (under the robust loss), not the priors."""
@@ -245,8 +290,10 @@ def _x0(base, names, boards) -> np.ndarray:
 
 
 def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCALE_PX) -> solver.Solution:
-    return solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
-                                      max_iter=max_nfev, rtol=RTOL)
+    # a few hundred corners a call: one thread throughout, set once rather than twice per call
+    with threads_for(0):
+        return solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
+                                          max_iter=max_nfev, rtol=RTOL)
 
 
 def _posed(calib, detections) -> list[Board]:
