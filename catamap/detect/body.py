@@ -10,15 +10,19 @@ import numpy as np
 
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.front import fit_front
-from catamap.detect.planes import as_planes, smooth
+from catamap.detect.planes import GAMMA, as_planes, smooth
 from catamap.detect.polar import (
     circular_median,
     edge_strength,
     radial_derivative,
+    ray_angles,
     ray_edges,
     subpixel_peak,
 )
 from catamap.util.fit2d import fit_circle_robust, image_angle_deg
+
+LINEAR_WINDOW_PX = 1.5   # the edge in linear light is sought this far from the encoded one ...
+MIN_STEP_GREY = 4.0      # ... where the luminance steps by at least this much (encoded grey levels)
 
 
 def _snap_outward_runs(sm, centre, ang, rr, n_rays):
@@ -57,6 +61,42 @@ def _outline(sm, centre, r0, r1, n_rays, first_fraction):
     rr = _snap_outward_runs(sm, centre, ang, rr, n_rays)
     a = np.radians(ang)
     return centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a), rr
+
+
+def _in_linear_light(y_enc, centre, rr, n_rays, gamma=GAMMA):
+    """The outline's radii (n_rays,) moved to where each ray's luminance
+    crosses the middle of its two sides' levels in linear light.
+
+    The edge is found in encoded values, where the dark body's edge is
+    strong; but optics blur a step in linear light, so its derivative in
+    encoded values peaks towards the dark side by a part of the blur.  The
+    sides' levels are medians 2 to 3 px either side of ``rr`` (``y_enc``,
+    the unsmoothed encoded luminance, (H, W)); their linear mean, encoded
+    again, is the level whose crossing within LINEAR_WINDOW_PX of ``rr`` is
+    the edge.  Rays whose sides differ by less than MIN_STEP_GREY, or that
+    cross it nowhere in the window, keep ``rr``."""
+    offsets = np.arange(-3.0, 3.125, 0.125)
+    a = np.radians(ray_angles(n_rays))[:, None]
+    ro = rr[:, None] + offsets[None, :]
+    mu = (centre[0] + ro * np.cos(a)).astype(np.float32)
+    mv = (centre[1] - ro * np.sin(a)).astype(np.float32)
+    prof = cv2.remap(y_enc, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    lo = np.median(prof[:, offsets <= -2.0], axis=1)
+    hi = np.median(prof[:, offsets >= 2.0], axis=1)
+    lin = 0.5 * ((np.clip(lo, 0, 255) / 255.0) ** gamma + (np.clip(hi, 0, 255) / 255.0) ** gamma)
+    level = 255.0 * lin ** (1.0 / gamma)
+    d = prof - level[:, None]
+    cross = (np.sign(d[:, :-1]) != np.sign(d[:, 1:])) & (d[:, :-1] != d[:, 1:])
+    mid = 0.5 * (offsets[:-1] + offsets[1:])
+    cross &= np.abs(mid)[None, :] <= LINEAR_WINDOW_PX
+    dist = np.where(cross, np.abs(mid)[None, :], np.inf)
+    k = np.argmin(dist, axis=1)
+    rows = np.arange(len(rr))
+    d0, d1 = d[rows, k], d[rows, k + 1]
+    t = d0 / np.where(d0 != d1, d0 - d1, 1.0)
+    moved = rr + offsets[k] + t * (offsets[1] - offsets[0])
+    ok = np.isfinite(dist[rows, k]) & (np.abs(hi - lo) >= MIN_STEP_GREY)
+    return np.where(ok, moved, rr)
 
 
 def _polygon_centroid(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -112,7 +152,8 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
 
 def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: float = 0.6,
               n_rays: int = 1440, radius_range_px: tuple[float, float] | None = None,
-              first_fraction: float = 0.4, mask_deg: list | tuple = ()) -> dict:
+              first_fraction: float = 0.4, mask_deg: list | tuple = (),
+              linear_planes: np.ndarray | None = None) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -142,6 +183,10 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     first_fraction : float
     mask_deg : sequence of float
         Image angles of posts crossing the outline, left out of the front's fit.
+    linear_planes : ndarray, float32, (3, H, W), optional
+        The frame's planes in linear light (:func:`catamap.detect.planes.planes`):
+        each ray's edge, found in ``image_or_planes``, is then located in them
+        (:func:`_in_linear_light`).
 
     Returns
     -------
@@ -157,6 +202,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         When more than half the rays find no edge.
     """
     sm = smooth(as_planes(image_or_planes), 1.0)
+    y_enc = None if linear_planes is None else np.ascontiguousarray(as_planes(image_or_planes)[0])
     lc = lens["center_px"]
     r1 = max_fraction * rim["radius_px"] if radius_range_px is None else radius_range_px[1]
     centre = lc
@@ -165,6 +211,10 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         if radius_range_px is not None:
             r0 = radius_range_px[0]
         ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction)
+        if linear_planes is not None:
+            rr = _in_linear_light(y_enc, centre, rr, n_rays)
+            a = np.radians(ray_angles(n_rays))
+            ou, ov = centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
         cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
             break
