@@ -99,6 +99,12 @@ def _in_linear_light(y_enc, centre, rr, n_rays, gamma=GAMMA):
     return np.where(ok, moved, rr)
 
 
+def _points(centre, rr):
+    """The outline's pixels (u, v) of radii rr (n_rays,) on the rays about ``centre``."""
+    a = np.radians(ray_angles(rr.size))
+    return centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
+
+
 def _polygon_centroid(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Centroid of the area of a closed polygon (N,) (N,)."""
     x1, y1 = np.roll(x, -1), np.roll(y, -1)
@@ -193,8 +199,10 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     dict
         :func:`front_of_outline`'s keys (``center_px``, ``front_found``,
         ``heading_deg``, ``front_kind``, ``front_strength``,
-        ``heading_sd_deg``, ...), ``outline_px`` (n_rays lists [u, v]) and
-        ``radius_px`` (the outline's median radius about its area's centroid).
+        ``heading_sd_deg``, ...), ``outline_px`` (n_rays lists [u, v], the
+        edges in linear light when ``linear_planes`` is given),
+        ``mask_outline_px`` (the same rays' edges in ``image_or_planes``, for
+        the mask) and ``radius_px`` (the outline's median radius about its area's centroid).
 
     Raises
     ------
@@ -211,16 +219,16 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         if radius_range_px is not None:
             r0 = radius_range_px[0]
         ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction)
-        if linear_planes is not None:
-            rr = _in_linear_light(y_enc, centre, rr, n_rays)
-            a = np.radians(ray_angles(n_rays))
-            ou, ov = centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
+        ray_centre = centre
         cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
             break
         centre = (cu_, cv_)
-    fr = front_of_outline(np.c_[ou, ov], (cu_, cv_), mask_deg)
-    fr["outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
+    # the geometry (front, centre) from the edges in linear light; the mask keeps the encoded outline
+    lu, lv = (ou, ov) if linear_planes is None else _points(ray_centre, _in_linear_light(y_enc, ray_centre, rr, n_rays))
+    fr = front_of_outline(np.c_[lu, lv], (cu_, cv_), mask_deg)
+    fr["outline_px"] = [[float(p), float(q)] for p, q in zip(lu, lv)]
+    fr["mask_outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
     # the posts' search starts beyond this radius (about the area's centroid, as it was measured with)
     pcx, pcy = _polygon_centroid(ou, ov)
     fr["radius_px"] = float(np.median(np.hypot(ou - pcx, ov - pcy)))

@@ -55,7 +55,7 @@ def _blank_posts(m, posts, rim, uu, vv, post_margin_deg):
 
 
 def _blank_body(m, body, body_margin_px):
-    poly = _fixed(body["outline_px"])
+    poly = _fixed(body.get("mask_outline_px") or body["outline_px"])
     cv2.fillPoly(m, [poly], 0, lineType=cv2.LINE_8, shift=4)
     if body_margin_px > 0:
         cv2.polylines(m, [poly], True, 0, thickness=max(1, int(round(2 * body_margin_px))), shift=4)
