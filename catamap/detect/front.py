@@ -268,7 +268,9 @@ def _bottom_heading(phi, r, kind, p, sig, L):
 
 def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     """The exact front shape refined from the scan's seed: (kind, heading deg,
-    depth, heading sd deg, [R, cx, cy]) or None when the refinement wanders off."""
+    depth, heading sd deg, [R, cx, cy], (the shape's own heading deg, its sd))
+    or None when the refinement wanders off; the heading is the straight
+    part's (:func:`_bottom_heading`) when it has enough points."""
     R, cx, cy = base[0], base[1], base[2]
     ph = math.radians(k_deg)
     # the template's edge at size_deg: a notch's walls stand where its bottom line reaches that angle

@@ -66,6 +66,24 @@ def test_flat_chord_with_a_post_masked():
     assert abs(fr["depth"] - 20.0) < 3.0
 
 
+@pytest.mark.parametrize("lost_from_deg", [15.0, 17.0])
+def test_notch_heading_from_its_bottom_when_one_end_is_lost(lost_from_deg):
+    """A notch (R 250, bottom at 160, half-width 60: its bottom spans +-20.6
+    degrees) whose bottom's last degrees on one side read as the circle (the
+    rays there miss the corner): the exact shape's heading moves towards the
+    other side, the bottom's normal stays on the axis."""
+    phi = np.arange(0.0, 360.0, 0.25)
+    d = (phi - 40.0 + 180.0) % 360.0 - 180.0
+    bottom = np.abs(d) <= np.degrees(np.arctan(60.0 / 160.0))
+    r = np.where(bottom, 160.0 / np.cos(np.radians(d)), 250.0)
+    r[bottom & (d > lost_from_deg)] = 250.0
+    r = r + np.random.default_rng(2).normal(0.0, 0.3, phi.size)
+    fr = fit_front(phi, r)
+    assert fr["front_found"] and fr["front_kind"] == "notch"
+    assert abs(fr["heading_deg"] - 40.0) < 0.15
+    assert abs(fr["template_heading_deg"] - 40.0) > 0.5     # the shape's, which the verdict compares
+
+
 def test_no_front_render_holds_the_spin_at_zero():
     true, img = _frame("none")
     f, ps, c = _spin(img)
