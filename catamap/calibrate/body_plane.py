@@ -144,10 +144,10 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
     found = fr["front_found"]
     rad = fr["base"][0]
     gap = None
-    if found and refine and fr["template_heading_deg"] is not None:
+    if found and refine and fr["second_heading_deg"] is not None:
         # the two fits' headings apart by more than their own spreads explain
-        d = (fr["heading_deg"] - fr["template_heading_deg"] + 180.0) % 360.0 - 180.0
-        gap = math.sqrt(max(d * d - fr["template_heading_sd_deg"] ** 2 - fr["heading_sd_deg"] ** 2, 0.0))
+        d = (fr["heading_deg"] - fr["second_heading_deg"] + 180.0) % 360.0 - 180.0
+        gap = math.sqrt(max(d * d - fr["second_heading_sd_deg"] ** 2 - fr["heading_sd_deg"] ** 2, 0.0))
     return {"cx": cx, "cy": cy, "radius_mm": rad, "rms_mm": fr["sigma"], "front_found": found,
             "front_kind": fr["front_kind"], "front_strength": fr["front_strength"],
             "heading_sd_deg": fr["heading_sd_deg"], "model_gap_deg": gap,

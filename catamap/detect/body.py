@@ -59,11 +59,10 @@ def _outline(sm, centre, r0, r1, n_rays, first_fraction):
     fill = np.where(np.isnan(rr), np.nanmedian(rr), rr)
     rr = circular_median(fill, 1)
     rr = _snap_outward_runs(sm, centre, ang, rr, n_rays)
-    a = np.radians(ang)
-    return centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a), rr
+    return (*_points(centre, rr), rr)
 
 
-def _in_linear_light(y_enc, centre, rr, n_rays, gamma=GAMMA):
+def _in_linear_light(y_enc, centre, rr, gamma=GAMMA):
     """The outline's radii (n_rays,) moved to where each ray's luminance
     crosses the middle of its two sides' levels in linear light.
 
@@ -76,7 +75,7 @@ def _in_linear_light(y_enc, centre, rr, n_rays, gamma=GAMMA):
     the edge.  Rays whose sides differ by less than MIN_STEP_GREY, or that
     cross it nowhere in the window, keep ``rr``."""
     offsets = np.arange(-3.0, 3.125, 0.125)
-    a = np.radians(ray_angles(n_rays))[:, None]
+    a = np.radians(ray_angles(rr.size))[:, None]
     ro = rr[:, None] + offsets[None, :]
     mu = (centre[0] + ro * np.cos(a)).astype(np.float32)
     mv = (centre[1] - ro * np.sin(a)).astype(np.float32)
@@ -159,7 +158,7 @@ def front_of_outline(outline_px: np.ndarray, centre: tuple[float, float],
 def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: float = 0.6,
               n_rays: int = 1440, radius_range_px: tuple[float, float] | None = None,
               first_fraction: float = 0.4, mask_deg: list | tuple = (),
-              linear_planes: np.ndarray | None = None) -> dict:
+              edge_gamma: float | None = None) -> dict:
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
@@ -189,10 +188,10 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     first_fraction : float
     mask_deg : sequence of float
         Image angles of posts crossing the outline, left out of the front's fit.
-    linear_planes : ndarray, float32, (3, H, W), optional
-        The frame's planes in linear light (:func:`catamap.detect.planes.planes`):
-        each ray's edge, found in ``image_or_planes``, is then located in them
-        (:func:`_in_linear_light`).
+    edge_gamma : float, optional
+        The encoding's exponent of ``image_or_planes`` (encoded values):
+        each ray's edge, found in them, is then located in linear light
+        through it (:func:`_in_linear_light`).  None keeps the edges found.
 
     Returns
     -------
@@ -200,7 +199,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         :func:`front_of_outline`'s keys (``center_px``, ``front_found``,
         ``heading_deg``, ``front_kind``, ``front_strength``,
         ``heading_sd_deg``, ...), ``outline_px`` (n_rays lists [u, v], the
-        edges in linear light when ``linear_planes`` is given),
+        edges in linear light when ``edge_gamma`` is given),
         ``mask_outline_px`` (the same rays' edges in ``image_or_planes``, for
         the mask) and ``radius_px`` (the outline's median radius about its area's centroid).
 
@@ -210,7 +209,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         When more than half the rays find no edge.
     """
     sm = smooth(as_planes(image_or_planes), 1.0)
-    y_enc = None if linear_planes is None else np.ascontiguousarray(as_planes(image_or_planes)[0])
+    y_enc = None if edge_gamma is None else np.ascontiguousarray(as_planes(image_or_planes)[0])
     lc = lens["center_px"]
     r1 = max_fraction * rim["radius_px"] if radius_range_px is None else radius_range_px[1]
     centre = lc
@@ -225,7 +224,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
             break
         centre = (cu_, cv_)
     # the geometry (front, centre) from the edges in linear light; the mask keeps the encoded outline
-    lu, lv = (ou, ov) if linear_planes is None else _points(ray_centre, _in_linear_light(y_enc, ray_centre, rr, n_rays))
+    lu, lv = (ou, ov) if y_enc is None else _points(ray_centre, _in_linear_light(y_enc, ray_centre, rr, edge_gamma))
     fr = front_of_outline(np.c_[lu, lv], (cu_, cv_), mask_deg)
     fr["outline_px"] = [[float(p), float(q)] for p, q in zip(lu, lv)]
     fr["mask_outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]

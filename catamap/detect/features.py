@@ -21,7 +21,7 @@ import numpy as np
 from catamap.detect.body import find_body, front_of_outline
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.lens_centre import find_lens, lens_is_bright
-from catamap.detect.planes import planes, smooth
+from catamap.detect.planes import GAMMA, planes, smooth
 from catamap.detect.posts import find_posts, refine_post
 from catamap.detect.rim import rim_from_either_guess, rim_guess_from_calib
 from catamap.model.calibration import Calibration
@@ -83,17 +83,17 @@ class Features:
         return jsonable(out)
 
 
-def _body_and_lens(pe, pl, rim, lens, notes):
+def _body_and_lens(pe, rim, lens, notes):
     """The body, found in encoded values (a dark body against the carpet is a
     weak edge in linear light beside the white lines) and located in linear
     light, and the lens marked visible or not; None and a note when no body
     is found."""
     try:
         if lens_is_bright(pe, lens):
-            return find_body(pe, rim, lens, linear_planes=pl), dict(lens, visible=True)
+            return find_body(pe, rim, lens, edge_gamma=GAMMA), dict(lens, visible=True)
         # no white lens: the dark blob at the centre is the robot's own top
         # (or the camera hole); its outline is the body's
-        bd = find_body(pe, rim, lens, radius_range_px=(3.0, 1.6 * lens["radius_px"]), linear_planes=pl)
+        bd = find_body(pe, rim, lens, radius_range_px=(3.0, 1.6 * lens["radius_px"]), edge_gamma=GAMMA)
         notes.append("no white lens body at the mirror's centre: the dark central blob is taken "
                      "as the robot's outline; the lens centre is that blob's centre")
         return bd, dict(lens, visible=False)
@@ -145,7 +145,7 @@ def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bo
     notes = []
     bd = None
     if body:
-        bd, lens = _body_and_lens(pe, pl, rim, lens, notes)
+        bd, lens = _body_and_lens(pe, rim, lens, notes)
     pts = _posts(pl, pe, rim, lens, bd) if posts else []
     if bd is not None and pts:
         # the posts cross the outline (one may stand in front of the front): their angles are left out

@@ -423,7 +423,7 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
         ``size_deg`` (chord half-angle or box half-width); ``base``: the base
         coefficients (mean radius, then a1, b1 (the centre's offset), ...);
         ``sigma`` (robust residual scale, units of r), ``correlation_length``;
-        ``template_heading_deg``, ``template_heading_sd_deg``: a second
+        ``second_heading_deg``, ``second_heading_sd_deg``: a second
         opinion on the heading and its sd, the exact shape's when refined
         (the refined heading itself is the normal of the front's straight
         part alone, :func:`_bottom_heading`), else the templates' (None when
@@ -451,18 +451,18 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     if not found:
         coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
     base = [float(b) for b in coef[:B.shape[1]]]
-    template_heading, template_sd = heading, sd
+    second_heading, second_sd = heading, sd
     if found and refine:
         keep = _weights(phi[ok], np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) > 0
         keep &= w0[np.round(phi[ok] * N_GRID / 360.0).astype(int) % N_GRID] > 0
         ref = _refined(phi[ok], rr[ok], keep, kind, size, depth, heading, base, sig, L)
         if ref is not None:                # the exact shape: no template's grid bias
-            kind, heading, depth, sd, base[:3], (template_heading, template_sd) = ref
+            kind, heading, depth, sd, base[:3], (second_heading, second_sd) = ref
     return {"front_found": found, "heading_deg": heading if found else None,
             "front_kind": kind if found else "none", "front_strength": float(z),
             "runner_up_strength": float(z2),
             "heading_sd_deg": float(sd) if found else None, "depth": float(depth), "size_deg": float(size),
             "candidate_deg": heading, "candidate_kind": kind,
-            "template_heading_deg": template_heading if found else None,
-            "template_heading_sd_deg": float(template_sd) if found else None,
+            "second_heading_deg": second_heading if found else None,
+            "second_heading_sd_deg": float(second_sd) if found else None,
             "base": base, "sigma": float(sig), "correlation_length": float(L)}

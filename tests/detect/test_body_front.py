@@ -81,7 +81,7 @@ def test_notch_heading_from_its_bottom_when_one_end_is_lost(lost_from_deg):
     fr = fit_front(phi, r)
     assert fr["front_found"] and fr["front_kind"] == "notch"
     assert abs(fr["heading_deg"] - 40.0) < 0.15
-    assert abs(fr["template_heading_deg"] - 40.0) > 0.5     # the shape's, which the verdict compares
+    assert abs(fr["second_heading_deg"] - 40.0) > 0.5     # the shape's, which the verdict compares
 
 
 def test_no_front_render_holds_the_spin_at_zero():
