@@ -4,12 +4,15 @@ binned by range and by azimuth."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from catamap.calibrate.field_fit import FitResult
 from catamap.maps.distance_map import compute_map
 from catamap.model.calibration import Calibration
+
+if TYPE_CHECKING:   # the field fit and scipy.optimize load only with a command that fits
+    from catamap.calibrate.field_fit import FitResult
 
 
 def map_error_by_distance(calib_est: Calibration, truth_x: np.ndarray, truth_y: np.ndarray,

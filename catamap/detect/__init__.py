@@ -17,15 +17,38 @@ The 2-D fits they share are in :mod:`catamap.util.fit2d`; the overlay
 drawing in :mod:`catamap.report.overlay`.
 """
 
-from catamap.detect.body import find_body
-from catamap.detect.errors import NoMirrorError
-from catamap.detect.features import Features, find_features, jsonable
-from catamap.detect.lens_centre import find_lens, lens_is_bright
-from catamap.detect.lines import LinePixels, detect_line_pixels, ridge_offsets_mm
-from catamap.detect.mask import mask_from_features
-from catamap.detect.planes import planes, smooth
-from catamap.detect.posts import find_posts, post_angles_about, refine_post
-from catamap.detect.rim import find_rim, guess_rim, rim_guess_from_calib
+import importlib
+
+# name -> the module that defines it: imported on first use, so that a command
+# that needs one detector (the rim, the errors) does not load them all
+_WHERE = {
+    "find_body": "body",
+    "NoMirrorError": "errors",
+    "Features": "features",
+    "find_features": "features",
+    "jsonable": "features",
+    "find_lens": "lens_centre",
+    "lens_is_bright": "lens_centre",
+    "LinePixels": "lines",
+    "detect_line_pixels": "lines",
+    "ridge_offsets_mm": "lines",
+    "mask_from_features": "mask",
+    "planes": "planes",
+    "smooth": "planes",
+    "find_posts": "posts",
+    "post_angles_about": "posts",
+    "refine_post": "posts",
+    "find_rim": "rim",
+    "guess_rim": "rim",
+    "rim_guess_from_calib": "rim",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"catamap.detect.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'catamap.detect' has no attribute {name!r}")
+
 
 __all__ = [
     "Features",

@@ -10,7 +10,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.ndimage import median_filter
 
 N_RAYS = 720          # rays of the polar grid (0.5 degree apart)
 
@@ -189,4 +188,6 @@ def half_crossings(p: np.ndarray, i: int, half: float) -> tuple[float | None, fl
 
 def circular_median(x: np.ndarray, half: int) -> np.ndarray:
     """Running median over ``2 half + 1`` samples of a periodic signal (n,)."""
+    from scipy.ndimage import median_filter  # deferred: scipy.ndimage costs 0.15 s at start-up
+
     return median_filter(x, size=2 * half + 1, mode="wrap")

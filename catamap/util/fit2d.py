@@ -22,7 +22,6 @@ import math
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import least_squares
 
 
 def image_angle_deg(du: ArrayLike, dv: ArrayLike) -> np.ndarray:
@@ -130,6 +129,8 @@ def fit_circle_robust(u: ArrayLike, v: ArrayLike, scale: float = 0.7, iterations
     rms : float
         RMS residual of the inliers in pixels (inf without inliers).
     """
+    from scipy.optimize import least_squares  # deferred: scipy.optimize alone costs 0.14 s at start-up
+
     u = np.asarray(u, float)
     v = np.asarray(v, float)
     keep = np.ones(u.size, bool)

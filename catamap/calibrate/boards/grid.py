@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 MAX_GAPS = 1           # corners of a new grid line that may come from refining the prediction alone
 STEP_TOL = 0.35        # a predicted corner matches a saddle within this fraction of the local spacing
@@ -27,6 +26,8 @@ class _Ctx:
 
     def __init__(self, xy: np.ndarray, edges: np.ndarray, contrast: np.ndarray, blur: np.ndarray,
                  refine: Callable[[np.ndarray], np.ndarray] | None = None):
+        from scipy.spatial import cKDTree  # deferred: scipy.spatial costs 0.18 s at start-up (--corners needs none)
+
         self.xy, self.edges, self.contrast, self.blur, self.refine = xy, edges, contrast, blur, refine
         self.tree = cKDTree(xy)
         self.h, self.w = blur.shape

@@ -11,7 +11,6 @@ are taken from the truth, so the map error is the optics' own.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from catamap.calibrate.boards import start
 from catamap.calibrate.boards.pipeline import BoardsResult
@@ -76,6 +75,8 @@ def _turn_aligned(calib: calib_mod.Calibration, truth_map) -> calib_mod.Calibrat
         x, y, st = trace.ground_from_pixel(turned_about_axis(calib, phi), u, v)
         e = np.hypot(x - tx, y - ty)[st == 0]
         return float(np.median(e)) if e.size else np.inf
+
+    from scipy.optimize import minimize_scalar  # deferred: only the --truth comparison needs it
 
     best = minimize_scalar(err, bounds=(-TURN_RANGE_DEG, TURN_RANGE_DEG), method="bounded",
                            options={"xatol": 1e-3})

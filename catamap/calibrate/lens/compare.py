@@ -6,7 +6,6 @@ reference lenses of MODEL.md to compare C(theta) with."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from catamap.calibrate.lens.fit import LensFit
 from catamap.calibrate.lens.mirror_angles import mirror_field, theta_range_of_mirror
@@ -31,6 +30,8 @@ def coverage(fit: LensFit, radius_px: float = 40.0) -> dict:
     """How much of the mirror's field the corners cover: the fraction of the
     mirror's pixels within ``radius_px`` of a corner, and the corners' largest
     angle against the mirror's (radians)."""
+    from scipy.spatial import cKDTree  # deferred: scipy.spatial costs 0.18 s at start-up
+
     u, v = mirror_field(fit.calib, step=4)
     tree = cKDTree(fit.observations)
     dist, _ = tree.query(np.c_[u, v], distance_upper_bound=radius_px)
