@@ -136,6 +136,8 @@ class _Problem:
         self.guess = None    # mirror points of the last Jacobian's point: Newton's starts
         self.mirror_mm = None  # mirror points of the last evaluation
         self.packer = Packer(base, names)
+        # columns whose step leaves each corner's mirror point where it is
+        self.camera_side = [n.startswith(("camera.", "lens.")) for n in names]
         self.last = (None, None, None)
         # one-entry memos: a Jacobian's optics columns keep the poses, its pose columns the optics
         self._geometry_memo = (None, None)
@@ -176,6 +178,14 @@ class _Problem:
         r[status == 1] = MISS_PX
         return r
 
+    def _camera_side_residuals(self, g, mirror_mm: np.ndarray) -> np.ndarray:
+        # the camera's side (sensor, lens) does not move where a corner reflects
+        miss = np.isnan(mirror_mm[:, 0])
+        u, v = project.pixel_from_camera_point(g, np.where(miss[:, None], 1.0, mirror_mm))
+        r = np.column_stack([u, v]) - self.obs
+        r[miss] = MISS_PX
+        return r
+
     def rim_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
         if self.rim_circle is None:
             return np.zeros(0)
@@ -203,11 +213,14 @@ class _Problem:
         self.last = (x.copy(), f, self.mirror_mm)
         return f
 
-    def _evaluate(self, x: np.ndarray, corners_only: bool = False) -> np.ndarray:
+    def _evaluate(self, x: np.ndarray, corners_only: bool = False, mirror_mm: np.ndarray | None = None) -> np.ndarray:
+        """The residuals at x; ``mirror_mm``, the corners' mirror points when
+        only the camera's side moved from where they were found."""
         prior = [(x[i] - c) / s for i, c, s in self.priors]
         try:
             g = self.geometry(x)
-            corners = self.corner_residuals(x, g).ravel()
+            corners = (self.corner_residuals(x, g) if mirror_mm is None
+                       else self._camera_side_residuals(g, mirror_mm)).ravel()
             if corners_only:
                 return corners
             rim = self.rim_residuals(x, g)
@@ -232,7 +245,7 @@ class _Problem:
         for j in range(self.n_opt):
             xp = x.copy()
             xp[j] += h[j]
-            J[:, j] = (self._evaluate(xp) - f0) / h[j]
+            J[:, j] = (self._evaluate(xp, mirror_mm=self.last[2] if self.camera_side[j] else None) - f0) / h[j]
         if self.boards:
             self._pose_columns(x, f0, J)
         return J

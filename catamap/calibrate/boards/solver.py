@@ -4,17 +4,24 @@ scaling, and the soft-L1 loss by reweighting at every step.
 
 scipy's trust-region solver needed hundreds of Jacobians on these fits
 (a long flat valley: the mirror's scale against its height); Marquardt's
-damping walks it in tens (docs/decisions.md).
+damping walks it in tens (docs/decisions.md).  Where the valley also bends
+(the focal length against C's linear and cubic terms, with the camera
+unknown), each damped step is cut short by the bend; the step's geodesic
+acceleration (Transtrum and Sethna, 2012), the residuals' second
+derivative along it from one more evaluation, follows the bend.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 ATOL = 1e-14   # cost (residual units squared) per residual below which a step's gain is rounding
+ACCEL_H = 0.1      # fraction of the step at which the residuals' second derivative along it is taken
+ACCEL_RATIO = 0.75  # the acceleration is used only while 2 |a| / |v| stays below this (scaled norms)
 
 
 @dataclass
@@ -42,6 +49,21 @@ def soft_l1(r: np.ndarray, f_scale: float) -> tuple[np.ndarray, np.ndarray]:
 def _cost(f: np.ndarray, robust: np.ndarray, f_scale: float) -> float:
     rho, _ = soft_l1(f[robust], f_scale)
     return float(0.5 * (rho.sum() + np.sum(f[~robust] ** 2)))
+
+
+def _accelerated(fun, x, f, J, w, M, d, v) -> np.ndarray | None:
+    """v + a / 2, a the geodesic acceleration: the residuals' second
+    derivative along v by finite differences, mapped through the same
+    damped normal matrix M; None where it is not small against v."""
+    rvv = (2.0 / ACCEL_H) * ((fun(x + ACCEL_H * v) - f) / ACCEL_H - J @ v)
+    try:
+        a = -np.linalg.solve(M, J.T @ (w * rvv))
+    except np.linalg.LinAlgError:
+        return None
+    size_v = math.sqrt(float(np.sum(d * v * v)))
+    if not (np.all(np.isfinite(a)) and 2.0 * math.sqrt(float(np.sum(d * a * a))) <= ACCEL_RATIO * size_v):
+        return None
+    return v + 0.5 * a
 
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray], np.ndarray],
@@ -77,14 +99,21 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[
         improved = False
         for _ in range(12):
             try:
-                step = -np.linalg.solve(A + lam * np.diag(d), g)
+                M = A + lam * np.diag(d)
+                v = -np.linalg.solve(M, g)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            f_new = fun(x + step)
-            cost_new = _cost(f_new, robust, f_scale)
-            if np.isfinite(cost_new) and cost_new < cost:
-                improved = True
+            # the accelerated step first, then the plain one: never fewer accepted steps than without
+            for step in (_accelerated(fun, x, f, J, w, M, d, v), v):
+                if step is None:
+                    continue
+                f_new = fun(x + step)
+                cost_new = _cost(f_new, robust, f_scale)
+                if np.isfinite(cost_new) and cost_new < cost:
+                    improved = True
+                    break
+            if improved:
                 break
             lam *= 4.0
         if not improved:
