@@ -11,7 +11,7 @@ for users.  ``drift`` is the module (catamap.calibrate.drift.drift the
 function), so that the name stays the module's.
 """
 
-import importlib
+from catamap.util.lazy import lazy_attributes
 
 # name -> the module that defines it: imported on first use, so that a command
 # that needs one step (the errors, the evaluation) does not load them all
@@ -54,10 +54,7 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    if name in _WHERE:
-        return getattr(importlib.import_module(f"catamap.calibrate.{_WHERE[name]}"), name)
-    raise AttributeError(f"module 'catamap.calibrate' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _WHERE)
 
 
 __all__ = ["FIT_PARAMS", "LENS_KEYS", "TOP_BELOW_PINHOLE_MM", "CalibrationResult", "StepError",

@@ -17,7 +17,7 @@ The 2-D fits they share are in :mod:`catamap.util.fit2d`; the overlay
 drawing in :mod:`catamap.report.overlay`.
 """
 
-import importlib
+from catamap.util.lazy import lazy_attributes
 
 # name -> the module that defines it: imported on first use, so that a command
 # that needs one detector (the rim, the errors) does not load them all
@@ -44,10 +44,7 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    if name in _WHERE:
-        return getattr(importlib.import_module(f"catamap.detect.{_WHERE[name]}"), name)
-    raise AttributeError(f"module 'catamap.detect' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _WHERE)
 
 
 __all__ = [
