@@ -238,6 +238,18 @@ def _refine_shape(phi, r, kind, p0, scale):
     return res.x, float(res.cost), res.jac
 
 
+def _correlation_length(res: np.ndarray) -> float:
+    """1 + 2 sum of the residuals' autocorrelation (res in order along the
+    line, (n,)) up to its first lag below 0.05: how many neighbours one
+    point's error is shared with."""
+    n = res.size
+    ac = np.correlate(res, res, "full")[n - 1:] / max(float(res @ res), 1e-300)
+    below = np.flatnonzero(ac[1:n // 3] < 0.05)
+    k_end = int(below[0]) + 1 if below.size else n // 3
+    k = np.arange(1, k_end)
+    return float(1.0 + 2.0 * np.sum(ac[k] * (1.0 - k / n)))
+
+
 def _bottom_heading(phi, r, kind, p, sig, L):
     """(heading deg, sd deg) from the front's straight part alone: the
     normal of a line fitted to the points on the flat's chord, the notch's
@@ -259,9 +271,11 @@ def _bottom_heading(phi, r, kind, p, sig, L):
     A = np.column_stack([np.ones(ys.size), ys - ys.mean()])
     coef, *_ = np.linalg.lstsq(A, xs, rcond=None)
     res = xs - A @ coef
-    # the points are correlated over L grid steps, as in the shape's own sd
+    # the points are correlated: over L grid steps of the whole outline, or, where the
+    # edge's own wander is longer (the carpet's texture beside it), over the line's own length
     spread = float(np.sum((ys - ys.mean()) ** 2))
-    var = float(np.mean(res * res)) * L * (ys.size / N_GRID) / max(spread, 1e-12)
+    n_eff = max(L * ys.size / N_GRID, _correlation_length(res[np.argsort(ys)]))
+    var = float(np.mean(res * res)) * n_eff / max(spread, 1e-12)
     turn = -math.atan(float(coef[1]))     # the line x = c0 + c1 y has the normal (1, -c1)
     return float(math.degrees(ph + turn) % 360.0), math.degrees(math.sqrt(var))
 

@@ -139,3 +139,26 @@ def test_nubot_round_hole_has_no_front(name):
     f = find_features(_read(DATA / "real" / name))
     assert f.body is not None and f.body["front_found"] is False
     assert f.body["heading_deg"] == 90.0
+
+
+@pytest.mark.parametrize("wander_deg", [1.0, 2.0])
+def test_notch_heading_sd_covers_an_edge_that_wanders(wander_deg):
+    """A notch's bottom whose edge wanders smoothly (as beside a textured
+    carpet: 0.5 mm, correlated over about ``wander_deg``) on an outline
+    otherwise white-noisy: the heading's sd counts the bottom's own
+    correlation, so the errors over it look like a unit normal's (median
+    |z| 0.67; with the whole outline's correlation alone it was 2.2 to 3)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    z = []
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        phi = np.arange(0.0, 360.0, 0.25)
+        d = (phi - 40.0 + 180.0) % 360.0 - 180.0
+        bottom = np.abs(d) <= np.degrees(np.arctan(60.0 / 160.0))
+        wander = gaussian_filter1d(rng.normal(0.0, 1.0, phi.size), wander_deg / 0.25, mode="wrap")
+        wander *= 0.5 / wander.std()
+        r = np.where(bottom, (160.0 + wander) / np.cos(np.radians(d)), 250.0) + rng.normal(0.0, 0.2, phi.size)
+        fr = fit_front(phi, r)
+        z.append((fr["heading_deg"] - 40.0) / fr["heading_sd_deg"])
+    assert np.median(np.abs(z)) < 1.4
