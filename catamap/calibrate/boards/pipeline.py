@@ -13,8 +13,10 @@ did not see.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +32,9 @@ MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this ti
 LOO_FLOOR_PX = 0.02      # ... (below this, left-out errors are the corners' rounding)
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
 LOO_ITERATIONS = 15     # Jacobians at most of each leave-one-out refit (from its Gauss-Newton start)
+MAX_SMOOTHNESS = 0.5    # a fit whose boards' residuals are this correlated with their neighbours', at the median
+NOTE_SMOOTHNESS = 0.6   # ... and a board this correlated is named in a note
+SMOOTH_FLOOR_PX = 0.1   # ... when its mean error is above this (below, a tenth of the map's resolution)
 
 
 @dataclass
@@ -164,10 +169,43 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     return _finish(*best[:2], rim, models, progress, loo=best[2])
 
 
+def residual_smoothness(board: fit_mod.Board) -> float:
+    """How much a board's residuals (after their mean) are shared with
+    its grid neighbours': the sum of the products over neighbouring corner
+    pairs (along rows and columns) over their mean square.  Corner noise
+    gives about 0 (slightly below, after the fit); residuals that vary
+    smoothly across the board (a model that does not fit it, or a grid off
+    the junctions) approach 1.  NaN for a board with no neighbours."""
+    r = board.residuals_px - board.residuals_px.mean(axis=0)
+    xs = np.unique(board.board_mm[:, 0])
+    step = float(np.min(np.diff(xs))) if xs.size > 1 else float(np.ptp(board.board_mm[:, 1]) or 1.0)
+    grid = {tuple(k): i for i, k in enumerate(np.round(board.board_mm / step).astype(int))}
+    pairs = np.array([(i, grid[(c + dc, rw + dr)]) for (c, rw), i in grid.items()
+                      for dc, dr in ((1, 0), (0, 1)) if (c + dc, rw + dr) in grid]).reshape(-1, 2)
+    if not len(pairs):
+        return math.nan
+    a, b = r[pairs[:, 0]], r[pairs[:, 1]]
+    return float(np.sum(a * b) / max(0.5 * float(np.sum(a * a + b * b)), 1e-300))
+
+
+def _mean_px(board: fit_mod.Board) -> float:
+    return float(np.hypot(*board.residuals_px.T).mean())
+
+
 def _finish(setup, f, rim, models, progress, loo=None) -> BoardsResult:
     if loo is None:
         loo = leave_one_out(setup, f)
     doubts = []
+    smooth = [residual_smoothness(b) if _mean_px(b) > SMOOTH_FLOOR_PX else math.nan for b in f.boards]
+    seen = [v for v in smooth if math.isfinite(v)]
+    if f.mean_error_px > SMOOTH_FLOOR_PX and seen and float(np.median(seen)) > MAX_SMOOTHNESS:
+        doubts.append(f"the residuals vary smoothly across the boards (their neighbour correlation is "
+                      f"{float(np.median(seen)):.2f} at the median; corner noise gives about 0): the model does not "
+                      "explain the corners (a wrong basin: give the images, for the rim, or a closer --base)")
+    named = [f"{Path(b.file).name} ({s:.2f})" for b, s in zip(f.boards, smooth) if s > NOTE_SMOOTHNESS]
+    if named:
+        f.notes.append("residuals smooth across these boards (neighbour correlation): their corners may be off "
+                       "the junctions, or the model not fit them: " + ", ".join(named))
     if not f.mean_error_px <= MAX_MEAN_PX:
         doubts.append(f"mean reprojection error {f.mean_error_px:.2f} px is above {MAX_MEAN_PX:g} px")
     if not loo["mean_error_px"] <= max(MAX_LOO_RATIO * f.mean_error_px, LOO_FLOOR_PX):

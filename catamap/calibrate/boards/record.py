@@ -10,10 +10,12 @@ are taken from the truth, so the map error is the optics' own.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from catamap.calibrate.boards import start
-from catamap.calibrate.boards.pipeline import BoardsResult
+from catamap.calibrate.boards.pipeline import BoardsResult, residual_smoothness
 from catamap.calibrate.evaluate import map_error_by_distance
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
@@ -40,6 +42,10 @@ def axis_pixel(calib: calib_mod.Calibration) -> list[float]:
     return [float(u[0]), float(v[0])]
 
 
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
 def image_entries(result: BoardsResult, detections: list) -> list[dict]:
     """One entry per image given, in order; images without a board keep
     their reason and null corners."""
@@ -58,7 +64,8 @@ def image_entries(result: BoardsResult, detections: list) -> list[dict]:
                     "R": _rounded(b.R, 9), "t_mm": _rounded(b.t_mm, 5), "mean_error_px": float(e.mean()),
                     "reprojected_px": _rounded(b.corners_px + b.residuals_px), "reason": "found",
                     "note": getattr(d, "note", ""),
-                    "left_out_mean_error_px": loo.get(d.file)})
+                    "left_out_mean_error_px": loo.get(d.file),
+                    "residual_smoothness": _finite_or_none(residual_smoothness(b))})
     return out
 
 

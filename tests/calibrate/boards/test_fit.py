@@ -146,3 +146,23 @@ def test_a_hyperbolic_truth_is_compared_in_the_fitted_conics_terms(truth):
     assert same.get("mirror.conic_constant") == pytest.approx(-2.0)
     asph = start.as_asphere(fitted)
     assert record._in_form_of(truth, asph).get("mirror.coefficients[1]") == 0.0
+
+
+def test_a_wrong_basin_is_doubtful_by_its_smooth_residuals():
+    """Corners alone (no rim) of a robot knocked far from the base's optics:
+    the fit stops in another basin at a mean error the 1 px rule lets
+    through, but its residuals vary smoothly across every board."""
+    truth = presets.random_knock(calib_mod.reference(), np.random.default_rng(106))
+    base = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})
+    res = pipeline.calibrate_from_boards(_detections(truth, 12, 0.1, seed=106), None, base=base)
+    assert res.fit.mean_error_px < pipeline.MAX_MEAN_PX
+    assert not res.ok
+    assert any("vary smoothly" in d for d in res.doubts)
+
+
+def test_corner_noise_alone_is_not_smooth(truth):
+    base = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})
+    res = pipeline.calibrate_from_boards(_detections(truth, 8, 0.1, seed=12), None, base=base)
+    smooth = [pipeline.residual_smoothness(b) for b in res.fit.boards]
+    assert res.ok
+    assert abs(np.median(smooth)) < 0.2
