@@ -177,8 +177,10 @@ def residual_smoothness(board: fit_mod.Board) -> float:
     smoothly across the board (a model that does not fit it, or a grid off
     the junctions) approach 1.  NaN for a board with no neighbours."""
     r = board.residuals_px - board.residuals_px.mean(axis=0)
-    xs = np.unique(board.board_mm[:, 0])
-    step = float(np.min(np.diff(xs))) if xs.size > 1 else float(np.ptp(board.board_mm[:, 1]) or 1.0)
+    # the square: the smallest spacing between corners' X (rounding in a corners file ignored)
+    gaps = np.diff(np.unique(board.board_mm[:, 0]))
+    gaps = gaps[gaps > 1e-3 * max(float(np.ptp(board.board_mm)), 1e-9)]
+    step = float(gaps.min()) if gaps.size else 1.0
     grid = {tuple(k): i for i, k in enumerate(np.round(board.board_mm / step).astype(int))}
     pairs = np.array([(i, grid[(c + dc, rw + dr)]) for (c, rw), i in grid.items()
                       for dc, dr in ((1, 0), (0, 1)) if (c + dc, rw + dr) in grid]).reshape(-1, 2)
