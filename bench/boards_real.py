@@ -17,7 +17,7 @@ boards' optics, its map error against the true map beside half the
 resolution; with --unknown also the fit with no base (camera and mirror
 unknown), its optics' map error against the truth.
 
-    python bench/boards_real.py [--runs 3] [--knocks 2] [--skip-real] [--skip-renders] [--unknown]
+    python bench/boards_real.py [--runs 3] [--knocks 2] [--skip-real] [--skip-renders] [--unknown] [--serial]
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from catamap.synth import mirror_boards, render
 from catamap.synth.chessboard import BoardSpec
 from catamap.synth.field import load_field
 from catamap.synth.scene import load_scene
+from catamap.util import workers
 from catamap.util.fileio import read_image
 
 OCAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "ocamcalib"
@@ -138,7 +139,11 @@ def main() -> None:
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--skip-renders", action="store_true")
     ap.add_argument("--unknown", action="store_true", help="also fit the renders with camera and mirror unknown")
+    ap.add_argument("--serial", action="store_true", help="no worker process (the command uses one)")
     a = ap.parse_args()
+    if not a.serial:
+        workers.enable()
+    print(f"fits {'in this process alone' if a.serial else 'shared with a worker process, as the command does'}")
     if not a.skip_real:
         real_sets(a.runs)
     if not a.skip_renders:

@@ -2,4 +2,5 @@ import sys
 
 from catamap.cli import entry
 
-sys.exit(entry())
+if __name__ == "__main__":      # not when a spawned worker process imports it
+    sys.exit(entry())

@@ -104,6 +104,10 @@ def entry() -> int:
         os.environ.setdefault("NUMBA_DISABLE_JIT", "1")
         # the compiled kernels divide by zero silently (error_model="numpy") and test the result
         warnings.filterwarnings("ignore", category=RuntimeWarning)
+    else:
+        from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
+
+        workers.enable()    # a worker process on the other core where a command has independent fits
     return main(argv)
 
 

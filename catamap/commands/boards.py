@@ -17,7 +17,7 @@ from catamap.model import calibration as calib_mod
 from catamap.report import boards as boards_report
 from catamap.synth import mirror_boards
 from catamap.synth.chessboard import BoardError, parse_board
-from catamap.util import jsonout
+from catamap.util import jsonout, workers
 from catamap.util.fileio import read_image
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
@@ -140,6 +140,7 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
     result = pipeline.calibrate_from_boards(dets, [images[d.file] for d in dets if d.file in images],
                                             base=base, mirror_unknown=unknown,
                                             rim_radius_mm=args.rim_radius_mm, progress=lambda s: _say("  " + s))
+    workers.release()       # the fits are done: the worker exits beside the report
     used = result.fit.boards
     omni = omnidir.omnidir_report_entry([b.corners_px for b in used], [b.board_mm for b in used],
                                         tuple(result.fit.calib.image_size))

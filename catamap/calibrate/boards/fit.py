@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -31,7 +30,6 @@ import numpy as np
 
 from catamap.calibrate.boards import solver, start
 from catamap.calibrate.boards.packing import Packer
-from catamap.calibrate.errors import StepError
 from catamap.model import calibration as calib_mod
 from catamap.model import layout as L
 from catamap.model import project, project_scene
@@ -76,13 +74,6 @@ RIM_CENTRE_UNKNOWN = True   # the rim's centre also weakly holds an unknown mirr
 RIM_CENTRE_SIGMA_PX = 10.0  # ... at this spread a point (docs/decisions.md)
 _AZ = np.linspace(0, 2 * np.pi, RIM_POINTS, endpoint=False)
 _COS, _SIN = np.cos(_AZ), np.sin(_AZ)
-TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
-FLIP_ITERATIONS = 30   # each flip's Jacobians before the costs are compared (the winner is finished)
-FLIP_ABOVE_DEG = 0.3   # a smaller tilt's flip starts where the fit already is
-OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axis_offset_mm[0]",
-               "mirror.axis_offset_mm[1]")
-SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
-CLOSE_START = 1.5     # a runner-up start within this factor of the best screening cost is fitted too
 HELD_RATIO = 0.5      # posterior / prior spread above which the prior held it
 RTOL = 1e-7     # the fit stops when a step lowers the cost by less than this fraction
 
@@ -142,6 +133,7 @@ class _Problem:
         # one-entry memos: a Jacobian's optics columns keep the poses, its pose columns the optics
         self._geometry_memo = (None, None)
         self._points_memo = (None, None)
+        self._rim_sag_memo = (None, None, None)
 
     def calib(self, x: np.ndarray) -> calib_mod.Calibration:
         values = x[:self.n_opt] * self.units
@@ -192,7 +184,9 @@ class _Problem:
         g = g or self.geometry(x)
         P = g.P
         rim = P[L.RIM]
-        sag = float(g.profile.sag(np.array([rim]))[0])
+        if self._rim_sag_memo[:2] != (g.profile, rim):
+            self._rim_sag_memo = (g.profile, rim, float(g.profile.sag(np.array([rim]))[0]))
+        sag = self._rim_sag_memo[2]
         pts = np.column_stack([P[L.MCX] + rim * _COS, np.full(RIM_POINTS, P[L.MTF] + sag), P[L.MCZ] + rim * _SIN])
         u, v = project.pixel_from_camera_point(g, pts)
         cu, cv_, cr = self.rim_circle
@@ -309,41 +303,6 @@ def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCA
                                           max_iter=max_nfev, rtol=RTOL)
 
 
-def _posed(calib, detections) -> list[Board]:
-    boards = []
-    for d in detections:
-        p = start.initial_pose(calib, d.corners_px, d.board_mm)
-        if p is not None:
-            boards.append(Board(d.file, np.asarray(d.corners_px, float), p.board_mm, p.R, p.t_mm,
-                                error_px=p.error_px))
-    return boards
-
-
-def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibration, list[Board]]]:
-    """Each start with its boards posed and the focal length refined with
-    the poses: (cost, calibration, boards), best first."""
-    posed = []
-    for c in starts:
-        boards = _posed(c, detections)
-        if len(boards) >= max(3, len(detections) // 2):
-            posed.append((float(np.median([p.error_px for p in boards])), c, boards))
-    # the focal length is refined with the poses for the few starts whose poses reproject best
-    posed.sort(key=lambda o: o[0])
-    out = []
-    for k, (_, c, boards) in enumerate(posed[:SCREENED]):
-        prob = _Problem(c, boards, ["camera.focal_mm"], [], None, True)
-        res = _solve(prob, _x0(c, prob.names, boards), max_nfev=8)
-        for b, (R, t) in zip(boards, prob.poses(res.x)):
-            b.R, b.t_mm = R, t.copy()
-        out.append((float(res.cost) / max(1, len(boards)), prob.calib(res.x), boards))
-        if progress:
-            progress(f"start {k + 1} of the {len(starts)} screened: cost {out[-1][0]:.1f}")
-    if not out:
-        raise StepError("board fit", "no start of the model explains the corners of enough boards")
-    out.sort(key=lambda o: o[0])
-    return out
-
-
 def _table(prob: _Problem, res, rows) -> list[dict]:
     J = res.jac
     r = prob.corner_residuals(res.x).ravel()
@@ -422,89 +381,6 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
     setup = Setup(base, rows, rim_circle, gauge, hold_set)
     setup.rim_whole = mirror == "known" and rim_circle is not None
     return setup
-
-
-def _as_setup_mirror(setup: Setup, c: calib_mod.Calibration) -> calib_mod.Calibration:
-    """A start with its mirror in the setup's form."""
-    prof = setup.base.mirror.profile
-    if prof == "asphere":
-        return start.as_asphere(start.as_conic(c))
-    return start.as_conic(c) if prof == "conic" and c.mirror.profile != "conic" else c
-
-
-def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibration] | None = None,
-               progress: Callable[[str], None] | None = None) -> BoardFit:
-    """Fit the optics and each board's pose to the corners.
-
-    Parameters
-    ----------
-    setup : Setup
-        From :func:`make_setup`.
-    detections : list
-        Objects with ``file``, ``corners_px`` ((N, 2) px, or None: skipped)
-        and ``board_mm`` ((N, 2) mm).
-    starts : list of Calibration, optional
-        Starts to screen (e.g. :func:`start.single_viewpoint_family`);
-        default: the setup's base.
-    progress : callable(str), optional
-
-    Returns
-    -------
-    BoardFit
-    """
-    t0 = time.perf_counter()
-    found = [d for d in detections if d.corners_px is not None]
-    if len(found) < 3:
-        raise StepError("board fit", f"{len(found)} boards found; at least 3 are needed")
-    starts = [_as_setup_mirror(setup, c) for c in (starts or [setup.base])]
-    ranked = _screen(starts, found, progress)
-    best = None
-    # the runner-up start is fitted too when its screening cost is close
-    close = [r for r in ranked[:2] if r[0] <= CLOSE_START * ranked[0][0]]
-    for k, (cost0, c, boards) in enumerate(close):
-        prob = setup.problem(c, boards)
-        # the runner-up gets a short fit; it is finished only if it is ahead by then
-        res = _solve(prob, _x0(c, setup.names, boards), max_nfev=200 if k == 0 else FLIP_ITERATIONS)
-        if k and res.cost < best[1].cost:
-            res = _solve(prob, res.x, max_nfev=200)
-        if progress:
-            progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
-        if best is None or res.cost < best[1].cost:
-            best = (prob, res)
-    prob, res = _tilt_flips(setup, *best, progress)
-    # the loss's knee at the corners' own robust spread (MAD), and the fit again from there
-    r = prob.corner_residuals(res.x).ravel()
-    setup.f_scale_px = float(max(MIN_F_SCALE_PX, 1.4826 * np.median(np.abs(r - np.median(r)))))
-    res = _solve(prob, res.x, max_nfev=100, f_scale=setup.f_scale_px)
-    return _result(setup, prob, res, t0)
-
-
-def _tilt_flips(setup: Setup, prob: _Problem, res, progress):
-    """The fit again from the sensor tilt's sign flips: a tilt and the
-    opposite tilt with the mirror-axis and CCD offsets moved can reproject
-    boards almost alike (two basins; seen on renders), so the lowest of
-    the four is kept."""
-    idx = [setup.names.index(k) for k in TILT_KEYS if k in setup.names]
-    if not idx or not setup.flip_tilts or max(abs(res.x[i]) for i in idx) < FLIP_ABOVE_DEG:
-        return prob, res
-    best = (prob, res)
-    # the offsets that went with the first tilt start again from the base's
-    reset = [setup.names.index(k) for k in OFFSET_KEYS if k in setup.names]
-    for signs in ((-1, 1), (1, -1), (-1, -1))[:3 if len(idx) == 2 else 1]:
-        x0 = res.x.copy()
-        for i, sgn in zip(idx, signs):
-            x0[i] *= sgn
-        for i in reset:
-            x0[i] = float(setup.base.get(setup.names[i])) / prob.units[i]
-        r2 = _solve(prob, x0, max_nfev=FLIP_ITERATIONS)
-        if progress:
-            progress(f"sensor tilt flipped {signs}: cost {r2.cost:.3f} (against {best[1].cost:.3f}), "
-                     f"tilt {[round(float(r2.x[i]), 2) for i in idx]}")
-        if r2.cost < best[1].cost:
-            best = (prob, r2)
-    if best[1] is not res:      # a flip won: finish it
-        best = (prob, _solve(prob, best[1].x, max_nfev=200))
-    return best
 
 
 def refit(setup: Setup, fit: BoardFit, keep: list[int], max_nfev: int = 60,

@@ -61,29 +61,46 @@ class Packer:
                 self.slots.append(("shape", (key, None if idx is None else int(idx))))
             else:
                 raise ValueError(f"{n}: not a parameter the board fit can pack")
+        # one-entry memos: a Jacobian's columns move one value at a time
+        self._rotation_memo = (None, None)
+        self._profile_memo = (None, None)
 
     def geometry(self, values: np.ndarray) -> Geometry:
         """A Geometry with ``values`` (the ground keeps the base's)."""
         g = copy.copy(self.g0)
         P = self.g0.P.copy()
         angles = self.angles.copy()
-        shape = None
+        shape_values = []
         for (what, where), value in zip(self.slots, values):
             if what == "p":
                 P[where] = value
             elif what == "rot":
                 angles[where] = value
             else:
-                shape = shape or {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in self.shape.items()}
-                key, idx = where
-                if idx is None:
-                    shape[key] = float(value)
-                else:
-                    shape[key][idx] = float(value)
-        R = ccd_rotation(*np.radians(angles))
+                shape_values.append((where, float(value)))
+        R = self._rotation(angles)
         P[L.RCCD:L.RCCD + 9] = R.ravel()
         g.P, g.R_ccd = P, R
-        if shape is not None:
-            g.profile = mirror_mod.profile_from_keys(self.profile_name, shape, "<board fit>", float(P[L.RIM]))
+        if shape_values:
+            g.profile = self._profile(tuple(shape_values), float(P[L.RIM]))
             g.kind, g.coef = g.profile.kernel()
         return g
+
+    def _rotation(self, angles: np.ndarray) -> np.ndarray:
+        key = angles.tobytes()
+        if self._rotation_memo[0] != key:
+            self._rotation_memo = (key, ccd_rotation(*np.radians(angles)))
+        return self._rotation_memo[1]
+
+    def _profile(self, shape_values: tuple, rim_mm: float):
+        key = (shape_values, rim_mm)
+        if self._profile_memo[0] != key:
+            shape = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in self.shape.items()}
+            for (name, idx), value in shape_values:
+                if idx is None:
+                    shape[name] = value
+                else:
+                    shape[name][idx] = value
+            # a profile that fails its checks is not memoised: it raises again
+            self._profile_memo = (key, mirror_mod.profile_from_keys(self.profile_name, shape, "<board fit>", rim_mm))
+        return self._profile_memo[1]

@@ -15,17 +15,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from catamap.calibrate.boards import basins, start
 from catamap.calibrate.boards import fit as fit_mod
-from catamap.calibrate.boards import start
 from catamap.calibrate.errors import StepError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.rim import find_rim
 from catamap.model import calibration as calib_mod
+from catamap.model import project, project_scene, trace
+from catamap.model.geometry import Geometry
+from catamap.util import workers
 
 MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
@@ -53,15 +57,25 @@ class BoardsResult:
         return not self.doubts
 
 
+def _rim_or_none(img: np.ndarray) -> dict | None:
+    try:
+        return find_rim(img)
+    except NoMirrorError:
+        return None
+
+
 def find_rim_circle(images: list[np.ndarray]) -> dict | None:
     """The rim in the first frame that shows one: {center_px, radius_px,
-    file index}, or None."""
-    for k, img in enumerate(images):
-        try:
-            r = find_rim(img)
-        except NoMirrorError:
-            continue
-        return {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]), "image": k}
+    file index}, or None.  Two frames at a time, on two threads (OpenCV's
+    filters and remaps release the interpreter): a set whose frames show
+    no rim costs half as long."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        found = pool.map(_rim_or_none, images)
+        for k, r in enumerate(found):
+            if r is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+                return {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]),
+                        "image": k}
     return None
 
 
@@ -82,31 +96,56 @@ def unknown_base(image_size: tuple[int, int], rim: dict | None,
     return base.with_values(values)
 
 
-def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = LOO_ITERATIONS) -> dict:
-    """Each board in turn left out: the model fitted on the others, then
-    only the left-out board's pose.  Returns mean_error_px (over all its
-    corners) and per_image_mean_px (None for a board whose pose failed)."""
-    per, errs = [], []
+def _warm_worker() -> None:
+    # the kernels' first calls load their compiled code: the fits' projections and the poses' rays
+    g = Geometry(calib_mod.reference(), exact_lens=True)
+    mirror = project_scene.pixel_from_scene_point(g, np.array([[500.0, 300.0, 200.0]]), return_mirror=True)[3]
+    project.pixel_from_camera_point(g, mirror)
+    trace.mirror_rays_from_pixel(g, np.array([300.0]), np.array([200.0]))
+
+
+def left_out_errors(setup: fit_mod.Setup, fit: fit_mod.BoardFit, i: int, x0: np.ndarray,
+                    max_nfev: int = LOO_ITERATIONS) -> np.ndarray | None:
+    """Board ``i`` left out: the model fitted on the others from ``x0``
+    (:func:`fit.removal_steps`), then only that board's pose; its corners'
+    errors (px), or None when its pose fails."""
+    keep = [k for k in range(len(fit.boards)) if k != i]
+    sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev, x0=x0)
+    b = fit.boards[i]
+    posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm, setup.f_scale_px)
+    return None if posed is None else np.hypot(*posed.residuals_px.T)
+
+
+def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = LOO_ITERATIONS,
+                  batch: workers.Batch | None = None) -> Callable[[], dict] | dict:
+    """Each board in turn left out (:func:`left_out_errors`).  Returns
+    mean_error_px (over all its corners) and per_image_mean_px (None for a
+    board whose pose failed).
+
+    With ``batch`` the refits are only queued there (shared with the
+    worker process) and a function giving the result after
+    ``batch.gather()`` is returned."""
+    own = batch is None
+    batch = batch or workers.Batch()
     starts = fit_mod.removal_steps(setup, fit)
-    for i in range(len(fit.boards)):
-        keep = [k for k in range(len(fit.boards)) if k != i]
-        sub = fit_mod.refit(setup, fit, keep, max_nfev=max_nfev, x0=starts[i])
-        b = fit.boards[i]
-        posed = fit_mod.fit_pose(sub.calib, b.corners_px, b.board_mm, setup.f_scale_px)
-        if posed is None:
-            per.append(None)
-            continue
-        e = np.hypot(*posed.residuals_px.T)
-        per.append(float(e.mean()))
-        errs.append(e)
-    mean = float(np.concatenate(errs).mean()) if errs else float("nan")
-    return {"mean_error_px": mean, "per_image_mean_px": per}
+    index = [batch.add(left_out_errors, setup, fit, i, starts[i], max_nfev) for i in range(len(fit.boards))]
+
+    def result() -> dict:
+        errs = [batch.tasks[k].value for k in index]
+        seen = [e for e in errs if e is not None]
+        mean = float(np.concatenate(seen).mean()) if seen else float("nan")
+        return {"mean_error_px": mean, "per_image_mean_px": [None if e is None else float(e.mean()) for e in errs]}
+
+    if own:
+        batch.gather()
+        return result()
+    return result
 
 
 def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress, flip_tilts=True):
     setup = fit_mod.make_setup(base, mirror=mirror, rim_circle=rim_circle, hold=hold, free=free)
     setup.flip_tilts = flip_tilts
-    f = fit_mod.fit_boards(setup, dets, starts=starts, progress=progress)
+    f = basins.fit_boards(setup, dets, starts=starts, progress=progress)
     return setup, f
 
 
@@ -139,7 +178,8 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         raise StepError("boards", f"the images are not all of one size: {sorted(sizes)}")
     size = sizes.pop()
     unknown = mirror_unknown or base is None
-    rim = find_rim_circle(images) if images else None
+    rim = find_rim_circle(images) if images else None     # on both cores
+    workers.warm(_warm_worker)    # its start-up beside the first fit
     rim_circle = (*rim["center_px"], rim["radius_px"]) if rim else None
     free: tuple = ()
     if base is None:
@@ -155,17 +195,22 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         return _finish(setup, f, rim, [], progress)
     rim_px = rim["radius_px"] if rim else GUESS_RIM_FRACTION * min(size)
     starts = start.single_viewpoint_family(start.as_conic(base), rim_px)
-    models, best = [], None
+    # the conic's left-out refits go to the other core while this one fits the asphere
+    batch, fits = workers.Batch(), []
     for mirror in ("conic", "asphere"):
         setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress,
                               flip_tilts=mirror == "conic")
-        loo = leave_one_out(setup, f)
+        fits.append((mirror, setup, f, leave_one_out(setup, f, batch=batch)))
+        starts = [f.calib]    # the asphere starts from the conic's solution
+    batch.gather()
+    models, best = [], None
+    for mirror, setup, f, loo_of in fits:
+        loo = loo_of()
         models.append({"mirror": mirror, "mean_error_px": f.mean_error_px, "loo_mean_px": loo["mean_error_px"]})
         if progress:
             progress(f"{mirror} mirror: mean error {f.mean_error_px:.3f} px, left out {loo['mean_error_px']:.3f} px")
         if best is None or loo["mean_error_px"] < best[2]["mean_error_px"]:
             best = (setup, f, loo)
-        starts = [f.calib]    # the asphere starts from the conic's solution
     return _finish(*best[:2], rim, models, progress, loo=best[2])
 
 

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from catamap.calibrate.boards import fit, pipeline, record, start
+from catamap.calibrate.boards import basins, fit, pipeline, record, start
 from catamap.calibrate.errors import StepError
 from catamap.model import calibration as calib_mod
 from catamap.model import presets, project_scene
@@ -60,7 +60,7 @@ def test_exact_corners_give_back_the_optics(truth):
     # the gauge (the turn about the axis) is the truth's: its sensor spin
     base = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})
     dets = _detections(truth, 10, 0.0, seed=1)
-    res = fit.fit_boards(fit.make_setup(base), dets)
+    res = basins.fit_boards(fit.make_setup(base), dets)
     assert res.mean_error_px < 1e-3
     got = {p["name"]: p["value"] for p in res.parameters}
     # the focal length and the mirror's height share a shallow valley; the rest is exact
@@ -83,7 +83,7 @@ def test_the_labelling_is_found_whatever_the_detector_gave(truth):
     for k, d in enumerate(dets):   # flip some boards' labelling (a mirror image of the grid)
         if k % 2:
             d.board_mm = start.labellings(GRID)[1]
-    res = fit.fit_boards(fit.make_setup(calib_mod.reference().with_values(
+    res = basins.fit_boards(fit.make_setup(calib_mod.reference().with_values(
         {"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})), dets)
     assert res.mean_error_px < 1e-3
     for b in res.boards:   # a proper rotation, whichever labelling was kept
@@ -94,7 +94,7 @@ def test_noisy_corners_fit_to_the_noise_and_pass_leave_one_out(truth):
     sigma = 0.15
     dets = _detections(truth, 8, sigma, seed=3)
     setup = fit.make_setup(calib_mod.reference())
-    res = fit.fit_boards(setup, dets)
+    res = basins.fit_boards(setup, dets)
     # the mean distance of 2-d Gaussian noise is sigma sqrt(pi / 2)
     assert res.mean_error_px == pytest.approx(sigma * np.sqrt(np.pi / 2), rel=0.2)
     loo = pipeline.leave_one_out(setup, res)

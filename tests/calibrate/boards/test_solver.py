@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_fit import _detections
 
-from catamap.calibrate.boards import fit, solver
+from catamap.calibrate.boards import basins, fit, solver
 from catamap.model import calibration as calib_mod
 from catamap.model import presets
 
@@ -40,7 +40,7 @@ def test_camera_side_columns_equal_full_evaluations(mirror):
     truth = presets.random_knock(calib_mod.reference(), np.random.default_rng(11))
     dets = _detections(truth, 4, 0.1, seed=7)
     setup = fit.make_setup(calib_mod.reference(), mirror=mirror)
-    boards = fit._posed(setup.base, dets)
+    boards = basins._posed(setup.base, dets)
     prob = setup.problem(setup.base, boards)
     x = fit._x0(setup.base, setup.names, boards)
     J = prob.jacobian(x)

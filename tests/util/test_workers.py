@@ -1,0 +1,112 @@
+"""The worker process: tasks shared between it and this process give the
+values in order, a worker that breaks leaves its tasks here, and a board
+fit gives the same report with the worker as without it."""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+import pytest
+
+from catamap.cli import main
+from catamap.util import workers
+
+
+@pytest.fixture
+def enabled(monkeypatch):
+    monkeypatch.delenv("CATAMAP_WORKERS", raising=False)
+    workers.release()
+    workers._POOL[:] = []
+    workers.enable()
+    yield
+    workers.release()
+    workers._ENABLED[0] = False
+    workers._POOL[:] = []
+
+
+def test_without_enable_every_task_runs_here():
+    batch = workers.Batch()
+    for k in range(4):
+        batch.add(pow, k, 2)
+    assert batch.gather() == [0, 1, 4, 9]
+    assert all(t.future is None for t in batch.tasks)
+
+
+def test_tasks_are_shared_with_the_worker_and_come_back_in_order(enabled):
+    if workers._cores() < 2:
+        pytest.skip("one core: no worker")
+    batch = workers.Batch()
+    for _ in range(6):
+        batch.add(os.getpid)
+    pids = batch.gather()
+    assert len(pids) == 6
+    # the first tasks are handed to the worker at once; this process takes the others from the back
+    assert pids[0] != os.getpid() and pids[-1] == os.getpid()
+
+
+def test_a_broken_worker_leaves_its_tasks_here(enabled, monkeypatch):
+    class Broken:
+        def submit(self, fn, *args):
+            f = Future()
+            f.set_running_or_notify_cancel()     # already taken: cannot be cancelled
+            f.set_exception(BrokenProcessPool("killed"))
+            return f
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(workers, "_POOL", [Broken()])
+    batch = workers.Batch()
+    for k in range(3):
+        batch.add(pow, 2, k)
+    assert batch.gather() == [1, 2, 4]
+    assert workers._POOL == [None]       # dropped: later batches run here
+
+
+def test_no_worker_when_switched_off(enabled, monkeypatch):
+    monkeypatch.setenv("CATAMAP_WORKERS", "0")
+    workers._POOL[:] = []
+    batch = workers.Batch()
+    batch.add(os.getpid)
+    assert batch.gather() == [os.getpid()] and workers._POOL == [None]
+
+
+def _report(tmp_path: Path, corners: Path, name: str) -> dict:
+    out = tmp_path / name
+    assert main(["boards", "--corners", str(corners), "--base", "reference", "-o", str(out / "o.yaml"),
+                 "--json", str(out / "r.json")]) == 0
+    doc = json.loads((out / "r.json").read_text())
+    for d in (doc, doc.get("opencv_omnidir", {})):
+        d.pop("time_s", None)
+    return doc
+
+
+def test_a_board_fit_is_the_same_with_the_worker(tmp_path, monkeypatch):
+    assert main(["render-boards", "knocked", "--board", "7x11", "--square-mm", "30", "--count", "6",
+                 "--seed", "5", "-o", str(tmp_path / "set")]) == 0
+    corners = tmp_path / "set" / "corners.json"
+    alone = _report(tmp_path, corners, "alone")
+    workers._POOL[:] = []
+    workers.enable()
+    there = []
+    gather = workers.Batch.gather
+
+    def counted(self):
+        values = gather(self)
+        there.extend(t for t in self.tasks if t.future is not None and not t.future.cancelled())
+        return values
+
+    monkeypatch.setattr(workers.Batch, "gather", counted)
+    try:
+        shared = _report(tmp_path, corners, "shared")
+    finally:
+        workers.release()
+        workers._ENABLED[0] = False
+        workers._POOL[:] = []
+    assert shared == alone
+    if workers._cores() >= 2:
+        assert there        # the worker took part
