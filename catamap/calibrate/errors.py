@@ -3,6 +3,8 @@ the data: it names the step, never an input file that was fine."""
 
 from __future__ import annotations
 
+from catamap.model.errors import rebuilt_error
+
 
 class StepError(ValueError):
     """A calibration step failed on this frame (too few line pixels, no pose
@@ -19,3 +21,6 @@ class StepError(ValueError):
     def __init__(self, step: str, message: str):
         self.step = step
         super().__init__(f"{step}: {message}")
+
+    def __reduce__(self):
+        return rebuilt_error, (type(self), str(self), self.__dict__)

@@ -49,6 +49,7 @@ from catamap.model import trace
 from catamap.model.errors import CalibrationError
 from catamap.model.geometry import Geometry
 from catamap.synth.field import Field, field_from_robot
+from catamap.util import workers
 
 ASPHERE_PARAMS = (("mirror.coefficients[0]", 1e-7, ""), ("mirror.coefficients[1]", 1e-9, ""))
 # the asphere must lower the robust cost by this fraction to be kept
@@ -273,40 +274,60 @@ def _search(lines, centre, rim, fld, flip, mask, prog):
     return radial_search.distinct(refined, fld, len(refined))
 
 
+def _warm_worker() -> None:
+    # this module's imports, and the kernels' first calls: the trace a field fit runs
+    g = Geometry(calib_mod.reference())
+    trace.ground_from_pixel(g, np.array([320.0]), np.array([100.0]))
+
+
+def conic_fit(img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines) -> tuple:
+    """One field fit of step 3 from ``cand`` and one mirror start: (score,
+    FitResult, LinePixels, line_costs), or the StepError that stopped it
+    (returned: a task of the worker process)."""
+    try:
+        start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg, on_axis)
+        res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
+                       FIT_PARAMS + CONIC_PARAMS, "field-line fit", lines)
+        _check_scale(res, cand, "field-line fit")
+    except StepError as exc:
+        return exc
+    recall = line_recall(res.calib, res.poses[0], fld, lines, mask)["recall"]
+    costs = line_costs(res.calib, res.poses[0], lines, fld)
+    return float(np.mean(costs)) + 1.0 - (recall or 0.0), res, ln, costs
+
+
 def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, lines):
     """Step 3: conic starts and field fits for the best FITS_TO_TRY
-    candidates (and the next ones while every fit so far failed: no conic
+    candidates (and the next ones while fewer have fitted: no conic
     reproduces the model, or the fit diverged), from both mirror starts
-    (MIRROR_STARTS); the fit kept is the lowest mean :func:`line_costs` plus the
-    share of the lines in view not seen (catamap.calibrate.verdict.line_recall),
-    on the same pixels for every fit.  The search's radial model is rough:
-    its runner-up, refitted, is sometimes the better map (render 2 of
+    (MIRROR_STARTS), shared with the worker process; the fit kept is the
+    lowest mean :func:`line_costs` plus the share of the lines in view not
+    seen (catamap.calibrate.verdict.line_recall), on the same pixels for
+    every fit.  The search's radial model is rough: its runner-up,
+    refitted, is sometimes the better map (render 2 of
     bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The last failure is
     raised when all fail.  Returns (FitResult, LinePixels, the candidate,
     [(score, FitResult, line_costs)] of every fit that did not fail)."""
-    best, n_fitted, err, fitted_all = None, 0, None, []
-    for i, cand in enumerate(cands):
-        if best is not None and n_fitted >= FITS_TO_TRY:
-            break
-        prog(f"field-line fit {i + 1}", 0.55 + 0.05 * i)
-        fitted = False
-        for on_axis in MIRROR_STARTS:
-            try:
-                start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg, on_axis)
-                res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
-                               FIT_PARAMS + CONIC_PARAMS, "field-line fit", lines)
-                _check_scale(res, cand, "field-line fit")
-            except StepError as exc:
-                err = exc
-                continue
-            fitted = True
-            recall = line_recall(res.calib, res.poses[0], fld, lines, mask)["recall"]
-            costs = line_costs(res.calib, res.poses[0], lines, fld)
-            score = float(np.mean(costs)) + 1.0 - (recall or 0.0)
-            fitted_all.append((score, res, costs))
-            if best is None or score < best[3]:
-                best = (res, ln, cand, score)
-        n_fitted += fitted
+    best, n_fitted, err, fitted_all, i = None, 0, None, [], 0
+    while n_fitted < FITS_TO_TRY and i < len(cands):
+        batch, tried = workers.Batch(), cands[i:i + FITS_TO_TRY - n_fitted]
+        for k, cand in enumerate(tried):
+            prog(f"field-line fit {i + k + 1}", 0.55 + 0.05 * (i + k))
+            for on_axis in MIRROR_STARTS:
+                batch.add(conic_fit, img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines)
+        out = batch.gather()
+        for k, cand in enumerate(tried):
+            fitted = False
+            for got in out[k * len(MIRROR_STARTS):(k + 1) * len(MIRROR_STARTS)]:
+                if isinstance(got, StepError):
+                    err = got
+                    continue
+                fitted = True
+                fitted_all.append((got[0], got[1], got[3]))
+                if best is None or got[0] < best[3]:
+                    best = (got[1], got[2], cand, got[0])
+            n_fitted += fitted
+        i += len(tried)
     if best is None:
         raise err
     return best[0], best[1], best[2], fitted_all
@@ -342,6 +363,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     """
     prog = progress or (lambda step, frac: None)
     t0 = time.perf_counter()
+    workers.warm(_warm_worker)     # its start-up beside the features and the search
     img = np.asarray(image)
     H, W = img.shape[:2]
     prog("features", 0.0)

@@ -22,3 +22,15 @@ class CalibrationError(ValueError):
         self.source = source
         self.key = key
         super().__init__(f"{source}: {key}: {message}")
+
+    def __reduce__(self):
+        return rebuilt_error, (type(self), str(self), self.__dict__)
+
+
+def rebuilt_error(cls: type, text: str, state: dict) -> Exception:
+    """An error of ``cls`` with its message and attributes, whatever its
+    constructor takes: what a worker process's error is unpickled with."""
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, text)
+    exc.__dict__.update(state)
+    return exc

@@ -16,9 +16,12 @@ a user's script without a ``__main__`` guard would run again.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
+from contextlib import contextmanager
 from typing import Any
 
+WORKER_NICE = 10          # the worker's scheduling priority below this process's
 _POOL: list = []          # the executor once made; [None] when there is none to have
 _ENABLED: list = [False]
 
@@ -35,6 +38,17 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+def _one_thread() -> None:
+    # the worker's kernels on one thread: two processes of two threads each on two cores spin-wait
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+    os.environ["OMP_NUM_THREADS"] = "1"
+    # and below this process: its start-up must not slow the parallel kernels this one runs meanwhile
+    try:
+        os.nice(WORKER_NICE)
+    except OSError:
+        pass
+
+
 def _pool():
     if not _ENABLED[0]:
         return None
@@ -44,7 +58,8 @@ def _pool():
             import multiprocessing  # deferred: only a command that enabled the worker needs it
             from concurrent.futures import ProcessPoolExecutor  # deferred: as above
 
-            pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_one_thread)
         _POOL.append(pool)
     return _POOL[0]
 
@@ -75,19 +90,64 @@ def warm(fn: Callable[[], Any]) -> None:
             _drop_pool()
 
 
+@contextmanager
+def _one_thread_here(shared: bool):
+    """This process's kernels on one thread while the worker works beside it."""
+    if not shared:
+        yield
+        return
+    from catamap.util.jit import get_num_threads, set_num_threads  # deferred: numba, loaded by the tasks already
+
+    old = get_num_threads()
+    set_num_threads(1)
+    try:
+        yield
+    finally:
+        set_num_threads(old)
+
+
 class _Task:
-    __slots__ = ("fn", "args", "future", "value", "done")
+    __slots__ = ("fn", "args", "where", "future", "value")
 
     def __init__(self, fn, args):
-        self.fn, self.args, self.future, self.value, self.done = fn, args, None, None, False
+        self.fn, self.args, self.where, self.future, self.value = fn, args, None, None, None
 
     def run_here(self) -> None:
-        self.value, self.done = self.fn(*self.args), True
+        self.value, self.where = self.fn(*self.args), "here"
+
+
+_LOCK = threading.RLock()
+_OPEN: list = []           # the batches not yet gathered, oldest first
+_WITH_WORKER: list = []    # the one task the worker has, if any
+
+
+def _feed(done=None) -> None:
+    """Hand the worker its next task, if it has none: the first that no one
+    has taken in the newest open batch that has one (the newest is the one
+    this process waits on).  Called again as each task finishes."""
+    with _LOCK:
+        if done is not None and _WITH_WORKER and _WITH_WORKER[0].future is done:
+            _WITH_WORKER.clear()
+        pool = _pool()
+        if pool is None or _WITH_WORKER:
+            return
+        task = next((t for b in reversed(_OPEN) for t in b.tasks if t.where is None), None)
+        if task is None:
+            return
+        try:
+            task.future = pool.submit(task.fn, *task.args)
+        except Exception:       # noqa: BLE001 - a broken worker: the tasks run here
+            _drop_pool()
+            return
+        task.where = "worker"
+        _WITH_WORKER.append(task)
+    task.future.add_done_callback(_feed)
 
 
 class Batch:
-    """Tasks handed to the worker as they are added; :meth:`gather` runs
-    what the worker has not started, from the back, and collects the rest.
+    """Tasks shared with the worker: it is handed one at a time, from the
+    front, each time it finishes one; :meth:`gather` runs the others here,
+    from the back, then collects the worker's.
 
     ``fn`` must be a module-level function and its arguments picklable.
     """
@@ -97,29 +157,38 @@ class Batch:
 
     def add(self, fn: Callable[..., Any], *args: Any) -> int:
         """Queue ``fn(*args)``; returns its index in :meth:`gather`'s list."""
-        task = _Task(fn, args)
-        pool = _pool()
-        if pool is not None:
-            try:
-                task.future = pool.submit(fn, *args)
-            except Exception:       # noqa: BLE001 - a broken worker: this task runs here
-                _drop_pool()
-        self.tasks.append(task)
+        with _LOCK:
+            if self not in _OPEN:
+                _OPEN.append(self)
+            self.tasks.append(_Task(fn, args))
+        _feed()
         return len(self.tasks) - 1
+
+    def _take_last(self) -> _Task | None:
+        with _LOCK:
+            task = next((t for t in reversed(self.tasks) if t.where is None), None)
+            if task is not None:
+                task.where = "taken"
+            return task
 
     def gather(self) -> list[Any]:
         """Every task's value, in the order added."""
         from concurrent.futures.process import BrokenProcessPool  # deferred: as multiprocessing above
 
-        for task in reversed(self.tasks):
-            if task.future is None or task.future.cancel():
-                task.run_here()
-        for task in self.tasks:
-            if task.done:
-                continue
-            try:
-                task.value, task.done = task.future.result(), True
-            except BrokenProcessPool:       # the worker died: what it had runs here
-                _drop_pool()
-                task.run_here()
+        try:
+            with _one_thread_here(_pool() is not None):
+                while (task := self._take_last()) is not None:
+                    task.run_here()
+            for task in self.tasks:
+                if task.where != "worker":
+                    continue
+                try:
+                    task.value = task.future.result()
+                except BrokenProcessPool:       # the worker died: its task runs here, the others did
+                    _drop_pool()
+                    task.run_here()
+        finally:
+            with _LOCK:
+                if self in _OPEN:
+                    _OPEN.remove(self)
         return [t.value for t in self.tasks]
