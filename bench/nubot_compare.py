@@ -26,7 +26,8 @@ a team's own calibration and against the truth.
    half the resolution at 1 to 3 m, within it, beyond it).  A good verdict
    on a frame beyond the resolution is the failure that must not happen.
 
-Run: ``PYTHONPATH=. python bench/nubot_compare.py [--no-verdicts]`` (about four minutes).
+Run: ``PYTHONPATH=. python bench/nubot_compare.py [--no-verdicts] [--serial]`` (about four minutes;
+``--serial``: no worker process beside this one, which the command line uses).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from catamap.model.presets import random_knock
 from catamap.synth import render
 from catamap.synth.field import Field, field_from_robot, load_field
 from catamap.synth.scene import load_scene
+from catamap.util import workers
 from catamap.util.fileio import read_image
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -262,6 +264,9 @@ def _print(rows: list[dict], cols: list[str]) -> None:
 
 def main() -> None:
     """Print both tables (the frames present)."""
+    if "--serial" not in sys.argv:
+        workers.enable()        # as the command does: the fits shared with a worker process
+    print(f"fits {'in this process alone' if '--serial' in sys.argv else 'shared with a worker process'}")
     if (REAL / "nubot-robot1-field-a.png").exists():
         print("NuBot robot 1, team's pixels near the certain lines: median distance (mm) to the lines")
         _print(nubot_rows(), ["frame", "points", "team_median_mm", "catamap_median_mm", "scale_vs_team",

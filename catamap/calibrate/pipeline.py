@@ -327,7 +327,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
               compute_map: bool = True,
               field_model: Field | Sequence[Field] | None = None, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
               extra_images: tuple | list = (), hold_lens: bool = False,
-              options: Options | None = None) -> CalibrationResult:
+              options: Options | None = None, features_uncalibrated: Features | None = None) -> CalibrationResult:
     """Features, parameters, mask and map from one frame (the chapter's full
     automatic mode), and the verdict on them.
 
@@ -337,7 +337,9 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     robot from other poses) if given, holding the base's focal length and
     radial correction with ``hold_lens`` (the base comes from a lens
     calibration).  ``options`` (:class:`Options`) carries everything at
-    once and wins over the separate keywords.
+    once and wins over the separate keywords.  ``features_uncalibrated``:
+    the frame's ``find_features(image, None)``, if the caller has them (an
+    unknown mirror's features are those).
     """
     if options is None:
         fields = () if field_model is None else (
@@ -351,7 +353,9 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     prog("features", 0.0)
     if opts.mirror_unknown and not opts.fields:
         raise StepError("unknown mirror", "the mirror's shape comes from the field's lines: give a field")
-    feats = find_features(image, None if opts.mirror_unknown else base)
+    # the features of an unknown mirror are found with no calibration: the caller's, if it has them
+    feats = (features_uncalibrated if opts.mirror_unknown and features_uncalibrated is not None
+             else find_features(image, None if opts.mirror_unknown else base))
     t["features"] = (time.perf_counter() - t0) * 1000
     prog("parameters", 0.35)
     t1 = time.perf_counter()

@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.ndimage import map_coordinates
 from scipy.optimize import least_squares
-from scipy.signal import find_peaks
 
 from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, Frame, fit_field
 from catamap.calibrate.frames import prepare_frame
@@ -97,6 +96,8 @@ def ring_radii_px(image: np.ndarray, centre_px: tuple, mask: np.ndarray | None, 
     H, W = Y.shape
     radii = np.arange(r_min_px, r_max_px, 0.5)
     found = []
+    from scipy.signal import find_peaks  # deferred: scipy.signal and its scipy.stats cost 0.3 s at start-up
+
     for a in np.radians((np.arange(n_rays) + 0.5) * 360.0 / n_rays):
         u = centre_px[0] + radii * math.cos(a)
         v = centre_px[1] - radii * math.sin(a)

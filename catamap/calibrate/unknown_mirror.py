@@ -269,8 +269,10 @@ def _search(lines, centre, rim, fld, flip, mask, prog):
     if not cands:
         raise StepError("global search", f"too few line pixels inside the mirror ({len(lines)})")
     prog("refining the best radial models", 0.45)
-    refined = radial_search.judge([radial_search.refine(c, lines, rim[2], fld, flip=flip) for c in cands], lines, fld,
-                                  mask, flip)
+    batch = workers.Batch()     # shared with the worker process
+    for c in cands:
+        batch.add(radial_search.refine, c, lines, rim[2], fld, flip=flip)
+    refined = radial_search.judge(batch.gather(), lines, fld, mask, flip)
     return radial_search.distinct(refined, fld, len(refined))
 
 

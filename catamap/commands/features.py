@@ -199,26 +199,29 @@ def _write_outputs(outs: Outputs, args, result, img, base, yaml_text) -> list:
 
 
 def base_and_frame(image_path: str, base_path: str | None, mirror_unknown: bool = False):
-    """The base calibration and the frame: the base file's (the frame must
-    have its size), or, with no base, the reference robot for a frame of
-    its size and a start made from the frame itself for any other size
-    (catamap.calibrate.start.base_for_frame; always for an unknown mirror)."""
+    """The base calibration, the frame, and its features found with no
+    calibration when they were needed here (else None): the base file's
+    (the frame must have its size), or, with no base, the reference robot
+    for a frame of its size and a start made from the frame itself for any
+    other size (catamap.calibrate.start.base_for_frame; always for an
+    unknown mirror)."""
     if base_path is not None:
         base = calib_mod.load(base_path)
-        return base, read_image(image_path, expected_size=base.image_size)
+        return base, read_image(image_path, expected_size=base.image_size), None
     img = read_image(image_path)
     size = (img.shape[1], img.shape[0])
     ref = calib_mod.reference()
     if size == tuple(ref.image_size) and not mirror_unknown:
-        return ref, img
-    return base_for_frame(size, _find(image_path, img, None)), img
+        return ref, img, None
+    feats = _find(image_path, img, None)
+    return base_for_frame(size, feats), img, feats
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_calibrate_args(args)
     outs = calibrate_outputs(args)
     unknown = args.mirror == "unknown"
-    base, img = base_and_frame(args.image, args.base, unknown)
+    base, img, feats = base_and_frame(args.image, args.base, unknown)
     size = tuple(base.image_size)
     more = [read_image(p, expected_size=size) for p in args.more_images]
     motion = read_image(args.front_from_motion, expected_size=size) if args.front_from_motion else None
@@ -229,7 +232,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     progress = _Progress()
     try:
         result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),
-                                    options=opts)
+                                    options=opts, features_uncalibrated=feats)
     except NoMirrorError as exc:
         raise CommandError(f"{args.image}: {exc}") from None
     except StepError as exc:

@@ -24,6 +24,7 @@ from typing import Any
 WORKER_NICE = 10          # the worker's scheduling priority below this process's
 _POOL: list = []          # the executor once made; [None] when there is none to have
 _ENABLED: list = [False]
+_READY: list = []          # [False] while the worker starts, [True] once it has warmed
 
 
 def enable() -> None:
@@ -70,24 +71,39 @@ def release() -> None:
     if _POOL and _POOL[0] is not None:
         _POOL[0].shutdown(wait=False)
         _POOL[:] = []
+    _READY[:] = []
 
 
 def _drop_pool() -> None:
     if _POOL and _POOL[0] is not None:
         _POOL[0].shutdown(wait=False, cancel_futures=True)
     _POOL[:] = [None]
+    _READY[:] = []
 
 
-def warm(fn: Callable[[], Any]) -> None:
+def warm(fn: Callable[[], Any] = os.getpid) -> None:
     """Start the worker now and have it run ``fn`` (a module-level function
     that imports and compiles what its tasks need), so that its start-up
-    overlaps this process's own work."""
+    overlaps this process's own work.  The worker is handed tasks only
+    once ``fn`` has returned: this process never waits on one still
+    starting."""
     pool = _pool()
-    if pool is not None:
-        try:
-            pool.submit(fn)
-        except Exception:       # noqa: BLE001 - a worker that cannot start: the tasks run here
-            _drop_pool()
+    if pool is None or _READY:
+        return
+    try:
+        future = pool.submit(fn)
+    except Exception:       # noqa: BLE001 - a worker that cannot start: the tasks run here
+        _drop_pool()
+        return
+    _READY.append(False)
+    future.add_done_callback(_ready)
+
+
+def _ready(future) -> None:
+    with _LOCK:
+        if _READY and future.exception() is None:
+            _READY[0] = True
+    _feed()
 
 
 @contextmanager
@@ -107,13 +123,13 @@ def _one_thread_here(shared: bool):
 
 
 class _Task:
-    __slots__ = ("fn", "args", "where", "future", "value")
+    __slots__ = ("fn", "args", "kwargs", "where", "future", "value")
 
-    def __init__(self, fn, args):
-        self.fn, self.args, self.where, self.future, self.value = fn, args, None, None, None
+    def __init__(self, fn, args, kwargs):
+        self.fn, self.args, self.kwargs, self.where, self.future, self.value = fn, args, kwargs, None, None, None
 
     def run_here(self) -> None:
-        self.value, self.where = self.fn(*self.args), "here"
+        self.value, self.where = self.fn(*self.args, **self.kwargs), "here"
 
 
 _LOCK = threading.RLock()
@@ -129,13 +145,13 @@ def _feed(done=None) -> None:
         if done is not None and _WITH_WORKER and _WITH_WORKER[0].future is done:
             _WITH_WORKER.clear()
         pool = _pool()
-        if pool is None or _WITH_WORKER:
+        if pool is None or _WITH_WORKER or not (_READY and _READY[0]):
             return
         task = next((t for b in reversed(_OPEN) for t in b.tasks if t.where is None), None)
         if task is None:
             return
         try:
-            task.future = pool.submit(task.fn, *task.args)
+            task.future = pool.submit(task.fn, *task.args, **task.kwargs)
         except Exception:       # noqa: BLE001 - a broken worker: the tasks run here
             _drop_pool()
             return
@@ -155,12 +171,13 @@ class Batch:
     def __init__(self) -> None:
         self.tasks: list[_Task] = []
 
-    def add(self, fn: Callable[..., Any], *args: Any) -> int:
-        """Queue ``fn(*args)``; returns its index in :meth:`gather`'s list."""
+    def add(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> int:
+        """Queue ``fn(*args, **kwargs)``; returns its index in :meth:`gather`'s list."""
         with _LOCK:
             if self not in _OPEN:
                 _OPEN.append(self)
-            self.tasks.append(_Task(fn, args))
+            self.tasks.append(_Task(fn, args, kwargs))
+        warm()      # the worker starts now if nothing warmed it
         _feed()
         return len(self.tasks) - 1
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -36,9 +37,22 @@ def test_without_enable_every_task_runs_here():
     assert all(t.future is None for t in batch.tasks)
 
 
+def test_a_worker_still_starting_is_handed_nothing():
+    batch = workers.Batch()
+    workers._ENABLED[0] = True
+    try:
+        batch.add(os.getpid)        # starts the worker; this process runs the task meanwhile
+        assert batch.gather() == [os.getpid()]
+    finally:
+        workers.release()
+        workers._ENABLED[0] = False
+        workers._POOL[:] = []
+
+
 def test_tasks_are_shared_with_the_worker_and_come_back_in_order(enabled):
     if workers._cores() < 2:
         pytest.skip("one core: no worker")
+    _wait_ready()
     batch = workers.Batch()
     for _ in range(6):
         batch.add(os.getpid)
@@ -60,6 +74,7 @@ def test_a_broken_worker_leaves_its_tasks_here(enabled, monkeypatch):
             pass
 
     monkeypatch.setattr(workers, "_POOL", [Broken()])
+    monkeypatch.setattr(workers, "_READY", [True])
     batch = workers.Batch()
     for k in range(3):
         batch.add(pow, 2, k)
@@ -73,6 +88,13 @@ def test_no_worker_when_switched_off(enabled, monkeypatch):
     batch = workers.Batch()
     batch.add(os.getpid)
     assert batch.gather() == [os.getpid()] and workers._POOL == [None]
+
+
+def _wait_ready() -> None:
+    workers.warm()
+    deadline = time.monotonic() + 60
+    while not (workers._READY and workers._READY[0]) and time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 def _report(tmp_path: Path, corners: Path, name: str) -> dict:
@@ -101,6 +123,7 @@ def test_a_board_fit_is_the_same_with_the_worker(tmp_path, monkeypatch):
         return values
 
     monkeypatch.setattr(workers.Batch, "gather", counted)
+    _wait_ready()
     try:
         shared = _report(tmp_path, corners, "shared")
     finally:
