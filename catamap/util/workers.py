@@ -1,6 +1,8 @@
 """Independent tasks shared with one worker process on the machine's other
-core: the worker takes them from the front of the batch, this process from
-the back, so the two meet wherever the work balances.
+core: the worker is handed them one at a time from the front of the newest
+open batch (the one this process waits on), and only once it has warmed;
+this process takes them from the back, so the two meet wherever the work
+balances and this process never waits on a worker still starting.
 
 The worker is a fresh interpreter (spawned: the compiled kernels' GNU
 OpenMP runtime is not fork-safe), started once per process and kept. A
@@ -21,7 +23,6 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Any
 
-WORKER_NICE = 10          # the worker's scheduling priority below this process's
 _POOL: list = []          # the executor once made; [None] when there is none to have
 _ENABLED: list = [False]
 _READY: list = []          # [False] while the worker starts, [True] once it has warmed
@@ -43,11 +44,6 @@ def _one_thread() -> None:
     # the worker's kernels on one thread: two processes of two threads each on two cores spin-wait
     os.environ["NUMBA_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
-    # and below this process: its start-up must not slow the parallel kernels this one runs meanwhile
-    try:
-        os.nice(WORKER_NICE)
-    except OSError:
-        pass
 
 
 def _pool():
@@ -188,14 +184,28 @@ class Batch:
                 task.where = "taken"
             return task
 
-    def gather(self) -> list[Any]:
-        """Every task's value, in the order added."""
+    def done(self, index: int) -> bool:
+        """Whether task ``index`` has its value (here or from the worker)."""
+        t = self.tasks[index]
+        return t.where == "here" or (t.where == "worker" and t.future.done())
+
+    def value(self, index: int) -> Any:
+        """Task ``index``'s value, once :meth:`done`."""
+        t = self.tasks[index]
+        return t.value if t.where == "here" else t.future.result()
+
+    def gather(self, idle: Callable[[], None] | None = None) -> list[Any]:
+        """Every task's value, in the order added; ``idle()`` is run here
+        when only the worker's tasks are left (speculative work that stops
+        itself once it sees their values, :meth:`done` and :meth:`value`)."""
         from concurrent.futures.process import BrokenProcessPool  # deferred: as multiprocessing above
 
         try:
             with _one_thread_here(_pool() is not None):
                 while (task := self._take_last()) is not None:
                     task.run_here()
+                if idle is not None and any(t.where == "worker" and not t.future.done() for t in self.tasks):
+                    idle()
             for task in self.tasks:
                 if task.where != "worker":
                     continue

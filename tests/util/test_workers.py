@@ -117,8 +117,8 @@ def test_a_board_fit_is_the_same_with_the_worker(tmp_path, monkeypatch):
     there = []
     gather = workers.Batch.gather
 
-    def counted(self):
-        values = gather(self)
+    def counted(self, *args, **kwargs):
+        values = gather(self, *args, **kwargs)
         there.extend(t for t in self.tasks if t.future is not None and not t.future.cancelled())
         return values
 
@@ -133,3 +133,15 @@ def test_a_board_fit_is_the_same_with_the_worker(tmp_path, monkeypatch):
     assert shared == alone
     if workers._cores() >= 2:
         assert there        # the worker took part
+
+
+def test_idle_work_runs_while_the_worker_still_has_a_task(enabled):
+    if workers._cores() < 2:
+        pytest.skip("one core: no worker")
+    _wait_ready()
+    batch = workers.Batch()
+    batch.add(time.sleep, 1.0)          # handed to the worker at once
+    batch.add(pow, 2, 3)                # this process's
+    seen = []
+    assert batch.gather(idle=lambda: seen.append((batch.done(0), batch.done(1), batch.value(1)))) == [None, 8]
+    assert seen == [(False, True, 8)]

@@ -41,10 +41,11 @@ CLOSE_START = 1.5     # a runner-up start within this factor of the best screeni
 
 
 def solve_from(setup: Setup, calib: calib_mod.Calibration, boards: list[Board], x0: np.ndarray,
-               max_nfev: int) -> solver.Solution:
+               max_nfev: int, stop=None) -> solver.Solution:
     """The fit of ``boards`` from ``x0`` (at most ``max_nfev`` Jacobians,
-    the first fit's loss knee) on a problem of its own."""
-    return _solve(setup.problem(calib, boards), x0, max_nfev=max_nfev, f_scale=F_SCALE_PX)
+    the first fit's loss knee) on a problem of its own (``stop``: see
+    :func:`solver.levenberg_marquardt`)."""
+    return _solve(setup.problem(calib, boards), x0, max_nfev=max_nfev, f_scale=F_SCALE_PX, stop=stop)
 
 
 def _posed(calib, detections) -> list[Board]:
@@ -122,10 +123,32 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
     batch = workers.Batch()
     for k, (_, c, boards) in enumerate(close):
         batch.add(solve_from, setup, c, boards, _x0(c, setup.names, boards), 200 if k == 0 else FLIP_ITERATIONS)
+    finish = []
+
+    def ahead() -> bool | None:
+        # None while the best start's fit is out (or failed there); then whether the runner-up's short fit beat it
+        if not (batch.done(0) and batch.done(1)):
+            return None
+        try:
+            return batch.value(1).cost < batch.value(0).cost
+        except Exception:       # noqa: BLE001 - the worker's failure is gathered (and rerun) after
+            return None
+
+    def finish_runner_up() -> None:
+        # while the worker fits the best start, the runner-up is finished in case it is ahead
+        # (abandoned as soon as it is seen not to be: the same result as finishing it afterwards)
+        if not batch.done(1):
+            return
+        c, boards = close[1][1:]
+        res = solve_from(setup, c, boards, batch.value(1).x, 200, stop=lambda: ahead() is False)
+        if ahead() is not False:
+            finish.append(res)
+
     best = None
-    for k, ((cost0, c, boards), res) in enumerate(zip(close, batch.gather())):
+    for k, ((cost0, c, boards), res) in enumerate(zip(close, batch.gather(
+            idle=finish_runner_up if len(close) > 1 else None))):
         if k and res.cost < best[2].cost:
-            res = solve_from(setup, c, boards, res.x, 200)
+            res = finish[0] if finish else solve_from(setup, c, boards, res.x, 200)
         if progress:
             progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")
         if best is None or res.cost < best[2].cost:

@@ -296,11 +296,12 @@ def _x0(base, names, boards) -> np.ndarray:
     return np.concatenate([opt] + poses)
 
 
-def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCALE_PX) -> solver.Solution:
+def _solve(prob: _Problem, x0: np.ndarray, max_nfev: int, f_scale: float = F_SCALE_PX,
+           stop=None) -> solver.Solution:
     # a few hundred corners a call: one thread throughout, set once rather than twice per call
     with threads_for(0):
         return solver.levenberg_marquardt(prob, prob.jacobian, x0, prob.robust_rows(), f_scale,
-                                          max_iter=max_nfev, rtol=RTOL)
+                                          max_iter=max_nfev, rtol=RTOL, stop=stop)
 
 
 def _table(prob: _Problem, res, rows) -> list[dict]:

@@ -68,7 +68,7 @@ def _accelerated(fun, x, f, J, w, M, d, v) -> np.ndarray | None:
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[np.ndarray], np.ndarray],
                         x0: np.ndarray, robust: np.ndarray, f_scale: float, max_iter: int = 100,
-                        rtol: float = 1e-10) -> Solution:
+                        rtol: float = 1e-10, stop: Callable[[], bool] | None = None) -> Solution:
     """Minimise 1/2 sum rho(f_i) (soft-L1 on the rows ``robust``, squares
     on the others, such as priors).
 
@@ -81,6 +81,9 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[
     max_iter : Jacobians at most.
     rtol : stop when a step lowers the cost by less than this fraction
         (or by less than ``ATOL`` per residual: exact data).
+    stop : called before each Jacobian; True abandons the solve (a
+        speculative one whose result is no longer wanted: its Solution has
+        no ``jac`` nor ``weights``).
     """
     x = np.asarray(x0, dtype=np.float64).copy()
     f = fun(x)
@@ -89,6 +92,8 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], jac: Callable[[
     njev = 0
     J = None
     for _ in range(max_iter):
+        if stop is not None and stop():
+            return Solution(x, f, cost, None, None, njev)
         J = jac(x)
         njev += 1
         w = np.ones_like(f)

@@ -35,6 +35,18 @@ def test_a_bent_valley_is_followed_not_crawled():
     assert res.njev < 120
 
 
+def test_a_solve_told_to_stop_stops_where_it_is():
+    fun, jac, _ = _rosenbrock(1000.0)
+    x0 = np.array([-1.2, 1.0])
+    asked = []
+    res = solver.levenberg_marquardt(fun, jac, x0, np.zeros(2, bool), 1.0, max_iter=2000, rtol=1e-15,
+                                     stop=lambda: asked.append(1) or len(asked) > 5)
+    assert res.njev == 5 and res.jac is None
+    # until told, the same steps as a solve that runs on
+    five = solver.levenberg_marquardt(fun, jac, x0, np.zeros(2, bool), 1.0, max_iter=5, rtol=1e-15)
+    assert np.array_equal(res.x, five.x)
+
+
 @pytest.mark.parametrize("mirror", ["known", "conic"])
 def test_camera_side_columns_equal_full_evaluations(mirror):
     truth = presets.random_knock(calib_mod.reference(), np.random.default_rng(11))
