@@ -60,7 +60,10 @@ def build_parser(modules: Iterable[str] | None = None) -> argparse.ArgumentParse
     real = set(COMMAND_MODULES if modules is None else modules)
     parser = argparse.ArgumentParser(
         prog="catamap",
-        description="Distance maps for catadioptric robot cameras by back-propagation ray tracing.")
+        description="Distance maps for catadioptric robot cameras by back-propagation ray tracing.",
+        epilog="environment: CATAMAP_WORKERS=0 keeps the fits in this one process (by default their "
+               "independent solves are shared with a worker process on another core, with the same results); "
+               "CATAMAP_TRACEBACK=1 prints the traceback of an internal error.")
     parser.add_argument("--version", action="version", version=f"catamap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
