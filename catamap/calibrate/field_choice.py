@@ -42,9 +42,19 @@ def screen_fields(calib: Calibration, lines: LinePixels, fields: Sequence[Field]
     return sorted(scored, key=lambda sf: sf[0])
 
 
+def _caught(fit_one):
+    def run(f):
+        try:
+            return fit_one(f)
+        except ValueError as exc:
+            return str(exc)
+    return run
+
+
 def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[object, FitResult]],
                  screen: Callable[[Sequence[Field]], list[tuple[float, Field]]] | None = None,
-                 fitted: int = FITTED) -> tuple[Field, object, dict]:
+                 fitted: int = FITTED,
+                 fit_all: Callable[[list[Field]], list] | None = None) -> tuple[Field, object, dict]:
     """Fit the best-screened fields and keep the one with the lowest robust residual.
 
     Parameters
@@ -56,6 +66,9 @@ def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[objec
         (:func:`screen_fields` bound to a calibration and line pixels);
         without it every field is fitted
     fitted : how many of the screened fields are fitted
+    fit_all : callable(fields) -> [fit_one's result, or the message of the
+        ValueError that stopped it], optional: all of them at once (the
+        fits shared with the worker process); default fit_one on each
 
     Returns
     -------
@@ -65,17 +78,20 @@ def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[objec
         ``ambiguous``.
     """
     order = screen(fields) if screen is not None else [(float("nan"), f) for f in fields]
+    chosen = [f for k, (_, f) in enumerate(order) if k < fitted or screen is None]
+    got_all = fit_all(chosen) if fit_all is not None else [_caught(fit_one)(f) for f in chosen]
+    fits = {id(f): got for f, got in zip(chosen, got_all)}
     results = []
     tried = []
-    for k, (cost, f) in enumerate(order):
+    for cost, f in order:
         row = {"field": f.name, "screen_cost": None if not np.isfinite(cost) else round(float(cost), 4),
                "robust_residual": None}
-        if k < fitted or screen is None:
-            try:
-                out, fit = fit_one(f)
-            except ValueError as exc:          # this field explains nothing: not the one
-                row["error"] = str(exc)
+        if id(f) in fits:
+            got = fits[id(f)]
+            if isinstance(got, str):            # this field explains nothing: not the one
+                row["error"] = got
             else:
+                out, fit = got
                 row["robust_residual"] = round(robust_residual(fit), 4)
                 results.append((row["robust_residual"], f, out))
         tried.append(row)

@@ -37,7 +37,7 @@ from catamap.calibrate.from_features import (
 )
 from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
 from catamap.calibrate.start import base_for_frame
-from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror
+from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
 from catamap.calibrate.verdict import Verdict, judge, line_recall, spin_evidence
 from catamap.detect.features import Features, find_features
 from catamap.detect.lines import LinePixels, detect_line_pixels
@@ -47,6 +47,7 @@ from catamap.maps.distance_map import compute_map as compute_distance_map
 from catamap.model.calibration import Calibration
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
+from catamap.util import workers
 
 
 @dataclass
@@ -208,19 +209,47 @@ class Options:
         return "front" if body.get("front_found", False) else "image-top"
 
 
+def field_refinement(image, calib, feats, f: Field, opts: Options, spin_from_body: bool, prog=None):
+    """The field-line fit on field ``f``: (Refinement, its FitResult)."""
+    prog = prog or _no_progress
+    if opts.mirror_unknown:
+        r = _refine_unknown(image, calib, feats, f, opts, prog, spin_from_body)
+    else:
+        extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
+        r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
+                   top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
+                   front_deg=opts.front_deg, hold_optics=opts.hold_optics)
+    return r, r.fit
+
+
+def _no_progress(step: str, fraction: float) -> None:
+    pass
+
+
+def field_refinement_or_why(*args) -> tuple | str:
+    """:func:`field_refinement`, or the message of the ValueError that
+    stopped it (a task of the worker process: the message crosses back,
+    whatever the error's type)."""
+    try:
+        return field_refinement(*args)
+    except ValueError as exc:
+        return str(exc)
+
+
 def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
     """The field-line fit on the user's field, or on the best of several
-    (field_choice); returns (Refinement, field, choice record or None)."""
-    extra = list(opts.extra_images) + ([opts.motion_image] if opts.motion_image is not None else [])
+    (field_choice, their fits shared with the worker process); returns
+    (Refinement, field, choice record or None)."""
 
     def fit_one(f):
-        if opts.mirror_unknown:
-            r = _refine_unknown(image, calib, feats, f, opts, prog, spin_from_body)
-        else:
-            r = refine(image, calib, feats, f, prog, extra_images=extra, hold_lens=opts.hold_lens,
-                       top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
-                       front_deg=opts.front_deg, hold_optics=opts.hold_optics)
-        return r, r.fit
+        return field_refinement(image, calib, feats, f, opts, spin_from_body, prog)
+
+    def fit_all(fields):
+        prog(f"field-line fits on {', '.join(f.name for f in fields)}", 0.5)
+        batch = workers.Batch()
+        for f in fields:
+            batch.add(field_refinement_or_why, image, calib, feats, f, opts, spin_from_body)
+        return batch.gather()
 
     if len(opts.fields) == 1:
         r, _ = fit_one(opts.fields[0])
@@ -233,7 +262,7 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
             return screen_fields(calib, lines, fields)
 
     try:
-        f, r, record = choose_field(opts.fields, fit_one, screen)
+        f, r, record = choose_field(opts.fields, fit_one, screen, fit_all=fit_all)
     except ValueError as exc:
         raise StepError("field choice", str(exc)) from None
     return r, f, record
@@ -351,6 +380,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     t = {}
     t0 = time.perf_counter()
     prog("features", 0.0)
+    if len(opts.fields) > 1:
+        workers.warm(warm_for_field_fits)      # the fields' fits are shared with it: its start-up beside the features
     if opts.mirror_unknown and not opts.fields:
         raise StepError("unknown mirror", "the mirror's shape comes from the field's lines: give a field")
     # the features of an unknown mirror are found with no calibration: the caller's, if it has them

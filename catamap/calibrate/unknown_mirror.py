@@ -276,8 +276,9 @@ def _search(lines, centre, rim, fld, flip, mask, prog):
     return radial_search.distinct(refined, fld, len(refined))
 
 
-def _warm_worker() -> None:
-    # this module's imports, and the kernels' first calls: the trace a field fit runs
+def warm_for_field_fits() -> None:
+    """The worker process's warm-up for field fits: this module's imports
+    (the calibration chain's), and the kernels' first calls, a trace."""
     g = Geometry(calib_mod.reference())
     trace.ground_from_pixel(g, np.array([320.0]), np.array([100.0]))
 
@@ -365,7 +366,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     """
     prog = progress or (lambda step, frac: None)
     t0 = time.perf_counter()
-    workers.warm(_warm_worker)     # its start-up beside the features and the search
+    workers.warm(warm_for_field_fits)     # its start-up beside the features and the search
     img = np.asarray(image)
     H, W = img.shape[:2]
     prog("features", 0.0)

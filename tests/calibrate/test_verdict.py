@@ -159,6 +159,34 @@ def test_field_choice_keeps_the_lowest_robust_residual():
     assert not record["ambiguous"]
 
 
+def test_field_choice_fits_all_at_once_the_same_way():
+    fields = [load_field("msl2023"), load_field("lab6x4"), load_field("msl2008")]
+
+    def fit_one(f):
+        if f.name == "msl2008":
+            raise ValueError("no pose explains the lines")
+        e = np.zeros(500) if f.name == "msl2023" else np.full(500, 3.0)
+        return f.name, _fit(e)
+
+    asked = []
+
+    def fit_all(chosen):        # what the pipeline shares with the worker: values, or the error's message
+        asked.append([f.name for f in chosen])
+        out = []
+        for f in chosen:
+            try:
+                out.append(fit_one(f))
+            except ValueError as exc:
+                out.append(str(exc))
+        return out
+
+    one = field_choice.choose_field(fields, fit_one)
+    alls = field_choice.choose_field(fields, fit_one, fit_all=fit_all)
+    assert asked == [["msl2023", "lab6x4", "msl2008"]]
+    assert one[0].name == alls[0].name == "msl2023" and one[2] == alls[2]
+    assert alls[2]["tried"][2]["error"] == "no pose explains the lines"
+
+
 def test_the_front_from_motion_gives_the_spin(msl2023_frame):
     """The robot drove 1 m straight forward: the direction between the two
     fitted poses is its front, whatever the body shows."""
