@@ -26,6 +26,9 @@ from typing import Any
 _POOL: list = []          # the executor once made; [None] when there is none to have
 _ENABLED: list = [False]
 _READY: list = []          # [False] while the worker starts, [True] once it has warmed
+_LOCK = threading.RLock()
+_OPEN: list = []           # the batches not yet gathered, oldest first
+_WITH_WORKER: list = []    # the one task the worker has, if any
 
 
 def enable() -> None:
@@ -64,17 +67,18 @@ def _pool():
 def release() -> None:
     """Let the worker exit now, beside this process's remaining work,
     rather than at interpreter exit (a command with no more batches)."""
-    if _POOL and _POOL[0] is not None:
-        _POOL[0].shutdown(wait=False)
-        _POOL[:] = []
-    _READY[:] = []
+    pool = _POOL[0] if _POOL else None
+    _POOL[:], _READY[:], _WITH_WORKER[:] = [], [], []
+    if pool is not None:
+        pool.shutdown(wait=False)
 
 
 def _drop_pool() -> None:
-    if _POOL and _POOL[0] is not None:
-        _POOL[0].shutdown(wait=False, cancel_futures=True)
-    _POOL[:] = [None]
-    _READY[:] = []
+    # marked gone first: the futures it cancels call _feed, which must not submit to it again
+    pool = _POOL[0] if _POOL else None
+    _POOL[:], _READY[:], _WITH_WORKER[:] = [None], [], []
+    if pool is not None:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def warm(fn: Callable[[], Any] = os.getpid) -> None:
@@ -126,11 +130,6 @@ class _Task:
 
     def run_here(self) -> None:
         self.value, self.where = self.fn(*self.args, **self.kwargs), "here"
-
-
-_LOCK = threading.RLock()
-_OPEN: list = []           # the batches not yet gathered, oldest first
-_WITH_WORKER: list = []    # the one task the worker has, if any
 
 
 def _feed(done=None) -> None:
