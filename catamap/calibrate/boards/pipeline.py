@@ -116,30 +116,31 @@ def left_out_errors(setup: fit_mod.Setup, fit: fit_mod.BoardFit, i: int, x0: np.
     return None if posed is None else np.hypot(*posed.residuals_px.T)
 
 
-def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = LOO_ITERATIONS,
-                  batch: workers.Batch | None = None) -> Callable[[], dict] | dict:
-    """Each board in turn left out (:func:`left_out_errors`).  Returns
-    mean_error_px (over all its corners) and per_image_mean_px (None for a
-    board whose pose failed).
-
-    With ``batch`` the refits are only queued there (shared with the
-    worker process) and a function giving the result after
-    ``batch.gather()`` is returned."""
-    own = batch is None
-    batch = batch or workers.Batch()
+def queue_leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, batch: workers.Batch,
+                        max_nfev: int = LOO_ITERATIONS) -> Callable[[], dict]:
+    """:func:`leave_one_out`'s refits queued in ``batch`` (shared with the
+    worker process); returns the function that gives its result once
+    ``batch.gather()`` has run."""
     starts = fit_mod.removal_steps(setup, fit)
     index = [batch.add(left_out_errors, setup, fit, i, starts[i], max_nfev) for i in range(len(fit.boards))]
 
     def result() -> dict:
-        errs = [batch.tasks[k].value for k in index]
+        errs = [batch.value(k) for k in index]
         seen = [e for e in errs if e is not None]
         mean = float(np.concatenate(seen).mean()) if seen else float("nan")
         return {"mean_error_px": mean, "per_image_mean_px": [None if e is None else float(e.mean()) for e in errs]}
 
-    if own:
-        batch.gather()
-        return result()
     return result
+
+
+def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = LOO_ITERATIONS) -> dict:
+    """Each board in turn left out (:func:`left_out_errors`).  Returns
+    mean_error_px (over all its corners) and per_image_mean_px (None for a
+    board whose pose failed)."""
+    batch = workers.Batch()
+    result = queue_leave_one_out(setup, fit, batch, max_nfev)
+    batch.gather()
+    return result()
 
 
 def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress, flip_tilts=True):
@@ -200,7 +201,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     for mirror in ("conic", "asphere"):
         setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress,
                               flip_tilts=mirror == "conic")
-        fits.append((mirror, setup, f, leave_one_out(setup, f, batch=batch)))
+        fits.append((mirror, setup, f, queue_leave_one_out(setup, f, batch)))
         starts = [f.calib]    # the asphere starts from the conic's solution
     batch.gather()
     models, best = [], None
