@@ -22,6 +22,7 @@ from catamap.calibrate.verdict import robust_residual
 from catamap.detect.lines import LinePixels
 from catamap.model.calibration import Calibration
 from catamap.synth.field import BUILTIN_FIELDS, Field, load_field
+from catamap.util import workers
 
 AMBIGUOUS_MARGIN = 0.02    # robust residuals closer than this: the fields are hard to tell apart here
 FITTED = 2                 # the screen's best this many fields are fitted
@@ -42,15 +43,6 @@ def screen_fields(calib: Calibration, lines: LinePixels, fields: Sequence[Field]
     return sorted(scored, key=lambda sf: sf[0])
 
 
-def _caught(fit_one):
-    def run(f):
-        try:
-            return fit_one(f)
-        except ValueError as exc:
-            return str(exc)
-    return run
-
-
 def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[object, FitResult]],
                  screen: Callable[[Sequence[Field]], list[tuple[float, Field]]] | None = None,
                  fitted: int = FITTED,
@@ -67,8 +59,9 @@ def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[objec
         without it every field is fitted
     fitted : how many of the screened fields are fitted
     fit_all : callable(fields) -> [fit_one's result, or the message of the
-        ValueError that stopped it], optional: all of them at once (the
-        fits shared with the worker process); default fit_one on each
+        ValueError that stopped it (:func:`catamap.util.workers.value_or_message`)],
+        optional: all of them at once (the fits shared with the worker
+        process); default fit_one on each
 
     Returns
     -------
@@ -79,7 +72,7 @@ def choose_field(fields: Sequence[Field], fit_one: Callable[[Field], tuple[objec
     """
     order = screen(fields) if screen is not None else [(float("nan"), f) for f in fields]
     chosen = [f for k, (_, f) in enumerate(order) if k < fitted or screen is None]
-    got_all = fit_all(chosen) if fit_all is not None else [_caught(fit_one)(f) for f in chosen]
+    got_all = fit_all(chosen) if fit_all is not None else [workers.value_or_message(fit_one, f) for f in chosen]
     fits = {id(f): got for f, got in zip(chosen, got_all)}
     results = []
     tried = []

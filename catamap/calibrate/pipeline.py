@@ -226,16 +226,6 @@ def _no_progress(step: str, fraction: float) -> None:
     pass
 
 
-def field_refinement_or_why(*args) -> tuple | str:
-    """:func:`field_refinement`, or the message of the ValueError that
-    stopped it (a task of the worker process: the message crosses back,
-    whatever the error's type)."""
-    try:
-        return field_refinement(*args)
-    except ValueError as exc:
-        return str(exc)
-
-
 def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
     """The field-line fit on the user's field, or on the best of several
     (field_choice, their fits shared with the worker process); returns
@@ -248,7 +238,7 @@ def _fit_fields(image, calib, feats, opts: Options, prog, spin_from_body: bool):
         prog(f"field-line fits on {', '.join(f.name for f in fields)}", 0.5)
         batch = workers.Batch()
         for f in fields:
-            batch.add(field_refinement_or_why, image, calib, feats, f, opts, spin_from_body)
+            batch.add(workers.value_or_message, field_refinement, image, calib, feats, f, opts, spin_from_body)
         return batch.gather()
 
     if len(opts.fields) == 1:

@@ -106,6 +106,16 @@ def _ready(future) -> None:
     _feed()
 
 
+def value_or_message(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``, or the message of the ValueError that stopped it: a
+    task whose failure is an answer (a field that explains nothing), which
+    crosses back from the worker whatever the error's type."""
+    try:
+        return fn(*args)
+    except ValueError as exc:
+        return str(exc)
+
+
 @contextmanager
 def _one_thread_here(shared: bool):
     """This process's kernels on one thread while the worker works beside it."""
