@@ -87,8 +87,8 @@ def _as_setup_mirror(setup: Setup, c: calib_mod.Calibration) -> calib_mod.Calibr
     """A start with its mirror in the setup's form."""
     prof = setup.base.mirror.profile
     if prof == "asphere":
-        return start.as_asphere(start.as_conic(c))
-    return start.as_conic(c) if prof == "conic" and c.mirror.profile != "conic" else c
+        return c if c.mirror.profile == "asphere" else start.as_asphere(start.conic_part(c))
+    return start.conic_part(c) if prof == "conic" and c.mirror.profile != "conic" else c
 
 
 def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibration] | None = None,

@@ -370,7 +370,8 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
     if mirror == "known" and rim_circle is not None:
         gauge += f"; the rim seen ({rim_circle[2]:.1f} px) weakly holds where the mirror sits"
     if mirror != "known":
-        base = start.as_asphere(start.as_conic(base)) if mirror == "asphere" else start.as_conic(base)
+        base = start.conic_part(base)
+        base = start.as_asphere(base) if mirror == "asphere" else base
         rows += PROFILE + (ASPHERE if mirror == "asphere" else [])
         if rim_circle is None:
             hold_set.add("mirror.radius_mm")

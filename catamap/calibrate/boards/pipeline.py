@@ -195,7 +195,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         setup, f = _fit_model("known", base, found, rim_circle, None, (), free, progress)
         return _finish(setup, f, rim, [], progress)
     rim_px = rim["radius_px"] if rim else GUESS_RIM_FRACTION * min(size)
-    starts = start.single_viewpoint_family(start.as_conic(base), rim_px)
+    starts = start.single_viewpoint_family(start.conic_part(base), rim_px)
     # the conic's left-out refits go to the other core while this one fits the asphere
     batch, fits = workers.Batch(), []
     for mirror in ("conic", "asphere"):

@@ -140,6 +140,32 @@ def as_conic(calib: calib_mod.Calibration) -> calib_mod.Calibration:
     raise ValueError(f"mirror profile {m.profile!r} has no conic form")
 
 
+def conic_part(calib: calib_mod.Calibration) -> calib_mod.Calibration:
+    """A conic mirror to start a fit of an unknown mirror from ``calib``'s:
+    the conic itself (a hyperbolic profile converted), an even asphere's
+    conic without its terms, another profile's best conic over the rim
+    (least squares in sag)."""
+    m = calib.mirror
+    if m.profile in ("conic", "hyperbolic"):
+        return as_conic(calib)
+    if m.profile == "asphere":
+        return conic_mirror(calib, m.shape["radius_mm"], m.shape["conic_constant"])
+    from scipy.optimize import least_squares  # deferred: only a start from a tabulated mirror needs it
+    from catamap.model.mirror import profile_from_keys
+
+    r = np.linspace(0.0, m.rim_radius_mm, 64)
+    z = profile_from_keys(m.profile, m.shape, calib.source, m.rim_radius_mm).sag(r)
+
+    def residual(p):
+        c, k = 1.0 / p[0], p[1]
+        root = np.sqrt(np.maximum(1.0 - (1.0 + k) * c * c * r * r, 0.0))
+        return c * r * r / (1.0 + root) - z
+
+    a = max(np.polyfit(r * r, z, 2)[1], 1e-6)      # sag ~ r^2 / (2 R) near the apex
+    fit = least_squares(residual, [1.0 / (2.0 * a), -1.0], bounds=([1e-3, -50.0], [1e4, 50.0]))
+    return conic_mirror(calib, float(fit.x[0]), float(fit.x[1]))
+
+
 def as_asphere(calib: calib_mod.Calibration, n_terms: int = 2) -> calib_mod.Calibration:
     """The mirror as an even asphere: its conic plus ``n_terms`` even terms
     from r^4 (the conic's own terms are kept; new ones start at zero)."""

@@ -166,3 +166,35 @@ def test_corner_noise_alone_is_not_smooth(truth):
     smooth = [pipeline.residual_smoothness(b) for b in res.fit.boards]
     assert res.ok
     assert abs(np.median(smooth)) < 0.2
+
+
+def _asphere_truth(seed):
+    d = presets.random_knock(calib_mod.reference(), np.random.default_rng(seed)).to_dict()
+    d["mirror"] = {"profile": "asphere", "radius_mm": 35.0, "conic_constant": -1.8, "coefficients": [5e-7, 0.0],
+                   "rim_radius_mm": 35.0, "apex_height_mm": d["mirror"]["apex_height_mm"],
+                   "axis_offset_mm": d["mirror"]["axis_offset_mm"]}
+    return calib_mod.from_dict(d, "<asphere>")
+
+
+def test_a_known_asphere_mirror_is_held_and_starts_an_unknown_one():
+    truth = _asphere_truth(21)
+    dets = _detections(truth, 6, 0.05, seed=21)
+    held = pipeline.calibrate_from_boards(dets, None, base=truth)
+    assert held.fit.calib.mirror.shape == truth.mirror.shape
+    assert held.fit.mean_error_px < 0.08
+    free = pipeline.calibrate_from_boards(dets, None, base=truth, mirror_unknown=True)
+    assert free.fit.mean_error_px < 0.08
+    assert [m["mirror"] for m in free.models] == ["conic", "asphere"]
+
+
+def test_the_conic_part_of_a_tabulated_mirror_is_its_best_conic():
+    conic = start.as_conic(calib_mod.reference())
+    r = np.linspace(0.0, 40.0, 41)
+    table = np.c_[r, conic.profile().sag(r)].tolist()
+    doc = conic.to_dict()
+    doc["mirror"] = {"profile": "tabulated", "table_mm": table, **{k: doc["mirror"][k] for k in
+                     ("rim_radius_mm", "apex_height_mm", "axis_offset_mm")}}
+    part = start.conic_part(calib_mod.from_dict(doc, "<table>"))
+    assert part.mirror.profile == "conic"
+    assert part.get("mirror.radius_mm") == pytest.approx(conic.get("mirror.radius_mm"), rel=1e-3)
+    assert part.get("mirror.conic_constant") == pytest.approx(conic.get("mirror.conic_constant"), abs=1e-2)
