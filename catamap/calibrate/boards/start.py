@@ -151,10 +151,9 @@ def conic_part(calib: calib_mod.Calibration) -> calib_mod.Calibration:
     if m.profile == "asphere":
         return conic_mirror(calib, m.shape["radius_mm"], m.shape["conic_constant"])
     from scipy.optimize import least_squares  # deferred: only a start from a tabulated mirror needs it
-    from catamap.model.mirror import profile_from_keys
 
     r = np.linspace(0.0, m.rim_radius_mm, 64)
-    z = profile_from_keys(m.profile, m.shape, calib.source, m.rim_radius_mm).sag(r)
+    z = calib.profile().sag(r)
 
     def residual(p):
         c, k = 1.0 / p[0], p[1]
