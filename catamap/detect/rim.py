@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from catamap.detect.errors import NoMirrorError
-from catamap.detect.planes import as_planes, smooth
+from catamap.detect.planes import as_planes, planes, smooth
 from catamap.detect.polar import (
     N_RAYS,
     edge_strength,
@@ -27,10 +27,9 @@ N_SECTORS = 6         # independent angular sectors of the rim search (the chapt
 STEP_PX = 0.5         # radius step of the search
 
 
-def dark_threshold(Y: np.ndarray) -> float:
-    """Grey level below which a pixel counts as the dark mount around the
-    mirror: a quarter of the way from the darkest pixels (2nd percentile) to
-    the median.
+def mostly_dark(Y: np.ndarray) -> bool:
+    """Whether most of the frame is the dark mount (a mirror that does not
+    fill the frame): the median within a quarter-way threshold's double.
 
     Parameters
     ----------
@@ -38,7 +37,26 @@ def dark_threshold(Y: np.ndarray) -> float:
         Luminance in encoded grey levels.
     """
     lo, med = np.percentile(Y[::2, ::2], [2, 50])
-    return float(lo + (med - lo) / 4)
+    return bool(med < 2 * (lo + (med - lo) / 4))
+
+
+def dark_threshold(Y: np.ndarray) -> float:
+    """Grey level below which a pixel counts as the dark mount around the
+    mirror: a quarter of the way from the darkest pixels (2nd percentile) to
+    the median; in a frame that is :func:`mostly_dark`, Otsu's split if higher.
+
+    Parameters
+    ----------
+    Y : ndarray, (H, W)
+        Luminance in encoded grey levels.
+    """
+    lo, med = np.percentile(Y[::2, ::2], [2, 50])
+    t = float(lo + (med - lo) / 4)
+    if mostly_dark(Y):
+        # the median is the mount's own level: the mount and the mirror are told apart by Otsu's split
+        sample = np.clip(Y[::2, ::2], 0, 255).astype(np.uint8)
+        t = max(t, float(cv2.threshold(sample, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)[0]))
+    return t
 
 
 def guess_rim(Y: np.ndarray) -> tuple[float, float, float]:
@@ -65,7 +83,7 @@ def guess_rim(Y: np.ndarray) -> tuple[float, float, float]:
     yb = cv2.GaussianBlur(Y, (0, 0), 2)
     t = dark_threshold(yb)
     bright = yb > t
-    if bright.mean() < 0.05 or float(np.percentile(yb, 50)) < 2 * t:
+    if bright.mean() < 0.05:
         return fallback
     vv, uu = np.nonzero(bright)
     c = (float(uu.mean()), float(vv.mean()))
@@ -261,7 +279,8 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
     windows : half-widths of the successive searches in pixels, optional
     n_rays : int
     planes_enc : ndarray, float32, (3, H, W), optional
-        The planes in encoded values (gamma 1).
+        The planes in encoded values (gamma 1); from a uint8 image that is
+        :func:`mostly_dark`, taken from it when not given.
 
     Returns
     -------
@@ -282,11 +301,16 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
     if float(pl[0].std()) < 2.0:
         raise NoMirrorError("no mirror in the image: it is blank (no contrast)")
     pe = planes_enc if planes_enc is not None else pl
+    raw = np.asarray(image_or_planes)
+    if planes_enc is None and raw.dtype == np.uint8:
+        # a frame mostly dark around a mirror that does not fill it is split in encoded values
+        enc = planes(raw, gamma=1.0)
+        pe = enc if mostly_dark(enc[0]) else pl
     circle = guess if guess is not None else guess_rim(pe[0])
     r = circle[2]
     dark_t = dark_threshold(pe[0])
     sm_lin = smooth(pl, 1.0)
-    sm_enc = smooth(pe, 1.0) if planes_enc is not None else sm_lin
+    sm_enc = smooth(pe, 1.0) if pe is not pl else sm_lin
     ang = ray_angles(n_rays)
     if windows is None:
         windows = (max(25.0, 0.12 * r), 8.0, 4.0) if guess is not None else (max(40.0, 0.35 * r), 12.0, 5.0, 3.0)

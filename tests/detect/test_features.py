@@ -68,6 +68,18 @@ def test_rim_without_a_calibration(rendered):
     assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.3
 
 
+def test_rim_of_a_mirror_that_does_not_fill_the_frame():
+    """A shorter focal length: the mirror is a disc in a mostly dark frame
+    (the median pixel is the mount's), so the mount and the mirror are split
+    by Otsu's threshold; the rim is found from the image alone, whether it
+    is given as an image or as planes."""
+    small = calib_mod.reference().with_values({"camera.focal_mm": 0.7 * calib_mod.reference().camera.focal_mm})
+    img, truth = render.render(small, "reference")
+    for rim in (find_rim(img), find_rim(planes(img), None, planes_enc=planes(img, gamma=1.0))):
+        assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.5
+        assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.5
+
+
 def test_lens_reflection_is_where_the_lens_axis_is_seen(rendered):
     """The white lens's reflection is centred on the pixel whose reflected ray
     comes back along the lens axis (rim_lens.lens_image of the true
