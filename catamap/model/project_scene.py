@@ -13,7 +13,9 @@ The pixel is then the bare-lens projection of M
 (:func:`catamap.model.project.pixel_of_camera_point`).
 
 Status codes as :mod:`catamap.model.project`: 0 valid, 1 no reflection
-within the rim (or X is behind the mirror), 5 outside the image frame.
+within the rim (or X is behind the mirror), 5 outside the image frame;
+on request, 6 for a reflection found on the surface continued beyond the
+rim (what a fit needs to be drawn back: a corner there is not seen).
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ _STARTS = 24        # radii sampled along the axial plane for the start
 _ITERS = 40         # Newton iterations at most (quadratic: 4 to 6 are typical)
 _H = 1e-6           # mm: forward difference of the gradient for the Hessian
 _TOL = 1e-11        # mm: Newton step at which M is converged
+BEYOND_RIM = 6      # status: reflected on the surface continued beyond the rim (only with beyond_rim=True)
+NOT_FOUND, FOUND, FOUND_BEYOND = 0, 1, 2
 
 
 @jit(inline="always")
@@ -126,28 +130,29 @@ def mirror_point_of_scene_point(x, y, z, P, kind, coef, ga0, gb0):
     nx, ny, nz = mirror_mod.normal_local(kind, coef, a, my, b)
     side_o = (ox - a) * nx + (oy - my) * ny + (oz - b) * nz
     side_x = (xx - a) * nx + (xy - my) * ny + (xz - b) * nz
-    ok = done and r <= rim and side_o > 0.0 and side_x > 0.0
-    return ok, mx, my + mtf, mz
+    found = done and side_o > 0.0 and side_x > 0.0
+    return (FOUND if r <= rim else FOUND_BEYOND) if found else NOT_FOUND, mx, my + mtf, mz
 
 
 @pjit
-def _scene_kernel(p, P, kind, coef, guess, u, v, status, m):
+def _scene_kernel(p, P, kind, coef, guess, beyond, u, v, status, m):
     W, H = P[L.W], P[L.H]
     for i in prange(p.shape[0]):
         ga, gb = guess[i, 0] - P[L.MCX], guess[i, 2] - P[L.MCZ]
-        ok, mx, my, mz = mirror_point_of_scene_point(p[i, 0], p[i, 1], p[i, 2], P, kind, coef, ga, gb)
+        found, mx, my, mz = mirror_point_of_scene_point(p[i, 0], p[i, 1], p[i, 2], P, kind, coef, ga, gb)
         m[i, 0], m[i, 1], m[i, 2] = mx, my, mz
-        if not ok:
+        if found == NOT_FOUND or (found == FOUND_BEYOND and not beyond):
             u[i], v[i], status[i] = np.nan, np.nan, MISS
             continue
         uu, vv = pixel_of_camera_point(mx, my, mz, P)
         u[i], v[i] = uu, vv
         inside = -0.5 <= uu <= W - 0.5 and -0.5 <= vv <= H - 0.5
-        status[i] = VALID if inside else OUTSIDE
+        status[i] = BEYOND_RIM if found == FOUND_BEYOND else (VALID if inside else OUTSIDE)
 
 
 def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
-                           return_mirror: bool = False, guess_mirror_mm: ArrayLike | None = None):
+                           return_mirror: bool = False, guess_mirror_mm: ArrayLike | None = None,
+                           beyond_rim: bool = False):
     """Pixels at which camera-frame points are seen in the mirror.
 
     Parameters
@@ -163,6 +168,9 @@ def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
     guess_mirror_mm : (..., 3) array_like, optional
         Mirror points of a nearby geometry (a fit's last evaluation): the
         Newton search starts there instead of searching; NaN rows search.
+    beyond_rim : bool
+        Give the pixel of a reflection on the surface continued past the
+        rim (status 6, up to 1.5 rim radii) instead of status 1.
 
     Returns
     -------
@@ -170,7 +178,7 @@ def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
         Pixels (centres at whole numbers); NaN where status is 1.  Pixels
         outside the frame (status 5) are still given.
     status : (...) uint8 ndarray
-        0 valid, 1 no reflection within the rim, 5 outside the image.
+        0 valid, 1 no reflection within the rim, 5 outside the image, 6 beyond the rim.
     mirror_mm : (..., 3) float64 ndarray, only with ``return_mirror``
         The reflection points on the mirror, camera frame.
     """
@@ -188,6 +196,6 @@ def pixel_from_scene_point(calib: CalibrationLike, points_mm: ArrayLike,
     else:
         guess = np.ascontiguousarray(np.asarray(guess_mirror_mm, dtype=np.float64).reshape(n, 3))
     with threads_for(n):
-        _scene_kernel(pf, g.P, g.kind, g.coef, guess, u, v, status, m)
+        _scene_kernel(pf, g.P, g.kind, g.coef, guess, bool(beyond_rim), u, v, status, m)
     out = (u.reshape(shape), v.reshape(shape), status.reshape(shape))
     return out + (m.reshape(shape + (3,)),) if return_mirror else out

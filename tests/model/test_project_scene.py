@@ -109,6 +109,25 @@ def test_points_without_a_reflection_are_flagged(ref):
     assert rim > 0
 
 
+def test_points_seen_past_the_rim_are_given_on_request(ref):
+    """A fit needs the pixel where the surface continued past the rim would
+    show a point (status 6), to be drawn back; the rim's own view is unchanged."""
+    wide = ref.with_values({"mirror.rim_radius_mm": 1.3 * ref.mirror.rim_radius_mm})
+    u, v, hit, X = _scene_points(Geometry(wide, exact_lens=True), n=4000)
+    r = np.hypot(hit[:, 0] - wide.mirror.axis_offset_mm[0], hit[:, 2] - wide.mirror.axis_offset_mm[1])
+    past = r > 1.02 * ref.mirror.rim_radius_mm
+    assert past.sum() > 20
+    g = Geometry(ref, exact_lens=True)
+    _, _, status = project_scene.pixel_from_scene_point(g, X[past])
+    assert (status == 1).all()
+    pu, pv, status, m = project_scene.pixel_from_scene_point(g, X[past], return_mirror=True, beyond_rim=True)
+    assert (status == project_scene.BEYOND_RIM).all()
+    assert np.hypot(pu - u[past], pv - v[past]).max() < 1e-6
+    assert np.abs(m - hit[past]).max() < 1e-6
+    within = r < 0.98 * ref.mirror.rim_radius_mm
+    assert set(np.unique(project_scene.pixel_from_scene_point(g, X[within], beyond_rim=True)[2])) <= {0, 5}
+
+
 def test_ground_points_agree_with_pixel_from_ground(ref):
     from catamap.model import project
     calib = presets.knocked_preset()

@@ -65,6 +65,7 @@ ASPHERE = [
 # ... and, for a camera not known, the pixels' aspect, and C's linear term as free as the rest
 UNKNOWN_CAMERA = (("camera.pixel_pitch_mm[1]", "mm", None), ("lens.radial_correction[1]", "", 5.0))
 MISS_PX = 30.0        # residual of a corner that the model sees no reflection of
+RIM_PENALTY_PX_PER_MM = 10.0  # a corner reflected on the mirror continued past its rim: added per mm past it
 F_SCALE_PX = 1.0      # soft-L1 knee of the first fit (px); then the residuals' own robust spread
 MIN_F_SCALE_PX = 0.05
 RIM_SIGMA_PX = 0.2    # the rim circle's radius accuracy, for the scale gauge
@@ -108,6 +109,18 @@ class BoardFit:
 
 def _rotation(rv: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rv, dtype=np.float64))[0]
+
+
+def _past_rim_penalised(r: np.ndarray, mirror_mm: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Residuals (n, 2) px, lengthened by RIM_PENALTY_PX_PER_MM for each mm
+    that a corner's mirror point (n, 3), camera frame, lies past the rim."""
+    past = np.hypot(mirror_mm[:, 0] - P[L.MCX], mirror_mm[:, 2] - P[L.MCZ]) - P[L.RIM]
+    out = past > 0.0      # NaN rows (misses) compare False
+    if out.any():
+        d = r[out]
+        size = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        r[out] = d * (1.0 + RIM_PENALTY_PX_PER_MM * past[out] / size)[:, None]
+    return r
 
 
 class _Problem:
@@ -161,14 +174,15 @@ class _Problem:
     def corner_residuals(self, x: np.ndarray, g=None, X=None) -> np.ndarray:
         g = g or self.geometry(x)
         X = self.scene_points(x) if X is None else X
+        # beyond the rim, the surface continued: a residual that grows past the rim draws the fit back
         u, v, status, m = project_scene.pixel_from_scene_point(g, X, return_mirror=True,
-                                                               guess_mirror_mm=self.guess)
+                                                               guess_mirror_mm=self.guess, beyond_rim=True)
         self.mirror_mm = np.where((status == 1)[:, None], np.nan, m)
         if self.guess is None:
             self.guess = self.mirror_mm
         r = np.column_stack([u, v]) - self.obs
         r[status == 1] = MISS_PX
-        return r
+        return _past_rim_penalised(r, self.mirror_mm, g.P)
 
     def _camera_side_residuals(self, g, mirror_mm: np.ndarray) -> np.ndarray:
         # the camera's side (sensor, lens) does not move where a corner reflects
@@ -176,7 +190,7 @@ class _Problem:
         u, v = project.pixel_from_camera_point(g, np.where(miss[:, None], 1.0, mirror_mm))
         r = np.column_stack([u, v]) - self.obs
         r[miss] = MISS_PX
-        return r
+        return _past_rim_penalised(r, mirror_mm, g.P)
 
     def rim_residuals(self, x: np.ndarray, g=None) -> np.ndarray:
         if self.rim_circle is None:
@@ -348,7 +362,7 @@ class Setup:
 
 
 def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle=None,
-               hold: tuple[str, ...] = (), free: tuple = ()) -> Setup:
+               hold: tuple[str, ...] = (), free: tuple = (), rim_radius_known: bool = True) -> Setup:
     """The parameters a fit frees and what fixes its scale.
 
     Parameters
@@ -360,6 +374,9 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
         asphere terms.
     rim_circle : (u, v, r) px, optional
         The rim seen in the frames (the scale of an unknown mirror).
+    rim_radius_known : bool
+        Whether the base's rim radius in mm is known (given); an unknown
+        mirror's rim holds the scale only then, else its vertex radius is held.
     hold : keys of :data:`OPTICS` to hold at the base's values.
     free : extra (key, unit, prior sigma) rows to free.
     """
@@ -373,7 +390,13 @@ def make_setup(base: calib_mod.Calibration, *, mirror: str = "known", rim_circle
         base = start.conic_part(base)
         base = start.as_asphere(base) if mirror == "asphere" else base
         rows += PROFILE + (ASPHERE if mirror == "asphere" else [])
-        if rim_circle is None:
+        if rim_circle is not None and not rim_radius_known:
+            # an assumed rim radius would pull the mirror to that size, not only fix its scale
+            hold_set.add("mirror.radius_mm")
+            gauge = (f"the mirror's vertex radius, held at its start's value (the rim is seen, "
+                     f"{rim_circle[2]:.1f} px, but its radius in mm was not given)")
+            rim_circle = None
+        elif rim_circle is None:
             hold_set.add("mirror.radius_mm")
             gauge = "the mirror's vertex radius, held at its start's value (no rim found in the frames)"
         else:

@@ -148,12 +148,24 @@ def test_a_hyperbolic_truth_is_compared_in_the_fitted_conics_terms(truth):
     assert record._in_form_of(truth, asph).get("mirror.coefficients[1]") == 0.0
 
 
-def test_a_wrong_basin_is_doubtful_by_its_smooth_residuals():
+def test_a_start_that_sees_corners_past_its_rim_is_drawn_back():
     """Corners alone (no rim) of a robot knocked far from the base's optics:
-    the fit stops in another basin at a mean error the 1 px rule lets
-    through, but its residuals vary smoothly across every board."""
+    from the base, some corners reflect past the rim.  Their residual grows
+    with the distance past it, so the fit is drawn back to the corners'
+    noise (with a constant residual there it stopped at 0.99 px)."""
     truth = presets.random_knock(calib_mod.reference(), np.random.default_rng(106))
     base = calib_mod.reference().with_values({"camera.ccd_rotation_deg[0]": truth.camera.ccd_rotation_deg[0]})
+    res = pipeline.calibrate_from_boards(_detections(truth, 12, 0.1, seed=106), None, base=base)
+    assert res.fit.mean_error_px < 0.15
+    assert res.ok
+
+
+def test_a_model_that_misses_the_corners_is_doubtful_by_its_smooth_residuals():
+    """The mirror held at the wrong shape: the fit stops at a mean error
+    that the 1 px rule lets through, but its residuals vary smoothly
+    across every board."""
+    truth = presets.random_knock(calib_mod.reference(), np.random.default_rng(106))
+    base = truth.with_values({"mirror.B_mm2": 1500.0})
     res = pipeline.calibrate_from_boards(_detections(truth, 12, 0.1, seed=106), None, base=base)
     assert res.fit.mean_error_px < pipeline.MAX_MEAN_PX
     assert not res.ok
