@@ -44,8 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mirror", choices=("known", "unknown"),
                    help="hold the base's mirror (known, the default with --base) or fit its profile")
     p.add_argument("--rim-radius-mm", type=option("--rim-radius-mm"),
-                   help="the mirror rim's radius, mm: fixes an unknown mirror's scale (default: the base's, "
-                        "else 35 mm)")
+                   help="the mirror rim's radius, mm: the rim seen then fixes an unknown mirror's scale "
+                        "(default: the base's; with neither, the vertex radius is held and the rim radius "
+                        "set where the fit images the rim)")
     p.add_argument("-o", "--output", required=True, metavar="CALIB_OUT.yaml", help="calibration to write")
     p.add_argument("--json", metavar="REPORT.json", help="the record of the fit (errors, corners, poses)")
     p.add_argument("--report", metavar="REPORT.html", help="self-contained HTML report")

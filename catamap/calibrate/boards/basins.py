@@ -38,6 +38,7 @@ OFFSET_KEYS = ("camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]", "mirror.axi
                "mirror.axis_offset_mm[1]")
 SCREENED = 4          # starts whose focal length is refined before the best are fitted in full
 CLOSE_START = 1.5     # a runner-up start within this factor of the best screening cost is fitted too
+FAR_START = 10.0      # a start whose apex is beyond this many rim radii is at the telecentric end of the valley
 
 
 def solve_from(setup: Setup, calib: calib_mod.Calibration, boards: list[Board], x0: np.ndarray,
@@ -66,10 +67,14 @@ def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibra
         boards = _posed(c, detections)
         if len(boards) >= max(3, len(detections) // 2):
             posed.append((float(np.median([p.error_px for p in boards])), c, boards))
-    # the focal length is refined with the poses for the few starts whose poses reproject best
+    # the focal length is refined with the poses for the few starts whose poses reproject best,
+    # and for the best of each end of the valley
     posed.sort(key=lambda o: o[0])
+    picked = posed[:SCREENED] + [next(o for o in posed if _far(o[1]) == end) for end in (False, True)
+                                 if any(_far(o[1]) == end for o in posed)]
+    picked = [o for k, o in enumerate(picked) if not any(o is q for q in picked[:k])]
     out = []
-    for k, (_, c, boards) in enumerate(posed[:SCREENED]):
+    for k, (_, c, boards) in enumerate(picked):
         prob = _Problem(c, boards, ["camera.focal_mm"], [], None, True)
         res = _solve(prob, _x0(c, prob.names, boards), max_nfev=8)
         for b, (R, t) in zip(boards, prob.poses(res.x)):
@@ -81,6 +86,20 @@ def _screen(starts, detections, progress) -> list[tuple[float, calib_mod.Calibra
         raise StepError("board fit", "no start of the model explains the corners of enough boards")
     out.sort(key=lambda o: o[0])
     return out
+
+
+def _far(c: calib_mod.Calibration) -> bool:
+    """Whether a start sits at the valley's telecentric end (a distant pinhole, a long focal length)."""
+    return c.mirror.apex_height_mm > FAR_START * c.mirror.rim_radius_mm
+
+
+def _other_end(ranked: list) -> list:
+    """The best screened start at the other end of the valley from the best
+    start's, unless it is the runner-up ([] when there is none within
+    CLOSE_START of the best's cost): a short screen cannot rank along the
+    valley, so it is fitted in full."""
+    other = [r for r in ranked[2:] if _far(r[1]) != _far(ranked[0][1]) and _far(r[1]) != _far(ranked[1][1])]
+    return [r for r in other[:1] if r[0] <= CLOSE_START * ranked[0][0]]
 
 
 def _as_setup_mirror(setup: Setup, c: calib_mod.Calibration) -> calib_mod.Calibration:
@@ -120,9 +139,10 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
     # the runner-up start is fitted too when its screening cost is close: a short fit beside the
     # best's, finished only if it is ahead by then
     close = [r for r in ranked[:2] if r[0] <= CLOSE_START * ranked[0][0]]
+    close += _other_end(ranked) if len(close) == 2 else []
     batch = workers.Batch()
     for k, (_, c, boards) in enumerate(close):
-        batch.add(solve_from, setup, c, boards, _x0(c, setup.names, boards), 200 if k == 0 else FLIP_ITERATIONS)
+        batch.add(solve_from, setup, c, boards, _x0(c, setup.names, boards), FLIP_ITERATIONS if k == 1 else 200)
     finish = []
 
     def ahead() -> bool | None:
@@ -147,7 +167,7 @@ def fit_boards(setup: Setup, detections: list, *, starts: list[calib_mod.Calibra
     best = None
     for k, ((cost0, c, boards), res) in enumerate(zip(close, batch.gather(
             idle=finish_runner_up if len(close) > 1 else None))):
-        if k and res.cost < best[2].cost:
+        if k == 1 and res.cost < best[2].cost:
             res = finish[0] if finish else solve_from(setup, c, boards, res.x, 200)
         if progress:
             progress(f"fit from a start of cost {cost0:.1f}: cost {res.cost:.2f}")

@@ -28,6 +28,7 @@ from catamap.detect.errors import NoMirrorError
 from catamap.detect.rim import find_rim
 from catamap.model import calibration as calib_mod
 from catamap.model import project, project_scene, trace
+from catamap.model.errors import CalibrationError
 from catamap.model.geometry import Geometry
 from catamap.util import workers
 
@@ -35,6 +36,7 @@ MAX_MEAN_PX = 1.0        # a fit whose mean error exceeds this is doubtful
 MAX_LOO_RATIO = 1.5      # ... and one whose leave-one-out error exceeds this times its own
 LOO_FLOOR_PX = 0.02      # ... (below this, left-out errors are the corners' rounding)
 GUESS_RIM_FRACTION = 0.4  # rim radius / min(W, H) assumed when no rim is found
+SAME_RIM_FRACTION = 0.02  # two frames' rims within this fraction of the radius (centre and radius) are one
 LOO_ITERATIONS = 15     # Jacobians at most of each leave-one-out refit (from its Gauss-Newton start)
 MAX_SMOOTHNESS = 0.5    # a fit whose boards' residuals are this correlated with their neighbours', at the median
 NOTE_SMOOTHNESS = 0.6   # ... and a board this correlated is named in a note
@@ -64,19 +66,30 @@ def _rim_or_none(img: np.ndarray) -> dict | None:
         return None
 
 
+def _same_rim(a: dict, b: dict) -> bool:
+    """Whether two frames' rims are one circle (the camera and mirror do not move between boards)."""
+    r = max(a["radius_px"], b["radius_px"])
+    du, dv = np.subtract(a["center_px"], b["center_px"])
+    return math.hypot(du, dv) <= SAME_RIM_FRACTION * r and abs(a["radius_px"] - b["radius_px"]) <= SAME_RIM_FRACTION * r
+
+
 def find_rim_circle(images: list[np.ndarray]) -> dict | None:
-    """The rim in the first frame that shows one: {center_px, radius_px,
-    file index}, or None.  Two frames at a time, on two threads (OpenCV's
-    filters and remaps release the interpreter): a set whose frames show
-    no rim costs half as long."""
+    """The rim that two frames agree on (the first of the two), or the only
+    frame's that shows one: {center_px, radius_px, file index}; None when
+    no frame shows a rim, or no two that do agree.  Two frames at a time,
+    on two threads (OpenCV's filters and remaps release the interpreter)."""
+    found = []
     with ThreadPoolExecutor(max_workers=2) as pool:
-        found = pool.map(_rim_or_none, images)
-        for k, r in enumerate(found):
-            if r is not None:
+        for k, r in enumerate(pool.map(_rim_or_none, images)):
+            if r is None:
+                continue
+            r = {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]), "image": k}
+            same = next((f for f in found if _same_rim(f, r)), None)
+            if same is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
-                return {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]),
-                        "image": k}
-    return None
+                return same
+            found.append(r)
+    return found[0] if len(found) == 1 else None
 
 
 def unknown_base(image_size: tuple[int, int], rim: dict | None,
@@ -143,8 +156,10 @@ def leave_one_out(setup: fit_mod.Setup, fit: fit_mod.BoardFit, max_nfev: int = L
     return result()
 
 
-def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress, flip_tilts=True):
-    setup = fit_mod.make_setup(base, mirror=mirror, rim_circle=rim_circle, hold=hold, free=free)
+def _fit_model(mirror: str, base, dets, rim_circle, starts, hold, free, progress, flip_tilts=True,
+               rim_radius_known=True):
+    setup = fit_mod.make_setup(base, mirror=mirror, rim_circle=rim_circle, hold=hold, free=free,
+                               rim_radius_known=rim_radius_known)
     setup.flip_tilts = flip_tilts
     f = basins.fit_boards(setup, dets, starts=starts, progress=progress)
     return setup, f
@@ -183,6 +198,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     workers.warm(_warm_worker)    # its start-up beside the first fit
     rim_circle = (*rim["center_px"], rim["radius_px"]) if rim else None
     free: tuple = ()
+    rim_radius_known = rim_radius_mm is not None or base is not None     # given, or the base's
     if base is None:
         base = unknown_base(size, rim, rim_radius_mm)
         free = fit_mod.UNKNOWN_CAMERA
@@ -196,13 +212,69 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         return _finish(setup, f, rim, [], progress)
     rim_px = rim["radius_px"] if rim else GUESS_RIM_FRACTION * min(size)
     starts = start.single_viewpoint_family(start.conic_part(base), rim_px)
-    # the conic's left-out refits go to the other core while this one fits the asphere
-    batch, fits = workers.Batch(), []
-    for mirror in ("conic", "asphere"):
-        setup, f = _fit_model(mirror, base, found, rim_circle, starts, (), free, progress,
-                              flip_tilts=mirror == "conic")
-        fits.append((mirror, setup, f, queue_leave_one_out(setup, f, batch)))
-        starts = [f.calib]    # the asphere starts from the conic's solution
+    setup, f, loo, models = _fit_unknown_mirror(base, found, rim_circle, starts, free, progress,
+                                                rim_radius_known)
+    if rim is not None and not rim_radius_known:
+        _rim_onto_circle(f, rim["radius_px"])
+    return _finish(setup, f, rim, models, progress, loo=loo)
+
+
+def _rim_image_px(calib: calib_mod.Calibration, rim_mm: float) -> float:
+    """The radius px of the circle at which the mirror's edge at ``rim_mm`` images (its centroid's mean distance)."""
+    m = calib.mirror
+    a = np.linspace(0.0, 2 * np.pi, 72, endpoint=False)
+    sag = float(calib.profile().sag(np.array([rim_mm]))[0])
+    P = np.column_stack([m.axis_offset_mm[0] + rim_mm * np.cos(a), np.full(a.size, m.apex_height_mm + sag),
+                         m.axis_offset_mm[1] + rim_mm * np.sin(a)])
+    u, v = project.pixel_from_camera_point(calib, P)
+    return float(np.mean(np.hypot(u - u.mean(), v - v.mean())))
+
+
+def _rim_onto_circle(f: fit_mod.BoardFit, radius_px: float) -> None:
+    """The fitted mirror's rim radius (mm) set where the rim seen images (a
+    scale held by the vertex radius leaves the rim's own radius free): the
+    map's edge is then the image's."""
+    c = f.calib
+    rims = c.mirror.rim_radius_mm * np.geomspace(0.2, 3.0, 40)
+    with np.errstate(invalid="ignore"):
+        px = np.array([_rim_image_px(c, r) for r in rims])
+    ok = np.isfinite(px)
+    cross = np.flatnonzero(ok[:-1] & ok[1:] & (np.sign(px[:-1] - radius_px) != np.sign(px[1:] - radius_px)))
+    if not cross.size:
+        f.notes.append(f"the rim seen ({radius_px:.1f} px) is not where the fitted mirror can image its edge: "
+                       f"its rim radius stays {c.mirror.rim_radius_mm:g} mm")
+        return
+    i = int(cross[0])
+    r = float(rims[i] + (radius_px - px[i]) * (rims[i + 1] - rims[i]) / (px[i + 1] - px[i]))
+    for _ in range(3):      # secant steps from the bracket
+        p = _rim_image_px(c, r) - radius_px
+        slope = (_rim_image_px(c, r * 1.001) - radius_px - p) / (r * 0.001)
+        r -= p / slope
+    try:
+        f.calib = c.with_values({"mirror.rim_radius_mm": r})
+    except CalibrationError as e:
+        f.notes.append(f"the rim radius that images on the rim seen ({r:.2f} mm) is outside the mirror: {e}")
+        return
+    f.notes.append(f"the mirror's rim radius {r:.2f} mm: where the fitted mirror images the rim seen "
+                   f"({radius_px:.1f} px)")
+
+
+def _fit_unknown_mirror(base, found, rim_circle, starts, free, progress, rim_radius_known=True):
+    """The conic and the asphere, each fitted from ``starts`` (an asphere
+    started from the conic's solution can follow the conic along its valley
+    into the wrong basin), then the one whose left-out boards reproject
+    best.  Returns (setup, fit, loo, models)."""
+    # the asphere goes to the other core while this one fits the conic
+    other = workers.Batch()
+    other.add(_fit_model, "asphere", base, found, rim_circle, starts, (), free, None,
+              rim_radius_known=rim_radius_known)
+    conic = _fit_model("conic", base, found, rim_circle, starts, (), free, progress,
+                       rim_radius_known=rim_radius_known)
+    asphere = other.gather()[0]
+    # the left-out refits of both, shared with the other core
+    batch = workers.Batch()
+    fits = [(mirror, setup, f, queue_leave_one_out(setup, f, batch))
+            for mirror, (setup, f) in (("conic", conic), ("asphere", asphere))]
     batch.gather()
     models, best = [], None
     for mirror, setup, f, loo_of in fits:
@@ -212,7 +284,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
             progress(f"{mirror} mirror: mean error {f.mean_error_px:.3f} px, left out {loo['mean_error_px']:.3f} px")
         if best is None or loo["mean_error_px"] < best[2]["mean_error_px"]:
             best = (setup, f, loo)
-    return _finish(*best[:2], rim, models, progress, loo=best[2])
+    return (*best, models)
 
 
 def residual_smoothness(board: fit_mod.Board) -> float:

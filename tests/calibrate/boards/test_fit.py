@@ -210,3 +210,44 @@ def test_the_conic_part_of_a_tabulated_mirror_is_its_best_conic():
     assert part.mirror.profile == "conic"
     assert part.get("mirror.radius_mm") == pytest.approx(conic.get("mirror.radius_mm"), rel=1e-3)
     assert part.get("mirror.conic_constant") == pytest.approx(conic.get("mirror.conic_constant"), abs=1e-2)
+
+
+def test_the_rim_is_the_one_two_frames_agree_on(monkeypatch):
+    """The camera and mirror do not move between boards: a rim that one
+    frame alone shows elsewhere (a scene edge) is not taken."""
+    rims = [None, {"center_px": (704.0, 520.5), "radius_px": 291.7},
+            {"center_px": (641.2, 521.3), "radius_px": 352.3}, None,
+            {"center_px": (642.0, 521.0), "radius_px": 351.8}]
+    monkeypatch.setattr(pipeline, "_rim_or_none", lambda k: rims[k])
+    got = pipeline.find_rim_circle(list(range(len(rims))))
+    assert got["image"] == 2 and got["radius_px"] == pytest.approx(352.3)
+    assert pipeline.find_rim_circle([1])["image"] == 0             # one frame's rim, nothing against it
+    assert pipeline.find_rim_circle([0, 1, 2]) is None              # two frames that disagree
+
+
+def test_a_rim_of_unknown_size_does_not_hold_the_scale():
+    """Without --rim-radius-mm nor a base, the rim's radius in mm is an
+    assumption: the vertex radius is held instead, and the rim radius is
+    set afterwards where the fitted mirror images the rim seen."""
+    base = pipeline.unknown_base((640, 480), None)
+    circle = (320.0, 240.0, 250.0)
+    setup = fit.make_setup(base, mirror="conic", rim_circle=circle, rim_radius_known=False)
+    assert "mirror.radius_mm" in setup.hold and setup.rim_circle is None
+    assert "not given" in setup.gauge
+    known = fit.make_setup(base, mirror="conic", rim_circle=circle)
+    assert "mirror.radius_mm" not in known.hold and known.rim_circle == circle
+    conic = start.as_conic(calib_mod.reference())
+    f = SimpleNamespace(calib=conic, notes=[])
+    pipeline._rim_onto_circle(f, pipeline._rim_image_px(conic, 30.0))
+    assert f.calib.mirror.rim_radius_mm == pytest.approx(30.0, abs=1e-4)
+    assert "30.00 mm" in f.notes[0]
+
+
+def test_the_other_end_of_the_valley_is_fitted_too():
+    """A start near the pinhole and one far from it (a telecentric camera)
+    cannot be ranked by a short screen: the best of the other end is fitted."""
+    near, far = (start.conic_mirror(calib_mod.reference(), 31.5, -1.6, apex_height_mm=a) for a in (112.0, 1750.0))
+    ranked = [(6.8, far, []), (6.9, far, []), (7.5, near, []), (9.0, near, [])]
+    assert basins._other_end(ranked) == [ranked[2]]
+    assert basins._other_end([(6.8, far, []), (6.9, near, []), (7.0, near, [])]) == []   # the runner-up is
+    assert basins._other_end([(1.0, far, []), (1.2, far, []), (2.0, near, [])]) == []    # beyond CLOSE_START
