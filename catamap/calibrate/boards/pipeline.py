@@ -194,8 +194,8 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
         raise StepError("boards", f"the images are not all of one size: {sorted(sizes)}")
     size = sizes.pop()
     unknown = mirror_unknown or base is None
+    workers.warm(_warm_worker)    # its start-up beside the rim's search and the first fit
     rim = find_rim_circle(images) if images else None     # on both cores
-    workers.warm(_warm_worker)    # its start-up beside the first fit
     rim_circle = (*rim["center_px"], rim["radius_px"]) if rim else None
     free: tuple = ()
     rim_radius_known = rim_radius_mm is not None or base is not None     # given, or the base's
