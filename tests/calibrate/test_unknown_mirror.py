@@ -131,3 +131,18 @@ def test_an_unknown_mirrors_spin_from_the_body_says_how_uncertain_it_is():
     res = um.calibrate_unknown_mirror(img, load_field("msl2008"), features=feats)
     assert front_spin_spread([start, start], feats) < 0.5
     assert front_spin_spread([start, res.calib], feats) > 0.6
+
+
+def test_a_mirror_that_does_not_fill_the_frame_with_no_base():
+    """A shorter focal length: the mirror is a disc in a mostly dark frame.
+    Its rim is found from the image alone, and the map is within half the
+    resolution at 1 and 2 m (measured 3.2 and 8.4 mm, resolution 17 and 41
+    mm/px; before, no rim was found)."""
+    ref = calib_mod.reference()
+    small = ref.with_values({"camera.focal_mm": 0.7 * ref.camera.focal_mm})
+    scene = load_scene("knocked").replace(field="msl2008")
+    img, truth = render.render(small, scene, supersample=1)
+    res = um.calibrate_unknown_mirror(img, load_field(scene.field), asphere="never")
+    for row in map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
+                                     radii_mm=(1000, 2000)):
+        assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
