@@ -53,13 +53,15 @@ def test_tasks_are_shared_with_the_worker_and_come_back_in_order(enabled):
     if workers._cores() < 2:
         pytest.skip("one core: no worker")
     _wait_ready()
+    one = workers.Batch()
+    one.add(os.getpid)                  # an idle, ready worker is handed a task at once
+    assert one.gather()[0] != os.getpid()
     batch = workers.Batch()
-    for _ in range(6):
-        batch.add(os.getpid)
-    pids = batch.gather()
-    assert len(pids) == 6
-    # the first tasks are handed to the worker at once; this process takes the others from the back
-    assert pids[0] != os.getpid() and pids[-1] == os.getpid()
+    batch.add(time.sleep, 0.5)          # the worker's: it is busy meanwhile
+    for k in range(5):
+        batch.add(pow, k, 2)            # this process takes these from the back
+    assert batch.gather() == [None, 0, 1, 4, 9, 16]
+    assert batch.tasks[0].where == "worker" and all(t.where == "here" for t in batch.tasks[1:])
 
 
 def test_a_broken_worker_leaves_its_tasks_here(enabled, monkeypatch):
