@@ -19,7 +19,10 @@ assembly's turn matched: what the boards cannot see). Then the count of
 cases within 0.3 of the resolution (issue 14's target for renders) and of
 those more than the resolution off that the verdict passed.
 
-    python bench/boards_stress.py [--cases 12] [--boards 10] [--seed 0] [--serial]
+With ``--jpeg Q`` the images are re-encoded as JPEG at quality Q before the
+corners are found (the OCamCalib sets are JPEG files).
+
+    python bench/boards_stress.py [--cases 12] [--boards 10] [--seed 0] [--jpeg Q] [--serial]
 """
 
 from __future__ import annotations
@@ -60,13 +63,15 @@ def random_camera(rng: np.random.Generator) -> calib_mod.Calibration:
     return calib_mod.from_dict(d, "<random camera>")
 
 
-def _found(images: list[np.ndarray]) -> list:
+def _found(images: list[np.ndarray], jpeg: int | None) -> tuple[list, list[np.ndarray]]:
+    """The corners found in the images written as files (PNG, or JPEG at quality ``jpeg``), and the images read back."""
     with tempfile.TemporaryDirectory() as folder:
         paths = []
         for k, img in enumerate(images):
-            paths.append(Path(folder) / f"board_{k:02d}.png")
-            cv2.imwrite(str(paths[-1]), img)
-        return corners_mod.detect_board_images(paths, SPEC.cols, SPEC.rows, SPEC.square_mm)
+            paths.append(Path(folder) / (f"board_{k:02d}.jpg" if jpeg else f"board_{k:02d}.png"))
+            cv2.imwrite(str(paths[-1]), img, [cv2.IMWRITE_JPEG_QUALITY, jpeg] if jpeg else [])
+        read = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+        return corners_mod.detect_board_images(paths, SPEC.cols, SPEC.rows, SPEC.square_mm), read
 
 
 def _corner_errors(dets: list, truth: dict) -> np.ndarray:
@@ -79,7 +84,7 @@ def _corner_errors(dets: list, truth: dict) -> np.ndarray:
     return np.concatenate(out) if out else np.array([np.nan])
 
 
-def run_case(k: int, seed: int, n_boards: int) -> dict:
+def run_case(k: int, seed: int, n_boards: int, jpeg: int | None = None) -> dict:
     rng = np.random.default_rng(seed + k)
     true = random_camera(rng)
     row = {"case": k, "size": "x".join(map(str, true.image_size)), "mirror": true.mirror.profile}
@@ -87,7 +92,7 @@ def run_case(k: int, seed: int, n_boards: int) -> dict:
         images, truth = mirror_boards.render_set(true, SPEC, n_boards, seed=seed + k, progress=None)
     except mirror_boards.BoardError as e:
         return {**row, "skipped": str(e)}
-    dets = _found(images)
+    dets, images = _found(images, jpeg)
     err = _corner_errors(dets, truth)
     row.update(found=sum(d.corners_px is not None for d in dets), corner_median_px=float(np.nanmedian(err)),
                corner_p95_px=float(np.nanpercentile(err, 95)))
@@ -112,6 +117,7 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--boards", type=int, default=10, help="boards rendered per case")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jpeg", type=int, metavar="Q", help="re-encode the images as JPEG at this quality")
     ap.add_argument("--serial", action="store_true", help="no worker process (the command uses one)")
     a = ap.parse_args()
     if not a.serial:
@@ -120,7 +126,7 @@ def main() -> None:
           "| map error / resolution at 1, 2, 3, 5 m")
     rows = []
     for k in range(a.cases):
-        r = run_case(k, a.seed, a.boards)
+        r = run_case(k, a.seed, a.boards, a.jpeg)
         rows.append(r)
         head = f"{k:4d} {r['size']:<10} {r['mirror']:<7}"
         if "skipped" in r or "error" in r:
