@@ -249,8 +249,10 @@ def _rim_onto_circle(f: fit_mod.BoardFit, radius_px: float) -> None:
     for _ in range(3):      # secant steps from the bracket
         p = _rim_image_px(c, r) - radius_px
         slope = (_rim_image_px(c, r * 1.001) - radius_px - p) / (r * 0.001)
-        r -= p / slope
+        r -= p / slope if slope else 0.0
     try:
+        if not (math.isfinite(r) and r > 0.0):
+            raise CalibrationError(c.source, "mirror.rim_radius_mm", "a radius > 0")
         f.calib = c.with_values({"mirror.rim_radius_mm": r})
     except CalibrationError as e:
         f.notes.append(f"the rim radius that images on the rim seen ({r:.2f} mm) is outside the mirror: {e}")
