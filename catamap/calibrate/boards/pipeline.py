@@ -26,6 +26,7 @@ from catamap.calibrate.boards import fit as fit_mod
 from catamap.calibrate.errors import StepError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.rim import find_rim
+from catamap.maps.analysis import rim_in_image
 from catamap.model import calibration as calib_mod
 from catamap.model import project, project_scene, trace
 from catamap.model.errors import CalibrationError
@@ -220,14 +221,11 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
 
 
 def _rim_image_px(calib: calib_mod.Calibration, rim_mm: float) -> float:
-    """The radius px of the circle at which the mirror's edge at ``rim_mm`` images (its centroid's mean distance)."""
-    m = calib.mirror
-    a = np.linspace(0.0, 2 * np.pi, 72, endpoint=False)
-    sag = float(calib.profile().sag(np.array([rim_mm]))[0])
-    P = np.column_stack([m.axis_offset_mm[0] + rim_mm * np.cos(a), np.full(a.size, m.apex_height_mm + sag),
-                         m.axis_offset_mm[1] + rim_mm * np.sin(a)])
-    u, v = project.pixel_from_camera_point(calib, P)
-    return float(np.mean(np.hypot(u - u.mean(), v - v.mean())))
+    """The radius px of the circle at which the mirror's edge at ``rim_mm`` images (NaN beyond the profile's domain)."""
+    try:
+        return float(rim_in_image(calib.with_values({"mirror.rim_radius_mm": float(rim_mm)}), n=72)["radius_px"])
+    except CalibrationError:
+        return math.nan
 
 
 def _rim_onto_circle(f: fit_mod.BoardFit, radius_px: float) -> None:
@@ -236,8 +234,7 @@ def _rim_onto_circle(f: fit_mod.BoardFit, radius_px: float) -> None:
     map's edge is then the image's."""
     c = f.calib
     rims = c.mirror.rim_radius_mm * np.geomspace(0.2, 3.0, 40)
-    with np.errstate(invalid="ignore"):
-        px = np.array([_rim_image_px(c, r) for r in rims])
+    px = np.array([_rim_image_px(c, r) for r in rims])
     ok = np.isfinite(px)
     cross = np.flatnonzero(ok[:-1] & ok[1:] & (np.sign(px[:-1] - radius_px) != np.sign(px[1:] - radius_px)))
     if not cross.size:
