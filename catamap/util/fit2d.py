@@ -99,9 +99,41 @@ def ransac_circle(u: np.ndarray, v: np.ndarray, tol_px: float, trials: int = 600
     return float(cu[k]), float(cv[k]), float(r[k])
 
 
-def _circle_residuals(p: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Distances (N,) of points from the circle p = (cu, cv, r), signed."""
-    return np.hypot(u - p[0], v - p[1]) - p[2]
+def _huber_cost(res: np.ndarray, scale: float) -> float:
+    a = np.abs(res)
+    return float(np.sum(np.where(a <= scale, 0.5 * res * res, scale * a - 0.5 * scale * scale)))
+
+
+def _huber_circle(u: np.ndarray, v: np.ndarray, cu: float, cv: float, r: float, scale: float,
+                  steps: int = 50) -> tuple[float, float, float]:
+    """The circle minimising the Huber loss (scale px) of the points' signed
+    distances, from (cu, cv, r): Gauss-Newton on the reweighted squares, a
+    step halved while it raises the loss (the Huber loss is convex in the
+    residuals, so the reweighted step descends near the minimum)."""
+    p = np.array([cu, cv, r], float)
+    for _ in range(steps):
+        du, dv = u - p[0], v - p[1]
+        d = np.maximum(np.hypot(du, dv), 1e-12)
+        res = d - p[2]
+        w = np.minimum(1.0, scale / np.maximum(np.abs(res), 1e-300))
+        J = np.stack([-du / d, -dv / d, -np.ones_like(d)], axis=1)
+        JW = J * w[:, None]
+        try:
+            step = np.linalg.solve(JW.T @ J, -(JW.T @ res))
+        except np.linalg.LinAlgError:
+            break
+        cost = _huber_cost(res, scale)
+        for _ in range(20):
+            q = p + step
+            if _huber_cost(np.hypot(u - q[0], v - q[1]) - q[2], scale) <= cost:
+                break
+            step *= 0.5
+        else:
+            break
+        p = q
+        if np.max(np.abs(step)) < 1e-10 * max(1.0, abs(p[2])):
+            break
+    return float(p[0]), float(p[1]), float(p[2])
 
 
 def fit_circle_robust(u: ArrayLike, v: ArrayLike, scale: float = 0.7, iterations: int = 4,
@@ -129,8 +161,6 @@ def fit_circle_robust(u: ArrayLike, v: ArrayLike, scale: float = 0.7, iterations
     rms : float
         RMS residual of the inliers in pixels (inf without inliers).
     """
-    from scipy.optimize import least_squares  # deferred: scipy.optimize alone costs 0.14 s at start-up
-
     u = np.asarray(u, float)
     v = np.asarray(v, float)
     keep = np.ones(u.size, bool)
@@ -144,8 +174,7 @@ def fit_circle_robust(u: ArrayLike, v: ArrayLike, scale: float = 0.7, iterations
         keep = np.abs(res) < max(1.5, 3.0 * sig)
         if keep.sum() < 8:
             break
-        sol = least_squares(_circle_residuals, (cu, cv, r), args=(u[keep], v[keep]), loss="huber", f_scale=scale)
-        cu, cv, r = sol.x
+        cu, cv, r = _huber_circle(u[keep], v[keep], cu, cv, r, scale)
     res = np.hypot(u - cu, v - cv) - r
     rms = float(np.sqrt(np.mean(res[keep] ** 2))) if keep.any() else math.inf
     return float(cu), float(cv), float(abs(r)), keep, rms

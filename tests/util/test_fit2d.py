@@ -42,6 +42,24 @@ def test_robust_fit_rejects_outliers():
     assert not keep[bad].any() and rms < 0.02
 
 
+def test_robust_circle_is_the_huber_minimum():
+    # the circle's Huber loss is at its least: no step of centre or radius lowers it
+    from catamap.util.fit2d import _huber_circle, _huber_cost
+
+    rng = np.random.default_rng(4)
+    t = rng.uniform(0.0, 4.0, 300)            # an arc, with heavy-tailed noise
+    u = 250.0 + 120.0 * np.cos(t) + rng.standard_t(2, t.size)
+    v = 180.0 + 120.0 * np.sin(t) + rng.standard_t(2, t.size)
+    cu, cv, r = _huber_circle(u, v, *fit_circle(u, v), scale=0.7)
+
+    def cost(p):
+        return _huber_cost(np.hypot(u - p[0], v - p[1]) - p[2], 0.7)
+
+    best = cost((cu, cv, r))
+    for d in np.vstack([np.eye(3), -np.eye(3)]) * 1e-3:
+        assert cost(np.add((cu, cv, r), d)) >= best
+
+
 def test_ellipse_layouts_agree():
     t = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     u, v = 320 + 100 * np.cos(t), 240 - 60 * np.sin(t)
