@@ -73,6 +73,22 @@ def release() -> None:
         pool.shutdown(wait=False)
 
 
+def stop() -> None:
+    """Stop the worker and wait until it is gone (the command line's exit,
+    which skips the interpreter's own tear-down: no process of it may
+    outlive this one).  Its tasks have all been gathered by then, so it
+    holds nothing."""
+    pool = _POOL[0] if _POOL else None
+    _POOL[:], _READY[:], _WITH_WORKER[:] = [], [], []
+    if pool is None:
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+        proc.join(timeout=5.0)
+
+
 def _drop_pool() -> None:
     # marked gone first: the futures it cancels call _feed, which must not submit to it again
     pool = _POOL[0] if _POOL else None
@@ -206,15 +222,21 @@ class Batch:
     def gather(self, idle: Callable[[], None] | None = None) -> list[Any]:
         """Every task's value, in the order added; ``idle()`` is run here
         when only the worker's tasks are left (speculative work that stops
-        itself once it sees their values, :meth:`done` and :meth:`value`)."""
+        itself once it sees their values, :meth:`done` and :meth:`value`;
+        or work that follows from them, which it adds to this batch and
+        which then runs here and there like the rest)."""
         from concurrent.futures.process import BrokenProcessPool  # deferred: as multiprocessing above
 
         try:
             with _one_thread_here(_pool() is not None):
-                while (task := self._take_last()) is not None:
-                    task.run_here()
-                if idle is not None and any(t.where == "worker" and not t.future.done() for t in self.tasks):
+                while True:
+                    while (task := self._take_last()) is not None:
+                        task.run_here()
+                    if idle is None or not any(t.where == "worker" and not t.future.done() for t in self.tasks):
+                        break
                     idle()
+                    if not any(t.where is None for t in self.tasks):
+                        break
             for task in self.tasks:
                 if task.where != "worker":
                     continue

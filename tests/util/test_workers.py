@@ -64,6 +64,36 @@ def test_tasks_are_shared_with_the_worker_and_come_back_in_order(enabled):
     assert batch.tasks[0].where == "worker" and all(t.where == "here" for t in batch.tasks[1:])
 
 
+def test_work_that_idle_adds_runs_in_the_same_gather(enabled):
+    # the boards' asphere: its left-out refits are queued once the worker hands it back
+    if workers._cores() < 2:
+        pytest.skip("one core: no worker")
+    _wait_ready()
+    batch = workers.Batch()
+    first = batch.add(_slow_square, 3)
+    batch.add(pow, 2, 2)
+    added = []
+
+    def follow():
+        if not added:
+            added.append(batch.add(pow, batch.value(first), 2))
+
+    values = batch.gather(idle=follow)
+    assert batch.tasks[first].where == "worker"
+    assert added == [2] and values == [9, 4, 81]
+
+
+def test_idle_is_not_run_without_the_worker():
+    batch = workers.Batch()
+    batch.add(pow, 3, 2)
+    assert batch.gather(idle=lambda: pytest.fail("idle with no worker")) == [9]
+
+
+def _slow_square(x):
+    time.sleep(0.3)
+    return x * x
+
+
 def test_a_broken_worker_leaves_its_tasks_here(enabled, monkeypatch):
     class Broken:
         def submit(self, fn, *args):

@@ -81,15 +81,18 @@ def find_rim_circle(images: list[np.ndarray]) -> dict | None:
     on two threads (OpenCV's filters and remaps release the interpreter)."""
     found = []
     with ThreadPoolExecutor(max_workers=2) as pool:
-        for k, r in enumerate(pool.map(_rim_or_none, images)):
-            if r is None:
-                continue
-            r = {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]), "image": k}
-            same = next((f for f in found if _same_rim(f, r)), None)
-            if same is not None:
-                pool.shutdown(wait=True, cancel_futures=True)
-                return same
-            found.append(r)
+        # a pair at a time: a frame searched beyond the pair that agrees is time lost
+        for first in range(0, len(images), 2):
+            pair = [pool.submit(_rim_or_none, img) for img in images[first:first + 2]]
+            for k, job in enumerate(pair, start=first):
+                r = job.result()
+                if r is None:
+                    continue
+                r = {"center_px": [float(c) for c in r["center_px"]], "radius_px": float(r["radius_px"]), "image": k}
+                same = next((f for f in found if _same_rim(f, r)), None)
+                if same is not None:
+                    return same
+                found.append(r)
     return found[0] if len(found) == 1 else None
 
 
@@ -263,20 +266,27 @@ def _fit_unknown_mirror(base, found, rim_circle, starts, free, progress, rim_rad
     started from the conic's solution can follow the conic along its valley
     into the wrong basin), then the one whose left-out boards reproject
     best.  Returns (setup, fit, loo, models)."""
-    # the asphere goes to the other core while this one fits the conic
-    other = workers.Batch()
-    other.add(_fit_model, "asphere", base, found, rim_circle, starts, (), free, None,
-              rim_radius_known=rim_radius_known)
+    # the asphere goes to the other core while this one fits the conic; then
+    # the conic's left-out refits, shared, and the asphere's once it is in
+    batch = workers.Batch()
+    other = batch.add(_fit_model, "asphere", base, found, rim_circle, starts, (), free, None,
+                      rim_radius_known=rim_radius_known)
     conic = _fit_model("conic", base, found, rim_circle, starts, (), free, progress,
                        rim_radius_known=rim_radius_known)
-    asphere = other.gather()[0]
-    # the left-out refits of both, shared with the other core
-    batch = workers.Batch()
-    fits = [(mirror, setup, f, queue_leave_one_out(setup, f, batch))
-            for mirror, (setup, f) in (("conic", conic), ("asphere", asphere))]
-    batch.gather()
+    fits = {"conic": (*conic, queue_leave_one_out(*conic, batch))}
+
+    def queue_asphere() -> None:
+        if "asphere" not in fits:
+            asphere = batch.value(other)
+            fits["asphere"] = (*asphere, queue_leave_one_out(*asphere, batch))
+
+    batch.gather(idle=queue_asphere)
+    if "asphere" not in fits:       # no worker: the asphere was fitted here, after the conic's refits
+        queue_asphere()
+        batch.gather()
     models, best = [], None
-    for mirror, setup, f, loo_of in fits:
+    for mirror in ("conic", "asphere"):
+        setup, f, loo_of = fits[mirror]
         loo = loo_of()
         models.append({"mirror": mirror, "mean_error_px": f.mean_error_px, "loo_mean_px": loo["mean_error_px"]})
         if progress:
