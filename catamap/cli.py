@@ -111,7 +111,24 @@ def entry() -> int:
         from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
 
         workers.enable()    # a worker process on the other core where a command has independent fits
-    return main(argv)
+    _leave(main(argv))
+    return 2    # not reached
+
+
+def _leave(rc: int) -> None:
+    """Exit with ``rc`` without the interpreter's tear-down (numba's, OpenMP's
+    and the modules': about half a second of every command).  The command's
+    files are written and closed by then; the streams are flushed here and
+    the worker stopped."""
+    from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
+
+    workers.stop()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed or broken pipe: nothing more can be said there
+            pass
+    os._exit(rc)
 
 
 def main(argv: list[str] | None = None) -> int:
