@@ -23,28 +23,62 @@ from catamap.util.fit2d import fit_circle_robust, image_angle_deg
 
 LINEAR_WINDOW_PX = 1.5   # the edge in linear light is sought this far from the encoded one ...
 MIN_STEP_GREY = 4.0      # ... where the luminance steps by at least this much (encoded grey levels)
+SNAP_PX = 4.0            # a ray this far beyond the outline's running median jumped outward ...
+SNAP_WIDE_DEG = 60.0     # ... the wide median's window, for runs wider than the 10-degree one sees
+SNAP_MIN_STRENGTH = 0.5  # ... snapped back by it only to an edge this strong (of the body's median edge)
 
 
-def _snap_outward_runs(sm, centre, ang, rr, n_rays):
-    """Rays that jumped outward to a stronger edge beyond the body (a white
-    line in poor light) take the strongest edge within 4 px of the outline's
-    wide circular median instead: that median keeps the body's steps (a
-    median filter preserves monotone steps) and exposes those runs."""
-    med = circular_median(rr, n_rays // 72)
-    out = rr > med + 4.0
-    if not out.any():
-        return rr
-    radii = np.arange(-4.0, 4.5, 0.5)
-    a_o = np.radians(ang[out])[:, None]
-    ro = med[out][:, None] + radii[None, :]
+def _edges_near(sm, centre, ang, r_about):
+    """Per ray (angles ``ang``, degrees), the strongest edge within
+    SNAP_PX of ``r_about``: (radius, strength, whether it is a peak inside
+    the window rather than the window's end on an edge beyond)."""
+    radii = np.arange(-SNAP_PX, SNAP_PX + 0.5, 0.5)
+    a_o = np.radians(ang)[:, None]
+    ro = r_about[:, None] + radii[None, :]
     mu = (centre[0] + ro * np.cos(a_o)).astype(np.float32)
     mv = (centre[1] - ro * np.sin(a_o)).astype(np.float32)
     so = np.stack([cv2.remap(p, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for p in sm])
-    eo = edge_strength(radial_derivative(so, 0.5))
+    e = edge_strength(radial_derivative(so, 0.5))
+    eo = e.copy()
     eo[:, :2] = 0
     eo[:, -2:] = 0
     io = np.argmax(eo, axis=1)
-    rr[out] = med[out] + radii[0] + (io + subpixel_peak(eo, io)) * 0.5
+    rows = np.arange(len(io))
+    inner = (io >= 3) & (io <= radii.size - 4)
+    peak = inner & (e[rows, io] >= e[rows, np.maximum(io - 1, 0)]) & (e[rows, io] >= e[rows, np.minimum(io + 1, radii.size - 1)])
+    r = r_about + radii[0] + (io + subpixel_peak(eo, io)) * 0.5
+    return r, eo[rows, io], peak
+
+
+def _snap_outward_runs(sm, centre, ang, rr, peak, n_rays):
+    """Rays that jumped outward to a stronger edge beyond the body (a white
+    line in poor light) take the strongest edge within SNAP_PX of the
+    outline's circular median instead.  First against a median over 10
+    degrees, which keeps the body's steps (a median filter preserves
+    monotone steps) and exposes narrow runs; then against one over
+    SNAP_WIDE_DEG, for runs too wide for the first (a line that runs
+    beside the body), only where an edge as strong as the body's own lies
+    there (a bump's rays, outward too, have none near the median); then
+    the narrow pass again, for a run's remains beside a front's corner."""
+    rr = _snap_narrow(sm, centre, ang, rr, n_rays)
+    med = circular_median(rr, int(round(n_rays * SNAP_WIDE_DEG / 720.0)))
+    out = rr > med + SNAP_PX
+    if out.any():
+        r_new, strength, is_peak = _edges_near(sm, centre, ang[out], med[out])
+        body = float(np.nanmedian(peak[~out])) if np.isfinite(peak[~out]).any() else 0.0
+        take = is_peak & (strength >= SNAP_MIN_STRENGTH * body)
+        rr[np.flatnonzero(out)[take]] = r_new[take]
+        # what is left of a wide run beside a front's corner is a narrow one now
+        rr = _snap_narrow(sm, centre, ang, rr, n_rays)
+    return rr
+
+
+def _snap_narrow(sm, centre, ang, rr, n_rays):
+    med = circular_median(rr, n_rays // 72)
+    out = rr > med + SNAP_PX
+    if out.any():
+        rr = rr.copy()
+        rr[out] = _edges_near(sm, centre, ang[out], med[out])[0]
     return rr
 
 
@@ -58,7 +92,7 @@ def _outline(sm, centre, r0, r1, n_rays, first_fraction):
         raise NoMirrorError("no robot body found around the lens")
     fill = np.where(np.isnan(rr), np.nanmedian(rr), rr)
     rr = circular_median(fill, 1)
-    rr = _snap_outward_runs(sm, centre, ang, rr, n_rays)
+    rr = _snap_outward_runs(sm, centre, ang, rr, np.where(ok, peak, np.nan), n_rays)
     return (*_points(centre, rr), rr)
 
 

@@ -162,3 +162,45 @@ def test_notch_heading_sd_covers_an_edge_that_wanders(wander_deg):
         fr = fit_front(phi, r)
         z.append((fr["heading_deg"] - 40.0) / fr["heading_sd_deg"])
     assert np.median(np.abs(z)) < 1.4
+
+
+def _dim_body_beside_a_bright_line(bump=False):
+    """A dark body with a flat front (or a bump) at the top, on a dim carpet,
+    a bright line passing 40 px outside it over 25 degrees, a white lens."""
+    h, w, c, R = 480, 640, (320.0, 240.0), 80.0
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    du, dv = uu - c[0], -(vv - c[1])
+    r, ang = np.hypot(du, dv), np.degrees(np.arctan2(dv, du)) % 360.0
+    img = np.full((h, w), 60.0)
+    body = r < R
+    if bump:        # a block standing 20 px out, 50 degrees wide, at the top
+        body |= (np.abs(ang - 90.0) < 25.0) & (r < R + 20.0)
+    else:           # a chord 0.85 R from the centre
+        body &= dv < 0.85 * R
+    img[body] = 20.0
+    img[(np.abs(r - (R + 40.0)) < 4.0) & (ang > 255.0) & (ang < 280.0)] = 250.0
+    img[r < 16.0] = 240.0
+    img = cv2.GaussianBlur(img, (0, 0), 1.2)
+    rgb = np.clip(np.dstack([0.6 * img, img, 0.6 * img]), 0, 255).astype(np.uint8)
+    return rgb, c, R
+
+
+@pytest.mark.parametrize("bump", [False, True])
+def test_a_line_beside_a_dim_body_is_not_its_outline(bump):
+    """Poor light: the bright line's edge outshines the body's on the rays
+    that cross it (25 degrees of them, too wide for the narrow pass); the
+    wide pass takes them back to the body's edge, which a bump's rays
+    (outward too) do not have near the median."""
+    from catamap.detect.body import find_body
+    from catamap.detect.planes import planes
+
+    rgb, c, R = _dim_body_beside_a_bright_line(bump)
+    bd = find_body(planes(rgb, 1.0), {"center_px": list(c), "radius_px": 230.0},
+                   {"center_px": list(c), "radius_px": 16.0})
+    o = np.asarray(bd["outline_px"])
+    ang = np.degrees(np.arctan2(-(o[:, 1] - c[1]), o[:, 0] - c[0])) % 360.0
+    r = np.hypot(o[:, 0] - c[0], o[:, 1] - c[1])
+    beside = (ang > 257.0) & (ang < 278.0)
+    assert np.all(np.abs(r[beside] - R) < 2.0), np.round(r[beside], 1)
+    assert bd["front_found"] and bd["front_kind"] == ("bump" if bump else "flat")
+    assert abs(bd["heading_deg"] - 90.0) < 1.0
