@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 from catamap.calibrate.field_fit import FitResult
 from catamap.detect.lines import LinePixels
 from catamap.model import project
+from catamap.model.presets import KNOCK_RANGES
 from catamap.model.geometry import CalibrationLike
 from catamap.synth.field import Field, robot_from_field
 
@@ -48,6 +49,7 @@ MIN_SECTOR_POINTS = 5
 MIN_RANGE_MM = 2000.0          # the explained pixels must reach at least this far
 MIN_RECALL = 0.7               # share of the field's lines in view (0.5 to 5 m) that were seen
 RECALL_PX = 2.0                # "seen": a line pixel within this distance of the line's image
+NO_FRONT_SPIN_DEG = KNOCK_RANGES["camera.ccd_rotation_deg[0]"][1]   # a spin nothing measured is off by up to this
 
 
 @dataclass
@@ -256,8 +258,17 @@ def _judge_residuals(v: Verdict, ev: dict, field_name: str) -> None:
 
 def _judge_spin(v: Verdict, spin: dict) -> None:
     if spin["source"] == "image-top":
-        v.notes.append("no front found on the robot's body: the robot frame's front is the top of the image "
-                       "(give --front-deg, --heading-deg or --front-from-motion to set it)")
+        # nothing measured the spin: it is off by whatever the sensor was knocked
+        reach = 1000.0 * math.radians(NO_FRONT_SPIN_DEG)
+        res = spin.get("resolution_1m_mm")
+        say = (f"no front found on the robot's body, so nothing measures the sensor spin: it is held at the "
+               f"base's (0 puts the robot's front at the top of the image), and a knock turns the sensor by up to "
+               f"{NO_FRONT_SPIN_DEG:g} deg, {reach:.0f} mm at 1 m")
+        hint = "give --front-deg (90: the top of the image), --heading-deg or --front-from-motion"
+        if res is not None and reach > res:
+            v.reasons.append(f"{say}, more than the resolution there ({res:.0f} mm): {hint}")
+        else:
+            v.notes.append(f"{say}: {hint}")
         return
     err, res = spin.get("error_at_1m_mm"), spin.get("resolution_1m_mm")
     if err is not None and res is not None and err > res:

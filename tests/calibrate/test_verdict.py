@@ -61,12 +61,19 @@ def test_lines_seen_on_one_side_only_or_only_near_are_doubtful():
     assert any("extrapolation" in r for r in near_only.reasons)
 
 
-def test_an_uncertain_spin_is_doubtful_and_no_front_is_a_note():
+def test_an_uncertain_spin_is_doubtful_and_so_is_an_unmeasured_one():
     ev = verdict.spin_evidence("front", 2.0, 12.0)       # 35 mm at 1 m against 12 mm/px
     v = verdict.judge(_fit(np.zeros(1000)), spin=ev)
     assert not v.ok and any("spin" in r for r in v.reasons)
+    # no front: the spin is the base's, off by up to the knock range (5 deg, 87 mm at 1 m)
     v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("image-top", None, 12.0))
-    assert v.ok and any("top of the image" in n for n in v.notes)
+    assert not v.ok and any("no front found" in r and "--front-deg" in r for r in v.reasons), v.reasons
+    # the user's front is a measurement: judged by its own spread
+    v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("user", 0.1, 12.0))
+    assert v.ok, v.reasons
+    # with no resolution to compare (no field fitted), a note
+    v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("image-top", None, None))
+    assert v.ok and any("no front found" in n for n in v.notes)
 
 
 def test_two_fits_that_explain_the_lines_alike_but_map_apart_are_doubtful():
