@@ -10,6 +10,7 @@ the modules register.
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import os
 import sys
@@ -103,6 +104,7 @@ def entry() -> int:
     imported, and only here: a process that goes on to other work (a test
     session, a library user) must keep its compiled kernels."""
     argv = sys.argv[1:]
+    atexit.register(_skip_teardown)
     if _interpreted(argv) and "numba" not in sys.modules:
         os.environ.setdefault("NUMBA_DISABLE_JIT", "1")
         # the compiled kernels divide by zero silently (error_model="numpy") and test the result
@@ -111,24 +113,26 @@ def entry() -> int:
         from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
 
         workers.enable()    # a worker process on the other core where a command has independent fits
-    _leave(main(argv))
-    return 2    # not reached
+    rc = main(argv)
+    _STATUS[0] = rc
+    return rc
 
 
-def _leave(rc: int) -> None:
-    """Exit with ``rc`` without the interpreter's tear-down (numba's, OpenMP's
-    and the modules': about half a second of every command).  The command's
-    files are written and closed by then; the streams are flushed here and
-    the worker stopped."""
-    from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
+_STATUS = [0]
 
-    workers.stop()
+
+def _skip_teardown() -> None:
+    """Leave with the command's status once the exit handlers have run (the
+    worker joined, multiprocessing's semaphores released), without the
+    interpreter's tear-down of numba's, OpenMP's and the modules' state:
+    about a third of a second of every command.  Registered before any
+    other handler, so it runs after all of them."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):   # a closed or broken pipe: nothing more can be said there
             pass
-    os._exit(rc)
+    os._exit(_STATUS[0])
 
 
 def main(argv: list[str] | None = None) -> int:

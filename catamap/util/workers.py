@@ -47,6 +47,11 @@ def _one_thread() -> None:
     # the worker's kernels on one thread: two processes of two threads each on two cores spin-wait
     os.environ["NUMBA_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
+    # its exit without the interpreter's tear-down (a third of a second that the command's exit waits
+    # on): multiprocessing has released what it holds before the interpreter's exit handlers run
+    import atexit  # deferred: the worker's only
+
+    atexit.register(os._exit, 0)
 
 
 def _pool():
@@ -71,22 +76,6 @@ def release() -> None:
     _POOL[:], _READY[:], _WITH_WORKER[:] = [], [], []
     if pool is not None:
         pool.shutdown(wait=False)
-
-
-def stop() -> None:
-    """Stop the worker and wait until it is gone (the command line's exit,
-    which skips the interpreter's own tear-down: no process of it may
-    outlive this one).  Its tasks have all been gathered by then, so it
-    holds nothing."""
-    pool = _POOL[0] if _POOL else None
-    _POOL[:], _READY[:], _WITH_WORKER[:] = [], [], []
-    if pool is None:
-        return
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        proc.terminate()
-        proc.join(timeout=5.0)
 
 
 def _drop_pool() -> None:

@@ -2,8 +2,12 @@
 without importing numba, OpenCV or scipy, and that table says what the
 command modules register."""
 
+import os
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
 
 from catamap import cli
 
@@ -45,3 +49,28 @@ def test_a_command_loads_only_what_it_needs():
     loaded = _modules_after(["trace", "--help"])
     assert "catamap.commands.core" in loaded
     assert "catamap.commands.views" not in loaded and "catamap.synth.render" not in loaded
+
+
+def test_the_exit_without_tear_down_keeps_the_status_and_the_output(tmp_path):
+    """The console entry leaves by os._exit after the exit handlers: the
+    status is the command's and what it printed reaches a file (buffered)
+    and a pipe; a command whose worker ran leaves no process behind and no
+    warning of leaked semaphores."""
+    out = tmp_path / "out.txt"
+    with out.open("w") as f:
+        r = subprocess.run([sys.executable, "-m", "catamap", "--version"], stdout=f, stderr=subprocess.PIPE,
+                           text=True, cwd=tmp_path)
+    assert r.returncode == 0 and out.read_text().startswith("catamap ")
+    r = subprocess.run([sys.executable, "-m", "catamap", "info", str(tmp_path / "missing.npz")],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2 and "missing.npz" in r.stderr
+    # the boards' fit shares its solves with the worker process
+    corners = Path(__file__).resolve().parents[3] / "shared" / "data" / "ocamcalib" / "vmr" / "corners.json"
+    if not corners.exists():
+        pytest.skip(f"{corners} not found")
+    r = subprocess.run([sys.executable, "-m", "catamap", "boards", "--corners", str(corners), "-o",
+                        str(tmp_path / "vmr.yaml")], capture_output=True, text=True, cwd=tmp_path,
+                       env={**os.environ, "CATAMAP_WORKERS": "1"}, timeout=300)
+    assert r.returncode in (0, 3), r.stderr
+    assert "wrote" in r.stdout and (tmp_path / "vmr.yaml").exists()
+    assert "leaked" not in r.stderr and "Traceback" not in r.stderr, r.stderr
