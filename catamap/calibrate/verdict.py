@@ -35,8 +35,8 @@ from scipy.spatial import cKDTree
 from catamap.calibrate.field_fit import FitResult
 from catamap.detect.lines import LinePixels
 from catamap.model import project
-from catamap.model.presets import KNOCK_RANGES
 from catamap.model.geometry import CalibrationLike
+from catamap.model.presets import KNOCK_RANGES
 from catamap.synth.field import Field, robot_from_field
 
 # the limits, in their own units

@@ -45,7 +45,8 @@ def _edges_near(sm, centre, ang, r_about):
     io = np.argmax(eo, axis=1)
     rows = np.arange(len(io))
     inner = (io >= 3) & (io <= radii.size - 4)
-    peak = inner & (e[rows, io] >= e[rows, np.maximum(io - 1, 0)]) & (e[rows, io] >= e[rows, np.minimum(io + 1, radii.size - 1)])
+    here = e[rows, io]
+    peak = inner & (here >= e[rows, np.maximum(io - 1, 0)]) & (here >= e[rows, np.minimum(io + 1, radii.size - 1)])
     r = r_about + radii[0] + (io + subpixel_peak(eo, io)) * 0.5
     return r, eo[rows, io], peak
 
