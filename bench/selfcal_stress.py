@@ -150,7 +150,8 @@ def run_case(name, make, field, desc) -> dict:
             "errors": [{"r_m": r["r_mm"] / 1000, "median_mm": round(r["median_mm"], 1),
                         "p95_mm": round(r["p95_mm"], 1), "res_mm": round(r["resolution_mm_per_px"], 1)}
                        for r in rows],
-            "true_centre_1m_median_mm": round(c1, 1)}
+            "true_centre_1m_median_mm": round(c1, 1), "spin": res.verdict.evidence.get("spin"),
+            "spin_error_deg": round(float(res.calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]), 3)}
 
 
 def _print_row(r: dict) -> None:
