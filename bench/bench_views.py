@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import itertools
 
-import cv2
 import numpy as np
 
 from catamap import views
@@ -56,7 +55,7 @@ def _exact_table(calib):
     ok = st == trace.VALID
     mu = np.where(ok, np.clip(u, 0, 639), views.NO_SOURCE).astype(np.float32)
     mv = np.where(ok, np.clip(v, 0, 479), views.NO_SOURCE).astype(np.float32)
-    return mu, mv, ok, cv2.convertMaps(mu, mv, cv2.CV_16SC2)
+    return mu, mv, ok
 
 
 _TABLE = views.birdseye_table(BASE, MM, EXTENT)
@@ -89,7 +88,7 @@ def base_build():
 def table_error():
     c = BASE.with_values({"camera.focal_mm": 4.61})
     t = views.table._build_table(c, MM, EXTENT, max(1, int(views.NODE_MM // MM)))
-    mu, mv, ok, _ = _exact_table(c)
+    mu, mv, ok = _exact_table(c)
     both = ok & t.valid
     err = max(float(np.abs(mu - t.map_u)[both].max()), float(np.abs(mv - t.map_v)[both].max()))
     return {"table_error_px": round(err, 5), "valid_mismatch_px": int((ok != t.valid).sum()),

@@ -65,8 +65,8 @@ def birdseye(image: np.ndarray, calib: calib_mod.Calibration, mm_per_px: float =
     elif table.calibration_yaml != calib.to_yaml():
         raise ValueError("the table was built for another calibration")
     src = as_rgba(image)
-    m1, m2 = table.fixed
-    res = cv2.remap(src, m1, m2, cv2.INTER_LINEAR, dst=out if mask is None else None,
+    # the float maps: OpenCV's remap samples them faster than their fixed-point form, and finer
+    res = cv2.remap(src, table.map_u, table.map_v, cv2.INTER_LINEAR, dst=out if mask is None else None,
                     borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
     if mask is not None:
         m = np.asarray(mask)

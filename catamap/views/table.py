@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -137,7 +136,6 @@ class BirdseyeTable:
     image_size: tuple
     coarse: int
     calibration_yaml: str = field(repr=False)
-    fixed: tuple = field(repr=False)  # cv2.convertMaps fixed-point maps
 
     @property
     def size(self) -> int:
@@ -236,9 +234,8 @@ def _build_table(calib, mm_per_px, extent_mm, coarse):
         map_u, map_v, valid = _coarse_maps(calib, n, mm_per_px, extent_mm, c)
     else:
         map_u, map_v, valid = _exact_maps(calib, n, mm_per_px)
-    fixed = cv2.convertMaps(map_u, map_v, cv2.CV_16SC2)
     return BirdseyeTable(map_u, map_v, valid, float(mm_per_px), float(extent_mm), (int(W), int(H)), c,
-                         calib.to_yaml(), fixed)
+                         calib.to_yaml())
 
 
 def _coarse_maps(calib, n, mm_per_px, extent_mm, c):
