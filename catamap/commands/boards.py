@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from catamap.calibrate.boards import omnidir, pipeline, record
@@ -94,12 +95,27 @@ def _detections(args, board):
     return board, detect_board_images(paths, cols, rows, square, progress=progress)
 
 
-def _images(dets) -> dict:
-    out = {}
-    for d in dets:
-        if Path(d.file).is_file():
-            out[d.file] = read_image(d.file, grey=True)
-    return out
+class _Frames(Sequence):
+    """The boards' image files that exist, each read on first use: the rim
+    needs a pair of them, the HTML report all."""
+
+    def __init__(self, dets):
+        self.files = [d.file for d in dets if Path(d.file).is_file()]
+        self._read: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        f = self.files[k]
+        if f not in self._read:
+            self._read[f] = read_image(f, grey=True)
+        return self._read[f]
+
+    def by_file(self) -> dict:
+        return {f: self[i] for i, f in enumerate(self.files)}
 
 
 def _truth(path: str | None) -> calib_mod.Calibration | None:
@@ -134,11 +150,11 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
     board, dets = _detections(args, board)
     if sum(d.corners_px is not None for d in dets) < 3:
         raise _no_board_error(dets, board)
-    images = _images(dets)
+    images = _Frames(dets)
     unknown = base is None or args.mirror == "unknown"
     _say(f"fitting {'camera and mirror' if base is None else 'the optics'} to "
          f"{sum(d.corners_px is not None for d in dets)} boards" + (" (mirror profile free)" if unknown else ""))
-    result = pipeline.calibrate_from_boards(dets, [images[d.file] for d in dets if d.file in images],
+    result = pipeline.calibrate_from_boards(dets, images,
                                             base=base, mirror_unknown=unknown,
                                             rim_radius_mm=args.rim_radius_mm, progress=lambda s: _say("  " + s))
     workers.release()       # the fits are done: the worker exits beside the report
@@ -153,7 +169,7 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
     if args.json:
         outs.put(args.json, jsonout.dumps(doc, indent=1) + "\n")
     if args.report:
-        outs.put(args.report, boards_report.boards_report_html(doc, images))
+        outs.put(args.report, boards_report.boards_report_html(doc, images.by_file()))
     written = outs.commit()
     print(_summary(doc))
     print(f"wrote {', '.join(written)}")

@@ -14,7 +14,7 @@ did not see.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +67,11 @@ def _rim_or_none(img: np.ndarray) -> dict | None:
         return None
 
 
+def _rim_of(images, k: int) -> dict | None:
+    # the frame read here, on the rim's thread, when ``images`` reads on first use
+    return _rim_or_none(images[k])
+
+
 def _same_rim(a: dict, b: dict) -> bool:
     """Whether two frames' rims are one circle (the camera and mirror do not move between boards)."""
     r = max(a["radius_px"], b["radius_px"])
@@ -74,16 +79,17 @@ def _same_rim(a: dict, b: dict) -> bool:
     return math.hypot(du, dv) <= SAME_RIM_FRACTION * r and abs(a["radius_px"] - b["radius_px"]) <= SAME_RIM_FRACTION * r
 
 
-def find_rim_circle(images: list[np.ndarray]) -> dict | None:
+def find_rim_circle(images: Sequence[np.ndarray]) -> dict | None:
     """The rim that two frames agree on (the first of the two), or the only
     frame's that shows one: {center_px, radius_px, file index}; None when
     no frame shows a rim, or no two that do agree.  Two frames at a time,
-    on two threads (OpenCV's filters and remaps release the interpreter)."""
+    on two threads (OpenCV's filters and remaps release the interpreter);
+    ``images`` may read each frame on first use (on those threads)."""
     found = []
     with ThreadPoolExecutor(max_workers=2) as pool:
         # a pair at a time: a frame searched beyond the pair that agrees is time lost
         for first in range(0, len(images), 2):
-            pair = [pool.submit(_rim_or_none, img) for img in images[first:first + 2]]
+            pair = [pool.submit(_rim_of, images, k) for k in range(first, min(first + 2, len(images)))]
             for k, job in enumerate(pair, start=first):
                 r = job.result()
                 if r is None:
@@ -180,7 +186,7 @@ def calibrate_from_boards(detections: list, images: list[np.ndarray] | None, *,
     detections : list
         Objects with ``file``, ``corners_px`` ((N, 2) or None), ``board_mm``
         and ``image_size`` ((W, H) px).
-    images : list of ndarray, optional
+    images : sequence of ndarray, optional
         The frames (for the rim); None when only corners are given.
     base : Calibration, optional
         A known robot: its optics start the fit and its mirror is held
