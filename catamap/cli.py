@@ -113,7 +113,12 @@ def entry() -> int:
         from catamap.util import workers  # deferred: start-up time (it imports nothing heavy)
 
         workers.enable()    # a worker process on the other core where a command has independent fits
-    rc = main(argv)
+    _STATUS[0] = 1      # what an exception out of main gets (as Python would give it)
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        _STATUS[0] = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        raise
     _STATUS[0] = rc
     return rc
 
@@ -125,7 +130,7 @@ def _skip_teardown() -> None:
     """Leave with the command's status once the exit handlers have run (the
     worker joined, multiprocessing's semaphores released), without the
     interpreter's tear-down of numba's, OpenMP's and the modules' state:
-    about a third of a second of every command.  Registered before any
+    up to half a second of a command.  Registered before any
     other handler, so it runs after all of them."""
     for stream in (sys.stdout, sys.stderr):
         try:

@@ -64,6 +64,12 @@ def test_the_exit_without_tear_down_keeps_the_status_and_the_output(tmp_path):
     r = subprocess.run([sys.executable, "-m", "catamap", "info", str(tmp_path / "missing.npz")],
                        capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 2 and "missing.npz" in r.stderr
+    # an exception out of main keeps Python's status for it, a SystemExit its own
+    for body, want in (("raise RuntimeError('a bug')", 1), ("sys.exit(4)", 4)):
+        code = (f"import sys\nimport catamap.cli as C\ndef fake(argv):\n    {body}\n"
+                "C.main = fake\nsys.argv = ['catamap', '--version']\nsys.exit(C.entry())")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == want, (body, r.returncode, r.stderr)
     # the boards' fit shares its solves with the worker process
     corners = Path(__file__).resolve().parents[3] / "shared" / "data" / "ocamcalib" / "vmr" / "corners.json"
     if not corners.exists():
