@@ -282,9 +282,13 @@ def _fit_unknown_mirror(base, found, rim_circle, starts, free, progress, rim_rad
     fits = {"conic": (*conic, queue_leave_one_out(*conic, batch))}
 
     def queue_asphere() -> None:
-        if "asphere" not in fits:
-            asphere = batch.value(other)
-            fits["asphere"] = (*asphere, queue_leave_one_out(*asphere, batch))
+        if "asphere" in fits:
+            return
+        try:
+            asphere = batch.value(other)    # waits on the worker: nothing else is left here
+        except Exception:       # noqa: BLE001 - the worker's failure: gathered (and rerun here) below
+            return
+        fits["asphere"] = (*asphere, queue_leave_one_out(*asphere, batch))
 
     batch.gather(idle=queue_asphere)
     if "asphere" not in fits:       # no worker: the asphere was fitted here, after the conic's refits
