@@ -47,7 +47,7 @@ def _one_thread() -> None:
     # the worker's kernels on one thread: two processes of two threads each on two cores spin-wait
     os.environ["NUMBA_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
-    # its exit without the interpreter's tear-down (a third of a second that the command's exit waits
+    # its exit without the interpreter's tear-down (part of the half second the command's exit waited
     # on): multiprocessing has released what it holds before the interpreter's exit handlers run
     import atexit  # deferred: the worker's only
 
