@@ -152,6 +152,7 @@ class FitResult:
     ambiguous_poses: list
     n_points: list
     pose_sigma: list = dc_field(default_factory=list)   # per frame (x_mm, y_mm, heading_rad) posterior sigmas
+    param_cov: np.ndarray | None = None   # (npar, npar) posterior covariance of ``params``' values, their units
 
 
 class FieldProblem:
@@ -339,21 +340,30 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
         return _fit_field(base, frames, field, params, progress, stop_invalid)
 
 
-def _parameter_rows(prob: FieldProblem, params, theta, sol) -> list[dict]:
-    """The parameter table: start, value, posterior sigma and whether the image determined it.
+def _parameter_cov(params, sol) -> np.ndarray:
+    """The parameters' posterior covariance (npar, npar), in their own
+    units, the poses marginalised out.
 
-    The covariance of the normalised parameters is taken in the noise the
-    residuals assume (1 px per line pixel, as if 1000 of them; the rim
-    0.3 px, the lens 0.5 px), not rescaled by the residuals' measured spread
-    (on rendered frames the errors are biases more than noise)."""
+    It is taken in the noise the residuals assume (1 px per line pixel, as
+    if 1000 of them; the rim 0.3 px, the lens 0.5 px), not rescaled by the
+    residuals' measured spread (on rendered frames the errors are biases
+    more than noise)."""
     J = sol.jac
     try:
         cov = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(J.T @ J)
+    s = np.array([sig for _, sig, _ in params])
+    n = s.size
+    return cov[:n, :n] * np.outer(s, s)
+
+
+def _parameter_rows(prob: FieldProblem, params, theta, cov: np.ndarray) -> list[dict]:
+    """The parameter table: start, value, posterior sigma (from ``cov``,
+    :func:`_parameter_cov`) and whether the image determined it."""
     rows = []
     for i, (k, s, unit) in enumerate(params):
-        post = float(math.sqrt(max(cov[i, i], 0.0))) * s
+        post = float(math.sqrt(max(cov[i, i], 0.0)))
         rows.append({"key": k, "unit": unit, "start": float(prob.theta0[i]), "value": float(theta[i]),
                      "sigma": post, "prior_sigma": s, "determined": bool(post < 0.5 * s)})
     return rows
@@ -361,7 +371,7 @@ def _parameter_rows(prob: FieldProblem, params, theta, sol) -> list[dict]:
 
 def _pose_sigmas(sol, nf: int) -> list:
     """Per frame (x_mm, y_mm, heading_rad) posterior sigmas, in the noise
-    the residuals assume (as :func:`_parameter_rows`)."""
+    the residuals assume (as :func:`_parameter_cov`)."""
     J = sol.jac
     cov = np.linalg.pinv(J.T @ J)
     d = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -394,7 +404,8 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False):
     timings["stages"] = prob.stages
     theta, poses = prob.unpack(z)
     calib = base.with_values(dict(zip(prob.keys, theta)))
-    rows = _parameter_rows(prob, params, theta, sol)
+    cov = _parameter_cov(params, sol)
+    rows = _parameter_rows(prob, params, theta, cov)
     errs = prob.line_errors_mm(z)
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
     held += [{"key": k, "value": base.get(k)} for k, _, _ in FIT_PARAMS if k not in prob.keys]
@@ -409,4 +420,5 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False):
                      residuals_px=[e[0] / f.res_mm_per_px for e, f in zip(errs, frames)],
                      ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
-                     n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)))
+                     n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)),
+                     param_cov=cov)

@@ -35,6 +35,7 @@ from catamap.calibrate.from_features import (
     features_dict,
     parameters_from_features,
 )
+from catamap.calibrate.map_sigma import map_sigma_by_distance
 from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
@@ -413,8 +414,11 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
+    msig = None
+    if fit is not None and fit.param_cov is not None:
+        msig = map_sigma_by_distance(calib, [p["key"] for p in fit.params], fit.param_cov)
     verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m), field_used.name if field_used else None, choice,
-                    recall, determinacy)
+                    recall, determinacy, msig)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)

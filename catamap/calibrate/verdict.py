@@ -183,7 +183,7 @@ def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float 
 
 def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | None = None,
           field_choice: dict | None = None, recall: dict | None = None,
-          determinacy: dict | None = None) -> Verdict:
+          determinacy: dict | None = None, map_sigma: list | None = None) -> Verdict:
     """The verdict on a calibration from its field fit's evidence.
 
     Parameters
@@ -197,6 +197,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     determinacy : catamap.calibrate.unknown_mirror.determinacy, optional:
         other fits that explain the lines as well, and how far their maps
         lie from the kept one at 1 m
+    map_sigma : catamap.calibrate.map_sigma.map_sigma_by_distance, optional:
+        the map's one-sigma error that the fit's covariance leaves, by distance
 
     Returns
     -------
@@ -225,6 +227,9 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
             v.reasons.append(f"another fit explains the lines as well but its map lies {spread:.0f} mm from this "
                              f"one at 1 m, more than the resolution there ({res:.0f} mm): one frame does not pin "
                              "this mirror down (add a frame from another pose, boards or a ring mat)")
+    if map_sigma is not None:
+        v.evidence["map_sigma"] = [{k: _rounded(x) for k, x in row.items()} for row in map_sigma]
+        _judge_map_sigma(v, map_sigma)
     if field_choice is not None:
         v.evidence["field_choice"] = field_choice
         if field_choice.get("ambiguous"):
@@ -274,3 +279,20 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
     if err is not None and res is not None and err > res:
         v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
                          f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm)")
+
+
+def _judge_map_sigma(v: Verdict, rows: list) -> None:
+    # the same rule as the spin's: one sigma beyond the resolution is doubtful
+    worse = [r for r in rows if r["sigma_mm"] > r["resolution_mm_per_px"]]
+    if worse:
+        w = max(worse, key=lambda r: r["sigma_mm"] / r["resolution_mm_per_px"])
+        v.reasons.append(f"the lines in view pin the map only to {w['sigma_mm']:.1f} mm at {w['r_mm'] / 1000:.0f} m "
+                         f"(one sigma), more than the resolution there ({w['resolution_mm_per_px']:.1f} mm): "
+                         "too few directions or distances with lines (add a frame from another pose)")
+
+
+def _rounded(x):
+    """A number for the evidence document: floats to 0.01, NaN as None."""
+    if isinstance(x, float):
+        return round(x, 2) if math.isfinite(x) else None
+    return x

@@ -90,6 +90,11 @@ def _verdict_rows(ev: dict) -> list:
         at1 = f", {spin['error_at_1m_mm']:.1f} mm at 1 m" if spin.get("error_at_1m_mm") is not None else ""
         res = f" (resolution {spin['resolution_1m_mm']:.1f} mm)" if spin.get("resolution_1m_mm") else ""
         rows.append(["sensor spin from", f"{spin['source']}; uncertainty {sig}{at1}{res}"])
+    seen = [m for m in ev.get("map_sigma") or [] if m.get("sigma_mm") is not None]
+    if seen:
+        rows.append(["the map's spread the fit leaves (one sigma)",
+                     ", ".join(f"{m['sigma_mm']:.1f} mm at {m['r_mm'] / 1000:.0f} m "
+                               f"(resolution {m['resolution_mm_per_px']:.1f})" for m in seen)])
     choice = ev.get("field_choice")
     if choice:
         rows.append(["field (auto)", f"{choice['best']}; runner-up {choice['runner_up']}, margin {choice['margin']}"])

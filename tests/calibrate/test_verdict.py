@@ -88,6 +88,21 @@ def test_two_fits_that_explain_the_lines_alike_but_map_apart_are_doubtful():
     assert verdict.judge(good, field_name="msl2008", determinacy=near).ok
 
 
+def test_a_map_the_lines_do_not_pin_to_the_resolution_is_doubtful():
+    good = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    rows = [{"r_mm": 1000.0, "points": 36, "sigma_mm": 4.0, "resolution_mm_per_px": 12.0},
+            {"r_mm": 3000.0, "points": 36, "sigma_mm": 70.0, "resolution_mm_per_px": 53.0}]
+    v = verdict.judge(good, field_name="msl2008", map_sigma=rows)
+    assert not v.ok and any("pin the map only to 70.0 mm at 3 m" in r for r in v.reasons), v.reasons
+    assert v.evidence["map_sigma"][1]["sigma_mm"] == 70.0
+    rows[1]["sigma_mm"] = 20.0
+    assert verdict.judge(good, field_name="msl2008", map_sigma=rows).ok
+    # a ring that the image does not see is no evidence either way, and no NaN in the document
+    unseen = [{"r_mm": 5000.0, "points": 0, "sigma_mm": math.nan, "resolution_mm_per_px": math.nan}]
+    v = verdict.judge(good, field_name="msl2008", map_sigma=unseen)
+    assert v.ok and v.evidence["map_sigma"][0]["sigma_mm"] is None
+
+
 def test_turning_the_robot_frame_turns_the_mapped_ground():
     c = knocked_preset()
     delta = math.radians(3.0)
