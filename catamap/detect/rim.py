@@ -25,6 +25,7 @@ from catamap.util.fit2d import fit_circle_robust, fit_ellipse
 
 N_SECTORS = 6         # independent angular sectors of the rim search (the chapter's six)
 STEP_PX = 0.5         # radius step of the search
+DARK_GAP_PX = 4.0     # a rim's edge turns dark within this (its blur), a ring of the scene inside it does not
 
 
 def mostly_dark(Y: np.ndarray) -> bool:
@@ -106,43 +107,79 @@ def guess_rim(Y: np.ndarray) -> tuple[float, float, float]:
 
 
 def _edges_before_dark(e: np.ndarray, y: np.ndarray, inside: np.ndarray, dark_t: float) -> np.ndarray:
-    """The wide search's edges: only those beyond which the ray stays dark
-    (the mount) to the end of the window or the frame, when 24 rays have one.
-    Inner field lines may be stronger, and a bright far wall may lie between
-    a dark ring of the scene and the rim."""
+    """A window's edges: only those beyond which the ray turns dark (the
+    mount) within :data:`DARK_GAP_PX` and stays dark to the end of the window
+    or the frame, when 24 rays have one.  Inner field lines may be stronger,
+    a bright far wall may lie between a dark ring of the scene and the rim,
+    and a bright ring of the scene just inside the rim is followed by the
+    mirror's dimmer edge before the mount."""
     n = e.shape[0]
+    gap = int(round(DARK_GAP_PX / STEP_PX))
     yr = np.where(inside, y, -np.inf)
     beyond = np.maximum.accumulate(yr[:, ::-1], axis=1)[:, ::-1]
-    beyond = np.r_["1", beyond[:, 3:], np.full((n, 3), -np.inf)]
-    dark_after = (beyond < dark_t) & np.r_["1", inside[:, 3:], np.zeros((n, 3), bool)]
+    beyond = np.r_["1", beyond[:, gap:], np.full((n, gap), -np.inf)]
+    dark_after = (beyond < dark_t) & np.r_["1", inside[:, gap:], np.zeros((n, gap), bool)]
     ed = np.where(dark_after, e, 0)
     return ed if np.sum(ed.max(axis=1) > 0) >= 24 else e
 
 
-def _window_edges(sm, centre, r, w, ang, wide, dark_t):
-    """Per ray, the strongest edge within ``w`` of radius ``r``: radius,
-    strength, a usable flag, and (wide search) the window's noise level."""
+def _climb(e: np.ndarray, idx: np.ndarray, steps: int) -> np.ndarray:
+    """Each row's index moved uphill in ``e`` to the local maximum it lies
+    on (at most ``steps`` samples)."""
+    rows = np.arange(e.shape[0])
+    last = e.shape[1] - 1
+    idx = idx.copy()
+    for _ in range(steps):
+        here = e[rows, idx]
+        left = np.where(idx > 0, e[rows, np.maximum(idx - 1, 0)], -np.inf)
+        right = np.where(idx < last, e[rows, np.minimum(idx + 1, last)], -np.inf)
+        move = np.where((right > here) & (right >= left), 1, np.where(left > here, -1, 0))
+        if not move.any():
+            break
+        idx += move
+    return idx
+
+
+def _window_edges(sm, centre, r, w, ang, wide, dark_t, sm_dark):
+    """Per ray, the strongest edge within ``w`` of radius ``r`` beyond which
+    the ray turns dark (in ``sm_dark``, the values of ``dark_t``; every edge
+    when too few rays have one, :func:`_edges_before_dark`): radius,
+    strength, a usable flag, and (wide search) the window's noise level.
+    The narrow windows keep the test (a ray with no such edge keeps its
+    strongest): in linear light a bright ring of the scene just inside the
+    rim is a stronger edge than the dim mirror's against the mount.  The rays are read :data:`DARK_GAP_PX` beyond the
+    window, so that an edge near its end can show the dark beyond it."""
     n_rays = ang.size
     radii = np.arange(max(2.0, r - w), r + w + STEP_PX, STEP_PX)
-    s_, inside = polar(sm, centre, radii, ang)
+    n = radii.size
+    ext = np.r_[radii, radii[-1] + STEP_PX * np.arange(1, int(round(DARK_GAP_PX / STEP_PX)) + 1)]
+    s_, inside = polar(sm, centre, ext, ang)
+    dark = s_[0] if sm_dark is sm else polar(sm_dark[:1], centre, ext, ang)[0][0]
     e = edge_strength(radial_derivative(s_, STEP_PX))
     e[:, :2] = 0
-    e[:, -2:] = 0
+    e[:, n - 2:] = 0
     # a sample that leaves the frame belongs to no edge; a ray whose edge
     # region touches the frame border is dropped below
     e[~inside] = 0
     noise = None
     if wide:
         # noise level: the median edge strength over the wide window
-        noise = float(np.median(e[inside])) if inside.any() else 0.0
-        e = _edges_before_dark(e, s_[0], inside, dark_t)
-    idx = np.argmax(e, axis=1)
+        noise = float(np.median(e[:, :n][inside[:, :n]])) if inside[:, :n].any() else 0.0
+    ed = _edges_before_dark(e, dark, inside, dark_t)[:, :n]
+    e, inside = e[:, :n], inside[:, :n]
+    if not wide:
+        # a ray with no such edge (the mount lit, the frame's border) keeps its strongest: the window is narrow
+        none = ed.max(axis=1) <= 0
+        ed[none] = e[none]
+    idx = np.argmax(ed, axis=1)
+    # the test may pass only on an edge's dark tail (a dim mount, noise): its peak is the edge
+    idx = _climb(e, idx, int(round(DARK_GAP_PX / STEP_PX)))
     rows = np.arange(n_rays)
     peak = e[rows, idx]
     rr = radii[0] + (idx + subpixel_peak(e, idx)) * STEP_PX
-    lo = np.clip(idx - 3, 0, radii.size - 1)
-    hi = np.clip(idx + 3, 0, radii.size - 1)
-    ok = inside[rows, lo] & inside[rows, hi] & (idx > 1) & (idx < radii.size - 2)
+    lo = np.clip(idx - 3, 0, n - 1)
+    hi = np.clip(idx + 3, 0, n - 1)
+    ok = inside[rows, lo] & inside[rows, hi] & (idx > 1) & (idx < n - 2) & (peak > 0)
     return rr, peak, ok, noise
 
 
@@ -168,7 +205,7 @@ def _search(sm_enc, sm_lin, circle, windows, ang, dark_t, size):
     noise = None
     for w in windows:
         wide = w == windows[0]
-        rr, peak, ok, n_ = _window_edges(sm_enc if wide else sm_lin, (cu, cv), r, w, ang, wide, dark_t)
+        rr, peak, ok, n_ = _window_edges(sm_enc if wide else sm_lin, (cu, cv), r, w, ang, wide, dark_t, sm_enc)
         noise = n_ if wide else noise
         ok = _strong_enough(peak, ok, wide, noise)
         a = np.radians(ang)
@@ -261,10 +298,11 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
     strongest edge of luminance and chrominance within a window about the
     current circle; sub-pixel positions by parabolic interpolation; rays
     whose edge leaves the frame are dropped (the rim of the reference robot
-    is cut at the top and bottom).  The first, wide search takes the edge
-    beyond which the ray stays dark (the mount), in encoded values
-    ``planes_enc`` if given (a dark mount against a dim mirror is a weak edge
-    in linear light); the narrow ones use linear values.  The rim is then
+    is cut at the top and bottom).  Every search takes the edge beyond
+    which the ray stays dark (the mount), dark in encoded values
+    ``planes_enc`` if given; the first, wide one finds its edges in those
+    values too (a dark mount against a dim mirror is a weak edge in linear
+    light), the narrow ones in linear values.  The rim is then
     fitted (robust geometric circle) and the search repeated with a narrower
     window, three times as in the chapter.  Edge points are rejected when
     weak, or off the fit by more than 3 robust sigma; the six angular

@@ -146,6 +146,26 @@ def test_gamma_is_undone_before_edges():
     assert bad["radius_px"] - 200.0 > 0.1
 
 
+@pytest.mark.parametrize("guess", [None, (321, 239, 230)])
+def test_a_bright_ring_just_inside_the_rim_is_not_the_rim(guess):
+    """A dim mirror edge (a grey band 8 px wide) between a bright ring of the
+    scene and the dark mount (boards_stress seed 1000, case 3): in linear
+    light the ring's edge is the stronger, but the rim is the edge beyond
+    which the ray turns dark. A ring 8 px inside took the rim before."""
+    import cv2
+
+    H, W = 480, 640
+    vv, uu = np.mgrid[0:H, 0:W].astype(float)
+    r = np.hypot(uu - 321.3, vv - 238.7)
+    lin = np.where(r < 232.0, 0.15, np.where(r < 236.0, 0.9, np.where(r < 244.0, 0.12, 0.004)))
+    lin = cv2.GaussianBlur(lin, (0, 0), 0.8)
+    enc = np.round(255 * lin ** (1 / 2.2)).astype(np.uint8)
+    img = np.dstack([enc] * 3)
+    rim = find_rim(img, guess)
+    assert abs(rim["radius_px"] - 244.0) < 0.2, rim["radius_px"]
+    assert np.hypot(rim["center_px"][0] - 321.3, rim["center_px"][1] - 238.7) < 0.2
+
+
 def test_no_mirror_is_an_error():
     rng = np.random.default_rng(0)
     H, W = 480, 640
