@@ -337,6 +337,14 @@ def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | N
     return float(np.median(dmap.resolution_mm_per_px[ring])) if ring.any() else None
 
 
+def _front_unread(source: str, ps: ParameterSet, alpha_held: float, calib: Calibration) -> bool:
+    """Whether the body shows a front in the image that no spin search could
+    place on the robot-top plane (the features' nor the fit's): the spin is
+    then still the value held (``alpha_held``), and nothing measured it."""
+    return (source == "front" and ps.derived.get("front", {}).get("source") == "no front found"
+            and calib.camera.ccd_rotation_deg[0] == alpha_held)
+
+
 def _spin_sigma(ps: ParameterSet) -> float | None:
     """The spin's uncertainty (deg) from the body's front, as the parameters found it."""
     s = ps.derived.get("front", {}).get("spin_sd_deg")
@@ -397,6 +405,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     choice = None
     field_used = None
     spin_sigma = _spin_sigma(ps) if source == "front" else None
+    alpha_held = calib.camera.ccd_rotation_deg[0]
     if opts.fields:
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
@@ -407,6 +416,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)
         t["field_fit"] = (time.perf_counter() - t2) * 1000
+    if _front_unread(source, ps, alpha_held, calib):
+        source, spin_sigma = "front-unread", None
     dmap = None
     if compute_map:
         prog("map", 0.8)

@@ -171,7 +171,9 @@ def line_recall(calib: CalibrationLike, pose: tuple, field: Field, lines: LinePi
 def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float | None) -> dict:
     """Where the sensor spin came from and what its uncertainty does to the
     map: ``source`` (``"front"``, ``"user"``, ``"heading"``, ``"motion"``,
-    ``"image-top"``), ``sigma_deg`` and ``error_at_1m_mm`` = 1000 mm x
+    ``"image-top"``: no front found; ``"front-unread"``: a front in the
+    image that no spin search could place on the robot-top plane),
+    ``sigma_deg`` and ``error_at_1m_mm`` = 1000 mm x
     sigma (rad), beside the resolution at 1 m."""
     out = {"source": source, "sigma_deg": None if sigma_deg is None else round(float(sigma_deg), 4)}
     if sigma_deg is not None:
@@ -262,11 +264,14 @@ def _judge_residuals(v: Verdict, ev: dict, field_name: str) -> None:
 
 
 def _judge_spin(v: Verdict, spin: dict) -> None:
-    if spin["source"] == "image-top":
+    if spin["source"] in ("image-top", "front-unread"):
         # nothing measured the spin: it is off by whatever the sensor was knocked
         reach = 1000.0 * math.radians(NO_FRONT_SPIN_DEG)
         res = spin.get("resolution_1m_mm")
-        say = (f"no front found on the robot's body, so nothing measures the sensor spin: it is held at the "
+        what = ("no front found on the robot's body" if spin["source"] == "image-top" else
+                "the body's front, seen in the image, could not be read on the robot-top plane (its heading "
+                "there did not settle as the spin changed)")
+        say = (f"{what}, so nothing measures the sensor spin: it is held at the "
                f"base's (0 puts the robot's front at the top of the image), and a knock turns the sensor by up to "
                f"{NO_FRONT_SPIN_DEG:g} deg, {reach:.0f} mm at 1 m")
         hint = "give --front-deg (90: the top of the image), --heading-deg or --front-from-motion"

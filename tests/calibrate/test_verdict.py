@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from catamap.calibrate import field_choice, pipeline, spin, verdict
+from catamap.calibrate import field_choice, from_features, pipeline, spin, verdict
 from catamap.calibrate.field_fit import FitResult
 from catamap.cli import main
 from catamap.model import calibration as calib_mod
@@ -68,6 +68,9 @@ def test_an_uncertain_spin_is_doubtful_and_so_is_an_unmeasured_one():
     # no front: the spin is the base's, off by up to the knock range (5 deg, 87 mm at 1 m)
     v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("image-top", None, 12.0))
     assert not v.ok and any("no front found" in r and "--front-deg" in r for r in v.reasons), v.reasons
+    # a front seen in the image that no spin search could place on the robot-top plane: unmeasured too
+    v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("front-unread", None, 12.0))
+    assert not v.ok and any("could not be read on the robot-top plane" in r for r in v.reasons), v.reasons
     # the user's front is a measurement: judged by its own spread
     v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("user", 0.1, 12.0))
     assert v.ok, v.reasons
@@ -86,6 +89,22 @@ def test_two_fits_that_explain_the_lines_alike_but_map_apart_are_doubtful():
     assert v.evidence["determinacy"] == far
     near = {"indistinct": 1, "spread_1m_mm": 5.0, "resolution_1m_mm": 12.0}
     assert verdict.judge(good, field_name="msl2008", determinacy=near).ok
+
+
+def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasured():
+    """A JPEG render (seed 4242, render04 at quality 40): the body's front
+    found in the image, its heading on the plane jumping with the spin, the
+    spin held at 0 and 61 mm off at 1 m. It was reported as the front's,
+    with no spread."""
+    ps = from_features.ParameterSet()
+    ps.derived["front"] = {"source": "no front found", "front_found": True}
+    held = knocked_preset().with_values({"camera.ccd_rotation_deg[0]": 0.0})
+    assert pipeline._front_unread("front", ps, 0.0, held)
+    # a search after the fit that placed it moved the spin: measured
+    assert not pipeline._front_unread("front", ps, 0.0, held.with_values({"camera.ccd_rotation_deg[0]": 2.7}))
+    ps.derived["front"]["source"] = "body front"
+    assert not pipeline._front_unread("front", ps, 0.0, held)
+    assert not pipeline._front_unread("image-top", ps, 0.0, held)
 
 
 def test_a_map_the_lines_do_not_pin_to_the_resolution_is_doubtful():
