@@ -27,7 +27,11 @@ at the end crosses the verdict with the true outcome:
 
 A ``good`` verdict on a ``bad`` frame is the failure that must not happen.
 
-Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--json OUT.json]``
+With ``--degrade grey,jpeg40,dark`` the renders are calibrated degraded
+instead, each way in turn (grey, JPEG at quality 40, half the light), the
+true map unchanged.
+
+Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--degrade WAYS] [--json OUT.json]``
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from catamap.calibrate import evaluate, pipeline
@@ -123,6 +128,29 @@ def _reader(png, yaml_path):
     return make
 
 
+def _degraded(img: np.ndarray, how: str) -> np.ndarray:
+    """The frame as a camera the bench does not render might give it:
+    ``grey``, ``jpeg40`` (JPEG at quality 40) or ``dark`` (half the light)."""
+    if how == "grey":
+        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    if how == "jpeg40":
+        _, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 40])
+        return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    if how == "dark":
+        return (img.astype(np.float32) * 0.5).astype(np.uint8)
+    raise ValueError(f"--degrade: expected grey, jpeg40 or dark, got {how!r}")
+
+
+def degraded_cases(cases, ways):
+    """Each case once per way of :func:`_degraded` (the true map unchanged)."""
+    for name, make, field, desc in cases:
+        for how in ways:
+            def make_degraded(make=make, how=how):
+                img, truth, true = make()
+                return _degraded(img, how), truth, true
+            yield f"{name}-{how}", make_degraded, field, f"{desc}, {how}"
+
+
 def outcome(rows: list) -> str:
     """``half``, ``res`` or ``bad`` from the map error rows at 1, 2 and 3 m."""
     near = [r for r in rows if r["r_mm"] <= 3000.0]
@@ -188,12 +216,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--json", help="also write the results as JSON")
     ap.add_argument("--only", help="comma-separated frame names to run (the others are skipped)")
+    ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark); "
+                                      "the independent frames are left out")
     args = ap.parse_args(argv)
     print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m"
           "                                   1 m, true centre")
     results = []
     only = set(args.only.split(",")) if args.only else None
-    for case in list(independent_cases()) + list(rendered_cases(args.frames, args.seed)):
+    cases = list(independent_cases()) + list(rendered_cases(args.frames, args.seed))
+    if args.degrade:
+        cases = list(degraded_cases(rendered_cases(args.frames, args.seed), args.degrade.split(",")))
+    for case in cases:
         if only is not None and case[0] not in only:
             continue
         r = run_case(*case)
