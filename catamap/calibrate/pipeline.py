@@ -375,6 +375,12 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         options = Options(fields=fields, top_below_pinhole_mm=top_below_pinhole_mm,
                           extra_images=tuple(extra_images), hold_lens=hold_lens)
     opts = options
+    size = (int(np.shape(image)[1]), int(np.shape(image)[0])) if np.ndim(image) >= 2 else None
+    if size is not None and not opts.mirror_unknown and size != tuple(base.image_size):
+        # the trace's pixel offsets are about the base's image centre: another size would map the wrong rays
+        raise StepError("base calibration", f"the frame is {size[0]} x {size[1]} px but {base.source or 'the base'} "
+                        f"is for {base.image_size[0]} x {base.image_size[1]} px: give a base of the frame's size, "
+                        "or none (catamap.calibrate.base_for_frame makes a start for any size)")
     prog = progress or (lambda step, frac: None)
     t = {}
     t0 = time.perf_counter()

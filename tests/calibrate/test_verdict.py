@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from catamap.calibrate import field_choice, from_features, pipeline, spin, verdict
+from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_fit import FitResult
 from catamap.cli import main
 from catamap.model import calibration as calib_mod
@@ -105,6 +106,15 @@ def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasu
     ps.derived["front"]["source"] = "body front"
     assert not pipeline._front_unread("front", ps, 0.0, held)
     assert not pipeline._front_unread("image-top", ps, 0.0, held)
+
+
+def test_a_base_of_another_size_is_refused_by_the_library_too():
+    """The command makes a start for a frame of another size; the library
+    call with a base of the wrong size would trace every pixel about the
+    wrong image centre, and said nothing."""
+    small = np.zeros((346, 461, 3), np.uint8)
+    with pytest.raises(StepError, match=r"461 x 346 px but <reference robot> is for 640 x 480 px"):
+        pipeline.calibrate(small, calib_mod.reference())
 
 
 def test_a_map_the_lines_do_not_pin_to_the_resolution_is_doubtful():
