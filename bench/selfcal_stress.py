@@ -31,7 +31,12 @@ With ``--degrade grey,jpeg40,dark`` the renders are calibrated degraded
 instead, each way in turn (grey, JPEG at quality 40, half the light), the
 true map unchanged.
 
-Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--degrade WAYS] [--json OUT.json]``
+With ``--scale S`` the renders have S times the reference's pixels each way
+(0.72: 461 x 346 px, the NuBot frames' size) and start, as the command
+does for a frame of another size, from the frame alone
+(``base_for_frame``); the independent frames are left out.
+
+Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--scale S] [--degrade WAYS] [--json OUT.json]``
 """
 
 from __future__ import annotations
@@ -48,7 +53,9 @@ import numpy as np
 
 from catamap.calibrate import evaluate, pipeline
 from catamap.calibrate.errors import StepError
+from catamap.calibrate.start import base_for_frame
 from catamap.detect.errors import NoMirrorError
+from catamap.detect.features import find_features
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
 from catamap.model.presets import random_knock
@@ -81,8 +88,18 @@ LOOKS = ("knocked", "poor-light", "jpeg70", "noise x2")
 POSES = ("anywhere", "touch line", "corner", "goal")
 
 
-def rendered_cases(n: int, seed: int):
-    """(name, image, true calibration, field, description) of ``n`` catamap renders."""
+def scaled_camera(calib: calib_mod.Calibration, scale: float) -> calib_mod.Calibration:
+    """The same optics seen by a sensor of ``scale`` times the pixels each way (the pitch divided by it)."""
+    d = calib.to_dict()
+    W, H = d["camera"]["image_size_px"]
+    d["camera"]["image_size_px"] = [int(round(W * scale)), int(round(H * scale))]
+    d["camera"]["pixel_pitch_mm"] = [p / scale for p in d["camera"]["pixel_pitch_mm"]]
+    return calib_mod.from_dict(d, f"<{scale:g} x {calib.source}>")
+
+
+def rendered_cases(n: int, seed: int, scale: float = 1.0):
+    """(name, image, true calibration, field, description) of ``n`` catamap
+    renders (their sensor ``scale`` times the reference's pixels each way)."""
     rng = np.random.default_rng(seed)
     for k in range(n):
         field_name = BUILTIN_FIELDS[k % len(BUILTIN_FIELDS)]
@@ -90,6 +107,8 @@ def rendered_cases(n: int, seed: int):
         look = LOOKS[(k // len(BUILTIN_FIELDS)) % len(LOOKS)]
         kind = POSES[k % len(POSES)] if k % 3 else "anywhere"
         true = random_knock(REF, rng)
+        if scale != 1.0:
+            true = scaled_camera(true, scale)
         pose = _pose(rng, field, kind)
         scene = load_scene("poor-light" if look == "poor-light" else "knocked")
         changes = {"field": field_name, "pose": pose, "seed": int(rng.integers(1, 10_000))}
@@ -165,7 +184,10 @@ def run_case(name, make, field, desc) -> dict:
     img, truth, true = make()
     t0 = time.perf_counter()
     try:
-        res = pipeline.calibrate(img, REF, compute_map=False, field_model=field)
+        # a frame of another size starts as the command does (catamap calibrate with no base)
+        size = (img.shape[1], img.shape[0])
+        base = REF if size == tuple(REF.image_size) else base_for_frame(size, find_features(img, None))
+        res = pipeline.calibrate(img, base, compute_map=False, field_model=field)
     except (StepError, NoMirrorError) as exc:
         return {"frame": name, "desc": desc, "verdict": "error", "outcome": "error", "error": str(exc),
                 "seconds": round(time.perf_counter() - t0, 2)}
@@ -216,6 +238,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--json", help="also write the results as JSON")
     ap.add_argument("--only", help="comma-separated frame names to run (the others are skipped)")
+    ap.add_argument("--scale", type=float, default=1.0,
+                    help="render with a sensor of this many times the reference's pixels each way (0.72: 461 x 346)")
     ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark); "
                                       "the independent frames are left out")
     args = ap.parse_args(argv)
@@ -223,9 +247,10 @@ def main(argv=None) -> int:
           "                                   1 m, true centre")
     results = []
     only = set(args.only.split(",")) if args.only else None
-    cases = list(independent_cases()) + list(rendered_cases(args.frames, args.seed))
+    cases = (list(independent_cases()) if args.scale == 1.0 else []) + list(
+        rendered_cases(args.frames, args.seed, args.scale))
     if args.degrade:
-        cases = list(degraded_cases(rendered_cases(args.frames, args.seed), args.degrade.split(",")))
+        cases = list(degraded_cases(rendered_cases(args.frames, args.seed, args.scale), args.degrade.split(",")))
     for case in cases:
         if only is not None and case[0] not in only:
             continue
