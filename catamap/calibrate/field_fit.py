@@ -23,7 +23,8 @@ Parameters, in order (key, prior sigma, unit)::
     camera.focal_mm                0.3 mm     (MODEL.md's whole half-range)
     camera.ccd_offset_mm[0..1]     0.08 mm
     camera.ccd_rotation_deg[1..2]  0.3 deg    (sensor tilt beta, gamma: the
-                                              automatic mode has it from the posts)
+                                              automatic mode has it from the posts;
+                                              1 deg when they did not give it)
     lens.radial_correction[2..3]   0.001, 0.003
     mirror.apex_height_mm          8 mm
     mirror.axis_offset_mm[0..1]    1.0 mm
@@ -72,6 +73,10 @@ FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("ground.tilt_deg[1]", 0.8, "deg"),
 )
 HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
+# the sensor tilt's prior when no posts' vanishing point measured the start:
+# about half MODEL.md's knock range (+-2 degrees), as the other priors
+TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+TILT_UNMEASURED_SIGMA_DEG = 1.0
 # what a lens calibration (catamap lens, chessboards) measures: held at the
 # base's values with ``hold_lens`` (one frame cannot separate them well from
 # mtf and hmf, and a knock does not change them)
@@ -88,7 +93,7 @@ LENS_SIGMA_PX = 0.5
 MOUNTING_KEYS = ("ground.mirror_height_mm", "ground.tilt_deg[0]", "ground.tilt_deg[1]")
 
 
-def fit_params(hold_lens: bool = False, hold_optics: bool = False) -> tuple:
+def fit_params(hold_lens: bool = False, hold_optics: bool = False, tilt_measured: bool = True) -> tuple:
     """The fitted keys of FIT_PARAMS.
 
     Parameters
@@ -98,6 +103,9 @@ def fit_params(hold_lens: bool = False, hold_optics: bool = False) -> tuple:
     hold_optics : bool
         The optics are calibrated (boards seen through the mirror): only the
         ground's height and tilt (MOUNTING_KEYS).
+    tilt_measured : bool
+        Whether the start's sensor tilt was measured (the posts' vanishing
+        point); if not, its prior is :data:`TILT_UNMEASURED_SIGMA_DEG`.
 
     Returns
     -------
@@ -105,7 +113,10 @@ def fit_params(hold_lens: bool = False, hold_optics: bool = False) -> tuple:
     """
     if hold_optics:
         return tuple(p for p in FIT_PARAMS if p[0] in MOUNTING_KEYS)
-    return tuple(p for p in FIT_PARAMS if not (hold_lens and p[0] in LENS_KEYS))
+    out = tuple(p for p in FIT_PARAMS if not (hold_lens and p[0] in LENS_KEYS))
+    if not tilt_measured:
+        out = tuple((k, TILT_UNMEASURED_SIGMA_DEG, u) if k in TILT_KEYS else (k, s, u) for k, s, u in out)
+    return out
 
 
 @dataclass

@@ -36,6 +36,7 @@ from catamap.calibrate.from_features import (
     parameters_from_features,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
+from catamap.calibrate.rim_lens import posts_vanishing_point
 from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
@@ -156,8 +157,11 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     hints = [pose_hint] + [None] * len(extra_images) if pose_hint else None
     if hold_optics:
         rims = lenses = None
+    # the start's sensor tilt is the posts' (solve_rim_lens), when their vanishing point is seen
+    tilt_measured = features.lens is not None and bool(features.posts) and \
+        posts_vanishing_point(features.posts) is not None
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
-                                       params=fit_params(hold_lens, hold_optics), progress=progress,
+                                       params=fit_params(hold_lens, hold_optics, tilt_measured), progress=progress,
                                        pose_hints=hints)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
                                     spin=spin_from_body, turn=HOLD_OPTICS_TURNS and hold_optics)

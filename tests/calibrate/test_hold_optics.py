@@ -66,6 +66,21 @@ def test_only_the_ground_is_fitted():
     assert fit_params(hold_lens=True, hold_optics=True) == fit_params(hold_optics=True)
 
 
+def test_a_sensor_tilt_the_posts_did_not_measure_gets_the_knock_ranges_prior():
+    """Without the posts' vanishing point the start's tilt is the base's
+    (0), and a knock tilts the sensor by up to 2 degrees (MODEL.md): the
+    prior of 0.3 degree, meant for the posts' measurement, held the tilt of
+    a render seen through a teal cast (one post not refined) 1.3 degrees
+    off and its map 16 mm off at 1 m."""
+    measured = dict((k, s) for k, s, _ in fit_params())
+    unmeasured = dict((k, s) for k, s, _ in fit_params(tilt_measured=False))
+    assert measured["camera.ccd_rotation_deg[1]"] == 0.3
+    assert unmeasured["camera.ccd_rotation_deg[1]"] == unmeasured["camera.ccd_rotation_deg[2]"] == 1.0
+    assert {k: s for k, s in unmeasured.items() if "ccd_rotation" not in k} == \
+        {k: s for k, s in measured.items() if "ccd_rotation" not in k}
+    assert fit_params(hold_optics=True, tilt_measured=False) == fit_params(hold_optics=True)
+
+
 def test_the_features_chain_moves_no_optics(knocked_frame):
     """Rim, lens centre and posts do not move the held optics; the spin and the centre still come from the body."""
     true, img, _, _ = knocked_frame
