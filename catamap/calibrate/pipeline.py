@@ -341,6 +341,26 @@ def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | N
     return float(np.median(dmap.resolution_mm_per_px[ring])) if ring.any() else None
 
 
+def _check_base_size(image: np.ndarray, base: Calibration) -> None:
+    """Raise StepError unless the frame has the base calibration's size:
+    the trace's pixel offsets are about the base's image centre, so another
+    size would map every pixel through the wrong ray."""
+    if np.ndim(image) < 2:
+        return
+    size = (int(np.shape(image)[1]), int(np.shape(image)[0]))
+    if size != tuple(base.image_size):
+        raise StepError("base calibration", f"the frame is {size[0]} x {size[1]} px but {base.source or 'the base'} "
+                        f"is for {base.image_size[0]} x {base.image_size[1]} px: give a base of the frame's size, "
+                        "or none (catamap.calibrate.base_for_frame makes a start for any size)")
+
+
+def _map_sigma(calib: Calibration, fit: FitResult | None) -> list | None:
+    """The map's spread that the fit's covariance leaves (map_sigma_by_distance), None without a fit."""
+    if fit is None or fit.param_cov is None:
+        return None
+    return map_sigma_by_distance(calib, [p["key"] for p in fit.params], fit.param_cov)
+
+
 def _front_unread(source: str, ps: ParameterSet, alpha_held: float, calib: Calibration) -> bool:
     """Whether the body shows a front in the image that no spin search could
     place on the robot-top plane (the features' nor the fit's): the spin is
@@ -379,12 +399,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         options = Options(fields=fields, top_below_pinhole_mm=top_below_pinhole_mm,
                           extra_images=tuple(extra_images), hold_lens=hold_lens)
     opts = options
-    size = (int(np.shape(image)[1]), int(np.shape(image)[0])) if np.ndim(image) >= 2 else None
-    if size is not None and not opts.mirror_unknown and size != tuple(base.image_size):
-        # the trace's pixel offsets are about the base's image centre: another size would map the wrong rays
-        raise StepError("base calibration", f"the frame is {size[0]} x {size[1]} px but {base.source or 'the base'} "
-                        f"is for {base.image_size[0]} x {base.image_size[1]} px: give a base of the frame's size, "
-                        "or none (catamap.calibrate.base_for_frame makes a start for any size)")
+    if not opts.mirror_unknown:
+        _check_base_size(image, base)
     prog = progress or (lambda step, frac: None)
     t = {}
     t0 = time.perf_counter()
@@ -411,9 +427,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     t["parameters"] = (time.perf_counter() - t1) * 1000
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
-    fit = recall = determinacy = None
-    choice = None
-    field_used = None
+    fit = recall = determinacy = choice = field_used = None
     spin_sigma = _spin_sigma(ps) if source == "front" else None
     alpha_held = calib.camera.ccd_rotation_deg[0]
     if opts.fields:
@@ -435,11 +449,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
-    msig = None
-    if fit is not None and fit.param_cov is not None:
-        msig = map_sigma_by_distance(calib, [p["key"] for p in fit.params], fit.param_cov)
     verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m), field_used.name if field_used else None, choice,
-                    recall, determinacy, msig)
+                    recall, determinacy, _map_sigma(calib, fit))
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)
