@@ -149,15 +149,30 @@ def _reader(png, yaml_path):
 
 def _degraded(img: np.ndarray, how: str) -> np.ndarray:
     """The frame as a camera the bench does not render might give it:
-    ``grey``, ``jpeg40`` (JPEG at quality 40) or ``dark`` (half the light)."""
+    ``grey``, ``jpeg40`` (JPEG at quality 40), ``dark`` (half the light),
+    ``warm`` (red up a quarter, blue down a quarter), ``teal`` (the carpet's
+    green pulled towards blue) or ``vignette`` (0.4 of the light left in
+    the corners)."""
+    f = img.astype(np.float32)
     if how == "grey":
         return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
     if how == "jpeg40":
         _, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 40])
         return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     if how == "dark":
-        return (img.astype(np.float32) * 0.5).astype(np.uint8)
-    raise ValueError(f"--degrade: expected grey, jpeg40 or dark, got {how!r}")
+        out = f * 0.5
+    elif how == "warm":
+        out = f * np.array([1.25, 1.0, 0.75], np.float32)
+    elif how == "teal":
+        out = np.dstack([f[..., 0], 0.8 * f[..., 1] + 0.2 * f[..., 2], 0.45 * f[..., 1] + 0.55 * f[..., 2]])
+    elif how == "vignette":
+        H, W = img.shape[:2]
+        vv, uu = np.mgrid[0:H, 0:W]
+        r2 = ((uu - W / 2) ** 2 + (vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
+        out = f * (1.0 - 0.6 * r2)[..., None].astype(np.float32)
+    else:
+        raise ValueError(f"--degrade: expected grey, jpeg40, dark, warm, teal or vignette, got {how!r}")
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def degraded_cases(cases, ways):
@@ -240,7 +255,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", help="comma-separated frame names to run (the others are skipped)")
     ap.add_argument("--scale", type=float, default=1.0,
                     help="render with a sensor of this many times the reference's pixels each way (0.72: 461 x 346)")
-    ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark); "
+    ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark, "
+                                      "warm, teal, vignette); "
                                       "the independent frames are left out")
     args = ap.parse_args(argv)
     print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m"
