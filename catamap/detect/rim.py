@@ -26,6 +26,7 @@ from catamap.util.fit2d import fit_circle_robust, fit_ellipse
 N_SECTORS = 6         # independent angular sectors of the rim search (the chapter's six)
 STEP_PX = 0.5         # radius step of the search
 DARK_GAP_PX = 4.0     # a rim's edge turns dark within this (its blur), a ring of the scene inside it does not
+_GAP_SAMPLES = int(round(DARK_GAP_PX / STEP_PX))
 
 
 def mostly_dark(Y: np.ndarray) -> bool:
@@ -114,7 +115,7 @@ def _edges_before_dark(e: np.ndarray, y: np.ndarray, inside: np.ndarray, dark_t:
     and a bright ring of the scene just inside the rim is followed by the
     mirror's dimmer edge before the mount."""
     n = e.shape[0]
-    gap = int(round(DARK_GAP_PX / STEP_PX))
+    gap = _GAP_SAMPLES
     yr = np.where(inside, y, -np.inf)
     beyond = np.maximum.accumulate(yr[:, ::-1], axis=1)[:, ::-1]
     beyond = np.r_["1", beyond[:, gap:], np.full((n, gap), -np.inf)]
@@ -147,12 +148,13 @@ def _window_edges(sm, centre, r, w, ang, wide, dark_t, sm_dark):
     strength, a usable flag, and (wide search) the window's noise level.
     The narrow windows keep the test (a ray with no such edge keeps its
     strongest): in linear light a bright ring of the scene just inside the
-    rim is a stronger edge than the dim mirror's against the mount.  The rays are read :data:`DARK_GAP_PX` beyond the
-    window, so that an edge near its end can show the dark beyond it."""
+    rim is a stronger edge than the dim mirror's against the mount.  The
+    rays are read :data:`DARK_GAP_PX` beyond the window, so that an edge
+    near its end can show the dark beyond it."""
     n_rays = ang.size
     radii = np.arange(max(2.0, r - w), r + w + STEP_PX, STEP_PX)
     n = radii.size
-    ext = np.r_[radii, radii[-1] + STEP_PX * np.arange(1, int(round(DARK_GAP_PX / STEP_PX)) + 1)]
+    ext = np.r_[radii, radii[-1] + STEP_PX * np.arange(1, _GAP_SAMPLES + 1)]
     s_, inside = polar(sm, centre, ext, ang)
     dark = s_[0] if sm_dark is sm else polar(sm_dark[:1], centre, ext, ang)[0][0]
     e = edge_strength(radial_derivative(s_, STEP_PX))
@@ -173,7 +175,7 @@ def _window_edges(sm, centre, r, w, ang, wide, dark_t, sm_dark):
         ed[none] = e[none]
     idx = np.argmax(ed, axis=1)
     # the test may pass only on an edge's dark tail (a dim mount, noise): its peak is the edge
-    idx = _climb(e, idx, int(round(DARK_GAP_PX / STEP_PX)))
+    idx = _climb(e, idx, _GAP_SAMPLES)
     rows = np.arange(n_rays)
     peak = e[rows, idx]
     rr = radii[0] + (idx + subpixel_peak(e, idx)) * STEP_PX
