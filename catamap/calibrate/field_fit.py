@@ -49,6 +49,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from catamap.calibrate.pose_search import field_table, symmetric_poses
+from catamap.calibrate.rim_lens import TILT_KEYS
 from catamap.maps import analysis
 from catamap.model import trace
 from catamap.model.calibration import Calibration
@@ -75,7 +76,6 @@ FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
 HELD_PARAMS = ("camera.ccd_rotation_deg[0]", "robot.center_offset_mm")
 # the sensor tilt's prior when no posts' vanishing point measured the start:
 # about half MODEL.md's knock range (+-2 degrees), as the other priors
-TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 TILT_UNMEASURED_SIGMA_DEG = 1.0
 # what a lens calibration (catamap lens, chessboards) measures: held at the
 # base's values with ``hold_lens`` (one frame cannot separate them well from

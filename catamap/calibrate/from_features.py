@@ -41,10 +41,10 @@ from catamap.calibrate.body_plane import (
 from catamap.calibrate.rim_lens import (
     SOLVED_KEYS,
     TILT_KEYS,
-    posts_vanishing_point,
     predict_rim_lens,
     solve_rim_lens,
     thin_lens,
+    tilt_vanishing_point,
 )
 from catamap.detect.features import Features, jsonable
 from catamap.detect.posts import post_angles_about
@@ -250,8 +250,7 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     if solve_alpha:
         c = _spin_from_front(base, c, feats, ps, jac, top, front_deg, hold_optics)
     if not hold_optics:
-        vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
-        _record_solved(base, c, feats, ps, vp)
+        _record_solved(base, c, feats, ps, tilt_vanishing_point(posts, lens))
     top_source = "assumed (catamap's default)" if assumed else "given"
     if has_body and assumed and body_radius_mm is not None:
         est = top_from_body_radius(c, body["outline_px"], float(body_radius_mm), post_exclusion(feats))

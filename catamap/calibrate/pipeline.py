@@ -36,7 +36,7 @@ from catamap.calibrate.from_features import (
     parameters_from_features,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
-from catamap.calibrate.rim_lens import posts_vanishing_point
+from catamap.calibrate.rim_lens import tilt_vanishing_point
 from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
@@ -158,8 +158,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     if hold_optics:
         rims = lenses = None
     # the start's sensor tilt is the posts' (solve_rim_lens), when their vanishing point is seen
-    tilt_measured = features.lens is not None and bool(features.posts) and \
-        posts_vanishing_point(features.posts) is not None
+    tilt_measured = tilt_vanishing_point(features.posts, features.lens) is not None
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
                                        params=fit_params(hold_lens, hold_optics, tilt_measured), progress=progress,
                                        pose_hints=hints)

@@ -133,6 +133,13 @@ def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
     return float(u), float(v)
 
 
+def tilt_vanishing_point(posts: list | None, lens: dict | None) -> tuple[float, float] | None:
+    """The posts' vanishing point when it measures the sensor tilt (three
+    refined posts and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS
+    then), else None."""
+    return posts_vanishing_point(posts) if (posts and lens is not None) else None
+
+
 def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple) -> tuple:
     """(observations px, the keys they determine, the posts' vanishing point or None)."""
     obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]]
@@ -140,7 +147,7 @@ def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple)
         obs += list(lens["center_px"])
     else:
         keys = tuple(k for k in keys if not k.startswith("mirror.axis_offset"))
-    vp = posts_vanishing_point(posts) if (posts and lens is not None) else None
+    vp = tilt_vanishing_point(posts, lens)
     if vp is not None:
         obs += [vp[0], vp[1]]
         keys = tuple(keys) + TILT_KEYS
