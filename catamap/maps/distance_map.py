@@ -268,7 +268,9 @@ def compute_map(calib: calib_mod.Calibration, mask: np.ndarray | None = None,
     xs, ys = _work_buffers(H, W)
     st = np.empty((H, W), dtype=np.uint8)
     _map_kernel(W, H, g.P, g.kind, g.coef, xs, ys, st)
-    out = [np.empty((H, W), dtype=np.float32) for _ in range(5)]
+    # one block, not five arrays: freed, a block this size stays on the heap for the next
+    # map, where five arrays' worth is trimmed and its pages faulted in again every call
+    out = np.empty((5, H, W), dtype=np.float32)
     _finish_kernel(W, H, g.P, g.kind, g.coef, xs, ys, st, *out)
     x32, y32, r32, phi32, res32 = out
     if mask is not None:
