@@ -101,8 +101,10 @@ def _scan(y, w, B, w_mask=None):
     sgb = np.fft.irfft(wb_f[:, None, :] * _TEMPLATE_FFT_ALL[None], N_GRID, axis=-1)  # (n_base, n_t, N_GRID)
     sgg = np.fft.irfft(w_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
     smask = np.fft.irfft(m_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
-    num = sgy - np.einsum("btk,b->tk", sgb, Minv @ by)
-    den = sgg - np.einsum("itk,ij,jtk->tk", sgb, Minv, sgb)
+    # the base's share: sgb . Minv by and sgb . Minv sgb over the base index (tensordot, not a
+    # three-operand einsum, which numpy runs as one unoptimised loop)
+    num = sgy - np.tensordot(Minv @ by, sgb, axes=(0, 0))
+    den = sgg - np.sum(sgb * np.tensordot(Minv, sgb, axes=(1, 0)), axis=0)
     # a template mostly on masked or down-weighted angles fits an outlier, not a front
     ok = (den > 1e-9 * np.maximum(1.0, sgg.max(axis=1, keepdims=True))) & (smask > 0.6 * _TEMPLATE_NORM2[:, None])
     amp = np.where(ok, num / np.where(ok, den, 1.0), 0.0)

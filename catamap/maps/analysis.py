@@ -13,7 +13,9 @@ from catamap.maps.distance_map import DistanceMap, compute_map
 from catamap.model import project, trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, geometry
-from catamap.util.fit2d import fit_circle
+from catamap.model.project import pixel_of_camera_point
+from catamap.model.trace import _mirror_ray
+from catamap.util.jit import jit
 
 RADII_MM = (1000.0, 2000.0, 3000.0, 5000.0)
 
@@ -28,6 +30,52 @@ def resolution_table(dmap: DistanceMap, radii: Sequence[float] = RADII_MM) -> li
     return [dmap.resolution_at(r) for r in radii]
 
 
+@jit
+def _rim_kernel(P, n, R, mcx, y_rim, mcz, u, v):
+    """u[k], v[k]: the pixels of the rim points at angles k 2 pi / n."""
+    step = 2.0 * math.pi / n
+    for k in range(n):
+        a = k * step
+        u[k], v[k] = pixel_of_camera_point(mcx + R * math.cos(a), y_rim, mcz + R * math.sin(a), P)
+
+
+@jit
+def _kasa_circle(u, v):
+    """(cu, cv, r) of the least-squares (Kasa) circle through the points,
+    by its normal equations about the points' mean (which keeps them well
+    conditioned): the solution :func:`catamap.util.fit2d.fit_circle` gives."""
+    n = u.size
+    mu, mv = 0.0, 0.0
+    for i in range(n):
+        mu += u[i]
+        mv += v[i]
+    mu /= n
+    mv /= n
+    # rows (2x, 2y, 1) . (a, b, c) = x^2 + y^2: M = A^T A (symmetric), rhs = A^T b
+    m00 = m01 = m02 = m11 = m12 = b0 = b1 = b2 = 0.0
+    for i in range(n):
+        x, y = u[i] - mu, v[i] - mv
+        q = x * x + y * y
+        m00 += 4.0 * x * x
+        m01 += 4.0 * x * y
+        m02 += 2.0 * x
+        m11 += 4.0 * y * y
+        m12 += 2.0 * y
+        b0 += 2.0 * x * q
+        b1 += 2.0 * y * q
+        b2 += q
+    m22 = float(n)
+    # Cramer's rule on the 3 x 3 system
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    a = (b0 * c00 + b1 * c01 + b2 * c02) / det
+    b = (b0 * c01 + b1 * (m00 * m22 - m02 * m02) + b2 * (m02 * m01 - m00 * m12)) / det
+    c = (b0 * c02 + b1 * (m01 * m02 - m00 * m12) + b2 * (m00 * m11 - m01 * m01)) / det
+    return a + mu, b + mv, math.sqrt(c + a * a + b * b)
+
+
 def rim_in_image(calib: CalibrationLike, n: int = 720) -> dict:
     """Where the mirror rim falls in the image: the rim circle of the mirror
     projected through the lens (exact, an ellipse under sensor tilt), its
@@ -37,15 +85,45 @@ def rim_in_image(calib: CalibrationLike, n: int = 720) -> dict:
     prof, calib = g.profile, g.calib
     R = calib.mirror.rim_radius_mm
     mcx, mcz = calib.mirror.axis_offset_mm
-    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
     y_rim = calib.mirror.apex_height_mm + float(prof.sag(R))
-    pts = np.column_stack((mcx + R * np.cos(a), np.full(n, y_rim), mcz + R * np.sin(a)))
-    u, v = project.pixel_from_camera_point(g, pts)
+    u, v = np.empty(n), np.empty(n)
+    _rim_kernel(g.P, n, float(R), float(mcx), y_rim, float(mcz), u, v)
     W, H = calib.image_size
     inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
-    cu, cv, r = fit_circle(u, v)
-    return {"center_px": (cu, cv), "radius_px": r, "visible_fraction": float(inside.mean()),
+    cu, cv, r = _kasa_circle(u, v)
+    return {"center_px": (float(cu), float(cv)), "radius_px": float(r), "visible_fraction": float(inside.mean()),
             "u": u, "v": v}
+
+
+@jit(inline="always")
+def _lens_miss(u, v, P, kind, coef, lens_top_mm):
+    """(status, x, z): where the reflected ray of pixel (u, v) crosses the height lens_top_mm."""
+    st, hx, hy, hz, rx, ry, rz = _mirror_ray(u, v, P, kind, coef)
+    t = (lens_top_mm - hy) / (ry if abs(ry) > 1e-12 else 1e-12)
+    return st, hx + t * rx, hz + t * rz
+
+
+@jit
+def _lens_newton(u, v, P, kind, coef, lens_top_mm):
+    """Newton's method (forward differences of 1e-3 px) for the pixel whose
+    reflected ray meets the lens axis at lens_top_mm: (u, v)."""
+    h = 1e-3
+    for _ in range(20):
+        s0, x0, z0 = _lens_miss(u, v, P, kind, coef, lens_top_mm)
+        s1, x1, z1 = _lens_miss(u + h, v, P, kind, coef, lens_top_mm)
+        s2, x2, z2 = _lens_miss(u, v + h, P, kind, coef, lens_top_mm)
+        if s0 != 0 or s1 != 0 or s2 != 0:
+            break
+        j11, j12, j21, j22 = (x1 - x0) / h, (x2 - x0) / h, (z1 - z0) / h, (z2 - z0) / h
+        det = j11 * j22 - j12 * j21
+        if det == 0.0 or not math.isfinite(det):
+            break
+        du = (-x0 * j22 + z0 * j12) / det
+        dv = (-z0 * j11 + x0 * j21) / det
+        u, v = u + du, v + dv
+        if abs(du) + abs(dv) < 1e-10:
+            break
+    return u, v
 
 
 def lens_centre_in_image(calib: CalibrationLike, start: tuple[float, float] | None = None,
@@ -61,7 +139,7 @@ def lens_centre_in_image(calib: CalibrationLike, start: tuple[float, float] | No
     R / (mtf + R) from the apex towards the lens axis (about 4 px for a 2 mm
     offset on the reference robot).
 
-    Newton's method on trace.mirror_rays_from_pixel from the apex's image,
+    Newton's method on the reflected ray (compiled) from the apex's image,
     or from ``start`` (a previous answer: fitting loops warm-start with it,
     and ``return_start`` gives it back).  ``calib`` may be a Calibration or a
     Geometry.  Returns (u, v) px."""
@@ -70,28 +148,7 @@ def lens_centre_in_image(calib: CalibrationLike, start: tuple[float, float] | No
         mcx, mcz = g.calib.mirror.axis_offset_mm
         gu, gv = project.pixel_from_camera_point(g, np.array([[mcx, g.calib.mirror.apex_height_mm, mcz]]))
         start = (float(gu[0]), float(gv[0]))
-    u, v = start
-    h = 1e-3
-
-    def miss(uu, vv):
-        # where the reflected rays cross the height lens_top_mm: (x, z)
-        st, hit, d = trace.mirror_rays_from_pixel(g, np.asarray(uu, float), np.asarray(vv, float))
-        t = (lens_top_mm - hit[..., 1]) / np.where(np.abs(d[..., 1]) > 1e-12, d[..., 1], 1e-12)
-        p = hit + t[..., None] * d
-        return p[..., 0], p[..., 2], st
-
-    for _ in range(20):
-        x, z, st = miss([u, u + h, u], [v, v, v + h])
-        if np.any(st != 0):
-            break
-        J = np.array([[(x[1] - x[0]) / h, (x[2] - x[0]) / h], [(z[1] - z[0]) / h, (z[2] - z[0]) / h]])
-        try:
-            du, dv = np.linalg.solve(J, [-x[0], -z[0]])
-        except np.linalg.LinAlgError:
-            break
-        u, v = u + du, v + dv
-        if abs(du) + abs(dv) < 1e-10:
-            break
+    u, v = _lens_newton(float(start[0]), float(start[1]), g.P, g.kind, g.coef, float(lens_top_mm))
     if return_start:
         return (float(u), float(v)), (float(u), float(v))
     return float(u), float(v)

@@ -28,6 +28,7 @@ radians in code)::
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -237,6 +238,7 @@ def _plain_value(v):
     return v
 
 
+@functools.lru_cache(maxsize=1024)     # the fits split the same few keys at every evaluation
 def _split_key(key: str) -> tuple[str, str, int | None]:
     index = None
     if key.endswith("]") and "[" in key:
