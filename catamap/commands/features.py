@@ -15,6 +15,7 @@ from catamap.calibrate import body_plane, from_features, pipeline
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import builtin_fields
 from catamap.calibrate.start import base_for_frame
+from catamap.calibrate.unknown_mirror import warm_for_field_fits
 from catamap.commands.errors import CommandError
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
@@ -23,7 +24,7 @@ from catamap.model import calibration as calib_mod
 from catamap.report import calibration as calibration_report
 from catamap.report.overlay import overlay
 from catamap.synth.field import load_field
-from catamap.util import jsonout
+from catamap.util import jsonout, workers
 from catamap.util.fileio import png_bytes, read_image
 from catamap.util.options import option
 from catamap.util.outputs import Outputs
@@ -221,6 +222,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     _check_calibrate_args(args)
     outs = calibrate_outputs(args)
     unknown = args.mirror == "unknown"
+    t0 = time.perf_counter()
+    if unknown:
+        workers.warm(warm_for_field_fits)   # the fits are shared with it: its start-up beside the features
     base, img, feats = base_and_frame(args.image, args.base, unknown)
     size = tuple(base.image_size)
     more = [read_image(p, expected_size=size) for p in args.more_images]
@@ -245,7 +249,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
           f"{c.camera.ccd_offset_mm[1]:.4f}) mm, mirror axis offset ({c.mirror.axis_offset_mm[0]:.3f}, "
           f"{c.mirror.axis_offset_mm[1]:.3f}) mm, alpha {c.camera.ccd_rotation_deg[0]:.2f} deg, robot centre "
           f"({c.robot.center_offset_mm[0]:.1f}, {c.robot.center_offset_mm[1]:.1f}) mm; "
-          f"{result.timings_ms['total']:.0f} ms; wrote {', '.join(written)}")
+          f"{(time.perf_counter() - t0) * 1000:.0f} ms; wrote {', '.join(written)}")
     choice = result.verdict.evidence.get("field_choice")
     if choice:
         runner = f", runner-up {choice['runner_up']} by {choice['margin']:.3f}" if choice["runner_up"] else ""
