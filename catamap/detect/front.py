@@ -84,11 +84,13 @@ def _base(n_harmonics: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def _scan(y, w, B, w_mask=None):
+def _scan(y, w, B, w_mask=None, rows=slice(None)):
     """Per template and phi0 (grid index): amplitude and dRSS of base + template
     over the base alone, weights ``w``; a template needs most of its support
-    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID).
+    unmasked in ``w_mask`` (default ``w``).  Returns (amp, drss), each (n_templates, N_GRID),
+    or only the templates ``rows`` (an index array or slice).
     Every template's correlations come from one inverse FFT per term."""
+    t_fft, tsq_fft, t_norm2 = _TEMPLATE_FFT_ALL[rows], _TEMPLATE_SQ_FFT_ALL[rows], _TEMPLATE_NORM2[rows]
     Bw = B * w[:, None]
     M = B.T @ Bw
     Minv = np.linalg.pinv(M)
@@ -97,16 +99,16 @@ def _scan(y, w, B, w_mask=None):
     wb_f = np.fft.rfft(Bw, axis=0).T                                  # (n_base, n_freq)
     w_f = np.fft.rfft(w)
     m_f = w_f if w_mask is None else np.fft.rfft((w_mask > 0).astype(float))
-    sgy = np.fft.irfft(wy_f * _TEMPLATE_FFT_ALL, N_GRID, axis=-1)        # (n_templates, N_GRID)
-    sgb = np.fft.irfft(wb_f[:, None, :] * _TEMPLATE_FFT_ALL[None], N_GRID, axis=-1)  # (n_base, n_t, N_GRID)
-    sgg = np.fft.irfft(w_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
-    smask = np.fft.irfft(m_f * _TEMPLATE_SQ_FFT_ALL, N_GRID, axis=-1)
+    sgy = np.fft.irfft(wy_f * t_fft, N_GRID, axis=-1)        # (n_templates, N_GRID)
+    sgb = np.fft.irfft(wb_f[:, None, :] * t_fft[None], N_GRID, axis=-1)  # (n_base, n_t, N_GRID)
+    sgg = np.fft.irfft(w_f * tsq_fft, N_GRID, axis=-1)
+    smask = np.fft.irfft(m_f * tsq_fft, N_GRID, axis=-1)
     # the base's share: sgb . Minv by and sgb . Minv sgb over the base index (tensordot, not a
     # three-operand einsum, which numpy runs as one unoptimised loop)
     num = sgy - np.tensordot(Minv @ by, sgb, axes=(0, 0))
     den = sgg - np.sum(sgb * np.tensordot(Minv, sgb, axes=(1, 0)), axis=0)
     # a template mostly on masked or down-weighted angles fits an outlier, not a front
-    ok = (den > 1e-9 * np.maximum(1.0, sgg.max(axis=1, keepdims=True))) & (smask > 0.6 * _TEMPLATE_NORM2[:, None])
+    ok = (den > 1e-9 * np.maximum(1.0, sgg.max(axis=1, keepdims=True))) & (smask > 0.6 * t_norm2[:, None])
     amp = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
     return amp, np.where(ok, num * amp, 0.0)
 
@@ -355,23 +357,29 @@ def _not_spikes(y):
 def _weights(phi_grid, mask_deg, mask_half_width_deg):
     """1 at the angles ``phi_grid`` (N,), 0 within the masked sectors."""
     w = np.ones(len(phi_grid))
-    for a in mask_deg:
-        w[np.abs(_circ_diff(phi_grid, a)) < mask_half_width_deg] = 0.0
+    a = np.asarray(mask_deg, float).ravel()
+    if a.size:
+        near = np.abs(_circ_diff(np.asarray(phi_grid, float)[:, None], a[None, :])) < mask_half_width_deg
+        w[near.any(axis=1)] = 0.0
     return w
 
 
 def _select(y, B, w0, grid):
     """The best template and angle: chosen unweighted (the front dominates),
     the angle then refined under Huber weights from the model's residuals.
-    Returns (template index, grid index, amp, drss, coefficients, residuals, g, weights)."""
+    Returns (template index, grid index, the template's amp and drss (N_GRID,),
+    coefficients, residuals, g, weights)."""
     w = w0.copy()
     ti = k0 = None
     for _ in range(2):
-        amp, drss = _scan(y, w, B, w0)
+        # the second pass refines the angle of the template the first chose: only its row
+        amp, drss = _scan(y, w, B, w0, rows=slice(None) if ti is None else [ti])
         if ti is None:
             ti, k0 = (int(i) for i in np.unravel_index(int(np.argmax(drss)), drss.shape))
+            amp, drss = amp[ti:ti + 1], drss[ti:ti + 1]
+        amp, drss = amp[0], drss[0]
         near = np.abs(_circ_diff(grid, grid[k0])) <= 2.0
-        k = int(np.argmax(np.where(near, drss[ti], -np.inf)))
+        k = int(np.argmax(np.where(near, drss, -np.inf)))
         g = np.roll(_TEMPLATES[ti][2], k)
         coef, res = _fit_at(y, w, B, g)
         # the scale has a floor: on a clean outline the MAD collapses and would weight the front away
@@ -453,16 +461,16 @@ def fit_front(phi_deg: ArrayLike, r: ArrayLike, mask_deg: ArrayLike = (), mask_h
     y = np.interp(grid, phi[ok][order], rr[ok][order], period=360.0)
     B = _base(n_harmonics)
     w0 = _weights(grid, np.atleast_1d(np.asarray(mask_deg, float)), mask_half_width_deg) * _not_spikes(y)
-    ti, k, amp, drss, coef, res, g, w = _select(y, B, w0, grid)
+    ti, k, amp, drss, coef, res, g, w = _select(y, B, w0, grid)   # amp, drss: template ti's
     sig_eff, sig, L = _sigma_eff(res, w0, y)
-    z = math.sqrt(max(float(drss[ti, k]), 0.0)) / sig_eff
+    z = math.sqrt(max(float(drss[k]), 0.0)) / sig_eff
     z2, depth2 = _runner_up(y - coef[-1] * g, w, B, w0, grid, k, sig_eff)
-    kind, size, depth = _kind_and_depth(ti, float(amp[ti, k]))
+    kind, size, depth = _kind_and_depth(ti, float(amp[k]))
     frac_ok = abs(depth) >= MIN_DEPTH_FRACTION * float(coef[0])
     # a front must be unique: a square or a hexagon has no heading
     unique = z2 < z_threshold or depth2 < RUNNER_UP_RATIO * abs(depth)
     found = bool(z >= z_threshold and frac_ok and unique)
-    off, sd = _uncertainty_deg(drss[ti], k, sig_eff ** 2)
+    off, sd = _uncertainty_deg(drss, k, sig_eff ** 2)
     heading = float((grid[k] + off) % 360.0)
     if not found:
         coef, _ = _fit_at(y, w, B, None)   # no front: the centre from the circle alone
