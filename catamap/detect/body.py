@@ -87,7 +87,10 @@ def _outline(sm, centre, r0, r1, n_rays, first_fraction):
     """The outline about ``centre``: per ray the first strong edge in
     [r0, r1], misses filled, a circular median over 3 rays, outward runs
     snapped back.  Returns the points u, v and their radii, each (n_rays,)."""
-    ang, rr, peak, ok, _ = ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=first_fraction)
+    # the first edge as strong as the rays' typical strongest (a ray that also crosses a white
+    # line beyond would otherwise ask the body's edge for a share of the line's)
+    ang, rr, peak, ok, _ = ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=first_fraction,
+                                     typical=True)
     rr = np.where(ok, rr, np.nan)
     if np.isnan(rr).mean() > 0.5:
         raise NoMirrorError("no robot body found around the lens")
@@ -198,7 +201,8 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     heading from its front feature.
 
     Per ray from the lens centre, the first strong edge (at least
-    ``first_fraction`` of the ray's strongest) beyond the lens (1.3 lens
+    ``first_fraction`` of the ray's strongest, or of the rays' median
+    strongest where that is less) beyond the lens (1.3 lens
     radii) and within ``max_fraction`` of the rim radius is the body's
     outline; a circular median removes isolated misses.  A second pass runs
     from the centre of the circle through that outline (the front feature
@@ -221,6 +225,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     radius_range_px : (r0, r1) in pixels, optional
         Replaces the search's radius window.
     first_fraction : float
+        The share of the ray's (or the rays' typical) strongest edge that its first edge must have.
     mask_deg : sequence of float
         Image angles of posts crossing the outline, left out of the front's fit.
     edge_gamma : float, optional

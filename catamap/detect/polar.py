@@ -107,16 +107,22 @@ def subpixel_peak(s: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.clip(off, -0.5, 0.5) + (i - idx)
 
 
-def _first_strong_maximum(e: np.ndarray, fraction: float) -> np.ndarray:
+def _first_strong_maximum(e: np.ndarray, fraction: float, typical: bool = False) -> np.ndarray:
     """Per row, the first local maximum above ``fraction`` of the row's
-    strongest (the strongest where there is none)."""
-    thr = fraction * e.max(axis=1, keepdims=True)
+    strongest (the strongest where there is none); with ``typical``, of the
+    row's strongest or the rows' median strongest, whichever is less (a row
+    that also crosses a much stronger edge beyond, a white line, keeps the
+    first edge as strong as the others' first)."""
+    top = e.max(axis=1, keepdims=True)
+    if typical:
+        top = np.minimum(top, np.median(top))
+    thr = fraction * top
     locmax = (e >= np.roll(e, 1, axis=1)) & (e >= np.roll(e, -1, axis=1)) & (e > thr)
     return np.where(locmax.any(axis=1), np.argmax(locmax, axis=1), np.argmax(e, axis=1))
 
 
 def ray_edges(sm: np.ndarray, centre: ArrayLike, r0: float, r1: float, n_rays: int = N_RAYS,
-              step: float = 0.5, first_fraction: float | None = None
+              step: float = 0.5, first_fraction: float | None = None, typical: bool = False
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per ray, the radius of the strongest edge in [r0, r1] (or, with
     ``first_fraction``, of the first edge stronger than that fraction of the
@@ -150,7 +156,7 @@ def ray_edges(sm: np.ndarray, centre: ArrayLike, r0: float, r1: float, n_rays: i
     e[:, :2] = 0
     e[:, -2:] = 0
     e[~inside] = 0
-    idx = np.argmax(e, axis=1) if first_fraction is None else _first_strong_maximum(e, first_fraction)
+    idx = np.argmax(e, axis=1) if first_fraction is None else _first_strong_maximum(e, first_fraction, typical)
     rows = np.arange(n_rays)
     peak = e[rows, idx]
     rr = radii[0] + (idx + subpixel_peak(e, idx)) * step

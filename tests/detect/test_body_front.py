@@ -204,3 +204,31 @@ def test_a_line_beside_a_dim_body_is_not_its_outline(bump):
     assert np.all(np.abs(r[beside] - R) < 2.0), np.round(r[beside], 1)
     assert bd["front_found"] and bd["front_kind"] == ("bump" if bump else "flat")
     assert abs(bd["heading_deg"] - 90.0) < 1.0
+
+
+def test_a_wide_bright_line_beside_a_dim_body_in_grey_is_not_its_outline():
+    """A grey frame: a bright line just outside a dim body over 150 degrees,
+    wider than the wide snap's window. Its edge is five times the body's, so
+    the rays that cross it find their own strongest there; the first edge as
+    strong as the rays' typical strongest is still the body's."""
+    from catamap.detect import body as body_mod
+    from catamap.detect.planes import planes
+
+    h, w, c, R = 480, 640, (320.0, 240.0), 80.0
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    du, dv = uu - c[0], -(vv - c[1])
+    r, ang = np.hypot(du, dv), np.degrees(np.arctan2(dv, du)) % 360.0
+    img = np.full((h, w), 60.0)
+    img[(r < R) & (dv < 0.85 * R)] = 20.0
+    img[(np.abs(r - (R + 14.0)) < 4.0) & (ang > 180.0) & (ang < 330.0)] = 250.0
+    img[r < 16.0] = 240.0
+    grey = np.clip(cv2.GaussianBlur(img, (0, 0), 1.2), 0, 255).astype(np.uint8)
+    bd = body_mod.find_body(planes(grey, 1.0), {"center_px": list(c), "radius_px": 230.0},
+                            {"center_px": list(c), "radius_px": 16.0})
+    o = np.asarray(bd["outline_px"])
+    a = np.degrees(np.arctan2(-(o[:, 1] - c[1]), o[:, 0] - c[0])) % 360.0
+    rr = np.hypot(o[:, 0] - c[0], o[:, 1] - c[1])
+    beside = (a > 190.0) & (a < 320.0)
+    assert np.median(np.abs(rr[beside] - R)) < 1.0 and np.mean(np.abs(rr[beside] - R) < 2.0) > 0.95
+    assert bd["front_found"] and bd["front_kind"] == "flat"
+    assert abs(bd["heading_deg"] - 90.0) < 1.0
