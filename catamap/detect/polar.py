@@ -114,8 +114,9 @@ def _first_strong_maximum(e: np.ndarray, fraction: float, typical: bool = False)
     that also crosses a much stronger edge beyond, a white line, keeps the
     first edge as strong as the others' first)."""
     top = e.max(axis=1, keepdims=True)
-    if typical:
-        top = np.minimum(top, np.median(top))
+    seen = top[top > 0]     # rays with an edge at all (not wholly outside the frame)
+    if typical and seen.size:
+        top = np.minimum(top, np.median(seen))
     thr = fraction * top
     locmax = (e >= np.roll(e, 1, axis=1)) & (e >= np.roll(e, -1, axis=1)) & (e > thr)
     return np.where(locmax.any(axis=1), np.argmax(locmax, axis=1), np.argmax(e, axis=1))
