@@ -232,3 +232,15 @@ def test_a_wide_bright_line_beside_a_dim_body_in_grey_is_not_its_outline():
     assert np.median(np.abs(rr[beside] - R)) < 1.0 and np.mean(np.abs(rr[beside] - R) < 2.0) > 0.95
     assert bd["front_found"] and bd["front_kind"] == "flat"
     assert abs(bd["heading_deg"] - 90.0) < 1.0
+
+
+def test_the_typical_strength_ignores_rays_without_any_edge():
+    """Rays wholly outside the frame have no edge: were most of them so, a
+    median of zero would let every ray's first ripple pass."""
+    from catamap.detect.polar import _first_strong_maximum
+
+    e = np.zeros((10, 40))
+    e[:3, 5] = 1.0          # a ripple early on three rays ...
+    e[:3, 20] = 50.0        # ... before their real edge; the other seven rays see nothing
+    idx = _first_strong_maximum(e, 0.4, typical=True)
+    assert list(idx[:3]) == [20, 20, 20]
