@@ -83,14 +83,14 @@ def _snap_narrow(sm, centre, ang, rr, n_rays):
     return rr
 
 
-def _outline(sm, centre, r0, r1, n_rays, first_fraction):
+def _outline(sm, centre, r0, r1, n_rays, first_fraction, typical):
     """The outline about ``centre``: per ray the first strong edge in
-    [r0, r1], misses filled, a circular median over 3 rays, outward runs
-    snapped back.  Returns the points u, v and their radii, each (n_rays,)."""
-    # the first edge as strong as the rays' typical strongest (a ray that also crosses a white
-    # line beyond would otherwise ask the body's edge for a share of the line's)
+    [r0, r1] (``typical``: as strong as the rays' typical strongest, see
+    :func:`catamap.detect.polar.ray_edges`), misses filled, a circular
+    median over 3 rays, outward runs snapped back.  Returns the points u, v
+    and their radii, each (n_rays,)."""
     ang, rr, peak, ok, _ = ray_edges(sm, centre, r0, r1, n_rays=n_rays, first_fraction=first_fraction,
-                                     typical=True)
+                                     typical=typical)
     rr = np.where(ok, rr, np.nan)
     if np.isnan(rr).mean() > 0.5:
         raise NoMirrorError("no robot body found around the lens")
@@ -202,7 +202,8 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
 
     Per ray from the lens centre, the first strong edge (at least
     ``first_fraction`` of the ray's strongest, or of the rays' median
-    strongest where that is less) beyond the lens (1.3 lens
+    strongest where that is less; with ``radius_range_px``, the dark blob's
+    search, of the ray's own) beyond the lens (1.3 lens
     radii) and within ``max_fraction`` of the rim radius is the body's
     outline; a circular median removes isolated misses.  A second pass runs
     from the centre of the circle through that outline (the front feature
@@ -257,7 +258,9 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         r0 = 1.3 * lens["radius_px"] + 2 + math.hypot(centre[0] - lc[0], centre[1] - lc[1])
         if radius_range_px is not None:
             r0 = radius_range_px[0]
-        ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction)
+        # around a white lens, a ray that also crosses a white line beyond the body would ask the
+        # body's edge for a share of the line's: the rays' typical strongest sets the bar there
+        ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction, typical=radius_range_px is None)
         ray_centre = centre
         cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
