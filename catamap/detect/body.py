@@ -200,12 +200,11 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
     """The robot body's outer line around the lens, its centre, and the
     heading from its front feature.
 
-    Per ray from the lens centre, the first strong edge (at least
-    ``first_fraction`` of the ray's strongest, or of the rays' median
-    strongest where that is less; with ``radius_range_px``, the dark blob's
-    search, of the ray's own) beyond the lens (1.3 lens
-    radii) and within ``max_fraction`` of the rim radius is the body's
-    outline; a circular median removes isolated misses.  A second pass runs
+    Per ray from the lens centre, the first strong edge (``first_fraction``
+    of the ray's strongest, or of the rays' median strongest if less; in the
+    dark blob's search, ``radius_range_px``, of the ray's own) beyond the
+    lens (1.3 lens radii) and within ``max_fraction`` of the rim radius is
+    the body's outline; a circular median removes isolated misses.  A second pass runs
     from the centre of the circle through that outline (the front feature
     rejected as outliers), so the rays meet both sides of a notch alike.
     The front is a flat, notch or bump template fitted with a smooth base
@@ -258,8 +257,7 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         r0 = 1.3 * lens["radius_px"] + 2 + math.hypot(centre[0] - lc[0], centre[1] - lc[1])
         if radius_range_px is not None:
             r0 = radius_range_px[0]
-        # around a white lens, a ray that also crosses a white line beyond the body would ask the
-        # body's edge for a share of the line's: the rays' typical strongest sets the bar there
+        # around a white lens a ray may also cross a white line beyond the body: the typical bar
         ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction, typical=radius_range_px is None)
         ray_centre = centre
         cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
