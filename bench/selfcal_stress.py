@@ -120,10 +120,11 @@ def rendered_cases(n: int, seed: int, scale: float = 1.0):
 
 
 def _renderer(true, scene, noise_scale):
-    """The frame and its true map, rendered when asked for."""
-    def make():
+    """The frame and its true map, rendered when asked for (``full``: and the renderer's whole truth)."""
+    def make(full=False):
         img, truth = render.render(true, scene, noise_scale=noise_scale)
-        return img, (truth["x_mm"], truth["y_mm"], truth["status"]), true
+        out = img, (truth["x_mm"], truth["y_mm"], truth["status"]), true
+        return out + (truth,) if full else out
     return make
 
 
