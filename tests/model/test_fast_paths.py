@@ -51,7 +51,10 @@ def test_vectorised_conic_trace_is_the_scalar_chain(seed):
     err = np.hypot(x1[ok] - x0[ok], y1[ok] - y0[ok])
     near = r < 20_000.0
     assert err[near].max() < 1e-6              # mm, the bound
-    assert (err / r).max() < 1e-8              # far out (grazing rays) a 1e-9 px shift moves more
+    # far out a ray grazes the ground, and a rounding of its direction moves the point by kilometres
+    # (a ray 3e11 mm out): there the two must agree on the ray, its angle below the horizon
+    below_rad = calib.ground.mirror_height_mm * err / r ** 2
+    assert below_rad.max() < 1e-12
     assert np.isnan(x1[~ok]).all() and np.isnan(y1[~ok]).all()
 
 
