@@ -74,6 +74,10 @@ def _nice_step(span: float) -> float:
 def slider_range(key: str, value: float) -> tuple[float, float, float]:
     """(low, high, step) of the slider for one scalar at ``key`` (dotted,
     with ``[i]`` for a component) whose current value is ``value``."""
+    if key == "camera.ccd_rotation_deg[0]":
+        # the spin is a mounting's as well as a knock's: the knock's range about the value
+        lo, hi, step = KNOCK_RANGES[key]
+        return (max(-180.0, value + lo), min(180.0, value + hi), step)
     if key in KNOCK_RANGES:
         lo, hi, step = KNOCK_RANGES[key]
     elif key.startswith("camera.image_size_px"):

@@ -27,7 +27,7 @@ from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike
 from catamap.model.mounting import turned_about_axis
-from catamap.util.fit2d import fit_circle_robust, image_angle_deg
+from catamap.util.fit2d import fit_circle_robust, image_angle_deg, wrap_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
 
@@ -210,15 +210,16 @@ def _secant_alpha(calib: Calibration, err, iterations: int, slope: float | None 
     if abs(e0) < tol_deg:
         return a0, e0
     step = 1.0 if slope is None else -e0 / slope
-    a1 = float(np.clip(a0 + step, -29, 29))
+    a1 = a0 + step
     e1 = err(a1)
     for _ in range(iterations):
         if e1 is None or abs(e1) < tol_deg or e1 == e0:
             break
-        a2 = float(np.clip(a1 - e1 * (a1 - a0) / (e1 - e0), -29.0, 29.0))
+        a2 = a1 - e1 * (a1 - a0) / (e1 - e0)
         a0, e0 = a1, e1
         a1, e1 = a2, err(a2)
-    return a1, (e1 if e1 is not None else math.nan)
+    # the steps run unwrapped (a secant across +-180 would be 360 wide); the result is reduced
+    return wrap_deg(a1), (e1 if e1 is not None else math.nan)
 
 
 # the templates' fit reads the front's heading to about this (their 0.5-degree
@@ -255,10 +256,10 @@ def _alpha_and_body(calib: Calibration, outline_px: ArrayLike, iterations: int, 
             # the exact front need not turn one for one (it refits the centre): the measured slope, bounded
             slope = float(np.clip((e - last[1]) / (a - last[0]), 0.5, 2.0))
         last = (a, e)
-        a = float(np.clip(a - e / slope, -29.0, 29.0))
+        a = a - e / slope
         b = body_at(a, True)
         e = err_of(b)
-    return (a, (e if e is not None else math.nan)), b
+    return (wrap_deg(a), (e if e is not None else math.nan)), b
 
 
 def alpha_from_body(calib: Calibration, outline_px: ArrayLike, iterations: int = 4,
@@ -385,4 +386,5 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
         spins.append(float(al[0]))
     bp = body_on_plane(calibs[-1], body["outline_px"], top, ex)
     sd = math.hypot(bp.get("heading_sd_deg") or 0.0, bp.get("model_gap_deg") or 0.0) if bp is not None else 0.0
-    return math.hypot(sd, max(spins) - min(spins))
+    widest = max(abs(wrap_deg(a - b)) for a in spins for b in spins)
+    return math.hypot(sd, widest)

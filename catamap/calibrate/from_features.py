@@ -39,6 +39,7 @@ from catamap.calibrate.body_plane import (
     with_spin,
 )
 from catamap.calibrate.rim_lens import (
+    MOUNTING_SPIN_DEG,
     SOLVED_KEYS,
     TILT_KEYS,
     predict_rim_lens,
@@ -50,6 +51,7 @@ from catamap.detect.features import Features, jsonable
 from catamap.detect.posts import post_angles_about
 from catamap.maps import analysis
 from catamap.model.calibration import Calibration
+from catamap.util.fit2d import wrap_deg
 
 # which feature determines each solved key
 _SOURCES = {"mirror.apex_height_mm": "rim radius", "camera.ccd_offset_mm[0]": "rim centre",
@@ -108,15 +110,25 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     ex = post_exclusion(feats)
     al, source, formula = None, "", ""
     turn = HOLD_OPTICS_TURNS and hold_optics
+    def read(c):
+        if front_deg is not None:
+            guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
+            return alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=turn)
+        if body is not None and body.get("outline_px") and body.get("front_found", True):
+            return alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex,
+                                   turn=turn)
+        return None
+
     if front_deg is not None:
-        guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
-        al = alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=turn)
         source, formula = "user's front", f"alpha putting the robot's +x axis at image angle {float(front_deg):g} deg"
     elif body is not None and body.get("outline_px") and body.get("front_found", True):
-        al = alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex,
-                             turn=turn)
         source = "body front"
         formula = "alpha putting the body's front feature on the robot's +x axis (robot-top plane)"
+    al = read(c)
+    if al is not None and not hold_optics and abs(wrap_deg(al[0] - c.camera.ccd_rotation_deg[0])) > MOUNTING_SPIN_DEG:
+        # far from the base's spin: the rim + lens solve in the sensor's turned axes, then the front again
+        c, _, _ = solve_rim_lens(with_spin(c, al[0], validate=True), rim, lens, posts=posts, jacobian=jac)
+        al = read(c)
     if al is not None and math.isfinite(al[1]) and abs(al[1]) < 1.0:
         value = al[0]
         ps.constraints["front angle"] = {"measured_deg": 0.0, "residual_deg": float(al[1])}

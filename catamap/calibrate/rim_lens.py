@@ -27,6 +27,7 @@ from catamap.maps import analysis
 from catamap.model import project
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
+from catamap.util.fit2d import wrap_deg
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
@@ -36,6 +37,9 @@ TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5,
           "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
           "mirror.axis_offset_mm[0]": 0.1, "mirror.axis_offset_mm[1]": 0.1}
+# a spin change beyond a knock's (MODEL.md: 5 degrees) is a camera mounted at a turn: the CCD
+# offset and the sensor tilts, which act in the sensor's axes, are then solved anew under it
+MOUNTING_SPIN_DEG = 10.0
 LENS_TOP_MM = 3.0             # top of the white lens body above the pinhole
 
 
@@ -206,7 +210,11 @@ def solve_rim_lens(calib: Calibration, rim: dict, lens: dict | None, keys: tuple
 
     c, p = f(x)
     it = 0
-    J = jacobian["J"] if jacobian is not None and jacobian.get("keys") == tuple(keys) else None
+    # the CCD offset and the tilts act in the sensor's axes: a Jacobian from another spin is turned
+    spin = float(calib.camera.ccd_rotation_deg[0])
+    reuse = jacobian is not None and jacobian.get("keys") == tuple(keys) and \
+        abs(wrap_deg(jacobian.get("spin_deg", spin) - spin)) <= MOUNTING_SPIN_DEG
+    J = jacobian["J"] if reuse else None
     if J is None:
         J = _forward_jacobian(f, x, p, keys)
     for _ in range(iterations):
@@ -222,6 +230,6 @@ def solve_rim_lens(calib: Calibration, rim: dict, lens: dict | None, keys: tuple
             J = J + np.outer((pn - p) - J @ s_, s_) / (s_ @ s_)
         x, c, p = xn, cn, pn
     if jacobian is not None:
-        jacobian["keys"], jacobian["J"] = tuple(keys), J
+        jacobian["keys"], jacobian["J"], jacobian["spin_deg"] = tuple(keys), J, spin
     c = calib.with_values(dict(zip(keys, map(float, x))))  # validated
     return c, obs - p, it

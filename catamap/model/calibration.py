@@ -262,7 +262,7 @@ _SPEC: dict[str, dict[str, Spec]] = {
         "focal_mm": Spec("float", None, 0.0, 1000.0, False, True),
         "flip_horizontal": Spec("bool", None, None, None, True, True),
         "ccd_offset_mm": Spec("float", 2, -20.0, 20.0, True, True),
-        "ccd_rotation_deg": Spec("float", 3, -30.0, 30.0, True, True),
+        "ccd_rotation_deg": Spec("float", 3, -180.0, 180.0, True, True),
     },
     "lens": {
         "radial_correction": Spec("float", 4, -10.0, 10.0, True, True),
@@ -282,9 +282,20 @@ _SPEC: dict[str, dict[str, Spec]] = {
     },
 }
 
-# Why these ranges: a rotation above 30 degrees or a ground tilt above 20
+# Why these ranges: a sensor tilt above 30 degrees or a ground tilt above 20
 # degrees is not a misalignment but a different set-up, and almost always a
 # value typed in the wrong unit (radians, or degrees where mm were meant).
+# The spin alpha takes any angle: a camera may be mounted at any turn to the
+# robot's front.
+MAX_SENSOR_TILT_DEG = 30.0
+
+
+def _check_sensor_tilts(source: str, rotation_deg: tuple) -> None:
+    for i in (1, 2):
+        if abs(rotation_deg[i]) > MAX_SENSOR_TILT_DEG:
+            raise CalibrationError(source, f"camera.ccd_rotation_deg[{i}]",
+                                   f"expected a sensor tilt from {-MAX_SENSOR_TILT_DEG} to {MAX_SENSOR_TILT_DEG} deg, "
+                                   f"got {rotation_deg[i]!r} (the spin, [0], may take any angle from -180 to 180)")
 
 
 def _check_image_area(source: str, size: tuple[int, int]) -> None:
@@ -317,6 +328,7 @@ def from_dict(doc: Any, source: str = "<memory>") -> Calibration:
         values[section] = out
         if section == "camera":
             _check_image_area(source, out["image_size_px"])
+            _check_sensor_tilts(source, out["ccd_rotation_deg"])
         if section == "mirror":
             prof = out["profile"]
             if prof not in mirror_mod.PROFILES:

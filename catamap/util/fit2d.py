@@ -24,6 +24,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 
+def wrap_deg(a_deg: float) -> float:
+    """An angle in degrees reduced to [-180, 180) (one already there is returned as it is, unrounded)."""
+    a = float(a_deg)
+    return a if -180.0 <= a < 180.0 else (a + 180.0) % 360.0 - 180.0
+
+
 def image_angle_deg(du: ArrayLike, dv: ArrayLike) -> np.ndarray:
     """Image angle of offsets (du, dv) with v down.
 
