@@ -37,7 +37,7 @@ from catamap.calibrate.from_features import (
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
 from catamap.calibrate.rim_lens import tilt_vanishing_point
-from catamap.calibrate.spin import SpinError, heading_from_motion, spin_from_heading
+from catamap.calibrate.spin import SpinError, heading_from_motion, pose_in_frame, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
 from catamap.calibrate.verdict import Verdict, judge, line_recall, spin_evidence
@@ -50,6 +50,7 @@ from catamap.model.calibration import Calibration
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
 from catamap.util import workers
+from catamap.util.fit2d import wrap_deg
 
 
 @dataclass
@@ -100,11 +101,13 @@ def _frames_of(image, calib, features, extra_images):
 
 
 def _with_fit_record(calib: Calibration, res: FitResult, field_model: Field) -> Calibration:
-    """``calib`` with a ``field_fit`` section: the field, the pose, the residual and the parameters."""
+    """``calib`` with a ``field_fit`` section: the field, the pose (in ``calib``'s robot frame), the
+    residual and the parameters."""
     extra = dict(calib.extra)
+    pose = pose_in_frame(calib, res.calib, res.poses[0])
     extra["field_fit"] = {
         "field": field_model.name,
-        "pose_mm_deg": [round(res.poses[0][0], 1), round(res.poses[0][1], 1), round(math.degrees(res.poses[0][2]), 3)],
+        "pose_mm_deg": [round(pose[0], 1), round(pose[1], 1), round(math.degrees(pose[2]), 3)],
         "median_residual_px": round(res.cost_px["median_px"], 4),
         "parameters": {p["key"]: {"value": round(p["value"], 6), "sigma": round(p["sigma"], 6),
                                   "determined": p["determined"]} for p in res.params},
@@ -165,7 +168,9 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
                                     spin=spin_from_body, turn=HOLD_OPTICS_TURNS and hold_optics)
     out = _with_fit_record(out, res, field)
-    recall = line_recall(out, res.poses[0], field, lines[0], masks[0])
+    # at the fit's own robot frame: the spin and centre read after it turn and move the frame, which
+    # the fitted pose does not follow
+    recall = line_recall(res.calib, res.poses[0], field, lines[0], masks[0])
     return Refinement(out, ("Field-line fit", functools.partial(report_section, res, image, calib, field)), res,
                       recall)
 
@@ -269,7 +274,11 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
     everything else from the frame, then the spin and the centre from the
     body (or kept for the user's), and a joint fit with the motion frame
     when there is one."""
-    um = calibrate_unknown_mirror(image, field, features=feats, progress=prog)
+    # the fit holds the spin it is given: the front read through the generic start, so
+    # that a camera mounted at a turn is fitted turned (the read after the fit then trims it)
+    spin0 = spin_and_centre_from_body(start, feats, opts.top_below_pinhole_mm, front_deg=opts.front_deg,
+                                      spin=spin_from_body).camera.ccd_rotation_deg[0]
+    um = calibrate_unknown_mirror(image, field, features=feats, progress=prog, spin_deg=spin0)
     calib, fit = um.calib, um.fit
     W, H = calib.image_size
     mask = mask_from_features((W, H), features_dict(feats))
@@ -287,7 +296,7 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
         "scale_vs_search": round(float(um.search["scale_vs_search"]), 4)}})
     n = len(um.lines_uv)
     lines = LinePixels(um.lines_uv[:, 0], um.lines_uv[:, 1], np.ones(n), np.ones(n), np.zeros((n, 2)), np.ones(n))
-    recall = line_recall(calib, fit.poses[0], field, lines, mask)
+    recall = line_recall(fit.calib, fit.poses[0], field, lines, mask)     # the fit's frame, as in refine
     return Refinement(calib, ("Field-line fit (unknown mirror)", functools.partial(report_section, fit, image, start,
                                                                                    field)),
                       fit, recall, um.search["determinacy"])
@@ -325,7 +334,7 @@ def _spin_after_fit(start: Calibration, calib: Calibration, fit: FitResult, feat
     if source == "front" and not opts.mirror_unknown:
         # the front seen through two calibrations (the features' and the fit's):
         # their disagreement is the spin's error that the front's own spread misses
-        sigma = math.hypot(sigma or 0.0, calib.camera.ccd_rotation_deg[0] - alpha_features)
+        sigma = math.hypot(sigma or 0.0, wrap_deg(calib.camera.ccd_rotation_deg[0] - alpha_features))
     if source in ("heading", "motion"):
         sigma = user_sigma
         calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)

@@ -18,6 +18,7 @@ import numpy as np
 
 from catamap.model import trace
 from catamap.model.calibration import Calibration
+from catamap.util.fit2d import wrap_deg
 
 # the field-line fit's headings are known up to the field's symmetry (every
 # built-in field looks the same turned by 180 degrees)
@@ -60,7 +61,7 @@ def turn_robot_frame(calib: Calibration, delta_rad: float) -> Calibration:
     ``delta_rad`` (counter-clockwise, about the robot's z axis)."""
     slope = azimuth_per_alpha(calib)
     a = calib.camera.ccd_rotation_deg[0] + math.degrees(delta_rad / slope)
-    return calib.with_values({"camera.ccd_rotation_deg[0]": float(a)})
+    return calib.with_values({"camera.ccd_rotation_deg[0]": wrap_deg(a)})
 
 
 def spin_from_heading(calib: Calibration, fitted_heading_rad: float, true_heading_rad: float,
@@ -104,3 +105,31 @@ def heading_from_motion(pose1: tuple, pose2: tuple, sigma1: tuple | None = None,
     s2 = sum(s * s for s in (sigma1 or (0.0, 0.0))[:2]) + sum(s * s for s in (sigma2 or (0.0, 0.0))[:2])
     sigma_deg = math.degrees(math.sqrt(0.5 * s2) / dist)
     return math.atan2(dy, dx), sigma_deg
+
+
+def pose_in_frame(calib: Calibration, fit_calib: Calibration, pose: tuple) -> tuple[float, float, float]:
+    """The robot's field pose (x_mm, y_mm, heading_rad) in ``calib``'s robot
+    frame, from ``pose`` in ``fit_calib``'s (the field fit's): the two
+    differ by the spin and the centre read after the fit, a rigid motion on
+    the ground, found here from the same pixels traced through both."""
+    W, H = calib.image_size
+    ang = np.linspace(0, 2 * math.pi, 48, endpoint=False)
+    u = W / 2 + 0.25 * min(W, H) * np.cos(ang)
+    v = H / 2 + 0.25 * min(W, H) * np.sin(ang)
+    xn, yn, sn = trace.ground_from_pixel(calib, u, v)
+    xf, yf, sf = trace.ground_from_pixel(fit_calib, u, v)
+    ok = (sn == 0) & (sf == 0)
+    if ok.sum() < 3:
+        return tuple(float(p) for p in pose)
+    a, b = np.c_[xn[ok], yn[ok]], np.c_[xf[ok], yf[ok]]
+    ca, cb = a.mean(0), b.mean(0)
+    # p_fit = R(theta) p_new + t (Kabsch in the plane)
+    sxx, sxy = np.sum((a - ca) * (b - cb)[:, :1], 0), np.sum((a - ca) * (b - cb)[:, 1:], 0)
+    theta = math.atan2(sxy[0] - sxx[1], sxx[0] + sxy[1])
+    c, s_ = math.cos(theta), math.sin(theta)
+    t = cb - np.array([c * ca[0] - s_ * ca[1], s_ * ca[0] + c * ca[1]])
+    h = float(pose[2])
+    ch, sh = math.cos(h), math.sin(h)
+    return (float(pose[0] + ch * t[0] - sh * t[1]), float(pose[1] + sh * t[0] + ch * t[1]),
+            wrap_rad(h + theta))
+
