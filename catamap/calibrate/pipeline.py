@@ -276,8 +276,9 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
     when there is one."""
     # the fit holds the spin it is given: the front read through the generic start, so
     # that a camera mounted at a turn is fitted turned (the read after the fit then trims it)
+    # (turning camera and mirror together: the start's image, rim and lens, stays where it is)
     spin0 = spin_and_centre_from_body(start, feats, opts.top_below_pinhole_mm, front_deg=opts.front_deg,
-                                      spin=spin_from_body).camera.ccd_rotation_deg[0]
+                                      spin=spin_from_body, turn=True).camera.ccd_rotation_deg[0]
     um = calibrate_unknown_mirror(image, field, features=feats, progress=prog, spin_deg=spin0)
     calib, fit = um.calib, um.fit
     W, H = calib.image_size

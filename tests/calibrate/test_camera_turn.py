@@ -124,3 +124,18 @@ def test_the_pose_follows_the_frame_turned_after_the_fit(ref):
     after = field_from_robot(moved, *trace.ground_from_pixel(new, u, v)[:2])
     np.testing.assert_allclose(np.c_[after], np.c_[before], atol=1e-6)
     assert abs(_turn(math.degrees(moved[2] - pose[2])) + 93.0) < 1.0
+
+
+def test_an_unknown_mirrors_start_reads_a_turned_front(frame):
+    """The unknown mirror's fit holds the spin read through its generic start
+    (made from the frame at spin 0): read with camera and mirror turned
+    together, the start's rim and lens stay put, and a quarter-turned
+    frame's front gives a spin a quarter turn from the upright frame's."""
+    _, _, img, _ = frame
+    spins = []
+    for im in (img, np.ascontiguousarray(np.rot90(img, -1))):
+        feats = find_features(im, None)
+        start = base_for_frame((im.shape[1], im.shape[0]), feats)
+        turned = body_plane.spin_and_centre_from_body(start, feats, turn=True)
+        spins.append(turned.camera.ccd_rotation_deg[0])
+    assert abs(abs(_turn(spins[1] - spins[0])) - 90.0) < 0.5
