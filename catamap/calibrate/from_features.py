@@ -108,8 +108,9 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     again under it (not with ``hold_optics``: the optics stay the base's)."""
     rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
     ex = post_exclusion(feats)
-    al, source, formula = None, "", ""
+    source, formula = "", ""
     turn = HOLD_OPTICS_TURNS and hold_optics
+
     def read(c):
         if front_deg is not None:
             guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])

@@ -127,6 +127,9 @@ def test_every_scalar_of_the_file_has_a_control_in_file_order(server):
 def test_a_value_beyond_the_range_widens_it():
     lo, hi, _ = params_mod.slider_range("ground.mirror_height_mm", 1200.0)
     assert lo < 1200.0 < hi
+    # the spin is a mounting's too: the knock's range about a camera mounted a quarter turn round
+    lo, hi, _ = params_mod.slider_range("camera.ccd_rotation_deg[0]", 90.0)
+    assert (lo, hi) == (80.0, 100.0)
     lo, hi, _ = params_mod.slider_range("mirror.A_mm2", 250.0)
     assert lo < 250.0 < hi and lo > 0
 
