@@ -14,7 +14,10 @@ be believed, from what the fit itself shows (no truth needed):
 - the recall: the share of the field's lines in view that the image shows
   at the fitted pose (a model with lines where the carpet has none);
 - the coverage: the azimuth sectors and the range the explained pixels
-  reach; the map beyond the last explained range is an extrapolation;
+  reach; the map beyond the last explained range is an extrapolation, and
+  with the mirror unknown so is the map inside the nearest (the mirror's
+  inner zone, which maps the ground near the robot, is then fitted by no
+  line: only the conic's shape carries it there);
 - the robot frame: where the sensor spin came from (the body's front, the
   user, the motion, or the convention of the image's top), and its
   uncertainty turned into a map error at 1 m, against the resolution there.
@@ -47,6 +50,7 @@ MAX_PRIOR_SIGMAS = 4.0         # a parameter's move from its start, in prior spr
 MIN_SECTORS = 8                # of 12 azimuth sectors of 30 degrees with explained pixels
 MIN_SECTOR_POINTS = 5
 MIN_RANGE_MM = 2000.0          # the explained pixels must reach at least this far
+MAX_NEAR_MM = 2000.0           # ... and, the mirror unknown, come at least this near (the 1 and 2 m rows)
 MIN_RECALL = 0.7               # share of the field's lines in view (0.5 to 5 m) that were seen
 RECALL_PX = 2.0                # "seen": a line pixel within this distance of the line's image
 NO_FRONT_SPIN_DEG = KNOCK_RANGES["camera.ccd_rotation_deg[0]"][1]   # a spin nothing measured is off by up to this
@@ -108,7 +112,8 @@ def residual_evidence(fit: FitResult) -> dict:
         ``line_pixels``, ``median_residual_px``, ``p90_residual_px``,
         ``explained_share`` (within EXPLAINED_PX), ``sectors_covered`` (of
         12), ``explained_range_mm`` (95th percentile of the explained
-        pixels' range), ``largest_move`` ({key, prior_sigmas}) and
+        pixels' range), ``explained_near_mm`` (their 5th percentile),
+        ``largest_move`` ({key, prior_sigmas}) and
         ``determined`` (the keys the data determined).
     """
     e = np.concatenate([np.asarray(r, float) for r in fit.residuals_px]) if fit.residuals_px else np.zeros(0)
@@ -130,6 +135,8 @@ def residual_evidence(fit: FitResult) -> dict:
         "sectors_covered": int((counts >= MIN_SECTOR_POINTS).sum()),
         "explained_range_mm": round(float(np.percentile(rng[near & np.isfinite(rng)], 95)), 1)
         if (near & np.isfinite(rng)).any() else 0.0,
+        "explained_near_mm": round(float(np.percentile(rng[near & np.isfinite(rng)], 5)), 1)
+        if (near & np.isfinite(rng)).any() else math.inf,
         "largest_move": {"key": worst[0], "prior_sigmas": round(float(worst[1]), 3)},
         "determined": [p["key"] for p in fit.params if p["determined"]],
     }
@@ -185,7 +192,8 @@ def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float 
 
 def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | None = None,
           field_choice: dict | None = None, recall: dict | None = None,
-          determinacy: dict | None = None, map_sigma: list | None = None) -> Verdict:
+          determinacy: dict | None = None, map_sigma: list | None = None,
+          mirror_unknown: bool = False) -> Verdict:
     """The verdict on a calibration from its field fit's evidence.
 
     Parameters
@@ -201,6 +209,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         lie from the kept one at 1 m
     map_sigma : catamap.calibrate.map_sigma.map_sigma_by_distance, optional:
         the map's one-sigma error that the fit's covariance leaves, by distance
+    mirror_unknown : the fit fitted the mirror's profile (the map inside the
+        nearest explained lines is then an extrapolation)
 
     Returns
     -------
@@ -213,6 +223,10 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         ev = residual_evidence(fit)
         v.evidence.update(ev)
         _judge_residuals(v, ev, field_name or "the field")
+        if mirror_unknown and ev["line_pixels"] and ev["explained_near_mm"] > MAX_NEAR_MM:
+            v.reasons.append(f"with the mirror unknown, the explained lines come no nearer than "
+                             f"{ev['explained_near_mm'] / 1000:.1f} m: no line fits the mirror's inner zone, so the "
+                             "map nearer the robot is an extrapolation (add a frame with lines near the robot)")
     if recall is not None:
         v.evidence["line_recall"] = recall
         if recall["recall"] is not None and recall["recall"] < MIN_RECALL:

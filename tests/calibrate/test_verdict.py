@@ -62,6 +62,22 @@ def test_lines_seen_on_one_side_only_or_only_near_are_doubtful():
     assert any("extrapolation" in r for r in near_only.reasons)
 
 
+
+def test_an_unknown_mirror_with_no_line_near_the_robot_is_doubtful():
+    # lines from 2.6 m out only: a known mirror's profile carries the map inwards, a fitted one does not
+    far_only = _fit(np.zeros(1000), rng_mm=np.linspace(2600, 9000, 1000))
+    assert verdict.judge(far_only).ok
+    v = verdict.judge(far_only, mirror_unknown=True)
+    assert not v.ok
+    assert any("no nearer than 2.9 m" in r and "inner zone" in r for r in v.reasons), v.reasons
+    assert v.evidence["explained_near_mm"] == pytest.approx(2920.0, abs=1.0)
+    # explained lines from 1 m out are enough; near pixels off every line do not count
+    e = np.r_[np.full(200, 5.0), np.zeros(1000)]
+    near = _fit(e, rng_mm=np.r_[np.linspace(500, 1500, 200), np.linspace(1000, 9000, 1000)])
+    assert verdict.judge(near, mirror_unknown=True).ok
+    off_near = _fit(e, rng_mm=np.r_[np.linspace(500, 1500, 200), np.linspace(2500, 9000, 1000)])
+    assert not verdict.judge(off_near, mirror_unknown=True).ok
+
 def test_an_uncertain_spin_is_doubtful_and_so_is_an_unmeasured_one():
     ev = verdict.spin_evidence("front", 2.0, 12.0)       # 35 mm at 1 m against 12 mm/px
     v = verdict.judge(_fit(np.zeros(1000)), spin=ev)
