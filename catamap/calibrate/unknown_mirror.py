@@ -74,6 +74,8 @@ MAX_REFINED = 8
 MAX_SCALE_CHANGE = 1.3
 # the fit's robust cost: 90 to 170 on the independent frames, 1e8 and more once it ran away (NuBot)
 MAX_ROBUST_COST = 1e4
+# the rings at which a kept asphere's map is compared with the conic's (mm)
+PROFILE_RINGS_MM = (1000.0, 2000.0, 3000.0)
 
 
 def diverged(step: str, exc: CalibrationError) -> StepError:
@@ -233,6 +235,11 @@ def line_costs(calib: calib_mod.Calibration, pose: tuple, lines, fld: Field, n_p
     return out
 
 
+def _ring(m, r, radius_mm: float) -> np.ndarray:
+    """The pixels of map ``m`` (ground ranges ``r``, mm) within 10 % of ``radius_mm``."""
+    return (m.status == 0) & (np.abs(r - radius_mm) < 0.1 * radius_mm) & np.isfinite(m.resolution_mm_per_px)
+
+
 def determinacy(fitted: list, best: FitResult) -> dict:
     """Whether the frame pins the map down: of the other fits (``fitted``:
     [(score, FitResult, line_costs)]), those the lines cannot tell from the
@@ -242,7 +249,7 @@ def determinacy(fitted: list, best: FitResult) -> dict:
     s0, _, b0 = next(f for f in fitted if f[1] is best)
     m0 = compute_map(best.calib)
     r0 = np.hypot(m0.x_mm, m0.y_mm)
-    ring = (m0.status == 0) & (r0 > 900) & (r0 < 1100) & np.isfinite(m0.resolution_mm_per_px)
+    ring = _ring(m0, r0, 1000.0)
     out = {"indistinct": 0, "spread_1m_mm": 0.0,
            "resolution_1m_mm": float(np.median(m0.resolution_mm_per_px[ring])) if ring.any() else None}
     for sc, r, costs in fitted:
@@ -259,6 +266,23 @@ def determinacy(fitted: list, best: FitResult) -> dict:
             out["spread_1m_mm"] = max(out["spread_1m_mm"],
                                       float(np.median(np.abs(np.hypot(m.x_mm, m.y_mm)[both] - r0[both]))))
     return out
+
+
+def profile_spread(kept: FitResult, other: FitResult, radii_mm=PROFILE_RINGS_MM) -> list[dict]:
+    """How far the maps of two profiles fitted to the same lines (the
+    asphere kept and the conic it beat) lie apart: per ring about
+    ``radii_mm`` (within 10 %), the median difference of their ground
+    ranges (``spread_mm``) and the kept map's median resolution there
+    (``resolution_mm_per_px``); a ring that either map does not reach is left out."""
+    m0, m1 = compute_map(kept.calib), compute_map(other.calib)
+    r0, r1 = np.hypot(m0.x_mm, m0.y_mm), np.hypot(m1.x_mm, m1.y_mm)
+    rows = []
+    for radius in radii_mm:
+        ring = _ring(m0, r0, radius) & (m1.status == 0)
+        if ring.any():
+            rows.append({"r_mm": float(radius), "spread_mm": float(np.median(np.abs(r1[ring] - r0[ring]))),
+                         "resolution_mm_per_px": float(np.median(m0.resolution_mm_per_px[ring]))})
+    return rows
 
 
 def _search(lines, centre, rim, fld, flip, mask, prog):
@@ -404,6 +428,8 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
             if asphere == "always" or res_a.cost_px["data"] < (1 - ASPHERE_GAIN) * res.cost_px["data"]:
                 res, ln, profile = res_a, ln_a, "asphere"
     search_det = determinacy(fitted, fits["conic"])
+    if profile == "asphere":
+        search_det["profile_spread"] = profile_spread(res, fits["conic"])
     t["total_ms"] = (time.perf_counter() - t0) * 1000
     runner = cands[1].cost if len(cands) > 1 else math.nan
     search = {"best_cost": cands[0].cost, "runner_up_cost": runner, "margin": runner / max(cands[0].cost, 1e-9),

@@ -206,7 +206,9 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     recall : :func:`line_recall` at the fitted pose, optional
     determinacy : catamap.calibrate.unknown_mirror.determinacy, optional:
         other fits that explain the lines as well, and how far their maps
-        lie from the kept one at 1 m
+        lie from the kept one at 1 m; with an asphere kept, its
+        ``profile_spread`` (unknown_mirror.profile_spread): how far the
+        conic's map lies from it at 1, 2 and 3 m
     map_sigma : catamap.calibrate.map_sigma.map_sigma_by_distance, optional:
         the map's one-sigma error that the fit's covariance leaves, by distance
     mirror_unknown : the fit fitted the mirror's profile (the map inside the
@@ -243,6 +245,7 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
             v.reasons.append(f"another fit explains the lines as well but its map lies {spread:.0f} mm from this "
                              f"one at 1 m, more than the resolution there ({res:.0f} mm): one frame does not pin "
                              "this mirror down (add a frame from another pose, boards or a ring mat)")
+        _judge_profile_spread(v, determinacy.get("profile_spread") or [])
     if map_sigma is not None:
         v.evidence["map_sigma"] = [{k: _rounded(x) for k, x in row.items()} for row in map_sigma]
         _judge_map_sigma(v, map_sigma)
@@ -298,6 +301,17 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
     if err is not None and res is not None and err > res:
         v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
                          f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm)")
+
+
+def _judge_profile_spread(v: Verdict, rows: list) -> None:
+    # the determinacy's rule for the profile: the asphere kept, the conic beaten on the same lines
+    over = [w for w in rows if w["spread_mm"] > w["resolution_mm_per_px"]]
+    if over:
+        w = max(over, key=lambda w: w["spread_mm"] / w["resolution_mm_per_px"])
+        v.reasons.append(f"the even asphere kept and the conic fitted to the same lines map "
+                         f"{w['spread_mm']:.0f} mm apart at {w['r_mm'] / 1000:.0f} m, more than the resolution "
+                         f"there ({w['resolution_mm_per_px']:.0f} mm): one frame does not pin this mirror's shape "
+                         "(add a frame from another pose, boards or a ring mat)")
 
 
 def _judge_map_sigma(v: Verdict, rows: list) -> None:

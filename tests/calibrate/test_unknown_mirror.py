@@ -3,6 +3,7 @@ render with a non-reference conic mirror and no base, a frame of another
 size, an independent renderer's frame, and the errors that name their step."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -146,3 +147,15 @@ def test_a_mirror_that_does_not_fill_the_frame_with_no_base():
     for row in map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
                                      radii_mm=(1000, 2000)):
         assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+
+
+def test_the_profile_spread_is_how_far_two_maps_lie_apart_by_ring():
+    ref = calib_mod.reference()
+    same = um.profile_spread(SimpleNamespace(calib=ref), SimpleNamespace(calib=ref))
+    assert [w["r_mm"] for w in same] == [1000.0, 2000.0, 3000.0]
+    assert all(w["spread_mm"] == 0.0 and w["resolution_mm_per_px"] > 0 for w in same)
+    # the mirror 2 % higher above the ground: every range about 2 % longer
+    higher = ref.with_values({"ground.mirror_height_mm": 1.02 * ref.ground.mirror_height_mm})
+    rows = um.profile_spread(SimpleNamespace(calib=ref), SimpleNamespace(calib=higher))
+    for w in rows:
+        assert w["spread_mm"] == pytest.approx(0.02 * w["r_mm"], rel=0.15), w

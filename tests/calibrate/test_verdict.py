@@ -108,6 +108,21 @@ def test_two_fits_that_explain_the_lines_alike_but_map_apart_are_doubtful():
     assert verdict.judge(good, field_name="msl2008", determinacy=near).ok
 
 
+def test_an_asphere_whose_map_lies_far_from_the_conics_is_doubtful():
+    """The asphere kept over the conic on the same lines (unknown_mirror.profile_spread):
+    their maps 45 mm apart at 3 m against 61 mm/px is within the resolution; 150 mm is not."""
+    good = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    rows = [{"r_mm": 1000.0, "spread_mm": 7.0, "resolution_mm_per_px": 12.0},
+            {"r_mm": 2000.0, "spread_mm": 20.0, "resolution_mm_per_px": 30.0},
+            {"r_mm": 3000.0, "spread_mm": 45.0, "resolution_mm_per_px": 61.0}]
+    det = {"indistinct": 0, "spread_1m_mm": 0.0, "resolution_1m_mm": 12.0, "profile_spread": rows}
+    assert verdict.judge(good, determinacy=det).ok
+    rows[2]["spread_mm"] = 150.0
+    v = verdict.judge(good, determinacy=det)
+    assert not v.ok
+    assert any("150 mm apart at 3 m" in r and "mirror's shape" in r for r in v.reasons), v.reasons
+
+
 def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasured():
     """A JPEG render (seed 4242, render04 at quality 40): the body's front
     found in the image, its heading on the plane jumping with the spin, the
