@@ -36,7 +36,12 @@ With ``--scale S`` the renders have S times the reference's pixels each way
 does for a frame of another size, from the frame alone
 (``base_for_frame``); the independent frames are left out.
 
-Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--scale S] [--degrade WAYS] [--json OUT.json]``
+With ``--mirror-unknown`` every frame is calibrated as ``catamap calibrate
+FRAME --field F --mirror unknown`` does: no base, the mirror's profile (conic
+or even asphere) fitted with the rest.
+
+Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--scale S] [--degrade WAYS] [--mirror-unknown]
+[--json OUT.json]``
 """
 
 from __future__ import annotations
@@ -196,14 +201,18 @@ def outcome(rows: list) -> str:
     return "res"
 
 
-def run_case(name, make, field, desc) -> dict:
+def run_case(name, make, field, desc, mirror_unknown: bool = False) -> dict:
     img, truth, true = make()
     t0 = time.perf_counter()
     try:
-        # a frame of another size starts as the command does (catamap calibrate with no base)
-        size = (img.shape[1], img.shape[0])
-        base = REF if size == tuple(REF.image_size) else base_for_frame(size, find_features(img, None))
-        res = pipeline.calibrate(img, base, compute_map=False, field_model=field)
+        if mirror_unknown:      # catamap calibrate FRAME --field F --mirror unknown: no base
+            res = pipeline.calibrate(img, None, compute_map=False,
+                                     options=pipeline.Options(fields=(field,), mirror_unknown=True))
+        else:
+            # a frame of another size starts as the command does (catamap calibrate with no base)
+            size = (img.shape[1], img.shape[0])
+            base = REF if size == tuple(REF.image_size) else base_for_frame(size, find_features(img, None))
+            res = pipeline.calibrate(img, base, compute_map=False, field_model=field)
     except (StepError, NoMirrorError) as exc:
         return {"frame": name, "desc": desc, "verdict": "error", "outcome": "error", "error": str(exc),
                 "seconds": round(time.perf_counter() - t0, 2)}
@@ -259,6 +268,8 @@ def main(argv=None) -> int:
     ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark, "
                                       "warm, teal, vignette); "
                                       "the independent frames are left out")
+    ap.add_argument("--mirror-unknown", action="store_true",
+                    help="calibrate as --mirror unknown does: no base, the mirror's profile fitted")
     args = ap.parse_args(argv)
     print("frame     verdict   true  time    median/p95 mm (resolution) at 1, 2, 3, 5 m"
           "                                   1 m, true centre")
@@ -271,7 +282,7 @@ def main(argv=None) -> int:
     for case in cases:
         if only is not None and case[0] not in only:
             continue
-        r = run_case(*case)
+        r = run_case(*case, mirror_unknown=args.mirror_unknown)
         _print_row(r)
         sys.stdout.flush()
         results.append(r)
