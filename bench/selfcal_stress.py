@@ -226,6 +226,7 @@ def run_case(name, make, field, desc, mirror_unknown: bool = False) -> dict:
                         "p95_mm": round(r["p95_mm"], 1), "res_mm": round(r["resolution_mm_per_px"], 1)}
                        for r in rows],
             "true_centre_1m_median_mm": round(c1, 1), "spin": res.verdict.evidence.get("spin"),
+            "explained_near_mm": res.verdict.evidence.get("explained_near_mm"),
             "spin_error_deg": round(float(res.calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]), 3)}
 
 
