@@ -25,6 +25,8 @@ from catamap.model import project, trace
 from catamap.util.fileio import write_png
 
 W, H = 640, 480
+# seconds a request may take before the test calls it hung (kernels compiled cold, a busy machine)
+COLD_REQUEST_S = 300
 
 
 def gradient_image():
@@ -60,7 +62,8 @@ def server(workdir):
 def request(server, method, path, body=None, headers=None):
     """Raw HTTP (paths are sent exactly as given, no client-side normalising)."""
     host, port = server.server_address[:2]
-    conn = http.client.HTTPConnection(host, port, timeout=60)
+    # a hang guard: on a fresh checkout the first request compiles the kernels (no numba cache yet)
+    conn = http.client.HTTPConnection(host, port, timeout=COLD_REQUEST_S)
     if method == "POST":  # the page's per-session token (catamap.app.guard)
         headers = {"X-Catamap-Token": server.app.token, **(headers or {})}
     if isinstance(body, (dict, list)):
