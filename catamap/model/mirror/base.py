@@ -13,6 +13,8 @@ from catamap.util.jit import jit
 from catamap.util.validate import Spec, check_value
 
 _TABLE_VALUE = Spec("float", None, -1e6, 1e6, True, True)
+# a surface is checked at this many radii from the apex to the rim when it is built
+RIM_CHECK_POINTS = 257
 
 
 class Profile:
@@ -72,12 +74,13 @@ class Profile:
         return None
 
     def _check_rim(self, key: str) -> None:
-        rr = np.linspace(0.0, self.rim_radius_mm, 257)
-        s, d = self.sag(rr), self.slope(rr)
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
+        from catamap.model.mirror.dispatch import rim_check  # deferred: dispatch imports every profile
+
+        code = rim_check(self.KIND, self.coef, self.rim_radius_mm, RIM_CHECK_POINTS)
+        if code == 1:
             raise CalibrationError(self.source, key,
                                    f"the surface does not reach the rim radius {self.rim_radius_mm} mm")
-        if np.any(d < -1e-12):
+        if code == 2:
             raise CalibrationError(self.source, key,
                                    "expected a convex mirror whose sag grows from the apex to the rim")
 

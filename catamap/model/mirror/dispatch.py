@@ -9,6 +9,7 @@ Verbs (local mirror frame, mm; ``coef`` from the profile's ``pack``)::
     intersect_local(kind, coef, rim, o, d)      first t >= 0 on the surface, -1 on a miss
     normal_local(kind, coef, x, y, z)           unnormalised normal towards the camera
     sag_array, slope_array                      the scalar verbs over a 1-D array
+    rim_check(kind, coef, rim, n)               0, or why the surface fails before the rim
 """
 
 from __future__ import annotations
@@ -66,6 +67,26 @@ def slope_array(kind, coef, r):
     for i in range(r.size):
         out[i] = slope_scalar(kind, coef, r[i])
     return out
+
+
+@jit
+def rim_check(kind, coef, rim, n):
+    """The surface checked at ``n`` radii evenly from the apex to the rim
+    (mm): 0 when its sag and slope are finite everywhere and the slope never
+    falls below -1e-12; 1 when one is not finite; 2 when the sag falls (not
+    convex).  One call where the profile's constructor checks every surface
+    a fit tries."""
+    step = rim / (n - 1)
+    falls = False
+    for i in range(n):
+        r = rim if i == n - 1 else i * step
+        s = sag_scalar(kind, coef, r)
+        d = slope_scalar(kind, coef, r)
+        if not (math.isfinite(s) and math.isfinite(d)):
+            return 1
+        if d < -1e-12:
+            falls = True
+    return 2 if falls else 0
 
 
 @jit(inline="always")
