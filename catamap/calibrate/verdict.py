@@ -303,11 +303,16 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
                          f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm)")
 
 
+def _worst_beyond_resolution(rows: list, key: str) -> dict | None:
+    """Of the rows (by distance) whose ``key`` (mm) exceeds their resolution, the one that does most, or None."""
+    over = [w for w in rows if w[key] > w["resolution_mm_per_px"]]
+    return max(over, key=lambda w: w[key] / w["resolution_mm_per_px"]) if over else None
+
+
 def _judge_profile_spread(v: Verdict, rows: list) -> None:
     # the determinacy's rule for the profile: the asphere kept, the conic beaten on the same lines
-    over = [w for w in rows if w["spread_mm"] > w["resolution_mm_per_px"]]
-    if over:
-        w = max(over, key=lambda w: w["spread_mm"] / w["resolution_mm_per_px"])
+    w = _worst_beyond_resolution(rows, "spread_mm")
+    if w is not None:
         v.reasons.append(f"the even asphere kept and the conic fitted to the same lines map "
                          f"{w['spread_mm']:.0f} mm apart at {w['r_mm'] / 1000:.0f} m, more than the resolution "
                          f"there ({w['resolution_mm_per_px']:.0f} mm): one frame does not pin this mirror's shape "
@@ -316,9 +321,8 @@ def _judge_profile_spread(v: Verdict, rows: list) -> None:
 
 def _judge_map_sigma(v: Verdict, rows: list) -> None:
     # the same rule as the spin's: one sigma beyond the resolution is doubtful
-    worse = [r for r in rows if r["sigma_mm"] > r["resolution_mm_per_px"]]
-    if worse:
-        w = max(worse, key=lambda r: r["sigma_mm"] / r["resolution_mm_per_px"])
+    w = _worst_beyond_resolution(rows, "sigma_mm")
+    if w is not None:
         v.reasons.append(f"the lines in view pin the map only to {w['sigma_mm']:.1f} mm at {w['r_mm'] / 1000:.0f} m "
                          f"(one sigma), more than the resolution there ({w['resolution_mm_per_px']:.1f} mm): "
                          "too few directions or distances with lines (add a frame from another pose)")
