@@ -112,7 +112,8 @@ def residual_evidence(fit: FitResult) -> dict:
         ``line_pixels``, ``median_residual_px``, ``p90_residual_px``,
         ``explained_share`` (within EXPLAINED_PX), ``sectors_covered`` (of
         12), ``explained_range_mm`` (95th percentile of the explained
-        pixels' range), ``explained_near_mm`` (their 5th percentile),
+        pixels' range), ``explained_near_mm`` (their 5th percentile; None
+        when none is explained),
         ``largest_move`` ({key, prior_sigmas}) and
         ``determined`` (the keys the data determined).
     """
@@ -136,7 +137,7 @@ def residual_evidence(fit: FitResult) -> dict:
         "explained_range_mm": round(float(np.percentile(rng[near & np.isfinite(rng)], 95)), 1)
         if (near & np.isfinite(rng)).any() else 0.0,
         "explained_near_mm": round(float(np.percentile(rng[near & np.isfinite(rng)], 5)), 1)
-        if (near & np.isfinite(rng)).any() else math.inf,
+        if (near & np.isfinite(rng)).any() else None,
         "largest_move": {"key": worst[0], "prior_sigmas": round(float(worst[1]), 3)},
         "determined": [p["key"] for p in fit.params if p["determined"]],
     }
@@ -225,7 +226,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         ev = residual_evidence(fit)
         v.evidence.update(ev)
         _judge_residuals(v, ev, field_name or "the field")
-        if mirror_unknown and ev["line_pixels"] and ev["explained_near_mm"] > MAX_NEAR_MM:
+        # (no pixel explained at all is the explained share's reason already)
+        if mirror_unknown and ev["explained_near_mm"] is not None and ev["explained_near_mm"] > MAX_NEAR_MM:
             v.reasons.append(f"with the mirror unknown, the explained lines come no nearer than "
                              f"{ev['explained_near_mm'] / 1000:.1f} m: no line fits the mirror's inner zone, so the "
                              "map nearer the robot is an extrapolation (add a frame with lines near the robot)")

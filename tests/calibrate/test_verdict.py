@@ -77,6 +77,10 @@ def test_an_unknown_mirror_with_no_line_near_the_robot_is_doubtful():
     assert verdict.judge(near, mirror_unknown=True).ok
     off_near = _fit(e, rng_mm=np.r_[np.linspace(500, 1500, 200), np.linspace(2500, 9000, 1000)])
     assert not verdict.judge(off_near, mirror_unknown=True).ok
+    # nothing explained: the explained share says so, and the evidence has no nearest range
+    none = verdict.judge(_fit(np.full(1000, 5.0)), mirror_unknown=True)
+    assert none.evidence["explained_near_mm"] is None
+    assert not none.ok and not any("no nearer" in r for r in none.reasons)
 
 def test_an_uncertain_spin_is_doubtful_and_so_is_an_unmeasured_one():
     ev = verdict.spin_evidence("front", 2.0, 12.0)       # 35 mm at 1 m against 12 mm/px
