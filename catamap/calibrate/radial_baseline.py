@@ -16,6 +16,7 @@ from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map
 from catamap.model.calibration import Calibration
 from catamap.synth.field import Field, field_from_robot
+from catamap.util.fit2d import fit_rigid_2d
 from catamap.util.jit import threads_for
 
 # the fit's stages: the bounded cost's scale c, px
@@ -143,16 +144,9 @@ def radial_map_error(model: RadialModel, truth_x: np.ndarray, truth_y: np.ndarra
     r_true = np.hypot(tx, ty)
     ok = np.isfinite(x) & (r_true < 6000)
     if align:
-        P = np.c_[x[ok], y[ok]]
-        Q = np.c_[tx[ok], ty[ok]]
-        mp, mq = P.mean(0), Q.mean(0)
-        U, _, Vt = np.linalg.svd((P - mp).T @ (Q - mq))
-        R = (U @ Vt).T
-        if np.linalg.det(R) < 0:
-            Vt[-1] *= -1
-            R = (U @ Vt).T
-        xy = (np.c_[x, y] - mp) @ R.T + mq
-        x, y = xy[:, 0], xy[:, 1]
+        theta, t = fit_rigid_2d(np.c_[x[ok], y[ok]], np.c_[tx[ok], ty[ok]])
+        c, s = math.cos(theta), math.sin(theta)
+        x, y = c * x - s * y + t[0], s * x + c * y + t[1]
     err = np.hypot(x - tx, y - ty)
     rows = []
     for Rr in radii_mm:

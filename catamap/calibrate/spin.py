@@ -18,7 +18,7 @@ import numpy as np
 
 from catamap.model import trace
 from catamap.model.calibration import Calibration
-from catamap.util.fit2d import wrap_deg
+from catamap.util.fit2d import fit_rigid_2d, wrap_deg
 
 # the field-line fit's headings are known up to the field's symmetry (every
 # built-in field looks the same turned by 180 degrees)
@@ -121,15 +121,8 @@ def pose_in_frame(calib: Calibration, fit_calib: Calibration, pose: tuple) -> tu
     ok = (sn == 0) & (sf == 0)
     if ok.sum() < 3:
         return tuple(float(p) for p in pose)
-    a, b = np.c_[xn[ok], yn[ok]], np.c_[xf[ok], yf[ok]]
-    ca, cb = a.mean(0), b.mean(0)
-    # p_fit = R(theta) p_new + t (Kabsch in the plane)
-    sxx, sxy = np.sum((a - ca) * (b - cb)[:, :1], 0), np.sum((a - ca) * (b - cb)[:, 1:], 0)
-    theta = math.atan2(sxy[0] - sxx[1], sxx[0] + sxy[1])
-    c, s_ = math.cos(theta), math.sin(theta)
-    t = cb - np.array([c * ca[0] - s_ * ca[1], s_ * ca[0] + c * ca[1]])
+    theta, t = fit_rigid_2d(np.c_[xn[ok], yn[ok]], np.c_[xf[ok], yf[ok]])   # p_fit = R p_new + t
     h = float(pose[2])
     ch, sh = math.cos(h), math.sin(h)
     return (float(pose[0] + ch * t[0] - sh * t[1]), float(pose[1] + sh * t[0] + ch * t[1]),
             wrap_rad(h + theta))
-

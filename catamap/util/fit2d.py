@@ -13,6 +13,7 @@ Functions::
     ellipse_params(u, v)               -> (cu, cv, a, b, angle_deg)
     fit_ellipse(u, v)                  -> dict (FEATURES.json layout) or None
     fit_line(u, v)                     -> (point, unit direction)  total least squares
+    fit_rigid_2d(p, q)                 -> (theta_rad, t)  q ~ R(theta) p + t, least squares
 """
 
 from __future__ import annotations
@@ -256,3 +257,27 @@ def fit_line(u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     if (P[-1] - P[0]) @ d < 0:
         d = -d
     return c, d
+
+
+def fit_rigid_2d(p: ArrayLike, q: ArrayLike) -> tuple[float, np.ndarray]:
+    """The rotation and translation that best carry points ``p`` onto ``q``
+    (least squares, no reflection): ``q ~ R(theta) p + t``.
+
+    Parameters
+    ----------
+    p, q : (N, 2) array_like
+        Corresponding points, any one unit; N >= 2.
+
+    Returns
+    -------
+    theta_rad : float
+        Counter-clockwise rotation (rad).
+    t : (2,) ndarray
+        Translation, in the points' unit.
+    """
+    a, b = np.asarray(p, float), np.asarray(q, float)
+    ca, cb = a.mean(0), b.mean(0)
+    da, db = a - ca, b - cb
+    theta = math.atan2(float(np.sum(da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0])), float(np.sum(da * db)))
+    c, s = math.cos(theta), math.sin(theta)
+    return theta, cb - np.array([c * ca[0] - s * ca[1], s * ca[0] + c * ca[1]])

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 
 from catamap.util.fit2d import (
     ellipse_params,
@@ -10,6 +13,7 @@ from catamap.util.fit2d import (
     fit_circle_robust,
     fit_ellipse,
     fit_line,
+    fit_rigid_2d,
     image_angle_deg,
     ransac_circle,
 )
@@ -76,3 +80,14 @@ def test_line_direction_follows_the_points():
     assert np.allclose(d, [-0.6, 0.8]) and np.allclose(p, [5 - 3.0, 2 + 4.0])
     _, d2 = fit_line((5 - 0.6 * s)[::-1], (2 + 0.8 * s)[::-1])
     assert np.allclose(d2, [0.6, -0.8])
+
+
+@pytest.mark.parametrize("theta", [0.7, -2.9, math.pi - 1e-3])
+def test_fit_rigid_2d_recovers_a_turn_and_shift(theta):
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-2000, 2000, (40, 2))
+    c, s = math.cos(theta), math.sin(theta)
+    q = p @ np.array([[c, -s], [s, c]]).T + [120.0, -45.0]
+    got, t = fit_rigid_2d(p, q + rng.normal(0, 0.01, q.shape))
+    assert math.remainder(got - theta, 2 * math.pi) == pytest.approx(0.0, abs=1e-5)
+    assert t == pytest.approx([120.0, -45.0], abs=0.05)
