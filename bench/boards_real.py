@@ -4,7 +4,9 @@ renders against their truth (the optics alone, then the whole chain with a
 field frame and ``calibrate --hold-optics``).
 
 Real sets (../shared/data/ocamcalib): each set with the toolbox's corners
-(corners.json) and with catamap's own detected corners; mean and RMS
+(corners.json), with those refined on the images as ``--refine-corners``
+does (moved onto the junctions, those with none dropped), and with
+catamap's own detected corners; mean and RMS
 reprojection error, the leave-one-out error, OpenCV omnidir's on the same
 corners, the time (median of --runs runs).
 
@@ -71,7 +73,9 @@ def real_sets(runs: int) -> None:
         found = [corners_mod.find_board_corners(img, cols, rows, square, path=d.file)
                  for img, d in zip(images, given)]
         t_detect = time.perf_counter() - t0
-        for label, dets in (("toolbox", given), ("catamap", found)):
+        refined = [corners_mod.refined_given(d, corners_mod.check_given_corners(img, d.corners_px, d.board_mm))
+                   if d.corners_px is not None else d for img, d in zip(images, given)]
+        for label, dets in (("toolbox", given), ("refined", refined), ("catamap", found)):
             times, res = [], None
             for _ in range(runs):
                 res, om, dt, _ = _fit(dets, images)

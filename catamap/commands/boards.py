@@ -11,7 +11,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from catamap.calibrate.boards import omnidir, pipeline, record
-from catamap.calibrate.boards.corners import board_points_mm, detect_board_images, load_corners_json
+from catamap.calibrate.boards.corners import (
+    MAX_GIVEN_OFF_PX,
+    board_points_mm,
+    check_given_corners,
+    detect_board_images,
+    load_corners_json,
+    refined_given,
+)
 from catamap.calibrate.lens.detect import image_paths
 from catamap.commands.errors import CommandError
 from catamap.model import calibration as calib_mod
@@ -39,6 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--corners", metavar="CORNERS.json",
                    help="corners found by another tool, in the format of the OCamCalib sets' corners.json "
                         "(the images, when present beside it, are used for the rim and the report)")
+    p.add_argument("--refine-corners", action="store_true",
+                   help="with --corners: move each given corner onto the image's junction (as catamap's own "
+                        "are refined) and drop those with no junction within "
+                        f"{MAX_GIVEN_OFF_PX:g} px (default: fit them as given; the record says how far off they are)")
     p.add_argument("--base", metavar="CALIB.yaml",
                    help="a known robot: its optics start the fit and its mirror is held (default: camera "
                         "and mirror unknown)")
@@ -128,6 +139,33 @@ def _truth(path: str | None) -> calib_mod.Calibration | None:
         raise CommandError(f"{path}: calibration: expected render-boards' truth.json with its calibration") from None
 
 
+def _check_given(dets, images, refine: bool) -> tuple[list, list[dict], list[str]]:
+    """The given corners held against their images: the detections to fit
+    (refined when ``refine``), one record row per image, and the notes."""
+    index = {f: i for i, f in enumerate(images.files)}
+    out, rows = [], []
+    for d in dets:
+        if d.corners_px is None or d.file not in index:
+            out.append(d)
+            continue
+        chk = check_given_corners(images[index[d.file]], d.corners_px, d.board_mm)
+        rows.append({"file": d.file, **chk.summary()})
+        out.append(refined_given(d, chk) if refine else d)
+    off = [f"{Path(r['file']).name} {r['off_junction']} of {r['corners']}" for r in rows if r["off_junction"]]
+    far = [f"{Path(r['file']).name} {r['median_offset_px']:.2f} px" for r in rows
+           if r["median_offset_px"] is not None and r["median_offset_px"] > 0.5]
+    notes = []
+    if off:
+        notes.append(f"given corners with no junction of the image within {MAX_GIVEN_OFF_PX:g} px: {', '.join(off)}"
+                     + ("; dropped" if refine else ""))
+    if far:
+        notes.append(f"given corners a median of more than 0.5 px from the image's junctions: {', '.join(far)}"
+                     + ("; moved onto them" if refine else ""))
+    if (off or far) and not refine:
+        notes[-1] += " (--refine-corners moves the given corners onto the junctions and drops those with none)"
+    return out, rows, notes
+
+
 def _no_board_error(dets, board) -> CommandError:
     reasons = sorted({d.reason for d in dets if d.corners_px is None})
     found = sum(d.corners_px is not None for d in dets)
@@ -147,10 +185,16 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
         raise CommandError("--mirror known: expected --base CALIB.yaml, the robot whose mirror is known")
     base = calib_mod.load(args.base) if args.base else None
     truth = _truth(args.truth)
+    if args.refine_corners and not args.corners:
+        raise CommandError("--refine-corners: only with --corners (the corners catamap finds are refined already)")
     board, dets = _detections(args, board)
+    images = _Frames(dets)
+    given_rows, given_notes = None, []
+    if args.corners and images.files:
+        _say(f"checking the given corners against their {len(images.files)} images")
+        dets, given_rows, given_notes = _check_given(dets, images, args.refine_corners)
     if sum(d.corners_px is not None for d in dets) < 3:
         raise _no_board_error(dets, board)
-    images = _Frames(dets)
     unknown = base is None or args.mirror == "unknown"
     _say(f"fitting {'camera and mirror' if base is None else 'the optics'} to "
          f"{sum(d.corners_px is not None for d in dets)} boards" + (" (mirror profile free)" if unknown else ""))
@@ -164,6 +208,10 @@ def cmd_boards(args: argparse.Namespace) -> int | None:
     doc = record.report_dict(result, dets, {"cols": board[0], "rows": board[1], "square_mm": board[2],
                                             "board_mm": board_points_mm(*board).tolist()},
                              omni, truth=truth)
+    if given_rows is not None:
+        doc["given_corners"] = {"refined": bool(args.refine_corners), "max_off_px": MAX_GIVEN_OFF_PX,
+                                "images": given_rows}
+        doc["notes"] = [*doc["notes"], *given_notes]
     doc["time_s"] = time.perf_counter() - t0
     outs.put(args.output, _header(doc) + result.fit.calib.to_yaml())
     if args.json:

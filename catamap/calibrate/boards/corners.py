@@ -25,6 +25,10 @@ MIN_SUBPIX_HALF_PX = 2
 SUBPIX_FRACTION = 0.4       # half window as a fraction of the nearest grid neighbour's distance
 MAX_BEND = 1.0             # an OpenCV grid bending more than this (see _bend) is not a board
 EDGE_MARGIN_PX = 3.0        # a corner this close to the image border cannot be refined
+MAX_GIVEN_OFF_PX = 2.0      # a given corner further than this from the image's saddle is off the junction
+MIN_GIVEN_KEPT = 0.5        # refining keeps a board when at least this share of its given corners is on junctions
+_CHECK_MARGIN_PX = 24       # beyond the windows of cornerSubPix and the saddle fit, and their smoothing
+MIN_BOARD_CORNERS = 6       # a board's pose needs six corners (start.py, omnidir.py)
 _SUBPIX_CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.005)
 _CV_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
 
@@ -277,6 +281,60 @@ def match_to_reference(found: BoardCorners, ref: BoardCorners) -> np.ndarray:
     return best
 
 
+@dataclass
+class GivenCheck:
+    """Given corners held against the image's junctions.
+
+    refined_px (N, 2) px: each corner refined as catamap's own are (its
+    given position where no saddle is found); on_junction (N,) bool: a
+    saddle within :data:`MAX_GIVEN_OFF_PX`; offset_px (N,) given to refined."""
+
+    refined_px: np.ndarray
+    on_junction: np.ndarray
+    offset_px: np.ndarray
+
+    def summary(self) -> dict:
+        on = self.on_junction
+        return {"corners": int(on.size), "off_junction": int(np.sum(~on)),
+                "median_offset_px": float(np.median(self.offset_px[on])) if on.any() else None}
+
+
+def check_given_corners(grey: np.ndarray, corners_px: np.ndarray, board_mm: np.ndarray) -> GivenCheck:
+    """Each given corner refined on the image (cornerSubPix, then the saddle
+    fit, as :func:`find_board_corners` does) and tested for a junction there.
+
+    Parameters
+    ----------
+    grey : (H, W) or (H, W, 3) image the corners were found in.
+    corners_px : (N, 2) u, v px; board_mm : (N, 2) their board positions (row-major grid).
+    """
+    c = np.asarray(corners_px, np.float64)
+    # the board's neighbourhood alone: the saddle fit smooths the whole image it is given
+    h, w = np.shape(grey)[:2]
+    lo = np.clip(np.floor(c.min(axis=0)) - _CHECK_MARGIN_PX, 0, [w, h]).astype(int)
+    hi = np.clip(np.ceil(c.max(axis=0)) + _CHECK_MARGIN_PX + 1, 0, [w, h]).astype(int)
+    u8 = _to_u8(np.asarray(grey)[lo[1]:hi[1], lo[0]:hi[0]])
+    if min(u8.shape[:2]) < 2 * MAX_SUBPIX_HALF_PX + 5:      # cornerSubPix's least image
+        return GivenCheck(c.copy(), np.zeros(len(c), bool), np.full(len(c), np.nan))
+    grid = (c - lo).reshape(*_grid_shape(len(c), board_mm), 2)
+    q, ok = fit_saddles(u8, refine_corners(u8, grid).reshape(-1, 2))
+    q = q + lo
+    off = np.linalg.norm(q - c, axis=1)
+    return GivenCheck(q, ok & (off <= MAX_GIVEN_OFF_PX), off)
+
+
+def refined_given(det: BoardCorners, check: GivenCheck) -> BoardCorners:
+    """``det`` with its corners moved onto the image's junctions and those
+    off a junction dropped; no corners (and why) when too few are left."""
+    on = check.on_junction
+    n, k = on.size, int(on.sum())
+    if k < max(MIN_BOARD_CORNERS, MIN_GIVEN_KEPT * n):
+        return BoardCorners(det.file, None, det.board_mm,
+                            f"only {k} of the {n} given corners lie on the image's junctions", det.image_size)
+    note = f"{n - k} of the {n} given corners off the image's junctions, dropped" if k < n else ""
+    return BoardCorners(det.file, check.refined_px[on], det.board_mm[on], "found", det.image_size, note)
+
+
 def detect_board_images(paths: list[Path], cols: int, rows: int, square_mm: float, *,
                         progress: Callable[[int, int, BoardCorners], None] | None = None) -> list[BoardCorners]:
     """Board corners in each image file (grey or colour, any format cv2 reads).
@@ -373,5 +431,10 @@ def load_corners_json(path: Path) -> tuple[tuple[int, int], float, list[BoardCor
             out.append(BoardCorners(str(img), None, board, "no corners in the json", size))
             continue
         pts = _json_points(path, key + ".corners_px", raw, cols * rows)
+        outside = np.flatnonzero((pts < -0.5).any(axis=1) | (pts > np.array(size) - 0.5).any(axis=1))
+        if outside.size:
+            k = int(outside[0])
+            raise _json_fail(path, key + ".corners_px", f"corner {k} at ({pts[k, 0]:g}, {pts[k, 1]:g}) lies outside "
+                             f"the {size[0]} x {size[1]} image (u = column, v = row, 0-based pixel centres)")
         out.append(BoardCorners(str(img), pts, board, "found", size))
     return (cols, rows), square, out

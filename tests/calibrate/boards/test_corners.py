@@ -12,6 +12,7 @@ from conftest import SHARED_DATA
 from catamap.calibrate.boards.corners import (
     BoardCorners,
     board_points_mm,
+    check_given_corners,
     detect_board_images,
     find_board_corners,
     load_corners_json,
@@ -208,12 +209,42 @@ def test_load_corners_json_reads_the_format(tmp_path):
      "images.a.png.corners_px"),
     ({"board": {"inner_corners": [2, 2], "square_mm": 5},
       "images": {"gone.png": {"corners_px": [[1, 2]] * 4}}}, "gone.png"),
+    ({"board": {"inner_corners": [2, 2], "square_mm": 5},
+      "images": {"a.png": {"corners_px": [[1, 2], [2, 2], [35, 3], [4, 4]]}}},
+     "corner 2 at (35, 3) lies outside the 30 x 20 image"),
 ])
 def test_load_corners_json_errors_name_file_and_key(tmp_path, doc, words):
     p = _json(tmp_path, doc)
     with pytest.raises(InputError) as e:
         load_corners_json(p)
     assert str(p) in str(e.value) and words in str(e.value)
+
+
+def _checker(square_px=12, cols=5, rows=4, at=(20, 16)):
+    """A flat checkerboard image and its inner corners (pixel centres, row-major (rows, cols))."""
+    h, w = at[1] + (rows + 1) * square_px + 20, at[0] + (cols + 1) * square_px + 20
+    img = np.full((h, w), 200, np.uint8)
+    for i in range(rows + 1):
+        for j in range(cols + 1):
+            if (i + j) % 2 == 0:
+                y0, x0 = at[1] + i * square_px, at[0] + j * square_px
+                img[y0:y0 + square_px, x0:x0 + square_px] = 40
+    i, j = np.divmod(np.arange(rows * cols), cols)
+    corners = np.stack([at[0] + (j + 1) * square_px - 0.5, at[1] + (i + 1) * square_px - 0.5], axis=1)
+    return cv2.GaussianBlur(img, (0, 0), 0.8), corners.astype(float), board_points_mm(cols, rows, 10.0)
+
+
+def test_given_corners_are_checked_against_the_junctions():
+    img, corners, board = _checker()
+    given = corners.copy()
+    given[:5, 0] += 1.0                         # a row of corners 1 px right: moved back
+    given[7] += 6.0                             # one in the middle of its square: no junction
+    chk = check_given_corners(img, given, board)
+    assert chk.on_junction.sum() == len(given) - 1 and not chk.on_junction[7]
+    assert np.abs(chk.refined_px[chk.on_junction] - corners[chk.on_junction]).max() < 0.1
+    assert chk.summary()["off_junction"] == 1
+    tiny = check_given_corners(img[:12, :12], np.full((20, 2), 5.0), board)
+    assert not tiny.on_junction.any()           # too small to refine in: nothing vouched for
 
 
 def test_unreadable_image_is_one_input_error(tmp_path):
