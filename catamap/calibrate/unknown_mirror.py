@@ -67,6 +67,12 @@ INDISTINCT_SE = 2.0
 MAX_POINTS = 1000
 # the conic start's weak priors towards the generic base (focal, mtf, hmf spreads, mm)
 START_PULL = (0.5, 20.0, 150.0)
+# the field fit's priors on what the conic start only guesses (from a rough radial model, not a
+# measurement), widened from a knock's (FIT_PARAMS, CONIC_PARAMS) to that guess's own spread: about
+# 200 mm of mirror height, 0.9 mm of focal length, 10 mm of vertex radius, 0.9 of conic constant and
+# 24 mm of apex height; a knock's priors held each fit near its start (docs/decisions.md)
+START_GUESS_WIDEN = {"ground.mirror_height_mm": 5.0, "camera.focal_mm": 3.0, "mirror.radius_mm": 5.0,
+                     "mirror.conic_constant": 3.0, "mirror.apex_height_mm": 3.0}
 # the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
 # 0.13 against >= 0.46; NuBot frame a's model 5th): all of this many are refined
 MAX_REFINED = 8
@@ -307,14 +313,20 @@ def warm_for_field_fits() -> None:
     trace.ground_from_pixel(g, np.array([320.0]), np.array([100.0]))
 
 
-def conic_fit(img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines) -> tuple:
+def fit_params(wide: bool = True) -> tuple:
+    """The conic fit's parameters and prior spreads: a knock's, with those
+    the start only guesses widened (START_GUESS_WIDEN) when ``wide``."""
+    return tuple((k, s * (START_GUESS_WIDEN.get(k, 1.0) if wide else 1.0), u) for k, s, u in FIT_PARAMS + CONIC_PARAMS)
+
+
+def conic_fit(img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines, wide=True) -> tuple:
     """One field fit of step 3 from ``cand`` and one mirror start: (score,
     FitResult, LinePixels, line_costs), or the StepError that stopped it
-    (returned: a task of the worker process)."""
+    (returned: a task of the worker process).  ``wide``: see :func:`fit_params`."""
     try:
         start = start_from_radial(img.shape[1::-1], cand, rim, base, flip, spin_deg, on_axis)
         res, ln = _fit(img, start, mask, fld, rim, lens, pose_in_calibration(cand, start, flip),
-                       FIT_PARAMS + CONIC_PARAMS, "field-line fit", lines)
+                       fit_params(wide), "field-line fit", lines)
         _check_scale(res, cand, "field-line fit")
     except StepError as exc:
         return exc
@@ -332,16 +344,28 @@ def _conic_fits(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, li
     seen (catamap.calibrate.verdict.line_recall), on the same pixels for
     every fit.  The search's radial model is rough: its runner-up,
     refitted, is sometimes the better map (render 2 of
-    bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The last failure is
+    bench/nubot_compare.py: 5 mm against 32 mm at 1 m).  The fits hold the
+    start's guesses loosely (:func:`fit_params`); when every one of them
+    diverges, they run again with a knock's priors.  The last failure is
     raised when all fail.  Returns (FitResult, LinePixels, the candidate,
-    [(score, FitResult, line_costs)] of every fit that did not fail)."""
+    [(score, FitResult, line_costs)] of every fit that did not fail, the
+    ``wide`` of :func:`fit_params` they had)."""
+    args = (img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, lines)
+    try:
+        return (*_conic_fits_with(*args, wide=True), True)
+    except StepError:
+        return (*_conic_fits_with(*args, wide=False), False)
+
+
+def _conic_fits_with(img, cands, rim, base, mask, fld, lens, flip, spin_deg, prog, lines, wide):
+    """:func:`_conic_fits` with the priors of ``fit_params(wide)``."""
     best, n_fitted, err, fitted_all, i = None, 0, None, [], 0
     while n_fitted < FITS_TO_TRY and i < len(cands):
         batch, tried = workers.Batch(), cands[i:i + FITS_TO_TRY - n_fitted]
         for k, cand in enumerate(tried):
             prog(f"field-line fit {i + k + 1}", 0.55 + 0.05 * (i + k))
             for on_axis in MIRROR_STARTS:
-                batch.add(conic_fit, img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines)
+                batch.add(conic_fit, img, cand, rim, base, mask, fld, lens, flip, spin_deg, on_axis, lines, wide)
         out = batch.gather()
         for k, cand in enumerate(tried):
             fitted = False
@@ -408,7 +432,8 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
     centre = lens_c if lens is not None else rim[:2]
     cands = _search(lines, centre, rim, field_model, flip, mask, prog)
     t["search_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"]
-    res, ln, cand, fitted = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog, lines)
+    res, ln, cand, fitted, wide = _conic_fits(img, cands, rim, base, mask, field_model, lens, flip, spin_deg, prog,
+                                              lines)
     t["conic_fit_ms"] = (time.perf_counter() - t0) * 1000 - t["features_ms"] - t["search_ms"]
     profile = "conic"
     fits = {"conic": res, "alternatives": fitted}
@@ -416,7 +441,7 @@ def calibrate_unknown_mirror(image: np.ndarray, field_model: Field, features: Fe
         prog("asphere", 0.85)
         try:
             res_a, ln_a = _fit(img, to_asphere(res.calib), mask, field_model, rim, lens, res.poses[0],
-                               FIT_PARAMS + CONIC_PARAMS + ASPHERE_PARAMS, "field-line fit (asphere)", lines)
+                               fit_params(wide) + ASPHERE_PARAMS, "field-line fit (asphere)", lines)
             _check_scale(res_a, cand, "field-line fit (asphere)")
         except StepError as exc:
             if asphere == "always":

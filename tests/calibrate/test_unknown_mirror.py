@@ -12,8 +12,9 @@ from conftest import SHARED_DATA
 from catamap.calibrate import unknown_mirror as um
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.evaluate import map_error_by_distance
-from catamap.calibrate.start import base_for_frame
+from catamap.calibrate.start import base_for_frame, frame_circles
 from catamap.detect.features import find_features
+from catamap.detect.mask import mask_from_features
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
@@ -58,6 +59,40 @@ def test_a_conic_mirror_with_no_base_maps_within_half_the_resolution(conic_frame
     for row in map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
                                      radii_mm=(1000, 2000)):
         assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
+
+
+def test_the_fit_is_not_held_at_the_starts_guess(conic_frame):
+    """The conic start's mirror height is a guess from a rough radial model:
+    a fit that holds it with a knock's prior (40 mm) stops near it, one
+    that holds it with the guess's own spread reaches the frame's (this
+    frame: 763 against 738 mm, truth 720; 3.3 against 0.7 mm at 1 m)."""
+    img, truth, field = conic_frame
+    true = _conic_robot()
+    feats = find_features(img, None)
+    rim, lens = frame_circles(feats)
+    mask = mask_from_features(img.shape[1::-1], feats.to_dict())
+    start = true.with_values({"ground.mirror_height_mm": 1.3 * true.ground.mirror_height_mm})
+    out = {}
+    for wide in (False, True):
+        res, _ = um._fit(img, start, mask, field, rim, lens, tuple(truth["pose"]), um.fit_params(wide), "fit")
+        row = map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"], radii_mm=(1000,))[0]
+        out[wide] = (abs(res.calib.ground.mirror_height_mm - true.ground.mirror_height_mm), row["median_mm"])
+    assert out[True][0] < 0.6 * out[False][0] and out[True][1] < 0.5 * out[False][1], out
+
+
+def test_a_knocks_priors_when_every_loose_fit_diverges(monkeypatch):
+    calls = []
+
+    def fits(*args, wide):
+        calls.append(wide)
+        if wide:
+            raise StepError("field-line fit diverged", "ground.mirror_height_mm went to -4.9")
+        return "fit", "lines", "cand", []
+
+    monkeypatch.setattr(um, "_conic_fits_with", fits)
+    assert um._conic_fits(*[None] * 11) == ("fit", "lines", "cand", [], False) and calls == [True, False]
+    assert dict((k, s) for k, s, _ in um.fit_params(True))["ground.mirror_height_mm"] == pytest.approx(200.0)
+    assert dict((k, s) for k, s, _ in um.fit_params(False))["ground.mirror_height_mm"] == pytest.approx(40.0)
 
 
 def test_too_few_line_pixels_name_the_step(conic_frame):
