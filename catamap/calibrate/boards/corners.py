@@ -17,6 +17,7 @@ import numpy as np
 
 from catamap.calibrate.boards.grid import grow_grids
 from catamap.calibrate.boards.saddles import detect_saddles, fit_saddles, to_unit_grey
+from catamap.calibrate.boards.start import MIN_CORNERS
 from catamap.util.fileio import InputError, read_image, read_json
 from catamap.util.imagehead import image_size as header_size
 
@@ -28,7 +29,6 @@ EDGE_MARGIN_PX = 3.0        # a corner this close to the image border cannot be 
 MAX_GIVEN_OFF_PX = 2.0      # a given corner further than this from the image's saddle is off the junction
 MIN_GIVEN_KEPT = 0.5        # refining keeps a board when at least this share of its given corners is on junctions
 _CHECK_MARGIN_PX = 24       # beyond the windows of cornerSubPix and the saddle fit, and their smoothing
-MIN_BOARD_CORNERS = 6       # a board's pose needs six corners (start.py, omnidir.py)
 _SUBPIX_CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.005)
 _CV_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
 
@@ -328,7 +328,7 @@ def refined_given(det: BoardCorners, check: GivenCheck) -> BoardCorners:
     off a junction dropped; no corners (and why) when too few are left."""
     on = check.on_junction
     n, k = on.size, int(on.sum())
-    if k < max(MIN_BOARD_CORNERS, MIN_GIVEN_KEPT * n):
+    if k < max(MIN_CORNERS, MIN_GIVEN_KEPT * n):
         return BoardCorners(det.file, None, det.board_mm,
                             f"only {k} of the {n} given corners lie on the image's junctions", det.image_size)
     note = f"{n - k} of the {n} given corners off the image's junctions, dropped" if k < n else ""
