@@ -19,6 +19,7 @@ from catamap.detect.polar import (
     ray_angles,
     subpixel_peak,
 )
+from catamap.detect.rim_any_mount import SCENE_RATIO_MIN, rim_any_mount, scene_inside_ratio
 from catamap.maps.analysis import rim_in_image
 from catamap.model.calibration import Calibration
 from catamap.util.fit2d import fit_circle_robust, fit_ellipse
@@ -250,23 +251,27 @@ def _edge_snr(sm_enc, circle, ang, inl, noise):
     return float(np.median(e3[inl]) / max(noise, 1e-6)) if inl.any() else 0.0
 
 
-def _check(circle, support, rms, sign_agree, seen_ok, n_seen):
+def _check(circle, support, rms, sign_agree, seen_ok, n_seen, sign_needed=0.75):
     # (the edge strength is reported, not tested: a dim rim against a black
     # mount, as on the carpet frame, is weak beside bright scene edges)
     need = min(3, n_seen)
-    if support < 0.45 or rms > 1.5 or sign_agree < 0.75 or seen_ok < need:
+    if support < 0.45 or rms > 1.5 or sign_agree < sign_needed or seen_ok < need:
         cu, cv, r = circle
-        raise NoMirrorError(
+        exc = NoMirrorError(
             "no mirror rim found in the image: the best circle "
             f"(centre ({cu:.0f}, {cv:.0f}) px, radius {r:.0f} px) has edges on {100 * support:.0f} % of its "
             f"visible length (need 45 %), residual {rms:.2f} px (need <= 1.5), the same contrast on "
-            f"{100 * sign_agree:.0f} % (need 75 %), {seen_ok} of {n_seen} visible sectors with "
+            f"{100 * sign_agree:.0f} % (need {100 * sign_needed:.0f} %), {seen_ok} of {n_seen} visible sectors with "
             f"edges (need {need})")
+        exc.circle = circle     # a start for the search that assumes no dark mount
+        raise exc
 
 
-def _assess(sm_enc, circle, pts, ang, noise, size):
+def _assess(sm_enc, circle, pts, ang, noise, size, mount_dark=True):
     """The rim's report: coverage, residual, contrast and sectors; raises
-    NoMirrorError when they do not make a rim."""
+    NoMirrorError when they do not make a rim (a mount that is not dark may
+    be darker than the scene on some rays and brighter on others: its
+    contrast's sign is not tested)."""
     W, H = size
     cu, cv, r = circle
     pu, pv, inl = pts
@@ -281,7 +286,7 @@ def _assess(sm_enc, circle, pts, ang, noise, size):
     sign_agree = _contrast_agreement(sm_enc, circle, ang, in_frame)
     strength = _edge_snr(sm_enc, circle, ang, inl, noise)
     seen_ok = sum(1 for k in seen if sectors[k] >= 3)
-    _check(circle, support, rms, sign_agree, seen_ok, len(seen))
+    _check(circle, support, rms, sign_agree, seen_ok, len(seen), 0.75 if mount_dark else 0.0)
     ell = fit_ellipse(pu[inl], pv[inl]) if inl.sum() >= 40 else None
     return {"center_px": [cu, cv], "radius_px": r, "visible_fraction": float(in_frame.mean()),
             "support_fraction": support, "rms_px": rms, "contrast_agreement": sign_agree,
@@ -291,7 +296,7 @@ def _assess(sm_enc, circle, pts, ang, noise, size):
 
 def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | None = None,
              windows: tuple[float, ...] | None = None, n_rays: int = N_RAYS,
-             planes_enc: np.ndarray | None = None) -> dict:
+             planes_enc: np.ndarray | None = None, mount_dark: bool = True) -> dict:
     """The mirror's outer rim: the chapter's radial-derivative search, then
     better.
 
@@ -321,6 +326,9 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
     planes_enc : ndarray, float32, (3, H, W), optional
         The planes in encoded values (gamma 1); from a uint8 image that is
         :func:`mostly_dark`, taken from it when not given.
+    mount_dark : bool
+        Whether the mount beyond the rim is dark: False drops the dark test
+        and the contrast's sign (:mod:`catamap.detect.rim_any_mount`).
 
     Returns
     -------
@@ -348,14 +356,14 @@ def find_rim(image_or_planes: np.ndarray, guess: tuple[float, float, float] | No
         pe = enc if mostly_dark(enc[0]) else pl
     circle = guess if guess is not None else guess_rim(pe[0])
     r = circle[2]
-    dark_t = dark_threshold(pe[0])
+    dark_t = dark_threshold(pe[0]) if mount_dark else -math.inf
     sm_lin = smooth(pl, 1.0)
     sm_enc = smooth(pe, 1.0) if pe is not pl else sm_lin
     ang = ray_angles(n_rays)
     if windows is None:
         windows = (max(25.0, 0.12 * r), 8.0, 4.0) if guess is not None else (max(40.0, 0.35 * r), 12.0, 5.0, 3.0)
     circle, pts, noise = _search(sm_enc, sm_lin, circle, windows, ang, dark_t, (W, H))
-    return _assess(sm_enc, circle, pts, ang, noise, (W, H))
+    return _assess(sm_enc, circle, pts, ang, noise, (W, H), mount_dark)
 
 
 def rim_guess_from_calib(calib: Calibration | None, size: tuple[int, int]) -> tuple[float, float, float] | None:
@@ -381,6 +389,11 @@ def rim_from_either_guess(pl: np.ndarray, pe: np.ndarray, guess: tuple[float, fl
     when that fails or fits poorly: a knock within MODEL.md's ranges moves
     the rim's image by up to about 50 px in radius and 32 px in centre,
     beyond the calibration guess's first window.  The better fit wins.
+    Where neither finds a rim, or the one found has no scene inside it
+    (:func:`catamap.detect.rim_any_mount.scene_inside_ratio`: the robot's
+    body, say), the search that assumes no dark mount runs
+    (:func:`catamap.detect.rim_any_mount.rim_any_mount`), and its circle
+    replaces the first only when larger.
 
     Parameters
     ----------
@@ -390,19 +403,35 @@ def rim_from_either_guess(pl: np.ndarray, pe: np.ndarray, guess: tuple[float, fl
 
     Returns
     -------
-    dict, as :func:`find_rim`
+    dict, as :func:`find_rim`, with ``scene_ratio`` (and
+    ``outside_edge_share`` from the search that assumes no dark mount)
     """
-    tries = []
+    tries, starts = [], [guess] if guess is not None else []
     first_error = None
     for g in ((guess, None) if guess is not None else (None,)):
         try:
             rim = find_rim(pl, g, planes_enc=pe)
         except NoMirrorError as exc:
             first_error = first_error or exc
+            starts += [exc.circle] if getattr(exc, "circle", None) is not None else []
             continue
         tries.append(rim)
         if rim["rms_px"] <= 0.5 and rim["support_fraction"] >= 0.8:
             break   # a clean fit: no need for the other guess
-    if not tries:
-        raise first_error
-    return min(tries, key=lambda r: r["rms_px"] / max(r["support_fraction"], 1e-3))
+    best = min(tries, key=lambda r: r["rms_px"] / max(r["support_fraction"], 1e-3)) if tries else None
+    sm_enc = smooth(pe, 1.0)
+    if best is not None:
+        best["scene_ratio"] = scene_inside_ratio(sm_enc, (best["center_px"][0], best["center_px"][1],
+                                                          best["radius_px"]))
+        if best["scene_ratio"] >= SCENE_RATIO_MIN:
+            return best
+        starts.append((best["center_px"][0], best["center_px"][1], best["radius_px"]))
+    # no dark mount found, or the circle found has no scene inside (the robot's body, say): the mount
+    # may be lit; a circle found so replaces the first only outside it (the rim is the outermost)
+    try:
+        other = rim_any_mount(pl, pe, lambda g: find_rim(pl, g, planes_enc=pe, mount_dark=False), sm_enc, starts)
+    except NoMirrorError:
+        if best is None:
+            raise first_error from None
+        return best
+    return other if best is None or other["radius_px"] > best["radius_px"] + 2.0 else best
