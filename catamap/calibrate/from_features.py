@@ -106,14 +106,14 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     """Alpha from the user's front, else the body's front, else held at 0
     (MODEL.md: the top of the image is the front), and the rim + lens solve
     again under it (not with ``hold_optics``: the optics stay the base's)."""
-    rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
+    rim, lens, body, posts = feats.rim, feats.lens_seen(), feats.body, feats.posts
     ex = post_exclusion(feats)
     source, formula = "", ""
     turn = HOLD_OPTICS_TURNS and hold_optics
 
     def read(c):
         if front_deg is not None:
-            guess = tuple(body["center_px"]) if body else tuple(lens["center_px"])
+            guess = tuple(body["center_px"]) if body else tuple(feats.lens["center_px"])
             return alpha_from_image_heading(c, float(front_deg), guess, top_below_pinhole_mm, turn=turn)
         if body is not None and body.get("outline_px") and body.get("front_found", True):
             return alpha_from_body(c, body["outline_px"], top_below_pinhole_mm=top_below_pinhole_mm, exclude=ex,
@@ -172,7 +172,7 @@ def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
 
 def _record_solved(base, c, feats, ps, vp) -> None:
     """The solved keys and the observations they reproduce, into ``ps``."""
-    rim, lens = feats.rim, feats.lens
+    rim, lens = feats.rim, feats.lens_seen()
     for key in SOLVED_KEYS + (TILT_KEYS if vp is not None else ()):
         if lens is None and key.startswith("mirror.axis_offset"):
             continue
@@ -251,7 +251,7 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
     ps = ParameterSet()
     assumed = top_below_pinhole_mm is None
     top = TOP_BELOW_PINHOLE_MM if assumed else float(top_below_pinhole_mm)
-    rim, lens, body, posts = feats.rim, feats.lens, feats.body, feats.posts
+    rim, lens, body, posts = feats.rim, feats.lens_seen(), feats.body, feats.posts
     tl = thin_lens(rim["radius_px"], base)
     ps.derived["thin_lens"] = tl
     c = base

@@ -92,7 +92,7 @@ def _frames_of(image, calib, features, extra_images):
     for img, feats in [(image, features)] + [(im, None) for im in extra_images]:
         feats = feats if feats is not None else find_features(img, calib)
         rim = feats.rim
-        lens = feats.lens
+        lens = feats.lens_seen()
         images.append(img)
         masks.append(ground_mask(feats, calib))
         rims.append((float(rim["center_px"][0]), float(rim["center_px"][1]), float(rim["radius_px"])))
@@ -161,7 +161,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     if hold_optics:
         rims = lenses = None
     # the start's sensor tilt is the posts' (solve_rim_lens), when their vanishing point is seen
-    tilt_measured = tilt_vanishing_point(features.posts, features.lens) is not None
+    tilt_measured = tilt_vanishing_point(features.posts, features.lens_seen()) is not None
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
                                        params=fit_params(hold_lens, hold_optics, tilt_measured), progress=progress,
                                        pose_hints=hints)

@@ -71,6 +71,12 @@ class Features:
     posts: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
+    def lens_seen(self) -> dict | None:
+        """The lens as an observation of the lens axis's image: None when the
+        mirror's centre shows a dark blob (``visible`` false), whose centre is
+        the camera hole's or the robot top's, not the lens's."""
+        return self.lens if self.lens and self.lens.get("visible", True) else None
+
     def to_dict(self) -> dict:
         """The FEATURES.json layout (the rim without its edge points)."""
         rim = {k: self.rim[k] for k in RIM_KEYS}
