@@ -5,8 +5,8 @@ Real robots do not all have a black mount around the mirror: a grey or
 silver holder, a housing lit from one side, a camera tube with texture.
 Each frame here (the six of ``../shared/data/independent/``, catamap
 renders of random knocks, and the real frames of ``../shared/data/real/``)
-has every pixel beyond its rim (the truth's rim; on a real frame the rim
-found on the frame as it is, 3 px out) painted: ``grey60``, ``grey120``,
+has every pixel beyond its rim (the truth's rim, 0.5 px out; on a real
+frame the rim found on the frame as it is, 1 px out) painted: ``grey60``, ``grey120``,
 ``grey190`` (flat), ``gradient`` (60 to 200 across the frame: light from one
 side) and ``texture`` (blurred noise, 40 to 200).  Then
 ``find_features(frame, None)`` (from the image alone, as ``catamap
@@ -61,20 +61,20 @@ def frames(n_renders: int, seed: int):
             true = calib_mod.load(DATA / "independent" / f"synth{i}.yaml")
             rim = rim_in_image(true)
             tm = compute_map(true)
-            yield f"indep{i}", read_image(png), (*rim["center_px"], rim["radius_px"]), 1.5, \
+            yield f"indep{i}", read_image(png), (*rim["center_px"], rim["radius_px"]), 0.5, \
                 ((tm.x_mm, tm.y_mm, tm.status), load_field("msl2008"))
     rng = np.random.default_rng(seed)
     field = load_field(load_scene("knocked").field)
     for k in range(n_renders):
         img, truth = render.render(random_knock(REF, rng), "knocked")
-        yield f"render{k:02d}", img, (*truth["rim_center_px"], truth["rim_radius_px"]), 1.5, \
+        yield f"render{k:02d}", img, (*truth["rim_center_px"], truth["rim_radius_px"]), 0.5, \
             ((truth["x_mm"], truth["y_mm"], truth["status"]), field)
     for name in ("nubot-robot1-field-a", "nubot-robot1-field-b", "cnc-carpet-rings"):
         png = DATA / "real" / f"{name}.png"
         if png.exists():
             img = read_image(png)
             rim = find_features(img, None).rim
-            yield name, img, (*rim["center_px"], rim["radius_px"]), 3.0, None
+            yield name, img, (*rim["center_px"], rim["radius_px"]), 1.0, None
 
 
 def painted(img: np.ndarray, circle, pad: float, way: str, rng: np.random.Generator) -> np.ndarray:

@@ -1,12 +1,14 @@
 """The whole chain on robots built otherwise than catamap's reference: a
 lens housing that is black, not white; posts too thin to see (the mirror
-held by a glass tube); both.
+held by a glass tube); both; a grey mount beyond the mirror's rim; a white
+robot top.
 
 Each random knock (MODEL.md's ranges, the ``knocked`` scene) is rendered
 as it is and with each build changed, and calibrated as ``catamap
 calibrate FRAME --field F`` does with the reference as base.  Per knock and
 build: the verdict, the median map error at 1 and 2 m against the truth
-(with the resolution at 1 m), the lens centre's error in the image (px;
+(with the resolution at 1 m), the rim's error (the larger of its centre's
+and its radius's, px), the lens centre's error in the image (px;
 on a black housing the mirror's centre shows the robot's dark top) and how
 many posts were found.  Then, per build, how many runs were within half the
 resolution at 1 m, within it, beyond it, and how many of those beyond it
@@ -36,6 +38,8 @@ from catamap.synth.scene import load_scene
 REF = calib_mod.reference()
 DARK_LENS_RGB = [35, 35, 38]
 THIN_POST_MM = 0.02
+GREY_MOUNT_RGB = [120, 120, 120]
+WHITE_TOP_RGB = [205, 205, 200]
 
 
 def builds(scene):
@@ -43,7 +47,9 @@ def builds(scene):
     dark = dict(scene.lens, rgb=DARK_LENS_RGB)
     thin = dict(scene.posts, width_mm=THIN_POST_MM)
     return [("as built", scene), ("black lens", scene.replace(lens=dark)),
-            ("no posts", scene.replace(posts=thin)), ("both", scene.replace(lens=dark, posts=thin))]
+            ("no posts", scene.replace(posts=thin)), ("both", scene.replace(lens=dark, posts=thin)),
+            ("grey mount", scene.replace(mount_rgb=GREY_MOUNT_RGB)),
+            ("white top", scene.replace(robot=dict(scene.robot, rgb=WHITE_TOP_RGB)))]
 
 
 def run(img, truth, field) -> dict:
@@ -55,7 +61,9 @@ def run(img, truth, field) -> dict:
                                        radii_mm=(1000.0, 2000.0))
     f = res.features
     lens = float(np.hypot(*(np.asarray(f.lens["center_px"]) - truth["lens_center_px"])))
-    return {"verdict": res.verdict.status, "median_1m_mm": round(e[0]["median_mm"], 1),
+    rim = max(float(np.hypot(*(np.asarray(f.rim["center_px"]) - truth["rim_center_px"]))),
+              abs(float(f.rim["radius_px"]) - float(truth["rim_radius_px"])))
+    return {"verdict": res.verdict.status, "rim_px": round(rim, 2), "median_1m_mm": round(e[0]["median_mm"], 1),
             "median_2m_mm": round(e[1]["median_mm"], 1), "res_1m_mm": round(e[0]["resolution_mm_per_px"], 1),
             "lens_px": round(lens, 1), "posts": len(f.posts or [])}
 
@@ -87,15 +95,17 @@ def main(argv=None) -> int:
             rows.append(r)
             cells.append(f"{name}: " + ("error" if r["verdict"] == "error" else
                                         f"{r['verdict']} {r['median_1m_mm']}/{r['median_2m_mm']} "
-                                        f"({r['res_1m_mm']}) lens {r['lens_px']} px, {r['posts']} posts"))
+                                        f"({r['res_1m_mm']}) rim {r['rim_px']} lens {r['lens_px']} px, "
+                                        f"{r['posts']} posts"))
         print(f"knock {k}: " + " | ".join(cells), flush=True)
     print()
     for name, _ in builds(scene):
         rs = [r for r in rows if r["build"] == name]
         n = {o: sum(r["outcome"] == o for r in rs) for o in ("half", "res", "bad", "error")}
         silent = sum(r["outcome"] == "bad" and r["verdict"] == "good" for r in rs)
+        rims = [r["rim_px"] for r in rs if "rim_px" in r]
         print(f"{name:10s} half {n['half']}, within the resolution {n['res']}, beyond {n['bad']} "
-              f"({silent} exit 0), errors {n['error']}")
+              f"({silent} exit 0), errors {n['error']}; rim worst {max(rims, default=float('nan')):.2f} px")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -27,6 +27,9 @@ from catamap.detect.rim import rim_from_either_guess, rim_guess_from_calib
 from catamap.model.calibration import Calibration
 
 RIM_KEYS = ("center_px", "radius_px", "visible_fraction", "support_fraction", "rms_px", "ellipse", "sectors")
+# a white lens body's reflection is a few percent of the rim's radius (4.4 % on the reference
+# robot); a bright blob much larger is a light robot top around it
+LENS_MAX_FRACTION = 0.15
 ANGLE_CONVENTION = "image degrees counter-clockwise from +u as displayed (v down), [0, 360)"
 
 
@@ -95,12 +98,13 @@ def _body_and_lens(pe, rim, lens, notes):
     light, and the lens marked visible or not; None and a note when no body
     is found."""
     try:
-        if lens_is_bright(pe, lens):
+        small = lens["radius_px"] <= LENS_MAX_FRACTION * rim["radius_px"]
+        if small and lens_is_bright(pe, lens):
             return find_body(pe, rim, lens, edge_gamma=GAMMA), dict(lens, visible=True)
-        # no white lens: the dark blob at the centre is the robot's own top
-        # (or the camera hole); its outline is the body's
+        # no white lens: the blob at the centre is the robot's own top (dark, or a light top
+        # around a white lens, too large for a lens) or the camera hole; its outline is the body's
         bd = find_body(pe, rim, lens, radius_range_px=(3.0, 1.6 * lens["radius_px"]), edge_gamma=GAMMA)
-        notes.append("no white lens body at the mirror's centre: the dark central blob is taken "
+        notes.append("no white lens body at the mirror's centre: the central blob is taken "
                      "as the robot's outline; the lens centre is that blob's centre")
         return bd, dict(lens, visible=False)
     except NoMirrorError as exc:

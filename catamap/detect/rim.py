@@ -28,6 +28,7 @@ N_SECTORS = 6         # independent angular sectors of the rim search (the chapt
 STEP_PX = 0.5         # radius step of the search
 DARK_GAP_PX = 4.0     # a rim's edge turns dark within this (its blur), a ring of the scene inside it does not
 _GAP_SAMPLES = int(round(DARK_GAP_PX / STEP_PX))
+OUTERMOST_FRACTION = 0.3   # with no dark mount, each ray's outermost edge this strong against its strongest
 
 
 def mostly_dark(Y: np.ndarray) -> bool:
@@ -174,7 +175,12 @@ def _window_edges(sm, centre, r, w, ang, wide, dark_t, sm_dark):
         # a ray with no such edge (the mount lit, the frame's border) keeps its strongest: the window is narrow
         none = ed.max(axis=1) <= 0
         ed[none] = e[none]
-    idx = np.argmax(ed, axis=1)
+    if math.isinf(dark_t):
+        # no dark mount to look for: the rim is the outermost edge, beyond it the mount is smooth
+        strong = ed >= OUTERMOST_FRACTION * ed.max(axis=1, keepdims=True)
+        idx = ed.shape[1] - 1 - np.argmax(strong[:, ::-1], axis=1)
+    else:
+        idx = np.argmax(ed, axis=1)
     # the test may pass only on an edge's dark tail (a dim mount, noise): its peak is the edge
     idx = _climb(e, idx, _GAP_SAMPLES)
     rows = np.arange(n_rays)
@@ -251,16 +257,16 @@ def _edge_snr(sm_enc, circle, ang, inl, noise):
     return float(np.median(e3[inl]) / max(noise, 1e-6)) if inl.any() else 0.0
 
 
-def _check(circle, support, rms, sign_agree, seen_ok, n_seen, sign_needed=0.75):
+def _check(circle, support, rms, sign_agree, seen_ok, n_seen, sign_needed=0.75, rms_max=1.5):
     # (the edge strength is reported, not tested: a dim rim against a black
     # mount, as on the carpet frame, is weak beside bright scene edges)
     need = min(3, n_seen)
-    if support < 0.45 or rms > 1.5 or sign_agree < sign_needed or seen_ok < need:
+    if support < 0.45 or rms > rms_max or sign_agree < sign_needed or seen_ok < need:
         cu, cv, r = circle
         exc = NoMirrorError(
             "no mirror rim found in the image: the best circle "
             f"(centre ({cu:.0f}, {cv:.0f}) px, radius {r:.0f} px) has edges on {100 * support:.0f} % of its "
-            f"visible length (need 45 %), residual {rms:.2f} px (need <= 1.5), the same contrast on "
+            f"visible length (need 45 %), residual {rms:.2f} px (need <= {rms_max:g}), the same contrast on "
             f"{100 * sign_agree:.0f} % (need {100 * sign_needed:.0f} %), {seen_ok} of {n_seen} visible sectors with "
             f"edges (need {need})")
         exc.circle = circle     # a start for the search that assumes no dark mount
@@ -286,7 +292,8 @@ def _assess(sm_enc, circle, pts, ang, noise, size, mount_dark=True):
     sign_agree = _contrast_agreement(sm_enc, circle, ang, in_frame)
     strength = _edge_snr(sm_enc, circle, ang, inl, noise)
     seen_ok = sum(1 for k in seen if sectors[k] >= 3)
-    _check(circle, support, rms, sign_agree, seen_ok, len(seen), 0.75 if mount_dark else 0.0)
+    # a mount as bright as the scene beyond the rim hides its edge on some rays: a looser residual
+    _check(circle, support, rms, sign_agree, seen_ok, len(seen), *((0.75, 1.5) if mount_dark else (0.0, 2.5)))
     ell = fit_ellipse(pu[inl], pv[inl]) if inl.sum() >= 40 else None
     return {"center_px": [cu, cv], "radius_px": r, "visible_fraction": float(in_frame.mean()),
             "support_fraction": support, "rms_px": rms, "contrast_agreement": sign_agree,

@@ -21,16 +21,17 @@ from catamap.maps.analysis import rim_in_image
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.synth import render
+from catamap.synth.scene import load_scene
 from catamap.util.fileio import read_image
 
 INDEPENDENT = Path(__file__).resolve().parents[3] / "shared" / "data" / "independent"
 
 
 def _painted(img, centre, radius, fill):
-    """``img`` with every pixel beyond the circle (1.5 px out) set to ``fill`` (H, W) grey levels."""
+    """``img`` with every pixel beyond the circle (0.5 px out) set to ``fill`` (H, W) grey levels."""
     H, W = img.shape[:2]
     yy, xx = np.mgrid[0:H, 0:W]
-    out = np.hypot(xx - centre[0], yy - centre[1]) > radius + 1.5
+    out = np.hypot(xx - centre[0], yy - centre[1]) > radius + 0.5
     im = img.copy()
     im[out] = np.clip(fill, 0, 255).astype(np.uint8)[out][:, None]
     return im
@@ -95,3 +96,16 @@ def test_the_body_of_another_renderers_robot_is_not_the_rim():
     got = find_features(im, None).rim
     assert abs(got["radius_px"] - rim["radius_px"]) < 2.0
     assert np.hypot(*(np.array(got["center_px"]) - rim["center_px"])) < 2.0
+
+
+def test_a_rendered_grey_mount_beside_the_bright_surroundings():
+    # the mirror's outermost zone shows the walls and people, as bright as a grey mount on some
+    # rays: each ray's outermost edge is the rim, and the residual allowed is looser there
+    scene = load_scene("knocked").replace(mount_rgb=[120, 120, 120])
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        true = knock.random_knock(calib_mod.reference(), rng)
+    img, truth = render.render(true, scene)
+    rim = find_features(img, calib_mod.reference()).rim
+    assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.5
+    assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.5

@@ -1,6 +1,6 @@
-"""A lens housing that is black, not white: the mirror's centre then shows
-the robot's dark top, whose centre is not the lens axis's image, and the
-calibration must not take it for one."""
+"""A lens housing that is black, not white, or a light robot top around a
+white lens: the mirror's centre then shows the robot's top, whose centre is
+not the lens axis's image, and the calibration must not take it for one."""
 
 from __future__ import annotations
 
@@ -39,3 +39,16 @@ def test_the_chain_meets_half_the_resolution_with_a_black_lens(black_lens):
     row = evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
                                          radii_mm=(1000.0,))[0]
     assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"]
+
+
+def test_a_light_top_around_a_white_lens_is_the_body():
+    # the bright blob the lens search finds is the whole top (67 px against the rim's 262): too
+    # large for a lens, it is the body's outline, and its notch the front
+    ref = calib_mod.reference()
+    true = random_knock(ref, np.random.default_rng(3))
+    scene = load_scene("knocked")
+    img, truth = render.render(true, scene.replace(robot=dict(scene.robot, rgb=[205, 205, 200])))
+    f = find_features(img, ref)
+    assert f.lens["visible"] is False and f.lens_seen() is None
+    assert f.body is not None and f.body["front_found"]
+    assert abs((f.body["heading_deg"] - truth["heading_deg"] + 180.0) % 360.0 - 180.0) < 1.0
