@@ -187,7 +187,7 @@ def _kept(find, sm_enc, centre, r):
 
 
 def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
-                  starts: list | None = None) -> dict:
+                  starts: list | None = None, beyond_px: float = 0.0) -> dict:
     """The rim whatever lies beyond it (module docstring).
 
     Parameters
@@ -201,6 +201,9 @@ def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
     starts : list of (u, v, r), optional
         Circles to start from besides the votes' centres (a calibration's
         guess, the dark-mount search's best circle).
+    beyond_px : float
+        Only radii beyond this are tried (a circle already found, which
+        only a larger one may replace).
 
     Returns
     -------
@@ -215,8 +218,9 @@ def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
     tries = [(tuple(s[:2]), [float(s[2])]) for s in (starts or [])]
     tries += [(c, []) for c in centres_by_votes(pe[0])]
     kept, seen = [], []
+    r_min = max(RIM_MIN_FRACTION * min(W, H), beyond_px)
     for centre, own in tries:
-        for r in own + radius_candidates(sm_enc, centre, (W, H), min_radius=RIM_MIN_FRACTION * min(W, H)):
+        for r in [q for q in own if q > r_min] + radius_candidates(sm_enc, centre, (W, H), min_radius=r_min):
             if any(math.hypot(centre[0] - a, centre[1] - b) < 3.0 and abs(r - q) < 3.0 for a, b, q in seen):
                 continue
             seen.append((centre[0], centre[1], r))
