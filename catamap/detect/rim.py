@@ -436,7 +436,7 @@ def rim_from_either_guess(pl: np.ndarray, pe: np.ndarray, guess: tuple[float, fl
     # no dark mount found, or the circle found has no scene inside (the robot's body, say): the mount
     # may be lit; a circle found so replaces the first only outside it (the rim is the outermost)
     try:
-        other = rim_any_mount(pl, pe, lambda g: find_rim(pl, g, planes_enc=pe, mount_dark=False), sm_enc, starts,
+        other = rim_any_mount(pe, lambda g: find_rim(pl, g, planes_enc=pe, mount_dark=False), sm_enc, starts,
                               beyond_px=best["radius_px"] + 2.0 if best is not None else 0.0)
     except NoMirrorError:
         if best is None:

@@ -155,16 +155,24 @@ def scene_inside_ratio(sm_enc: np.ndarray, circle: tuple[float, float, float]) -
     return spread[0] / max(spread[1], 0.5)
 
 
-def outside_edge_share(sm_enc: np.ndarray, circle: tuple[float, float, float]) -> float:
+def edge_magnitude(sm_enc: np.ndarray) -> np.ndarray:
+    """The Sobel gradient's magnitude of the luminance plane (H, W), for
+    :func:`outside_edge_share`."""
+    Y = sm_enc[0]
+    return np.hypot(cv2.Sobel(Y, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(Y, cv2.CV_32F, 0, 1, ksize=3))
+
+
+def outside_edge_share(sm_enc: np.ndarray, circle: tuple[float, float, float],
+                       grad: np.ndarray | None = None) -> float:
     """The mean edge strength of the frame beyond ``circle`` (from 6 px out)
     over that within it (to 6 px in): the mount, grey, lit or shaded, is
     smooth; the scene is not.  0 when the circle leaves nothing of the frame
-    outside it."""
+    outside it.  ``grad``: :func:`edge_magnitude` of ``sm_enc``, when already
+    computed."""
     cu, cv, r = circle
-    Y = sm_enc[0]
-    g = np.hypot(cv2.Sobel(Y, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(Y, cv2.CV_32F, 0, 1, ksize=3))
-    H, W = Y.shape
-    yy, xx = np.mgrid[0:H, 0:W]
+    g = edge_magnitude(sm_enc) if grad is None else grad
+    H, W = g.shape
+    yy, xx = np.ogrid[0:H, 0:W]
     d = np.hypot(xx - cu, yy - cv)
     out, inn = d > r + 6.0, d < r - 6.0
     if out.sum() < 200 or inn.sum() < 200:
@@ -172,28 +180,28 @@ def outside_edge_share(sm_enc: np.ndarray, circle: tuple[float, float, float]) -
     return float(g[out].mean() / max(float(g[inn].mean()), 1e-6))
 
 
-def _kept(find, sm_enc, centre, r):
+def _kept(find, sm_enc, grad, centre, r):
     """The rim searched from (centre, r), with its scene ratio and outside
-    edge share, or None when it is not a rim."""
+    edge share (``grad``: :func:`edge_magnitude`), or None when it is not a rim."""
     try:
         rim = find((centre[0], centre[1], r))
     except NoMirrorError:
         return None
     c = (rim["center_px"][0], rim["center_px"][1], rim["radius_px"])
     rim["scene_ratio"] = scene_inside_ratio(sm_enc, c)
-    rim["outside_edge_share"] = outside_edge_share(sm_enc, c)
+    rim["outside_edge_share"] = outside_edge_share(sm_enc, c, grad)
     ok = rim["scene_ratio"] >= SCENE_RATIO_MIN and rim["outside_edge_share"] <= OUTSIDE_EDGE_SHARE_MAX
     return rim if ok else None
 
 
-def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
-                  starts: list | None = None, beyond_px: float = 0.0) -> dict:
+def rim_any_mount(pe: np.ndarray, find, sm_enc: np.ndarray, starts: list | None = None,
+                  beyond_px: float = 0.0) -> dict:
     """The rim whatever lies beyond it (module docstring).
 
     Parameters
     ----------
-    pl, pe : ndarray, float32, (3, H, W)
-        The planes in linear and encoded values.
+    pe : ndarray, float32, (3, H, W)
+        The planes in encoded values.
     find : callable
         ``find(guess) -> rim dict`` (:func:`catamap.detect.rim.find_rim` with no dark test).
     sm_enc : ndarray, float32, (3, H, W)
@@ -214,7 +222,8 @@ def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
     ------
     NoMirrorError
     """
-    _, H, W = pl.shape
+    _, H, W = pe.shape
+    grad = edge_magnitude(sm_enc)
     tries = [(tuple(s[:2]), [float(s[2])]) for s in (starts or [])]
     tries += [(c, []) for c in centres_by_votes(pe[0])]
     kept, seen = [], []
@@ -224,7 +233,7 @@ def rim_any_mount(pl: np.ndarray, pe: np.ndarray, find, sm_enc: np.ndarray,
             if any(math.hypot(centre[0] - a, centre[1] - b) < 3.0 and abs(r - q) < 3.0 for a, b, q in seen):
                 continue
             seen.append((centre[0], centre[1], r))
-            rim = _kept(find, sm_enc, centre, r)
+            rim = _kept(find, sm_enc, grad, centre, r)
             if rim is not None:
                 kept.append(rim)
     if not kept:
