@@ -18,7 +18,8 @@ significant against the plain base: z = sqrt(dRSS) / sigma_eff above
 correlation length.  Masked angles (the posts crossing the outline) and
 narrow spikes (a cable, a line or an unmasked post: narrower than half of
 :data:`SPIKE_WINDOW_DEG`) get no weight; the rest are Huber-weighted.  A
-found front is then refined as the exact shape.
+found front is then refined as the exact shape
+(:mod:`catamap.detect.front_shape`).
 """
 
 from __future__ import annotations
@@ -27,10 +28,9 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import least_squares
 
+from catamap.detect.front_shape import refine_shape, shape_radius
 from catamap.detect.polar import circular_median
-from catamap.util.jit import jit
 
 N_GRID = 720                     # 0.5-degree resampling of the outline
 Z_FRONT = 20.0                   # significance of a front against a plain circle (see docs/decisions.md)
@@ -150,98 +150,6 @@ def _uncertainty_deg(drss_row, k, sig2):
     return float(np.clip(off, -0.5, 0.5)) * step, sd
 
 
-_KIND_CODE = {"flat": 0, "notch": 1, "bump": 2}
-
-
-@jit(inline="always")
-def _radius_one(cx, cy, R, cn_, sn_, a, b, code, c, s):
-    """The radius along the ray at angle (cos, sin) = (c, s) from the origin
-    to the outline of :func:`_shape_radius`; ``code`` the kind (_KIND_CODE)."""
-    uc = c * cx + s * cy
-    rc = uc + math.sqrt(max(R * R - (cx * cx + cy * cy - uc * uc), 0.0))
-    un = c * cn_ + s * sn_
-    ut = -c * sn_ + s * cn_
-    cn = cx * cn_ + cy * sn_
-    ct = -cx * sn_ + cy * cn_
-    if code == 0:
-        return min(rc, (a + cn) / un) if un > 1e-9 else rc
-    if abs(ut) > 1e-12:
-        t1, t2 = (ct - b) / ut, (ct + b) / ut
-        t_lo, t_hi = min(t1, t2), max(t1, t2)
-    elif abs(ct) < b:
-        t_lo, t_hi = -math.inf, math.inf
-    else:
-        t_lo, t_hi = math.inf, -math.inf
-    if code == 1:
-        r_in = max((R - a + cn) / un if un > 1e-9 else math.inf, t_lo)
-        return r_in if (r_in < t_hi and r_in > 0.0 and r_in < rc) else rc
-    if un > 1e-9:
-        n_out = (R + a + cn) / un
-    elif un < -1e-9:
-        n_out = (-0.5 * R + cn) / un
-    else:
-        n_out = math.inf
-    r_out = min(n_out, t_hi)
-    return max(rc, r_out) if (t_lo < 0.0 and r_out > 0.0) else rc
-
-
-@jit
-def _radius_kernel(p, code, cphi, sphi, out):
-    """out[i]: :func:`_radius_one` at parameters p for every ray i."""
-    cn_, sn_ = math.cos(p[3]), math.sin(p[3])
-    for i in range(cphi.size):
-        out[i] = _radius_one(p[0], p[1], p[2], cn_, sn_, p[4], p[5], code, cphi[i], sphi[i])
-
-
-@jit
-def _radius_jacobian(p, code, cphi, sphi, rel_step, jac):
-    """Forward differences of :func:`_radius_kernel` (N, 6), the steps as
-    scipy's ``2-point`` takes them: rel_step * sign(p) * max(1, |p|), rounded
-    to what p + step represents."""
-    n = cphi.size
-    f0 = np.empty(n)
-    f1 = np.empty(n)
-    _radius_kernel(p, code, cphi, sphi, f0)
-    q = p.copy()
-    for j in range(6):
-        h = rel_step * (1.0 if p[j] >= 0.0 else -1.0) * max(1.0, abs(p[j]))
-        q[j] = p[j] + h
-        dx = q[j] - p[j]
-        _radius_kernel(q, code, cphi, sphi, f1)
-        for i in range(n):
-            jac[i, j] = (f1[i] - f0[i]) / dx
-        q[j] = p[j]
-
-
-def _shape_radius(p, kind, cphi, sphi):
-    """Radius (N,) along rays from the origin at angles (cos, sin) of the
-    outline of shape ``kind``: parameters p = (cx, cy, R, phi0 rad, a, b) with
-    a = the chord's distance (flat), the notch's depth or the bump's height,
-    b = the notch's or bump's half-width."""
-    out = np.empty(cphi.size)
-    _radius_kernel(np.asarray(p, np.float64), _KIND_CODE[kind], cphi, sphi, out)
-    return out
-
-
-DIFF_STEP = 1e-6   # the shape's finite-difference step, relative
-
-
-def _refine_shape(phi, r, kind, p0, scale):
-    """Least squares (soft L1, ``scale``) of the exact outline of ``kind`` to
-    the polar points: (parameters, robust cost, Jacobian at the solution)."""
-    cphi, sphi = np.cos(np.radians(phi)), np.sin(np.radians(phi))
-    code = _KIND_CODE[kind]
-
-    def jac(p):
-        J = np.empty((cphi.size, 6))
-        _radius_jacobian(p, code, cphi, sphi, DIFF_STEP, J)
-        return J
-
-    res = least_squares(lambda p: _shape_radius(p, kind, cphi, sphi) - r, p0, jac=jac, loss="soft_l1",
-                        f_scale=scale, x_scale="jac", max_nfev=40)
-    return res.x, float(res.cost), res.jac
-
-
 def _correlation_length(res: np.ndarray) -> float:
     """1 + 2 sum of the residuals' autocorrelation (res in order along the
     line, (n,)) up to its first lag below 0.05: how many neighbours one
@@ -257,7 +165,7 @@ def _correlation_length(res: np.ndarray) -> float:
 def _bottom_heading(phi, r, kind, p, sig, L):
     """(heading deg, sd deg) from the front's straight part alone: the
     normal of a line fitted to the points on the flat's chord, the notch's
-    bottom or the bump's face (the shape's p of :func:`_shape_radius`,
+    bottom or the bump's face (the shape's p of :func:`catamap.detect.front_shape.shape_radius`,
     polar points about its origin), away from its corners.  None with too few
     points.  The walls, which rays from the centre graze, do not enter."""
     cx, cy, R, ph, a, b = (float(v) for v in p)
@@ -304,7 +212,7 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     c_k, s_k = np.cos(np.radians(ph_k)), np.sin(np.radians(ph_k))
 
     def cost0(kd, p0):
-        e = (_shape_radius(np.array(p0, float), kd, c_k, s_k) - r_k) / scale
+        e = (shape_radius(np.array(p0, float), kd, c_k, s_k) - r_k) / scale
         return float(np.sum(np.log1p(e * e)))
 
     # the walls are steps in r(phi): their width has no gradient, so it comes from the seeds;
@@ -312,7 +220,7 @@ def _refined(phi, r, keep, kind, size_deg, depth, k_deg, base, sig, L):
     for kd in dict.fromkeys(kd for kd, _ in seeds):
         ranked = sorted((p0 for k2, p0 in seeds if k2 == kd), key=lambda p0: cost0(kd, p0))[:2]
         for p0 in ranked:
-            fit = _refine_shape(ph_k, r_k, kd, np.array(p0, float), scale)
+            fit = refine_shape(ph_k, r_k, kd, np.array(p0, float), scale)
             if kd not in fits or fit[1] < fits[kd][1]:
                 fits[kd] = fit
     best = min(fits, key=lambda kd: fits[kd][1])

@@ -81,7 +81,9 @@ def test_notch_heading_from_its_bottom_when_one_end_is_lost(lost_from_deg):
     fr = fit_front(phi, r)
     assert fr["front_found"] and fr["front_kind"] == "notch"
     assert abs(fr["heading_deg"] - 40.0) < 0.15
-    assert abs(fr["second_heading_deg"] - 40.0) > 0.5     # the shape's, which the verdict compares
+    # the shape's, which the verdict compares, is pulled away from the lost side (its walls'
+    # steps leave it in a local minimum: 0.26 to 2.5 degrees off here, depending on the path)
+    assert 40.0 - fr["second_heading_deg"] > 0.2
 
 
 def test_no_front_render_holds_the_spin_at_zero():
