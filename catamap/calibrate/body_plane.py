@@ -315,13 +315,21 @@ def robot_in_image(calib: CalibrationLike, body_plane: dict, guess_uv: tuple,
 
 
 def post_exclusion(features: Features) -> np.ndarray | None:
-    """The body outline's points that the posts cross (:func:`outline_exclusion`
-    about the lens centre), or None without a body or posts."""
+    """The body outline's points left out of its front's fit: those the posts
+    cross (:func:`outline_exclusion` about the lens centre) and those whose
+    rays do not see the body's edge (``outline_seen``: another robot touches
+    it); None without a body, or when nothing is left out."""
     body, posts = features.body, features.posts
-    if not body or not body.get("outline_px") or not posts or features.lens is None:
+    if not body or not body.get("outline_px"):
         return None
-    return outline_exclusion(body["outline_px"], features.lens["center_px"],
-                             [p["angle_deg"] for p in posts if "angle_deg" in p])
+    out = np.zeros(len(body["outline_px"]), bool)
+    if posts and features.lens is not None:
+        out |= outline_exclusion(body["outline_px"], features.lens["center_px"],
+                                 [p["angle_deg"] for p in posts if "angle_deg" in p])
+    seen = body.get("outline_seen")
+    if seen is not None and len(seen) == out.size:
+        out |= ~np.asarray(seen, bool)
+    return out if out.any() else None
 
 
 def spin_and_centre_from_body(calib: Calibration, features: Features,

@@ -235,8 +235,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         v.evidence["line_recall"] = recall
         if recall["recall"] is not None and recall["recall"] < MIN_RECALL:
             v.reasons.append(f"only {100 * recall['recall']:.0f} % of {field_name or 'the field'}'s lines in view "
-                             "were found in the image: the model has lines where the carpet has none (wrong "
-                             "field, or a wrong pose)")
+                             "were found in the image: the model has lines where the carpet shows none (a wrong "
+                             "field, a wrong pose, or robots or people standing on the lines)")
     if spin is not None:
         v.evidence["spin"] = spin
         _judge_spin(v, spin)

@@ -26,6 +26,10 @@ MIN_STEP_GREY = 4.0      # ... where the luminance steps by at least this much (
 SNAP_PX = 4.0            # a ray this far beyond the outline's running median jumped outward ...
 SNAP_WIDE_DEG = 60.0     # ... the wide median's window, for runs wider than the 10-degree one sees
 SNAP_MIN_STRENGTH = 0.5  # ... snapped back by it only to an edge this strong (of the body's median edge)
+SEEN_FRACTION = 0.25     # a ray whose edge at the outline is weaker than this share of the rays' median
+                         # does not see the body's edge: another dark object (a robot) touches the body
+MIN_SEEN_FRACTION = 0.25  # with fewer rays seeing it than this, every ray counts (nothing to tell apart)
+HIDDEN_MIN_WIDTH_DEG = 5.0  # a hidden run at least this wide: narrower ones are the posts crossing the outline
 
 
 def _edges_near(sm, centre, ang, r_about):
@@ -142,6 +146,47 @@ def _points(centre, rr):
     return centre[0] + rr * np.cos(a), centre[1] - rr * np.sin(a)
 
 
+def _seen(sm, centre, rr) -> np.ndarray:
+    """Which rays (n_rays,) see the body's edge at their outline radius ``rr``:
+    all but runs wider than HIDDEN_MIN_WIDTH_DEG with no edge within SNAP_PX
+    at least SEEN_FRACTION as strong as the rays' median.  Where another dark
+    object touches the body there is none, and the ray's outline is the
+    circle's, not a measurement."""
+    _, strength, _ = _edges_near(sm, centre, ray_angles(rr.size), rr)
+    hidden = strength < SEEN_FRACTION * float(np.median(strength))
+    if not hidden.any() or hidden.all():
+        return ~hidden if hidden.mean() <= 1.0 - MIN_SEEN_FRACTION else np.ones(rr.size, bool)
+    # only runs wider than a post: the posts' crossings are the posts' mask's
+    start = int(np.argmin(hidden))
+    h = np.roll(hidden, -start)
+    edges = np.flatnonzero(np.diff(np.r_[0, h.astype(int), 0])).reshape(-1, 2)
+    wide = np.zeros(rr.size, bool)
+    for i0, i1 in edges:
+        if (i1 - i0) * 360.0 / rr.size > HIDDEN_MIN_WIDTH_DEG:
+            wide[i0:i1] = True
+    hidden = np.roll(wide, start)
+    return ~hidden if hidden.mean() <= 1.0 - MIN_SEEN_FRACTION else np.ones(rr.size, bool)
+
+
+def _circle_radii(centre, circle, n_rays) -> np.ndarray:
+    """Radii (n_rays,) along the rays about ``centre`` to the circle (u, v, R), v down."""
+    a = np.radians(ray_angles(n_rays))
+    dx, dy = circle[0] - centre[0], -(circle[1] - centre[1])
+    uc = np.cos(a) * dx + np.sin(a) * dy
+    return uc + np.sqrt(np.maximum(circle[2] ** 2 - (dx * dx + dy * dy - uc * uc), 0.0))
+
+
+def hidden_angles_deg(body: dict, centre_px) -> list:
+    """Image angles (degrees) about ``centre_px`` of the outline's points
+    whose rays do not see the body's edge (``outline_seen``), for a front's
+    mask; [] when every ray sees it."""
+    seen = body.get("outline_seen")
+    if seen is None or all(seen):
+        return []
+    o = np.asarray(body["outline_px"], float)[~np.asarray(seen, bool)]
+    return [float(a) for a in image_angle_deg(o[:, 0] - centre_px[0], o[:, 1] - centre_px[1])]
+
+
 def _polygon_centroid(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Centroid of the area of a closed polygon (N,) (N,)."""
     x1, y1 = np.roll(x, -1), np.roll(y, -1)
@@ -241,7 +286,10 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         ``heading_sd_deg``, ...), ``outline_px`` (n_rays lists [u, v], the
         edges in linear light when ``edge_gamma`` is given),
         ``mask_outline_px`` (the same rays' edges in ``image_or_planes``, for
-        the mask) and ``radius_px`` (the outline's median radius about its area's centroid).
+        the mask), ``outline_seen`` (n_rays bools: False on runs of rays that
+        see no edge of the body, another dark object against it; the outline
+        there is the circle through the rest, left out of the front's fit)
+        and ``radius_px`` (the outline's median radius about its area's centroid).
 
     Raises
     ------
@@ -260,14 +308,29 @@ def find_body(image_or_planes: np.ndarray, rim: dict, lens: dict, max_fraction: 
         # around a white lens a ray may also cross a white line beyond the body: the typical bar
         ou, ov, rr = _outline(sm, centre, r0, r1, n_rays, first_fraction, typical=radius_range_px is None)
         ray_centre = centre
-        cu_, cv_, _, _, _ = fit_circle_robust(ou[::4], ov[::4], scale=2.0)
+        seen = _seen(sm, centre, rr)
+        cu_, cv_, rad_, _, _ = fit_circle_robust(ou[seen][::4], ov[seen][::4], scale=2.0)
         if math.hypot(cu_ - lc[0], cv_ - lc[1]) > 0.5 * np.median(rr):
             break
         centre = (cu_, cv_)
+    return _body_record(ray_centre, rr, seen, (cu_, cv_, rad_), y_enc, edge_gamma, mask_deg)
+
+
+def _body_record(ray_centre, rr, seen, circle, y_enc, edge_gamma, mask_deg) -> dict:
+    """find_body's dict from the outline's radii ``rr`` on the rays about
+    ``ray_centre``, which rays see the body and the circle (u, v, R) through
+    those that do."""
+    if not seen.all():
+        # the hidden rays' outline: the circle through the seen ones (for the mask), not measured
+        rr = np.where(seen, rr, _circle_radii(ray_centre, circle, rr.size))
+    ou, ov = _points(ray_centre, rr)
     # the geometry (front, centre) from the edges in linear light; the mask keeps the encoded outline
     lu, lv = (ou, ov) if y_enc is None else _points(ray_centre, _in_linear_light(y_enc, ray_centre, rr, edge_gamma))
-    fr = front_of_outline(np.c_[lu, lv], (cu_, cv_), mask_deg)
-    fr["outline_px"] = [[float(p), float(q)] for p, q in zip(lu, lv)]
+    lu, lv = np.where(seen, lu, ou), np.where(seen, lv, ov)
+    centre = circle[:2]
+    outline = {"outline_px": [[float(p), float(q)] for p, q in zip(lu, lv)], "outline_seen": [bool(x) for x in seen]}
+    fr = front_of_outline(np.c_[lu, lv], centre, list(mask_deg) + hidden_angles_deg(outline, centre))
+    fr.update(outline)
     fr["mask_outline_px"] = [[float(p), float(q)] for p, q in zip(ou, ov)]
     # the posts' search starts beyond this radius (about the area's centroid, as it was measured with)
     pcx, pcy = _polygon_centroid(ou, ov)

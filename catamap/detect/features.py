@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from catamap.detect.body import find_body, front_of_outline
+from catamap.detect.body import find_body, front_of_outline, hidden_angles_deg
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.lens_centre import find_lens, lens_is_bright
 from catamap.detect.planes import GAMMA, planes, smooth
@@ -160,7 +160,8 @@ def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bo
     if bd is not None and pts:
         # the posts cross the outline (one may stand in front of the front): their angles are left out
         bd.update(front_of_outline(bd["outline_px"], bd["center_px"],
-                                   [p["angle_deg"] for p in pts if "angle_deg" in p]))
+                                   [p["angle_deg"] for p in pts if "angle_deg" in p]
+                                   + hidden_angles_deg(bd, bd["center_px"])))
     if bd is not None and not bd["front_found"]:
         notes.append("no front found on the body's outline: the heading is the top of the image (MODEL.md)")
     return Features((W, H), rim, lens, bd, pts, notes)

@@ -29,6 +29,12 @@ naming the file and key)::
                    furniture: 24, floor_rgb: [120, 118, 112], wall_rgb: [215, 205, 200],
                    ceiling_rgb: [225, 225, 220]}
     mount_rgb: [14, 14, 16]      # the dark ring beyond the mirror rim
+    obstacles: []                # objects on the field: [{x_mm, y_mm, size_mm: 500,
+                                 #   height_mm: 800, rgb: [25, 25, 28]}, ...]
+
+Obstacles: other robots, people, a box on the field, each a square block
+``size_mm`` wide and ``height_mm`` tall centred at (x_mm, y_mm) in the field
+frame, its sides along the field's axes; they hide the lines behind them.
 
 Robot front: ``flat`` (a chord ``front_size_mm`` long), ``notch`` (a
 slot ``front_size_mm`` wide and ``notch_depth_mm`` deep), ``bump`` (a block
@@ -88,7 +94,10 @@ _SPEC: dict = {
 }
 _TOP = {"scene": None, "name": ("str", "scene"), "calibration": ("opt-str", None), "field": ("str", "msl2023"),
         "seed": ("count", 1), "supersample": ("supersample", 4), "vignetting": ("unit", 0.35),
-        "jpeg_quality": ("opt-quality", None), "mount_rgb": ("rgb", [14, 14, 16])}
+        "jpeg_quality": ("opt-quality", None), "mount_rgb": ("rgb", [14, 14, 16]), "obstacles": ("obstacles", [])}
+# an obstacle's keys: (kind, default; None: required)
+_OBSTACLE = {"x_mm": ("num", None), "y_mm": ("num", None), "size_mm": ("pos", 500.0),
+             "height_mm": ("pos", 800.0), "rgb": ("rgb", [25, 25, 28])}
 
 
 @dataclass
@@ -113,6 +122,7 @@ class Scene:
     posts: dict
     surroundings: dict
     mount_rgb: list
+    obstacles: list
     source: str = "<memory>"
 
     def pose_rad(self) -> tuple[float, float, float]:
@@ -125,7 +135,7 @@ class Scene:
         d = {"scene": FORMAT_VERSION}
         for k in ("name", "calibration", "field", "pose", "seed", "supersample", "lighting", "noise",
                   "blur", "vignetting", "jpeg_quality", "carpet", "robot", "lens", "posts",
-                  "surroundings", "mount_rgb"):
+                  "surroundings", "mount_rgb", "obstacles"):
             d[k] = copy.deepcopy(getattr(self, k))
         return d
 
@@ -184,6 +194,8 @@ def _check(source, key, v, kind):
             raise SceneError(source, key, f"expected samples per pixel as a square number from 1 to "
                                           f"{MAX_SUPERSAMPLE} (1, 4, 9, 16, ...), got {v!r}")
         return int(v)
+    if kind == "obstacles":
+        return _check_obstacles(source, key, v)
     if kind == "opt-quality":
         if v is None:
             return None
@@ -191,6 +203,27 @@ def _check(source, key, v, kind):
             raise SceneError(source, key, f"expected null or a JPEG quality from 1 to 100, got {v!r}")
         return int(v)
     raise AssertionError(kind)
+
+
+def _check_obstacles(source, key, v) -> list:
+    """A list of obstacles (:data:`_OBSTACLE`'s keys), defaults filled in."""
+    if not isinstance(v, (list, tuple)) or len(v) > MAX_SCENE_OBJECTS:
+        raise SceneError(source, key, f"expected a list of at most {MAX_SCENE_OBJECTS} obstacles "
+                                      f"({{x_mm, y_mm, size_mm, height_mm, rgb}}), got {v!r}")
+    out = []
+    for i, ob in enumerate(v):
+        if not isinstance(ob, dict):
+            raise SceneError(source, f"{key}[{i}]", f"expected a mapping with keys {', '.join(_OBSTACLE)}, got {ob!r}")
+        bad = sorted(set(ob) - set(_OBSTACLE))
+        if bad:
+            raise SceneError(source, f"{key}[{i}].{bad[0]}", f"unknown key; expected one of {', '.join(_OBSTACLE)}")
+        item = {}
+        for k, (kind, default) in _OBSTACLE.items():
+            if k not in ob and default is None:
+                raise SceneError(source, f"{key}[{i}].{k}", "missing; expected a number (mm, field frame)")
+            item[k] = _check(source, f"{key}[{i}].{k}", ob[k], kind) if k in ob else copy.deepcopy(default)
+        out.append(item)
+    return out
 
 
 def scene_from_dict(doc: dict, source: str = "<memory>") -> Scene:

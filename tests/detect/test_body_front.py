@@ -246,3 +246,28 @@ def test_the_typical_strength_ignores_rays_without_any_edge():
     e[:3, 20] = 50.0        # ... before their real edge; the other seven rays see nothing
     idx = _first_strong_maximum(e, 0.4, typical=True)
     assert list(idx[:3]) == [20, 20, 20]
+
+
+def test_a_robot_touching_the_body_hides_a_stretch_not_the_front():
+    """Another dark robot against the body's side: the rays there see no
+    edge of the body, so that stretch is left out (``outline_seen``) and the
+    notch, not the merged dark mass, gives the front and the spin."""
+    scene = load_scene("knocked")
+    px, py, heading = scene.pose["x_mm"], scene.pose["y_mm"], scene.pose["heading_deg"]
+    # behind and to the left of the front, its face 20 mm from the body (the block's side faces -x)
+    block = {"x_mm": px - (scene.robot["radius_mm"] + 20.0 + 250.0), "y_mm": py, "size_mm": 500.0,
+             "height_mm": 780.0, "rgb": [26, 26, 29]}
+    true = knock.knocked_preset()
+    img, truth = render.render(true, scene.replace(obstacles=[block]), supersample=1)
+    f, ps, c = _spin(img)
+    seen = np.asarray(f.body["outline_seen"])
+    assert 0.05 < 1.0 - seen.mean() < 0.4
+    assert f.body["front_found"] and f.body["front_kind"] == "notch"
+    assert abs((f.body["heading_deg"] - truth["heading_deg"] + 180.0) % 360.0 - 180.0) < 1.0
+    assert abs(c.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < 0.5
+    # the hidden stretch faces the block, 180 - 30 degrees from the robot's front (the mirror
+    # reverses the turn's sense in the image)
+    o = np.asarray(f.body["outline_px"])[~seen]
+    cu, cv = f.body["center_px"]
+    mid = np.degrees(np.angle(np.mean(np.exp(1j * np.arctan2(-(o[:, 1] - cv), o[:, 0] - cu)))))
+    assert abs((mid - (f.body["heading_deg"] - (180.0 - heading)) + 180.0) % 360.0 - 180.0) < 10.0

@@ -16,8 +16,10 @@ from catamap.synth.field import field_from_robot, load_field
 from catamap.synth.render import (
     BODY,
     GOAL,
+    GROUND,
     LENS,
     MOUNT,
+    OBSTACLE,
     POST,
     load_truth,
     plate_calibration,
@@ -337,6 +339,10 @@ def test_knocked_preset_and_random_knock():
     ({"lighting": {"exposure": -1}}, "lighting.exposure"),
     ({"noise": {"sigma": 1}}, "noise.sigma"),
     ({"jpeg_quality": 0}, "jpeg_quality"),
+    ({"obstacles": [{"x_mm": 1000}]}, "obstacles[0].y_mm"),
+    ({"obstacles": [{"x_mm": 1000, "y_mm": 0, "size_mm": 0}]}, "obstacles[0].size_mm"),
+    ({"obstacles": [{"x_mm": 1000, "y_mm": 0, "colour": 1}]}, "obstacles[0].colour"),
+    ({"obstacles": {"x_mm": 1000}}, "obstacles"),
 ])
 def test_bad_scenes(change, key):
     import yaml
@@ -351,6 +357,32 @@ def test_scene_checks_against_the_calibration():
     scene = load_scene("reference").replace(**{"robot.top_height_mm": 800.0})
     with pytest.raises(SceneError, match="top_height_mm.*pinhole"):
         render("reference", scene, supersample=1)
+    # an obstacle standing on the robot itself
+    scene = load_scene("reference").replace(obstacles=[{"x_mm": 300.0, "y_mm": 0.0}])
+    with pytest.raises(SceneError, match=r"obstacles\[0\].*clear of the robot"):
+        render("reference", scene, supersample=1)
+
+
+def test_an_obstacle_hides_the_ground_behind_it():
+    """A block on the field: its pixels are labelled as the obstacle, in its
+    colour, in the directions of its corners and out to the horizon (it is
+    taller than the camera); the ground's map does not change."""
+    base = load_scene("reference")
+    block = {"x_mm": 1200.0, "y_mm": 0.0, "size_mm": 500.0, "height_mm": 800.0, "rgb": [200, 30, 30]}
+    img0, t0 = render("reference", base, supersample=1)
+    img1, t1 = render("reference", base.replace(obstacles=[block]), supersample=1)
+    hit = t1["labels"] == OBSTACLE
+    assert hit.sum() > 2000 and not (t0["labels"] == OBSTACLE).any()
+    assert np.mean(t0["labels"][hit] == GROUND) > 0.5     # the carpet it stands on, before
+    red = img1[hit].astype(float)
+    assert np.median(red[:, 0] - red[:, 1]) > 60
+    # the ground under and behind it, where the map looks: ahead of the robot (+x), from
+    # the block's near face (950 mm) outwards, within its sides' directions
+    ok = t1["status"] == trace.VALID
+    x, y = t1["x_mm"], t1["y_mm"]
+    behind = ok & (x > 1000.0) & (np.abs(y) < 0.2 * x)
+    assert np.mean(hit[behind]) > 0.95
+    np.testing.assert_array_equal(t0["x_mm"], t1["x_mm"])
 
 
 def test_render_command(tmp_path, capsys):

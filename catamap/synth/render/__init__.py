@@ -47,10 +47,11 @@ from catamap.synth.render.labels import (
     LENS,
     MASKED_LABELS,
     MOUNT,
+    OBSTACLE,
     POST,
     SURROUNDINGS,
 )
 from catamap.synth.render.truth import load_truth, save_truth
 
 __all__ = ["render", "save_truth", "load_truth", "resolve_calibration", "scene_calibration", "plate_calibration",
-           "LABELS", "MASKED_LABELS", "GROUND", "MOUNT", "LENS", "BODY", "POST", "GOAL", "SURROUNDINGS"]
+           "LABELS", "MASKED_LABELS", "GROUND", "MOUNT", "LENS", "BODY", "POST", "GOAL", "SURROUNDINGS", "OBSTACLE"]

@@ -163,9 +163,11 @@ def _nets_entry(fx, fy, fz, gx, gy, gz, nets, best):
 def _intersect_kernel(H, D, R, O, prm, boxes, nets, k, t_out, P, plate_xy, is_net, on_wall):
     """Nearest scene object along each reflected ray (not a tracer: the rays
     come from trace.mirror_rays_from_pixel).  k: 0 lens, 1 robot top, 2 goal,
-    3 ground, 4 room (walls, ceiling).  P: the hit point, field frame."""
+    3 ground, 4 room (walls, ceiling), 5 + i obstacle i (the boxes after the
+    goals' ``prm[13]``).  P: the hit point, field frame."""
     rl, ltop, top_h, Rb, half, cut, flat = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6]
     px0, py0, hd, wx, wy, wh = prm[7], prm[8], prm[9], prm[10], prm[11], prm[12]
+    n_goal = int(prm[13])
     ch, sh = math.cos(hd), math.sin(hd)
     for i in prange(H.shape[0]):
         hx, hy, hz = H[i, 0], H[i, 1], H[i, 2]
@@ -193,7 +195,7 @@ def _intersect_kernel(H, D, R, O, prm, boxes, nets, k, t_out, P, plate_xy, is_ne
         for j in range(boxes.shape[0]):
             t = _box_entry(fx, fy, fz, gx, gy, gz, boxes[j])
             if t < best:
-                best, kind, net = t, 2, False
+                best, kind, net = t, (2 if j < n_goal else 5 + j - n_goal), False
         t, hit = _nets_entry(fx, fy, fz, gx, gy, gz, nets, best)
         if hit:
             best, kind, net = t, 2, True

@@ -9,7 +9,7 @@ import numpy as np
 from catamap.model import trace
 from catamap.synth.render.colour import linear_rgb
 from catamap.synth.render.kernels import _camera_side_kernel, _intersect_kernel
-from catamap.synth.render.labels import BODY, GOAL, GROUND, LENS, MOUNT, POST, SURROUNDINGS
+from catamap.synth.render.labels import BODY, GOAL, GROUND, LENS, MOUNT, OBSTACLE, POST, SURROUNDINGS
 from catamap.synth.render.world import World, front_geometry
 
 MIRROR_REFLECTANCE = 0.9
@@ -71,7 +71,7 @@ def _intersect(world: World, H, D):
     r = sc.robot
     code, half, cut = front_geometry(r)
     params = np.array([sc.lens["radius_mm"], sc.lens["top_mm"], world.top_h, r["radius_mm"], half, cut,
-                       float(code), *world.pose, *world.wall_half, world.wall_h])
+                       float(code), *world.pose, *world.wall_half, world.wall_h, float(world.n_goal_boxes)])
     k = np.empty(n, np.int64)
     t_sel = np.empty(n)
     P = np.empty((n, 3))
@@ -88,7 +88,7 @@ def _world_side(world: World, H, D, want_rgb):
     sc = world.scene
     n = H.shape[0]
     k, P, plate_xy, is_net, on_wall = _intersect(world, H, D)
-    label = np.array([LENS, BODY, GOAL, GROUND, SURROUNDINGS], np.uint8)[k]
+    label = np.array([LENS, BODY, GOAL, GROUND, SURROUNDINGS, OBSTACLE], np.uint8)[np.minimum(k, 5)]
     xp, yp = plate_xy[:, 0], plate_xy[:, 1]
     # the ground beyond the carpet is floor, not carpet
     g = k == 3
@@ -105,6 +105,13 @@ def _world_side(world: World, H, D, want_rgb):
     if m.any():
         base = np.where(is_net[m][:, None], linear_rgb([190, 190, 195]), linear_rgb([240, 240, 240]))
         rgb[m] = base * (1 + 0.05 * world.noise(P[m, 0] + P[m, 1], P[m, 2], 30.0, 5))[:, None]
+    for i, ob in enumerate(sc.obstacles):
+        m = k == 5 + i
+        if m.any():
+            # a matt block, darker towards the floor
+            shade = (0.75 + 0.25 * np.clip(P[m, 2] / ob["height_mm"], 0.0, 1.0)) * \
+                (1 + 0.15 * world.noise(P[m, 0] + P[m, 1], P[m, 2], 60.0, 5))
+            rgb[m] = linear_rgb(ob["rgb"]) * shade[:, None]
     m = g & ~off_carpet
     if m.any():
         rgb[m] = _carpet(world, P[m, 0], P[m, 1])

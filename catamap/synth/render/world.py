@@ -2,8 +2,8 @@
 
 :class:`World` puts every object in its own frame: the posts that hold the
 mirror (camera frame), the robot's top (robot frame), the goals as boxes
-and net planes and the room's walls, furniture, people and lamps (field
-frame).  :mod:`catamap.synth.render.shading` colours what the rays meet.
+and net planes, the obstacles on the field as blocks and the room's walls,
+furniture, people and lamps (field frame).  :mod:`catamap.synth.render.shading` colours what the rays meet.
 """
 
 from __future__ import annotations
@@ -109,8 +109,27 @@ class World:
             nets.append((1, yl, x0, x1, 0.0, hgt))        # sides: plane y = const
             nets.append((1, yr, x0, x1, 0.0, hgt))
             nets.append((2, hgt, x0, x1, yl, yr))          # roof: plane z = hgt
-        self.boxes = np.array(boxes, np.float64).reshape(-1, 6)
+        self.n_goal_boxes = len(boxes)
+        self.boxes = np.array(boxes + self._obstacle_boxes(), np.float64).reshape(-1, 6)
         self.nets_arr = np.array(nets, np.float64).reshape(-1, 6)
+
+    def _obstacle_boxes(self) -> list:
+        """The obstacles as axis-aligned boxes (field frame), after the goals'."""
+        px, py, _ = self.pose
+        reach = self.scene.robot["radius_mm"]
+        out = []
+        for i, ob in enumerate(self.scene.obstacles):
+            h = 0.5 * ob["size_mm"]
+            # the nearest point of the block to the robot's centre must lie outside its top
+            dx = max(abs(ob["x_mm"] - px) - h, 0.0)
+            dy = max(abs(ob["y_mm"] - py) - h, 0.0)
+            if math.hypot(dx, dy) < reach:
+                raise SceneError(self.scene.source, f"obstacles[{i}]",
+                                 f"expected an obstacle clear of the robot (radius {reach:g} mm about "
+                                 f"({px:g}, {py:g})), got a {ob['size_mm']:g} mm block at "
+                                 f"({ob['x_mm']:g}, {ob['y_mm']:g})")
+            out.append((ob["x_mm"] - h, ob["x_mm"] + h, ob["y_mm"] - h, ob["y_mm"] + h, 0.0, ob["height_mm"]))
+        return out
 
     def _surroundings(self, rng):
         f, s = self.field, self.scene.surroundings
