@@ -155,7 +155,7 @@ def _seen(sm, centre, rr) -> np.ndarray:
     _, strength, _ = _edges_near(sm, centre, ray_angles(rr.size), rr)
     hidden = strength < SEEN_FRACTION * float(np.median(strength))
     if not hidden.any() or hidden.all():
-        return ~hidden if hidden.mean() <= 1.0 - MIN_SEEN_FRACTION else np.ones(rr.size, bool)
+        return np.ones(rr.size, bool)
     # only runs wider than a post: the posts' crossings are the posts' mask's
     start = int(np.argmin(hidden))
     h = np.roll(hidden, -start)
