@@ -15,13 +15,15 @@ seed: once with the field empty and once with obstacles standing on it
   any colour) at 0.8 to 3 m.
 
 Each frame is calibrated as ``catamap calibrate FRAME --field F`` does,
-with the reference as base. Per case: the verdict and the outcome against
+with the reference as base (with ``--mirror-unknown`` as ``--mirror
+unknown`` does: no base, the mirror's profile fitted). Per case: the verdict and the outcome against
 the truth for the empty and the cluttered frame (half / res / bad as in
 ``bench/selfcal_stress.py``), their median map errors at 1, 2 and 3 m. Then
 the verdict-against-outcome table of the cluttered frames and how many
 outcomes got worse than the empty frame's.
 
-    python bench/obstacles.py [--cases 12] [--seed 8] [--ways robots,touching,people] [--json OUT]
+    python bench/obstacles.py [--cases 12] [--seed 8] [--ways robots,touching,people] [--mirror-unknown]
+                              [--json OUT]
 """
 
 from __future__ import annotations
@@ -103,6 +105,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--seed", type=int, default=8)
     ap.add_argument("--ways", default=",".join(WAYS))
+    ap.add_argument("--mirror-unknown", action="store_true",
+                    help="calibrate as --mirror unknown does: no base, the mirror's profile fitted")
     ap.add_argument("--json", help="also write the results as JSON")
     args = ap.parse_args(argv)
     ways = args.ways.split(",")
@@ -112,7 +116,7 @@ def main(argv=None) -> int:
     print("case      empty: verdict outcome, median mm at 1/2/3 m (res at 1 m) | cluttered: the same")
     pairs, cluttered = [], []
     for name, empty, busy in cases(args.cases, args.seed, ways):
-        a, b = run_case(*empty), run_case(*busy)
+        a, b = run_case(*empty, mirror_unknown=args.mirror_unknown), run_case(*busy, mirror_unknown=args.mirror_unknown)
         pairs.append((a, b))
         cluttered.append(b)
         print(f"{name}  {a['verdict']:8s} {a['outcome']:5s} {_near(a):28s} | {b['verdict']:8s} {b['outcome']:5s} "
