@@ -162,6 +162,10 @@ def find_features(image: np.ndarray, calib: Calibration | None = None, posts: bo
         bd.update(front_of_outline(bd["outline_px"], bd["center_px"],
                                    [p["angle_deg"] for p in pts if "angle_deg" in p]
                                    + hidden_angles_deg(bd, bd["center_px"])))
+    if bd is not None and not all(bd.get("outline_seen", [True])):
+        hidden = 360.0 * (1.0 - float(np.mean(bd["outline_seen"])))
+        notes.append(f"{hidden:.0f} degrees of the body's outline show no edge (another robot against it?): "
+                     "left out of the front's and the body's fits")
     if bd is not None and not bd["front_found"]:
         notes.append("no front found on the body's outline: the heading is the top of the image (MODEL.md)")
     return Features((W, H), rim, lens, bd, pts, notes)

@@ -1,6 +1,7 @@
 """A drawing of a frame's features on the frame, for a person to check: rim
-(green circle and its edge points), lens (cyan), body outline (yellow) and
-centre, heading (red arrow), posts (magenta), masked pixels darkened."""
+(green circle and its edge points), lens (cyan), body outline (yellow; dotted
+where another object hides it) and centre, heading (red arrow), posts
+(magenta), masked pixels darkened."""
 
 from __future__ import annotations
 
@@ -42,7 +43,16 @@ def _draw_lens(out, lens):
 
 def _draw_body(out, body):
     poly = np.round(np.asarray(body["outline_px"]) * S).astype(np.int32)
-    cv2.polylines(out, [poly], True, BODY, 1, cv2.LINE_AA, 4)
+    seen = np.asarray(body.get("outline_seen") or [True] * len(poly), bool)
+    if seen.all():
+        cv2.polylines(out, [poly], True, BODY, 1, cv2.LINE_AA, 4)
+    else:
+        # the measured stretches as lines, the hidden ones (the circle through the rest) dotted
+        nxt = np.roll(np.arange(len(poly)), -1)
+        for i in np.flatnonzero(seen & seen[nxt]):
+            cv2.line(out, tuple(poly[i]), tuple(poly[nxt[i]]), BODY, 1, cv2.LINE_AA, 4)
+        for i in np.flatnonzero(~seen)[::8]:
+            cv2.circle(out, tuple(poly[i]), S, BODY, -1, cv2.LINE_AA, 4)
     bu, bv = body["center_px"]
     h = math.radians(body["heading_deg"])
     L = 1.6 * body["radius_px"]

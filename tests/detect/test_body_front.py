@@ -262,6 +262,7 @@ def test_a_robot_touching_the_body_hides_a_stretch_not_the_front():
     f, ps, c = _spin(img)
     seen = np.asarray(f.body["outline_seen"])
     assert 0.05 < 1.0 - seen.mean() < 0.4
+    assert any("show no edge" in n for n in f.notes)
     assert f.body["front_found"] and f.body["front_kind"] == "notch"
     assert abs((f.body["heading_deg"] - truth["heading_deg"] + 180.0) % 360.0 - 180.0) < 1.0
     assert abs(c.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]) < 0.5
