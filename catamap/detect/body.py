@@ -18,6 +18,7 @@ from catamap.detect.polar import (
     ray_angles,
     ray_edges,
     subpixel_peak,
+    wide_runs,
 )
 from catamap.util.fit2d import fit_circle_robust, image_angle_deg
 
@@ -154,17 +155,10 @@ def _seen(sm, centre, rr) -> np.ndarray:
     circle's, not a measurement."""
     _, strength, _ = _edges_near(sm, centre, ray_angles(rr.size), rr)
     hidden = strength < SEEN_FRACTION * float(np.median(strength))
-    if not hidden.any() or hidden.all():
+    if hidden.all():
         return np.ones(rr.size, bool)
     # only runs wider than a post: the posts' crossings are the posts' mask's
-    start = int(np.argmin(hidden))
-    h = np.roll(hidden, -start)
-    edges = np.flatnonzero(np.diff(np.r_[0, h.astype(int), 0])).reshape(-1, 2)
-    wide = np.zeros(rr.size, bool)
-    for i0, i1 in edges:
-        if (i1 - i0) * 360.0 / rr.size > HIDDEN_MIN_WIDTH_DEG:
-            wide[i0:i1] = True
-    hidden = np.roll(wide, start)
+    hidden = wide_runs(hidden, HIDDEN_MIN_WIDTH_DEG)
     return ~hidden if hidden.mean() <= 1.0 - MIN_SEEN_FRACTION else np.ones(rr.size, bool)
 
 

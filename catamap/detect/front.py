@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from catamap.detect.front_shape import refine_shape, shape_radius
-from catamap.detect.polar import circular_median
+from catamap.detect.polar import circular_median, wide_runs
 
 N_GRID = 720                     # 0.5-degree resampling of the outline
 Z_FRONT = 20.0                   # significance of a front against a plain circle (see docs/decisions.md)
@@ -250,13 +250,7 @@ def _not_spikes(y):
     spike = np.abs(d) > max(5.0 * sig, MIN_DEPTH_FRACTION * float(np.median(y)))
     # only narrow runs: at a wide front's corners the median lags, and those are the front's
     if spike.any() and not spike.all():
-        start = int(np.argmin(spike))
-        sp = np.roll(spike, -start)
-        edges = np.flatnonzero(np.diff(np.r_[0, sp.astype(int), 0])).reshape(-1, 2)
-        for i0, i1 in edges:
-            if (i1 - i0) * 360.0 / N_GRID > SPIKE_MAX_WIDTH_DEG:
-                sp[i0:i1] = False
-        spike = np.roll(sp, start)
+        spike = spike & ~wide_runs(spike, SPIKE_MAX_WIDTH_DEG)
     grow = int(round(N_GRID / 360.0))
     spike = np.convolve(np.r_[spike[-grow:], spike, spike[:grow]].astype(float), np.ones(2 * grow + 1), "valid") > 0
     return (~spike).astype(float)

@@ -198,3 +198,20 @@ def circular_median(x: np.ndarray, half: int) -> np.ndarray:
     from scipy.ndimage import median_filter  # deferred: scipy.ndimage costs 0.15 s at start-up
 
     return median_filter(x, size=2 * half + 1, mode="wrap")
+
+
+def wide_runs(mask: np.ndarray, min_width_deg: float) -> np.ndarray:
+    """The runs of a periodic boolean signal (n,) over 360 degrees that are
+    wider than ``min_width_deg``; the narrower runs are dropped."""
+    m = np.asarray(mask, bool)
+    if not m.any() or m.all():
+        return m.copy()
+    start = int(np.argmin(m))          # a sample outside every run: no run wraps past it
+    rolled = np.roll(m, -start)
+    edges = np.flatnonzero(np.diff(np.r_[0, rolled.astype(int), 0])).reshape(-1, 2)
+    keep = np.zeros(m.size, bool)
+    for i0, i1 in edges:
+        if (i1 - i0) * 360.0 / m.size > min_width_deg:
+            keep[i0:i1] = True
+    return np.roll(keep, start)
+

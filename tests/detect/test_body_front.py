@@ -272,3 +272,16 @@ def test_a_robot_touching_the_body_hides_a_stretch_not_the_front():
     cu, cv = f.body["center_px"]
     mid = np.degrees(np.angle(np.mean(np.exp(1j * np.arctan2(-(o[:, 1] - cv), o[:, 0] - cu)))))
     assert abs((mid - (f.body["heading_deg"] - (180.0 - heading)) + 180.0) % 360.0 - 180.0) < 10.0
+
+
+def test_wide_runs_keeps_only_runs_wider_than_the_width_across_the_wrap():
+    from catamap.detect.polar import wide_runs
+
+    m = np.zeros(360, bool)         # one sample a degree
+    m[:4] = m[-4:] = True           # 8 degrees across 0
+    m[100:103] = True               # 3 degrees
+    m[200:211] = True               # 11 degrees
+    w = wide_runs(m, 5.0)
+    assert w[:4].all() and w[-4:].all() and w[200:211].all()
+    assert not w[100:103].any() and w.sum() == 19
+    assert wide_runs(np.ones(360, bool), 5.0).all() and not wide_runs(np.zeros(360, bool), 5.0).any()
