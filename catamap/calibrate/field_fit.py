@@ -56,7 +56,6 @@ from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
 from catamap.synth.field import Field, field_from_robot
 from catamap.util.cache import LRUCache
-from catamap.util.jit import threads_for
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
     ("camera.focal_mm", 0.3, "mm"),      # MODEL.md's knock range is +-0.3
@@ -86,6 +85,8 @@ RIM_SIGMA_PX = 0.3
 STAGE_TOL = 1e-4
 FINAL_TOL = 1e-8
 LENS_SIGMA_PX = 0.5
+# the finite differences' relative step (scipy's ``diff_step``)
+DIFF_STEP = 1e-4
 
 
 # what a knock or a new mounting moves (with the spin and the robot centre,
@@ -140,7 +141,11 @@ class Frame:
 
     def ground(self, calib: CalibrationLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The line centres on the ground under ``calib``: (N,) x_mm, y_mm, status."""
-        x, y, st = trace.ground_from_pixel(calib, self.u_px, self.v_px)
+        return self.offset(trace.ground_from_pixel(calib, self.u_px, self.v_px))
+
+    def offset(self, ground: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Traced ridge points (x_mm, y_mm, status) moved by ``offset_mm`` to the line centres."""
+        x, y, st = ground
         if self.offset_mm is not None:
             x, y = x + self.offset_mm[0], y + self.offset_mm[1]
         return x, y, st
@@ -226,10 +231,13 @@ class FieldProblem:
         return self.base.with_values(dict(zip(self.keys, theta)), validate=False)
 
     def _line_residual(self, k, fr, ground, pose):
-        """The bounded line cost of frame ``k``'s pixels, mapped to ``ground`` (x, y, status)."""
+        """The bounded line cost of frame ``k``'s pixels, mapped to ``ground``
+        (x, y, status: (N,) or (M, N)) and placed by ``pose`` (three floats,
+        or three (M, 1) arrays, one pose per row)."""
         c = self.c_px
         x, y, st = ground
-        X, Y = field_from_robot(pose, x, y)
+        px, py, cs, sn = pose
+        X, Y = px + cs * x - sn * y, py + sn * x + cs * y   # field_from_robot
         if self.exact:
             d = self.field.distance_to_lines(X, Y)
         else:
@@ -246,6 +254,12 @@ class FieldProblem:
         r = np.where(far, c, r)
         return r / math.sqrt(max(fr.u_px.size, 1) / 1000.0)
 
+    @staticmethod
+    def _placing(pose) -> tuple[float, float, float, float]:
+        """(x_mm, y_mm, cos, sin) of a pose, as field_from_robot takes them."""
+        px, py, h = (float(p) for p in pose)
+        return px, py, math.cos(h), math.sin(h)
+
     def _trace(self, theta: np.ndarray) -> tuple[Geometry, list]:
         """The geometry at ``theta`` and every frame's line centres on the ground."""
         g = Geometry(self.calib_of(theta), exact_lens=True)
@@ -259,6 +273,16 @@ class FieldProblem:
             lens, self._lens_start = analysis.lens_centre_in_image(g, start=self._lens_start, return_start=True)
         return rim, lens
 
+    def _own_residuals(self, fr, rim, lens) -> list:
+        """A frame's rim and lens-centre residuals (px over their sigmas)."""
+        out = []
+        if fr.rim is not None:
+            d = [rim["center_px"][0] - fr.rim[0], rim["center_px"][1] - fr.rim[1], rim["radius_px"] - fr.rim[2]]
+            out.append(np.array(d) / RIM_SIGMA_PX)
+        if fr.lens is not None and self.use_lens:
+            out.append(np.array([lens[0] - fr.lens[0], lens[1] - fr.lens[1]]) / LENS_SIGMA_PX)
+        return out
+
     def residuals(self, z: np.ndarray) -> np.ndarray:
         """All residuals at ``z``: lines, rims, lens centres and priors."""
         theta, poses = self.unpack(z)
@@ -266,14 +290,64 @@ class FieldProblem:
         rim, lens = self._own_view.get_or(theta[self._optics].tobytes(), lambda: self._view_of_mirror(g))
         out = []
         for k, (fr, pose) in enumerate(zip(self.frames, poses)):
-            out.append(self._line_residual(k, fr, grounds[k], pose))
-            if fr.rim is not None:
-                d = [rim["center_px"][0] - fr.rim[0], rim["center_px"][1] - fr.rim[1], rim["radius_px"] - fr.rim[2]]
-                out.append(np.array(d) / RIM_SIGMA_PX)
-            if fr.lens is not None and self.use_lens:
-                out.append(np.array([lens[0] - fr.lens[0], lens[1] - fr.lens[1]]) / LENS_SIGMA_PX)
+            out.append(self._line_residual(k, fr, grounds[k], self._placing(pose)))
+            out += self._own_residuals(fr, rim, lens)
         out.append(z[:len(self.keys)])   # the priors
         return np.concatenate(out)
+
+    def residuals_many(self, zs: list) -> list:
+        """``[residuals(z) for z in zs]``, the same values, with the traces
+        that no cache holds done in one batch and the line costs of all z in
+        one pass (a finite-difference Jacobian's columns)."""
+        unpacked = [self.unpack(z) for z in zs]
+        traced = {}
+        for theta, _ in unpacked:
+            key = theta.tobytes()
+            if key not in traced:
+                traced[key] = self._traced.get(key)
+        new = [k for k, v in traced.items() if v is None]
+        if new:
+            geoms = [Geometry(self.calib_of(np.frombuffer(k)), exact_lens=True) for k in new]
+            per_frame = [trace.ground_from_pixel_many(geoms, fr.u_px, fr.v_px) for fr in self.frames]
+            for m, (key, g) in enumerate(zip(new, geoms)):
+                grounds = [fr.offset((x[m], y[m], st[m])) for fr, (x, y, st) in zip(self.frames, per_frame)]
+                traced[key] = self._traced.put(key, (g, grounds))
+        views = []
+        for theta, _ in unpacked:   # in order: the lens centre's search starts where the last ended
+            g = traced[theta.tobytes()][0]
+            views.append(self._own_view.get_or(theta[self._optics].tobytes(), lambda g=g: self._view_of_mirror(g)))
+        lines = []
+        for k, fr in enumerate(self.frames):
+            ground = [np.stack([traced[th.tobytes()][1][k][j] for th, _ in unpacked]) for j in range(3)]
+            placing = np.array([self._placing(poses[k]) for _, poses in unpacked])[:, :, None]
+            lines.append(self._line_residual(k, fr, ground, tuple(placing[:, j] for j in range(4))))
+        out = []
+        for m, z in enumerate(zs):
+            parts = []
+            for k, fr in enumerate(self.frames):
+                parts.append(lines[k][m])
+                parts += self._own_residuals(fr, *views[m])
+            parts.append(z[:len(self.keys)])
+            out.append(np.concatenate(parts))
+        return out
+
+    def jacobian(self, z: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """d residuals / d z[free] by scipy's '2-point' differences with the
+        relative step :data:`DIFF_STEP` (least_squares' own Jacobian, the
+        same steps and values), the columns in one :meth:`residuals_many`."""
+        idx = np.flatnonzero(free)
+        x0 = z[idx]
+        f0 = self.residuals(z)
+        sign = (x0 >= 0).astype(float) * 2 - 1
+        h = DIFF_STEP * sign * np.abs(x0)
+        h = np.where((x0 + h) - x0 == 0, np.finfo(float).eps ** 0.5 * sign * np.maximum(1.0, np.abs(x0)), h)
+        zs = []
+        for i, j in enumerate(idx):
+            zz = z.copy()
+            zz[j] = x0[i] + h[i]
+            zs.append(zz)
+        cols = [(f - f0) / ((x0[i] + h[i]) - x0[i]) for i, f in enumerate(self.residuals_many(zs))]
+        return np.stack(cols, axis=1)
 
     def line_errors_mm(self, z: np.ndarray) -> list:
         """Per frame: ((N,) distance to the nearest line centre mm, (N,)
@@ -309,7 +383,12 @@ def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.
 
         last = (c_px, rng) == stages[-1]
         tol = FINAL_TOL if last else STAGE_TOL
-        sol = least_squares(fun, z[free], method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=max_nfev,
+        def jac(zf, z=z):
+            zz = z.copy()
+            zz[free] = zf
+            return prob.jacobian(zz, free)
+
+        sol = least_squares(fun, z[free], jac=jac, method="trf", x_scale=1.0, max_nfev=max_nfev,
                             xtol=tol, ftol=tol)
         z = z.copy()
         z[free] = sol.x
@@ -347,8 +426,9 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
     -------
     FitResult
     """
-    with threads_for(0):   # thousands of small evaluations: one thread
-        return _fit_field(base, frames, field, params, progress, stop_invalid)
+    # no thread count set here: each evaluation's trace is small and runs on
+    # one thread, a Jacobian's batch of them on the threads there are
+    return _fit_field(base, frames, field, params, progress, stop_invalid)
 
 
 def _parameter_cov(params, sol) -> np.ndarray:

@@ -308,9 +308,11 @@ def _search(lines, centre, rim, fld, flip, mask, prog):
 
 def warm_for_field_fits() -> None:
     """The worker process's warm-up for field fits: this module's imports
-    (the calibration chain's), and the kernels' first calls, a trace."""
+    (the calibration chain's), and the kernels' first calls: a trace, and
+    the fits' batched one."""
     g = Geometry(calib_mod.reference())
     trace.ground_from_pixel(g, np.array([320.0]), np.array([100.0]))
+    trace.ground_from_pixel_many([Geometry(g.calib, exact_lens=True)], np.array([320.0]), np.array([100.0]))
 
 
 def fit_params(wide: bool = True) -> tuple:

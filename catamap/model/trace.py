@@ -12,6 +12,7 @@ Public functions (u, v in pixels, pixel centres at whole numbers; lengths
 in mm; robot frame of REP-103)::
 
     ground_from_pixel(calib, u, v)      -> x_mm, y_mm, status
+    ground_from_pixel_many(geoms, u, v) -> the same under M geometries, (M, ..)
     mirror_rays_from_pixel(calib, u, v) -> status, hit (.., 3), direction (.., 3)
     camera_rays_from_pixel(calib, u, v) -> world-side lens ray directions (.., 3)
     robot_from_camera(calib)            -> (R, O): p_robot = R (p_cam - O)
@@ -24,16 +25,22 @@ mirror but outside the image frame.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from catamap.model import layout as L
 from catamap.model import mirror as mirror_mod
-from catamap.model.geometry import CalibrationLike, geometry
+from catamap.model.geometry import CalibrationLike, Geometry, geometry
 from catamap.model.ground import ground_point, ground_point_flat
 from catamap.model.lens import lens_ray, lens_ray_flat
 from catamap.model.mirror import conic
 from catamap.util.jit import jit, pjit, prange, threads_for
+
+# the scalar chain costs about 0.1 us a point, so a batch of this many
+# (1 ms) outweighs the thread team's start-up several times over
+SCALAR_SERIAL_BELOW = 10_000
 
 VALID, MISS, HORIZON, MASKED, RANGE, OUTSIDE = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = {VALID: "valid", MISS: "misses the mirror", HORIZON: "at or above the horizon",
@@ -120,6 +127,14 @@ def _ground_fix_kernel(u, v, n, P, kind, coef, x, y, status, exact):
             status[i], x[i], y[i] = _ground_one(u[i], v[i], P, kind, coef)
 
 
+@pjit
+def _ground_many_kernel(u, v, n, Ps, kind, coefs, x, y, status):
+    for k in prange(Ps.shape[0] * n):
+        m = k // n
+        i = k - m * n
+        status[m, i], x[m, i], y[m, i] = _ground_one(u[i], v[i], Ps[m], kind, coefs[m])
+
+
 @jit
 def _ground_kernel(u, v, n, P, kind, coef, x, y, status):
     """Trace the first n points (u, v) into (x, y, status): conic mirrors by
@@ -185,6 +200,44 @@ def ground_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike) -> tup
     with threads_for(uf.size):
         _ground_kernel(uf, vf, uf.size, g.P, g.kind, g.coef, x, y, st)
     return x.reshape(shape), y.reshape(shape), st.reshape(shape)
+
+
+def ground_from_pixel_many(geoms: Sequence[Geometry], u: ArrayLike,
+                           v: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`ground_from_pixel` of the same pixels under M geometries at once.
+
+    A fit's finite-difference Jacobian traces its pixels once per parameter;
+    one call saves the per-call overhead.  Each point is traced exactly as
+    :func:`ground_from_pixel` traces it (the same float64 results).
+
+    Parameters
+    ----------
+    geoms : sequence of M Geometry
+    u, v : array_like
+        Pixels, broadcast together to a shape S.
+
+    Returns
+    -------
+    x_mm, y_mm : (M, S) float64 ndarrays
+    status : (M, S) uint8 ndarray
+    """
+    shape, (uf, vf) = flat_broadcast(u, v)
+    m, n = len(geoms), uf.size
+    # the conic's vectorised path (with a lens polynomial) and mirrors of
+    # different kinds go one geometry at a time, as ground_from_pixel does
+    one_path = all(g.P[L.LP] == 0.0 or g.kind != conic.KIND for g in geoms)
+    if m == 0 or not one_path or len({(g.kind, np.shape(g.coef)) for g in geoms}) != 1:
+        out = [ground_from_pixel(g, uf, vf) for g in geoms]
+        x, y, st = (np.stack([o[j] for o in out]) if out else np.empty((0, n)) for j in range(3))
+        return x.reshape((m,) + shape), y.reshape((m,) + shape), st.astype(np.uint8).reshape((m,) + shape)
+    Ps = np.ascontiguousarray(np.stack([g.P for g in geoms]))
+    coefs = np.ascontiguousarray(np.stack([np.asarray(g.coef, np.float64) for g in geoms]))
+    x = np.empty((m, n))
+    y = np.empty((m, n))
+    st = np.empty((m, n), dtype=np.uint8)
+    with threads_for(m * n, SCALAR_SERIAL_BELOW):
+        _ground_many_kernel(uf, vf, n, Ps, geoms[0].kind, coefs, x, y, st)
+    return x.reshape((m,) + shape), y.reshape((m,) + shape), st.reshape((m,) + shape)
 
 
 def mirror_rays_from_pixel(calib: CalibrationLike, u: ArrayLike,

@@ -50,12 +50,13 @@ SERIAL_BELOW = 40_000
 
 
 @contextmanager
-def threads_for(n_items: int):
+def threads_for(n_items: int, serial_below: int = SERIAL_BELOW):
     """Run the compiled kernels inside on one thread when ``n_items`` is
-    small (fitting loops call the trace thousands of times on a few
-    thousand points), on all threads otherwise."""
+    below ``serial_below`` (fitting loops call the trace thousands of times
+    on a few thousand points), on the threads set outside otherwise (one
+    where a worker process shares the machine)."""
     old = get_num_threads()
-    want = 1 if n_items < SERIAL_BELOW else old
+    want = 1 if n_items < serial_below else old
     if want != old:
         set_num_threads(want)
     try:

@@ -314,3 +314,44 @@ def test_field_fit_uses_the_given_robot_top_plane(knocked_frame):
     assert centre_err < 1.0, errs
     assert row["median_mm"] < 0.5 * row["resolution_mm_per_px"], row
     assert centre_err < errs[body_plane.TOP_BELOW_PINHOLE_MM][0], errs
+
+
+def test_field_fit_jacobian_is_least_squares_own(knocked_frame):
+    # FieldProblem.jacobian batches the columns; it must give scipy's
+    # '2-point' differences with the same relative step
+    from scipy.optimize._numdiff import approx_derivative
+
+    img, truth, true = knocked_frame
+    field = load_field(str(truth["field_name"]))
+    d = detect_line_pixels(img, truth["mask"])
+    u, v = d.u_px[:600], d.v_px[:600]
+    fr = field_fit.Frame(u_px=u, v_px=v, res_mm_per_px=np.full(u.size, 10.0),
+                         pose0=np.asarray(truth["pose"], float),
+                         rim=(320.0, 240.0, 230.0), lens=(320.0, 240.0))
+    rng = np.random.default_rng(3)
+    z = np.concatenate([rng.normal(0, 0.3, len(field_fit.FIT_PARAMS)), [0.01, -0.02, 0.005]])
+    z[2] = 0.0   # a zero entry takes scipy's absolute step
+    for exact in (False, True):
+        probs = []
+        for _ in range(2):   # fresh problems: no cache shared
+            p = field_fit.FieldProblem(true, [fr], field, field_fit.FIT_PARAMS)
+            p.c_px, p.max_range_mm, p.exact = 2.5, 7000.0, exact
+            p.fix_far(z)
+            probs.append(p)
+        free = np.ones(z.size, bool)
+        free[4] = False
+        J = probs[0].jacobian(z, free)
+        zf = z[free]
+
+        def fun(x, p=probs[1], free=free):
+            zz = z.copy()
+            zz[free] = x
+            return p.residuals(zz)
+
+        J0 = approx_derivative(fun, zf, rel_step=field_fit.DIFF_STEP, method="2-point", f0=fun(zf))
+        assert J.shape == J0.shape == (fun(zf).size, free.sum())
+        assert np.abs(J0).max() > 1.0
+        np.testing.assert_allclose(J, J0, rtol=0, atol=1e-6 * np.abs(J0).max())
+        many = probs[1].residuals_many([z, z + 0.01, z])
+        np.testing.assert_allclose(many[1], probs[0].residuals(z + 0.01), rtol=0, atol=1e-9)
+        assert np.array_equal(many[0], many[2])

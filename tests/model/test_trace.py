@@ -211,3 +211,32 @@ def test_forward_projection_from_a_given_guess(ref):
     ok = st == 0
     assert np.array_equal(st, st2)
     assert np.abs(u2[ok] - u[ok]).max() < 1e-6 and np.abs(v2[ok] - v[ok]).max() < 1e-6
+
+
+def test_many_geometries_trace_as_each_one_alone(ref):
+    # the fits' batched trace (exact lens, one mirror kind) and its fallbacks
+    # (a lens polynomial, mixed kinds) against ground_from_pixel per geometry
+    from catamap.model.geometry import Geometry
+
+    rng = np.random.default_rng(11)
+    u = rng.uniform(0, 639, (40, 5))
+    v = rng.uniform(0, 479, (40, 5))
+    exact = [Geometry(knocked(rng), exact_lens=True) for _ in range(4)]
+    asphere = ref.to_dict()
+    for key in ("A_mm2", "B_mm2"):
+        asphere["mirror"].pop(key)
+    asphere["mirror"].update(profile="asphere", radius_mm=31.6, conic_constant=-2.0, coefficients=[1e-6, -1e-9])
+    from catamap.model import calibration as calib_mod
+
+    mixed = exact[:2] + [Geometry(calib_mod.from_dict(asphere, "asphere"), exact_lens=True)]
+    for geoms in (exact, [Geometry(knocked(rng)) for _ in range(3)], mixed):
+        x, y, st = trace.ground_from_pixel_many(geoms, u, v)
+        assert x.shape == y.shape == st.shape == (len(geoms), 40, 5) and st.dtype == np.uint8
+        for m, g in enumerate(geoms):
+            x1, y1, st1 = trace.ground_from_pixel(g, u, v)
+            assert np.array_equal(st[m], st1)
+            assert (st1 == 0).sum() > 100
+            # the same float64 chain, compiled in another loop: rounding apart
+            np.testing.assert_allclose(x[m], x1, rtol=0, atol=1e-9, equal_nan=True)
+            np.testing.assert_allclose(y[m], y1, rtol=0, atol=1e-9, equal_nan=True)
+    assert trace.ground_from_pixel_many([], u, v)[0].shape == (0, 40, 5)
