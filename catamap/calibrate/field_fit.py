@@ -203,6 +203,7 @@ class FieldProblem:
         # the lens centre (the camera's view of its own mirror)
         self._optics = np.array([not k.startswith(("ground.", "robot.")) for k in self.keys], bool)
         self._traced = LRUCache(2 * len(self.keys) + 8)
+        self._last = None
         self._own_view = LRUCache(2 * len(self.keys) + 8)
 
     def fix_far(self, z: np.ndarray) -> None:
@@ -285,6 +286,16 @@ class FieldProblem:
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
         """All residuals at ``z``: lines, rims, lens centres and priors."""
+        # the Jacobian asks again for the point just evaluated: the last
+        # answer is kept with the stage's state it depends on
+        key = (z.tobytes(), self.c_px, self.max_range_mm, self.exact, id(self.far))
+        if self._last is not None and self._last[0] == key:
+            return self._last[1].copy()   # a copy: a solver may scale its f in place
+        out = self._residuals(z)
+        self._last = (key, out.copy())
+        return out
+
+    def _residuals(self, z: np.ndarray) -> np.ndarray:
         theta, poses = self.unpack(z)
         g, grounds = self._traced.get_or(theta.tobytes(), lambda: self._trace(theta))
         rim, lens = self._own_view.get_or(theta[self._optics].tobytes(), lambda: self._view_of_mirror(g))
@@ -295,10 +306,12 @@ class FieldProblem:
         out.append(z[:len(self.keys)])   # the priors
         return np.concatenate(out)
 
-    def residuals_many(self, zs: list) -> list:
+    def residuals_many(self, zs: list, near: np.ndarray | None = None) -> list:
         """``[residuals(z) for z in zs]``, the same values, with the traces
         that no cache holds done in one batch and the line costs of all z in
-        one pass (a finite-difference Jacobian's columns)."""
+        one pass (a finite-difference Jacobian's columns).  ``near``: a point
+        traced before, whose calibration the new ones are built from by
+        changing only the keys that differ."""
         unpacked = [self.unpack(z) for z in zs]
         traced = {}
         for theta, _ in unpacked:
@@ -307,7 +320,7 @@ class FieldProblem:
                 traced[key] = self._traced.get(key)
         new = [k for k, v in traced.items() if v is None]
         if new:
-            geoms = [Geometry(self.calib_of(np.frombuffer(k)), exact_lens=True) for k in new]
+            geoms = [Geometry(self._calib_near(np.frombuffer(k), near), exact_lens=True) for k in new]
             per_frame = [trace.ground_from_pixel_many(geoms, fr.u_px, fr.v_px) for fr in self.frames]
             for m, (key, g) in enumerate(zip(new, geoms)):
                 grounds = [fr.offset((x[m], y[m], st[m])) for fr, (x, y, st) in zip(self.frames, per_frame)]
@@ -331,6 +344,17 @@ class FieldProblem:
             out.append(np.concatenate(parts))
         return out
 
+    def _calib_near(self, theta: np.ndarray, near: np.ndarray | None) -> Calibration:
+        """:meth:`calib_of` ``theta``, from ``near``'s traced calibration when
+        there is one (the same values, fewer keys replaced)."""
+        if near is not None:
+            theta0 = self.unpack(near)[0]
+            hit = self._traced.get(theta0.tobytes())
+            if hit is not None:
+                diff = np.flatnonzero(theta != theta0)
+                return hit[0].calib.with_values({self.keys[i]: theta[i] for i in diff}, validate=False)
+        return self.calib_of(theta)
+
     def jacobian(self, z: np.ndarray, free: np.ndarray) -> np.ndarray:
         """d residuals / d z[free] by scipy's '2-point' differences with the
         relative step :data:`DIFF_STEP` (least_squares' own Jacobian, the
@@ -346,7 +370,7 @@ class FieldProblem:
             zz = z.copy()
             zz[j] = x0[i] + h[i]
             zs.append(zz)
-        cols = [(f - f0) / ((x0[i] + h[i]) - x0[i]) for i, f in enumerate(self.residuals_many(zs))]
+        cols = [(f - f0) / ((x0[i] + h[i]) - x0[i]) for i, f in enumerate(self.residuals_many(zs, near=z))]
         return np.stack(cols, axis=1)
 
     def line_errors_mm(self, z: np.ndarray) -> list:
