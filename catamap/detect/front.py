@@ -261,8 +261,13 @@ def _weights(phi_grid, mask_deg, mask_half_width_deg):
     w = np.ones(len(phi_grid))
     a = np.asarray(mask_deg, float).ravel()
     if a.size:
-        near = np.abs(_circ_diff(np.asarray(phi_grid, float)[:, None], a[None, :])) < mask_half_width_deg
-        w[near.any(axis=1)] = 0.0
+        # the nearest masked angle on the circle is one of the two beside phi in sorted order
+        phi = np.asarray(phi_grid, float)
+        order = np.argsort(a % 360.0, kind="stable")
+        i = np.searchsorted((a % 360.0)[order], phi % 360.0)
+        lo, hi = a[order][(i - 1) % a.size], a[order][i % a.size]
+        near = (np.abs(_circ_diff(phi, lo)) < mask_half_width_deg) | (np.abs(_circ_diff(phi, hi)) < mask_half_width_deg)
+        w[near] = 0.0
     return w
 
 

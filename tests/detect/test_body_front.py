@@ -285,3 +285,20 @@ def test_wide_runs_keeps_only_runs_wider_than_the_width_across_the_wrap():
     assert w[:4].all() and w[-4:].all() and w[200:211].all()
     assert not w[100:103].any() and w.sum() == 19
     assert wide_runs(np.ones(360, bool), 5.0).all() and not wide_runs(np.zeros(360, bool), 5.0).any()
+
+
+def test_masked_sectors_leave_out_every_angle_near_a_masked_one():
+    # the sectors' weights against every pair of angles, across the wrap,
+    # with masked angles given in any turn and on the grid's own steps
+    from catamap.detect.front import _circ_diff, _weights
+
+    rng = np.random.default_rng(1)
+    for t in range(400):
+        phi = np.arange(720) * 0.5 if t % 2 else rng.uniform(-720.0, 720.0, int(rng.integers(1, 300)))
+        a = rng.uniform(-400.0, 800.0, int(rng.integers(0, 12)))
+        if t % 3 == 0:
+            a = np.round(a * 2) / 2
+        hw = float(rng.choice([0.5, 3.0, 5.0]))
+        near = np.abs(_circ_diff(phi[:, None], a[None, :])) < hw
+        assert np.array_equal(_weights(phi, a, hw), np.where(near.any(axis=1), 0.0, 1.0)), t
+    assert _weights(np.array([359.9, 0.0, 10.0]), [0.5], 1.0).tolist() == [0.0, 0.0, 1.0]
