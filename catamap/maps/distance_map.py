@@ -195,19 +195,26 @@ def atan2_flat(y, x):
 def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32, need):
     """One row of the map's float32 arrays: values and the interior
     five-point stencil branch-free (vectorised), then the pixels whose
-    stencil leaves the mirror or the frame by :func:`_diff`."""
+    stencil leaves the mirror or the frame by :func:`_diff`.
+
+    The trace leaves NaN exactly where the status is not 0, so a stencil
+    over a pixel that is not valid comes out NaN by itself; each value is
+    computed whatever the status and selected after (a select around a
+    call the compiler keeps as a branch, and the loop no longer vectorises)."""
     s0, x0, y0 = st[j], xs[j], ys[j]
+    xr, yr, rr, pr, sr = x32[j], y32[j], r32[j], phi32[j], res32[j]
     for i in range(W):
         ok = s0[i] == 0
         x, y = x0[i], y0[i]
-        x32[j, i] = x if ok else np.nan
-        y32[j, i] = y if ok else np.nan
-        r32[j, i] = math.sqrt(x * x + y * y) if ok else np.nan
-        phi32[j, i] = atan2_flat(y, x) if ok else np.nan
-        res32[j, i] = np.nan
+        r = math.sqrt(x * x + y * y)
+        a = atan2_flat(y, x)
+        xr[i] = x if ok else np.nan
+        yr[i] = y if ok else np.nan
+        rr[i] = r if ok else np.nan
+        pr[i] = a if ok else np.nan
+        sr[i] = np.nan
         need[i] = ok
     if 2 <= j < H - 2:
-        sm2, sm1, sp1, sp2 = st[j - 2], st[j - 1], st[j + 1], st[j + 2]
         xm2, xm1, xp1, xp2 = xs[j - 2], xs[j - 1], xs[j + 1], xs[j + 2]
         ym2, ym1, yp1, yp2 = ys[j - 2], ys[j - 1], ys[j + 1], ys[j + 2]
         for i in range(2, W - 2):
@@ -215,16 +222,15 @@ def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32,
             c = (8.0 * (y0[i + 1] - y0[i - 1]) - (y0[i + 2] - y0[i - 2])) / 12.0
             b = (8.0 * (xp1[i] - xm1[i]) - (xp2[i] - xm2[i])) / 12.0
             d = (8.0 * (yp1[i] - ym1[i]) - (yp2[i] - ym2[i])) / 12.0
-            inner = (s0[i] | s0[i - 1] | s0[i + 1] | s0[i - 2] | s0[i + 2]
-                     | sm2[i] | sm1[i] | sp1[i] | sp2[i]) == 0
             res = _sv_max(a, b, c, d)
-            res32[j, i] = res if inner else np.nan
-            need[i] = need[i] and not inner
+            inner = need[i] & (res == res)   # valid, and its eight neighbours too (no NaN)
+            sr[i] = res if inner else np.nan
+            need[i] = need[i] & ~inner
     for i in range(W):
         if need[i]:
             a, c = _diff(P, kind, coef, xs, ys, st, j, i, 1, 0, W, H)
             b, d = _diff(P, kind, coef, xs, ys, st, j, i, 0, 1, W, H)
-            res32[j, i] = _sv_max(a, b, c, d)
+            sr[i] = _sv_max(a, b, c, d)
 
 
 @pjit

@@ -3,6 +3,7 @@ ulp (the same float32 azimuths), in every quadrant and on the axes."""
 
 import numba as nb
 import numpy as np
+import pytest
 
 from catamap.maps.distance_map import atan2_flat
 from catamap.util.jit import jit
@@ -29,3 +30,48 @@ def test_atan2_flat_is_libm_within_3_ulp():
     assert (np.abs(out - ref) <= 3 * np.spacing(np.abs(ref))).all()
     np.testing.assert_array_equal(np.signbit(out[2000:2006]), np.signbit(ref[2000:2006]))
     assert (out.astype(np.float32) == ref.astype(np.float32)).mean() > 0.99999
+
+
+def test_the_stencil_passes_over_pixels_that_are_not_valid():
+    # the finish pass lets NaN mark the pixels that are not valid: the trace
+    # must leave NaN exactly there, and a pixel beside the rim or the horizon
+    # gets its resolution from traced steps, as it did from the statuses
+    from conftest import knocked
+
+    from catamap.maps import distance_map as dm
+    from catamap.model import calibration as calib_mod
+    from catamap.model import trace
+
+    rng = np.random.default_rng(8)
+    ref = calib_mod.reference()
+    for c in [ref, knocked(rng), knocked(rng), ref.with_values({"camera.image_size_px": [320, 240]})]:
+        W, H = c.camera.image_size_px
+        u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+        x, y, st = trace.ground_from_pixel(c, u, v)
+        np.testing.assert_array_equal(np.isnan(x) | np.isnan(y), st != 0)
+        m = dm.compute_map(c)
+        valid = m.status == 0
+        assert np.isfinite(m.resolution_mm_per_px[valid]).all() and (m.resolution_mm_per_px[valid] > 0).all()
+        assert np.isnan(m.resolution_mm_per_px[~valid]).all()
+        # pixels within two of one that is not valid (the rim's band), away from the frame
+        bad = ~valid
+        near = np.zeros_like(bad)
+        for d in (-2, -1, 1, 2):
+            near |= np.roll(bad, d, axis=0) | np.roll(bad, d, axis=1)
+        band = valid & near & (m.r_mm < 20000)   # beyond, no pixel-scale step is a derivative
+        band[:3], band[-3:], band[:, :3], band[:, -3:] = False, False, False, False
+        jj, ii = np.nonzero(band)
+        assert jj.size > 100
+        checked = 0
+        k = rng.choice(jj.size, size=min(60, jj.size), replace=False)
+        h = 0.25   # the traced steps of the map's own fallback
+        for j, i in zip(jj[k], ii[k]):
+            xa, ya, sa = trace.ground_from_pixel(c, [i + h, i - h, i, i], [j, j, j + h, j - h])
+            if (sa != 0).any():
+                continue   # a one-sided step there
+            J = np.array([[xa[0] - xa[1], xa[2] - xa[3]], [ya[0] - ya[1], ya[2] - ya[3]]]) / (2 * h)
+            # (the map traces them by the scalar chain, this by the lens polynomial's: 1e-10 apart,
+            # which the horizon's curvature magnifies)
+            assert m.resolution_mm_per_px[j, i] == pytest.approx(np.linalg.svd(J, compute_uv=False)[0], rel=1e-3)
+            checked += 1
+        assert checked > 30
