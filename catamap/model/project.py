@@ -141,6 +141,18 @@ def _damped_step(j11, j21, j12, j22, ex, ey):
     return True, du, dv, step
 
 
+# A step shorter than this keeps its Jacobian for the next: over 0.1 px the
+# map's Jacobian moves by about 1e-3 of itself, so the steps still close in
+# by three orders of magnitude each, for one trace instead of five.
+REUSE_BELOW_PX = 0.1
+
+
+@jit(inline="always")
+def _kept(lam, step):
+    """The accepted step's length if a following step may reuse its Jacobian, else inf."""
+    return lam * step if lam == 1.0 else np.inf
+
+
 # Below this many active points a lockstep step (six parallel launches)
 # costs more than scalar Newton on each point.
 SMALL = 4096
@@ -164,21 +176,25 @@ def _line_search(uu, vv, du, dv, step, err0, tx, ty, lam, tries, P, kind, coef):
 
 
 @jit(inline="always")
-def _newton(uu, vv, s0, gx, gy, tx, ty, iters, P, kind, coef):
-    """(status, u, v, s0, gx, gy): at most ``iters`` damped Newton steps on
-    ground_from_pixel(u, v) = (tx, ty) from (uu, vv), whose trace is (s0, gx, gy)."""
+def _newton(uu, vv, s0, gx, gy, tx, ty, iters, P, kind, coef, jac, last):
+    """(status, u, v, s0, gx, gy, last): at most ``iters`` damped Newton
+    steps on ground_from_pixel(u, v) = (tx, ty) from (uu, vv), whose trace
+    is (s0, gx, gy).  ``jac`` (4,): the last Jacobian (j11, j21, j12, j22),
+    used again (and updated in place otherwise) while the last accepted
+    step, ``last`` px, is below REUSE_BELOW_PX."""
     h = _H
     for _ in range(iters):
         if s0 != VALID:
             break
-        s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
-        s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
-        s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
-        s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
-        ok, j11, j21, j12, j22 = _jacobian_of(s1, ax, ay, s2, bx, by, s3, cx, cy, s4, dx, dy, gx, gy)
-        if not ok:
-            break
-        ok, du, dv, step = _damped_step(j11, j21, j12, j22, gx - tx, gy - ty)
+        if not last < REUSE_BELOW_PX:
+            s1, ax, ay = _ground_call(uu + h, vv, P, kind, coef)
+            s2, bx, by = _ground_call(uu - h, vv, P, kind, coef)
+            s3, cx, cy = _ground_call(uu, vv + h, P, kind, coef)
+            s4, dx, dy = _ground_call(uu, vv - h, P, kind, coef)
+            ok, jac[0], jac[1], jac[2], jac[3] = _jacobian_of(s1, ax, ay, s2, bx, by, s3, cx, cy, s4, dx, dy, gx, gy)
+            if not ok:
+                break
+        ok, du, dv, step = _damped_step(jac[0], jac[1], jac[2], jac[3], gx - tx, gy - ty)
         if not ok:
             break
         err0 = (gx - tx) ** 2 + (gy - ty) ** 2
@@ -188,35 +204,37 @@ def _newton(uu, vv, s0, gx, gy, tx, ty, iters, P, kind, coef):
         uu += lam * du
         vv += lam * dv
         s0, gx, gy = sn, nx_, ny_
+        last = _kept(lam, step)
         if lam * step < 1e-10:
-            return VALID, uu, vv, s0, gx, gy
-    return MISS, uu, vv, s0, gx, gy
+            return VALID, uu, vv, s0, gx, gy, last
+    return MISS, uu, vv, s0, gx, gy, last
 
 
 @pjit
-def _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, iters, P, kind, coef, status):
+def _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, iters, P, kind, coef, jac, last, status):
     """The remaining steps of the active points act[:na], each on its own (scalar Newton)."""
     for m in prange(na):
         k = act[m]
-        status[k], uu[k], vv[k], s0[k], gx[k], gy[k] = _newton(uu[k], vv[k], s0[k], gx[k], gy[k], x[k], y[k],
-                                                               iters, P, kind, coef)
+        status[k], uu[k], vv[k], s0[k], gx[k], gy[k], last[k] = _newton(
+            uu[k], vv[k], s0[k], gx[k], gy[k], x[k], y[k], iters, P, kind, coef, jac[k], last[k])
 
 
 @pjit
 def _project_kernel(x, y, u0, v0, P, kind, coef, u, v, status):
     """Forward projection of each (x, y) on its own, by scalar Newton from (u0, v0)."""
+    jac = np.empty((x.size, 4))
     for i in prange(x.size):
         uu, vv = u0[i], v0[i]
         s0, gx, gy = MISS, np.nan, np.nan
         if math.isfinite(uu) and math.isfinite(vv):
             s0, gx, gy = _ground_call(uu, vv, P, kind, coef)
-        st, uu, vv, s0, gx, gy = _newton(uu, vv, s0, gx, gy, x[i], y[i], 40, P, kind, coef)
+        st, uu, vv, s0, gx, gy, _ = _newton(uu, vv, s0, gx, gy, x[i], y[i], 40, P, kind, coef, jac[i], np.inf)
         status[i] = st
         _finish_one(i, x, y, uu, vv, gx, gy, s0, P, u, v, status)
 
 
 @pjit
-def _halvings_rest(pend, n_p, tries, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, state):
+def _halvings_rest(pend, n_p, tries, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, P, kind, coef, state):
     """The remaining halvings of the pending points pend[:n_p], each on its own; state as in :func:`_accept`."""
     for m in prange(n_p):
         k = pend[m]
@@ -228,6 +246,7 @@ def _halvings_rest(pend, n_p, tries, uu, vv, gx, gy, s0, x, y, du, dv, step, lam
             uu[k] += lam[k] * du[k]
             vv[k] += lam[k] * dv[k]
             s0[k], gx[k], gy[k] = sn, nx_, ny_
+            last[k] = _kept(lam[k], step[k])
             state[m] = 2 if lam[k] * step[k] < 1e-10 else 1
 
 
@@ -262,22 +281,35 @@ def _trace_positions(act, na, uu, vv, du, dv, lam, jac, P, kind, coef, w):
 
 
 @pjit
-def _steps(act, na, gx, gy, x, y, ts, tx, ty, du, dv, step, lam, ok):
-    """Each active point's damped Newton step from its four traces."""
-    for m in prange(na):
-        k = act[m]
+def _jacobians(need, nn, gx, gy, ts, tx, ty, jac):
+    """The Jacobians of the points need[:nn] from their four traces (NaN
+    where neither side of an axis is on the mirror)."""
+    for m in prange(nn):
+        k = need[m]
         i = 4 * m
         good, j11, j21, j12, j22 = _jacobian_of(ts[i], tx[i], ty[i], ts[i + 1], tx[i + 1], ty[i + 1],
                                                 ts[i + 2], tx[i + 2], ty[i + 2], ts[i + 3], tx[i + 3], ty[i + 3],
                                                 gx[k], gy[k])
+        if not good:
+            j11 = j21 = j12 = j22 = np.nan
+        jac[k, 0], jac[k, 1], jac[k, 2], jac[k, 3] = j11, j21, j12, j22
+
+
+@pjit
+def _steps(act, na, gx, gy, x, y, jac, du, dv, step, lam, ok):
+    """Each active point's damped Newton step from its Jacobian."""
+    for m in prange(na):
+        k = act[m]
+        good = math.isfinite(jac[k, 0])
         if good:
-            good, du[k], dv[k], step[k] = _damped_step(j11, j21, j12, j22, gx[k] - x[k], gy[k] - y[k])
+            good, du[k], dv[k], step[k] = _damped_step(jac[k, 0], jac[k, 1], jac[k, 2], jac[k, 3],
+                                                       gx[k] - x[k], gy[k] - y[k])
         lam[k] = 1.0
         ok[m] = good
 
 
 @pjit
-def _accept(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state):
+def _accept(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, ts, tx, ty, state):
     """Line search: a step that lands on the mirror closer to the target (or
     is below 1e-7 px) moves the point (state 1, or 2 when it has converged);
     otherwise the step halves (state 0)."""
@@ -290,6 +322,7 @@ def _accept(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, st
                 uu[k] += lam[k] * du[k]
                 vv[k] += lam[k] * dv[k]
                 s0[k], gx[k], gy[k] = VALID, tx[m], ty[m]
+                last[k] = _kept(lam[k], step[k])
                 state[m] = 2 if lam[k] * step[k] < 1e-10 else 1
                 continue
         lam[k] *= 0.5
@@ -307,7 +340,7 @@ def _keep(act, na, flags, want):
 
 
 @jit
-def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, w, status):
+def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, P, kind, coef, w, status):
     """At most 30 halvings for every active point; returns how many moved
     without converging (compacted into act), marking the converged VALID."""
     _, _, ts, tx, ty = w
@@ -319,10 +352,11 @@ def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, ki
         if n_p == 0:
             break
         if n_p < SMALL:
-            _halvings_rest(pend, n_p, 30 - r, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, state)
+            _halvings_rest(pend, n_p, 30 - r, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, P, kind, coef,
+                           state)
         else:
             _trace_positions(pend, n_p, uu, vv, du, dv, lam, False, P, kind, coef, w)
-            _accept(pend, n_p, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, ts, tx, ty, state)
+            _accept(pend, n_p, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, ts, tx, ty, state)
         for m in range(n_p):
             moved[pend[m]] = state[m]
             if state[m] == 2:
@@ -337,11 +371,14 @@ def _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, ki
 def _newton_all(x, y, u0, v0, P, kind, coef, u, v, status):
     """Damped Newton on ground_from_pixel(u, v) = (x, y) from (u0, v0), all
     points in lockstep; each point takes the steps of a scalar Newton
-    (central-difference Jacobian, at most 64 px, backtracking)."""
+    (central-difference Jacobian, kept after a short step, at most 64 px,
+    backtracking)."""
     n = x.size
     w = (np.empty(4 * n), np.empty(4 * n), np.empty(4 * n, dtype=np.uint8), np.empty(4 * n), np.empty(4 * n))
     uu, vv, gx, gy = u0.copy(), v0.copy(), np.empty(n), np.empty(n)
     du, dv, step, lam = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    jac, last = np.empty((n, 4)), np.full(n, np.inf)
+    need = np.empty(n, dtype=np.int64)
     s0 = np.empty(n, dtype=np.uint8)
     _ground_kernel(uu, vv, n, P, kind, coef, gx, gy, s0)
     act = np.empty(n, dtype=np.int64)
@@ -355,13 +392,21 @@ def _newton_all(x, y, u0, v0, P, kind, coef, u, v, status):
             na += 1
     for it in range(40):
         if na < SMALL:
-            _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, 40 - it, P, kind, coef, status)
+            _newton_rest(act, na, x, y, uu, vv, s0, gx, gy, 40 - it, P, kind, coef, jac, last, status)
             break
-        _trace_positions(act, na, uu, vv, du, dv, lam, True, P, kind, coef, w)
+        nn = 0
+        for m in range(na):     # the points whose Jacobian is traced afresh
+            if not last[act[m]] < REUSE_BELOW_PX:
+                need[nn] = act[m]
+                nn += 1
+        if nn:
+            _trace_positions(need, nn, uu, vv, du, dv, lam, True, P, kind, coef, w)
+            _jacobians(need, nn, gx, gy, w[2], w[3], w[4], jac)
         ok = np.empty(na, dtype=np.bool_)
-        _steps(act, na, gx, gy, x, y, w[2], w[3], w[4], du, dv, step, lam, ok)
+        _steps(act, na, gx, gy, x, y, jac, du, dv, step, lam, ok)
         na = _keep(act, na, ok, True)
-        na = _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, P, kind, coef, w, status)
+        na = _line_search_all(act, na, uu, vv, gx, gy, s0, x, y, du, dv, step, lam, last, P, kind, coef, w,
+                              status)
     _finish(x, y, uu, vv, gx, gy, s0, P, u, v, status)
 
 
