@@ -93,14 +93,17 @@ def prepare_frame(image: np.ndarray, calib: Calibration, mask: np.ndarray | None
 def calibrate_from_frames(base: Calibration, images: list, masks: list, field: Field, rims: list | None = None,
                           lenses: list | None = None, progress: Callable[[str, float], None] | None = None,
                           params: tuple = FIT_PARAMS,
-                          pose_hints: list | None = None, candidates_to_try: int = 5) -> tuple[FitResult, list]:
+                          pose_hints: list | None = None, candidates_to_try: int = 5,
+                          other_starts: tuple = ()) -> tuple[FitResult, list]:
     """Everything after the features: line pixels, pose search, the fit.
 
     Several frames (different poses) are fitted jointly; the first frame's
     best ``candidates_to_try`` poses are tried, until one converges (its
     median residual below CONVERGED_MEDIAN_PX, its line recall at least
     CONVERGED_RECALL, no impossible knock), then starts JITTER_MM about the
-    best two; the fit with the lowest :func:`candidate_score` is kept.
+    best two, then the calibrations ``other_starts`` yields (from the best
+    two candidates: other points of a valley the image leaves);
+    the fit with the lowest :func:`candidate_score` is kept.
     ``rims``, ``lenses``, ``pose_hints``: per frame, as :func:`prepare_frame`
     takes them.  Returns (FitResult, per-frame LinePixels)."""
     frames, all_lines = [], []
@@ -124,6 +127,14 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
         jitter = [(c[0] + dx, c[1] + dy, c[2]) for c in tried[:2] for dx in (-JITTER_MM, JITTER_MM)
                   for dy in (-JITTER_MM, JITTER_MM)]
         more, failure = _try_starts(base, frames, field, params, progress, jitter, all_lines[0], masks[0])
+        best = min((b for b in (best, more) if b[1] is not None), key=lambda b: b[0], default=best)
+    starts = iter(other_starts)     # made only when asked for: most frames converge before
+    while not best[2]:
+        start = next(starts, None)
+        if start is None:
+            break
+        more, fail = _try_starts(start, frames, field, params, progress, tried[:2], all_lines[0], masks[0])
+        failure = failure if fail is None else fail
         best = min((b for b in (best, more) if b[1] is not None), key=lambda b: b[0], default=best)
     if best[1] is None:
         raise StepError("field-line fit", f"diverged from every start: {failure.key} "

@@ -13,7 +13,7 @@ import dataclasses
 import functools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -47,6 +47,7 @@ from catamap.detect.mask import mask_from_features
 from catamap.maps.distance_map import DistanceMap
 from catamap.maps.distance_map import compute_map as compute_distance_map
 from catamap.model.calibration import Calibration
+from catamap.model.presets import KNOCK_RANGES
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
 from catamap.util import workers
@@ -119,7 +120,7 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
            progress: Callable[[str, float], None] | None = None,
            pose_hint: tuple | None = None, extra_images: tuple | list = (), hold_lens: bool = False,
            top_below_pinhole_mm: float | None = None, spin_from_body: bool = True,
-           front_deg: float | None = None, hold_optics: bool = False) -> Refinement:
+           front_deg: float | None = None, hold_optics: bool = False, valley: bool = True) -> Refinement:
     """Refine an automatic-mode calibration by the field-line fit.
 
     Parameters
@@ -144,6 +145,9 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
         seen through the mirror): fit only the ground (field_fit.MOUNTING_KEYS)
         and the poses; the rim and the lens centre, which the optics alone
         fix, are left out
+    valley : when no start converges, try starts along the focal length's
+        valley the rim leaves (:func:`valley_starts`; not with the lens or
+        the optics held, nor after an unknown mirror's fit, which searched it)
 
     Returns
     -------
@@ -162,9 +166,12 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
         rims = lenses = None
     # the start's sensor tilt is the posts' (solve_rim_lens), when their vanishing point is seen
     tilt_measured = tilt_vanishing_point(features.posts, features.lens_seen()) is not None
+    # a lens or optics calibrated hold the focal length: no valley to search there
+    starts = (valley_starts(calib, features, top_below_pinhole_mm, front_deg)
+              if valley and not (hold_lens or hold_optics) else ())
     res, lines = calibrate_from_frames(calib, images, masks, field, rims=rims, lenses=lenses,
                                        params=fit_params(hold_lens, hold_optics, tilt_measured), progress=progress,
-                                       pose_hints=hints)
+                                       pose_hints=hints, other_starts=starts)
     out = spin_and_centre_from_body(res.calib, features, top_below_pinhole_mm, front_deg=front_deg,
                                     spin=spin_from_body, turn=HOLD_OPTICS_TURNS and hold_optics)
     out = _with_fit_record(out, res, field)
@@ -173,6 +180,26 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
     recall = line_recall(res.calib, res.poses[0], field, lines[0], masks[0])
     return Refinement(out, ("Field-line fit", functools.partial(report_section, res, image, calib, field)), res,
                       recall)
+
+
+# the rim's image fixes the focal length against the mirror's height, not
+# each: when no start converged, starts this far along that valley (a fifth
+# of MODEL.md's focal range each way, then two fifths)
+VALLEY_FOCAL_STEPS_MM = (0.2, -0.2, 0.4, -0.4)
+
+
+def valley_starts(calib: Calibration, features: Features, top_below_pinhole_mm: float | None = None,
+                  front_deg: float | None = None) -> Iterator[Calibration]:
+    """The automatic mode's calibration again (:func:`parameters_from_features`,
+    the mirror's height from the rim, the CCD offset and tilt from the rim
+    and the lens) with the focal length moved by VALLEY_FOCAL_STEPS_MM,
+    within MODEL.md's range; made one at a time, as the fit asks."""
+    lo, hi = KNOCK_RANGES["camera.focal_mm"]
+    for step in VALLEY_FOCAL_STEPS_MM:
+        f = calib.camera.focal_mm + step
+        if lo <= f <= hi:
+            yield parameters_from_features(calib.with_values({"camera.focal_mm": f}), features,
+                                           top_below_pinhole_mm=top_below_pinhole_mm, front_deg=front_deg)[1]
 
 
 @dataclass
@@ -287,7 +314,7 @@ def _refine_unknown(image, start: Calibration, feats, field: Field, opts: Option
     if extra:
         r = refine(image, calib, feats, field, prog, pose_hint=um.pose, extra_images=extra,
                    top_below_pinhole_mm=opts.top_below_pinhole_mm, spin_from_body=spin_from_body,
-                   front_deg=opts.front_deg)
+                   front_deg=opts.front_deg, valley=False)
         return r
     calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, front_deg=opts.front_deg,
                                       spin=spin_from_body)

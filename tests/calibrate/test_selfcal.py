@@ -355,3 +355,52 @@ def test_field_fit_jacobian_is_least_squares_own(knocked_frame):
         many = probs[1].residuals_many([z, z + 0.01, z])
         np.testing.assert_allclose(many[1], probs[0].residuals(z + 0.01), rtol=0, atol=1e-9)
         assert np.array_equal(many[0], many[2])
+
+
+def test_valley_starts_move_the_focal_length_and_keep_the_rim(knocked_frame, monkeypatch):
+    from catamap.detect.features import find_features
+    from catamap.maps.analysis import rim_in_image
+    from catamap.model.presets import KNOCK_RANGES
+
+    img, truth, true = knocked_frame
+    ref = calib_mod.reference()
+    feats = find_features(img, ref)
+    _, start = from_features.parameters_from_features(ref, feats)
+    calls = []
+    real = pipeline.parameters_from_features
+    monkeypatch.setattr(pipeline, "parameters_from_features", lambda *a, **k: calls.append(1) or real(*a, **k))
+    gen = pipeline.valley_starts(start, feats)
+    assert calls == []          # made only when the fit asks for one
+    starts = list(gen)
+    lo, hi = KNOCK_RANGES["camera.focal_mm"]
+    steps = [s for s in pipeline.VALLEY_FOCAL_STEPS_MM if lo <= start.camera.focal_mm + s <= hi]
+    assert len(starts) == len(calls) == len(steps) >= 2
+    for s, c in zip(steps, starts):
+        assert c.camera.focal_mm == pytest.approx(start.camera.focal_mm + s)
+        # along the valley the rim leaves: the mirror higher with a longer focal length, the rim's image kept
+        assert np.sign(c.mirror.apex_height_mm - start.mirror.apex_height_mm) == np.sign(s)
+        assert rim_in_image(c)["radius_px"] == pytest.approx(feats.rim["radius_px"], abs=1.0)
+
+
+def test_a_focal_length_at_the_knock_range_edge_is_found_along_the_valley():
+    # a render of bench/selfcal_stress.py (seed 4242, render33) whose start, the
+    # reference's focal length, led the fit into another basin (33 mm off at 1 m, exit 0)
+    from catamap.synth import render
+    from catamap.synth.scene import load_scene
+
+    ref = calib_mod.reference()
+    true = ref.with_values({
+        "camera.focal_mm": 4.8628, "camera.ccd_offset_mm": [-0.1238, 0.0284],
+        "camera.ccd_rotation_deg": [-1.7536, 0.8820, 1.2909], "lens.radial_correction": [0.0, 0.0, 0.000877, 0.000125],
+        "mirror.apex_height_mm": 106.9085, "mirror.axis_offset_mm": [0.4022, 0.8406],
+        "ground.mirror_height_mm": 648.608, "ground.tilt_deg": [-0.1046, 0.3910],
+        "robot.center_offset_mm": [-17.286, -15.371]})
+    scene = load_scene("knocked").replace(field="msl2008", seed=2467,
+                                          pose={"x_mm": -2619.8, "y_mm": 854.9, "heading_deg": 72.14})
+    img, truth = render.render(true, scene)
+    res = pipeline.calibrate(img, ref, compute_map=False, field_model=load_field("msl2008"))
+    rows = evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
+                                          radii_mm=(1000.0, 2000.0))
+    assert res.calib.camera.focal_mm == pytest.approx(4.8628, abs=0.05)
+    for r in rows:
+        assert r["median_mm"] < 0.5 * r["resolution_mm_per_px"], r
