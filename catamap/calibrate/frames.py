@@ -4,7 +4,7 @@ ridge offsets and the starting pose; and the fit over the best few starts."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -94,7 +94,7 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
                           lenses: list | None = None, progress: Callable[[str, float], None] | None = None,
                           params: tuple = FIT_PARAMS,
                           pose_hints: list | None = None, candidates_to_try: int = 5,
-                          other_starts: tuple = ()) -> tuple[FitResult, list]:
+                          other_starts: Iterable[Calibration] = ()) -> tuple[FitResult, list]:
     """Everything after the features: line pixels, pose search, the fit.
 
     Several frames (different poses) are fitted jointly; the first frame's

@@ -47,7 +47,6 @@ from catamap.detect.mask import mask_from_features
 from catamap.maps.distance_map import DistanceMap
 from catamap.maps.distance_map import compute_map as compute_distance_map
 from catamap.model.calibration import Calibration
-from catamap.model.presets import KNOCK_RANGES
 from catamap.report.field_fit import report_section
 from catamap.synth.field import Field
 from catamap.util import workers
@@ -183,23 +182,20 @@ def refine(image: np.ndarray, calib: Calibration, features: Features, field: Fie
 
 
 # the rim's image fixes the focal length against the mirror's height, not
-# each: when no start converged, starts this far along that valley (a fifth
-# of MODEL.md's focal range each way, then two fifths)
-VALLEY_FOCAL_STEPS_MM = (0.2, -0.2, 0.4, -0.4)
+# each: when no start converged, starts this far along that valley (a third
+# of MODEL.md's focal range, 4.3 to 4.9 mm, each way)
+VALLEY_FOCAL_STEPS_MM = (0.2, -0.2)
 
 
 def valley_starts(calib: Calibration, features: Features, top_below_pinhole_mm: float | None = None,
                   front_deg: float | None = None) -> Iterator[Calibration]:
     """The automatic mode's calibration again (:func:`parameters_from_features`,
     the mirror's height from the rim, the CCD offset and tilt from the rim
-    and the lens) with the focal length moved by VALLEY_FOCAL_STEPS_MM,
-    within MODEL.md's range; made one at a time, as the fit asks."""
-    lo, hi = KNOCK_RANGES["camera.focal_mm"]
+    and the lens) with the focal length moved by VALLEY_FOCAL_STEPS_MM;
+    made one at a time, as the fit asks."""
     for step in VALLEY_FOCAL_STEPS_MM:
-        f = calib.camera.focal_mm + step
-        if lo <= f <= hi:
-            yield parameters_from_features(calib.with_values({"camera.focal_mm": f}), features,
-                                           top_below_pinhole_mm=top_below_pinhole_mm, front_deg=front_deg)[1]
+        yield parameters_from_features(calib.with_values({"camera.focal_mm": calib.camera.focal_mm + step}),
+                                       features, top_below_pinhole_mm=top_below_pinhole_mm, front_deg=front_deg)[1]
 
 
 @dataclass

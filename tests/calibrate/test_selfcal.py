@@ -360,7 +360,6 @@ def test_field_fit_jacobian_is_least_squares_own(knocked_frame):
 def test_valley_starts_move_the_focal_length_and_keep_the_rim(knocked_frame, monkeypatch):
     from catamap.detect.features import find_features
     from catamap.maps.analysis import rim_in_image
-    from catamap.model.presets import KNOCK_RANGES
 
     img, truth, true = knocked_frame
     ref = calib_mod.reference()
@@ -372,8 +371,7 @@ def test_valley_starts_move_the_focal_length_and_keep_the_rim(knocked_frame, mon
     gen = pipeline.valley_starts(start, feats)
     assert calls == []          # made only when the fit asks for one
     starts = list(gen)
-    lo, hi = KNOCK_RANGES["camera.focal_mm"]
-    steps = [s for s in pipeline.VALLEY_FOCAL_STEPS_MM if lo <= start.camera.focal_mm + s <= hi]
+    steps = pipeline.VALLEY_FOCAL_STEPS_MM
     assert len(starts) == len(calls) == len(steps) >= 2
     for s, c in zip(steps, starts):
         assert c.camera.focal_mm == pytest.approx(start.camera.focal_mm + s)
