@@ -54,7 +54,7 @@ from catamap.maps import analysis
 from catamap.model import trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
-from catamap.synth.field import Field, field_from_robot
+from catamap.synth.field import Field, field_from_robot, field_from_robot_placed
 from catamap.util.cache import LRUCache
 
 FIT_PARAMS: tuple[tuple[str, float, str], ...] = (
@@ -237,8 +237,7 @@ class FieldProblem:
         or three (M, 1) arrays, one pose per row)."""
         c = self.c_px
         x, y, st = ground
-        px, py, cs, sn = pose
-        X, Y = px + cs * x - sn * y, py + sn * x + cs * y   # field_from_robot
+        X, Y = field_from_robot_placed(*pose, x, y)
         if self.exact:
             d = self.field.distance_to_lines(X, Y)
         else:
@@ -257,7 +256,7 @@ class FieldProblem:
 
     @staticmethod
     def _placing(pose) -> tuple[float, float, float, float]:
-        """(x_mm, y_mm, cos, sin) of a pose, as field_from_robot takes them."""
+        """(x_mm, y_mm, cos, sin) of a pose, as field_from_robot_placed takes them."""
         px, py, h = (float(p) for p in pose)
         return px, py, math.cos(h), math.sin(h)
 
@@ -307,7 +306,8 @@ class FieldProblem:
         return np.concatenate(out)
 
     def residuals_many(self, zs: list, near: np.ndarray | None = None) -> list:
-        """``[residuals(z) for z in zs]``, the same values, with the traces
+        """``[residuals(z) for z in zs]`` (the same but for the batched trace's
+        last digits, :func:`trace.ground_from_pixel_many`), with the traces
         that no cache holds done in one batch and the line costs of all z in
         one pass (a finite-difference Jacobian's columns).  ``near``: a point
         traced before, whose calibration the new ones are built from by
@@ -357,8 +357,9 @@ class FieldProblem:
 
     def jacobian(self, z: np.ndarray, free: np.ndarray) -> np.ndarray:
         """d residuals / d z[free] by scipy's '2-point' differences with the
-        relative step :data:`DIFF_STEP` (least_squares' own Jacobian, the
-        same steps and values), the columns in one :meth:`residuals_many`."""
+        relative step :data:`DIFF_STEP` (least_squares' own steps; the
+        columns' traces 1e-11 mm from one-at-a-time ones), the columns in one
+        :meth:`residuals_many`."""
         idx = np.flatnonzero(free)
         x0 = z[idx]
         f0 = self.residuals(z)

@@ -207,8 +207,10 @@ def ground_from_pixel_many(geoms: Sequence[Geometry], u: ArrayLike,
     """:func:`ground_from_pixel` of the same pixels under M geometries at once.
 
     A fit's finite-difference Jacobian traces its pixels once per parameter;
-    one call saves the per-call overhead.  Each point is traced exactly as
-    :func:`ground_from_pixel` traces it (the same float64 results).
+    one call saves the per-call overhead.  Each point goes through the same
+    float64 chain as in :func:`ground_from_pixel`, compiled in another loop:
+    the results agree to about 1e-11 mm (where the compiler fuses
+    multiply-adds differently), not always to the last bit.
 
     Parameters
     ----------

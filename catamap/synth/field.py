@@ -388,10 +388,16 @@ def field_from_robot(pose: tuple[float, float, float], x_mm: ArrayLike,
     X_mm, Y_mm : ndarrays, field frame
     """
     px, py, h = (float(p) for p in pose)
-    c, s = math.cos(h), math.sin(h)
-    x = np.asarray(x_mm, np.float64)
-    y = np.asarray(y_mm, np.float64)
-    return px + c * x - s * y, py + s * x + c * y
+    return field_from_robot_placed(px, py, math.cos(h), math.sin(h), np.asarray(x_mm, np.float64),
+                                   np.asarray(y_mm, np.float64))
+
+
+def field_from_robot_placed(px: ArrayLike, py: ArrayLike, cos_h: ArrayLike, sin_h: ArrayLike,
+                            x_mm: np.ndarray, y_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`field_from_robot` with the pose given as its position and its
+    heading's cosine and sine, each a float or an array that broadcasts
+    against the points (several poses at once, one per row)."""
+    return px + cos_h * x_mm - sin_h * y_mm, py + sin_h * x_mm + cos_h * y_mm
 
 
 def robot_from_field(pose: tuple[float, float, float], X_mm: ArrayLike,
