@@ -143,31 +143,60 @@ def _map_kernel(W, H, P, kind, coef, xs, ys, st):
 
 
 @jit(inline="always")
-def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
-    """Derivative of (x, y) along one pixel axis at (i, j): the five-point
-    stencil (fourth order) of the traced grid where the two neighbours on
-    each side are valid, else (a band two pixels wide along the rim and the
-    frame) traced quarter-pixel steps, central or one-sided."""
+def _stencil_ok(st, j, i, du, dv, W, H):
+    """The five-point stencil along one pixel axis lies on valid pixels."""
     i1, j1, i0, j0 = i + du, j + dv, i - du, j - dv
     i2, j2, im, jm = i + 2 * du, j + 2 * dv, i - 2 * du, j - 2 * dv
-    if (0 <= im and 0 <= jm and i2 < W and j2 < H and st[j1, i1] == 0 and st[j0, i0] == 0
-            and st[j2, i2] == 0 and st[jm, im] == 0):
-        return ((8.0 * (xs[j1, i1] - xs[j0, i0]) - (xs[j2, i2] - xs[jm, im])) / 12.0,
-                (8.0 * (ys[j1, i1] - ys[j0, i0]) - (ys[j2, i2] - ys[jm, im])) / 12.0)
-    h = 0.25
-    sa, xa, ya = _ground_call(i + h * du, j + h * dv, P, kind, coef)
-    sb, xb, yb = _ground_call(i - h * du, j - h * dv, P, kind, coef)
+    return (0 <= im and 0 <= jm and i2 < W and j2 < H and st[j1, i1] == 0 and st[j0, i0] == 0
+            and st[j2, i2] == 0 and st[jm, im] == 0)
+
+
+@jit(inline="always")
+def _stencil(xs, ys, j, i, du, dv):
+    """d(x, y) along one pixel axis by the five-point stencil (fourth order)."""
+    i1, j1, i0, j0 = i + du, j + dv, i - du, j - dv
+    i2, j2, im, jm = i + 2 * du, j + 2 * dv, i - 2 * du, j - 2 * dv
+    return ((8.0 * (xs[j1, i1] - xs[j0, i0]) - (xs[j2, i2] - xs[jm, im])) / 12.0,
+            (8.0 * (ys[j1, i1] - ys[j0, i0]) - (ys[j2, i2] - ys[jm, im])) / 12.0)
+
+
+_QUARTER = 0.25
+
+
+@jit(inline="always")
+def _quarter_steps(sa, xa, ya, sb, xb, yb, x0, y0):
+    """d(x, y) from the traced points a quarter pixel ahead (a) and behind
+    (b): central where both are valid, else one-sided, else NaN."""
+    h = _QUARTER
     if sa == 0 and sb == 0:
         return (xa - xb) / (2 * h), (ya - yb) / (2 * h)
     if sa == 0:
-        return (xa - xs[j, i]) / h, (ya - ys[j, i]) / h
+        return (xa - x0) / h, (ya - y0) / h
     if sb == 0:
-        return (xs[j, i] - xb) / h, (ys[j, i] - yb) / h
+        return (x0 - xb) / h, (y0 - yb) / h
     return np.nan, np.nan
 
 
-# atan(t) = sum (-1)^k t^(2k+1) / (2k+1): 21 terms reach 1e-17 for |t| <= tan(pi/8)
-_ATAN_TERMS = tuple((-1.0) ** k / (2 * k + 1) for k in range(21))
+@jit(inline="always")
+def _diff(P, kind, coef, xs, ys, st, j, i, du, dv, W, H):
+    """Derivative of (x, y) along one pixel axis at (i, j): the five-point
+    stencil of the traced grid where the two neighbours on each side are
+    valid, else (a band two pixels wide along the rim and the frame) traced
+    quarter-pixel steps."""
+    if _stencil_ok(st, j, i, du, dv, W, H):
+        return _stencil(xs, ys, j, i, du, dv)
+    h = _QUARTER
+    sa, xa, ya = _ground_call(i + h * du, j + h * dv, P, kind, coef)
+    sb, xb, yb = _ground_call(i - h * du, j - h * dv, P, kind, coef)
+    return _quarter_steps(sa, xa, ya, sb, xb, yb, xs[j, i], ys[j, i])
+
+
+# atan(t) = t + t z Q(z), z = t^2, for |t| <= tan(pi/8): Q's coefficients
+# from a least-squares fit (relative error, 400 Chebyshev nodes, 50 digits;
+# scripts/atan_coefficients.py), within 1 ulp of atan there in float64
+_ATAN_Q = (-0.33333333333333187, 0.19999999999951815, -0.14285714280044026, 0.11111110776759447,
+           -0.09090897585414695, 0.07692057439988456, -0.06663075229586649, 0.05847696323165607,
+           -0.05038499894536994, 0.03804554892856584, -0.017887779925664465)
 _TAN_PI_8 = 0.41421356237309503
 
 
@@ -181,10 +210,10 @@ def atan2_flat(y, x):
     big = t > _TAN_PI_8
     t = (t - 1.0) / (t + 1.0) if big else t
     z = t * t
-    p = _ATAN_TERMS[20]
-    for k in range(19, -1, -1):
-        p = p * z + _ATAN_TERMS[k]
-    a = t * p
+    q = _ATAN_Q[10]
+    for k in range(9, -1, -1):
+        q = q * z + _ATAN_Q[k]
+    a = t + t * z * q
     a = a + 0.7853981633974483 if big else a
     a = 1.5707963267948966 - a if ay > ax else a
     a = 3.141592653589793 - a if x < 0.0 else a
@@ -226,11 +255,53 @@ def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32,
             inner = need[i] & (res == res)   # valid, and its eight neighbours too (no NaN)
             sr[i] = res if inner else np.nan
             need[i] = need[i] & ~inner
+    if kind == conic.KIND and P[L.LP] != 0.0:
+        _rim_row(j, W, H, P, coef, xs, ys, st, sr, need)
+        return
     for i in range(W):
         if need[i]:
             a, c = _diff(P, kind, coef, xs, ys, st, j, i, 1, 0, W, H)
             b, d = _diff(P, kind, coef, xs, ys, st, j, i, 0, 1, W, H)
             sr[i] = _sv_max(a, b, c, d)
+
+
+@jit(inline="always")
+def _rim_row(j, W, H, P, coef, xs, ys, st, sr, need):
+    """:func:`_diff` for one row's band pixels (``need``) of a conic mirror,
+    the same numbers: the quarter-pixel steps of all of them traced first in
+    one branch-free loop (which vectorises; one :func:`_ground_call` after
+    another does not), then each derivative from them or from the stencil."""
+    idx = np.flatnonzero(need)
+    n = idx.size
+    if n == 0:
+        return
+    h = _QUARTER
+    m = 4 * n   # per pixel: +u, -u, +v, -v
+    qu, qv = np.empty(m), np.empty(m)
+    for k in range(n):
+        i = float(idx[k])
+        qu[4 * k], qu[4 * k + 1], qu[4 * k + 2], qu[4 * k + 3] = i + h, i - h, i, i
+        qv[4 * k], qv[4 * k + 1], qv[4 * k + 2], qv[4 * k + 3] = j, j, j + h, j - h
+    qs, qx, qy = np.empty(m, dtype=np.uint8), np.empty(m), np.empty(m)
+    exact = np.empty(m, dtype=np.bool_)
+    for q in range(m):
+        qs[q], qx[q], qy[q], exact[q] = ground_flat(qu[q], qv[q], P, coef)
+    for q in range(m):
+        if not exact[q]:
+            qs[q], qx[q], qy[q] = _ground_one(qu[q], qv[q], P, conic.KIND, coef)
+    for k in range(n):
+        i = idx[k]
+        a, c = _diff_from(xs, ys, st, j, i, 1, 0, W, H, qs, qx, qy, 4 * k)
+        b, d = _diff_from(xs, ys, st, j, i, 0, 1, W, H, qs, qx, qy, 4 * k + 2)
+        sr[i] = _sv_max(a, b, c, d)
+
+
+@jit(inline="always")
+def _diff_from(xs, ys, st, j, i, du, dv, W, H, qs, qx, qy, q):
+    """:func:`_diff` with the quarter steps already traced (ahead at q, behind at q + 1)."""
+    if _stencil_ok(st, j, i, du, dv, W, H):
+        return _stencil(xs, ys, j, i, du, dv)
+    return _quarter_steps(qs[q], qx[q], qy[q], qs[q + 1], qx[q + 1], qy[q + 1], xs[j, i], ys[j, i])
 
 
 @pjit

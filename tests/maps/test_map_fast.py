@@ -5,6 +5,7 @@ import numba as nb
 import numpy as np
 import pytest
 
+from catamap.maps import distance_map as dm
 from catamap.maps.distance_map import atan2_flat
 from catamap.util.jit import jit
 
@@ -38,7 +39,6 @@ def test_the_stencil_passes_over_pixels_that_are_not_valid():
     # gets its resolution from traced steps, as it did from the statuses
     from conftest import knocked
 
-    from catamap.maps import distance_map as dm
     from catamap.model import calibration as calib_mod
     from catamap.model import trace
 
@@ -72,9 +72,45 @@ def test_the_stencil_passes_over_pixels_that_are_not_valid():
             if (sa != 0).any():
                 continue   # a one-sided step there
             J = np.array([[xa[0] - xa[1], xa[2] - xa[3]], [ya[0] - ya[1], ya[2] - ya[3]]]) / (2 * h)
-            # (the map traces them by the scalar chain, this by the lens polynomial's: 1e-10 apart,
-            # which the horizon's curvature there, 25 m and more away, magnifies)
+            # (the map takes the five-point stencil along an axis where it can: near the horizon,
+            # 25 m and more away, its curvature puts the two 1e-4 apart)
             assert m.resolution_mm_per_px[j, i] == pytest.approx(np.linalg.svd(J, compute_uv=False)[0], rel=5e-3)
             checked += 1
         assert checked > 20 or not jj.size
     assert sum(sizes) > 1000   # the rim's band (a knock may put the rim beyond the frame)
+
+
+@jit
+def _band_by_scalar_chain(jj, ii, P, kind, coef, xs, ys, st, out):
+    H, W = st.shape
+    for k in range(jj.size):
+        j, i = jj[k], ii[k]
+        a, c = dm._diff(P, kind, coef, xs, ys, st, j, i, 1, 0, W, H)
+        b, d = dm._diff(P, kind, coef, xs, ys, st, j, i, 0, 1, W, H)
+        out[k] = dm._sv_max(a, b, c, d)
+
+
+def test_the_rim_band_in_one_batch_is_the_scalar_chain():
+    # a conic mirror's band pixels trace their quarter steps in one vectorised
+    # loop: the same numbers as one scalar trace after another
+    from conftest import knocked
+
+    from catamap.model import calibration as calib_mod
+    from catamap.model.geometry import geometry
+
+    rng = np.random.default_rng(21)
+    for c in [calib_mod.reference(), knocked(rng), knocked(rng)]:
+        g = geometry(c)
+        W, H = g.image_size
+        m = dm.compute_map(c)
+        xs, ys = dm._work_buffers(H, W)   # the float64 grids the map was finished from
+        st = np.where(m.status == 0, 0, 1).astype(np.uint8)
+        valid = st == 0
+        near = np.zeros_like(valid)
+        for d in (-2, -1, 1, 2):
+            near |= ~np.roll(valid, d, axis=0) | ~np.roll(valid, d, axis=1)
+        jj, ii = np.nonzero(valid & near)
+        out = np.empty(jj.size)
+        _band_by_scalar_chain(jj, ii, g.P, g.kind, g.coef, xs, ys, st, out)
+        assert jj.size > 1000
+        np.testing.assert_allclose(m.resolution_mm_per_px[jj, ii], out.astype(np.float32), rtol=2e-7)
