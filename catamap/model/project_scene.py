@@ -36,6 +36,12 @@ _STARTS = 24        # radii sampled along the axial plane for the start
 _ITERS = 40         # Newton iterations at most (quadratic: 4 to 6 are typical)
 _H = 1e-6           # mm: forward difference of the gradient for the Hessian
 _TOL = 1e-11        # mm: Newton step at which M is converged
+# mm: a full Newton step this short is the last: the next (the step squared
+# times the curvature's scale, or 1e-6 of it by the Hessian's difference) is below _TOL
+_LAST_STEP = 1e-6
+# mm: after a full Newton step this short the Hessian is kept (it changes by
+# about the step over the mirror's radius of curvature, the convergence's ratio)
+_REUSE_BELOW = 1e-3
 BEYOND_RIM = 6      # status: reflected on the surface continued beyond the rim (only with beyond_rim=True)
 NOT_FOUND, FOUND, FOUND_BEYOND = 0, 1, 2
 
@@ -97,14 +103,17 @@ def mirror_point_of_scene_point(x, y, z, P, kind, coef, ga0, gb0):
         a, b = _start(ox, oy, oz, xx, xy, xz, rmax, kind, coef)
     f, ga, gb = _path(a, b, ox, oy, oz, xx, xy, xz, kind, coef)
     done = False
+    reuse, h11, h22, hs, det, newton = False, 0.0, 0.0, 0.0, 0.0, False
     for _ in range(_ITERS):
-        _, ha, hb = _path(a + _H, b, ox, oy, oz, xx, xy, xz, kind, coef)
-        _, ka, kb = _path(a, b + _H, ox, oy, oz, xx, xy, xz, kind, coef)
-        h11, h21 = (ha - ga) / _H, (hb - gb) / _H
-        h12, h22 = (ka - ga) / _H, (kb - gb) / _H
-        hs = 0.5 * (h21 + h12)
-        det = h11 * h22 - hs * hs
-        if det > 0.0 and h11 > 0.0:
+        if not reuse:
+            _, ha, hb = _path(a + _H, b, ox, oy, oz, xx, xy, xz, kind, coef)
+            _, ka, kb = _path(a, b + _H, ox, oy, oz, xx, xy, xz, kind, coef)
+            h11, h21 = (ha - ga) / _H, (hb - gb) / _H
+            h12, h22 = (ka - ga) / _H, (kb - gb) / _H
+            hs = 0.5 * (h21 + h12)
+            det = h11 * h22 - hs * hs
+            newton = det > 0.0 and h11 > 0.0
+        if newton:
             da, db = -(h22 * ga - hs * gb) / det, -(h11 * gb - hs * ga) / det
         else:   # not convex here: a gradient step of the curvature's size
             c = max(abs(h11), abs(h22), 1e-3)
@@ -120,9 +129,11 @@ def mirror_point_of_scene_point(x, y, z, P, kind, coef, ga0, gb0):
         else:
             break
         a, b, f, ga, gb = na, nb_, fn, gna, gnb
-        if lam * math.hypot(da, db) < _TOL:
+        step = lam * math.hypot(da, db)
+        if step < _TOL or (newton and lam == 1.0 and step < _LAST_STEP):
             done = True
             break
+        reuse = newton and lam == 1.0 and step < _REUSE_BELOW
     r = math.hypot(a, b)
     my = mirror_mod.sag_scalar(kind, coef, r)
     mx, mz = a + mcx, b + mcz
