@@ -12,7 +12,9 @@ brighter than both sides (and unsaturated, in colour), and both sides,
 sampled across the ridge, look like the frame's carpet: the carpet's colour
 is learned from the frame (:mod:`catamap.detect.carpet`), green, blue-green
 or grey alike.  This rejects walls, people, the lens body and the goals'
-nets, which are bright but not bordered by carpet on both sides.
+nets, which are bright but not bordered by carpet on both sides.  A net seen
+against the carpet passes that test; its strands cross everywhere over a
+wide region, and the line pixels there are dropped (:func:`_off_meshes`).
 """
 
 from __future__ import annotations
@@ -201,6 +203,51 @@ def _long_runs(uu, vv, keep, shape, min_run):
     return keep & big[lab[vv, uu]]
 
 
+# a junction: the ridges within JUNCTION_RADIUS_PX disagree in direction (the
+# coherence of their doubled angles below JUNCTION_COHERENCE, over at least
+# JUNCTION_MIN_PIXELS of them); a mesh: at least MESH_MIN_CELLS cells of
+# MESH_CELL_PX a side, 8-connected, each with a junction.  A field's lines
+# cross in a few cells at a time (at most 16 in a row on the NuBot frames,
+# whose penalty areas are 40 px across; 6 on the independent renderer's);
+# a net's strands cross in every cell it covers (128 on a robot in the goal)
+JUNCTION_RADIUS_PX = 4
+JUNCTION_COHERENCE = 0.5
+JUNCTION_MIN_PIXELS = 6
+MESH_CELL_PX = 8
+MESH_MIN_CELLS = 40
+
+
+def _off_meshes(uu, vv, nx, ny, keep, shape):
+    """Keep only the kept pixels that are not on a mesh: a goal's net seen
+    against the carpet passes the colour test, but its strands cross in
+    every few pixels over a wide region, where a field's lines cross at a
+    few separate places."""
+    if not keep.any():
+        return keep
+    H, W = shape
+    k = np.nonzero(keep)[0]
+    planes = np.zeros((3, H, W), np.float32)
+    planes[0, vv[k], uu[k]] = 1.0
+    planes[1, vv[k], uu[k]] = nx[k] * nx[k] - ny[k] * ny[k]     # the normal's doubled angle
+    planes[2, vv[k], uu[k]] = 2.0 * nx[k] * ny[k]
+    size = (2 * JUNCTION_RADIUS_PX + 1,) * 2
+    n, c, s = (cv2.boxFilter(p, -1, size, normalize=False, borderType=cv2.BORDER_CONSTANT) for p in planes)
+    junction = (n >= JUNCTION_MIN_PIXELS) & (np.hypot(c, s) < JUNCTION_COHERENCE * n)
+    cell = MESH_CELL_PX
+    hc, wc = -(-H // cell), -(-W // cell)
+    padded = np.zeros((hc * cell, wc * cell), bool)
+    padded[:H, :W] = junction
+    cells = padded.reshape(hc, cell, wc, cell).any(axis=(1, 3)).astype(np.uint8)
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= MESH_MIN_CELLS
+    big[0] = False
+    if not big.any():
+        return keep
+    # the mesh's cells and their neighbours (a strand's last piece beyond its last crossing)
+    mesh = cv2.dilate(big[lab].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    return keep & ~mesh[vv // cell, uu // cell]
+
+
 def smoothed(img: np.ndarray, sigma: float = 1.0) -> np.ndarray:
     """The image blurred by a Gaussian of ``sigma`` px, float32, same shape
     (the side samples are single pixels: this takes the sensor noise off)."""
@@ -260,6 +307,7 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     keep, contrast = _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
                                          max_carpet_distance)
     conf = conf * contrast
+    keep = _off_meshes(uu, vv, nx, ny, keep, (H, W))
     idx = np.nonzero(_long_runs(uu, vv, keep, (H, W), min_run))[0]
     return LinePixels(uc[idx].astype(np.float64) + u0, vc[idx].astype(np.float64) + v0, strength[idx],
                       sig[idx], np.c_[nx[idx], ny[idx]], conf[idx])

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from catamap.detect import lines as lines_mod
 from catamap.detect.features import find_features
 from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
@@ -128,6 +129,50 @@ def test_grey_copy_rejects_the_dark_bordered_bars():
     body = (lp.u_px > 20) & (lp.u_px < 120) & (lp.v_px > 100) & (lp.v_px < 195)
     assert body.sum() <= 5
     assert (lp.u_px > 160).sum() == 0
+
+
+def _carpet_with_a_net(seed=0):
+    """A green carpet with field lines that cross (an X, a T and an L, a
+    small box of four corners) and, apart, a goal's net seen against the
+    carpet: thin strands 11 px apart in two skewed directions over 150 x
+    130 px.  Returns (image, the net's box (u0, v0, u1, v1))."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((300, 420, 3), np.float32)
+    img[:] = (46, 120, 60)
+    white = (235, 235, 230)
+    cv2.line(img, (10, 60), (200, 60), white, 3, cv2.LINE_AA)       # X with the next
+    cv2.line(img, (100, 10), (100, 150), white, 3, cv2.LINE_AA)
+    cv2.line(img, (10, 200), (200, 200), white, 3, cv2.LINE_AA)     # T
+    cv2.line(img, (60, 200), (60, 290), white, 3, cv2.LINE_AA)
+    cv2.rectangle(img, (140, 230), (180, 260), white, 2, cv2.LINE_AA)   # a box, far away
+    box = (240, 40, 390, 170)
+    u0, v0, u1, v1 = box
+    strands = img.copy()
+    for k in range(-20, 30):
+        a = (u0 + 11 * k, v0)
+        cv2.line(strands, a, (a[0] + 40, v1), white, 1, cv2.LINE_AA)        # strands one way
+        b = (u0, v0 + 11 * k)
+        cv2.line(strands, b, (u1, b[1] + 30), white, 1, cv2.LINE_AA)        # and the other
+    img[v0:v1, u0:u1] = strands[v0:v1, u0:u1]
+    img += rng.normal(0, 3, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), box
+
+
+def test_a_goal_net_seen_against_the_carpet_is_not_lines():
+    img, (u0, v0, u1, v1) = _carpet_with_a_net()
+    lp = detect_line_pixels(img, np.ones(img.shape[:2], np.uint8))
+    on_net = (lp.u_px > u0 - 4) & (lp.u_px < u1 + 4) & (lp.v_px > v0 - 4) & (lp.v_px < v1 + 4)
+    assert on_net.sum() <= 30, on_net.sum()
+    # the field's crossings stay: the lines along most of their length, at the crossings too
+    assert (lp.u_px < 220).sum() > 700
+    for u, v in ((100, 60), (60, 200), (140, 230), (180, 260)):
+        assert (np.hypot(lp.u_px - u, lp.v_px - v) < 6).sum() >= 3, (u, v)
+    without = lines_mod._off_meshes
+    try:
+        lines_mod._off_meshes = lambda uu, vv, nx, ny, keep, shape: keep
+        assert (detect_line_pixels(img, np.ones(img.shape[:2], np.uint8)).u_px > u0 - 4).sum() > 300
+    finally:
+        lines_mod._off_meshes = without
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real is absent (the real frames are not in the repo)")
