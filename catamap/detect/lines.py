@@ -207,9 +207,8 @@ def _long_runs(uu, vv, keep, shape, min_run):
 # coherence of their doubled angles below JUNCTION_COHERENCE, over at least
 # JUNCTION_MIN_PIXELS of them); a mesh: at least MESH_MIN_CELLS cells of
 # MESH_CELL_PX a side, 8-connected, each with a junction.  A field's lines
-# cross in a few cells at a time (at most 16 in a row on the NuBot frames,
-# whose penalty areas are 40 px across; 6 on the independent renderer's);
-# a net's strands cross in every cell it covers (128 on a robot in the goal)
+# cross in a few cells at a time, even where a whole penalty area spans a
+# few cells; a net's strands cross in every cell it covers (docs/decisions.md)
 JUNCTION_RADIUS_PX = 4
 JUNCTION_COHERENCE = 0.5
 JUNCTION_MIN_PIXELS = 6
