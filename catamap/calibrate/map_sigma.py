@@ -48,12 +48,23 @@ def _ground_jacobian(calib: Calibration, keys: Sequence[str], steps: np.ndarray,
     return d
 
 
+def _largest(m: np.ndarray, fn) -> np.ndarray:
+    """(N,) ``fn`` of each finite (2, 2) matrix of ``m``; NaN for one with a
+    NaN (a point half a pixel from the rim or the horizon): LAPACK fails the
+    whole batch on a single one."""
+    out = np.full(m.shape[0], np.nan)
+    ok = np.isfinite(m).all(axis=(1, 2))
+    if ok.any():
+        out[ok] = fn(m[ok])
+    return out
+
+
 def _resolution(calib: Calibration, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(N,) radial resolution (mm/px): the larger singular value of d(x, y)/d(u, v)."""
     du = (_ground(calib, u + 0.5, v) - _ground(calib, u - 0.5, v))
     dv = (_ground(calib, u, v + 0.5) - _ground(calib, u, v - 0.5))
     jac = np.stack([du, dv], axis=2)          # (N, 2, 2): columns d/du, d/dv
-    return np.linalg.svd(jac, compute_uv=False)[:, 0]
+    return _largest(jac, lambda j: np.linalg.svd(j, compute_uv=False)[:, 0])
 
 
 def map_sigma_by_distance(calib: Calibration, keys: Sequence[str], cov: ArrayLike,
@@ -97,7 +108,7 @@ def map_sigma_by_distance(calib: Calibration, keys: Sequence[str], cov: ArrayLik
         # every ring's points in one trace per parameter step
         d = _ground_jacobian(calib, keys, steps, u[seen], v[seen])
         cxy = np.einsum("nik,kl,njl->nij", d, c, d)
-        big[seen] = np.sqrt(np.clip(np.linalg.eigvalsh(cxy)[:, -1], 0.0, None))
+        big[seen] = np.sqrt(np.clip(_largest(cxy, lambda m: np.linalg.eigvalsh(m)[:, -1]), 0.0, None))
         res[seen] = _resolution(calib, u[seen], v[seen])
     rows = []
     for r in radii_mm:

@@ -62,3 +62,29 @@ def test_a_ring_out_of_view_and_a_wrong_covariance():
     assert far[0]["points"] == 0 and np.isnan(far[0]["sigma_mm"])
     with pytest.raises(ValueError, match="expected"):
         map_sigma_by_distance(c, ["camera.focal_mm", "mirror.apex_height_mm"], np.eye(3))
+
+
+def test_a_point_half_a_pixel_from_the_rim_gets_nan_not_an_error():
+    # a ring point the image sees, whose half-pixel neighbour misses the mirror: LAPACK
+    # fails a whole batch on one NaN (seen on an unknown-mirror fit of a fresh stress draw)
+    from catamap.calibrate import map_sigma
+
+    c = knocked_preset()
+    m = compute_map(c)
+    valid = m.status == 0
+    edge = valid & ~np.roll(valid, -1, axis=1)          # valid, its right neighbour not
+    edge[:, -1] = False
+    jj, ii = np.nonzero(edge)
+    j, i = jj[len(jj) // 2], ii[len(ii) // 2]
+    inner = np.argwhere(valid & np.roll(valid, 3, axis=0) & np.roll(valid, -3, axis=0)
+                        & np.roll(valid, 3, axis=1) & np.roll(valid, -3, axis=1))[1000]
+    # a sub-pixel position there that is seen, half a pixel from one that is not
+    us = i + np.arange(0.0, 1.0, 0.02)
+    ok_here = trace.ground_from_pixel(c, us, np.full(us.size, float(j)))[2] == 0
+    ok_next = trace.ground_from_pixel(c, us + 0.5, np.full(us.size, float(j)))[2] == 0
+    at = us[ok_here & ~ok_next][0]
+    u = np.array([at, inner[1]], float)
+    v = np.array([j, inner[0]], float)
+    res = map_sigma._resolution(c, u, v)
+    assert np.isnan(res[0]) and np.isfinite(res[1]) and res[1] > 0
+    assert res[1] == pytest.approx(float(m.resolution_mm_per_px[inner[0], inner[1]]), rel=0.05)
