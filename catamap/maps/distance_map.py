@@ -20,7 +20,7 @@ from catamap.model import calibration as calib_mod
 from catamap.model import layout as L
 from catamap.model.geometry import geometry
 from catamap.model.mirror import conic
-from catamap.model.trace import MASKED, RANGE, VALID, _ground_call, _ground_one, ground_flat
+from catamap.model.trace import MASKED, MISS, RANGE, VALID, _ground_call, _ground_one, ground_flat
 from catamap.util.fileio import InputError, read_image, write_with
 from catamap.util.jit import jit, pjit, prange
 from catamap.util.limits import MAX_IMAGE_PIXELS
@@ -131,15 +131,46 @@ def _map_kernel(W, H, P, kind, coef, xs, ys, st):
             for i in range(W):
                 st[j, i], xs[j, i], ys[j, i] = _ground_one(float(i), float(j), P, kind, coef)
         return
-    # conic mirrors: each row branch-free (vectorised), then the few pixels it could not do
+    # conic mirrors: each row's span on the mirror branch-free (vectorised), then the few
+    # pixels it could not do
+    nc = (W + SPAN_STRIDE_PX - 1) // SPAN_STRIDE_PX
     for j in prange(H):
         exact = np.empty(W, dtype=np.bool_)
         sj, xj, yj = st[j], xs[j], ys[j]
-        for i in range(W):
+        a, b = _row_span(j, W, P, coef, np.empty(nc, dtype=np.uint8), np.empty(nc, dtype=np.bool_))
+        for i in range(a, b):
             sj[i], xj[i], yj[i], exact[i] = ground_flat(float(i), float(j), P, coef)
+        for i in range(0, a):
+            sj[i], xj[i], yj[i], exact[i] = MISS, np.nan, np.nan, True
+        for i in range(b, W):
+            sj[i], xj[i], yj[i], exact[i] = MISS, np.nan, np.nan, True
         for i in range(W):
             if not exact[i]:
                 sj[i], xj[i], yj[i] = _ground_one(float(i), float(j), P, kind, coef)
+
+
+SPAN_STRIDE_PX = 16
+
+
+@jit(inline="always")
+def _row_span(j, W, P, coef, cs, ce):
+    """The columns [a, b) of row j that may see the mirror: every
+    SPAN_STRIDE_PX-th pixel traced (branch-free), then the run from the
+    stride before the first that is not a plain miss to the stride after
+    the last.  The pixels that see the mirror make one run per row (the
+    rim's image is a closed convex curve), so every pixel outside misses.
+    A row where no sample sees it (a cap narrower than the stride) is traced
+    whole."""
+    for k in range(cs.size):
+        cs[k], _, _, ce[k] = ground_flat(float(k * SPAN_STRIDE_PX), float(j), P, coef)
+    first, last = -1, -1
+    for k in range(cs.size):
+        if cs[k] != MISS or not ce[k]:
+            first = k if first < 0 else first
+            last = k
+    if first < 0:
+        return 0, W
+    return max(0, (first - 1) * SPAN_STRIDE_PX + 1), min(W, (last + 1) * SPAN_STRIDE_PX)
 
 
 @jit(inline="always")

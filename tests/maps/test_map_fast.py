@@ -114,3 +114,26 @@ def test_the_rim_band_in_one_batch_is_the_scalar_chain():
         _band_by_scalar_chain(jj, ii, g.P, g.kind, g.coef, xs, ys, st, out)
         assert jj.size > 1000
         np.testing.assert_allclose(m.resolution_mm_per_px[jj, ii], out.astype(np.float32), rtol=2e-7)
+
+
+def test_each_rows_span_on_the_mirror_leaves_no_pixel_out():
+    # the map traces only each row's run on the mirror, found by every 16th pixel: every
+    # pixel outside must be a miss, as the whole frame traced pixel by pixel says
+    from conftest import knocked
+
+    from catamap.model import calibration as calib_mod
+    from catamap.model import trace
+
+    rng = np.random.default_rng(34)
+    ref = calib_mod.reference()
+    cals = [ref, ref.with_values({"camera.image_size_px": [320, 240]}),
+            ref.with_values({"mirror.axis_offset_mm": [2.5, -2.0], "camera.ccd_offset_mm": [0.3, -0.2]}),
+            ref.with_values({"mirror.apex_height_mm": 80.0})] + [knocked(rng) for _ in range(4)]
+    for c in cals:
+        W, H = c.camera.image_size_px
+        u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+        x, y, st = trace.ground_from_pixel(c, u, v)
+        m = dm.compute_map(c)
+        np.testing.assert_array_equal(m.status, st)
+        np.testing.assert_array_equal(m.x_mm, x.astype(np.float32))
+        np.testing.assert_array_equal(m.y_mm, y.astype(np.float32))
