@@ -17,10 +17,18 @@ from pathlib import Path
 import numpy as np
 
 from catamap.model import calibration as calib_mod
-from catamap.model import layout as L
 from catamap.model.geometry import geometry
 from catamap.model.mirror import conic
-from catamap.model.trace import MASKED, MISS, RANGE, VALID, _ground_call, _ground_one, ground_flat
+from catamap.model.trace import (
+    MASKED,
+    MISS,
+    RANGE,
+    VALID,
+    _ground_call,
+    _ground_one,
+    flat_chain_serves,
+    ground_flat,
+)
 from catamap.util.fileio import InputError, read_image, write_with
 from catamap.util.jit import jit, pjit, prange
 from catamap.util.limits import MAX_IMAGE_PIXELS
@@ -126,7 +134,7 @@ def _sv_max(j11, j12, j21, j22):
 
 @pjit
 def _map_kernel(W, H, P, kind, coef, xs, ys, st):
-    if kind != conic.KIND or P[L.LP] == 0.0:  # no lens polynomial: every pixel by the scalar chain
+    if not flat_chain_serves(kind, P):     # every pixel by the scalar chain
         for j in prange(H):
             for i in range(W):
                 st[j, i], xs[j, i], ys[j, i] = _ground_one(float(i), float(j), P, kind, coef)
@@ -286,7 +294,7 @@ def _finish_row(j, W, H, P, kind, coef, xs, ys, st, x32, y32, r32, phi32, res32,
             inner = need[i] & (res == res)   # valid, and its eight neighbours too (no NaN)
             sr[i] = res if inner else np.nan
             need[i] = need[i] & ~inner
-    if kind == conic.KIND and P[L.LP] != 0.0:
+    if flat_chain_serves(kind, P):
         _rim_row(j, W, H, P, coef, xs, ys, st, sr, need)
         return
     for i in range(W):
@@ -301,7 +309,9 @@ def _rim_row(j, W, H, P, coef, xs, ys, st, sr, need):
     """:func:`_diff` for one row's band pixels (``need``) of a conic mirror,
     the same numbers: the quarter-pixel steps of all of them traced first in
     one branch-free loop (which vectorises; one :func:`_ground_call` after
-    another does not), then each derivative from them or from the stencil."""
+    another does not), then each derivative from them or from the stencil.
+    The loops are trace._ground_kernel's, written here: it calls parallel
+    kernels, which cannot run inside this pass's own parallel rows."""
     idx = np.flatnonzero(need)
     n = idx.size
     if n == 0:

@@ -79,6 +79,13 @@ def _ground_one(u, v, P, kind, coef):
 
 
 @jit(inline="always")
+def flat_chain_serves(kind, P) -> bool:
+    """Whether :func:`ground_flat` traces this geometry: a conic mirror and
+    the lens polynomial (the fits' exact lens has none)."""
+    return kind == conic.KIND and P[L.LP] != 0.0
+
+
+@jit(inline="always")
 def ground_flat(u, v, P, coef):
     """:func:`_ground_one` for a conic mirror without branches, so that loops
     over pixels vectorise: (status, x_mm, y_mm, exact).  Where ``exact`` is
@@ -141,7 +148,7 @@ def _ground_kernel(u, v, n, P, kind, coef, x, y, status):
     the vectorised path, then the points it hands back by the scalar chain
     (two loops: fused into one, the compiler would not vectorise it; whole
     arrays and a count, since slices would compile to a slower layout)."""
-    if kind != conic.KIND or P[L.LP] == 0.0:  # no lens polynomial (the fits' exact lens): all scalar
+    if not flat_chain_serves(kind, P):
         _ground_scalar_kernel(u, v, n, P, kind, coef, x, y, status)
         return
     exact = np.empty(n, dtype=np.bool_)
@@ -227,7 +234,7 @@ def ground_from_pixel_many(geoms: Sequence[Geometry], u: ArrayLike,
     m, n = len(geoms), uf.size
     # the conic's vectorised path (with a lens polynomial) and mirrors of
     # different kinds go one geometry at a time, as ground_from_pixel does
-    one_path = all(g.P[L.LP] == 0.0 or g.kind != conic.KIND for g in geoms)
+    one_path = not any(flat_chain_serves(g.kind, g.P) for g in geoms)
     if m == 0 or not one_path or len({(g.kind, np.shape(g.coef)) for g in geoms}) != 1:
         out = [ground_from_pixel(g, uf, vf) for g in geoms]
         x, y, st = (np.stack([o[j] for o in out]) if out else np.empty((0, n)) for j in range(3))

@@ -96,6 +96,7 @@ def test_the_rim_band_in_one_batch_is_the_scalar_chain():
     from conftest import knocked
 
     from catamap.model import calibration as calib_mod
+    from catamap.model import trace
     from catamap.model.geometry import geometry
 
     rng = np.random.default_rng(21)
@@ -103,8 +104,10 @@ def test_the_rim_band_in_one_batch_is_the_scalar_chain():
         g = geometry(c)
         W, H = g.image_size
         m = dm.compute_map(c)
-        xs, ys = dm._work_buffers(H, W)   # the float64 grids the map was finished from
-        st = np.where(m.status == 0, 0, 1).astype(np.uint8)
+        # the float64 grids the map is finished from, traced pixel by pixel
+        u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+        xs, ys, st = trace.ground_from_pixel(c, u, v)
+        st = np.where(st == 0, 0, 1).astype(np.uint8)
         valid = st == 0
         near = np.zeros_like(valid)
         for d in (-2, -1, 1, 2):
