@@ -12,6 +12,11 @@ sees the ground nearest the robot there, and that ground is carpet.
 Grey frames (a 2-D array, or three equal channels) have no chroma: the model
 is then the dominant log-luminance level alone (:attr:`CarpetModel.grey`).
 
+The dominant colour is not always the carpet: a robot at the edge of a lab's
+carpet sees more of the floor beyond it.  :func:`carpet_candidates` gives
+the dominant colour and the dominant one of what it leaves; the line
+detector keeps the one that the lines are painted on.
+
 Chroma plane, for linear-ish RGB with S = R + G + B::
 
     c1 = (R - G) / S,    c2 = (R + G - 2 B) / S
@@ -44,6 +49,8 @@ _CORE_SHRINK = (1 - np.exp(-_CORE_Z ** 2 / 2) * (1 + _CORE_Z ** 2 / 2)) / (1 - n
 # make the model reject the carpet's own texture
 _MIN_CHROMA_SIGMA = 0.01
 _MIN_LOG_L_SIGMA = 0.1
+# the second ground colour is a candidate carpet when it is this share of the weighted mask or more
+SECOND_MIN_SHARE = 0.2
 
 
 def is_grey(image: np.ndarray) -> bool:
@@ -249,6 +256,15 @@ def _robust_log_l(x: np.ndarray, w: np.ndarray, start: float) -> tuple[float, fl
     return med, sig
 
 
+def _mahalanobis2(c: np.ndarray, mean: np.ndarray, icov: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distances (N,) of chroma samples c (N, 2) from
+    ``mean`` under the inverse covariance ``icov`` (written out: numpy runs
+    a three-operand einsum as one unoptimised loop)."""
+    d0 = c[:, 0] - mean[0]
+    d1 = c[:, 1] - mean[1]
+    return icov[0, 0] * d0 * d0 + (icov[0, 1] + icov[1, 0]) * d0 * d1 + icov[1, 1] * d1 * d1
+
+
 def _robust_chroma(c: np.ndarray, w: np.ndarray, start: np.ndarray):
     """Weighted mean and covariance of the chroma cluster about ``start``,
     refined on its 95 % core (corrected for the truncation)."""
@@ -256,10 +272,7 @@ def _robust_chroma(c: np.ndarray, w: np.ndarray, start: np.ndarray):
     # start narrow: a wide start would take the neighbouring clusters in
     cov = np.eye(2) * (4 * _MIN_CHROMA_SIGMA) ** 2
     for _ in range(6):
-        d = c - mean
-        icov = np.linalg.inv(cov)
-        m2 = np.einsum("ni,ij,nj->n", d, icov, d)
-        core = m2 < _CORE_Z ** 2
+        core = _mahalanobis2(c, mean, np.linalg.inv(cov)) < _CORE_Z ** 2
         if core.sum() < 20:
             break
         wc = w[core]
@@ -305,8 +318,7 @@ def carpet_model(image: np.ndarray, mask: np.ndarray | None = None, step: int = 
             ok = np.ones(L.size, bool)
         c = chroma(rgb[ok])
         mean, cov = _robust_chroma(c, w[ok], _mode_2d(c, w[ok]))
-        dc = c - mean
-        in_c = np.einsum("ni,ij,nj->n", dc, np.linalg.inv(cov), dc) < _CORE_Z ** 2
+        in_c = _mahalanobis2(c, mean, np.linalg.inv(cov)) < _CORE_Z ** 2
         x = np.log(np.maximum(L[ok][in_c], 1.0)) if in_c.sum() >= 20 else np.log(np.maximum(L[ok], 1.0))
         wx = w[ok][in_c] if in_c.sum() >= 20 else w[ok]
         med, sig = _robust_log_l(x, wx, _mode_1d(x, wx))
@@ -314,3 +326,38 @@ def carpet_model(image: np.ndarray, mask: np.ndarray | None = None, step: int = 
         d = model.distance(rgb)
     model.fraction = float((w * (d < 3.0)).sum() / w.sum())
     return model
+
+
+def carpet_candidates(image: np.ndarray, mask: np.ndarray | None = None, step: int = 2) -> list[CarpetModel]:
+    """The carpet's candidates: the dominant colour of the ground region
+    (:func:`carpet_model`), then the dominant colour of the pixels it does
+    not call carpet when that covers SECOND_MIN_SHARE of the weighted mask
+    or more (its ``fraction`` is that share).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 RGB, or (H, W) grey
+    mask : (H, W), optional
+        Non-zero where the mirror sees the ground.
+    step : int
+        Sample every ``step``-th pixel in each axis.
+
+    Returns
+    -------
+    list of CarpetModel, the dominant first.
+    """
+    img = np.asarray(image)
+    first = carpet_model(img, mask, step)
+    vv, uu, w = _weights(mask, img.shape[:2], step)
+    if w.size < 200 or not first.fraction:
+        return [first]
+    px = img[vv, uu].astype(np.float32)
+    rest = first.distance(px) >= 3.0
+    if rest.sum() < 50:
+        return [first]
+    rest_mask = np.zeros(img.shape[:2], np.uint8)
+    rest_mask[vv[rest], uu[rest]] = 1
+    second = carpet_model(img, rest_mask, 2 * step)     # a candidate only: coarser
+    # its share of the whole mask, under the whole mask's weights
+    second.fraction = float((w * (rest & (second.distance(px) < 3.0))).sum() / w.sum())
+    return [first, second] if second.fraction >= SECOND_MIN_SHARE else [first]

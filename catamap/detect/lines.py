@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from catamap.detect.carpet import CarpetModel, carpet_model, is_grey, luminance
+from catamap.detect.carpet import CarpetModel, carpet_candidates, is_grey, luminance
 from catamap.detect.carpet import chroma as chroma_of
 from catamap.model import trace
 from catamap.model.geometry import CalibrationLike
@@ -181,6 +181,22 @@ def _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, pts, max_carpet_distance
     return keep, np.clip(contrast / 60.0, 0, 1)
 
 
+# a second ground colour is the carpet when it borders this many times the dominant colour's line pixels
+CARPET_SWITCH_GAIN = 2.0
+
+
+def _painted_on(L, sm, carpets, chroma, ok_mask, pts, max_carpet_distance):
+    """:func:`_bordered_by_carpet` under the carpet the lines are painted
+    on: the dominant colour (``carpets[0]``) unless another candidate
+    borders CARPET_SWITCH_GAIN times as many ridge pixels."""
+    kept = [_bordered_by_carpet(L, sm, c, chroma, ok_mask, pts, max_carpet_distance) for c in carpets]
+    best = kept[0]
+    for k in kept[1:]:
+        if k[0].sum() >= CARPET_SWITCH_GAIN * max(best[0].sum(), 1):
+            best = k
+    return best
+
+
 def _white_of_lines(sm, best, vv, uu):
     """The lines' white under the frame's white balance: the median chroma
     (2,) of the strongest fifth of the ridge candidates."""
@@ -272,7 +288,8 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     max_carpet_distance : how unlike the carpet (robust standard deviations
         of :meth:`CarpetModel.distance`) each side of a line may be.
     carpet : the carpet model; default learned from the frame inside the
-        mask (:func:`catamap.detect.carpet.carpet_model`).
+        mask (:func:`catamap.detect.carpet.carpet_candidates`: the dominant
+        colour, or another that borders far more of the ridges).
     noise_k : a ridge must be this many robust standard deviations of the
         ridge response over the mask strong (noisy frames raise the bar
         above ``min_strength``).
@@ -292,19 +309,19 @@ def detect_line_pixels(image: np.ndarray, mask: np.ndarray | None = None, *,
     else:
         ok_mask = cv2.erode((np.asarray(mask) > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     sm = smoothed(img if chroma is not None else L)
-    if carpet is None:
-        carpet = carpet_model(sm, mask)
+    carpets = carpet_candidates(sm, mask) if carpet is None else [carpet]
     best, out = _best_ridges(L, scales, min_strength, ok_mask, noise_k)
     vv, uu = np.nonzero((best > 0) & ok_mask)
-    if carpet.white_chroma is None and chroma is not None and uu.size >= 20:
-        carpet = dataclasses.replace(carpet, white_chroma=_white_of_lines(sm, best, vv, uu))
+    if chroma is not None and uu.size >= 20:
+        white = _white_of_lines(sm, best, vv, uu)
+        carpets = [c if c.white_chroma is not None else dataclasses.replace(c, white_chroma=white) for c in carpets]
     nx, ny, sig = out["nx"][vv, uu], out["ny"][vv, uu], out["sigma"][vv, uu]
     uc = uu + out["tu"][vv, uu]
     vc = vv + out["tv"][vv, uu]
     strength = best[vv, uu]
     conf = np.clip(strength / (4 * min_strength), 0, 1)
-    keep, contrast = _bordered_by_carpet(L, sm, carpet, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
-                                         max_carpet_distance)
+    keep, contrast = _painted_on(L, sm, carpets, chroma, ok_mask, (vv, uu, uc, vc, nx, ny, sig),
+                                 max_carpet_distance)
     conf = conf * contrast
     keep = _off_meshes(uu, vv, nx, ny, keep, (H, W))
     idx = np.nonzero(_long_runs(uu, vv, keep, (H, W), min_run))[0]

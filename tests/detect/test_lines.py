@@ -13,6 +13,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from catamap.detect import lines as lines_mod
+from catamap.detect.carpet import carpet_candidates
 from catamap.detect.features import find_features
 from catamap.detect.lines import detect_line_pixels
 from catamap.detect.mask import mask_from_features
@@ -173,6 +174,44 @@ def test_a_goal_net_seen_against_the_carpet_is_not_lines():
         assert (detect_line_pixels(img, np.ones(img.shape[:2], np.uint8)).u_px > u0 - 4).sum() > 300
     finally:
         lines_mod._off_meshes = without
+
+
+def _edge_of_a_lab_carpet(seed=0):
+    """A robot at the corner of a lab's green carpet: the warm grey floor
+    beyond it covers most of the ground near the robot (the dark body in the
+    middle), the carpet one quadrant with a box of white lines on it.
+    Returns (image, mask, the lines' pixels as (N, 2) u, v)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((240, 320, 3), np.float32)
+    img[:] = (118, 108, 96)                                     # the floor
+    img[120:, :150] = (46, 120, 60)                             # the carpet
+    cv2.circle(img, (160, 120), 45, (22, 22, 24), -1)          # the robot's body
+    white = (235, 235, 230)
+    segs = [((20, 140), (130, 140)), ((20, 140), (20, 230)), ((75, 180), (130, 180)), ((75, 180), (75, 230))]
+    for a, b in segs:
+        cv2.line(img, a, b, white, 3, cv2.LINE_AA)
+    img += rng.normal(0, 3, img.shape)
+    mask = np.zeros(img.shape[:2], np.uint8)
+    cv2.circle(mask, (160, 120), 155, 1, -1)
+    cv2.circle(mask, (160, 120), 48, 0, -1)
+    truth = np.concatenate([np.linspace(a, b, int(np.hypot(b[0] - a[0], b[1] - a[1])) + 1) for a, b in segs])
+    return np.clip(img, 0, 255).astype(np.uint8), mask, truth
+
+
+def test_lines_at_the_edge_of_a_carpet_that_the_floor_outweighs():
+    img, mask, truth = _edge_of_a_lab_carpet()
+    cands = carpet_candidates(lines_mod.smoothed(img), mask)
+    # the dominant ground colour is the floor; the carpet is the second candidate
+    assert len(cands) == 2
+    assert cands[0].distance(np.float32([118, 108, 96])) < 3 < cands[0].distance(np.float32([46, 120, 60]))
+    assert cands[1].distance(np.float32([46, 120, 60])) < 3
+    lp = detect_line_pixels(img, mask)
+    d = cKDTree(np.c_[lp.u_px, lp.v_px]).query(truth)[0]
+    inner = (truth[:, 0] > 25) & (truth[:, 1] < 225)        # the segments' ends fade into the mask's
+    assert (d[inner] <= 1.5).mean() > 0.8
+    assert (cKDTree(truth).query(np.c_[lp.u_px, lp.v_px])[0] > 3).mean() < 0.05
+    # the floor as the carpet finds (almost) none of them
+    assert len(detect_line_pixels(img, mask, carpet=cands[0])) < 0.2 * len(lp)
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real is absent (the real frames are not in the repo)")
