@@ -20,7 +20,8 @@ be believed, from what the fit itself shows (no truth needed):
   line: only the conic's shape carries it there);
 - the robot frame: where the sensor spin came from (the body's front, the
   user, the motion, or the convention of the image's top), and its
-  uncertainty turned into a map error at 1 m, against the resolution there.
+  uncertainty turned into a map error at 1 m, against the resolution there,
+  alone and together with the map error the fit's covariance leaves there.
 
 The thresholds are set from the meaning of the quantities (one pixel, the
 prior's spread, the resolution), not from any frame; their measured
@@ -251,6 +252,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     if map_sigma is not None:
         v.evidence["map_sigma"] = [{k: _rounded(x) for k, x in row.items()} for row in map_sigma]
         _judge_map_sigma(v, map_sigma)
+        if spin is not None:
+            _judge_spin_with_fit(v, spin, map_sigma)
     if field_choice is not None:
         v.evidence["field_choice"] = field_choice
         if field_choice.get("ambiguous"):
@@ -328,6 +331,21 @@ def _judge_map_sigma(v: Verdict, rows: list) -> None:
         v.reasons.append(f"the lines in view pin the map only to {w['sigma_mm']:.1f} mm at {w['r_mm'] / 1000:.0f} m "
                          f"(one sigma), more than the resolution there ({w['resolution_mm_per_px']:.1f} mm): "
                          "too few directions or distances with lines (add a frame from another pose)")
+
+
+def _judge_spin_with_fit(v: Verdict, spin: dict, rows: list) -> None:
+    # the spin is read from the body after the fit, which holds it: the two are independent, so their
+    # errors at 1 m add in quadrature; each alone within the resolution can still leave the map beyond it
+    err = spin.get("error_at_1m_mm")
+    at_1m = [w for w in rows if w["r_mm"] == 1000.0]
+    if err is None or not at_1m or not math.isfinite(at_1m[0]["sigma_mm"]):
+        return
+    sigma, res = at_1m[0]["sigma_mm"], at_1m[0]["resolution_mm_per_px"]
+    total = math.hypot(err, sigma)
+    if err <= res and sigma <= res < total:
+        v.reasons.append(f"the sensor spin from the {spin['source']} ({err:.1f} mm at 1 m) and the fit's "
+                         f"parameters ({sigma:.1f} mm) together leave the map {total:.1f} mm uncertain at 1 m "
+                         f"(one sigma), more than the resolution there ({res:.1f} mm)")
 
 
 def _rounded(x):

@@ -167,6 +167,21 @@ def test_a_map_the_lines_do_not_pin_to_the_resolution_is_doubtful():
     assert v.ok and v.evidence["map_sigma"][0]["sigma_mm"] is None
 
 
+def test_a_spin_and_a_fit_each_within_the_resolution_can_together_be_beyond_it():
+    good = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    spin = verdict.spin_evidence("front", 0.6, 12.0)          # 10.5 mm at 1 m
+    rows = [{"r_mm": 1000.0, "points": 36, "sigma_mm": 9.0, "resolution_mm_per_px": 12.0}]
+    v = verdict.judge(good, spin=spin, field_name="msl2008", map_sigma=rows)
+    assert not v.ok and len(v.reasons) == 1, v.reasons
+    assert "together leave the map 13.8 mm uncertain at 1 m" in v.reasons[0], v.reasons
+    rows[0]["sigma_mm"] = 4.0                                  # 11.2 mm together
+    assert verdict.judge(good, spin=spin, field_name="msl2008", map_sigma=rows).ok
+    # one of them alone beyond it says so once, not twice
+    rows[0]["sigma_mm"] = 13.0
+    v = verdict.judge(good, spin=spin, field_name="msl2008", map_sigma=rows)
+    assert len(v.reasons) == 1 and "pin the map only to 13.0 mm" in v.reasons[0], v.reasons
+
+
 def test_turning_the_robot_frame_turns_the_mapped_ground():
     c = knocked_preset()
     delta = math.radians(3.0)
