@@ -227,6 +227,8 @@ def run_case(name, make, field, desc, mirror_unknown: bool = False) -> dict:
                        for r in rows],
             "true_centre_1m_median_mm": round(c1, 1), "spin": res.verdict.evidence.get("spin"),
             "explained_near_mm": res.verdict.evidence.get("explained_near_mm"),
+            "median_residual_px": res.verdict.evidence.get("median_residual_px"),
+            "explained_share": res.verdict.evidence.get("explained_share"),
             "map_sigma": res.verdict.evidence.get("map_sigma"),
             "profile_spread": (res.verdict.evidence.get("determinacy") or {}).get("profile_spread"),
             "spin_error_deg": round(float(res.calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]), 3)}
