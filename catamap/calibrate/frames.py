@@ -22,6 +22,10 @@ from catamap.synth.field import Field
 CONVERGED_MEDIAN_PX = 0.6
 CONVERGED_RECALL = 0.85
 JITTER_MM = 150.0
+# a converged fit that leaves the median pixel farther than this from its line may sit in the basin
+# beside the true one along the valley the rim leaves (the other starts are tried too): fits in the
+# true basin leave 0.2 px at most on the stress draws (docs/decisions.md)
+LOOSE_MEDIAN_PX = 0.3
 
 
 def _on_the_ground(lines: LinePixels, calib: Calibration) -> tuple[LinePixels, np.ndarray]:
@@ -102,7 +106,8 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
     median residual below CONVERGED_MEDIAN_PX, its line recall at least
     CONVERGED_RECALL, no impossible knock), then starts JITTER_MM about the
     best two, then the calibrations ``other_starts`` yields (from the best
-    two candidates: other points of a valley the image leaves);
+    two candidates: other points of a valley the image leaves), also after
+    a converged fit that leaves a median residual above LOOSE_MEDIAN_PX;
     the fit with the lowest :func:`candidate_score` is kept.
     ``rims``, ``lenses``, ``pose_hints``: per frame, as :func:`prepare_frame`
     takes them.  Returns (FitResult, per-frame LinePixels)."""
@@ -129,7 +134,7 @@ def calibrate_from_frames(base: Calibration, images: list, masks: list, field: F
         more, failure = _try_starts(base, frames, field, params, progress, jitter, all_lines[0], masks[0])
         best = min((b for b in (best, more) if b[1] is not None), key=lambda b: b[0], default=best)
     starts = iter(other_starts)     # made only when asked for: most frames converge before
-    while not best[2]:
+    while not best[2] or (best[1] is not None and best[1].cost_px["median_px"] > LOOSE_MEDIAN_PX):
         start = next(starts, None)
         if start is None:
             break

@@ -402,3 +402,29 @@ def test_a_focal_length_at_the_knock_range_edge_is_found_along_the_valley():
     assert res.calib.camera.focal_mm == pytest.approx(4.8628, abs=0.05)
     for r in rows:
         assert r["median_mm"] < 0.5 * r["resolution_mm_per_px"], r
+
+
+def test_a_converged_fit_with_a_loose_residual_tries_the_valley_too():
+    # a render of bench/selfcal_stress.py (seed 77, render09): the first pose candidate was right and its
+    # fit "converged" (median 0.40 px, under CONVERGED_MEDIAN_PX) in the basin beside the true one
+    # (focal length 4.37 mm against 4.66; 12 / 64 / 170 mm off at 1 / 2 / 3 m, exit 0)
+    from catamap.synth import render
+    from catamap.synth.scene import load_scene
+
+    ref = calib_mod.reference()
+    true = ref.with_values({
+        "camera.focal_mm": 4.664636, "camera.ccd_offset_mm": [-0.026558, 0.070033],
+        "camera.ccd_rotation_deg": [3.336145, 0.993100, -1.800930],
+        "lens.radial_correction": [0.0, 0.0, 0.001836, 0.001821],
+        "mirror.apex_height_mm": 122.288981, "mirror.axis_offset_mm": [-0.731474, 0.773063],
+        "ground.mirror_height_mm": 665.120746, "ground.tilt_deg": [0.394328, 0.776844],
+        "robot.center_offset_mm": [11.516465, 4.214110]})
+    scene = load_scene("knocked").replace(field="msl2008", seed=233, jpeg_quality=70,
+                                          pose={"x_mm": 1591.99, "y_mm": -272.14, "heading_deg": 239.329})
+    img, truth = render.render(true, scene)
+    res = pipeline.calibrate(img, ref, compute_map=False, field_model=load_field("msl2008"))
+    rows = evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
+                                          radii_mm=(1000.0, 2000.0, 3000.0))
+    assert res.calib.camera.focal_mm == pytest.approx(4.6646, abs=0.05)
+    for r in rows:
+        assert r["median_mm"] < 0.5 * r["resolution_mm_per_px"], r
