@@ -299,33 +299,41 @@ def carpet_model(image: np.ndarray, mask: np.ndarray | None = None, step: int = 
     -------
     CarpetModel
     """
-    img = np.asarray(image)
+    return _fitted(np.asarray(image), mask, step)[0]
+
+
+def _fitted(img: np.ndarray, mask: np.ndarray | None, step: int):
+    """:func:`carpet_model`'s model with what it was fitted on: (model, vv,
+    uu, w, samples, d), the subsampled pixels, their weights, their colours
+    (RGB, or luminance for a grey model) and their distances from the model
+    (None with too few pixels)."""
     vv, uu, w = _weights(mask, img.shape[:2], step)
     grey = is_grey(img)
     L = luminance(img[vv, uu][None])[0] if img.ndim == 3 else img[vv, uu].astype(np.float32)
     if uu.size < 50:
-        return CarpetModel(grey, np.zeros(2), np.zeros((2, 2)), float(np.log(max(np.median(L), 1.0)))
-                           if L.size else 4.0, 0.5, 0.0)
+        model = CarpetModel(grey, np.zeros(2), np.zeros((2, 2)), float(np.log(max(np.median(L), 1.0)))
+                            if L.size else 4.0, 0.5, 0.0)
+        return model, vv, uu, w, L, None
     if grey:
         x = np.log(np.maximum(L, 1.0))
         med, sig = _robust_log_l(x, w, _mode_1d(x, w))
         model = CarpetModel(True, np.zeros(2), np.zeros((2, 2)), med, sig)
-        d = model.distance(L)
+        samples = L
     else:
-        rgb = img[vv, uu].astype(np.float32)
-        ok = (L > MIN_LUMINANCE) & (rgb.max(axis=1) < SATURATED)
+        samples = img[vv, uu].astype(np.float32)
+        ok = (L > MIN_LUMINANCE) & (samples.max(axis=1) < SATURATED)
         if ok.sum() < 50:
             ok = np.ones(L.size, bool)
-        c = chroma(rgb[ok])
+        c = chroma(samples[ok])
         mean, cov = _robust_chroma(c, w[ok], _mode_2d(c, w[ok]))
         in_c = _mahalanobis2(c, mean, np.linalg.inv(cov)) < _CORE_Z ** 2
         x = np.log(np.maximum(L[ok][in_c], 1.0)) if in_c.sum() >= 20 else np.log(np.maximum(L[ok], 1.0))
         wx = w[ok][in_c] if in_c.sum() >= 20 else w[ok]
         med, sig = _robust_log_l(x, wx, _mode_1d(x, wx))
         model = CarpetModel(False, mean, np.linalg.inv(cov), med, sig)
-        d = model.distance(rgb)
+    d = model.distance(samples)
     model.fraction = float((w * (d < 3.0)).sum() / w.sum())
-    return model
+    return model, vv, uu, w, samples, d
 
 
 def carpet_candidates(image: np.ndarray, mask: np.ndarray | None = None, step: int = 2) -> list[CarpetModel]:
@@ -347,17 +355,15 @@ def carpet_candidates(image: np.ndarray, mask: np.ndarray | None = None, step: i
     list of CarpetModel, the dominant first.
     """
     img = np.asarray(image)
-    first = carpet_model(img, mask, step)
-    vv, uu, w = _weights(mask, img.shape[:2], step)
-    if w.size < 200 or not first.fraction:
+    first, vv, uu, w, samples, d = _fitted(img, mask, step)
+    if d is None or w.size < 200 or not first.fraction:
         return [first]
-    px = img[vv, uu].astype(np.float32)
-    rest = first.distance(px) >= 3.0
+    rest = d >= 3.0
     if rest.sum() < 50:
         return [first]
     rest_mask = np.zeros(img.shape[:2], np.uint8)
     rest_mask[vv[rest], uu[rest]] = 1
     second = carpet_model(img, rest_mask, 2 * step)     # a candidate only: coarser
     # its share of the whole mask, under the whole mask's weights
-    second.fraction = float((w * (rest & (second.distance(px) < 3.0))).sum() / w.sum())
+    second.fraction = float((w * (rest & (second.distance(samples) < 3.0))).sum() / w.sum())
     return [first, second] if second.fraction >= SECOND_MIN_SHARE else [first]
