@@ -2,8 +2,11 @@
 front feature and, from it, the sensor spin alpha.
 
 The body outline's pixels are traced to the mirror and their reflected rays
-cut with the plane of the robot's top (``top_below_pinhole_mm`` below the
-pinhole, :func:`plane_from_pixel`); a circle through those points, its
+cut with the plane of the robot's top (square to the mirror axis,
+``top_below_pinhole_mm`` below the pinhole along it: the top, the posts and
+the mirror are one rigid part, and the ground's tilt is measured against
+it), each point carried along the axis down to the ground
+(:func:`plane_from_pixel`); a circle through those points, its
 front modelled (:func:`catamap.detect.front.fit_front`), has its centre at
 the robot centre, whose
 robot-frame coordinates under the current calibration are the correction to
@@ -33,24 +36,47 @@ TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's defa
 
 
 def plane_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike,
-                     top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM) -> tuple[np.ndarray, np.ndarray]:
-    """Robot-frame (x, y) (mm, the shape of ``u`` and ``v``) where the
-    reflected rays of pixels (u, v) cut the horizontal plane of the robot's
-    top (``top_below_pinhole_mm`` below the pinhole), by
-    trace.mirror_rays_from_pixel.  NaN where the ray misses."""
+                     top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
+                     level: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-frame (x, y) (mm, the shape of ``u`` and ``v``) of the points
+    where the reflected rays of pixels (u, v) cut the plane of the robot's
+    top, each carried along the mirror axis down to the ground.
+
+    The top is square to the mirror axis (the camera frame's +Y),
+    ``top_below_pinhole_mm`` below the pinhole along it: a knock that tilts
+    the ground against the mirror's mount tilts it against the top the
+    mirror's posts stand on (read as parallel to the ground, a front turns
+    by up to about the tilt about the robot's x axis; docs/decisions.md).
+    ``level``: the other build, a top parallel to the ground (a mount
+    knocked on a level chassis), ``top_below_pinhole_mm`` below the pinhole
+    along the ground's normal.  By trace.mirror_rays_from_pixel; NaN where
+    the ray misses."""
     u = np.asarray(u, float)
     v = np.asarray(v, float)
     st, hit, d = trace.mirror_rays_from_pixel(calib, u, v)
     R, O = trace.robot_from_camera(calib)
+    if level:
+        return _level_plane(st, hit, d, R, O, top_below_pinhole_mm)
+    with np.errstate(all="ignore"):       # the rays that miss carry NaN
+        t = (-float(top_below_pinhole_mm) - hit[..., 1]) / d[..., 1]
+        q = (hit + t[..., None] * d - O) @ R.T        # the top's point, robot frame
+        s = q[..., 2] / R[2, 1]                       # its distance above the ground along the axis
+    ok = (st == 0) & (t > 0) & np.isfinite(t)
+    x = np.where(ok, q[..., 0] - s * R[0, 1], np.nan)
+    y = np.where(ok, q[..., 1] - s * R[1, 1], np.nan)
+    return x, y
+
+
+def _level_plane(st, hit, d, R, O, top_below_pinhole_mm):
+    """:func:`plane_from_pixel` with ``level``: the rays (status, camera-frame
+    hit and direction) cut with the plane parallel to the ground."""
     P = (hit - O) @ R.T
     D = d @ R.T
     z_top = float((R @ (-O))[2]) - top_below_pinhole_mm
     with np.errstate(all="ignore"):
         t = (z_top - P[..., 2]) / D[..., 2]
     ok = (st == 0) & (t > 0) & np.isfinite(t)
-    x = np.where(ok, P[..., 0] + t * D[..., 0], np.nan)
-    y = np.where(ok, P[..., 1] + t * D[..., 1], np.nan)
-    return x, y
+    return np.where(ok, P[..., 0] + t * D[..., 0], np.nan), np.where(ok, P[..., 1] + t * D[..., 1], np.nan)
 
 
 def pixel_from_plane(calib: CalibrationLike, x: ArrayLike, y: ArrayLike, guess_uv: tuple,
@@ -94,7 +120,7 @@ def outline_exclusion(outline_px: ArrayLike, centre_px: ArrayLike, angles_deg: A
 
 
 def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinhole_mm: float = TOP_BELOW_PINHOLE_MM,
-                  exclude: ArrayLike | None = None, refine: bool = True) -> dict | None:
+                  exclude: ArrayLike | None = None, refine: bool = True, level: bool = False) -> dict | None:
     """The body outline on the robot-top plane (robot frame, mm), its circle
     and its front (:func:`catamap.detect.front.fit_front`, a circle base).
 
@@ -111,6 +137,9 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
     refine : bool
         Refine the front as its exact shape (False: the templates' fit, for
         figures that need no sub-degree front).
+    level : bool
+        Read the outline on a top parallel to the ground
+        (:func:`plane_from_pixel`), not square to the mirror axis.
 
     Returns
     -------
@@ -127,7 +156,7 @@ def body_on_plane(calib: CalibrationLike, outline_px: ArrayLike, top_below_pinho
         than 20 points on the plane.
     """
     pts = np.asarray(outline_px, float)
-    x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm)
+    x, y = plane_from_pixel(calib, pts[:, 0], pts[:, 1], top_below_pinhole_mm, level)
     ok = np.isfinite(x) & np.isfinite(y)
     ex = np.zeros(len(pts), bool) if exclude is None else np.asarray(exclude, bool)
     if ok.sum() < 20:
@@ -372,14 +401,36 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     return calib
 
 
-def front_spin_spread(calibs: list[Calibration], features: Features,
+def top_plane_gap_deg(calib: CalibrationLike, features: Features,
                       top_below_pinhole_mm: float | None = None) -> float | None:
+    """How far (deg) the body's front turns when the top is read parallel to
+    the ground instead of square to the mirror axis (:func:`plane_from_pixel`),
+    through ``calib``: the spin's uncertainty from not knowing which of the
+    two builds the robot is (0.5 to 1.1 times the ground's tilt about the
+    robot's x axis, the more the nearer the top is to the mirror).  None
+    without a front."""
+    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
+    body = getattr(features, "body", None)
+    if not body or not body.get("outline_px") or not body.get("front_found", True):
+        return None
+    ex = post_exclusion(features)
+    g = fast_geometry(calib)
+    fronts = [body_on_plane(g, body["outline_px"], top, ex, level=lv) for lv in (False, True)]
+    if any(b is None or not b["front_found"] for b in fronts):
+        return None
+    return float(wrap_deg(fronts[1]["front_deg"] - fronts[0]["front_deg"]))
+
+
+def front_spin_spread(calibs: list[Calibration], features: Features,
+                      top_below_pinhole_mm: float | None = None, gap_deg: float | None = None) -> float | None:
     """The sensor spin's uncertainty (deg) from the body's front read
     through several calibrations (an unknown mirror's generic start and its
     fit, say): the front's own spread (:func:`body_on_plane`'s
     ``heading_sd_deg`` and ``model_gap_deg`` through the last) combined with the largest
     disagreement between the spins read through each (docs/decisions.md,
-    "An unknown mirror's verdict"); None without a front."""
+    "An unknown mirror's verdict") or between the two builds of the top
+    through the last (:func:`top_plane_gap_deg`, or ``gap_deg`` when
+    already read); None without a front."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px") or not body.get("front_found", True):
@@ -395,4 +446,5 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
     bp = body_on_plane(calibs[-1], body["outline_px"], top, ex)
     sd = math.hypot(bp.get("heading_sd_deg") or 0.0, bp.get("model_gap_deg") or 0.0) if bp is not None else 0.0
     widest = max(abs(wrap_deg(a - b)) for a in spins for b in spins)
-    return math.hypot(sd, widest)
+    gap = top_plane_gap_deg(calibs[-1], features, top) if gap_deg is None else gap_deg
+    return math.hypot(sd, max(widest, abs(gap or 0.0)))

@@ -24,6 +24,7 @@ from catamap.calibrate.body_plane import (
     TOP_BELOW_PINHOLE_MM,
     front_spin_spread,
     spin_and_centre_from_body,
+    top_plane_gap_deg,
 )
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import choose_field, screen_fields
@@ -346,23 +347,28 @@ def _spin_from_user(calib: Calibration, fit: FitResult, opts: Options) -> tuple[
 
 
 def _spin_after_fit(start: Calibration, calib: Calibration, fit: FitResult, feats, opts: Options, source: str,
-                    sigma: float | None) -> tuple[Calibration, float | None]:
-    """The spin after the field fit (``calib``, from ``start``) and its
-    uncertainty (deg; ``sigma``: the front's own spread, when known)."""
+                    sigma: float | None) -> tuple[Calibration, float | None, float | None]:
+    """The spin after the field fit (``calib``, from ``start``), its
+    uncertainty (deg; ``sigma``: the front's own spread, when known) and the
+    part of it from the top's two builds (body_plane.top_plane_gap_deg;
+    None unless the spin is the front's)."""
+    gap = top_plane_gap_deg(calib, feats, opts.top_below_pinhole_mm) if source == "front" else None
     if source == "front" and opts.mirror_unknown:
         # the front read through the generic start and through the fit: with the mirror
         # unknown, the fit's optics are what the spin's error comes from
-        sigma = front_spin_spread([start, calib], feats, opts.top_below_pinhole_mm)
+        sigma = front_spin_spread([start, calib], feats, opts.top_below_pinhole_mm, gap_deg=gap)
     alpha_features = fit.calib.camera.ccd_rotation_deg[0]     # held through the fit
     calib, user_sigma = _spin_from_user(calib, fit, opts)
     if source == "front" and not opts.mirror_unknown:
         # the front seen through two calibrations (the features' and the fit's):
         # their disagreement is the spin's error that the front's own spread misses
         sigma = math.hypot(sigma or 0.0, wrap_deg(calib.camera.ccd_rotation_deg[0] - alpha_features))
+        # and the top's two builds, square to the mirror axis (the one read) or level with the ground
+        sigma = math.hypot(sigma, gap or 0.0)
     if source in ("heading", "motion"):
         sigma = user_sigma
         calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
-    return calib, sigma
+    return calib, sigma, gap
 
 
 def _resolution_at_1m(calib: Calibration, dmap: DistanceMap | None) -> float | None:
@@ -460,20 +466,20 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     mask = mask_from_features(calib.image_size, features_dict(feats, ps))
     sections = []
     fit = recall = determinacy = choice = field_used = None
-    spin_sigma = _spin_sigma(ps) if source == "front" else None
+    spin_sigma, top_gap = (_spin_sigma(ps) if source == "front" else None), None
     alpha_held = calib.camera.ccd_rotation_deg[0]
     if opts.fields:
         prog("field-line fit", 0.6)
         t2 = time.perf_counter()
         ref, field_used, choice = _fit_fields(image, calib, feats, opts, prog, source == "front")
-        calib, spin_sigma = _spin_after_fit(calib, ref.calib, ref.fit, feats, opts, source, spin_sigma)
+        calib, spin_sigma, top_gap = _spin_after_fit(calib, ref.calib, ref.fit, feats, opts, source, spin_sigma)
         _, section, fit, recall, determinacy = ref
         sections.append(section)
         # the image positions through the refined calibration
         derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)
         t["field_fit"] = (time.perf_counter() - t2) * 1000
     if _front_unread(source, ps, alpha_held, calib):
-        source, spin_sigma = "front-unread", None
+        source, spin_sigma, top_gap = "front-unread", None, None
     dmap = None
     if compute_map:
         prog("map", 0.8)
@@ -481,8 +487,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
-    verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m), field_used.name if field_used else None, choice,
-                    recall, determinacy, _map_sigma(calib, fit), mirror_unknown=opts.mirror_unknown)
+    verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m, top_gap), field_used.name if field_used else None,
+                    choice, recall, determinacy, _map_sigma(calib, fit), mirror_unknown=opts.mirror_unknown)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)

@@ -177,14 +177,19 @@ def line_recall(calib: CalibrationLike, pose: tuple, field: Field, lines: LinePi
     return {"recall": round(float(np.mean(d < RECALL_PX)), 4), "predicted": int(ok.sum())}
 
 
-def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float | None) -> dict:
+def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float | None,
+                  top_gap_deg: float | None = None) -> dict:
     """Where the sensor spin came from and what its uncertainty does to the
     map: ``source`` (``"front"``, ``"user"``, ``"heading"``, ``"motion"``,
     ``"image-top"``: no front found; ``"front-unread"``: a front in the
     image that no spin search could place on the robot-top plane),
     ``sigma_deg`` and ``error_at_1m_mm`` = 1000 mm x
-    sigma (rad), beside the resolution at 1 m."""
+    sigma (rad), beside the resolution at 1 m; ``top_gap_deg``: how far the
+    front turns between the robot top's two builds (square to the mirror
+    axis, as read, or level with the ground), a part of sigma."""
     out = {"source": source, "sigma_deg": None if sigma_deg is None else round(float(sigma_deg), 4)}
+    if top_gap_deg is not None:
+        out["top_plane_gap_deg"] = round(float(top_gap_deg), 4)
     if sigma_deg is not None:
         out["error_at_1m_mm"] = round(1000.0 * math.radians(float(sigma_deg)), 2)
     if resolution_1m_mm is not None:
@@ -304,8 +309,14 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
         return
     err, res = spin.get("error_at_1m_mm"), spin.get("resolution_1m_mm")
     if err is not None and res is not None and err > res:
+        why = ""
+        gap = spin.get("top_plane_gap_deg")
+        if gap is not None and abs(gap) >= 0.5 * spin["sigma_deg"]:
+            why = (f" ({abs(gap):.2f} deg of it the robot's top: read square to the mirror axis, its front turns "
+                   f"by that much read level with the ground at this ground tilt, and one frame cannot tell "
+                   f"the two builds apart; --front-deg or --heading-deg settle it)")
         v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
-                         f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm)")
+                         f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm){why}")
 
 
 def _worst_beyond_resolution(rows: list, key: str) -> dict | None:

@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overlay", help="also write the features drawn on the frame (PNG)")
     p.add_argument("--mask", help="also write the mask PNG (255 usable, 0 ignore)")
     p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
-                   help="height of the robot's top below the pinhole, mm (default: assumed "
+                   help="the robot's top below the pinhole along the mirror axis (the top is square to it), mm "
+                        "(default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}); used with --calib")
     p.set_defaults(func=cmd_features)
 
@@ -64,7 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "mirror-axis offset and profile) come from `catamap boards`: find only what a knock or a "
                         "new mounting moves (ground height and tilt, robot centre, spin, pose)")
     p.add_argument("--top-below-pinhole-mm", type=option("--top-below-pinhole-mm"),
-                   help="height of the robot's top below the pinhole, mm (default: assumed "
+                   help="the robot's top below the pinhole along the mirror axis (the top is square to it), mm "
+                        "(default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}; the report says how much it moves the centre)")
     p.add_argument("--mirror", choices=("known", "unknown"), default="known",
                    help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "

@@ -115,12 +115,10 @@ def _scene_background(calib: calib_mod.Calibration, scene: str, U, V, st, H, D):
     lab = lab.reshape(Hh, Ww)
     hidden = np.full((Hh, Ww), np.inf)
     hidden[np.isin(lab, (MOUNT, POST, LENS))] = 0.0
-    # the robot's top: the plane z = top_h of the robot frame, p_robot = R (p - O)
+    # the robot's top: the plane y = top_y of the camera frame, square to the mirror axis
     body = lab == BODY
-    zH = (H[body] - world.O) @ world.R[2]
-    zD = D[body] @ world.R[2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        hidden[body] = np.where(zD < 0, (world.top_h - zH) / zD, 0.0)
+        hidden[body] = np.where(D[body, 1] < 0, (world.top_y - H[body, 1]) / D[body, 1], 0.0)
     return grey.reshape(Hh, Ww), hidden
 
 

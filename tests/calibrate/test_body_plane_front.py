@@ -49,6 +49,38 @@ def test_flat_front_on_the_true_plane():
     assert math.hypot(bp["cx"], bp["cy"]) < 0.5
 
 
+def test_a_tilted_ground_leaves_the_front_and_the_centre_where_the_renderer_put_them():
+    """The renderer draws the top square to the mirror axis, and the body is
+    read on the same plane: with the ground tilted 1.5 degrees about the
+    robot's x axis, the flat front still reads on +x and the centre at the
+    truth's offset."""
+    base = load_scene("reference")
+    c = knock.random_knock(calib_mod.reference(), 21).with_values({"ground.tilt_deg": [0.3, 1.5]})
+    _, truth = render.render(c, base.replace(robot=dict(base.robot, front="flat")), supersample=1)
+    top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
+    bp = body_plane.body_on_plane(c, truth["body_outline_px"], top)
+    assert abs((bp["front_deg"] + 180.0) % 360.0 - 180.0) < 0.05
+    assert math.hypot(bp["cx"], bp["cy"]) < 0.5
+
+
+def test_the_tops_two_builds_turn_the_front_by_about_the_tilt():
+    """Read level with the ground instead, the tilted render's front turns by
+    a part of its tilt about the robot's x axis (1.5 degrees; 0.55 of it for
+    this top, 250 mm below the pinhole, 0.7 to 1.1 on the other renderer's
+    frames, whose top is nearer the mirror): the gap the spin's uncertainty
+    counts; untilted, the two readings agree."""
+    base = load_scene("reference")
+    feats_of = {}
+    for tilt in (0.0, 1.5):
+        c = knock.random_knock(calib_mod.reference(), 21).with_values({"ground.tilt_deg": [0.0, tilt]})
+        img, truth = render.render(c, base.replace(robot=dict(base.robot, front="flat")), supersample=1)
+        top = c.ground.mirror_height_mm - c.mirror.apex_height_mm - truth["robot_top_height_mm"]
+        f = find_features(img, c)
+        feats_of[tilt] = abs(body_plane.top_plane_gap_deg(c, f, top))
+    assert feats_of[0.0] < 0.05
+    assert 0.4 * 1.5 < feats_of[1.5] < 1.2 * 1.5, feats_of
+
+
 def test_top_from_the_body_radius():
     c, truth, top, robot = _truth("notch")
     est = body_plane.top_from_body_radius(c, truth["body_outline_px"], robot["radius_mm"])
@@ -65,6 +97,25 @@ def test_top_from_the_radius_on_the_other_renderer(i):
     est = body_plane.top_from_body_radius(true, f.body["outline_px"], 240.0, body_plane.post_exclusion(f))
     assert abs(est - (190.0 - true.mirror.apex_height_mm)) < 1.0
     assert np.isfinite(est)
+
+
+@pytest.mark.skipif(not INDEPENDENT.is_dir(), reason="../shared/data/independent is absent")
+def test_the_other_renderers_fronts_on_a_top_square_to_the_mirror_axis():
+    """Through their true calibrations at their true top, the other
+    renderer's six fronts read within 0.2 degree, though their ground tilts
+    about the robot's x axis reach 1.25 degrees (read on a plane parallel to
+    the ground, frame 1's front came out 1.3 degrees off); each disc's centre
+    lies on the mirror axis, which their truths' centre offsets (10 to 17
+    mm) leave: no image shows them."""
+    for i in range(6):
+        true = calib_mod.load(INDEPENDENT / f"synth{i}.yaml")
+        img = cv2.cvtColor(cv2.imread(str(INDEPENDENT / f"synth{i}.png")), cv2.COLOR_BGR2RGB)
+        f = find_features(img, true)
+        bp = body_plane.body_on_plane(true, f.body["outline_px"], 190.0 - true.mirror.apex_height_mm,
+                                      body_plane.post_exclusion(f))
+        assert abs((bp["front_deg"] + 180.0) % 360.0 - 180.0) < 0.2, (i, bp["front_deg"])
+        ox, oy = true.robot.center_offset_mm
+        assert math.hypot(bp["cx"] + ox, bp["cy"] + oy) < 0.5, (i, bp["cx"], bp["cy"])
 
 
 def test_the_two_models_of_a_clean_front_agree():

@@ -54,10 +54,11 @@ def assert_same_optics_up_to_a_turn(calib, base):
 
 @pytest.fixture(scope="module")
 def knocked_frame():
-    """The knocked preset's field frame (the knocked scene, one sample per pixel) and its truth."""
+    """The knocked preset's field frame (the knocked scene) and its truth."""
     scene = load_scene("knocked")
     true = knocked_preset()
-    img, truth = render.render(true, scene, supersample=1)
+    # the scene's four samples a pixel: one leaves the notch's edges a staircase that turned its front 0.4 degree
+    img, truth = render.render(true, scene)
     return true, img, truth, load_field(scene.field)
 
 

@@ -127,6 +127,18 @@ def test_an_asphere_whose_map_lies_far_from_the_conics_is_doubtful():
     assert any("150 mm apart at 3 m" in r and "mirror's shape" in r for r in v.reasons), v.reasons
 
 
+def test_the_tops_two_builds_are_named_when_they_make_the_spins_uncertainty():
+    """A ground tilt turns the front read on a top level with the ground
+    from the one read square to the mirror axis: when that gap is the
+    larger part of the spin's spread, the reason says so; a small gap, not."""
+    ev = verdict.spin_evidence("front", 1.1, 12.0, top_gap_deg=1.05)
+    assert ev["top_plane_gap_deg"] == 1.05
+    v = verdict.judge(_fit(np.zeros(1000)), spin=ev)
+    assert not v.ok and any("the robot's top" in r and "1.05 deg" in r for r in v.reasons), v.reasons
+    v = verdict.judge(_fit(np.zeros(1000)), spin=verdict.spin_evidence("front", 1.1, 12.0, top_gap_deg=0.1))
+    assert not v.ok and not any("the robot's top" in r for r in v.reasons), v.reasons
+
+
 def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasured():
     """A JPEG render (seed 4242, render04 at quality 40): the body's front
     found in the image, its heading on the plane jumping with the spin, the

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from catamap.calibrate import body_plane
 from catamap.cli import main as cli_main
 from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
@@ -153,11 +154,11 @@ def test_body_and_lens_match_the_geometry(ref):
     W, H = calib.image_size
     v, u = np.mgrid[0:H, 0:W].astype(float)
     top = t["robot_top_height_mm"]
-    x, y, st = trace.ground_from_pixel(plate_calibration(calib, top), u, v)
+    pinhole_h = calib.ground.mirror_height_mm - calib.mirror.apex_height_mm
+    x, y = body_plane.plane_from_pixel(calib, u, v, pinhole_h - top)
     R = scene.robot["radius_mm"]
     half = 0.5 * scene.robot["front_size_mm"]
     inside = (np.hypot(x, y) <= R) & (x <= math.sqrt(R * R - half * half))
-    pinhole_h = calib.ground.mirror_height_mm - calib.mirror.apex_height_mm
     lx, ly, lst = trace.ground_from_pixel(plate_calibration(calib, pinhole_h + scene.lens["top_mm"]), u, v)
     in_lens = np.hypot(lx, ly) <= scene.lens["radius_mm"]
     labels = t["labels"]

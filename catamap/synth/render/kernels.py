@@ -113,15 +113,20 @@ def _lens_body_entry(hx, hy, hz, dx, dy, dz, rl, ltop):
 
 
 @jit(inline="always")
-def _plate_entry(rx, ry, rz, ex, ey, ez, top_h, Rb, half, cut, kind):
-    """(t, xp, yp): where a robot-frame ray meets the plane of the robot's top
-    (xp, yp; NaN if it runs upwards) and its distance t if that point lies
-    inside the outline (a circle of radius Rb; front ``kind`` 0 notch, 1 flat,
-    2 none, 3 bump, world.FRONT_CODES), else inf."""
-    if ez >= 0.0:
+def _plate_entry(hy, dy, rx, ry, rz, ex, ey, ez, top_y, ax, ay, az, Rb, half, cut, kind):
+    """(t, xp, yp): where a ray meets the plane of the robot's top, square to
+    the mirror axis at camera-frame y = ``top_y`` (the ray: camera-frame
+    height ``hy`` and direction ``dy``; robot-frame point r, direction e),
+    as the robot-frame point (xp, yp) that the top's point carried along the
+    axis (robot-frame direction a) reaches on the ground (NaN if the ray
+    runs upwards), and its distance t if that point lies inside the outline
+    (a circle of radius Rb; front ``kind`` 0 notch, 1 flat, 2 none, 3 bump,
+    world.FRONT_CODES), else inf."""
+    if dy >= 0.0:
         return np.inf, np.nan, np.nan
-    t = (top_h - rz) / ez
-    xp, yp = rx + t * ex, ry + t * ey
+    t = (top_y - hy) / dy
+    s = (rz + t * ez) / az
+    xp, yp = rx + t * ex - s * ax, ry + t * ey - s * ay
     inside = xp * xp + yp * yp <= Rb * Rb
     if kind == 1.0:
         inside = inside and xp <= cut
@@ -165,7 +170,7 @@ def _intersect_kernel(H, D, R, O, prm, boxes, nets, k, t_out, P, plate_xy, is_ne
     come from trace.mirror_rays_from_pixel).  k: 0 lens, 1 robot top, 2 goal,
     3 ground, 4 room (walls, ceiling), 5 + i obstacle i (the boxes after the
     goals' ``prm[13]``).  P: the hit point, field frame."""
-    rl, ltop, top_h, Rb, half, cut, flat = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6]
+    rl, ltop, top_y, Rb, half, cut, flat = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6]
     px0, py0, hd, wx, wy, wh = prm[7], prm[8], prm[9], prm[10], prm[11], prm[12]
     n_goal = int(prm[13])
     ch, sh = math.cos(hd), math.sin(hd)
@@ -184,7 +189,8 @@ def _intersect_kernel(H, D, R, O, prm, boxes, nets, k, t_out, P, plate_xy, is_ne
         ex = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
         ey = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
         ez = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
-        t, plate_xy[i, 0], plate_xy[i, 1] = _plate_entry(rx, ry, rz, ex, ey, ez, top_h, Rb, half, cut, flat)
+        t, plate_xy[i, 0], plate_xy[i, 1] = _plate_entry(hy, dy, rx, ry, rz, ex, ey, ez, top_y, R[0, 1], R[1, 1],
+                                                         R[2, 1], Rb, half, cut, flat)
         if t < best:
             best, kind = t, 1
         t_ground = -rz / ez if ez < 0.0 else np.inf

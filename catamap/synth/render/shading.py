@@ -70,7 +70,7 @@ def _intersect(world: World, H, D):
     n = H.shape[0]
     r = sc.robot
     code, half, cut = front_geometry(r)
-    params = np.array([sc.lens["radius_mm"], sc.lens["top_mm"], world.top_h, r["radius_mm"], half, cut,
+    params = np.array([sc.lens["radius_mm"], sc.lens["top_mm"], world.top_y, r["radius_mm"], half, cut,
                        float(code), *world.pose, *world.wall_half, world.wall_h, float(world.n_goal_boxes)])
     k = np.empty(n, np.int64)
     t_sel = np.empty(n)

@@ -17,9 +17,8 @@ import yaml
 from catamap.maps import analysis
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
-from catamap.model import project, trace
+from catamap.model import project, project_scene, trace
 from catamap.synth.field import Field, robot_from_field
-from catamap.synth.render.calibrations import plate_calibration
 from catamap.synth.render.labels import GROUND, MASKED_LABELS
 from catamap.synth.render.shading import shade
 from catamap.synth.render.world import World, front_geometry
@@ -78,12 +77,21 @@ def frame_truth(calib: calib_mod.Calibration, scene: Scene, field: Field, world:
     return truth
 
 
+def top_points(world, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
+    """(N, 3) camera-frame points of the robot's top (square to the mirror
+    axis, at y = world.top_y) that the axis carries down to the robot-frame
+    ground points (x_mm, y_mm)."""
+    q = world.O + np.c_[x_mm, y_mm] @ world.R[:2]
+    q[:, 1] = world.top_y
+    return q
+
+
 def _robot_truth(calib, scene, world) -> dict:
-    """The robot's centre, heading and outline, traced onto the plane of its top."""
-    plate = plate_calibration(calib, world.top_h)
+    """The robot's centre, heading and outline, on the plane of its top."""
     front_x = front_geometry(scene.robot)[2]
     outline = world.outline_points()
-    pu, pv, pst = project.pixel_from_ground(plate, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
+    pts = top_points(world, np.r_[0.0, front_x, outline[:, 0]], np.r_[0.0, 0.0, outline[:, 1]])
+    pu, pv, _ = project_scene.pixel_from_scene_point(calib, pts)
     return {"robot_center_px": np.array([pu[0], pv[0]]),
             "body_outline_px": np.c_[pu[2:], pv[2:]],
             "robot_top_height_mm": float(world.top_h),

@@ -1,7 +1,9 @@
 """A scene placed in 3-D for one calibration (the renderer's world).
 
 :class:`World` puts every object in its own frame: the posts that hold the
-mirror (camera frame), the robot's top (robot frame), the goals as boxes
+mirror and the robot's top (camera frame: the top is square to the mirror
+axis, as the posts stand on it; its outline is drawn in robot-frame
+coordinates of its points carried along the axis to the ground), the goals as boxes
 and net planes, the obstacles on the field as blocks and the room's walls,
 furniture, people and lamps (field frame).  :mod:`catamap.synth.render.shading` colours what the rays meet.
 """
@@ -67,6 +69,8 @@ class World:
                              f"expected a height above 0 and below the camera's pinhole "
                              f"({self.pinhole_height:.1f} mm above the ground for {calib.source}), "
                              f"got {self.top_h:.1f}")
+        # the top's plane, square to the mirror axis: camera-frame y of its points
+        self.top_y = -(self.pinhole_height - self.top_h)
         self.pose = scene.pose_rad()
         self.profile = calib.profile()
         self._posts()
