@@ -231,7 +231,10 @@ def run_case(name, make, field, desc, mirror_unknown: bool = False) -> dict:
             "explained_share": res.verdict.evidence.get("explained_share"),
             "map_sigma": res.verdict.evidence.get("map_sigma"),
             "profile_spread": (res.verdict.evidence.get("determinacy") or {}).get("profile_spread"),
-            "spin_error_deg": round(float(res.calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]), 3)}
+            "spin_error_deg": round(float(res.calib.camera.ccd_rotation_deg[0] - true.camera.ccd_rotation_deg[0]), 3),
+            "focal_mm": [round(float(res.calib.camera.focal_mm), 3), round(float(true.camera.focal_mm), 3)],
+            "apex_height_mm": [round(float(res.calib.mirror.apex_height_mm), 1),
+                               round(float(true.mirror.apex_height_mm), 1)]}
 
 
 def _print_row(r: dict) -> None:
