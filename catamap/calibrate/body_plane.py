@@ -427,10 +427,10 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
     through several calibrations (an unknown mirror's generic start and its
     fit, say): the front's own spread (:func:`body_on_plane`'s
     ``heading_sd_deg`` and ``model_gap_deg`` through the last) combined with the largest
-    disagreement between the spins read through each (docs/decisions.md,
-    "An unknown mirror's verdict") or between the two builds of the top
-    through the last (:func:`top_plane_gap_deg`, or ``gap_deg`` when
-    already read); None without a front."""
+    disagreement between the spins read through each and the last's with
+    the top's other build (:func:`top_plane_gap_deg`, or ``gap_deg`` when
+    already read; docs/decisions.md, "An unknown mirror's verdict"); None
+    without a front."""
     top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
     body = getattr(features, "body", None)
     if not body or not body.get("outline_px") or not body.get("front_found", True):
@@ -445,6 +445,8 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
         spins.append(float(al[0]))
     bp = body_on_plane(calibs[-1], body["outline_px"], top, ex)
     sd = math.hypot(bp.get("heading_sd_deg") or 0.0, bp.get("model_gap_deg") or 0.0) if bp is not None else 0.0
-    widest = max(abs(wrap_deg(a - b)) for a in spins for b in spins)
     gap = top_plane_gap_deg(calibs[-1], features, top) if gap_deg is None else gap_deg
-    return math.hypot(sd, max(widest, abs(gap or 0.0)))
+    if gap is not None:
+        spins.append(spins[-1] - gap)       # the last one's, had the top been level (its front turns back)
+    widest = max(abs(wrap_deg(a - b)) for a in spins for b in spins)
+    return math.hypot(sd, widest)

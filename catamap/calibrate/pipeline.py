@@ -362,9 +362,10 @@ def _spin_after_fit(start: Calibration, calib: Calibration, fit: FitResult, feat
     if source == "front" and not opts.mirror_unknown:
         # the front seen through two calibrations (the features' and the fit's):
         # their disagreement is the spin's error that the front's own spread misses
-        sigma = math.hypot(sigma or 0.0, wrap_deg(calib.camera.ccd_rotation_deg[0] - alpha_features))
-        # and the top's two builds, square to the mirror axis (the one read) or level with the ground
-        sigma = math.hypot(sigma, gap or 0.0)
+        # and the top's two builds, square to the mirror axis (the one read) or level with the ground:
+        # the widest disagreement of the three readings (a level top's spin is the fit's less the gap)
+        d, g = wrap_deg(calib.camera.ccd_rotation_deg[0] - alpha_features), gap or 0.0
+        sigma = math.hypot(sigma or 0.0, max(abs(d), abs(d - g), abs(g)))
     if source in ("heading", "motion"):
         sigma = user_sigma
         calib = spin_and_centre_from_body(calib, feats, opts.top_below_pinhole_mm, spin=False)
