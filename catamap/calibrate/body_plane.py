@@ -401,6 +401,15 @@ def spin_and_centre_from_body(calib: Calibration, features: Features,
     return calib
 
 
+def _front_seen(features: Features, top_below_pinhole_mm: float | None) -> tuple | None:
+    """(body, top_below_pinhole_mm, post exclusion) of features whose body shows a front, else None."""
+    body = getattr(features, "body", None)
+    if not body or not body.get("outline_px") or not body.get("front_found", True):
+        return None
+    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
+    return body, top, post_exclusion(features)
+
+
 def top_plane_gap_deg(calib: CalibrationLike, features: Features,
                       top_below_pinhole_mm: float | None = None) -> float | None:
     """How far (deg) the body's front turns when the top is read parallel to
@@ -409,11 +418,10 @@ def top_plane_gap_deg(calib: CalibrationLike, features: Features,
     two builds the robot is (0.5 to 1.1 times the ground's tilt about the
     robot's x axis, the more the nearer the top is to the mirror).  None
     without a front."""
-    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
-    body = getattr(features, "body", None)
-    if not body or not body.get("outline_px") or not body.get("front_found", True):
+    seen = _front_seen(features, top_below_pinhole_mm)
+    if seen is None:
         return None
-    ex = post_exclusion(features)
+    body, top, ex = seen
     g = fast_geometry(calib)
     fronts = [body_on_plane(g, body["outline_px"], top, ex, level=lv) for lv in (False, True)]
     if any(b is None or not b["front_found"] for b in fronts):
@@ -431,11 +439,10 @@ def front_spin_spread(calibs: list[Calibration], features: Features,
     the top's other build (:func:`top_plane_gap_deg`, or ``gap_deg`` when
     already read; docs/decisions.md, "An unknown mirror's verdict"); None
     without a front."""
-    top = TOP_BELOW_PINHOLE_MM if top_below_pinhole_mm is None else float(top_below_pinhole_mm)
-    body = getattr(features, "body", None)
-    if not body or not body.get("outline_px") or not body.get("front_found", True):
+    seen = _front_seen(features, top_below_pinhole_mm)
+    if seen is None:
         return None
-    ex = post_exclusion(features)
+    body, top, ex = seen
     spins = []
     for c in calibs:
         al = alpha_from_body(c.with_values({"camera.ccd_rotation_deg[0]": 0.0}), body["outline_px"],
