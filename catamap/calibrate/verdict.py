@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 
 from catamap.calibrate.field_fit import FitResult
 from catamap.detect.lines import LinePixels
+from catamap.maps import analysis
 from catamap.model import project
 from catamap.model.geometry import CalibrationLike
 from catamap.model.presets import KNOCK_RANGES
@@ -55,6 +56,7 @@ MAX_NEAR_MM = 2000.0           # ... and, the mirror unknown, come at least this
 MIN_RECALL = 0.7               # share of the field's lines in view (0.5 to 5 m) that were seen
 RECALL_PX = 2.0                # "seen": a line pixel within this distance of the line's image
 NO_FRONT_SPIN_DEG = KNOCK_RANGES["camera.ccd_rotation_deg[0]"][1]   # a spin nothing measured is off by up to this
+MAX_RIM_ANGLE_DEG = 45.0       # a pinhole lens that sees the rim wider than this is a fisheye (MODEL.md's is not)
 
 
 @dataclass
@@ -233,6 +235,8 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         v.evidence.update(ev)
         _judge_residuals(v, ev, field_name or "the field")
         # (no pixel explained at all is the explained share's reason already)
+        if mirror_unknown and fit.calib is not None:
+            _note_lens_width(v, fit.calib)
         if mirror_unknown and ev["explained_near_mm"] is not None and ev["explained_near_mm"] > MAX_NEAR_MM:
             v.reasons.append(f"with the mirror unknown, the explained lines come no nearer than "
                              f"{ev['explained_near_mm'] / 1000:.1f} m: no line fits the mirror's inner zone, so the "
@@ -266,6 +270,23 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
                            f"margin ({field_choice['margin']:.3f})")
     v.ok = not v.reasons
     return v
+
+
+def _note_lens_width(v: Verdict, calib) -> None:
+    # one frame's lines draw the same radial curve with a 0.4 mm lens a few mm from a flatter mirror:
+    # the map stands, the optics in the file are not a lens one mounts (docs/decisions.md)
+    try:
+        rim_px = analysis.rim_in_image(calib, n=48)["radius_px"]
+    except (ValueError, ArithmeticError):
+        return
+    angle = math.degrees(math.atan(rim_px * calib.camera.pixel_pitch_mm[0] / calib.camera.focal_mm))
+    v.evidence["rim_angle_deg"] = round(angle, 1)
+    if angle > MAX_RIM_ANGLE_DEG:
+        v.notes.append(f"the fitted lens sees the mirror's rim {angle:.0f} deg from its axis (focal length "
+                       f"{calib.camera.focal_mm:.2f} mm, the mirror's apex {calib.mirror.apex_height_mm:.1f} mm "
+                       "from the pinhole): no pinhole lens is that wide. The lines draw the same map with this "
+                       "set-up as with a plausible one, so the map is what they give, but the optics in the file "
+                       "are not the robot's (calibrate them with catamap boards, then --hold-optics)")
 
 
 def _judge_residuals(v: Verdict, ev: dict, field_name: str) -> None:

@@ -40,6 +40,20 @@ def test_a_fit_that_explains_its_lines_is_good():
     assert v.summary().startswith("verdict: good")
 
 
+def test_an_unknown_mirror_fitted_with_a_fisheye_wide_lens_says_the_optics_are_not_the_robots():
+    """The lines draw the same map with the mirror a few mm from the pinhole
+    and a 0.4 mm lens: the rim then lies about 55 to 70 degrees off the lens
+    axis, which no pinhole lens reaches. A note, not a reason: the map stands."""
+    fit = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    fit.calib = calib_mod.reference()
+    v = verdict.judge(fit, mirror_unknown=True)
+    assert v.ok and 14.0 < v.evidence["rim_angle_deg"] < 17.0 and not any("lens sees" in n for n in v.notes)
+    fit.calib = calib_mod.reference().with_values({"mirror.apex_height_mm": 9.0, "camera.focal_mm": 1.2})
+    v = verdict.judge(fit, mirror_unknown=True)
+    assert v.ok and v.evidence["rim_angle_deg"] > 45.0
+    assert any("lens sees the mirror's rim" in n and "not the robot's" in n for n in v.notes), v.notes
+
+
 def test_most_pixels_off_the_lines_is_a_wrong_field():
     e = np.r_[np.zeros(300), np.full(900, 7.0)]    # a quarter on the lines: a small median is not enough
     np.random.default_rng(1).shuffle(e)
