@@ -33,6 +33,8 @@ SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_o
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
 # solved too when the three posts' tops are seen (sensor tilt beta, gamma)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
+# posts whose tops are found on the mirror (seen directly, not in the mirror) for their vanishing point to be a tilt
+MIN_POST_TOPS = 2
 # finite-difference steps for the keys above (mm, degrees)
 _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5,
           "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
@@ -139,9 +141,19 @@ def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
 
 def tilt_vanishing_point(posts: list | None, lens: dict | None) -> tuple[float, float] | None:
     """The posts' vanishing point when it measures the sensor tilt (three
-    refined posts and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS
-    then), else None."""
-    return posts_vanishing_point(posts) if (posts and lens is not None) else None
+    refined posts, MIN_POST_TOPS of them with their tops found on the
+    mirror, and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS then),
+    else None.
+
+    Posts that stand between the lens and the mirror are seen directly, and
+    their lines meet at the image of the lens axis's direction, which the
+    sensor's tilt moves. Posts beyond the rim are seen in the mirror, with
+    no top on it: a line parallel to the mirror axis reflects within its
+    plane through the axis, so their images meet near the axis's image
+    whatever the tilt (docs/decisions.md)."""
+    if not posts or lens is None or sum(bool(p.get("top_found")) for p in posts) < MIN_POST_TOPS:
+        return None
+    return posts_vanishing_point(posts)
 
 
 def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple) -> tuple:

@@ -7,7 +7,9 @@ import base64
 import re
 import subprocess
 import sys
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -17,6 +19,8 @@ from catamap.maps import analysis
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
 from catamap.synth import render
+
+INDEPENDENT = Path(__file__).resolve().parents[3] / "shared" / "data" / "independent"
 
 
 def test_thin_lens_matches_model_md():
@@ -42,7 +46,9 @@ def test_rim_lens_posts_solve_recovers_the_knock():
     obs = rim_lens.predict_rim_lens(true, with_vanishing=True)
     vu, vv = obs[5], obs[6]
     # three post lines through the vanishing point
-    posts = [{"line_px": [vu + 100 * np.cos(a), vv + 100 * np.sin(a), np.cos(a), np.sin(a)]} for a in (0.3, 2.4, 4.4)]
+    # (posts between the lens and the mirror, their tops found on it)
+    posts = [{"line_px": [vu + 100 * np.cos(a), vv + 100 * np.sin(a), np.cos(a), np.sin(a)], "top_found": True}
+             for a in (0.3, 2.4, 4.4)]
     rim = {"center_px": [obs[0], obs[1]], "radius_px": obs[2]}
     lens = {"center_px": [obs[3], obs[4]]}
     start = ref.with_values({"camera.ccd_rotation_deg": [true.camera.ccd_rotation_deg[0], 0.0, 0.0]})
@@ -55,6 +61,23 @@ def test_rim_lens_posts_solve_recovers_the_knock():
         assert abs(c.get(k) - true.get(k)) < 0.02
     for k in ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]"):
         assert abs(c.get(k) - true.get(k)) < 0.02
+    # posts seen in the mirror (no top on it) meet near the axis's image whatever the tilt: no tilt from them
+    seen_in_mirror = [dict(p, top_found=False) for p in posts]
+    assert rim_lens.tilt_vanishing_point(seen_in_mirror, lens) is None
+    assert rim_lens.tilt_vanishing_point(posts, lens) is not None
+
+
+@pytest.mark.skipif(not INDEPENDENT.is_dir(), reason="../shared/data/independent is absent")
+def test_the_other_renderers_posts_are_seen_in_the_mirror_and_give_no_tilt():
+    """Its posts stand 62 mm from the axis, beyond the 35 mm rim: their
+    images run to the body with no top on the mirror, and meet within 0.12
+    degree of the apex's direction (0.16 to 1.06 degree from the lens
+    axis's, which a direct post's would meet at)."""
+    for i in range(6):
+        img = cv2.cvtColor(cv2.imread(str(INDEPENDENT / f"synth{i}.png")), cv2.COLOR_BGR2RGB)
+        f = find_features(img, calib_mod.reference())
+        assert len(f.posts) == 3 and not any(p["top_found"] for p in f.posts)
+        assert rim_lens.tilt_vanishing_point(f.posts, f.lens_seen()) is None
 
 
 @pytest.fixture(scope="module")
