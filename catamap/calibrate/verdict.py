@@ -335,7 +335,8 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
         if gap is not None and abs(gap) >= 0.5 * spin["sigma_deg"]:
             why = (f" ({abs(gap):.2f} deg of it the robot's top: read square to the mirror axis, its front turns "
                    f"by that much read level with the ground at this ground tilt, and one frame cannot tell "
-                   f"the two builds apart; --front-deg or --heading-deg settle it)")
+                   f"the two builds apart; --heading-deg or --front-from-motion, which take the spin from the "
+                   f"field, settle it)")
         v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
                          f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm){why}")
 

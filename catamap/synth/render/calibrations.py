@@ -57,7 +57,9 @@ def plate_calibration(calib: calib_mod.Calibration, height_mm: float) -> calib_m
     """The calibration whose "ground" is the plane ``height_mm`` above the
     real ground (parallel to it), with the same robot axes and a robot
     origin straight above the real one: its ``ground_from_pixel`` and
-    ``pixel_from_ground`` trace onto that plane (used for the robot's top).
+    ``pixel_from_ground`` trace onto that plane (a plane level with the
+    ground; the robot's top is square to the mirror axis instead,
+    catamap.synth.render.truth.top_points).
 
     With n the ground normal (camera frame), ex, ey the robot axes:
     hmf' = hmf - h / n_y and (ox', oy') = (ox, oy) - h (ex_y, ey_y) / n_y.
