@@ -202,6 +202,25 @@ def _angle_and_width(top, d, half_w, centre) -> tuple[float, float]:
     return ang, float(abs(_angle_gap_deg(a1, a2)))
 
 
+def _line_inliers(u: np.ndarray, v: np.ndarray, rounds: int = 2) -> np.ndarray:
+    """(N,) bool: the cross-sections' centre points that lie on one line.
+
+    A section where something else crosses the post (a field line beside
+    the end of a post seen in the mirror, the ground beyond its end) gives a
+    centre point off the post; it is dropped when its distance from the
+    total least-squares line is beyond 3 robust sigma (and 0.5 px), and the
+    line fitted again."""
+    keep = np.ones(u.size, bool)
+    for _ in range(rounds):
+        p0, d = fit_line(u[keep], v[keep])
+        r = np.abs((u - p0[0]) * -d[1] + (v - p0[1]) * d[0])
+        new = r <= max(0.5, 3.0 * 1.4826 * float(np.median(r[keep])))
+        if new.sum() < 6 or (new == keep).all():
+            break
+        keep = new
+    return keep
+
+
 def _line(p, d) -> list[float]:
     return [float(p[0]), float(p[1]), float(d[0]), float(d[1])]
 
@@ -253,6 +272,8 @@ def refine_post(Y: np.ndarray, rim: dict, post: dict, inner_radius_px: float,
     lu, lv = _polar_point(c, rr, al)
     hu, hv = _polar_point(c, rr, ah)
     mu, mv = (lu + hu) / 2, (lv + hv) / 2
+    keep = _line_inliers(mu, mv)
+    rr, lu, lv, hu, hv, mu, mv, base, darkv = (a[keep] for a in (rr, lu, lv, hu, hv, mu, mv, base, darkv))
     p0, d = fit_line(mu, mv)        # d points outward
     pl0, dl = fit_line(lu, lv)
     ph0, dh = fit_line(hu, hv)

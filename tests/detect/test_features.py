@@ -15,7 +15,7 @@ from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
 from catamap.detect.mask import mask_from_features
 from catamap.detect.planes import planes
-from catamap.detect.posts import post_angles_about
+from catamap.detect.posts import _line_inliers, post_angles_about
 from catamap.detect.rim import find_rim
 from catamap.model import calibration as calib_mod
 from catamap.model import presets as knock
@@ -113,6 +113,23 @@ def test_rim_of_a_strong_knock_beyond_the_calibration_window(seed):
     rim = find_features(img, calib_mod.reference(), posts=False, body=False).rim
     assert np.hypot(*(np.array(rim["center_px"]) - truth["rim_center_px"])) < 0.3
     assert abs(rim["radius_px"] - truth["rim_radius_px"]) < 0.3
+
+
+def test_a_post_line_drops_the_section_that_something_else_crosses():
+    """A post seen in the mirror ends inside the rim; the section beyond its
+    end, where a field line crosses, gives a centre point 4.6 px off the
+    post (independent frame 5). That point is dropped; clean ones are kept."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 120.0, 26)
+    u, v = 50.0 + 0.8 * t, 40.0 + 0.6 * t
+    n = rng.normal(0.0, 0.1, t.size)
+    u, v = u - 0.6 * n, v + 0.8 * n
+    assert _line_inliers(u, v).all()
+    v2 = v.copy()
+    u2 = u.copy()
+    u2[-1], v2[-1] = u[-1] + 0.6 * 4.6, v[-1] - 0.8 * 4.6
+    keep = _line_inliers(u2, v2)
+    assert not keep[-1] and keep[:-1].all()
 
 
 def test_post_cut_by_the_frame_is_found():
