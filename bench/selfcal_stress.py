@@ -102,9 +102,11 @@ def scaled_camera(calib: calib_mod.Calibration, scale: float) -> calib_mod.Calib
     return calib_mod.from_dict(d, f"<{scale:g} x {calib.source}>")
 
 
-def rendered_cases(n: int, seed: int, scale: float = 1.0):
+def rendered_cases(n: int, seed: int, scale: float = 1.0, posts_in_mirror: bool = False):
     """(name, image, true calibration, field, description) of ``n`` catamap
-    renders (their sensor ``scale`` times the reference's pixels each way)."""
+    renders (their sensor ``scale`` times the reference's pixels each way;
+    ``posts_in_mirror``: the posts stand beyond the rim, 1.3 to 2.2 rim radii
+    from the axis and 3 to 6 mm wide, and are seen in the mirror)."""
     rng = np.random.default_rng(seed)
     for k in range(n):
         field_name = BUILTIN_FIELDS[k % len(BUILTIN_FIELDS)]
@@ -119,6 +121,10 @@ def rendered_cases(n: int, seed: int, scale: float = 1.0):
         changes = {"field": field_name, "pose": pose, "seed": int(rng.integers(1, 10_000))}
         if look == "jpeg70":
             changes["jpeg_quality"] = 70
+        if posts_in_mirror:     # drawn apart, so that the knocks and poses are the same draw's
+            prng = np.random.default_rng([seed, k, 7])
+            changes["posts"] = dict(scene.posts, distance_mm=float(prng.uniform(1.3, 2.2) * true.mirror.rim_radius_mm),
+                                    width_mm=float(prng.uniform(3.0, 6.0)))
         scene = scene.replace(**changes)
         desc = f"{field_name}, {look}, {kind} ({pose['x_mm']:.0f}, {pose['y_mm']:.0f}, {pose['heading_deg']:.0f})"
         yield f"render{k:02d}", _renderer(true, scene, 2.0 if look == "noise x2" else 1.0), field, desc
@@ -276,6 +282,9 @@ def main(argv=None) -> int:
     ap.add_argument("--degrade", help="comma-separated ways to degrade the renders instead (grey, jpeg40, dark, "
                                       "warm, teal, vignette); "
                                       "the independent frames are left out")
+    ap.add_argument("--posts-in-mirror", action="store_true",
+                    help="render the posts beyond the rim, seen in the mirror (as the other renderer's and the real "
+                         "CNC robot's)")
     ap.add_argument("--mirror-unknown", action="store_true",
                     help="calibrate as --mirror unknown does: no base, the mirror's profile fitted")
     args = ap.parse_args(argv)
@@ -283,10 +292,10 @@ def main(argv=None) -> int:
           "                                   1 m, true centre")
     results = []
     only = set(args.only.split(",")) if args.only else None
-    cases = (list(independent_cases()) if args.scale == 1.0 else []) + list(
-        rendered_cases(args.frames, args.seed, args.scale))
+    rendered = list(rendered_cases(args.frames, args.seed, args.scale, args.posts_in_mirror))
+    cases = (list(independent_cases()) if args.scale == 1.0 else []) + rendered
     if args.degrade:
-        cases = list(degraded_cases(rendered_cases(args.frames, args.seed, args.scale), args.degrade.split(",")))
+        cases = list(degraded_cases(rendered, args.degrade.split(",")))
     for case in cases:
         if only is not None and case[0] not in only:
             continue

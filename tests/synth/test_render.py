@@ -362,6 +362,33 @@ def test_scene_checks_against_the_calibration():
     scene = load_scene("reference").replace(obstacles=[{"x_mm": 300.0, "y_mm": 0.0}])
     with pytest.raises(SceneError, match=r"obstacles\[0\].*clear of the robot"):
         render("reference", scene, supersample=1)
+    # a post across the rim (35 mm) is neither seen directly nor in the mirror
+    scene = load_scene("reference").replace(**{"posts.distance_mm": 35.0, "posts.width_mm": 4.0})
+    with pytest.raises(SceneError, match=r"posts.distance_mm.*inside the mirror rim.*or beyond it"):
+        render("reference", scene, supersample=1)
+
+
+def test_posts_beyond_the_rim_are_seen_in_the_mirror():
+    """Posts 62 mm from the axis (rim 35 mm) stand on the robot's top: the
+    camera sees them only in the mirror, dark on the carpet between the body
+    and the rim, masked, and their truth says so."""
+    scene = load_scene("reference").replace(**{"posts.distance_mm": 62.0, "posts.width_mm": 4.0})
+    img, t = render("reference", scene, supersample=1)
+    assert bool(t["posts_in_mirror"])
+    lab, mask = t["labels"], t["mask"]
+    c, r = t["lens_center_px"], t["rim_radius_px"]
+    vv, uu = np.mgrid[:lab.shape[0], :lab.shape[1]]
+    inside = np.hypot(uu - t["rim_center_px"][0], vv - t["rim_center_px"][1]) < r
+    post = (lab == POST) & inside
+    assert post.sum() > 1000 and not mask[post].any()
+    lum = luminance(img)
+    for a in t["post_angles_deg"]:
+        ar = math.radians(a)
+        for f in (0.55, 0.75):
+            u0, v0 = c[0] + f * r * math.cos(ar), c[1] - f * r * math.sin(ar)
+            assert lum[int(round(v0)), int(round(u0))] < 50
+    # the reference robot's posts at 60, 180, 300 degrees: their reflections are radial lines there
+    np.testing.assert_allclose(np.sort(t["post_angles_deg"]), [30.0, 150.0, 270.0], atol=0.05)
 
 
 def test_an_obstacle_hides_the_ground_behind_it():

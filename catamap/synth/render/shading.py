@@ -80,15 +80,35 @@ def _intersect(world: World, H, D):
     on_wall = np.empty(n, np.bool_)
     _intersect_kernel(np.ascontiguousarray(H), np.ascontiguousarray(D), world.R, world.O, params,
                       world.boxes, world.nets_arr, k, t_sel, P, plate_xy, is_net, on_wall)
-    return k, P, plate_xy, is_net, on_wall
+    return k, t_sel, P, plate_xy, is_net, on_wall
+
+
+def _mirror_posts_entry(world: World, H: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """(n,) distance along reflected rays (camera-frame H, unit D) to the
+    nearest post seen in the mirror (a cylinder along +Y from the robot's
+    top to the rim's plane); inf where none is met."""
+    cx, cz = world.post_c[:, 0], world.post_c[:, 1]
+    ox, oz = H[:, 0, None] - cx, H[:, 2, None] - cz
+    a = (D[:, 0] ** 2 + D[:, 2] ** 2)[:, None]
+    b = 2.0 * (D[:, 0, None] * ox + D[:, 2, None] * oz)
+    c = ox * ox + oz * oz - world.post_r ** 2
+    disc = b * b - 4.0 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(disc)) / (2.0 * a)
+    y = H[:, 1, None] + t * D[:, 1, None]
+    ok = (disc >= 0) & (t > 0) & (y >= world.post_bottom) & (y <= world.post_top)
+    return np.where(ok, t, np.inf).min(axis=1)
 
 
 def _world_side(world: World, H, D, want_rgb):
     """Nearest object along reflected rays (camera-frame H, D): label and colour."""
     sc = world.scene
     n = H.shape[0]
-    k, P, plate_xy, is_net, on_wall = _intersect(world, H, D)
-    label = np.array([LENS, BODY, GOAL, GROUND, SURROUNDINGS, OBSTACLE], np.uint8)[np.minimum(k, 5)]
+    k, t_sel, P, plate_xy, is_net, on_wall = _intersect(world, H, D)
+    post = _mirror_posts_entry(world, H, D) < t_sel if world.posts_in_mirror else np.zeros(n, bool)
+    k[post] = -1
+    label = np.array([LENS, BODY, GOAL, GROUND, SURROUNDINGS, OBSTACLE], np.uint8)[np.clip(k, 0, 5)]
+    label[post] = POST
     xp, yp = plate_xy[:, 0], plate_xy[:, 1]
     # the ground beyond the carpet is floor, not carpet
     g = k == 3
@@ -123,6 +143,8 @@ def _world_side(world: World, H, D, want_rgb):
     m = k == 4
     if m.any():
         rgb[m] = _room(world, P[m], on_wall[m])
+    if post.any():
+        rgb[post] = linear_rgb(sc.posts["rgb"]) * (1 + 0.1 * world.noise(H[post, 0], H[post, 2], 3.0, 7))[:, None]
     return label, rgb
 
 

@@ -99,7 +99,11 @@ def _robot_truth(calib, scene, world) -> dict:
 
 
 def _post_truth(calib, world, lens_c) -> dict:
-    """Image of each post's axis where it meets the mirror; width from its two edges."""
+    """Image of each post's axis where it meets the mirror; width from its
+    two edges.  Posts seen in the mirror: at the middle of the part of the
+    post the mirror shows, their tops' image NaN when it is not shown."""
+    if world.posts_in_mirror:
+        return _mirror_post_truth(calib, world, lens_c)
     P = world.post_c
     ytop = world.post_top
     dirn = P / np.linalg.norm(P, axis=1, keepdims=True)
@@ -111,7 +115,31 @@ def _post_truth(calib, world, lens_c) -> dict:
     e1, e2 = ang[3:6], ang[6:9]
     return {"post_angles_deg": np.asarray(ang[:3], float),
             "post_widths_deg": np.asarray(np.abs((e1 - e2 + 180.0) % 360.0 - 180.0), float),
-            "post_tops_px": np.c_[qu[:3], qv[:3]]}
+            "post_tops_px": np.c_[qu[:3], qv[:3]], "posts_in_mirror": False}
+
+
+def _mirror_post_truth(calib, world, lens_c) -> dict:
+    """:func:`_post_truth` for posts beyond the rim, seen in the mirror."""
+    ys = np.linspace(world.post_bottom, world.post_top, 41)
+    ang, width, tops = [], [], []
+    for cx, cz in world.post_c:
+        axis = np.c_[np.full(ys.size, cx), ys, np.full(ys.size, cz)]
+        u, v, st = project_scene.pixel_from_scene_point(calib, axis)
+        seen = np.flatnonzero(st == 0)
+        if not seen.size:
+            ang.append(np.nan), width.append(np.nan), tops.append((np.nan, np.nan))
+            continue
+        j = seen[seen.size // 2]
+        d = np.array([cx, cz]) / np.hypot(cx, cz)
+        e = np.array([[cx - d[1] * world.post_r, ys[j], cz + d[0] * world.post_r],
+                      [cx + d[1] * world.post_r, ys[j], cz - d[0] * world.post_r]])
+        eu, ev, _ = project_scene.pixel_from_scene_point(calib, e)
+        a = image_angle_deg(np.r_[u[j], eu] - lens_c[0], np.r_[v[j], ev] - lens_c[1])
+        ang.append(float(a[0]))
+        width.append(float(abs((a[1] - a[2] + 180.0) % 360.0 - 180.0)))
+        tops.append((u[-1], v[-1]) if st[-1] == 0 else (np.nan, np.nan))
+    return {"post_angles_deg": np.asarray(ang, float), "post_widths_deg": np.asarray(width, float),
+            "post_tops_px": np.asarray(tops, float), "posts_in_mirror": True}
 
 
 def _line_truth(calib, field, world, mask, line_step_mm) -> dict:

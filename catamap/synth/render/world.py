@@ -1,7 +1,8 @@
 """A scene placed in 3-D for one calibration (the renderer's world).
 
 :class:`World` puts every object in its own frame: the posts that hold the
-mirror and the robot's top (camera frame: the top is square to the mirror
+mirror (inside the rim, seen directly, or beyond it, seen in the mirror)
+and the robot's top (camera frame: the top is square to the mirror
 axis, as the posts stand on it; its outline is drawn in robot-frame
 coordinates of its points carried along the axis to the ground), the goals as boxes
 and net planes, the obstacles on the field as blocks and the room's walls,
@@ -53,8 +54,8 @@ class World:
     Raises
     ------
     SceneError
-        The robot's top is not between the ground and the pinhole, or the
-        posts reach beyond the mirror rim.
+        The robot's top is not between the ground and the pinhole, or a
+        post straddles the mirror rim.
     """
 
     def __init__(self, calib: calib_mod.Calibration, scene: Scene, field: Field):
@@ -81,19 +82,30 @@ class World:
 
     # -- scene parts -------------------------------------------------------
     def _posts(self):
-        """The posts that hold the mirror: centres (camera x, z), radius, ends."""
+        """The posts that hold the mirror: centres (camera x, z), radius, ends.
+
+        Posts inside the rim stand between the lens and the mirror and are
+        seen directly; posts beyond it stand on the robot's top up to the
+        rim's plane (where a ring beyond the rim holds the mirror) and are
+        seen only in the mirror (``posts_in_mirror``)."""
         mir, p, scene = self.calib.mirror, self.scene.posts, self.scene
         mcx, mcz = mir.axis_offset_mm
         a = np.radians(p["angles_deg"])
         # robot frame angle a (from the front, +x = camera +Z, +y = camera +X)
         self.post_c = np.c_[mcx + p["distance_mm"] * np.sin(a), mcz + p["distance_mm"] * np.cos(a)]
         self.post_r = 0.5 * p["width_mm"]
+        rim = mir.rim_radius_mm
+        self.posts_in_mirror = p["distance_mm"] - self.post_r > rim
+        if self.posts_in_mirror:
+            self.post_bottom = self.top_y
+            self.post_top = mir.apex_height_mm + float(self.profile.sag(rim))
+            return
         self.post_bottom = p["bottom_mm"]
         self.post_top = mir.apex_height_mm + float(self.profile.sag(p["distance_mm"]))
-        if p["distance_mm"] + self.post_r > mir.rim_radius_mm:
+        if p["distance_mm"] + self.post_r > rim:
             raise SceneError(scene.source, "posts.distance_mm",
-                             f"expected the posts inside the mirror rim ({mir.rim_radius_mm} mm), "
-                             f"got distance {p['distance_mm']} + half width {self.post_r}")
+                             f"expected the posts inside the mirror rim ({rim} mm) or beyond it, "
+                             f"got distance {p['distance_mm']} +- half width {self.post_r}")
 
     def _goals(self):
         """Axis-aligned boxes (frame) and net rectangles, field frame."""
