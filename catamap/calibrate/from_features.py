@@ -42,10 +42,12 @@ from catamap.calibrate.rim_lens import (
     MOUNTING_SPIN_DEG,
     SOLVED_KEYS,
     TILT_KEYS,
+    posts_seen,
     predict_rim_lens,
     solve_rim_lens,
     thin_lens,
     tilt_vanishing_point,
+    vanishing_azimuths,
 )
 from catamap.detect.features import Features, jsonable
 from catamap.detect.posts import post_angles_about
@@ -177,10 +179,12 @@ def _record_solved(base, c, feats, ps, vp) -> None:
         if lens is None and key.startswith("mirror.axis_offset"):
             continue
         start = "thin lens start mtf = f (1 + G/B) - depth, then " if key == "mirror.apex_height_mm" else ""
-        formula = start + "Gauss-Newton: predicted rim circle, lens centre" + \
-            (", posts' vanishing point" if vp else "") + " = measured"
+        seen = {"mirror": ", the meeting point of the posts seen in the mirror",
+                "direct": ", posts' vanishing point"}.get(posts_seen(feats.posts), "") if vp else ""
+        formula = start + "Gauss-Newton: predicted rim circle, lens centre" + seen + " = measured"
         ps.set(key, c.get(key), _SOURCES[key], formula, base.get(key))
-    pred = predict_rim_lens(c, with_vanishing=vp is not None, lens_guess=tuple(lens["center_px"]) if lens else None)
+    pred = predict_rim_lens(c, with_vanishing=vp is not None, lens_guess=tuple(lens["center_px"]) if lens else None,
+                            mirror_posts_deg=vanishing_azimuths(c, feats.posts) if vp is not None else None)
     obs = [rim["center_px"][0], rim["center_px"][1], rim["radius_px"]] + (list(lens["center_px"]) if lens else [])
     if vp is not None and lens is not None:
         obs += list(vp)

@@ -15,8 +15,12 @@ Gauss-Newton solves these five observations for those five unknowns, htf
 kept (it comes from the lens calibration).  The rim centre and the lens
 centre move together under a CCD offset but by different amounts under a
 mirror-axis offset (the apex is 15.5 mm nearer the lens than the rim), which
-is what separates the two offsets.  Posts parallel to the lens axis add
-their vanishing point, which gives the sensor tilt (beta, gamma).
+is what separates the two offsets.  Posts parallel to the mirror axis add
+where their images meet, which gives the sensor tilt (beta, gamma): for
+posts seen directly, the vanishing point of the axis's direction; for posts
+beyond the rim, seen in the mirror, the point near the axis's image where
+their reflections meet, which the tilt and the mirror-axis offset move
+apart from the lens centre.
 """
 
 from __future__ import annotations
@@ -24,9 +28,10 @@ from __future__ import annotations
 import numpy as np
 
 from catamap.maps import analysis
-from catamap.model import project
+from catamap.model import project, trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
+from catamap.model.project_scene import pixel_from_scene_point
 from catamap.util.fit2d import wrap_deg
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
@@ -35,6 +40,11 @@ SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_o
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 # posts whose tops are found on the mirror (seen directly, not in the mirror) for their vanishing point to be a tilt
 MIN_POST_TOPS = 2
+# posts seen in the mirror stand beyond the rim at a distance the image does not give: their images'
+# meeting point is predicted for lines at this many rim radii (it moves by under 0.7 px from 1.1 to 2.9)
+MIRROR_POST_RADIUS_RIMS = 1.5
+# the heights (mm below the apex) of the points traced on each such line: the part the mirror shows
+_MIRROR_POST_SPAN_MM = (10.0, 140.0)
 # finite-difference steps for the keys above (mm, degrees)
 _STEPS = {"camera.ccd_rotation_deg[1]": 0.05, "camera.ccd_rotation_deg[2]": 0.05, "mirror.apex_height_mm": 0.5,
           "camera.ccd_offset_mm[0]": 0.005, "camera.ccd_offset_mm[1]": 0.005,
@@ -100,20 +110,56 @@ def rim_circle(calib: CalibrationLike, n: int = 180) -> tuple[float, float, floa
 
 
 def predict_rim_lens(calib: CalibrationLike, n: int = 180, with_vanishing: bool = False,
-                     lens_guess: tuple | None = None) -> np.ndarray:
+                     lens_guess: tuple | None = None, mirror_posts_deg: tuple | None = None) -> np.ndarray:
     """What a calibration predicts: (5,) [rim u, rim v, rim radius, lens u,
     lens v] px, the rim by :func:`rim_circle`, the lens by
-    :func:`lens_image`; ``with_vanishing`` appends [u, v] (7,) of the
-    vanishing point of lines parallel to the lens axis (+Y), where the
-    images of the vertical posts meet."""
+    :func:`lens_image`; ``with_vanishing`` appends [u, v] (7,) where the
+    images of posts parallel to the mirror axis meet: posts seen directly
+    (the vanishing point of +Y, the default), or with ``mirror_posts_deg``
+    (their azimuths about the mirror axis, degrees from camera +Z towards
+    +X) posts seen in the mirror (:func:`mirror_posts_meet`)."""
     g = fast_geometry(calib)
     cu, cv, r = rim_circle(g, n)
     lu, lv = lens_image(g, lens_guess)
     out = [cu, cv, r, lu, lv]
-    if with_vanishing:
+    if with_vanishing and mirror_posts_deg is not None:
+        out += list(mirror_posts_meet(g, mirror_posts_deg) or (np.nan, np.nan))
+    elif with_vanishing:
         pu, pv = project.pixel_from_camera_point(g, np.array([[0.0, 1e7, 0.0]]))
         out += [float(pu[0]), float(pv[0])]
     return np.array(out)
+
+
+def mirror_posts_meet(calib: CalibrationLike, azimuths_deg: tuple) -> tuple[float, float] | None:
+    """Where the reflections of posts beyond the rim meet in the image, (u, v) px.
+
+    Each post is a line parallel to the mirror axis, MIRROR_POST_RADIUS_RIMS
+    rim radii from it at its azimuth (degrees from camera +Z towards +X);
+    points of it between _MIRROR_POST_SPAN_MM below the apex are projected
+    through the mirror (``project_scene.pixel_from_scene_point``), a line is
+    fitted to each post's pixels, and the lines' least-squares intersection
+    is returned (as :func:`posts_vanishing_point`); None if fewer than three
+    posts are seen.  A line parallel to the axis reflects within its plane
+    through the axis when the pinhole is on the axis, so the point is near
+    the lens centre; the pinhole's offset from the axis moves it away.
+    """
+    g = fast_geometry(calib)
+    mcx, mcz = g.calib.mirror.axis_offset_mm
+    h = g.calib.mirror.apex_height_mm
+    rho = MIRROR_POST_RADIUS_RIMS * g.calib.mirror.rim_radius_mm
+    ys = h - np.linspace(*_MIRROR_POST_SPAN_MM, 8)
+    a = np.radians(np.asarray(azimuths_deg, float))[:, None]
+    pts = np.stack(np.broadcast_arrays(mcx + rho * np.sin(a), ys[None, :], mcz + rho * np.cos(a)), -1)
+    u, v, st = pixel_from_scene_point(g, pts)
+    lines = []
+    for uu, vv, ok in zip(u, v, st == 0):
+        if ok.sum() < 3:
+            continue
+        X = np.c_[uu[ok], vv[ok]]
+        m = X.mean(0)
+        d = np.linalg.svd(X - m)[2][0]
+        lines.append({"line_px": [m[0], m[1], d[0], d[1]]})
+    return posts_vanishing_point(lines)
 
 
 def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
@@ -141,19 +187,37 @@ def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
 
 def tilt_vanishing_point(posts: list | None, lens: dict | None) -> tuple[float, float] | None:
     """The posts' vanishing point when it measures the sensor tilt (three
-    refined posts, MIN_POST_TOPS of them with their tops found on the
-    mirror, and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS then),
-    else None.
-
-    Posts that stand between the lens and the mirror are seen directly, and
-    their lines meet at the image of the lens axis's direction, which the
-    sensor's tilt moves. Posts beyond the rim are seen in the mirror, with
-    no top on it: a line parallel to the mirror axis reflects within its
-    plane through the axis, so their images meet near the axis's image
-    whatever the tilt (docs/decisions.md)."""
-    if not posts or lens is None or sum(bool(p.get("top_found")) for p in posts) < MIN_POST_TOPS:
+    refined posts and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS
+    then), else None; :func:`posts_seen` says how they are seen."""
+    if not posts or lens is None or posts_seen(posts) is None:
         return None
     return posts_vanishing_point(posts)
+
+
+def posts_seen(posts: list | None) -> str | None:
+    """How the refined posts are seen: "direct" with MIN_POST_TOPS or more
+    of their tops found on the mirror, "mirror" with none, else None.
+
+    Posts that stand between the lens and the mirror are seen directly and
+    end on the mirror; their lines meet at the image of the axis's
+    direction.  Posts beyond the rim are seen only in the mirror and run to
+    the body with no top on it; their reflections meet near the lens
+    centre (:func:`mirror_posts_meet`).  One top found is neither."""
+    if not posts:
+        return None
+    tops = sum(bool(p.get("top_found")) for p in posts)
+    return "direct" if tops >= MIN_POST_TOPS else ("mirror" if tops == 0 else None)
+
+
+def mirror_post_azimuths(calib: CalibrationLike, posts: list) -> tuple:
+    """The azimuths (degrees from camera +Z towards +X) about the mirror axis
+    of posts seen in the mirror: where each post line's centre point meets
+    the mirror (its reflection lies in nearly the plane through the axis)."""
+    g = fast_geometry(calib)
+    pts = np.array([p["line_px"][:2] for p in posts if "line_px" in p], float).reshape(-1, 2)
+    st, hit, _ = trace.mirror_rays_from_pixel(g, pts[:, 0], pts[:, 1])
+    mcx, mcz = g.calib.mirror.axis_offset_mm
+    return tuple(float(np.degrees(np.arctan2(x - mcx, z - mcz))) for (x, _, z), s in zip(hit, st) if s == 0)
 
 
 def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple) -> tuple:
@@ -168,6 +232,12 @@ def _observations(rim: dict, lens: dict | None, posts: list | None, keys: tuple)
         obs += [vp[0], vp[1]]
         keys = tuple(keys) + TILT_KEYS
     return np.asarray(obs, float), keys, vp
+
+
+def vanishing_azimuths(calib: CalibrationLike, posts: list | None) -> tuple | None:
+    """``mirror_posts_deg`` for :func:`predict_rim_lens`: the posts'
+    azimuths when they are seen in the mirror, else None."""
+    return mirror_post_azimuths(calib, posts) if posts_seen(posts) == "mirror" else None
 
 
 def _forward_jacobian(f, x: np.ndarray, p: np.ndarray, keys: tuple) -> np.ndarray:
@@ -215,10 +285,12 @@ def solve_rim_lens(calib: Calibration, rim: dict, lens: dict | None, keys: tuple
     m = obs.size
     x = np.array([float(calib.get(k)) for k in keys])
     lens_guess = tuple(lens["center_px"]) if lens is not None else None
+    azimuths = vanishing_azimuths(calib, posts) if vp is not None else None
 
     def f(xv):
         c = calib.with_values(dict(zip(keys, map(float, xv))), validate=False)
-        return c, predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess)[:m]
+        return c, predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess,
+                                   mirror_posts_deg=azimuths)[:m]
 
     c, p = f(x)
     it = 0

@@ -61,23 +61,82 @@ def test_rim_lens_posts_solve_recovers_the_knock():
         assert abs(c.get(k) - true.get(k)) < 0.02
     for k in ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]"):
         assert abs(c.get(k) - true.get(k)) < 0.02
-    # posts seen in the mirror (no top on it) meet near the axis's image whatever the tilt: no tilt from them
-    seen_in_mirror = [dict(p, top_found=False) for p in posts]
-    assert rim_lens.tilt_vanishing_point(seen_in_mirror, lens) is None
+    # one top found is neither kind: no tilt from the posts
+    one_top = [dict(p, top_found=i == 0) for i, p in enumerate(posts)]
+    assert rim_lens.posts_seen(one_top) is None
+    assert rim_lens.tilt_vanishing_point(one_top, lens) is None
     assert rim_lens.tilt_vanishing_point(posts, lens) is not None
 
 
+def test_rim_lens_solve_recovers_the_knock_from_posts_seen_in_the_mirror():
+    """Posts beyond the rim, seen only in the mirror (no top on it), meet
+    where their reflections do; that point, with the rim and the lens
+    centre, gives the sensor tilt and the mirror-axis offset apart. The
+    direct posts' model read from the same lines would not."""
+    ref = calib_mod.reference()
+    true = knock.random_knock(ref, 11)
+    true = true.with_values({"camera.focal_mm": ref.camera.focal_mm,
+                             "lens.radial_correction": list(ref.lens.radial_correction)})
+    azimuths = (10.0, 130.0, 250.0)
+    obs = rim_lens.predict_rim_lens(true, with_vanishing=True, mirror_posts_deg=azimuths)
+    direct = rim_lens.predict_rim_lens(true, with_vanishing=True)
+    assert np.hypot(*(obs[5:7] - direct[5:7])) > 3.0
+    rim = {"center_px": [obs[0], obs[1]], "radius_px": obs[2]}
+    lens = {"center_px": [obs[3], obs[4]]}
+    # each post's line: through the meeting point and the image of a point of the post
+    rho = rim_lens.MIRROR_POST_RADIUS_RIMS * true.mirror.rim_radius_mm
+    mcx, mcz = true.mirror.axis_offset_mm
+    a = np.radians(azimuths)
+    pts = np.c_[mcx + rho * np.sin(a), np.full(3, true.mirror.apex_height_mm - 60.0), mcz + rho * np.cos(a)]
+    u, v, st = rim_lens.pixel_from_scene_point(true, pts)
+    assert (st == 0).all()
+    posts = [{"line_px": [uu, vv, *((np.r_[uu, vv] - obs[5:7]) / np.hypot(uu - obs[5], vv - obs[6]))],
+              "top_found": False} for uu, vv in zip(u, v)]
+    assert rim_lens.posts_seen(posts) == "mirror"
+    start = ref.with_values({"camera.ccd_rotation_deg": [true.camera.ccd_rotation_deg[0], 0.0, 0.0]})
+    got = rim_lens.mirror_post_azimuths(start, posts)
+    assert max(abs((g - t + 180) % 360 - 180) for g, t in zip(got, azimuths)) < 5.0
+    c, res, _ = rim_lens.solve_rim_lens(start, rim, lens, posts=posts)
+    assert np.max(np.abs(res)) < 0.01
+    for k in rim_lens.TILT_KEYS:
+        assert abs(c.get(k) - true.get(k)) < 0.05
+    for k in ("mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]"):
+        assert abs(c.get(k) - true.get(k)) < 0.1
+    # read as posts seen directly, the same lines give another tilt
+    wrong, _, _ = rim_lens.solve_rim_lens(start, rim, lens, posts=[dict(p, top_found=True) for p in posts])
+    assert max(abs(wrong.get(k) - true.get(k)) for k in rim_lens.TILT_KEYS) > 0.2
+
+
+def test_posts_seen_in_the_mirror_meet_on_the_lens_centre_of_a_centred_robot():
+    """Physics: with the pinhole on the mirror axis and the sensor square to
+    it, a line parallel to the axis reflects within its plane through the
+    axis, so every post's reflection is a radial line through the axis's
+    image, which is also where the lens sees itself."""
+    ref = calib_mod.reference()
+    meet = rim_lens.mirror_posts_meet(ref, (0.0, 120.0, 240.0))
+    pred = rim_lens.predict_rim_lens(ref, with_vanishing=True)
+    assert np.hypot(meet[0] - pred[5], meet[1] - pred[6]) < 0.01
+    assert np.hypot(meet[0] - pred[3], meet[1] - pred[4]) < 0.05
+
+
 @pytest.mark.skipif(not INDEPENDENT.is_dir(), reason="../shared/data/independent is absent")
-def test_the_other_renderers_posts_are_seen_in_the_mirror_and_give_no_tilt():
+def test_the_other_renderers_posts_are_seen_in_the_mirror_and_meet_where_their_reflections_do():
     """Its posts stand 62 mm from the axis, beyond the 35 mm rim: their
-    images run to the body with no top on the mirror, and meet within 0.12
-    degree of the apex's direction (0.16 to 1.06 degree from the lens
-    axis's, which a direct post's would meet at)."""
+    images run to the body with no top on the mirror, and meet (0.7 px at
+    most, measured) where the reflections of lines parallel to the axis do
+    through each frame's truth, not where directly seen posts would (2.6 to
+    18 px away on five of the six frames)."""
     for i in range(6):
         img = cv2.cvtColor(cv2.imread(str(INDEPENDENT / f"synth{i}.png")), cv2.COLOR_BGR2RGB)
+        true = calib_mod.load(str(INDEPENDENT / f"synth{i}.yaml"))
         f = find_features(img, calib_mod.reference())
-        assert len(f.posts) == 3 and not any(p["top_found"] for p in f.posts)
-        assert rim_lens.tilt_vanishing_point(f.posts, f.lens_seen()) is None
+        assert len(f.posts) == 3 and rim_lens.posts_seen(f.posts) == "mirror"
+        vp = rim_lens.tilt_vanishing_point(f.posts, f.lens_seen())
+        meet = rim_lens.mirror_posts_meet(true, rim_lens.mirror_post_azimuths(true, f.posts))
+        assert np.hypot(vp[0] - meet[0], vp[1] - meet[1]) < 1.0
+        direct = rim_lens.predict_rim_lens(true, with_vanishing=True)[5:7]
+        if np.hypot(*(direct - meet)) > 2.0:
+            assert np.hypot(vp[0] - direct[0], vp[1] - direct[1]) > 2.0
 
 
 @pytest.fixture(scope="module")

@@ -430,3 +430,31 @@ def test_a_converged_fit_with_a_loose_residual_tries_the_valley_too():
     assert res.calib.camera.focal_mm == pytest.approx(4.6646, abs=0.05)
     for r in rows:
         assert r["median_mm"] < 0.5 * r["resolution_mm_per_px"], r
+
+
+def test_posts_seen_in_the_mirror_give_the_sensor_tilt():
+    # a render of bench/selfcal_stress.py --posts-in-mirror (seed 13, render09): posts beyond the rim, as
+    # the other renderer's and the real CNC robot's; read with no tilt from them, 9.6 mm off at 1 m
+    # against a resolution of about 12 mm, the sensor tilt 0.6 to 0.8 degree off
+    from catamap.synth import render
+    from catamap.synth.scene import load_scene
+
+    ref = calib_mod.reference()
+    true = ref.with_values({
+        "camera.focal_mm": 4.585092, "camera.ccd_offset_mm": [-0.041982, 0.134479],
+        "camera.ccd_rotation_deg": [3.164054, -1.378317, -1.996732],
+        "lens.radial_correction": [0.0, 0.0, 0.000516, 0.002537],
+        "mirror.apex_height_mm": 99.86414, "mirror.axis_offset_mm": [-0.648722, 0.722286],
+        "ground.mirror_height_mm": 718.289997, "ground.tilt_deg": [0.955141, 0.942589],
+        "robot.center_offset_mm": [-7.08887, 1.312102]})
+    scene = load_scene("knocked").replace(
+        field="msl2008", seed=4816, jpeg_quality=70, pose={"x_mm": 4282.61, "y_mm": 1347.37, "heading_deg": 208.7497},
+        **{"posts.distance_mm": 46.3074, "posts.width_mm": 5.2181})
+    img, truth = render.render(true, scene)
+    res = pipeline.calibrate(img, ref, compute_map=False, field_model=load_field("msl2008"))
+    for k in ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]"):
+        assert abs(res.calib.get(k) - true.get(k)) < 0.3, k
+    rows = evaluate.map_error_by_distance(res.calib, truth["x_mm"], truth["y_mm"], truth["status"],
+                                          radii_mm=(1000.0, 2000.0, 3000.0))
+    for r in rows:
+        assert r["median_mm"] < 0.5 * r["resolution_mm_per_px"], r
