@@ -40,6 +40,10 @@ SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_o
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
 # posts whose tops are found on the mirror (seen directly, not in the mirror) for their vanishing point to be a tilt
 MIN_POST_TOPS = 2
+# the posts' centre lines pass this near their meeting point (at most 1.4 px on 176 renders of catamap's, with posts
+# seen directly and in the mirror, the other renderer's six and the CNC robot's): a line farther off (about 8 px,
+# with three) is not a post parallel to the mirror axis
+MAX_POSTS_MISS_PX = 3.0
 # posts seen in the mirror stand beyond the rim at a distance the image does not give: their images'
 # meeting point is predicted for lines at this many rim radii (it moves by under 0.7 px from 1.1 to 2.9)
 MIRROR_POST_RADIUS_RIMS = 1.5
@@ -187,11 +191,21 @@ def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
 
 def tilt_vanishing_point(posts: list | None, lens: dict | None) -> tuple[float, float] | None:
     """The posts' vanishing point when it measures the sensor tilt (three
-    refined posts and a lens centre; :func:`solve_rim_lens` adds TILT_KEYS
-    then), else None; :func:`posts_seen` says how they are seen."""
+    refined posts whose lines meet within MAX_POSTS_MISS_PX, and a lens
+    centre; :func:`solve_rim_lens` adds TILT_KEYS then), else None;
+    :func:`posts_seen` says how they are seen."""
     if not posts or lens is None or posts_seen(posts) is None:
         return None
-    return posts_vanishing_point(posts)
+    vp = posts_vanishing_point(posts)
+    if vp is None or posts_miss_px(posts, vp) > MAX_POSTS_MISS_PX:
+        return None
+    return vp
+
+
+def posts_miss_px(posts: list, point: tuple) -> float:
+    """The largest distance (px) from ``point`` to a refined post's centre line."""
+    return max((abs((point[0] - x0) * -dy + (point[1] - y0) * dx)
+                for x0, y0, dx, dy in (p["line_px"] for p in posts if "line_px" in p)), default=0.0)
 
 
 def posts_seen(posts: list | None) -> str | None:
