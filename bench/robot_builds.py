@@ -1,7 +1,8 @@
 """The whole chain on robots built otherwise than catamap's reference: a
 lens housing that is black, not white; posts too thin to see (the mirror
 held by a glass tube); both; a grey mount beyond the mirror's rim; a white
-robot top.
+robot top; posts beyond the rim, seen in the mirror (1.6 rim radii from
+the axis, 4 mm wide).
 
 Each random knock (MODEL.md's ranges, the ``knocked`` scene) is rendered
 as it is and with each build changed, and calibrated as ``catamap
@@ -40,6 +41,7 @@ DARK_LENS_RGB = [35, 35, 38]
 THIN_POST_MM = 0.02
 GREY_MOUNT_RGB = [120, 120, 120]
 WHITE_TOP_RGB = [205, 205, 200]
+MIRROR_POSTS = {"distance_mm": 1.6 * REF.mirror.rim_radius_mm, "width_mm": 4.0}
 
 
 def builds(scene):
@@ -49,7 +51,8 @@ def builds(scene):
     return [("as built", scene), ("black lens", scene.replace(lens=dark)),
             ("no posts", scene.replace(posts=thin)), ("both", scene.replace(lens=dark, posts=thin)),
             ("grey mount", scene.replace(mount_rgb=GREY_MOUNT_RGB)),
-            ("white top", scene.replace(robot=dict(scene.robot, rgb=WHITE_TOP_RGB)))]
+            ("white top", scene.replace(robot=dict(scene.robot, rgb=WHITE_TOP_RGB))),
+            ("posts in mirror", scene.replace(posts=dict(scene.posts, **MIRROR_POSTS)))]
 
 
 def run(img, truth, field) -> dict:
@@ -104,7 +107,7 @@ def main(argv=None) -> int:
         n = {o: sum(r["outcome"] == o for r in rs) for o in ("half", "res", "bad", "error")}
         silent = sum(r["outcome"] == "bad" and r["verdict"] == "good" for r in rs)
         rims = [r["rim_px"] for r in rs if "rim_px" in r]
-        print(f"{name:10s} half {n['half']}, within the resolution {n['res']}, beyond {n['bad']} "
+        print(f"{name:15s} half {n['half']}, within the resolution {n['res']}, beyond {n['bad']} "
               f"({silent} exit 0), errors {n['error']}; rim worst {max(rims, default=float('nan')):.2f} px")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
