@@ -303,8 +303,10 @@ def solve_rim_lens(calib: Calibration, rim: dict, lens: dict | None, keys: tuple
 
     def f(xv):
         c = calib.with_values(dict(zip(keys, map(float, xv))), validate=False)
-        return c, predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess,
-                                   mirror_posts_deg=azimuths)[:m]
+        p = predict_rim_lens(fast_geometry(c), with_vanishing=vp is not None, lens_guess=lens_guess,
+                             mirror_posts_deg=azimuths)[:m]
+        # a geometry that does not show three of the posts keeps them where measured
+        return c, np.where(np.isfinite(p), p, obs)
 
     c, p = f(x)
     it = 0
