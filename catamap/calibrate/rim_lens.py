@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from catamap.detect.posts import posts_seen
 from catamap.maps import analysis
 from catamap.model import project, trace
 from catamap.model.calibration import Calibration
@@ -38,8 +39,6 @@ SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_o
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
 # solved too when the three posts' tops are seen (sensor tilt beta, gamma)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
-# posts whose tops are found on the mirror (seen directly, not in the mirror) for their vanishing point to be a tilt
-MIN_POST_TOPS = 2
 # the posts' centre lines pass this near their meeting point (at most 1.4 px on 176 renders of catamap's, with posts
 # seen directly and in the mirror, the other renderer's six and the CNC robot's): a line farther off (about 8 px,
 # with three) is not a post parallel to the mirror axis
@@ -206,21 +205,6 @@ def posts_miss_px(posts: list, point: tuple) -> float:
     """The largest distance (px) from ``point`` to a refined post's centre line."""
     return max((abs((point[0] - x0) * -dy + (point[1] - y0) * dx)
                 for x0, y0, dx, dy in (p["line_px"] for p in posts if "line_px" in p)), default=0.0)
-
-
-def posts_seen(posts: list | None) -> str | None:
-    """How the refined posts are seen: "direct" with MIN_POST_TOPS or more
-    of their tops found on the mirror, "mirror" with none, else None.
-
-    Posts that stand between the lens and the mirror are seen directly and
-    end on the mirror; their lines meet at the image of the axis's
-    direction.  Posts beyond the rim are seen only in the mirror and run to
-    the body with no top on it; their reflections meet near the lens
-    centre (:func:`mirror_posts_meet`).  One top found is neither."""
-    if not posts:
-        return None
-    tops = sum(bool(p.get("top_found")) for p in posts)
-    return "direct" if tops >= MIN_POST_TOPS else ("mirror" if tops == 0 else None)
 
 
 def mirror_post_azimuths(calib: CalibrationLike, posts: list) -> tuple:

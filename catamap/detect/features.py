@@ -22,7 +22,7 @@ from catamap.detect.body import find_body, front_of_outline, hidden_angles_deg
 from catamap.detect.errors import NoMirrorError
 from catamap.detect.lens_centre import find_lens, lens_is_bright
 from catamap.detect.planes import GAMMA, planes, smooth
-from catamap.detect.posts import find_posts, refine_post
+from catamap.detect.posts import find_posts, posts_seen, refine_post
 from catamap.detect.rim import rim_from_either_guess, rim_guess_from_calib
 from catamap.model.calibration import Calibration
 
@@ -88,6 +88,7 @@ class Features:
                "rim": rim, "lens": dict(self.lens)}
         out["body"] = dict(self.body) if self.body else None
         out["posts"] = [dict(p) for p in self.posts]
+        out["posts_seen"] = posts_seen(self.posts)
         out["notes"] = list(self.notes)
         return jsonable(out)
 

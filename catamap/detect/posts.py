@@ -14,6 +14,10 @@ from catamap.detect.planes import as_planes
 from catamap.detect.polar import circular_median, half_crossings, polar, ray_angles
 from catamap.util.fit2d import fit_line, image_angle_deg
 
+# posts whose tops are found on the mirror (seen directly, not in the mirror) for their lines' meeting point to be
+# the image of the axis's direction
+MIN_POST_TOPS = 2
+
 
 def _angle_gap_deg(a: float, b: float) -> float:
     """Signed difference a - b of two angles in degrees, in [-180, 180)."""
@@ -289,6 +293,21 @@ def refine_post(Y: np.ndarray, rim: dict, post: dict, inner_radius_px: float,
             "top_found": top_found, "half_width_px": half_w, "line_px": _line(p0, d),
             "left_edge_px": _line(pl0, dl), "right_edge_px": _line(ph0, dh),
             "ground_level": ground, "dark_level": level, "depth": post.get("depth", ground - level)}
+
+
+def posts_seen(posts: list | None) -> str | None:
+    """How the refined posts are seen: "direct" with MIN_POST_TOPS or more
+    of their tops found on the mirror, "mirror" with none, else None.
+
+    Posts that stand between the lens and the mirror are seen directly and
+    end on the mirror; their lines meet at the image of the axis's
+    direction.  Posts beyond the rim are seen only in the mirror and run to
+    the body with no top on it; their reflections meet near the lens
+    centre (``rim_lens.mirror_posts_meet``).  One top found is neither."""
+    if not posts:
+        return None
+    tops = sum(bool(p.get("top_found")) for p in posts)
+    return "direct" if tops >= MIN_POST_TOPS else ("mirror" if tops == 0 else None)
 
 
 def post_angles_about(posts: list[dict], centre: ArrayLike) -> list[dict]:

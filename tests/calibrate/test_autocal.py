@@ -137,6 +137,7 @@ def test_the_other_renderers_posts_are_seen_in_the_mirror_and_meet_where_their_r
         true = calib_mod.load(str(INDEPENDENT / f"synth{i}.yaml"))
         f = find_features(img, calib_mod.reference())
         assert len(f.posts) == 3 and rim_lens.posts_seen(f.posts) == "mirror"
+        assert f.to_dict()["posts_seen"] == "mirror"
         vp = rim_lens.tilt_vanishing_point(f.posts, f.lens_seen())
         meet = rim_lens.mirror_posts_meet(true, rim_lens.mirror_post_azimuths(true, f.posts))
         assert np.hypot(vp[0] - meet[0], vp[1] - meet[1]) < 1.0
