@@ -42,7 +42,6 @@ from catamap.calibrate.rim_lens import (
     MOUNTING_SPIN_DEG,
     SOLVED_KEYS,
     TILT_KEYS,
-    posts_seen,
     predict_rim_lens,
     solve_rim_lens,
     thin_lens,
@@ -50,7 +49,7 @@ from catamap.calibrate.rim_lens import (
     vanishing_azimuths,
 )
 from catamap.detect.features import Features, jsonable
-from catamap.detect.posts import post_angles_about
+from catamap.detect.posts import post_angles_about, posts_seen
 from catamap.maps import analysis
 from catamap.model.calibration import Calibration
 from catamap.util.fit2d import wrap_deg

@@ -33,16 +33,12 @@ from catamap.model import project, trace
 from catamap.model.calibration import Calibration
 from catamap.model.geometry import CalibrationLike, Geometry
 from catamap.model.project_scene import pixel_from_scene_point
-from catamap.util.fit2d import wrap_deg
+from catamap.util.fit2d import fit_line, line_distance, wrap_deg
 
 SOLVED_KEYS = ("mirror.apex_height_mm", "camera.ccd_offset_mm[0]", "camera.ccd_offset_mm[1]",
                "mirror.axis_offset_mm[0]", "mirror.axis_offset_mm[1]")
-# solved too when the three posts' tops are seen (sensor tilt beta, gamma)
+# solved too when the posts' meeting point measures them (tilt_vanishing_point: sensor tilt beta, gamma)
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
-# the posts' centre lines pass this near their meeting point (at most 1.4 px on 176 renders of catamap's, with posts
-# seen directly and in the mirror, the other renderer's six and the CNC robot's): a line farther off (about 8 px,
-# with three) is not a post parallel to the mirror axis
-MAX_POSTS_MISS_PX = 3.0
 # posts seen in the mirror stand beyond the rim at a distance the image does not give: their images'
 # meeting point is predicted for lines at this many rim radii (it moves by under 0.7 px from 1.1 to 2.9)
 MIRROR_POST_RADIUS_RIMS = 1.5
@@ -154,14 +150,7 @@ def mirror_posts_meet(calib: CalibrationLike, azimuths_deg: tuple) -> tuple[floa
     a = np.radians(np.asarray(azimuths_deg, float))[:, None]
     pts = np.stack(np.broadcast_arrays(mcx + rho * np.sin(a), ys[None, :], mcz + rho * np.cos(a)), -1)
     u, v, st = pixel_from_scene_point(g, pts)
-    lines = []
-    for uu, vv, ok in zip(u, v, st == 0):
-        if ok.sum() < 3:
-            continue
-        X = np.c_[uu[ok], vv[ok]]
-        m = X.mean(0)
-        d = np.linalg.svd(X - m)[2][0]
-        lines.append({"line_px": [m[0], m[1], d[0], d[1]]})
+    lines = [{"line_px": np.r_[fit_line(uu[ok], vv[ok])]} for uu, vv, ok in zip(u, v, st == 0) if ok.sum() >= 3]
     return posts_vanishing_point(lines)
 
 
@@ -190,21 +179,19 @@ def posts_vanishing_point(posts: list) -> tuple[float, float] | None:
 
 def tilt_vanishing_point(posts: list | None, lens: dict | None) -> tuple[float, float] | None:
     """The posts' vanishing point when it measures the sensor tilt (three
-    refined posts whose lines meet within MAX_POSTS_MISS_PX, and a lens
-    centre; :func:`solve_rim_lens` adds TILT_KEYS then), else None;
+    refined posts, seen directly or in the mirror, and a lens centre;
+    :func:`solve_rim_lens` adds TILT_KEYS then), else None;
     :func:`posts_seen` says how they are seen."""
     if not posts or lens is None or posts_seen(posts) is None:
         return None
-    vp = posts_vanishing_point(posts)
-    if vp is None or posts_miss_px(posts, vp) > MAX_POSTS_MISS_PX:
-        return None
-    return vp
+    return posts_vanishing_point(posts)
 
 
 def posts_miss_px(posts: list, point: tuple) -> float:
-    """The largest distance (px) from ``point`` to a refined post's centre line."""
-    return max((abs((point[0] - x0) * -dy + (point[1] - y0) * dx)
-                for x0, y0, dx, dy in (p["line_px"] for p in posts if "line_px" in p)), default=0.0)
+    """The largest distance (px) from ``point`` to a refined post's centre
+    line (how well the lines meet; bench/posts_meet.py)."""
+    return max((float(line_distance(point[0], point[1], p["line_px"][:2], p["line_px"][2:]))
+                for p in posts if "line_px" in p), default=0.0)
 
 
 def mirror_post_azimuths(calib: CalibrationLike, posts: list) -> tuple:

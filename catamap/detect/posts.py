@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from catamap.detect.planes import as_planes
 from catamap.detect.polar import circular_median, half_crossings, polar, ray_angles
-from catamap.util.fit2d import fit_line, image_angle_deg
+from catamap.util.fit2d import fit_line, image_angle_deg, line_distance
 
 # posts whose tops are found on the mirror (seen directly, not in the mirror) for their lines' meeting point to be
 # the image of the axis's direction
@@ -216,8 +216,7 @@ def _line_inliers(u: np.ndarray, v: np.ndarray, rounds: int = 2) -> np.ndarray:
     line fitted again."""
     keep = np.ones(u.size, bool)
     for _ in range(rounds):
-        p0, d = fit_line(u[keep], v[keep])
-        r = np.abs((u - p0[0]) * -d[1] + (v - p0[1]) * d[0])
+        r = line_distance(u, v, *fit_line(u[keep], v[keep]))
         new = r <= max(0.5, 3.0 * 1.4826 * float(np.median(r[keep])))
         if new.sum() < 6 or (new == keep).all():
             break

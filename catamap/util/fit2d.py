@@ -13,6 +13,7 @@ Functions::
     ellipse_params(u, v)               -> (cu, cv, a, b, angle_deg)
     fit_ellipse(u, v)                  -> dict (FEATURES.json layout) or None
     fit_line(u, v)                     -> (point, unit direction)  total least squares
+    line_distance(u, v, point, dirn)   -> |distance| of points from a line
     fit_rigid_2d(p, q)                 -> (theta_rad, t)  q ~ R(theta) p + t, least squares
 """
 
@@ -257,6 +258,12 @@ def fit_line(u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     if (P[-1] - P[0]) @ d < 0:
         d = -d
     return c, d
+
+
+def line_distance(u: ArrayLike, v: ArrayLike, point: ArrayLike, direction: ArrayLike) -> np.ndarray:
+    """Distances (px) of points (u, v) from the line through ``point`` along
+    the unit ``direction`` (as :func:`fit_line` returns them); shapes of u, v."""
+    return np.abs((np.asarray(u, float) - point[0]) * -direction[1] + (np.asarray(v, float) - point[1]) * direction[0])
 
 
 def fit_rigid_2d(p: ArrayLike, q: ArrayLike) -> tuple[float, np.ndarray]:
