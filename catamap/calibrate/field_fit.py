@@ -169,6 +169,7 @@ class FitResult:
     n_points: list
     pose_sigma: list = dc_field(default_factory=list)   # per frame (x_mm, y_mm, heading_rad) posterior sigmas
     param_cov: np.ndarray | None = None   # (npar, npar) posterior covariance of ``params``' values, their units
+    information: np.ndarray | None = None  # (npar + 3 nf,) square J^T J at the solution, z's units (priors in it)
 
 
 class FieldProblem:
@@ -474,6 +475,45 @@ def _parameter_cov(params, sol) -> np.ndarray:
     return cov[:n, :n] * np.outer(s, s)
 
 
+def parameter_mse(fit: FitResult, spread: dict[str, float]) -> np.ndarray | None:
+    """The parameters' mean squared error (npar, npar), their units, when
+    some keys' real spread is wider than the prior the fit held them to.
+
+    A fit may hold a key near its start more tightly than the key is known
+    (the unknown mirror's sensor tilt, for a stable fit). Its covariance then
+    speaks of that prior, not of the key: the estimate's error is the noise
+    through the fit plus the prior's pull on a start that is off by the real
+    spread, ``H^-1 (H_data + P S P) H^-1`` (H the fit's information, P its
+    prior, S the real spread's), with the poses marginalised out.
+
+    Parameters
+    ----------
+    fit : FitResult with ``information``
+    spread : {key: real one-sigma spread, the key's unit}; keys not fitted,
+        or whose prior is as wide, change nothing
+
+    Returns
+    -------
+    (npar, npar) ndarray, or None without the fit's information. With no key
+    wider than its prior it is ``fit.param_cov``.
+    """
+    if fit.information is None:
+        return None
+    s = np.array([p["prior_sigma"] for p in fit.params])
+    n = s.size
+    ratio2 = np.array([max(spread.get(p["key"], sig), sig) / sig for p, sig in zip(fit.params, s)]) ** 2
+    prior = np.zeros(fit.information.shape[0])
+    prior[:n] = 1.0      # the priors' rows of z: identity on the parameters
+    real = prior.copy()
+    real[:n] = ratio2
+    try:
+        inv = np.linalg.inv(fit.information)
+    except np.linalg.LinAlgError:
+        inv = np.linalg.pinv(fit.information)
+    mse = inv @ (fit.information + np.diag(real - prior)) @ inv
+    return mse[:n, :n] * np.outer(s, s)
+
+
 def _parameter_rows(prob: FieldProblem, params, theta, cov: np.ndarray) -> list[dict]:
     """The parameter table: start, value, posterior sigma (from ``cov``,
     :func:`_parameter_cov`) and whether the image determined it."""
@@ -537,4 +577,4 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False):
                      ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
                      n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)),
-                     param_cov=cov)
+                     param_cov=cov, information=sol.jac.T @ sol.jac)

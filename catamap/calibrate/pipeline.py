@@ -28,7 +28,7 @@ from catamap.calibrate.body_plane import (
 )
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import choose_field, screen_fields
-from catamap.calibrate.field_fit import FitResult, fit_params
+from catamap.calibrate.field_fit import TILT_UNMEASURED_SIGMA_DEG, FitResult, fit_params, parameter_mse
 from catamap.calibrate.frames import calibrate_from_frames
 from catamap.calibrate.from_features import (
     ParameterSet,
@@ -37,7 +37,7 @@ from catamap.calibrate.from_features import (
     parameters_from_features,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
-from catamap.calibrate.rim_lens import tilt_vanishing_point
+from catamap.calibrate.rim_lens import TILT_KEYS, tilt_vanishing_point
 from catamap.calibrate.spin import SpinError, heading_from_motion, pose_in_frame, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
@@ -393,11 +393,17 @@ def _check_base_size(image: np.ndarray, base: Calibration) -> None:
                         "or none (catamap.calibrate.base_for_frame makes a start for any size)")
 
 
-def _map_sigma(calib: Calibration, fit: FitResult | None) -> list | None:
-    """The map's spread that the fit's covariance leaves (map_sigma_by_distance), None without a fit."""
+def _map_sigma(calib: Calibration, fit: FitResult | None, mirror_unknown: bool = False) -> list | None:
+    """The map's spread that the fit's covariance leaves (map_sigma_by_distance), None without a fit.
+    With the mirror unknown the fit holds the sensor tilt at a tighter prior than anything measured:
+    the spread counts the tilt's unmeasured one (field_fit.parameter_mse)."""
     if fit is None or fit.param_cov is None:
         return None
-    return map_sigma_by_distance(calib, [p["key"] for p in fit.params], fit.param_cov)
+    cov = fit.param_cov
+    if mirror_unknown:
+        mse = parameter_mse(fit, dict.fromkeys(TILT_KEYS, TILT_UNMEASURED_SIGMA_DEG))
+        cov = cov if mse is None else mse
+    return map_sigma_by_distance(calib, [p["key"] for p in fit.params], cov)
 
 
 def _front_unread(source: str, ps: ParameterSet, alpha_held: float, calib: Calibration) -> bool:
@@ -489,7 +495,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
     verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m, top_gap), field_used.name if field_used else None,
-                    choice, recall, determinacy, _map_sigma(calib, fit), mirror_unknown=opts.mirror_unknown)
+                    choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown),
+                    mirror_unknown=opts.mirror_unknown)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)

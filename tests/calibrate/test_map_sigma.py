@@ -88,3 +88,72 @@ def test_a_point_half_a_pixel_from_the_rim_gets_nan_not_an_error():
     res = map_sigma._resolution(c, u, v)
     assert np.isnan(res[0]) and np.isfinite(res[1]) and res[1] > 0
     assert res[1] == pytest.approx(float(m.resolution_mm_per_px[inner[0], inner[1]]), rel=0.05)
+
+
+def _linear_fit(A: np.ndarray, sig: np.ndarray, keys: list):
+    """A FitResult of a linear least-squares fit in z = theta / sig: data rows A (m, n + p), an identity
+    prior on the first n entries (the parameters), none on the last p (the poses)."""
+    from catamap.calibrate.field_fit import FitResult
+
+    n = sig.size
+    prior = np.zeros((n, A.shape[1]))
+    prior[:, :n] = np.eye(n)
+    J = np.vstack([A, prior])
+    info = J.T @ J
+    cov = np.linalg.inv(info)[:n, :n] * np.outer(sig, sig)
+    params = [{"key": k, "start": 0.0, "value": 0.0, "sigma": float(np.sqrt(cov[i, i])), "prior_sigma": float(s),
+               "determined": False} for i, (k, s) in enumerate(zip(keys, sig))]
+    return FitResult(calib=None, poses=[(0.0, 0.0, 0.0)], params=params, held=[], cost_px={}, residuals_mm=[],
+                     residuals_px=[], ranges_mm=[], azimuth_rad=[], timings_ms={}, ambiguous_poses=[[]],
+                     n_points=[A.shape[0]], param_cov=cov, information=info), J
+
+
+def test_a_prior_tighter_than_the_key_is_known_counts_the_keys_real_spread():
+    """A fit that holds a key at a tight prior about a start that is off by
+    the key's real spread errs by more than its covariance says: simulated
+    fits of a linear problem give the mean squared error that
+    field_fit.parameter_mse states."""
+    from catamap.calibrate.field_fit import parameter_mse
+
+    rng = np.random.default_rng(3)
+    keys = ["camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]", "ground.mirror_height_mm"]
+    sig = np.array([0.3, 0.3, 40.0])
+    A = rng.normal(0.0, 1.0, (40, 5)) * [0.4, 0.2, 3.0, 1.0, 1.0]    # two weakly seen tilts, a height, two poses
+    fit, J = _linear_fit(A, sig, keys)
+    real = {keys[0]: 1.0, keys[1]: 1.0}
+    want = parameter_mse(fit, real)
+    # the same keys' spread no wider than the prior: the fit's own covariance
+    np.testing.assert_allclose(parameter_mse(fit, {keys[0]: 0.2}), fit.param_cov, rtol=1e-9, atol=1e-15)
+    # simulate: true z from the real spread (poses anywhere), unit noise, the fit's ridge solution
+    spread_z = np.r_[1.0 / 0.3, 1.0 / 0.3, 1.0, 5.0, 5.0]
+    errs = []
+    for _ in range(4000):
+        z_true = rng.normal(0.0, 1.0, 5) * spread_z
+        b = np.r_[A @ z_true + rng.normal(0.0, 1.0, A.shape[0]), np.zeros(3)]
+        z_hat = np.linalg.lstsq(J, b, rcond=None)[0]
+        errs.append((z_hat - z_true)[:3] * sig)
+    got = np.cov(np.array(errs).T, bias=True) + np.outer(np.mean(errs, 0), np.mean(errs, 0))
+    np.testing.assert_allclose(np.sqrt(np.diag(got)), np.sqrt(np.diag(want)), rtol=0.05)
+    # and the tilts err well beyond what the tight prior's covariance says
+    assert np.all(np.diag(want)[:2] > 2.0 * np.diag(fit.param_cov)[:2])
+
+
+def test_the_unknown_mirrors_map_spread_counts_the_unmeasured_tilt():
+    """The verdict's map spread with the mirror unknown, where the fit holds
+    the sensor tilt at 0.3 degree about a start nothing measured, is that of
+    the tilt's unmeasured prior: wider than the fit's covariance gives."""
+    from catamap.calibrate import pipeline
+
+    rng = np.random.default_rng(5)
+    keys = ["camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]", "ground.mirror_height_mm"]
+    fit, _ = _linear_fit(rng.normal(0.0, 1.0, (40, 6)) * [0.3, 0.3, 30.0, 1.0, 1.0, 1.0],  # the height well seen
+                         np.array([0.3, 0.3, 40.0]), keys)
+    c = knocked_preset()
+    known = pipeline._map_sigma(c, fit, mirror_unknown=False)
+    unknown = pipeline._map_sigma(c, fit, mirror_unknown=True)
+    assert known == map_sigma_by_distance(c, keys, fit.param_cov)
+    for a, b in zip(known, unknown):
+        assert b["sigma_mm"] > 1.5 * a["sigma_mm"]
+    # without the fit's information (a result built elsewhere) the covariance stands
+    fit.information = None
+    assert pipeline._map_sigma(c, fit, mirror_unknown=True) == known
