@@ -495,8 +495,7 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t["map"] = (time.perf_counter() - t3) * 1000
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
     verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m, top_gap), field_used.name if field_used else None,
-                    choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown),
-                    mirror_unknown=opts.mirror_unknown)
+                    choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown), opts.mirror_unknown)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)
