@@ -41,7 +41,7 @@ from catamap.calibrate.rim_lens import TILT_KEYS, tilt_vanishing_point
 from catamap.calibrate.spin import SpinError, heading_from_motion, pose_in_frame, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
-from catamap.calibrate.verdict import Verdict, judge, line_recall, spin_evidence
+from catamap.calibrate.verdict import CONCENTRIC_MM, Verdict, centre_evidence, judge, line_recall, spin_evidence
 from catamap.detect.features import Features, find_features
 from catamap.detect.lines import LinePixels, detect_line_pixels
 from catamap.detect.mask import mask_from_features
@@ -217,6 +217,8 @@ class Options:
         mirror: only the ground, the spin, the robot centre and the pose are found
     mirror_unknown : the mirror's shape is unknown: no base, the profile is
         fitted from the frame (catamap.calibrate.unknown_mirror)
+    center_offset_mm : the robot centre's offset from the mirror axis's foot
+        (mm), measured by the user: taken instead of the body's
     """
 
     fields: tuple = ()
@@ -228,6 +230,7 @@ class Options:
     hold_lens: bool = False
     hold_optics: bool = False
     mirror_unknown: bool = False
+    center_offset_mm: tuple | None = None
 
     def spin_source(self, features: Features) -> str:
         """Where the sensor spin comes from: the user's front, the heading,
@@ -487,19 +490,41 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         t["field_fit"] = (time.perf_counter() - t2) * 1000
     if _front_unread(source, ps, alpha_held, calib):
         source, spin_sigma, top_gap = "front-unread", None, None
+    calib, centre_source = _centre_source(calib, feats, opts, ps)
     dmap = None
     if compute_map:
         prog("map", 0.8)
         t3 = time.perf_counter()
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
-    res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
-    verdict = judge(fit, spin_evidence(source, spin_sigma, res_1m, top_gap), field_used.name if field_used else None,
-                    choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown), opts.mirror_unknown)
+    verdict = _verdict(calib, dmap, fit, (source, spin_sigma, top_gap), centre_source, field_used, choice, recall,
+                       determinacy, opts)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
     prog("done", 1.0)
     return CalibrationResult(calib, feats, ps, mask, dmap, t, sections, fit, verdict=verdict)
+
+
+def _centre_source(calib: Calibration, feats: Features, opts: Options,
+                   ps: ParameterSet | None = None) -> tuple[Calibration, str]:
+    """The calibration with the user's robot centre, if given (recorded in
+    ``ps``), and where the centre came from (verdict.centre_evidence's sources)."""
+    if opts.center_offset_mm is not None:
+        given = [float(x) for x in opts.center_offset_mm]
+        for i, val in enumerate(given if ps is not None else ()):
+            ps.set(f"robot.center_offset_mm[{i}]", val, "user", "--center-offset-mm", calib.robot.center_offset_mm[i])
+        return calib.with_values({"robot.center_offset_mm": given}), "user"
+    if not (feats.body or {}).get("outline_px"):
+        return calib, "none"
+    return calib, "concentric" if math.hypot(*calib.robot.center_offset_mm) < CONCENTRIC_MM else "body"
+
+
+def _verdict(calib, dmap, fit, spin, centre_source, field_used, choice, recall, determinacy, opts) -> Verdict:
+    """verdict.judge on the chain's evidence; ``spin`` is (source, sigma_deg, top_gap_deg)."""
+    res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
+    return judge(fit, spin_evidence(*spin[:2], res_1m, spin[2]), field_used.name if field_used else None,
+                 choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown), opts.mirror_unknown,
+                 centre=centre_evidence(centre_source, calib.robot.center_offset_mm, res_1m))
 
 
 def with_provenance(result: CalibrationResult, image_name: str, base_name: str) -> Calibration:

@@ -56,6 +56,11 @@ MAX_NEAR_MM = 2000.0           # ... and, the mirror unknown, come at least this
 MIN_RECALL = 0.7               # share of the field's lines in view (0.5 to 5 m) that were seen
 RECALL_PX = 2.0                # "seen": a line pixel within this distance of the line's image
 NO_FRONT_SPIN_DEG = KNOCK_RANGES["camera.ccd_rotation_deg[0]"][1]   # a spin nothing measured is off by up to this
+# a centre nothing measured is off by up to this each way (MODEL.md's knock range)
+CENTRE_KNOCK_MM = KNOCK_RANGES["robot.center_offset_mm[0]"][1]
+# a body read this near the mirror axis's foot (mm) is concentric with the mirror: a knock leaves a top on
+# the chassis up to CENTRE_KNOCK_MM off it each way; the outline's centre is read to about a millimetre
+CONCENTRIC_MM = 1.5
 MAX_RIM_ANGLE_DEG = 45.0       # a pinhole lens that sees the rim wider than this is a fisheye (MODEL.md's is not)
 
 
@@ -199,10 +204,23 @@ def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float 
     return out
 
 
+def centre_evidence(source: str, offset_mm, resolution_1m_mm: float | None) -> dict:
+    """Where the robot centre came from: ``"body"`` (the circle through the
+    body's outline on the robot-top plane), ``"concentric"`` (that circle on
+    the mirror axis, within CONCENTRIC_MM: what a top carried by the
+    mirror's mount shows whatever the robot's centre), ``"none"`` (no body
+    outline: the base's centre) or ``"user"``; ``offset_mm`` the centre's
+    offset from the mirror axis's foot, beside the resolution at 1 m."""
+    out = {"source": source, "offset_mm": [round(float(x), 2) for x in offset_mm]}
+    if resolution_1m_mm is not None:
+        out["resolution_1m_mm"] = round(float(resolution_1m_mm), 2)
+    return out
+
+
 def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | None = None,
           field_choice: dict | None = None, recall: dict | None = None,
           determinacy: dict | None = None, map_sigma: list | None = None,
-          mirror_unknown: bool = False) -> Verdict:
+          mirror_unknown: bool = False, centre: dict | None = None) -> Verdict:
     """The verdict on a calibration from its field fit's evidence.
 
     Parameters
@@ -222,6 +240,7 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
         the map's one-sigma error that the fit's covariance leaves, by distance
     mirror_unknown : the fit fitted the mirror's profile (the map inside the
         nearest explained lines is then an extrapolation)
+    centre : :func:`centre_evidence` of the robot centre, optional
 
     Returns
     -------
@@ -250,6 +269,9 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     if spin is not None:
         v.evidence["spin"] = spin
         _judge_spin(v, spin)
+    if centre is not None:
+        v.evidence["centre"] = centre
+        _judge_centre(v, centre)
     if determinacy is not None:
         v.evidence["determinacy"] = determinacy
         spread, res = determinacy.get("spread_1m_mm"), determinacy.get("resolution_1m_mm")
@@ -339,6 +361,27 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
                    f"field, settle it)")
         v.reasons.append(f"the sensor spin from the {spin['source']} is uncertain by {spin['sigma_deg']:.2f} deg, "
                          f"{err:.0f} mm at 1 m, more than the resolution there ({res:.0f} mm){why}")
+
+
+def _judge_centre(v: Verdict, centre: dict) -> None:
+    # the spin's rule when nothing measured it: the knock's reach against the resolution
+    if centre["source"] not in ("concentric", "none"):
+        return
+    reach = math.hypot(CENTRE_KNOCK_MM, CENTRE_KNOCK_MM)
+    if centre["source"] == "concentric":
+        what = (f"the body's outline is centred on the mirror axis ({math.hypot(*centre['offset_mm']):.1f} mm off "
+                "it), as a robot top carried by the mirror's mount is whatever the robot's centre, so the body does "
+                "not measure the robot centre")
+    else:
+        what = "no body outline was found, so nothing measures the robot centre: it is the base's"
+    say = (f"{what}; a knock moves the centre by up to {CENTRE_KNOCK_MM:g} mm each way, {reach:.0f} mm at every "
+           "distance")
+    hint = "give --center-offset-mm DX DY, measured on the robot (0 0 if its centre is on the mirror axis)"
+    res = centre.get("resolution_1m_mm")
+    if res is not None and reach > res:
+        v.reasons.append(f"{say}, more than the resolution at 1 m ({res:.0f} mm): {hint}")
+    else:
+        v.notes.append(f"{say}: {hint}")
 
 
 def _worst_beyond_resolution(rows: list, key: str) -> dict | None:

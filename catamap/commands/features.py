@@ -80,6 +80,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--front-from-motion", metavar="FRAME2",
                    help="a second frame after the robot drove straight forward (at least 0.3 m): the direction "
                         "between the two fitted poses gives the front (needs --field)")
+    p.add_argument("--center-offset-mm", nargs=2, metavar=("DX", "DY"), type=option("--center-offset-mm"),
+                   help="the robot centre's offset from the mirror axis's foot along the robot's x (forward) and "
+                        "y (left), mm, measured on the robot: taken instead of the centre of the body's outline "
+                        "(which cannot show it when the top is carried by the mirror's mount)")
     p.set_defaults(func=cmd_calibrate)
 
 
@@ -234,7 +238,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
     opts = pipeline.Options(fields=_fields_of(args.field), top_below_pinhole_mm=args.top_below_pinhole_mm,
                             front_deg=args.front_deg, heading_deg=args.heading_deg, motion_image=motion,
                             extra_images=tuple(more), hold_lens=args.lens_calibrated,
-                            hold_optics=args.hold_optics, mirror_unknown=unknown)
+                            hold_optics=args.hold_optics, mirror_unknown=unknown,
+                            center_offset_mm=None if args.center_offset_mm is None else tuple(args.center_offset_mm))
     progress = _Progress()
     try:
         result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),

@@ -267,3 +267,30 @@ def test_calibrate_bad_input_writes_nothing(tmp_path):
         r = _cli("calibrate", name, *base, "-o", "out.yaml", "--map", "map.npz", "--report", "r.html", cwd=tmp_path)
         assert r.returncode == 2 and msg in r.stderr, (name, r.stderr)
         assert not any((tmp_path / f).exists() for f in ("out.yaml", "map.npz", "r.html"))
+
+
+@pytest.mark.skipif(not INDEPENDENT.is_dir(), reason="../shared/data/independent is absent")
+def test_a_top_on_the_mirror_axis_does_not_give_the_centre_and_the_users_centre_does(tmp_path, capsys):
+    """The other renderer's top is centred on the mirror axis whatever the
+    robot centre (frame 5's is 16 mm off it): read from the body, the map is
+    15 mm off at 1 m, so the run is doubtful and says why; with the centre
+    measured and given, the map is within half the resolution at 1 m and the
+    run is good."""
+    from catamap.calibrate.evaluate import map_error_by_distance
+    from catamap.cli import main
+    from catamap.maps.distance_map import compute_map
+
+    true = calib_mod.load(str(INDEPENDENT / "synth5.yaml"))
+    frame = str(INDEPENDENT / "synth5.png")
+    assert main(["calibrate", frame, "--field", "msl2008", "-o", str(tmp_path / "read.yaml")]) == 3
+    assert "centred on the mirror axis" in capsys.readouterr().err
+    given = [str(x) for x in true.robot.center_offset_mm]
+    assert main(["calibrate", frame, "--field", "msl2008", "-o", str(tmp_path / "given.yaml"),
+                 "--center-offset-mm", *given]) == 0
+    got = calib_mod.load(str(tmp_path / "given.yaml"))
+    assert got.robot.center_offset_mm == pytest.approx(true.robot.center_offset_mm, abs=1e-9)
+    assert got.extra["verdict"]["evidence"]["centre"]["source"] == "user"
+    assert got.extra["autocal"]["keys"]["robot.center_offset_mm[1]"]["from"] == "user"
+    t = compute_map(true)
+    at_1m = map_error_by_distance(got, t.x_mm, t.y_mm, t.status, radii_mm=(1000,))[0]
+    assert at_1m["median_mm"] < 0.5 * at_1m["resolution_mm_per_px"]

@@ -153,6 +153,39 @@ def test_the_tops_two_builds_are_named_when_they_make_the_spins_uncertainty():
     assert not v.ok and not any("the robot's top" in r for r in v.reasons), v.reasons
 
 
+def test_a_robot_centre_the_body_does_not_measure_is_doubtful():
+    """A body read on the mirror axis (as a top carried by the mirror's
+    mount always is) or no body at all leaves the robot centre to the
+    knock's 20 mm each way, more than the resolution at 1 m; a body off the
+    axis or the user's centre measures it; a coarse resolution leaves a note."""
+    fit = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    for source, offset in (("concentric", (0.6, -0.5)), ("none", (0.0, 0.0))):
+        v = verdict.judge(fit, centre=verdict.centre_evidence(source, offset, 12.0))
+        assert not v.ok and len(v.reasons) == 1
+        assert "robot centre" in v.reasons[0] and "--center-offset-mm" in v.reasons[0], v.reasons
+        assert v.evidence["centre"] == {"source": source, "offset_mm": list(offset), "resolution_1m_mm": 12.0}
+    assert "centred on the mirror axis (0.8 mm off it)" in verdict.judge(
+        fit, centre=verdict.centre_evidence("concentric", (0.6, -0.5), 12.0)).reasons[0]
+    for source in ("body", "user"):
+        assert verdict.judge(fit, centre=verdict.centre_evidence(source, (14.0, -3.0), 12.0)).ok
+    coarse = verdict.judge(fit, centre=verdict.centre_evidence("concentric", (0.1, 0.1), 40.0))
+    assert coarse.ok and any("--center-offset-mm" in n for n in coarse.notes)
+
+
+def test_the_centre_is_concentric_only_within_a_millimetre_or_so_of_the_axis():
+    from catamap.detect.features import Features
+
+    c = knocked_preset()
+    feats = Features((640, 480), {}, {}, body={"outline_px": [[1.0, 2.0]] * 10})
+    for offset, want in (((0.9, -1.0), "concentric"), ((1.2, 1.2), "body"), ((10.0, -5.0), "body")):
+        got = pipeline._centre_source(c.with_values({"robot.center_offset_mm": list(offset)}), feats,
+                                      pipeline.Options())
+        assert got[1] == want
+    assert pipeline._centre_source(c, Features((640, 480), {}, {}, None), pipeline.Options())[1] == "none"
+    given, source = pipeline._centre_source(c, feats, pipeline.Options(center_offset_mm=(3.0, -4.0)))
+    assert source == "user" and given.robot.center_offset_mm == (3.0, -4.0)
+
+
 def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasured():
     """A JPEG render (seed 4242, render04 at quality 40): the body's front
     found in the image, its heading on the plane jumping with the spin, the
