@@ -428,7 +428,8 @@ def solve_stages(prob: FieldProblem, z: np.ndarray, stages: list, free_mask: np.
 
 
 def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tuple = FIT_PARAMS,
-              progress: Callable[[str, float], None] | None = None, stop_invalid: bool = False) -> FitResult:
+              progress: Callable[[str, float], None] | None = None, stop_invalid: bool = False,
+              spread: dict[str, float] | None = None) -> FitResult:
     """Fit calibration parameters and poses to line pixels of one or more frames.
 
     Parameters
@@ -447,6 +448,10 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
         domain (a negative mirror height, say) instead of running the stages
         left: for a search that tries many starts and drops the fits that
         diverge.
+    spread : {key: real one-sigma spread}, optional
+        Keys the priors hold tighter than they are known (for a stable
+        fit): ``param_cov`` is then the fit's mean squared error with that
+        spread (:func:`parameter_mse`), not the tight prior's covariance.
 
     Returns
     -------
@@ -454,7 +459,7 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
     """
     # no thread count set here: each evaluation's trace is small and runs on
     # one thread, a Jacobian's batch of them on the threads there are
-    return _fit_field(base, frames, field, params, progress, stop_invalid)
+    return _fit_field(base, frames, field, params, progress, stop_invalid, spread)
 
 
 def _parameter_cov(params, sol) -> np.ndarray:
@@ -499,18 +504,23 @@ def parameter_mse(fit: FitResult, spread: dict[str, float]) -> np.ndarray | None
     """
     if fit.information is None:
         return None
-    s = np.array([p["prior_sigma"] for p in fit.params])
+    return _mse([p["key"] for p in fit.params], np.array([p["prior_sigma"] for p in fit.params]),
+                fit.information, spread)
+
+
+def _mse(keys: list, s: np.ndarray, information: np.ndarray, spread: dict[str, float]) -> np.ndarray:
+    """:func:`parameter_mse` from the keys, their prior sigmas and the fit's information."""
     n = s.size
-    ratio2 = np.array([max(spread.get(p["key"], sig), sig) / sig for p, sig in zip(fit.params, s)]) ** 2
-    prior = np.zeros(fit.information.shape[0])
+    ratio2 = np.array([max(spread.get(k, sig), sig) / sig for k, sig in zip(keys, s)]) ** 2
+    prior = np.zeros(information.shape[0])
     prior[:n] = 1.0      # the priors' rows of z: identity on the parameters
     real = prior.copy()
     real[:n] = ratio2
     try:
-        inv = np.linalg.inv(fit.information)
+        inv = np.linalg.inv(information)
     except np.linalg.LinAlgError:
-        inv = np.linalg.pinv(fit.information)
-    mse = inv @ (fit.information + np.diag(real - prior)) @ inv
+        inv = np.linalg.pinv(information)
+    mse = inv @ (information + np.diag(real - prior)) @ inv
     return mse[:n, :n] * np.outer(s, s)
 
 
@@ -536,7 +546,7 @@ def _pose_sigmas(sol, nf: int) -> list:
             for f in range(nf)]
 
 
-def _fit_field(base, frames, field, params, progress, stop_invalid=False):
+def _fit_field(base, frames, field, params, progress, stop_invalid=False, spread=None):
     t0 = time.perf_counter()
     prob = FieldProblem(base, frames, field, params)
     npar = len(prob.keys)
@@ -560,7 +570,10 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False):
     timings["stages"] = prob.stages
     theta, poses = prob.unpack(z)
     calib = base.with_values(dict(zip(prob.keys, theta)))
+    info = sol.jac.T @ sol.jac
     cov = _parameter_cov(params, sol)
+    if spread:
+        cov = _mse(prob.keys, prob.sig, info, spread)
     rows = _parameter_rows(prob, params, theta, cov)
     errs = prob.line_errors_mm(z)
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]
@@ -577,4 +590,4 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False):
                      ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
                      n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)),
-                     param_cov=cov, information=sol.jac.T @ sol.jac)
+                     param_cov=cov, information=info)

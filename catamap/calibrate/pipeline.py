@@ -28,7 +28,7 @@ from catamap.calibrate.body_plane import (
 )
 from catamap.calibrate.errors import StepError
 from catamap.calibrate.field_choice import choose_field, screen_fields
-from catamap.calibrate.field_fit import TILT_UNMEASURED_SIGMA_DEG, FitResult, fit_params, parameter_mse
+from catamap.calibrate.field_fit import FitResult, fit_params
 from catamap.calibrate.frames import calibrate_from_frames
 from catamap.calibrate.from_features import (
     ParameterSet,
@@ -37,7 +37,7 @@ from catamap.calibrate.from_features import (
     parameters_from_features,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
-from catamap.calibrate.rim_lens import TILT_KEYS, tilt_vanishing_point
+from catamap.calibrate.rim_lens import tilt_vanishing_point
 from catamap.calibrate.spin import SpinError, heading_from_motion, pose_in_frame, spin_from_heading
 from catamap.calibrate.start import base_for_frame
 from catamap.calibrate.unknown_mirror import calibrate_unknown_mirror, warm_for_field_fits
@@ -396,17 +396,11 @@ def _check_base_size(image: np.ndarray, base: Calibration) -> None:
                         "or none (catamap.calibrate.base_for_frame makes a start for any size)")
 
 
-def _map_sigma(calib: Calibration, fit: FitResult | None, mirror_unknown: bool = False) -> list | None:
-    """The map's spread that the fit's covariance leaves (map_sigma_by_distance), None without a fit.
-    With the mirror unknown the fit holds the sensor tilt at a tighter prior than anything measured:
-    the spread counts the tilt's unmeasured one (field_fit.parameter_mse)."""
+def _map_sigma(calib: Calibration, fit: FitResult | None) -> list | None:
+    """The map's spread that the fit's covariance leaves (map_sigma_by_distance), None without a fit."""
     if fit is None or fit.param_cov is None:
         return None
-    cov = fit.param_cov
-    if mirror_unknown:
-        mse = parameter_mse(fit, dict.fromkeys(TILT_KEYS, TILT_UNMEASURED_SIGMA_DEG))
-        cov = cov if mse is None else mse
-    return map_sigma_by_distance(calib, [p["key"] for p in fit.params], cov)
+    return map_sigma_by_distance(calib, [p["key"] for p in fit.params], fit.param_cov)
 
 
 def _front_unread(source: str, ps: ParameterSet, alpha_held: float, calib: Calibration) -> bool:
@@ -523,7 +517,7 @@ def _verdict(calib, dmap, fit, spin, centre_source, field_used, choice, recall, 
     """verdict.judge on the chain's evidence; ``spin`` is (source, sigma_deg, top_gap_deg)."""
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
     return judge(fit, spin_evidence(*spin[:2], res_1m, spin[2]), field_used.name if field_used else None,
-                 choice, recall, determinacy, _map_sigma(calib, fit, opts.mirror_unknown), opts.mirror_unknown,
+                 choice, recall, determinacy, _map_sigma(calib, fit), opts.mirror_unknown,
                  centre=centre_evidence(centre_source, calib.robot.center_offset_mm, res_1m))
 
 

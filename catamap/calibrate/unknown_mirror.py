@@ -34,8 +34,9 @@ from scipy.optimize import least_squares
 
 from catamap.calibrate import radial_search
 from catamap.calibrate.errors import StepError
-from catamap.calibrate.field_fit import FIT_PARAMS, FitResult, fit_field
+from catamap.calibrate.field_fit import FIT_PARAMS, TILT_UNMEASURED_SIGMA_DEG, FitResult, fit_field
 from catamap.calibrate.frames import prepare_frame
+from catamap.calibrate.rim_lens import TILT_KEYS
 from catamap.calibrate.rings import CONIC_PARAMS, conic_start
 from catamap.calibrate.start import base_for_frame, frame_circles
 from catamap.calibrate.verdict import line_recall
@@ -73,6 +74,9 @@ START_PULL = (0.5, 20.0, 150.0)
 # 24 mm of apex height; a knock's priors held each fit near its start (docs/decisions.md)
 START_GUESS_WIDEN = {"ground.mirror_height_mm": 5.0, "camera.focal_mm": 3.0, "mirror.radius_mm": 5.0,
                      "mirror.conic_constant": 3.0, "mirror.apex_height_mm": 3.0}
+# the fits hold the sensor tilt at FIT_PARAMS' 0.3 degree about the generic start's zero, which nothing
+# measured (a wider prior made the fits worse, docs/decisions.md): their covariance counts its real spread
+UNMEASURED_SPREAD = dict.fromkeys(TILT_KEYS, TILT_UNMEASURED_SIGMA_DEG)
 # the coarse ranking is rough (independent frame 2's pose came 4th of 8, refined
 # 0.13 against >= 0.46; NuBot frame a's model 5th): all of this many are refined
 MAX_REFINED = 8
@@ -184,7 +188,7 @@ def _fit(image, start, mask, fld, rim, lens, pose, params, step, lines=None):
     fr, lines = prepare_frame(image, start, mask, fld, rim=rim, lens=lens, pose_hint=pose, max_points=MAX_POINTS,
                               lines=lines)
     try:
-        return fit_field(start, [fr], fld, params=params, stop_invalid=True), lines
+        return fit_field(start, [fr], fld, params=params, stop_invalid=True, spread=UNMEASURED_SPREAD), lines
     except CalibrationError as exc:
         raise diverged(step, exc) from exc
 

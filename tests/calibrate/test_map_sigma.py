@@ -138,22 +138,34 @@ def test_a_prior_tighter_than_the_key_is_known_counts_the_keys_real_spread():
     assert np.all(np.diag(want)[:2] > 2.0 * np.diag(fit.param_cov)[:2])
 
 
-def test_the_unknown_mirrors_map_spread_counts_the_unmeasured_tilt():
-    """The verdict's map spread with the mirror unknown, where the fit holds
-    the sensor tilt at 0.3 degree about a start nothing measured, is that of
-    the tilt's unmeasured prior: wider than the fit's covariance gives."""
-    from catamap.calibrate import pipeline
+def test_a_field_fit_given_a_keys_real_spread_states_its_mean_squared_error():
+    """fit_field with ``spread`` fits the same values and states the mean
+    squared error of parameter_mse as its covariance: wider on the tilts it
+    holds at 0.3 degree than their prior's covariance, the same elsewhere
+    but for what the tilts share. The unknown mirror's fits give the tilts'
+    unmeasured spread."""
+    from catamap.calibrate import unknown_mirror
+    from catamap.calibrate.field_fit import TILT_UNMEASURED_SIGMA_DEG, fit_field, parameter_mse
+    from catamap.calibrate.frames import prepare_frame
+    from catamap.calibrate.rim_lens import TILT_KEYS
+    from catamap.model.presets import random_knock
+    from catamap.synth import render
+    from catamap.synth.field import load_field
+    from catamap.synth.scene import load_scene
 
-    rng = np.random.default_rng(5)
-    keys = ["camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]", "ground.mirror_height_mm"]
-    fit, _ = _linear_fit(rng.normal(0.0, 1.0, (40, 6)) * [0.3, 0.3, 30.0, 1.0, 1.0, 1.0],  # the height well seen
-                         np.array([0.3, 0.3, 40.0]), keys)
-    c = knocked_preset()
-    known = pipeline._map_sigma(c, fit, mirror_unknown=False)
-    unknown = pipeline._map_sigma(c, fit, mirror_unknown=True)
-    assert known == map_sigma_by_distance(c, keys, fit.param_cov)
-    for a, b in zip(known, unknown):
-        assert b["sigma_mm"] > 1.5 * a["sigma_mm"]
-    # without the fit's information (a result built elsewhere) the covariance stands
-    fit.information = None
-    assert pipeline._map_sigma(c, fit, mirror_unknown=True) == known
+    true = random_knock(knocked_preset(), 4)
+    scene = load_scene("knocked")
+    img, _ = render.render(true, scene, supersample=1)
+    field = load_field(scene.field)
+    start = true.with_values({"camera.ccd_rotation_deg[1]": 0.0, "camera.ccd_rotation_deg[2]": 0.0})
+    pose = (scene.pose["x_mm"], scene.pose["y_mm"], np.radians(scene.pose["heading_deg"]))
+    fr, _ = prepare_frame(img, start, None, field, max_points=600, pose_hint=pose)
+    spread = dict.fromkeys(TILT_KEYS, TILT_UNMEASURED_SIGMA_DEG)
+    held = fit_field(start, [fr], field)
+    real = fit_field(start, [fr], field, spread=spread)
+    assert held.cost_px["median_px"] < 0.3        # the fit found the lines
+    assert [p["value"] for p in real.params] == [p["value"] for p in held.params]
+    np.testing.assert_allclose(real.param_cov, parameter_mse(held, spread), rtol=1e-9, atol=1e-15)
+    tilt = [i for i, p in enumerate(held.params) if p["key"] in TILT_KEYS]
+    assert np.all(np.diag(real.param_cov)[tilt] > np.diag(held.param_cov)[tilt])
+    assert unknown_mirror.UNMEASURED_SPREAD == spread
