@@ -67,6 +67,8 @@ def test_commit_with_backup_keeps_the_old_version(tmp_path):
     ("--blur", "nan", "expected a finite number, got nan"),
     ("--max-range-mm", "0", "expected a value > 0.0, got 0.0"),
     ("--square-mm", "1e-9", "expected a value >= 0.01"),
+    ("--center-offset-mm", "inf", "expected a finite number, got inf"),
+    ("--center-offset-mm", "1e9", "expected a value <= 500.0"),
 ])
 def test_options_refuse_like_calibration_keys(name, text, msg):
     with pytest.raises(argparse.ArgumentTypeError, match=msg.replace("(", r"\(").replace("+", r"\+")):
