@@ -462,19 +462,18 @@ def fit_field(base: Calibration, frames: list[Frame], field: Field, params: tupl
     return _fit_field(base, frames, field, params, progress, stop_invalid, spread)
 
 
-def _parameter_cov(params, sol) -> np.ndarray:
+def _parameter_cov(params, info: np.ndarray) -> np.ndarray:
     """The parameters' posterior covariance (npar, npar), in their own
     units, the poses marginalised out.
 
     It is taken in the noise the residuals assume (1 px per line pixel, as
     if 1000 of them; the rim 0.3 px, the lens 0.5 px), not rescaled by the
     residuals' measured spread (on rendered frames the errors are biases
-    more than noise)."""
-    J = sol.jac
+    more than noise); ``info`` is the fit's J^T J at the solution."""
     try:
-        cov = np.linalg.inv(J.T @ J)
+        cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(J.T @ J)
+        cov = np.linalg.pinv(info)
     s = np.array([sig for _, sig, _ in params])
     n = s.size
     return cov[:n, :n] * np.outer(s, s)
@@ -535,13 +534,12 @@ def _parameter_rows(prob: FieldProblem, params, theta, cov: np.ndarray) -> list[
     return rows
 
 
-def _pose_sigmas(sol, nf: int) -> list:
-    """Per frame (x_mm, y_mm, heading_rad) posterior sigmas, in the noise
-    the residuals assume (as :func:`_parameter_cov`)."""
-    J = sol.jac
-    cov = np.linalg.pinv(J.T @ J)
+def _pose_sigmas(info: np.ndarray, nf: int) -> list:
+    """Per frame (x_mm, y_mm, heading_rad) posterior sigmas from the fit's
+    J^T J, in the noise the residuals assume (as :func:`_parameter_cov`)."""
+    cov = np.linalg.pinv(info)
     d = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    free = J.shape[1] - 3 * nf   # the poses are the last 3 nf entries
+    free = info.shape[0] - 3 * nf   # the poses are the last 3 nf entries
     return [(1000 * float(d[free + 3 * f]), 1000 * float(d[free + 3 * f + 1]), float(d[free + 3 * f + 2]))
             for f in range(nf)]
 
@@ -571,7 +569,7 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False, spread
     theta, poses = prob.unpack(z)
     calib = base.with_values(dict(zip(prob.keys, theta)))
     info = sol.jac.T @ sol.jac
-    cov = _parameter_cov(params, sol)
+    cov = _parameter_cov(params, info)
     if spread:
         cov = _mse(prob.keys, prob.sig, info, spread)
     rows = _parameter_rows(prob, params, theta, cov)
@@ -589,5 +587,5 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False, spread
                      residuals_px=[e[0] / f.res_mm_per_px for e, f in zip(errs, frames)],
                      ranges_mm=[e[1] for e in errs],
                      azimuth_rad=[e[2] for e in errs], timings_ms=timings, ambiguous_poses=amb,
-                     n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(sol, len(frames)),
+                     n_points=[int(f.u_px.size) for f in frames], pose_sigma=_pose_sigmas(info, len(frames)),
                      param_cov=cov, information=info)

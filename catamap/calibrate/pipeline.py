@@ -505,8 +505,10 @@ def _centre_source(calib: Calibration, feats: Features, opts: Options,
     ``ps``), and where the centre came from (verdict.centre_evidence's sources)."""
     if opts.center_offset_mm is not None:
         given = [float(x) for x in opts.center_offset_mm]
-        for i, val in enumerate(given if ps is not None else ()):
-            ps.set(f"robot.center_offset_mm[{i}]", val, "user", "--center-offset-mm", calib.robot.center_offset_mm[i])
+        if ps is not None:
+            for i, val in enumerate(given):
+                ps.set(f"robot.center_offset_mm[{i}]", val, "user", "--center-offset-mm",
+                       calib.robot.center_offset_mm[i])
         return calib.with_values({"robot.center_offset_mm": given}), "user"
     if not (feats.body or {}).get("outline_px"):
         return calib, "none"
