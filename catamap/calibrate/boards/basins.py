@@ -29,6 +29,7 @@ from catamap.calibrate.boards.fit import (
 )
 from catamap.calibrate.errors import StepError
 from catamap.model import calibration as calib_mod
+from catamap.model.geometry import geometry
 from catamap.util import workers
 
 TILT_KEYS = ("camera.ccd_rotation_deg[1]", "camera.ccd_rotation_deg[2]")
@@ -51,8 +52,9 @@ def solve_from(setup: Setup, calib: calib_mod.Calibration, boards: list[Board], 
 
 def _posed(calib, detections) -> list[Board]:
     boards = []
+    g = geometry(calib)     # once for all the boards (its cache key is the calibration's text)
     for d in detections:
-        p = start.initial_pose(calib, d.corners_px, d.board_mm)
+        p = start.initial_pose(g, d.corners_px, d.board_mm)
         if p is not None:
             boards.append(Board(d.file, np.asarray(d.corners_px, float), p.board_mm, p.R, p.t_mm,
                                 error_px=p.error_px))

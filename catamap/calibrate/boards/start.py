@@ -52,16 +52,6 @@ def labellings(board_mm: np.ndarray) -> list[np.ndarray]:
     return [b, fx, fy, lo + hi - b]
 
 
-def reprojection_px(calib: CalibrationLike, corners_px: np.ndarray, R: np.ndarray, t: np.ndarray,
-                    board_mm: np.ndarray) -> np.ndarray:
-    """(N,) distance between each corner and its reprojection (px; inf where
-    the model sees no reflection)."""
-    X = board_points(board_mm) @ np.asarray(R).T + np.asarray(t)
-    u, v, status = project_scene.pixel_from_scene_point(calib, X)
-    e = np.hypot(u - corners_px[:, 0], v - corners_px[:, 1])
-    return np.where(status == 1, np.inf, e)
-
-
 def _virtual_camera(d: np.ndarray) -> np.ndarray:
     """Columns e1, e2, e3 of a frame whose e3 is the rays' mean direction."""
     e3 = d.mean(axis=0)
@@ -73,13 +63,10 @@ def _virtual_camera(d: np.ndarray) -> np.ndarray:
 
 
 def _viewpoint(hit: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """The point nearest (least squares) to all rays hit + s d."""
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    for h, e in zip(hit, d):
-        M = np.eye(3) - np.outer(e, e)
-        A += M
-        b += M @ h
+    """The point nearest (least squares) to all rays hit + s d (d unit):
+    sum (I - d d^T) o = sum (I - d d^T) hit."""
+    A = len(d) * np.eye(3) - d.T @ d
+    b = hit.sum(axis=0) - d.T @ np.einsum("ij,ij->i", d, hit)
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
@@ -99,19 +86,22 @@ def initial_pose(calib: CalibrationLike, corners_px: np.ndarray, board_mm: np.nd
     if (local[:, 2] < 0.05).any():
         return None
     img = (local[:, :2] / local[:, 2:]).reshape(-1, 1, 2)
-    best = None
+    poses = []
     for lab in labellings(board_mm):
         obj = board_points(lab[ok]).reshape(-1, 1, 3)
         found, rv, tv = cv2.solvePnP(obj, img, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
-        if not found:
-            continue
-        Rp = cv2.Rodrigues(rv)[0]
-        R, t = V @ Rp, o + V @ tv.ravel()
-        err = reprojection_px(g, c, R, t, lab)
-        score = float(np.mean(np.minimum(err, 1e3)))
-        if best is None or score < best.error_px:
-            best = Pose(R, t, lab, score)
-    return best
+        if found:
+            poses.append((V @ cv2.Rodrigues(rv)[0], o + V @ tv.ravel(), lab))
+    if not poses:
+        return None
+    # every labelling's reprojection in one projection
+    X = np.concatenate([board_points(lab) @ R.T + t for R, t, lab in poses])
+    u, v, status = project_scene.pixel_from_scene_point(g, X)
+    err = np.where(status == 1, np.inf, np.hypot(u - np.tile(c[:, 0], len(poses)), v - np.tile(c[:, 1], len(poses))))
+    scores = np.minimum(err, 1e3).reshape(len(poses), -1).mean(axis=1)
+    k = int(np.argmin(scores))     # the first of equal scores, as one labelling after another would keep
+    R, t, lab = poses[k]
+    return Pose(R, t, lab, float(scores[k]))
 
 
 def conic_mirror(calib: calib_mod.Calibration, radius_mm: float, conic_constant: float,
