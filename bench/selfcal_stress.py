@@ -63,6 +63,7 @@ from catamap.detect.errors import NoMirrorError
 from catamap.detect.features import find_features
 from catamap.maps.distance_map import compute_map
 from catamap.model import calibration as calib_mod
+from catamap.model import trace
 from catamap.model.presets import random_knock
 from catamap.synth import render
 from catamap.synth.field import BUILTIN_FIELDS, load_field
@@ -102,11 +103,16 @@ def scaled_camera(calib: calib_mod.Calibration, scale: float) -> calib_mod.Calib
     return calib_mod.from_dict(d, f"<{scale:g} x {calib.source}>")
 
 
-def rendered_cases(n: int, seed: int, scale: float = 1.0, posts_in_mirror: bool = False):
+TOP_DEPTHS_MM = (100.0, 400.0)   # --top-depth: the robot top's depth below the pinhole, drawn in this range
+
+
+def rendered_cases(n: int, seed: int, scale: float = 1.0, posts_in_mirror: bool = False, top_depth: bool = False):
     """(name, image, true calibration, field, description) of ``n`` catamap
     renders (their sensor ``scale`` times the reference's pixels each way;
     ``posts_in_mirror``: the posts stand beyond the rim, 1.3 to 2.2 rim radii
-    from the axis and 3 to 6 mm wide, and are seen in the mirror)."""
+    from the axis and 3 to 6 mm wide, and are seen in the mirror;
+    ``top_depth``: the robot's top lies TOP_DEPTHS_MM below the pinhole,
+    not at the 250 mm that the chain assumes)."""
     rng = np.random.default_rng(seed)
     for k in range(n):
         field_name = BUILTIN_FIELDS[k % len(BUILTIN_FIELDS)]
@@ -125,8 +131,15 @@ def rendered_cases(n: int, seed: int, scale: float = 1.0, posts_in_mirror: bool 
             prng = np.random.default_rng([seed, k, 7])
             changes["posts"] = dict(scene.posts, distance_mm=float(prng.uniform(1.3, 2.2) * true.mirror.rim_radius_mm),
                                     width_mm=float(prng.uniform(3.0, 6.0)))
+        top = ""
+        if top_depth:           # drawn apart too
+            depth = float(np.random.default_rng([seed, k, 11]).uniform(*TOP_DEPTHS_MM))
+            R, O = trace.robot_from_camera(true)
+            changes["robot"] = dict(scene.robot, top_height_mm=float(-(R @ O)[2]) - depth)
+            top = f", top {depth:.0f} mm below the pinhole"
         scene = scene.replace(**changes)
-        desc = f"{field_name}, {look}, {kind} ({pose['x_mm']:.0f}, {pose['y_mm']:.0f}, {pose['heading_deg']:.0f})"
+        desc = (f"{field_name}, {look}, {kind} ({pose['x_mm']:.0f}, {pose['y_mm']:.0f}, {pose['heading_deg']:.0f})"
+                + top)
         yield f"render{k:02d}", _renderer(true, scene, 2.0 if look == "noise x2" else 1.0), field, desc
 
 
@@ -207,18 +220,26 @@ def outcome(rows: list) -> str:
     return "res"
 
 
-def run_case(name, make, field, desc, mirror_unknown: bool = False) -> dict:
+# --body-radius: the robot top's radius that a user would measure (the other renderer's disc: data README)
+BODY_RADIUS_MM = {"indep": 240.0, "render": load_scene("knocked").robot["radius_mm"]}
+
+
+def run_case(name, make, field, desc, mirror_unknown: bool = False, body_radius: bool = False) -> dict:
     img, truth, true = make()
     t0 = time.perf_counter()
+    radius = BODY_RADIUS_MM["indep" if name.startswith("indep") else "render"] if body_radius else None
     try:
         if mirror_unknown:      # catamap calibrate FRAME --field F --mirror unknown: no base
             res = pipeline.calibrate(img, None, compute_map=False,
-                                     options=pipeline.Options(fields=(field,), mirror_unknown=True))
+                                     options=pipeline.Options(fields=(field,), mirror_unknown=True,
+                                                              body_radius_mm=radius))
         else:
             # a frame of another size starts as the command does (catamap calibrate with no base)
             size = (img.shape[1], img.shape[0])
             base = REF if size == tuple(REF.image_size) else base_for_frame(size, find_features(img, None))
-            res = pipeline.calibrate(img, base, compute_map=False, field_model=field)
+            # the robot top's depth not given, as on the command line
+            res = pipeline.calibrate(img, base, compute_map=False,
+                                     options=pipeline.Options(fields=(field,), body_radius_mm=radius))
     except (StepError, NoMirrorError) as exc:
         return {"frame": name, "desc": desc, "verdict": "error", "outcome": "error", "error": str(exc),
                 "seconds": round(time.perf_counter() - t0, 2)}
@@ -285,6 +306,12 @@ def main(argv=None) -> int:
     ap.add_argument("--posts-in-mirror", action="store_true",
                     help="render the posts beyond the rim, seen in the mirror (as the other renderer's and the real "
                          "CNC robot's)")
+    ap.add_argument("--top-depth", action="store_true",
+                    help=f"render the robot's top {TOP_DEPTHS_MM[0]:g} to {TOP_DEPTHS_MM[1]:g} mm below the pinhole "
+                         "(the renderer's default, 250 mm, is what the chain assumes)")
+    ap.add_argument("--body-radius", action="store_true",
+                    help="give the chain the robot top's radius, as --body-radius-mm does (the renders' 250 mm, the "
+                         "other renderer's 240 mm): the top's depth is then read from the body")
     ap.add_argument("--mirror-unknown", action="store_true",
                     help="calibrate as --mirror unknown does: no base, the mirror's profile fitted")
     args = ap.parse_args(argv)
@@ -292,14 +319,14 @@ def main(argv=None) -> int:
           "                                   1 m, true centre")
     results = []
     only = set(args.only.split(",")) if args.only else None
-    rendered = list(rendered_cases(args.frames, args.seed, args.scale, args.posts_in_mirror))
+    rendered = list(rendered_cases(args.frames, args.seed, args.scale, args.posts_in_mirror, args.top_depth))
     cases = (list(independent_cases()) if args.scale == 1.0 else []) + rendered
     if args.degrade:
         cases = list(degraded_cases(rendered, args.degrade.split(",")))
     for case in cases:
         if only is not None and case[0] not in only:
             continue
-        r = run_case(*case, mirror_unknown=args.mirror_unknown)
+        r = run_case(*case, mirror_unknown=args.mirror_unknown, body_radius=args.body_radius)
         _print_row(r)
         sys.stdout.flush()
         results.append(r)

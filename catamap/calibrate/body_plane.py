@@ -33,6 +33,9 @@ from catamap.model.mounting import turned_about_axis
 from catamap.util.fit2d import fit_circle_robust, image_angle_deg, wrap_deg
 
 TOP_BELOW_PINHOLE_MM = 250.0  # robot top below the pinhole (the renderer's default scene)
+# how far a robot's top may lie from that when its depth is not given (one sigma): tops lie
+# anywhere from just below the camera to half a metre (the independent renderer's, 80 mm)
+TOP_DEPTH_SIGMA_MM = 100.0
 
 
 def plane_from_pixel(calib: CalibrationLike, u: ArrayLike, v: ArrayLike,

@@ -153,22 +153,35 @@ def _spin_from_front(base, c, feats, ps, jac, top_below_pinhole_mm, front_deg=No
     return c
 
 
-def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
-    """What the robot top's height does: the body's radius it implies (``mid``,
-    the body on the plane at that height), and how far the centre (mm) and
-    the front (deg) move per 100 mm of it."""
+def top_sensitivity(c, feats, top_below_pinhole_mm: float) -> dict | None:
+    """How the body read on the robot-top plane moves with that plane's
+    depth below the pinhole: ``radius_mm_per_100mm``, ``centre_mm_per_100mm``
+    (how far the circle's centre moves) and, with a front on both sides,
+    ``front_deg_per_100mm``; None when the outline does not reach the plane
+    50 mm either side."""
     ex = post_exclusion(feats)
-    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
     lo, hi = (body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm + d, ex, refine=False)
               for d in (-50.0, 50.0))
-    if lo is None or hi is None or mid is None:
-        return out
-    out["implied_radius_mm"] = float(mid["radius_mm"])
-    out["radius_mm_per_100mm"] = float(hi["radius_mm"] - lo["radius_mm"])
-    out["centre_mm_per_100mm"] = float(math.hypot(hi["cx"] - lo["cx"], hi["cy"] - lo["cy"]))
-    if mid["front_found"] and hi["front_found"] and lo["front_found"]:
+    if lo is None or hi is None:
+        return None
+    out = {"radius_mm_per_100mm": float(hi["radius_mm"] - lo["radius_mm"]),
+           "centre_mm_per_100mm": float(math.hypot(hi["cx"] - lo["cx"], hi["cy"] - lo["cy"]))}
+    if hi["front_found"] and lo["front_found"]:
         out["front_deg_per_100mm"] = float((hi["front_deg"] - lo["front_deg"] + 180.0) % 360.0 - 180.0)
     return out
+
+
+def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
+    """What the robot top's height does: the body's radius it implies (``mid``,
+    the body on the plane at that height), and :func:`top_sensitivity`."""
+    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
+    sens = top_sensitivity(c, feats, top_below_pinhole_mm)
+    if sens is None or mid is None:
+        return out
+    out["implied_radius_mm"] = float(mid["radius_mm"])
+    if not mid["front_found"]:
+        sens.pop("front_deg_per_100mm", None)
+    return {**out, **sens}
 
 
 def _record_solved(base, c, feats, ps, vp) -> None:
@@ -327,6 +340,8 @@ def features_dict(feats: Features, ps: ParameterSet | None = None) -> dict:
         d["body"]["heading_deg"] = round(float(dv["heading_deg"]) % 360.0, 4)
     if d.get("body") and "front" in dv:
         d["body"]["spin_source"] = dv["front"]["source"]     # body front, user's front or held at 0
+    if d.get("body") and "robot_top" in dv:
+        d["body"]["robot_top"] = jsonable(dv["robot_top"])    # the plane it was read on, and what that does
     if dv.get("posts"):
         d["posts"] = jsonable(dv["posts"])
     d["derived_through_calibration"] = True

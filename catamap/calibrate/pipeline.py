@@ -22,8 +22,11 @@ import numpy as np
 from catamap.calibrate.body_plane import (
     HOLD_OPTICS_TURNS,
     TOP_BELOW_PINHOLE_MM,
+    TOP_DEPTH_SIGMA_MM,
     front_spin_spread,
+    post_exclusion,
     spin_and_centre_from_body,
+    top_from_body_radius,
     top_plane_gap_deg,
 )
 from catamap.calibrate.errors import StepError
@@ -35,6 +38,7 @@ from catamap.calibrate.from_features import (
     derive_image_positions,
     features_dict,
     parameters_from_features,
+    top_sensitivity,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
 from catamap.calibrate.rim_lens import tilt_vanishing_point
@@ -219,6 +223,9 @@ class Options:
         fitted from the frame (catamap.calibrate.unknown_mirror)
     center_offset_mm : the robot centre's offset from the mirror axis's foot
         (mm), measured by the user: taken instead of the body's
+    body_radius_mm : the robot top's measured radius (its round part, mm):
+        without ``top_below_pinhole_mm``, the top's depth is found as the
+        plane on which the body's circle has this radius
     """
 
     fields: tuple = ()
@@ -231,6 +238,7 @@ class Options:
     hold_optics: bool = False
     mirror_unknown: bool = False
     center_offset_mm: tuple | None = None
+    body_radius_mm: float | None = None
 
     def spin_source(self, features: Features) -> str:
         """Where the sensor spin comes from: the user's front, the heading,
@@ -462,7 +470,8 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         ps, calib = ParameterSet(), base_for_frame((image.shape[1], image.shape[0]), feats)
     else:
         ps, calib = parameters_from_features(base, feats, top_below_pinhole_mm=opts.top_below_pinhole_mm,
-                                             front_deg=opts.front_deg, hold_optics=opts.hold_optics)
+                                             front_deg=opts.front_deg, body_radius_mm=opts.body_radius_mm,
+                                             hold_optics=opts.hold_optics)
     # the top's height used from here on: the user's, or the one assumed
     top = ps.derived.get("robot_top", {}).get("top_below_pinhole_mm", opts.top_below_pinhole_mm)
     opts = dataclasses.replace(opts, top_below_pinhole_mm=TOP_BELOW_PINHOLE_MM if top is None else float(top))
@@ -479,19 +488,18 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
         calib, spin_sigma, top_gap = _spin_after_fit(calib, ref.calib, ref.fit, feats, opts, source, spin_sigma)
         _, section, fit, recall, determinacy = ref
         sections.append(section)
-        # the image positions through the refined calibration
-        derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)
+        derive_image_positions(calib, feats, ps, opts.top_below_pinhole_mm)   # through the refined calibration
         t["field_fit"] = (time.perf_counter() - t2) * 1000
     if _front_unread(source, ps, alpha_held, calib):
         source, spin_sigma, top_gap = "front-unread", None, None
-    calib, centre_source = _centre_source(calib, feats, opts, ps)
+    calib, centre = _centre_source(calib, feats, opts, ps, options.top_below_pinhole_mm is None)
     dmap = None
     if compute_map:
         prog("map", 0.8)
         t3 = time.perf_counter()
         dmap = compute_distance_map(calib, mask=mask)
         t["map"] = (time.perf_counter() - t3) * 1000
-    verdict = _verdict(calib, dmap, fit, (source, spin_sigma, top_gap), centre_source, field_used, choice, recall,
+    verdict = _verdict(calib, dmap, fit, (source, spin_sigma, top_gap), centre, field_used, choice, recall,
                        determinacy, opts)
     calib = dataclasses.replace(calib, extra={**calib.extra, "verdict": verdict.to_dict()})
     t["total"] = (time.perf_counter() - t0) * 1000
@@ -499,28 +507,61 @@ def calibrate(image: np.ndarray, base: Calibration, progress: Callable[[str, flo
     return CalibrationResult(calib, feats, ps, mask, dmap, t, sections, fit, verdict=verdict)
 
 
-def _centre_source(calib: Calibration, feats: Features, opts: Options,
-                   ps: ParameterSet | None = None) -> tuple[Calibration, str]:
+def _centre_source(calib: Calibration, feats: Features, opts: Options, ps: ParameterSet | None = None,
+                   top_assumed: bool = False) -> tuple[Calibration, tuple[str, float | None]]:
     """The calibration with the user's robot centre, if given (recorded in
-    ``ps``), and where the centre came from (verdict.centre_evidence's sources)."""
+    ``ps``), or the body's read on the top's depth from the body radius
+    (:func:`_top_from_radius`), and (where the centre came from,
+    verdict.centre_evidence's sources; the centre's one-sigma error from the
+    robot top's depth when ``top_assumed`` and it was read from the body,
+    else None)."""
     if opts.center_offset_mm is not None:
         given = [float(x) for x in opts.center_offset_mm]
-        if ps is not None:
-            for i, val in enumerate(given):
-                ps.set(f"robot.center_offset_mm[{i}]", val, "user", "--center-offset-mm",
-                       calib.robot.center_offset_mm[i])
-        return calib.with_values({"robot.center_offset_mm": given}), "user"
+        for i, val in enumerate(given if ps is not None else ()):
+            ps.set(f"robot.center_offset_mm[{i}]", val, "user", "--center-offset-mm", calib.robot.center_offset_mm[i])
+        return calib.with_values({"robot.center_offset_mm": given}), ("user", None)
     if not (feats.body or {}).get("outline_px"):
-        return calib, "none"
-    return calib, "concentric" if math.hypot(*calib.robot.center_offset_mm) < CONCENTRIC_MM else "body"
+        return calib, ("none", None)
+    top_assumed = (ps.derived.get("robot_top", {}) if ps is not None else {}).get("assumed", top_assumed)
+    if top_assumed and opts.body_radius_mm is not None:
+        calib, top_assumed = _top_from_radius(calib, feats, opts, ps)
+    if math.hypot(*calib.robot.center_offset_mm) < CONCENTRIC_MM:
+        return calib, ("concentric", None)
+    sens = top_sensitivity(calib, feats, opts.top_below_pinhole_mm) if top_assumed else None
+    return calib, ("body", None if sens is None else sens["centre_mm_per_100mm"] * TOP_DEPTH_SIGMA_MM / 100.0)
 
 
-def _verdict(calib, dmap, fit, spin, centre_source, field_used, choice, recall, determinacy, opts) -> Verdict:
-    """verdict.judge on the chain's evidence; ``spin`` is (source, sigma_deg, top_gap_deg)."""
+def _top_from_radius(calib: Calibration, feats: Features, opts: Options,
+                     ps: ParameterSet | None) -> tuple[Calibration, bool]:
+    """The robot top's depth from the user's body radius through the final
+    calibration (the unknown mirror's parameters had none to read it with),
+    and the centre read again on it (recorded in ``ps``); returns the
+    calibration and whether the depth is still assumed (no plane gives
+    that radius)."""
+    top = top_from_body_radius(calib, feats.body["outline_px"], float(opts.body_radius_mm), post_exclusion(feats),
+                               start_mm=opts.top_below_pinhole_mm)
+    if top is None:
+        return calib, True
+    before = calib.robot.center_offset_mm
+    calib = spin_and_centre_from_body(calib, feats, top, spin=False)
+    if ps is None:
+        return calib, False
+    ps.derived["robot_top"] = {**ps.derived.get("robot_top", {}), "top_below_pinhole_mm": float(top),
+                               "assumed": False, "source": f"from the body radius {opts.body_radius_mm:g} mm"}
+    for i, val in enumerate(calib.robot.center_offset_mm):
+        ps.set(f"robot.center_offset_mm[{i}]", float(val), "body outline",
+               f"centre of the circle through the outline on the robot-top plane {top:.1f} mm below the pinhole "
+               "(from the body radius)", before[i])
+    return calib, False
+
+
+def _verdict(calib, dmap, fit, spin, centre, field_used, choice, recall, determinacy, opts) -> Verdict:
+    """verdict.judge on the chain's evidence; ``spin`` is (source, sigma_deg, top_gap_deg), ``centre``
+    (source, its sigma from the top's depth)."""
     res_1m = _resolution_at_1m(calib, dmap) if fit is not None else None
     return judge(fit, spin_evidence(*spin[:2], res_1m, spin[2]), field_used.name if field_used else None,
                  choice, recall, determinacy, _map_sigma(calib, fit), opts.mirror_unknown,
-                 centre=centre_evidence(centre_source, calib.robot.center_offset_mm, res_1m))
+                 centre=centre_evidence(centre[0], calib.robot.center_offset_mm, res_1m, centre[1]))
 
 
 def with_provenance(result: CalibrationResult, image_name: str, base_name: str) -> Calibration:

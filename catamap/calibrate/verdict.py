@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from catamap.calibrate.body_plane import TOP_DEPTH_SIGMA_MM
 from catamap.calibrate.field_fit import FitResult
 from catamap.detect.lines import LinePixels
 from catamap.maps import analysis
@@ -204,16 +205,22 @@ def spin_evidence(source: str, sigma_deg: float | None, resolution_1m_mm: float 
     return out
 
 
-def centre_evidence(source: str, offset_mm, resolution_1m_mm: float | None) -> dict:
+def centre_evidence(source: str, offset_mm, resolution_1m_mm: float | None,
+                    top_sigma_mm: float | None = None) -> dict:
     """Where the robot centre came from: ``"body"`` (the circle through the
     body's outline on the robot-top plane), ``"concentric"`` (that circle on
     the mirror axis, within CONCENTRIC_MM: what a top carried by the
     mirror's mount shows whatever the robot's centre), ``"none"`` (no body
     outline: the base's centre) or ``"user"``; ``offset_mm`` the centre's
-    offset from the mirror axis's foot, beside the resolution at 1 m."""
+    offset from the mirror axis's foot, beside the resolution at 1 m;
+    ``top_sigma_mm``, the centre's one-sigma error from the robot top's
+    assumed depth (the circle moves with the plane it is read on; None when
+    the depth was given or the centre not read from the body)."""
     out = {"source": source, "offset_mm": [round(float(x), 2) for x in offset_mm]}
     if resolution_1m_mm is not None:
         out["resolution_1m_mm"] = round(float(resolution_1m_mm), 2)
+    if top_sigma_mm is not None and math.isfinite(top_sigma_mm):
+        out["top_sigma_mm"] = round(float(top_sigma_mm), 2)
     return out
 
 
@@ -283,8 +290,7 @@ def judge(fit: FitResult | None, spin: dict | None = None, field_name: str | Non
     if map_sigma is not None:
         v.evidence["map_sigma"] = [{k: _rounded(x) for k, x in row.items()} for row in map_sigma]
         _judge_map_sigma(v, map_sigma)
-        if spin is not None:
-            _judge_spin_with_fit(v, spin, map_sigma)
+        _judge_sum_at_1m(v, spin, centre, map_sigma)
     if field_choice is not None:
         v.evidence["field_choice"] = field_choice
         if field_choice.get("ambiguous"):
@@ -364,9 +370,20 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
 
 
 def _judge_centre(v: Verdict, centre: dict) -> None:
-    # the spin's rule when nothing measured it: the knock's reach against the resolution
-    if centre["source"] not in ("concentric", "none"):
+    hint = "give --center-offset-mm DX DY, measured on the robot (0 0 if its centre is on the mirror axis)"
+    res = centre.get("resolution_1m_mm")
+    if centre["source"] == "body":
+        # the body's circle, read on a plane at an assumed depth, moves with it
+        top = centre.get("top_sigma_mm")
+        if top is not None and res is not None and top > res:
+            v.reasons.append(f"the robot top's depth below the pinhole was assumed, and the body's centre read on it "
+                             f"is uncertain by {top:.1f} mm for {TOP_DEPTH_SIGMA_MM:g} mm of depth, more than the "
+                             f"resolution at 1 m ({res:.0f} mm): give --body-radius-mm (the top's measured radius) or "
+                             f"--top-below-pinhole-mm, or {hint[5:]}")
         return
+    if centre["source"] != "concentric" and centre["source"] != "none":
+        return
+    # the spin's rule when nothing measured it: the knock's reach against the resolution
     reach = math.hypot(CENTRE_KNOCK_MM, CENTRE_KNOCK_MM)
     if centre["source"] == "concentric":
         what = (f"the body's outline is centred on the mirror axis ({math.hypot(*centre['offset_mm']):.1f} mm off "
@@ -376,8 +393,6 @@ def _judge_centre(v: Verdict, centre: dict) -> None:
         what = "no body outline was found, so nothing measures the robot centre: it is the base's"
     say = (f"{what}; a knock moves the centre by up to {CENTRE_KNOCK_MM:g} mm each way, {reach:.0f} mm at every "
            "distance")
-    hint = "give --center-offset-mm DX DY, measured on the robot (0 0 if its centre is on the mirror axis)"
-    res = centre.get("resolution_1m_mm")
     if res is not None and reach > res:
         v.reasons.append(f"{say}, more than the resolution at 1 m ({res:.0f} mm): {hint}")
     else:
@@ -409,19 +424,25 @@ def _judge_map_sigma(v: Verdict, rows: list) -> None:
                          "too few directions or distances with lines (add a frame from another pose)")
 
 
-def _judge_spin_with_fit(v: Verdict, spin: dict, rows: list) -> None:
-    # the spin is read from the body after the fit, which holds it: the two are independent, so their
-    # errors at 1 m add in quadrature; each alone within the resolution can still leave the map beyond it
-    err = spin.get("error_at_1m_mm")
+def _judge_sum_at_1m(v: Verdict, spin: dict | None, centre: dict | None, rows: list) -> None:
+    # the spin is read from the body after the fit, which holds it, and the centre from the body on a
+    # plane of assumed depth: independent errors, which add in quadrature at 1 m; each within the
+    # resolution can still leave the map beyond it
     at_1m = [w for w in rows if w["r_mm"] == 1000.0]
-    if err is None or not at_1m or not math.isfinite(at_1m[0]["sigma_mm"]):
+    if not at_1m or not math.isfinite(at_1m[0]["sigma_mm"]):
         return
-    sigma, res = at_1m[0]["sigma_mm"], at_1m[0]["resolution_mm_per_px"]
-    total = math.hypot(err, sigma)
-    if err <= res and sigma <= res < total:
-        v.reasons.append(f"the sensor spin from the {spin['source']} ({err:.1f} mm at 1 m) and the fit's "
-                         f"parameters ({sigma:.1f} mm) together leave the map {total:.1f} mm uncertain at 1 m "
-                         f"(one sigma), more than the resolution there ({res:.1f} mm)")
+    res = at_1m[0]["resolution_mm_per_px"]
+    parts = []
+    if spin is not None and spin.get("error_at_1m_mm") is not None:
+        parts.append((f"the sensor spin from the {spin['source']}", spin["error_at_1m_mm"]))
+    parts.append(("the fit's parameters", at_1m[0]["sigma_mm"]))
+    if centre is not None and centre.get("top_sigma_mm") is not None:
+        parts.append(("the robot centre on the top's assumed depth", centre["top_sigma_mm"]))
+    total = math.hypot(*(x for _, x in parts))
+    if len(parts) > 1 and all(x <= res for _, x in parts) and total > res:
+        named = [f"{what} ({x:.1f} mm{' at 1 m' if k == 0 else ''})" for k, (what, x) in enumerate(parts)]
+        v.reasons.append(f"{', '.join(named[:-1])} and {named[-1]} together leave the map {total:.1f} mm uncertain "
+                         f"at 1 m (one sigma), more than the resolution there ({res:.1f} mm)")
 
 
 def _rounded(x):

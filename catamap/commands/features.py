@@ -68,6 +68,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the robot's top below the pinhole along the mirror axis (the top is square to it), mm "
                         "(default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}; the report says how much it moves the centre)")
+    p.add_argument("--body-radius-mm", type=option("--body-radius-mm"),
+                   help="the robot top's measured radius (its round part), mm: the top's depth below the pinhole "
+                        "is then found as the plane on which the body's outline has this radius (instead of "
+                        "--top-below-pinhole-mm)")
     p.add_argument("--mirror", choices=("known", "unknown"), default="known",
                    help="known (default): the base's mirror; unknown: no base, the mirror's profile (conic or even "
                         "asphere) and everything else from the frame and the field's lines (needs --field)")
@@ -169,6 +173,8 @@ def _check_calibrate_args(args: argparse.Namespace) -> None:
     if args.lens_calibrated and not (args.field and args.base):
         raise CommandError("--lens-calibrated: the field-line fit holds the lens of the base calibration: "
                            "give --field and --base (the output of `catamap lens`)")
+    if args.top_below_pinhole_mm is not None and args.body_radius_mm is not None:
+        raise CommandError("give the robot top's depth one way: --top-below-pinhole-mm or --body-radius-mm")
     given = [n for n in ("front_deg", "heading_deg", "front_from_motion") if getattr(args, n) is not None]
     if len(given) > 1:
         raise CommandError("give the robot's front one way: --" + " or --".join(g.replace("_", "-") for g in given))
@@ -239,7 +245,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int | None:
                             front_deg=args.front_deg, heading_deg=args.heading_deg, motion_image=motion,
                             extra_images=tuple(more), hold_lens=args.lens_calibrated,
                             hold_optics=args.hold_optics, mirror_unknown=unknown,
-                            center_offset_mm=None if args.center_offset_mm is None else tuple(args.center_offset_mm))
+                            center_offset_mm=None if args.center_offset_mm is None else tuple(args.center_offset_mm),
+                            body_radius_mm=args.body_radius_mm)
     progress = _Progress()
     try:
         result = pipeline.calibrate(img, base, progress=progress, compute_map=bool(args.map or args.report),

@@ -47,6 +47,14 @@ def _parameters_section(rep: Report, result: CalibrationResult) -> None:
                       f"G/B = {tl['magnification']:.2f}, g = f (1 + G/B) = {tl['g_mm']:.1f} mm, "
                       f"mtf = g - depth = {tl['mtf_mm']:.1f} mm (exact solve: "
                       f"{result.calib.mirror.apex_height_mm:.2f} mm).")
+    top = ps.derived.get("robot_top")
+    if top:
+        say = f"Robot top: {top['top_below_pinhole_mm']:.1f} mm below the pinhole ({top.get('source', '')})"
+        if "implied_radius_mm" in top:
+            say += (f"; the body's circle there has a radius of {top['implied_radius_mm']:.0f} mm, and 100 mm of "
+                    f"depth moves the centre read on it by {top['centre_mm_per_100mm']:.1f} mm and its radius by "
+                    f"{top['radius_mm_per_100mm']:.0f} mm")
+        rep.paragraph(say + ".")
     crow = []
     for name, c in ps.constraints.items():
         if "measured_px" in c:
@@ -90,6 +98,11 @@ def _verdict_rows(ev: dict) -> list:
         at1 = f", {spin['error_at_1m_mm']:.1f} mm at 1 m" if spin.get("error_at_1m_mm") is not None else ""
         res = f" (resolution {spin['resolution_1m_mm']:.1f} mm)" if spin.get("resolution_1m_mm") else ""
         rows.append(["sensor spin from", f"{spin['source']}; uncertainty {sig}{at1}{res}"])
+    centre = ev.get("centre")
+    if centre:
+        top = f"; {centre['top_sigma_mm']:.1f} mm from the top's assumed depth" if "top_sigma_mm" in centre else ""
+        rows.append(["robot centre from", f"{centre['source']}; {centre['offset_mm'][0]:.1f}, "
+                                          f"{centre['offset_mm'][1]:.1f} mm off the mirror axis{top}"])
     seen = [m for m in ev.get("map_sigma") or [] if m.get("sigma_mm") is not None]
     if seen:
         rows.append(["the map's spread the fit leaves (one sigma)",

@@ -34,6 +34,7 @@ OPTIONS: dict[str, Spec] = {
     "--count": Spec("int", None, 1, 200, True, True),
     "--max-edge-px": Spec("float", None, 0.0, 100.0, False, True),
     "--top-below-pinhole-mm": Spec("float", None, 0.0, 10000.0, False, True),
+    "--body-radius-mm": Spec("float", None, 0.0, 5000.0, False, True),
     "--center-offset-mm": Spec("float", None, -500.0, 500.0, True, True),
     "--line-width-mm": Spec("float", None, 0.0, 2000.0, False, True),
     "--thickness": Spec("int", None, 1, 20, True, True),

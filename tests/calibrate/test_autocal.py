@@ -294,3 +294,40 @@ def test_a_top_on_the_mirror_axis_does_not_give_the_centre_and_the_users_centre_
     t = compute_map(true)
     at_1m = map_error_by_distance(got, t.x_mm, t.y_mm, t.status, radii_mm=(1000,))[0]
     assert at_1m["median_mm"] < 0.5 * at_1m["resolution_mm_per_px"]
+
+
+def test_the_body_radius_gives_the_tops_depth_and_with_it_the_centre(tmp_path, capsys):
+    """A knocked robot whose top lies 130 mm below the pinhole, not the
+    assumed 250: read on the assumed plane its centre comes out more than
+    4 mm off, and FEATURES.json says the depth was assumed and what 100 mm
+    of it does; with --body-radius-mm (the top's 250 mm) the depth is read
+    from the body, within 5 mm, and the centre within a millimetre.  The
+    two ways of giving the depth together are refused."""
+    import json
+
+    from catamap.cli import main
+    from catamap.model import trace
+    from catamap.synth.scene import load_scene
+    from catamap.util.fileio import write_png
+
+    c = knock.knocked_preset()
+    R, O = trace.robot_from_camera(c)
+    scene = load_scene("knocked")
+    img, _ = render.render(c, scene.replace(robot=dict(scene.robot, top_height_mm=float(-(R @ O)[2]) - 130.0)))
+    write_png(tmp_path / "frame.png", img)
+    c.save(tmp_path / "base.yaml")
+    for name, extra in (("assumed", ()), ("radius", ("--body-radius-mm", "250"))):
+        assert main(["calibrate", str(tmp_path / "frame.png"), "--base", str(tmp_path / "base.yaml"),
+                     "-o", str(tmp_path / f"{name}.yaml"), "--features", str(tmp_path / f"{name}.json"),
+                     *extra]) in (0, 3)
+    top = {n: json.loads((tmp_path / f"{n}.json").read_text())["body"]["robot_top"] for n in ("assumed", "radius")}
+    err = {n: np.hypot(*np.subtract(calib_mod.load(str(tmp_path / f"{n}.yaml")).robot.center_offset_mm,
+                                    c.robot.center_offset_mm)) for n in top}
+    assert top["assumed"]["assumed"] and top["assumed"]["top_below_pinhole_mm"] == 250.0 and err["assumed"] > 4.0
+    assert top["assumed"]["centre_mm_per_100mm"] > 2.0
+    assert not top["radius"]["assumed"] and "body radius 250" in top["radius"]["source"]
+    assert abs(top["radius"]["top_below_pinhole_mm"] - 130.0) < 5.0 and err["radius"] < 1.0, (top, err)
+    capsys.readouterr()
+    assert main(["calibrate", str(tmp_path / "frame.png"), "-o", str(tmp_path / "both.yaml"),
+                 "--top-below-pinhole-mm", "130", "--body-radius-mm", "250"]) == 2
+    assert "one way" in capsys.readouterr().err and not (tmp_path / "both.yaml").exists()

@@ -153,3 +153,36 @@ def test_the_spin_uncertainty_counts_the_models_gap(monkeypatch):
     want = math.hypot(seen[-1]["heading_sd_deg"], 1.0)
     assert ps.derived["front"]["spin_sd_deg"] == pytest.approx(want, rel=1e-9)
     assert ps.derived["front"]["spin_sd_deg"] > 1.0
+
+
+def test_the_centre_moves_with_the_assumed_top_depth_as_its_sensitivity_says():
+    """A knocked robot whose top lies 130 mm below the pinhole, read on the
+    assumed 250 mm: the body's centre comes out off by about the recorded
+    shift per 100 mm times the 120 mm (a linearisation: within a fifth);
+    given the true depth, within a millimetre.  The verdict's centre sigma
+    is that shift for TOP_DEPTH_SIGMA_MM."""
+    from catamap.calibrate import pipeline
+    from catamap.calibrate.from_features import parameters_from_features
+    from catamap.model import trace
+
+    c = knock.knocked_preset()
+    R, O = trace.robot_from_camera(c)
+    scene = load_scene("knocked")
+    scene = scene.replace(robot=dict(scene.robot, top_height_mm=float(-(R @ O)[2]) - 130.0))
+    img, _ = render.render(c, scene)
+    feats = find_features(img, c)
+
+    def centre_error(top):
+        ps, got = parameters_from_features(c, feats, top_below_pinhole_mm=top)
+        return math.hypot(*np.subtract(got.robot.center_offset_mm, c.robot.center_offset_mm)), ps, got
+
+    err, ps, got = centre_error(None)
+    per_100 = ps.derived["robot_top"]["centre_mm_per_100mm"]
+    assert ps.derived["robot_top"]["assumed"] and err > 4.0
+    assert abs(err - 1.2 * per_100) < 0.2 * err, (err, per_100)
+    assert centre_error(130.0)[0] < 1.0
+    opts = pipeline.Options(top_below_pinhole_mm=body_plane.TOP_BELOW_PINHOLE_MM)
+    sigma = pipeline._centre_source(got, feats, opts, top_assumed=True)[1]
+    assert sigma[0] == "body"
+    assert sigma[1] == pytest.approx(per_100 * body_plane.TOP_DEPTH_SIGMA_MM / 100.0, rel=0.05)
+    assert pipeline._centre_source(got, feats, opts, top_assumed=False)[1] == ("body", None)

@@ -172,6 +172,27 @@ def test_a_robot_centre_the_body_does_not_measure_is_doubtful():
     assert coarse.ok and any("--center-offset-mm" in n for n in coarse.notes)
 
 
+def test_a_centre_read_on_an_assumed_top_depth_counts_that_depths_spread():
+    """The body's centre, read on a robot-top plane whose depth was assumed,
+    is uncertain by its shift for TOP_DEPTH_SIGMA_MM: beyond the resolution
+    alone, or in quadrature with the spin and the fit's parameters."""
+    fit = _fit(np.abs(np.random.default_rng(0).normal(0, 0.3, 1200)))
+    v = verdict.judge(fit, centre=verdict.centre_evidence("body", (14.0, -3.0), 12.0, top_sigma_mm=13.0))
+    assert not v.ok and len(v.reasons) == 1 and "--top-below-pinhole-mm" in v.reasons[0], v.reasons
+    assert v.evidence["centre"]["top_sigma_mm"] == 13.0
+    centre = verdict.centre_evidence("body", (14.0, -3.0), 12.0, top_sigma_mm=8.0)
+    assert verdict.judge(fit, centre=centre).ok
+    spin = verdict.spin_evidence("front", 0.4, 12.0)          # 7.0 mm at 1 m
+    rows = [{"r_mm": 1000.0, "points": 36, "sigma_mm": 6.0, "resolution_mm_per_px": 12.0}]
+    assert verdict.judge(fit, spin=spin, map_sigma=rows).ok    # 9.2 mm without the centre
+    v = verdict.judge(fit, spin=spin, map_sigma=rows, centre=centre)
+    assert not v.ok and len(v.reasons) == 1, v.reasons
+    assert "the robot centre on the top's assumed depth (8.0 mm)" in v.reasons[0]
+    assert "together leave the map 12.2 mm uncertain at 1 m" in v.reasons[0], v.reasons
+    given = verdict.centre_evidence("body", (14.0, -3.0), 12.0)
+    assert "top_sigma_mm" not in given and verdict.judge(fit, spin=spin, map_sigma=rows, centre=given).ok
+
+
 def test_the_centre_is_concentric_only_within_a_millimetre_or_so_of_the_axis():
     from catamap.detect.features import Features
 
@@ -180,10 +201,11 @@ def test_the_centre_is_concentric_only_within_a_millimetre_or_so_of_the_axis():
     for offset, want in (((0.9, -1.0), "concentric"), ((1.2, 1.2), "body"), ((10.0, -5.0), "body")):
         got = pipeline._centre_source(c.with_values({"robot.center_offset_mm": list(offset)}), feats,
                                       pipeline.Options())
-        assert got[1] == want
-    assert pipeline._centre_source(c, Features((640, 480), {}, {}, None), pipeline.Options())[1] == "none"
-    given, source = pipeline._centre_source(c, feats, pipeline.Options(center_offset_mm=(3.0, -4.0)))
-    assert source == "user" and given.robot.center_offset_mm == (3.0, -4.0)
+        assert got[1] == (want, None)
+    assert pipeline._centre_source(c, Features((640, 480), {}, {}, None), pipeline.Options())[1] == ("none", None)
+    given, source = pipeline._centre_source(c, feats, pipeline.Options(center_offset_mm=(3.0, -4.0)),
+                                            top_assumed=True)
+    assert source == ("user", None) and given.robot.center_offset_mm == (3.0, -4.0)
 
 
 def test_a_front_in_the_image_that_the_plane_cannot_read_leaves_the_spin_unmeasured():
