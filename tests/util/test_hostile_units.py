@@ -69,6 +69,8 @@ def test_commit_with_backup_keeps_the_old_version(tmp_path):
     ("--square-mm", "1e-9", "expected a value >= 0.01"),
     ("--center-offset-mm", "inf", "expected a finite number, got inf"),
     ("--center-offset-mm", "1e9", "expected a value <= 500.0"),
+    ("--body-radius-mm", "0", "expected a value > 0.0, got 0.0"),
+    ("--body-radius-mm", "nan", "expected a finite number, got nan"),
 ])
 def test_options_refuse_like_calibration_keys(name, text, msg):
     with pytest.raises(argparse.ArgumentTypeError, match=msg.replace("(", r"\(").replace("+", r"\+")):
