@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the robot's top below the pinhole along the mirror axis (the top is square to it), mm "
                         "(default: assumed "
                         f"{body_plane.TOP_BELOW_PINHOLE_MM:g}); used with --calib")
+    p.add_argument("--body-radius-mm", type=option("--body-radius-mm"),
+                   help="the robot top's measured radius (its round part), mm: the top's depth is found as the "
+                        "plane on which the body's outline has this radius; used with --calib")
     p.set_defaults(func=cmd_features)
 
     p = sub.add_parser("calibrate", help="full automatic mode: features, parameters, map and report from one frame")
@@ -103,8 +106,14 @@ def _find(path, img, calib):
         raise CommandError(f"{path}: {exc}") from None
 
 
-def cmd_features(args: argparse.Namespace) -> int | None:
+def _check_top_once(args) -> None:
     _check_top(args.top_below_pinhole_mm)
+    if args.top_below_pinhole_mm is not None and args.body_radius_mm is not None:
+        raise CommandError("give the robot top's depth one way: --top-below-pinhole-mm or --body-radius-mm")
+
+
+def cmd_features(args: argparse.Namespace) -> int | None:
+    _check_top_once(args)
     outs = Outputs([args.image, args.calib])
     for opt, path in (("-o", args.output), ("--overlay", args.overlay), ("--mask", args.mask)):
         outs.add(opt, path)
@@ -114,7 +123,8 @@ def cmd_features(args: argparse.Namespace) -> int | None:
     feats = _find(args.image, img, calib)
     ps = None
     if calib is not None:
-        ps, _ = from_features.parameters_from_features(calib, feats, top_below_pinhole_mm=args.top_below_pinhole_mm)
+        ps, _ = from_features.parameters_from_features(calib, feats, top_below_pinhole_mm=args.top_below_pinhole_mm,
+                                                       body_radius_mm=args.body_radius_mm)
     doc = from_features.features_dict(feats, ps)
     dt = (time.perf_counter() - t0) * 1000
     mask = mask_from_features(doc["image_size_px"], doc)
@@ -167,14 +177,12 @@ def _fields_of(spec: str | None) -> tuple:
 
 
 def _check_calibrate_args(args: argparse.Namespace) -> None:
-    _check_top(args.top_below_pinhole_mm)
+    _check_top_once(args)
     if args.more_images and not args.field:
         raise CommandError("several frames are fitted jointly by the field-line fit: give --field")
     if args.lens_calibrated and not (args.field and args.base):
         raise CommandError("--lens-calibrated: the field-line fit holds the lens of the base calibration: "
                            "give --field and --base (the output of `catamap lens`)")
-    if args.top_below_pinhole_mm is not None and args.body_radius_mm is not None:
-        raise CommandError("give the robot top's depth one way: --top-below-pinhole-mm or --body-radius-mm")
     given = [n for n in ("front_deg", "heading_deg", "front_from_motion") if getattr(args, n) is not None]
     if len(given) > 1:
         raise CommandError("give the robot's front one way: --" + " or --".join(g.replace("_", "-") for g in given))

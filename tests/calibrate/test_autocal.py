@@ -252,6 +252,8 @@ def test_calibrate_command(tmp_path, knocked_frame):
     assert dm.shape == (480, 640) and (dm.status == 3).any()
     html = (tmp_path / "rep.html").read_text()
     assert html.count("data:image/png;base64,") >= 2 and "mirror.apex_height_mm" in html
+    # what the robot top's assumed depth does, in the report
+    assert "Robot top: 250.0 mm below the pinhole (assumed" in html and "100 mm of depth moves the centre" in html
 
 
 def test_calibrate_bad_input_writes_nothing(tmp_path):
@@ -327,7 +329,13 @@ def test_the_body_radius_gives_the_tops_depth_and_with_it_the_centre(tmp_path, c
     assert top["assumed"]["centre_mm_per_100mm"] > 2.0
     assert not top["radius"]["assumed"] and "body radius 250" in top["radius"]["source"]
     assert abs(top["radius"]["top_below_pinhole_mm"] - 130.0) < 5.0 and err["radius"] < 1.0, (top, err)
+    assert main(["features", str(tmp_path / "frame.png"), "--calib", str(tmp_path / "base.yaml"),
+                 "-o", str(tmp_path / "f.json"), "--body-radius-mm", "250"]) in (0, None)
+    feats_top = json.loads((tmp_path / "f.json").read_text())["body"]["robot_top"]
+    assert feats_top["top_below_pinhole_mm"] == pytest.approx(top["radius"]["top_below_pinhole_mm"], abs=1e-6)
     capsys.readouterr()
-    assert main(["calibrate", str(tmp_path / "frame.png"), "-o", str(tmp_path / "both.yaml"),
-                 "--top-below-pinhole-mm", "130", "--body-radius-mm", "250"]) == 2
-    assert "one way" in capsys.readouterr().err and not (tmp_path / "both.yaml").exists()
+    for cmd in (["calibrate", str(tmp_path / "frame.png"), "-o", str(tmp_path / "both.yaml")],
+                ["features", str(tmp_path / "frame.png"), "--calib", str(tmp_path / "base.yaml"),
+                 "-o", str(tmp_path / "both.yaml")]):
+        assert main(cmd + ["--top-below-pinhole-mm", "130", "--body-radius-mm", "250"]) == 2
+        assert "one way" in capsys.readouterr().err and not (tmp_path / "both.yaml").exists()
