@@ -40,8 +40,16 @@ With ``--mirror-unknown`` every frame is calibrated as ``catamap calibrate
 FRAME --field F --mirror unknown`` does: no base, the mirror's profile (conic
 or even asphere) fitted with the rest.
 
+The chain is called as the command is, with the robot top's depth below
+the pinhole not given (assumed 250 mm, catamap's renderer's). With
+``--top-depth`` the renders' tops lie 100 to 400 mm below the pinhole
+instead, so that the renders do not flatter that assumption; with
+``--body-radius`` the chain is given the top's radius (``--body-radius-mm``:
+the renders' 250 mm, the other renderer's 240 mm) and reads the depth from
+the body.  ``--posts-in-mirror`` stands the posts beyond the rim.
+
 Usage: ``python bench/selfcal_stress.py [--frames N] [--seed S] [--scale S] [--degrade WAYS] [--mirror-unknown]
-[--json OUT.json]``
+[--top-depth] [--body-radius] [--posts-in-mirror] [--only NAMES] [--json OUT.json]``
 """
 
 from __future__ import annotations
