@@ -370,7 +370,7 @@ def _judge_spin(v: Verdict, spin: dict) -> None:
 
 
 def _judge_centre(v: Verdict, centre: dict) -> None:
-    hint = "give --center-offset-mm DX DY, measured on the robot (0 0 if its centre is on the mirror axis)"
+    given = "--center-offset-mm DX DY, measured on the robot (0 0 if its centre is on the mirror axis)"
     res = centre.get("resolution_1m_mm")
     if centre["source"] == "body":
         # the body's circle, read on a plane at an assumed depth, moves with it
@@ -379,9 +379,9 @@ def _judge_centre(v: Verdict, centre: dict) -> None:
             v.reasons.append(f"the robot top's depth below the pinhole was assumed, and the body's centre read on it "
                              f"is uncertain by {top:.1f} mm for {TOP_DEPTH_SIGMA_MM:g} mm of depth, more than the "
                              f"resolution at 1 m ({res:.0f} mm): give --body-radius-mm (the top's measured radius) or "
-                             f"--top-below-pinhole-mm, or {hint[5:]}")
+                             f"--top-below-pinhole-mm, or {given}")
         return
-    if centre["source"] != "concentric" and centre["source"] != "none":
+    if centre["source"] not in ("concentric", "none"):
         return
     # the spin's rule when nothing measured it: the knock's reach against the resolution
     reach = math.hypot(CENTRE_KNOCK_MM, CENTRE_KNOCK_MM)
@@ -394,9 +394,9 @@ def _judge_centre(v: Verdict, centre: dict) -> None:
     say = (f"{what}; a knock moves the centre by up to {CENTRE_KNOCK_MM:g} mm each way, {reach:.0f} mm at every "
            "distance")
     if res is not None and reach > res:
-        v.reasons.append(f"{say}, more than the resolution at 1 m ({res:.0f} mm): {hint}")
+        v.reasons.append(f"{say}, more than the resolution at 1 m ({res:.0f} mm): give {given}")
     else:
-        v.notes.append(f"{say}: {hint}")
+        v.notes.append(f"{say}: give {given}")
 
 
 def _worst_beyond_resolution(rows: list, key: str) -> dict | None:
