@@ -261,6 +261,7 @@ def run_case(name, make, field, desc, mirror_unknown: bool = False, body_radius:
                         "p95_mm": round(r["p95_mm"], 1), "res_mm": round(r["resolution_mm_per_px"], 1)}
                        for r in rows],
             "true_centre_1m_median_mm": round(c1, 1), "spin": res.verdict.evidence.get("spin"),
+            "centre": res.verdict.evidence.get("centre"), "robot_top": res.parameters.derived.get("robot_top"),
             "explained_near_mm": res.verdict.evidence.get("explained_near_mm"),
             "median_residual_px": res.verdict.evidence.get("median_residual_px"),
             "explained_share": res.verdict.evidence.get("explained_share"),
