@@ -569,9 +569,7 @@ def _fit_field(base, frames, field, params, progress, stop_invalid=False, spread
     theta, poses = prob.unpack(z)
     calib = base.with_values(dict(zip(prob.keys, theta)))
     info = sol.jac.T @ sol.jac
-    cov = _parameter_cov(params, info)
-    if spread:
-        cov = _mse(prob.keys, prob.sig, info, spread)
+    cov = _mse(prob.keys, prob.sig, info, spread) if spread else _parameter_cov(params, info)
     rows = _parameter_rows(prob, params, theta, cov)
     errs = prob.line_errors_mm(z)
     held = [{"key": k, "value": base.get(k)} for k in HELD_PARAMS]

@@ -171,10 +171,21 @@ def top_sensitivity(c, feats, top_below_pinhole_mm: float) -> dict | None:
     return out
 
 
-def _top_sensitivity(c, feats, top_below_pinhole_mm, assumed, mid):
-    """What the robot top's height does: the body's radius it implies (``mid``,
-    the body on the plane at that height), and :func:`top_sensitivity`."""
-    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed)}
+def top_source(assumed: bool, from_radius_mm: float | None = None) -> str:
+    """Where the robot top's depth came from, for ``robot_top['source']``:
+    assumed, given, or found from the body radius ``from_radius_mm``."""
+    if from_radius_mm is not None:
+        return f"from the body radius {float(from_radius_mm):g} mm"
+    return "assumed (catamap's default)" if assumed else "given"
+
+
+def robot_top_record(c, feats, top_below_pinhole_mm: float, assumed: bool, source: str, mid=None) -> dict:
+    """``ps.derived["robot_top"]``: the depth used, whether assumed and where
+    it came from, the body's radius it implies (``mid``, the body on the
+    plane at that depth; read here when None) and :func:`top_sensitivity`."""
+    out = {"top_below_pinhole_mm": float(top_below_pinhole_mm), "assumed": bool(assumed), "source": source}
+    if mid is None:
+        mid = body_on_plane(c, feats.body["outline_px"], top_below_pinhole_mm, post_exclusion(feats), refine=False)
     sens = top_sensitivity(c, feats, top_below_pinhole_mm)
     if sens is None or mid is None:
         return out
@@ -280,14 +291,14 @@ def parameters_from_features(base: Calibration, feats: Features, solve_alpha: bo
         c = _spin_from_front(base, c, feats, ps, jac, top, front_deg, hold_optics)
     if not hold_optics:
         _record_solved(base, c, feats, ps, tilt_vanishing_point(posts, lens))
-    top_source = "assumed (catamap's default)" if assumed else "given"
+    from_radius = None
     if has_body and assumed and body_radius_mm is not None:
         est = top_from_body_radius(c, body["outline_px"], float(body_radius_mm), post_exclusion(feats))
         if est is not None:
-            top, assumed, top_source = est, False, f"from the body radius {float(body_radius_mm):g} mm"
+            top, assumed, from_radius = est, False, float(body_radius_mm)
     if has_body:
         c, bp = _centre_from_body(base, c, feats, ps, top)
-        ps.derived["robot_top"] = dict(_top_sensitivity(c, feats, top, assumed, bp), source=top_source)
+        ps.derived["robot_top"] = robot_top_record(c, feats, top, assumed, top_source(assumed, from_radius), bp)
     derive_image_positions(c, feats, ps, top)
     return ps, c
 

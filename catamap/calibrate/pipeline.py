@@ -38,7 +38,9 @@ from catamap.calibrate.from_features import (
     derive_image_positions,
     features_dict,
     parameters_from_features,
+    robot_top_record,
     top_sensitivity,
+    top_source,
 )
 from catamap.calibrate.map_sigma import map_sigma_by_distance
 from catamap.calibrate.rim_lens import tilt_vanishing_point
@@ -522,9 +524,13 @@ def _centre_source(calib: Calibration, feats: Features, opts: Options, ps: Param
         return calib.with_values({"robot.center_offset_mm": given}), ("user", None)
     if not (feats.body or {}).get("outline_px"):
         return calib, ("none", None)
-    top_assumed = (ps.derived.get("robot_top", {}) if ps is not None else {}).get("assumed", top_assumed)
+    top = (ps.derived.get("robot_top") if ps is not None else None) or {}
+    top_assumed = top.get("assumed", top_assumed)
     if top_assumed and opts.body_radius_mm is not None:
         calib, top_assumed = _top_from_radius(calib, feats, opts, ps)
+    elif ps is not None and not top:     # the unknown mirror's parameters read no body: what its centre was read on
+        ps.derived["robot_top"] = robot_top_record(calib, feats, opts.top_below_pinhole_mm, top_assumed,
+                                                   top_source(top_assumed))
     if math.hypot(*calib.robot.center_offset_mm) < CONCENTRIC_MM:
         return calib, ("concentric", None)
     sens = top_sensitivity(calib, feats, opts.top_below_pinhole_mm) if top_assumed else None
@@ -546,8 +552,7 @@ def _top_from_radius(calib: Calibration, feats: Features, opts: Options,
     calib = spin_and_centre_from_body(calib, feats, top, spin=False)
     if ps is None:
         return calib, False
-    ps.derived["robot_top"] = {**ps.derived.get("robot_top", {}), "top_below_pinhole_mm": float(top),
-                               "assumed": False, "source": f"from the body radius {opts.body_radius_mm:g} mm"}
+    ps.derived["robot_top"] = robot_top_record(calib, feats, top, False, top_source(False, opts.body_radius_mm))
     for i, val in enumerate(calib.robot.center_offset_mm):
         ps.set(f"robot.center_offset_mm[{i}]", float(val), "body outline",
                f"centre of the circle through the outline on the robot-top plane {top:.1f} mm below the pinhole "

@@ -169,6 +169,28 @@ def test_an_unknown_mirrors_spin_from_the_body_says_how_uncertain_it_is():
     assert front_spin_spread([start, res.calib], feats) > 0.6
 
 
+@pytest.mark.skipif(not (INDEPENDENT / "synth3.png").exists(), reason=f"independent frames not found in {INDEPENDENT}")
+def test_an_unknown_mirrors_run_says_which_robot_top_its_centre_was_read_on():
+    """With the mirror unknown no parameters read the body before the fit:
+    the run still records the top's depth it read the centre on (assumed,
+    and what 100 mm of it does), and with --body-radius-mm the depth found
+    through the fitted calibration, its record read there afresh (the
+    implied radius the given one)."""
+    from catamap.calibrate import pipeline
+    from catamap.util.fileio import read_image
+
+    img = read_image(INDEPENDENT / "synth3.png")
+    tops = {}
+    for radius in (None, 240.0):
+        opts = pipeline.Options(fields=(load_field("msl2008"),), mirror_unknown=True, body_radius_mm=radius)
+        tops[radius] = pipeline.calibrate(img, None, compute_map=False, options=opts).parameters.derived["robot_top"]
+    assumed, found = tops[None], tops[240.0]
+    assert assumed["assumed"] and assumed["source"].startswith("assumed") and assumed["top_below_pinhole_mm"] == 250.0
+    assert "centre_mm_per_100mm" in assumed and "implied_radius_mm" in assumed
+    assert not found["assumed"] and found["source"] == "from the body radius 240 mm"
+    assert found["top_below_pinhole_mm"] < 200.0 and found["implied_radius_mm"] == pytest.approx(240.0, abs=0.5)
+
+
 def test_a_mirror_that_does_not_fill_the_frame_with_no_base():
     """A shorter focal length: the mirror is a disc in a mostly dark frame.
     Its rim is found from the image alone, and the map is within half the
